@@ -1,0 +1,130 @@
+//! Chaining window maps from z0 to the end of the span, with domain checks.
+//!
+//! A chain never re-initialises: `z_{n+1} = map(z_n, h_n)`, `t_{n+1} = t_n + h_n`. Windows
+//! are chained while `t_n + h_n <= t_end`, so the last endpoint lies at or before `t_end`.
+//! Every endpoint is checked for finiteness, plunge (r < r_isco) and escape.
+
+use crate::error::{Error, Result};
+use crate::maps::WindowMap;
+use crate::real::{c, val, vals, Real};
+use crate::system::{check_state, semi_major, State, System};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// How long each window is.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum WindowRule {
+    /// Fixed length (time units of SPEC 1).
+    Fixed(f64),
+    /// `k` Kepler periods of the window's start state: `h = k 2 pi a^(3/2)`.
+    Orbits(f64),
+}
+
+impl WindowRule {
+    /// Window length from state `z`.
+    pub fn h<T: Real>(&self, z: &[T; 4]) -> Result<T> {
+        match *self {
+            WindowRule::Fixed(h) => Ok(c(h)),
+            WindowRule::Orbits(k) => {
+                let a = semi_major(z);
+                if !(val(a) > 0.0) || !val(a).is_finite() {
+                    return Err(Error::Escape { t: f64::NAN, r: val(crate::system::radius(z)), energy: val(crate::system::energy(z)) });
+                }
+                Ok((a * a * a).sqrt() * (2.0 * PI * k))
+            }
+        }
+    }
+
+    /// Bench label: `isco` for T_isco, `orbit`, `2orbit`, `0.25orbit`, or the number.
+    pub fn label(&self, sys: &System) -> String {
+        match *self {
+            WindowRule::Fixed(h) if (h - sys.t_isco).abs() <= 1e-12 * sys.t_isco => "isco".into(),
+            WindowRule::Fixed(h) => format!("{h}"),
+            WindowRule::Orbits(k) if k == 1.0 => "orbit".into(),
+            WindowRule::Orbits(k) => format!("{k}orbit"),
+        }
+    }
+
+    /// Parse a bench label (`isco`, `orbit`, `2orbit`, `0.25orbit`, or a number).
+    pub fn parse(s: &str, sys: &System) -> Result<Self> {
+        let bad = || Error::domain("window", s, "expected isco, orbit, <k>orbit or a positive number");
+        let rule = if s == "isco" {
+            WindowRule::Fixed(sys.t_isco)
+        } else if s == "orbit" {
+            WindowRule::Orbits(1.0)
+        } else if let Some(k) = s.strip_suffix("orbit") {
+            WindowRule::Orbits(k.parse::<f64>().map_err(|_| bad())?)
+        } else {
+            WindowRule::Fixed(s.parse::<f64>().map_err(|_| bad())?)
+        };
+        let v = match rule {
+            WindowRule::Fixed(h) | WindowRule::Orbits(h) => h,
+        };
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad());
+        }
+        Ok(rule)
+    }
+}
+
+/// A chained trajectory: window endpoints including the start.
+#[derive(Clone, Debug)]
+pub struct Chain<T = f64> {
+    pub t: Vec<T>,
+    pub z: Vec<[T; 4]>,
+}
+
+impl<T: Real> Chain<T> {
+    pub fn windows(&self) -> usize {
+        self.t.len() - 1
+    }
+    /// The `f64` grid and states.
+    pub fn values(&self) -> (Vec<f64>, Vec<State>) {
+        (self.t.iter().map(|&t| val(t)).collect(), self.z.iter().map(vals).collect())
+    }
+}
+
+/// Chain `map` from `z0` at t = 0 while the next endpoint stays at or before `t_end`.
+/// `after` runs on every endpoint (e.g. a secular shift) before the domain check.
+pub fn run<T: Real, M: WindowMap<T> + ?Sized>(
+    map: &M,
+    rule: &WindowRule,
+    sys: &System,
+    z0: &[T; 4],
+    t_end: f64,
+    mut after: impl FnMut(&[T; 4], &[T; 4], T) -> Result<[T; 4]>,
+) -> Result<Chain<T>> {
+    let mut t = T::zero();
+    let mut z = *z0;
+    let cap = match *rule {
+        WindowRule::Fixed(h) => (t_end / h) as usize + 2,
+        WindowRule::Orbits(k) => (t_end / (2.0 * PI * k * 0.3)) as usize + 2,
+    };
+    let mut out = Chain { t: Vec::with_capacity(cap), z: Vec::with_capacity(cap) };
+    out.t.push(t);
+    out.z.push(z);
+    loop {
+        let h = rule.h(&z).map_err(|e| at_time(e, val(t)))?;
+        if val(t) + val(h) > t_end * (1.0 + 1e-14) {
+            break;
+        }
+        let w = map.step(&z, h).map_err(|e| at_time(e, val(t)))?;
+        let w = after(&z, &w, h).map_err(|e| at_time(e, val(t)))?;
+        t += h;
+        check_state(sys, &vals(&w), val(t))?;
+        z = w;
+        out.t.push(t);
+        out.z.push(z);
+    }
+    Ok(out)
+}
+
+/// Stamp a window start time onto errors that lack one.
+fn at_time(e: Error, t: f64) -> Error {
+    match e {
+        Error::Escape { r, energy, .. } => Error::Escape { t, r, energy },
+        Error::NonFinite { what, .. } => Error::NonFinite { t, what },
+        Error::Msg(m) => Error::Msg(format!("at t = {t:.6}: {m}")),
+        other => other,
+    }
+}

@@ -1,0 +1,1 @@
+//! Fixed-step and adaptive classical integrators. TODO(helper).

@@ -1,0 +1,1 @@
+//! Phase histories and atomic file output. TODO(helper).

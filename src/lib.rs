@@ -1,0 +1,19 @@
+//! SINFONIA: finite-time flow maps for long inspirals, and the freed secular scalar as an
+//! instrument for hidden dissipative forces. Layers, bottom up:
+//! physics (`real`, `system`, `kepler`, `quadrature`) <- integrators and maps
+//! (`integrators`, `maps`, `projection`) <- chaining and scoring (`chain`, `truth`,
+//! `scoring`) <- inference (`rates`, `fit`) <- I/O, plots and the CLI.
+
+pub mod chain;
+pub mod error;
+pub mod integrators;
+pub mod io;
+pub mod kepler;
+pub mod maps;
+pub mod plot;
+pub mod projection;
+pub mod quadrature;
+pub mod real;
+pub mod scoring;
+pub mod system;
+pub mod truth;

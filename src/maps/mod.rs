@@ -1,0 +1,21 @@
+//! The arms: every window map of the paper behind one trait.
+//!
+//! A [`WindowMap`] advances a state by one window of length `h`; together with a
+//! [`WindowRule`](crate::chain::WindowRule) it is a benchmark row, a calibration floor and a
+//! forward model alike. Maps written over [`Real`] implement `WindowMap<T>` for every scalar,
+//! so a fit can differentiate through a whole chain by forward-mode AD.
+
+use crate::error::Result;
+use crate::real::Real;
+
+/// One window `z_n -> z_{n+1}` of length `h`.
+pub trait WindowMap<T: Real = f64>: Send + Sync {
+    /// Short id, e.g. `j2-exp1+proj`.
+    fn id(&self) -> String;
+    /// Advance `z` by one window of length `h`.
+    fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]>;
+    /// Force evaluations used so far (for adaptive arms); `None` where it does not apply.
+    fn nfev(&self) -> Option<u64> {
+        None
+    }
+}

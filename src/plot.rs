@@ -1,0 +1,1 @@
+//! Figures (plotters). TODO(helper).

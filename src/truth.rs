@@ -1,0 +1,1 @@
+//! Truth solves (DOP853 dense output). TODO(helper).
