@@ -5,11 +5,13 @@
 //! `scoring`) <- inference (`rates`, `fit`) <- I/O, plots and the CLI.
 
 pub mod chain;
+pub mod cli;
 pub mod error;
 pub mod integrators;
 pub mod io;
 pub mod kepler;
 pub mod maps;
+pub mod output;
 pub mod plot;
 pub mod projection;
 pub mod quadrature;

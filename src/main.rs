@@ -1,3 +1,3 @@
 fn main() {
-    println!("sinfonia: under construction");
+    std::process::exit(sinfonia::cli::main());
 }
