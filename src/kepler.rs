@@ -88,7 +88,9 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64) -> Result<f64> {
             let (c2, c3) = stumpff(z);
             let fpp = sigma0 * (1.0 - z * c2) + (1.0 - alpha * r0) * chi * (1.0 - z * c3);
             let n = 5.0;
-            let disc = ((n - 1.0) * (n - 1.0) * fp * fp - n * (n - 1.0) * f * fpp).abs().sqrt();
+            let disc = ((n - 1.0) * (n - 1.0) * fp * fp - n * (n - 1.0) * f * fpp)
+                .abs()
+                .sqrt();
             n * f / (fp + fp.signum() * disc)
         };
         chi -= step;
@@ -103,35 +105,61 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64) -> Result<f64> {
         prev = step.abs();
     }
     let (f, _) = kepler_fn(chi, r0, sigma0, alpha, h);
-    Err(Error::Kepler { h, r0, alpha, residual: f })
+    Err(Error::Kepler {
+        h,
+        r0,
+        alpha,
+        residual: f,
+    })
 }
 
 /// Kepler flow `PhiK_h(z)` (mu = 1) for any scalar type.
 pub fn flow<T: Real>(z: &[T; 4], h: T) -> Result<[T; 4]> {
-    let (x, y, vx, vy) = (z[0], z[1], z[2], z[3]);
-    let r0 = (x * x + y * y).sqrt();
-    let sigma0 = x * vx + y * vy; // r0 vr0 / sqrt(mu)
-    let v2 = vx * vx + vy * vy;
-    let alpha = r0.recip() * 2.0 - v2;
-    let chi_f = solve_chi(val(r0), val(sigma0), val(alpha), val(h))?;
+    Ok(flow_chi(z, h)?.0)
+}
+
+/// Kepler flow and the converged universal anomaly `chi` of the solve.
+pub fn flow_chi<T: Real>(z: &[T; 4], h: T) -> Result<([T; 4], f64)> {
+    let (r0, sigma0, alpha) = elements(z);
+    let chi = solve_chi(val(r0), val(sigma0), val(alpha), val(h))?;
+    Ok((eval_flow(z, h, chi, r0, sigma0, alpha), chi))
+}
+
+/// Kepler flow when the universal anomaly is already known in `f64` (e.g. `-chi` of the
+/// forward solve for the backward flow): no scalar solve, only the polish in `T`.
+#[inline]
+pub fn flow_known_chi<T: Real>(z: &[T; 4], h: T, chi: f64) -> [T; 4] {
+    let (r0, sigma0, alpha) = elements(z);
+    eval_flow(z, h, chi, r0, sigma0, alpha)
+}
+
+#[inline]
+fn elements<T: Real>(z: &[T; 4]) -> (T, T, T) {
+    let r0 = (z[0] * z[0] + z[1] * z[1]).sqrt();
+    let sigma0 = z[0] * z[2] + z[1] * z[3]; // r0 vr0 / sqrt(mu)
+    let v2 = z[2] * z[2] + z[3] * z[3];
+    (r0, sigma0, r0.recip() * 2.0 - v2)
+}
+
+#[inline]
+fn eval_flow<T: Real>(z: &[T; 4], h: T, chi_f: f64, r0: T, sigma0: T, alpha: T) -> [T; 4] {
     let mut chi = T::from(chi_f);
-    if T::NDERIV > 0 {
-        for _ in 0..2 {
-            let (f, fp) = kepler_fn(chi, r0, sigma0, alpha, h);
-            chi -= f / fp;
-        }
+    // Newton polish in T: exact derivatives of chi by the implicit function theorem
+    for _ in 0..T::NDERIV {
+        let (f, fp) = kepler_fn(chi, r0, sigma0, alpha, h);
+        chi -= f / fp;
     }
     let chi2 = chi * chi;
     let zz = alpha * chi2;
     let (c2, c3) = stumpff(zz);
     let f = -(chi2 * c2 / r0) + 1.0;
     let g = h - chi2 * chi * c3;
-    let nx = f * x + g * vx;
-    let ny = f * y + g * vy;
+    let nx = f * z[0] + g * z[2];
+    let ny = f * z[1] + g * z[3];
     let r = (nx * nx + ny * ny).sqrt();
     let fdot = chi * (zz * c3 - 1.0) / (r * r0);
     let gdot = -(chi2 * c2 / r) + 1.0;
-    Ok([nx, ny, fdot * x + gdot * vx, fdot * y + gdot * vy])
+    [nx, ny, fdot * z[0] + gdot * z[2], fdot * z[1] + gdot * z[3]]
 }
 
 /// Kepler flow of an `f64` state.
@@ -142,28 +170,43 @@ pub fn flow_f64(z: &[f64; 4], h: f64) -> Result<[f64; 4]> {
 
 /// Directional derivative of the flow: `(PhiK_h(z), DPhiK_h(z) v)`.
 pub fn flow_dir<T: Real>(z: &[T; 4], v: &[T; 4], h: T) -> Result<([T; 4], [T; 4])> {
-    let mut zd = [Dual::<T>::from_re(T::zero()); 4];
-    for i in 0..4 {
-        zd[i] = Dual::new(z[i], v[i]);
-    }
+    let zd = dual_state(z, v);
     let out = flow(&zd, Dual::from_re(h))?;
-    let mut a = [T::zero(); 4];
-    let mut b = [T::zero(); 4];
-    for i in 0..4 {
-        a[i] = out[i].re;
-        b[i] = out[i].eps;
-    }
-    Ok((a, b))
+    Ok(split(&out))
 }
 
-/// Pull-back of a vector field value `F` at `PhiK_s(z)` to `z`:
-/// `M(s; z)^-1 F(PhiK_s(z)) = DPhiK_{-s}(w) F(w)`, `w = PhiK_s(z)`.
+#[inline]
+fn dual_state<T: Real>(z: &[T; 4], v: &[T; 4]) -> [Dual<T>; 4] {
+    [
+        Dual::new(z[0], v[0]),
+        Dual::new(z[1], v[1]),
+        Dual::new(z[2], v[2]),
+        Dual::new(z[3], v[3]),
+    ]
+}
+
+#[inline]
+fn split<T: Real>(out: &[Dual<T>; 4]) -> ([T; 4], [T; 4]) {
+    (
+        [out[0].re, out[1].re, out[2].re, out[3].re],
+        [out[0].eps, out[1].eps, out[2].eps, out[3].eps],
+    )
+}
+
+/// Pull-back of a vector field to `z` along the Kepler flow:
+/// `M(s; z)^-1 F(PhiK_s(z)) = DPhiK_{-s}(w) F(w)` with `w = PhiK_s(z)`.
+/// One scalar solve: the backward flow reuses `-chi` of the forward one.
 /// Returns `(w, pulled-back vector)`.
-pub fn pullback<T: Real>(z: &[T; 4], s: T, field: impl Fn(&[T; 4]) -> [T; 4]) -> Result<([T; 4], [T; 4])> {
-    let w = flow(z, s)?;
+#[inline]
+pub fn pullback<T: Real>(
+    z: &[T; 4],
+    s: T,
+    field: impl Fn(&[T; 4]) -> [T; 4],
+) -> Result<([T; 4], [T; 4])> {
+    let (w, chi) = flow_chi(z, s)?;
     let fw = field(&w);
-    let (_, v) = flow_dir(&w, &fw, -s)?;
-    Ok((w, v))
+    let back = flow_known_chi(&dual_state(&w, &fw), Dual::from_re(-s), -chi);
+    Ok((w, split(&back).1))
 }
 
 /// The 4x4 Jacobian `M(h; z) = dPhiK_h(z)/dz` by forward-mode AD, with the endpoint.
@@ -178,7 +221,9 @@ pub fn jacobian(z: &[f64; 4], h: f64) -> Result<([f64; 4], Matrix4<f64>)> {
     let mut w = [0.0; 4];
     for i in 0..4 {
         w[i] = out[i].re;
-        let d = out[i].eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::Const::<1>);
+        let d = out[i]
+            .eps
+            .unwrap_generic(nalgebra::Const::<4>, nalgebra::Const::<1>);
         for j in 0..4 {
             m[(i, j)] = d[j];
         }
@@ -203,10 +248,10 @@ mod tests {
 
     fn states() -> Vec<[f64; 4]> {
         vec![
-            [1.0, 0.0, -3.2e-5, 1.0],               // the paper's z0 (near-circular)
-            [0.7, 0.4, 0.3, 0.9],                   // eccentric
-            [1.0, 0.0, 0.0, 1.3],                   // e = 0.69
-            [1.0, 0.0, 0.2, 1.5],                   // hyperbolic
+            [1.0, 0.0, -3.2e-5, 1.0], // the paper's z0 (near-circular)
+            [0.7, 0.4, 0.3, 0.9],     // eccentric
+            [1.0, 0.0, 0.0, 1.3],     // e = 0.69
+            [1.0, 0.0, 0.2, 1.5],     // hyperbolic
         ]
     }
 
@@ -217,10 +262,16 @@ mod tests {
                 let w = flow_f64(&z, h).unwrap();
                 let de = (energy(&w) - energy(&z)).abs();
                 let dl = (ang_mom(&w) - ang_mom(&z)).abs();
-                assert!(de < 1e-13 && dl < 1e-13, "z={z:?} h={h} dE={de:e} dL={dl:e}");
+                assert!(
+                    de < 1e-13 && dl < 1e-13,
+                    "z={z:?} h={h} dE={de:e} dL={dl:e}"
+                );
                 let back = flow_f64(&w, -h).unwrap();
                 for i in 0..4 {
-                    assert!((back[i] - z[i]).abs() < 1e-11, "reversibility z={z:?} h={h}: {back:?}");
+                    assert!(
+                        (back[i] - z[i]).abs() < 1e-11,
+                        "reversibility z={z:?} h={h}: {back:?}"
+                    );
                 }
             }
         }
@@ -234,7 +285,10 @@ mod tests {
                 let (_, m) = jacobian(&z, h).unwrap();
                 // symplecticity: M^T J M = J
                 let err = (m.transpose() * j * m - j).abs().max();
-                assert!(err < 1e-9 * (1.0 + m.abs().max().powi(2)), "symplectic err {err:e} h={h}");
+                assert!(
+                    err < 1e-9 * (1.0 + m.abs().max().powi(2)),
+                    "symplectic err {err:e} h={h}"
+                );
                 for k in 0..4 {
                     let d = 1e-6;
                     let mut zp = z;
@@ -246,7 +300,11 @@ mod tests {
                     for i in 0..4 {
                         let fd = (fp[i] - fm[i]) / (2.0 * d);
                         let tol = 1e-6 * (1.0 + m.abs().max());
-                        assert!((fd - m[(i, k)]).abs() < tol, "J[{i},{k}] fd {fd} ad {} h={h}", m[(i, k)]);
+                        assert!(
+                            (fd - m[(i, k)]).abs() < tol,
+                            "J[{i},{k}] fd {fd} ad {} h={h}",
+                            m[(i, k)]
+                        );
                     }
                 }
             }
@@ -267,6 +325,28 @@ mod tests {
         w = flow_f64(&w, 0.3).unwrap();
         for i in 0..4 {
             assert!((one[i] - w[i]).abs() < 1e-10, "{one:?} vs {w:?}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod pullback_tests {
+    use super::*;
+    #[test]
+    fn pullback_equals_inverse_jacobian_times_field() {
+        let z = [0.9, 0.2, -0.1, 1.05];
+        let field = |w: &[f64; 4]| [0.0, 0.0, 1e-3 * w[2] + 2e-4, -3e-4 * w[0]];
+        for s in [0.05, 1.7, -4.0, 20.0] {
+            let (w, m) = jacobian(&z, s).unwrap();
+            let fw = nalgebra::Vector4::from(field(&w));
+            let expect = m.try_inverse().unwrap() * fw;
+            let (_, v) = pullback(&z, s, field).unwrap();
+            for i in 0..4 {
+                assert!(
+                    (v[i] - expect[i]).abs() < 1e-11 * (1.0 + expect.abs().max()),
+                    "s={s} {v:?} vs {expect:?}"
+                );
+            }
         }
     }
 }

@@ -8,6 +8,8 @@
 use crate::error::Result;
 use crate::real::Real;
 
+pub mod j2;
+
 /// One window `z_n -> z_{n+1}` of length `h`.
 pub trait WindowMap<T: Real = f64>: Send + Sync {
     /// Short id, e.g. `j2-exp1+proj`.

@@ -1,0 +1,438 @@
+//! SIMFONIA-J2: the network-free Magnusian maps (paper Sec. 2.3, SPEC 4).
+//!
+//! In the interaction picture of the Kepler flow, a window of length h is
+//! `PhiK_h(exp(V)(z))` with the Magnus generator `V = Omega1 (+ Omega2)`:
+//! `Omega1(w) = chi1(w, h) = int_0^h A(s)(w) ds`, `A(s)(w) = M(s; w)^-1 F(PhiK_s(w))`,
+//! `Omega2 = 1/2 int_0^h ds1 int_0^s1 ds2 [A(s2), A(s1)]` with
+//! `[X, Y](w) = DY(w) X(w) - DX(w) Y(w)`. Quadrature: Gauss–Legendre on the window (nodes
+//! scaled with the window's share of an orbit), the inner integral by the rule's spectral
+//! integration matrix. Pull-backs and the Jacobians of A come from forward-mode AD through
+//! the Kepler flow (nested duals), so everything here is generic over [`Real`].
+//!
+//! The exponential (time-1 flow of the field V): `Single` (z + V(z), the single bracket),
+//! `Midpoint1` (the paper's single implicit-midpoint step, iterated to its fixed point), and
+//! the converged flow (`Midpoint(K)`, `Rk4(K)`, or `Converged(tol)`: RK4 sub-steps doubled
+//! until two successive results agree to tol). Optional shell projection with flux targets
+//! integrated along a chosen window arc (default: the map's own arc
+//! `s -> PhiK_s(z + chi1(z, s))`).
+
+use crate::error::{Error, Result};
+use crate::kepler::{flow, pullback};
+use crate::maps::WindowMap;
+use crate::projection::project;
+use crate::quadrature::{gauss, GaussRule};
+use crate::real::{c, val, Dual, Real};
+use crate::system::{ang_mom, energy, ForceLaw};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// The Magnus generator.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Generator {
+    /// No generator (V = 0): pure Kepler drift (the control arm).
+    Zero,
+    /// `V = Omega1 = chi1`.
+    Omega1,
+    /// `V = Omega1 + Omega2`.
+    Omega12,
+}
+
+/// How `exp(V)` is taken.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Exponential {
+    /// `z + V(z)` (first-order; with Omega1 the paper's "z + chi1").
+    Single,
+    /// One implicit-midpoint step of size 1, `u = w + V((w+u)/2)`, iterated to its fixed
+    /// point (the paper's "converged implicit midpoint"; 2nd order in V).
+    Midpoint1,
+    /// K implicit-midpoint sub-steps of size 1/K (symmetric, 2nd order in 1/K).
+    Midpoint(usize),
+    /// K classical RK4 sub-steps of size 1/K (4th order in 1/K).
+    Rk4(usize),
+    /// RK4 sub-steps doubled (1, 2, 4, ...) until successive results agree to `tol` (max norm
+    /// on the state; the finer result is returned).
+    Converged(f64),
+}
+
+/// Along which window arc the projection's flux targets are integrated.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Arc {
+    /// The map's own arc `s -> PhiK_s(z + chi1(z, s))` (partial-window generators).
+    Own,
+    /// The interaction-picture midpoint arc `s -> PhiK_s((z + u)/2)` (second order).
+    Midpoint,
+    /// The Kepler arc from z alone `s -> PhiK_s(z)` (first order).
+    Start,
+}
+
+/// Number of Gauss nodes for a window: `max(min, ceil(per_orbit * h / T_orb))`, or fixed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NodeRule {
+    pub min: usize,
+    pub per_orbit: f64,
+    pub fixed: Option<usize>,
+}
+
+impl Default for NodeRule {
+    fn default() -> Self {
+        NodeRule {
+            min: 8,
+            per_orbit: 16.0,
+            fixed: None,
+        }
+    }
+}
+
+impl NodeRule {
+    pub fn count(&self, h: f64, t_orb: f64) -> usize {
+        if let Some(n) = self.fixed {
+            return n;
+        }
+        let n = (self.per_orbit * h.abs() / t_orb).ceil() as usize;
+        n.clamp(self.min, 256)
+    }
+}
+
+/// A J2 arm over scalar `T` (its force law's parameters are `T` too, so trial forces inside
+/// the generator can carry derivatives).
+#[derive(Clone, Debug)]
+pub struct J2<T: Real = f64> {
+    /// The perturbing force F (radiation reaction, plus any trial force inside the generator).
+    pub law: ForceLaw<T>,
+    pub generator: Generator,
+    pub exp: Exponential,
+    /// Shell projection with targets from the law's fluxes on this arc; `None`: unprojected.
+    pub proj: Option<Arc>,
+    pub nodes: NodeRule,
+    /// Tolerance of fixed-point iterations (max norm).
+    pub fp_tol: f64,
+}
+
+impl J2<f64> {
+    /// Parse an arm id: `j2-single`, `j2-exp1`, `j2-exp`, `j2-omega2-1`, `j2-omega2`,
+    /// `j2-v0`, each optionally with `+proj`.
+    pub fn from_id(id: &str, law: ForceLaw<f64>) -> Result<Self> {
+        let (base, proj) = match id.strip_suffix("+proj") {
+            Some(b) => (b, Some(Arc::Own)),
+            None => (id, None),
+        };
+        let (generator, exp) = match base {
+            "j2-single" => (Generator::Omega1, Exponential::Single),
+            "j2-exp1" => (Generator::Omega1, Exponential::Midpoint1),
+            "j2-exp" => (Generator::Omega1, Exponential::Converged(DEFAULT_EXP_TOL)),
+            "j2-omega2-1" => (Generator::Omega12, Exponential::Midpoint1),
+            "j2-omega2" => (Generator::Omega12, Exponential::Converged(DEFAULT_EXP_TOL)),
+            "j2-v0" => (Generator::Zero, Exponential::Single),
+            _ => return Err(Error::domain("arm", id, "unknown J2 arm")),
+        };
+        Ok(J2 {
+            law,
+            generator,
+            exp,
+            proj,
+            nodes: NodeRule::default(),
+            fp_tol: 1e-16,
+        })
+    }
+
+    /// The same arm over another scalar type (parameters lifted as constants).
+    pub fn lift<T: Real>(&self) -> J2<T> {
+        J2 {
+            law: self.law.lift(),
+            generator: self.generator,
+            exp: self.exp,
+            proj: self.proj,
+            nodes: self.nodes,
+            fp_tol: self.fp_tol,
+        }
+    }
+}
+
+/// Default tolerance of the converged exponential (max norm on the state, ~ 5 ulp at r ~ 1).
+pub const DEFAULT_EXP_TOL: f64 = 1e-15;
+
+#[inline]
+fn add<T: Real>(a: &[T; 4], b: &[T; 4]) -> [T; 4] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]]
+}
+#[inline]
+fn axpy<T: Real>(a: &[T; 4], s: T, b: &[T; 4]) -> [T; 4] {
+    [
+        a[0] + s * b[0],
+        a[1] + s * b[1],
+        a[2] + s * b[2],
+        a[3] + s * b[3],
+    ]
+}
+#[inline]
+fn dist<T: Real>(a: &[T; 4], b: &[T; 4]) -> f64 {
+    (0..4)
+        .map(|i| (val(a[i]) - val(b[i])).abs())
+        .fold(0.0, f64::max)
+}
+
+impl<T: Real> J2<T> {
+    fn rule(&self, z: &[T; 4], h: T) -> std::sync::Arc<GaussRule> {
+        let e = val(energy(z));
+        let t_orb = if e < 0.0 {
+            2.0 * PI * (-0.5 / e).powf(1.5)
+        } else {
+            val(h).abs()
+        };
+        gauss(self.nodes.count(val(h), t_orb))
+    }
+
+    /// `A(s_j)(w)` at the rule's nodes `s_j = h x_j`.
+    fn a_nodes(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<Vec<[T; 4]>> {
+        let law = &self.law;
+        rule.nodes
+            .iter()
+            .map(|&x| pullback(w, h * x, |q| law.field(q)).map(|(_, v)| v))
+            .collect()
+    }
+
+    /// `chi1 = h sum_j w_j A_j`.
+    fn chi1_from(a: &[[T; 4]], h: T, rule: &GaussRule) -> [T; 4] {
+        let mut s = [T::zero(); 4];
+        for (aj, &wj) in a.iter().zip(&rule.weights) {
+            s = axpy(&s, c(wj), aj);
+        }
+        [s[0] * h, s[1] * h, s[2] * h, s[3] * h]
+    }
+
+    /// `Omega2(w) = h^2/2 sum_i DA_i (w_i B_i - C_i)`, `B_i = sum_j S_ij A_j`,
+    /// `C_i = sum_k w_k S_ki A_k`.
+    fn omega2_from(&self, w: &[T; 4], a: &[[T; 4]], h: T, rule: &GaussRule) -> Result<[T; 4]> {
+        let n = rule.n();
+        let lawd: ForceLaw<Dual<T>> = self.law.map(Dual::from_re);
+        let mut out = [T::zero(); 4];
+        for i in 0..n {
+            let mut b = [T::zero(); 4];
+            let mut cc = [T::zero(); 4];
+            for j in 0..n {
+                b = axpy(&b, c(rule.s(i, j)), &a[j]);
+                cc = axpy(&cc, c(rule.weights[j] * rule.s(j, i)), &a[j]);
+            }
+            let wi: T = c(rule.weights[i]);
+            let u = [
+                wi * b[0] - cc[0],
+                wi * b[1] - cc[1],
+                wi * b[2] - cc[2],
+                wi * b[3] - cc[3],
+            ];
+            // DA_i u: directional derivative of the pull-back in w along u
+            let wd = [
+                Dual::new(w[0], u[0]),
+                Dual::new(w[1], u[1]),
+                Dual::new(w[2], u[2]),
+                Dual::new(w[3], u[3]),
+            ];
+            let (_, v) = pullback(&wd, Dual::from_re(h * rule.nodes[i]), |q| lawd.field(q))?;
+            out = [
+                out[0] + v[0].eps,
+                out[1] + v[1].eps,
+                out[2] + v[2].eps,
+                out[3] + v[3].eps,
+            ];
+        }
+        let f = h * h * 0.5;
+        Ok([out[0] * f, out[1] * f, out[2] * f, out[3] * f])
+    }
+
+    /// The generator V at w, and the node values A_j(w) it was built from.
+    fn v_full(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<([T; 4], Vec<[T; 4]>)> {
+        match self.generator {
+            Generator::Zero => Ok(([T::zero(); 4], Vec::new())),
+            Generator::Omega1 => {
+                let a = self.a_nodes(w, h, rule)?;
+                Ok((Self::chi1_from(&a, h, rule), a))
+            }
+            Generator::Omega12 => {
+                let a = self.a_nodes(w, h, rule)?;
+                let v1 = Self::chi1_from(&a, h, rule);
+                let v2 = self.omega2_from(w, &a, h, rule)?;
+                Ok((add(&v1, &v2), a))
+            }
+        }
+    }
+
+    /// The generator V at w.
+    pub fn generator_at(&self, w: &[T; 4], h: T) -> Result<[T; 4]> {
+        let rule = self.rule(w, h);
+        Ok(self.v_full(w, h, &rule)?.0)
+    }
+
+    fn v(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<[T; 4]> {
+        Ok(self.v_full(w, h, rule)?.0)
+    }
+
+    /// Time-1 flow of V from z; `vz` = V(z) already computed.
+    fn exponential(&self, z: &[T; 4], vz: &[T; 4], h: T, rule: &GaussRule) -> Result<[T; 4]> {
+        if self.generator == Generator::Zero {
+            return Ok(*z);
+        }
+        match self.exp {
+            Exponential::Single => Ok(add(z, vz)),
+            Exponential::Midpoint1 => self.midpoint(z, Some(vz), 1.0, h, rule),
+            Exponential::Midpoint(k) => {
+                let k = k.max(1);
+                let mut u = self.midpoint(z, Some(vz), 1.0 / k as f64, h, rule)?;
+                for _ in 1..k {
+                    u = self.midpoint(&u, None, 1.0 / k as f64, h, rule)?;
+                }
+                Ok(u)
+            }
+            Exponential::Rk4(k) => self.rk4(z, vz, k.max(1), h, rule),
+            Exponential::Converged(tol) => {
+                let mut prev = self.rk4(z, vz, 1, h, rule)?;
+                let mut k = 2;
+                loop {
+                    let next = self.rk4(z, vz, k, h, rule)?;
+                    let d = dist(&next, &prev);
+                    if d <= tol {
+                        return Ok(next);
+                    }
+                    if k >= 64 {
+                        return Err(Error::NoConvergence {
+                            what: "converged exponential (RK4 sub-steps)".into(),
+                            iters: k,
+                            residual: d,
+                        });
+                    }
+                    prev = next;
+                    k *= 2;
+                }
+            }
+        }
+    }
+
+    /// One implicit-midpoint step of size `tau`: `u = w + tau V((w+u)/2)`, by fixed point.
+    fn midpoint(
+        &self,
+        w: &[T; 4],
+        vw: Option<&[T; 4]>,
+        tau: f64,
+        h: T,
+        rule: &GaussRule,
+    ) -> Result<[T; 4]> {
+        let t: T = c(tau);
+        let v0 = match vw {
+            Some(v) => *v,
+            None => self.v(w, h, rule)?,
+        };
+        let mut u = axpy(w, t, &v0);
+        let mut d = f64::INFINITY;
+        for _ in 0..60 {
+            let m = [
+                (w[0] + u[0]) * 0.5,
+                (w[1] + u[1]) * 0.5,
+                (w[2] + u[2]) * 0.5,
+                (w[3] + u[3]) * 0.5,
+            ];
+            let next = axpy(w, t, &self.v(&m, h, rule)?);
+            d = dist(&next, &u);
+            u = next;
+            if d <= self.fp_tol {
+                return Ok(u);
+            }
+        }
+        // a fixed point reached to rounding (stalled a few ulp above fp_tol) is accepted
+        if d <= 1e-14 {
+            return Ok(u);
+        }
+        Err(Error::NoConvergence {
+            what: "implicit-midpoint fixed point".into(),
+            iters: 60,
+            residual: d,
+        })
+    }
+
+    /// K RK4 sub-steps of size 1/K for the autonomous field V.
+    fn rk4(&self, z: &[T; 4], vz: &[T; 4], k: usize, h: T, rule: &GaussRule) -> Result<[T; 4]> {
+        let tau: T = c(1.0 / k as f64);
+        let half = tau * 0.5;
+        let mut u = *z;
+        for step in 0..k {
+            let k1 = if step == 0 { *vz } else { self.v(&u, h, rule)? };
+            let k2 = self.v(&axpy(&u, half, &k1), h, rule)?;
+            let k3 = self.v(&axpy(&u, half, &k2), h, rule)?;
+            let k4 = self.v(&axpy(&u, tau, &k3), h, rule)?;
+            let sixth = tau * (1.0 / 6.0);
+            for i in 0..4 {
+                u[i] += sixth * (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]);
+            }
+        }
+        Ok(u)
+    }
+
+    /// Flux targets `(dE, dL)` integrated along the chosen arc.
+    fn flux_targets(
+        &self,
+        z: &[T; 4],
+        u: &[T; 4],
+        a: &[[T; 4]],
+        h: T,
+        rule: &GaussRule,
+        arc: Arc,
+    ) -> Result<(T, T)> {
+        let mut de = T::zero();
+        let mut dl = T::zero();
+        let mid = [
+            (z[0] + u[0]) * 0.5,
+            (z[1] + u[1]) * 0.5,
+            (z[2] + u[2]) * 0.5,
+            (z[3] + u[3]) * 0.5,
+        ];
+        for k in 0..rule.n() {
+            let base = match arc {
+                Arc::Start => *z,
+                Arc::Midpoint => mid,
+                Arc::Own => {
+                    let mut p = *z;
+                    for (j, aj) in a.iter().enumerate() {
+                        p = axpy(&p, h * rule.s(k, j), aj);
+                    }
+                    p
+                }
+            };
+            let q = flow(&base, h * rule.nodes[k])?;
+            let (e, l) = self.law.fluxes(&q);
+            let wk: T = c(rule.weights[k]);
+            de += wk * e;
+            dl += wk * l;
+        }
+        Ok((de * h, dl * h))
+    }
+}
+
+impl<T: Real> WindowMap<T> for J2<T> {
+    fn id(&self) -> String {
+        let base = match (self.generator, self.exp) {
+            (Generator::Zero, _) => "j2-v0".to_string(),
+            (Generator::Omega1, Exponential::Single) => "j2-single".into(),
+            (Generator::Omega1, Exponential::Midpoint1) => "j2-exp1".into(),
+            (Generator::Omega1, _) => "j2-exp".into(),
+            (Generator::Omega12, Exponential::Midpoint1) => "j2-omega2-1".into(),
+            (Generator::Omega12, Exponential::Single) => "j2-omega2-single".into(),
+            (Generator::Omega12, _) => "j2-omega2".into(),
+        };
+        match self.proj {
+            Some(_) => format!("{base}+proj"),
+            None => base,
+        }
+    }
+
+    fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
+        let rule = self.rule(z, h);
+        let (vz, a) = self.v_full(z, h, &rule)?;
+        let u = self.exponential(z, &vz, h, &rule)?;
+        let w = flow(&u, h)?;
+        match self.proj {
+            None => Ok(w),
+            Some(arc) => {
+                let (de, dl) = self.flux_targets(z, &u, &a, h, &rule, arc)?;
+                project(&w, energy(z) + de, ang_mom(z) + dl)
+            }
+        }
+    }
+}
