@@ -15,15 +15,20 @@ use nalgebra::Matrix4;
 pub fn stumpff<T: Real>(z: T) -> (T, T) {
     let zr = val(z);
     if zr.abs() < 0.5 {
-        // c2 = sum (-z)^k/(2k+2)!, c3 = sum (-z)^k/(2k+3)!
+        // c2 = sum (-z)^k/(2k+2)!, c3 = sum (-z)^k/(2k+3)!, Horner from the last term that
+        // matters: |z|^k/(2k+2)! < 1e-18
+        let az = zr.abs();
+        let mut kmax = 1;
+        let mut term = 1.0 / fact(4);
+        while kmax < 10 && term * az.powi(kmax as i32) > 1e-18 {
+            kmax += 1;
+            term = 1.0 / fact(2 * kmax + 2);
+        }
         let mut c2 = T::zero();
         let mut c3 = T::zero();
-        // Horner from k = 10 down (|z| < 0.5: term 11 < 1e-26)
-        for k in (0..=10).rev() {
-            let a2 = 1.0 / fact(2 * k + 2);
-            let a3 = 1.0 / fact(2 * k + 3);
-            c2 = c2 * (-z) + a2;
-            c3 = c3 * (-z) + a3;
+        for k in (0..=kmax).rev() {
+            c2 = c2 * (-z) + 1.0 / fact(2 * k + 2);
+            c3 = c3 * (-z) + 1.0 / fact(2 * k + 3);
         }
         (c2, c3)
     } else if zr > 0.0 {
@@ -97,9 +102,10 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64) -> Result<f64> {
         if !chi.is_finite() {
             break;
         }
-        let tol = 4.0 * f64::EPSILON * chi.abs();
-        // converged, or stalled at rounding level after quadratic convergence
-        if step.abs() <= tol || (step.abs() >= prev && step.abs() <= 1e-12 * chi.abs()) {
+        // Newton converges quadratically: once the step is below 1e-9 |chi| the next one
+        // would be below rounding; also stop if it stalls at rounding level
+        let rel = step.abs() / chi.abs().max(1e-300);
+        if (it < 30 && rel <= 1e-9) || rel <= 4.0 * f64::EPSILON || (step.abs() >= prev && rel <= 1e-12) {
             return Ok(chi);
         }
         prev = step.abs();

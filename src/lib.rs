@@ -7,6 +7,10 @@
 pub mod chain;
 pub mod cli;
 pub mod error;
+pub mod fit;
+pub mod forward;
+pub mod fitspec;
+pub mod instrument;
 pub mod integrators;
 pub mod io;
 pub mod kepler;
@@ -15,6 +19,7 @@ pub mod output;
 pub mod plot;
 pub mod projection;
 pub mod quadrature;
+pub mod rates;
 pub mod real;
 pub mod scoring;
 pub mod system;

@@ -1,0 +1,201 @@
+//! Fitting the freed secular scalar: argmin problems and solvers.
+//!
+//! The problem (a [`CostFunction`] and a [`Gradient`]) is kept apart from the solvers, so any
+//! solver runs on it: Nelder–Mead from several starts (in parallel with rayon, one simplex
+//! per start, results in start order), and L-BFGS with exact gradients from forward-mode AD
+//! through the chained map (dual parameters, no finite differences). Parameters are
+//! `theta = (ln kappa, p)`: kappa's scale is handled by the log. Bounds act as a wall (a
+//! large cost outside), so every start inside the bounds stays there. A forward model that
+//! loses the orbit gives a large cost and a counted warning, never a crash.
+
+use crate::error::{Error, Result};
+use crate::forward::Forward;
+use crate::real::{val, DualSVec64};
+use argmin::core::{CostFunction, Executor, Gradient, State};
+use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::neldermead::NelderMead;
+use argmin::solver::quasinewton::LBFGS;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+/// Cost returned where the forward model fails (plunge, escape, no convergence) or the
+/// parameters leave the bounds: far above any RMS a model that tracks the data can reach.
+pub const FAIL_COST: f64 = 1e3;
+
+/// The fit objective: RMS phase residual (rad) of the forward model against the data.
+pub struct Objective<'a> {
+    pub fwd: &'a Forward,
+    pub data: &'a crate::forward::DataFn,
+    /// Bounds on theta = (ln kappa, p).
+    pub bounds: [[f64; 2]; 2],
+    pub evals: AtomicU64,
+    pub grad_evals: AtomicU64,
+    pub failures: AtomicU64,
+    pub last_failure: Mutex<Option<String>>,
+}
+
+impl<'a> Objective<'a> {
+    pub fn new(fwd: &'a Forward, data: &'a crate::forward::DataFn, kappa_bounds: [f64; 2], p_bounds: [f64; 2]) -> Self {
+        Objective {
+            fwd,
+            data,
+            bounds: [[kappa_bounds[0].ln(), kappa_bounds[1].ln()], p_bounds],
+            evals: AtomicU64::new(0),
+            grad_evals: AtomicU64::new(0),
+            failures: AtomicU64::new(0),
+            last_failure: Mutex::new(None),
+        }
+    }
+
+    fn inside(&self, th: &[f64]) -> bool {
+        th.len() == 2 && th.iter().zip(&self.bounds).all(|(x, b)| x.is_finite() && *x >= b[0] && *x <= b[1])
+    }
+
+    fn fail(&self, e: &Error) {
+        self.failures.fetch_add(1, Ordering::Relaxed);
+        *self.last_failure.lock().unwrap() = Some(e.to_string());
+    }
+
+    /// RMS residual at theta (rad); `FAIL_COST` outside the bounds or where the model fails.
+    pub fn rms(&self, th: &[f64]) -> f64 {
+        self.evals.fetch_add(1, Ordering::Relaxed);
+        if !self.inside(th) {
+            return FAIL_COST;
+        }
+        match self.fwd.residuals::<f64>(Some(th), self.data) {
+            Ok(r) => r.rms(),
+            Err(e) => {
+                self.fail(&e);
+                FAIL_COST
+            }
+        }
+    }
+
+    /// Mean square residual and its exact gradient in theta (forward-mode AD).
+    pub fn ms_and_grad(&self, th: &[f64]) -> (f64, [f64; 2]) {
+        self.grad_evals.fetch_add(1, Ordering::Relaxed);
+        if !self.inside(th) {
+            return (FAIL_COST * FAIL_COST, [0.0, 0.0]);
+        }
+        let td = [DualSVec64::<2>::from(th[0]).derivative(0), DualSVec64::<2>::from(th[1]).derivative(1)];
+        match self.fwd.residuals(Some(&td[..]), self.data) {
+            Ok(res) => {
+                let n = res.r.len() as f64;
+                let mut ms = 0.0;
+                let mut g = [0.0; 2];
+                for r in &res.r {
+                    let rv = val(*r);
+                    let d = r.eps.unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
+                    ms += rv * rv / n;
+                    g[0] += 2.0 * rv * d[0] / n;
+                    g[1] += 2.0 * rv * d[1] / n;
+                }
+                (ms, g)
+            }
+            Err(e) => {
+                self.fail(&e);
+                (FAIL_COST * FAIL_COST, [0.0, 0.0])
+            }
+        }
+    }
+}
+
+/// Scale of the L-BFGS cost (rad^2): the cost is `mean(r^2) / SCALE` so that it is O(1) near
+/// a good fit and the line search's absolute tolerances are meaningful.
+const LBFGS_SCALE: f64 = 1e-6;
+
+struct NmProblem<'o, 'a>(&'o Objective<'a>);
+impl CostFunction for NmProblem<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        Ok(self.0.rms(p))
+    }
+}
+
+struct LbfgsProblem<'o, 'a>(&'o Objective<'a>);
+impl CostFunction for LbfgsProblem<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        let r = self.0.rms(p);
+        Ok(r * r / LBFGS_SCALE)
+    }
+}
+impl Gradient for LbfgsProblem<'_, '_> {
+    type Param = Vec<f64>;
+    type Gradient = Vec<f64>;
+    fn gradient(&self, p: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
+        let (_, g) = self.0.ms_and_grad(p);
+        Ok(vec![g[0] / LBFGS_SCALE, g[1] / LBFGS_SCALE])
+    }
+}
+
+/// One optimiser run.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunResult {
+    pub method: String,
+    pub start_kappa: f64,
+    pub start_p: f64,
+    pub kappa: f64,
+    pub p: f64,
+    pub rms_rad: f64,
+    pub iterations: u64,
+    pub evaluations: u64,
+    pub status: String,
+}
+
+fn to_result(method: &str, start: &[f64], th: &[f64], rms: f64, iters: u64, evals: u64, status: String) -> RunResult {
+    RunResult {
+        method: method.into(),
+        start_kappa: start[0].exp(),
+        start_p: start[1],
+        kappa: th[0].exp(),
+        p: th[1],
+        rms_rad: rms,
+        iterations: iters,
+        evaluations: evals,
+        status,
+    }
+}
+
+/// Nelder–Mead from one start theta0, initial simplex steps (0.3 in ln kappa, 0.3 in p).
+pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
+    let before = obj.evals.load(Ordering::Relaxed);
+    let simplex = vec![theta0.to_vec(), vec![theta0[0] + 0.3, theta0[1]], vec![theta0[0], theta0[1] + 0.3]];
+    let solver = NelderMead::new(simplex).with_sd_tolerance(1e-12).map_err(|e| Error::msg(e.to_string()))?;
+    let res = Executor::new(NmProblem(obj), solver)
+        .configure(|s| s.max_iters(max_iters))
+        .run()
+        .map_err(|e| Error::msg(format!("Nelder–Mead: {e}")))?;
+    let st = res.state();
+    let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
+    let evals = obj.evals.load(Ordering::Relaxed) - before;
+    Ok(to_result("nelder-mead", &theta0, &best, st.get_best_cost(), st.get_iter(), evals, format!("{:?}", st.get_termination_status())))
+}
+
+/// Nelder–Mead from every start, in parallel; results in start order.
+pub fn multi_start(obj: &Objective, starts: &[[f64; 2]], max_iters: u64) -> Vec<Result<RunResult>> {
+    starts.par_iter().map(|s| nelder_mead(obj, *s, max_iters)).collect()
+}
+
+/// L-BFGS with exact AD gradients from theta0.
+pub fn lbfgs(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
+    let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
+    let ls = MoreThuenteLineSearch::new();
+    let solver = LBFGS::new(ls, 7)
+        .with_tolerance_grad(1e-10)
+        .and_then(|s| s.with_tolerance_cost(1e-14))
+        .map_err(|e| Error::msg(e.to_string()))?;
+    let res = Executor::new(LbfgsProblem(obj), solver)
+        .configure(|s| s.param(theta0.to_vec()).max_iters(max_iters))
+        .run()
+        .map_err(|e| Error::msg(format!("L-BFGS: {e}")))?;
+    let st = res.state();
+    let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
+    let rms = (st.get_best_cost() * LBFGS_SCALE).sqrt();
+    let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
+    Ok(to_result("lbfgs", &theta0, &best, rms, st.get_iter(), evals, format!("{:?}", st.get_termination_status())))
+}

@@ -1,0 +1,404 @@
+//! Fit specs (TOML): the system, the data source, the forward model, the optimiser, the
+//! audit and the landscape. Unknown keys are rejected; every value is validated with a
+//! message that names the file and the field.
+
+use crate::error::{Error, Result};
+use crate::system::System;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitSpec {
+    /// Short name used for output files.
+    pub name: String,
+    #[serde(default)]
+    pub system: SystemSpec,
+    pub data: DataSpec,
+    #[serde(default)]
+    pub model: ModelSpec,
+    #[serde(default)]
+    pub fit: FitOptions,
+    #[serde(default)]
+    pub audit: AuditSpec,
+    #[serde(default)]
+    pub landscape: LandscapeSpec,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SystemSpec {
+    #[serde(default = "d_nu")]
+    pub nu: f64,
+    #[serde(default = "d_r0")]
+    pub r0: f64,
+    /// Span as a fraction of t_coal.
+    #[serde(default = "d_frac")]
+    pub frac: f64,
+}
+fn d_nu() -> f64 {
+    0.25
+}
+fn d_r0() -> f64 {
+    100.0
+}
+fn d_frac() -> f64 {
+    0.9
+}
+impl Default for SystemSpec {
+    fn default() -> Self {
+        SystemSpec { nu: d_nu(), r0: d_r0(), frac: d_frac() }
+    }
+}
+
+/// Where the phase history comes from.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataSpec {
+    /// `truth`: synthesised by the DOP853 truth with the force law below; `file`: a CSV.
+    pub source: String,
+    /// Injected drag amplitude (source = truth); 0 for the vacuum.
+    #[serde(default)]
+    pub kappa: f64,
+    /// Injected drag exponent.
+    #[serde(default = "d_p")]
+    pub p: f64,
+    /// Injected radial term (out-of-class control).
+    #[serde(default)]
+    pub beta: f64,
+    /// Truth tolerance.
+    #[serde(default = "d_rtol")]
+    pub rtol: f64,
+    /// Sampling step of the synthesised history, in units of T_isco.
+    #[serde(default = "d_dt")]
+    pub dt_isco: f64,
+    /// CSV path (source = file), relative to the spec file.
+    #[serde(default)]
+    pub file: Option<String>,
+}
+fn d_p() -> f64 {
+    1.0
+}
+fn d_rtol() -> f64 {
+    1e-13
+}
+fn d_dt() -> f64 {
+    0.25
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    /// Forward-model arm (a J2 id, e.g. `j2-exp`, `j2-exp1`, `j2-exp+proj`; ignored for
+    /// entry = direct).
+    #[serde(default = "d_arm")]
+    pub arm: String,
+    /// Window rule: `orbit`, `isco`, `<k>orbit`, or a number.
+    #[serde(default = "d_window")]
+    pub window: String,
+    /// Rate family: `power-law`.
+    #[serde(default = "d_rate")]
+    pub rate: String,
+    /// How the trial rate enters: `shift` (secular shift along the flux lock after each
+    /// window), `generator` (the trial force inside chi1), `direct` (the trial force inside
+    /// the DOP853 force law).
+    #[serde(default = "d_entry")]
+    pub entry: String,
+    /// Where the shift's semi-major axis is taken: `start` (window start, the paper) or
+    /// `average` (mean of start and end).
+    #[serde(default = "d_shift_a")]
+    pub shift_a: String,
+    /// Truth tolerance for entry = direct.
+    #[serde(default = "d_direct_rtol")]
+    pub direct_rtol: f64,
+}
+fn d_arm() -> String {
+    "j2-exp".into()
+}
+fn d_window() -> String {
+    "orbit".into()
+}
+fn d_rate() -> String {
+    "power-law".into()
+}
+fn d_entry() -> String {
+    "shift".into()
+}
+fn d_shift_a() -> String {
+    "start".into()
+}
+fn d_direct_rtol() -> f64 {
+    1e-12
+}
+impl Default for ModelSpec {
+    fn default() -> Self {
+        ModelSpec {
+            arm: d_arm(),
+            window: d_window(),
+            rate: d_rate(),
+            entry: d_entry(),
+            shift_a: d_shift_a(),
+            direct_rtol: d_direct_rtol(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitOptions {
+    /// `nelder-mead`, `lbfgs`, or `nelder-mead+lbfgs` (multi-start simplex, then L-BFGS with
+    /// exact AD gradients from the best start).
+    #[serde(default = "d_method")]
+    pub method: String,
+    /// Starts `[kappa, p]`.
+    #[serde(default = "d_starts")]
+    pub starts: Vec<[f64; 2]>,
+    #[serde(default = "d_kb")]
+    pub kappa_bounds: [f64; 2],
+    #[serde(default = "d_pb")]
+    pub p_bounds: [f64; 2],
+    /// Nelder–Mead iterations per start.
+    #[serde(default = "d_nm_iters")]
+    pub nm_iters: u64,
+    /// L-BFGS iterations.
+    #[serde(default = "d_lbfgs_iters")]
+    pub lbfgs_iters: u64,
+}
+fn d_method() -> String {
+    "nelder-mead+lbfgs".into()
+}
+fn d_starts() -> Vec<[f64; 2]> {
+    vec![[2e-8, 0.5], [5e-8, 1.5], [1e-8, 2.0]]
+}
+fn d_kb() -> [f64; 2] {
+    [1e-14, 1e-4]
+}
+fn d_pb() -> [f64; 2] {
+    [-60.0, 60.0]
+}
+fn d_nm_iters() -> u64 {
+    150
+}
+fn d_lbfgs_iters() -> u64 {
+    40
+}
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            method: d_method(),
+            starts: d_starts(),
+            kappa_bounds: d_kb(),
+            p_bounds: d_pb(),
+            nm_iters: d_nm_iters(),
+            lbfgs_iters: d_lbfgs_iters(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AuditSpec {
+    /// Residual / floor above which a fit is out of class.
+    #[serde(default = "d_ratio")]
+    pub ratio_max: f64,
+    /// Physical range of p (a drag falls off with r; dynamical friction and gas drag sit in
+    /// roughly -1 .. 5).
+    #[serde(default = "d_pphys")]
+    pub p_physical: [f64; 2],
+    /// Signal / floor below which the data show no significant drag (null).
+    #[serde(default = "d_null")]
+    pub null_ratio: f64,
+}
+fn d_ratio() -> f64 {
+    3.0
+}
+fn d_pphys() -> [f64; 2] {
+    [-2.0, 6.0]
+}
+fn d_null() -> f64 {
+    3.0
+}
+impl Default for AuditSpec {
+    fn default() -> Self {
+        AuditSpec { ratio_max: d_ratio(), p_physical: d_pphys(), null_ratio: d_null() }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandscapeSpec {
+    /// kappa range (log-spaced).
+    #[serde(default = "d_lk")]
+    pub kappa: [f64; 2],
+    /// p range (linear).
+    #[serde(default = "d_lp")]
+    pub p: [f64; 2],
+    /// Grid `[n_kappa, n_p]`.
+    #[serde(default = "d_grid")]
+    pub grid: [usize; 2],
+}
+fn d_lk() -> [f64; 2] {
+    [1e-8, 1e-7]
+}
+fn d_lp() -> [f64; 2] {
+    [0.0, 2.0]
+}
+fn d_grid() -> [usize; 2] {
+    [21, 21]
+}
+impl Default for LandscapeSpec {
+    fn default() -> Self {
+        LandscapeSpec { kappa: d_lk(), p: d_lp(), grid: d_grid() }
+    }
+}
+
+impl FitSpec {
+    /// Read and validate a spec file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parse and validate spec text; `source` names it in messages.
+    pub fn parse(text: &str, source: &str) -> Result<Self> {
+        let spec: FitSpec = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1).unwrap_or(0);
+            Error::File { file: source.into(), line, why: e.message().to_string() }
+        })?;
+        spec.validate(source)?;
+        Ok(spec)
+    }
+
+    /// The system of the spec.
+    pub fn system(&self) -> Result<System> {
+        System::new(self.system.nu, self.system.r0)
+    }
+
+    fn validate(&self, src: &str) -> Result<()> {
+        let bad = |field: &str, value: String, why: &str| Err(Error::msg(format!("{src}: field `{field}` = {value}: {why}")));
+        if let Err(e) = self.system() {
+            return bad("system", format!("nu {}, r0 {}", self.system.nu, self.system.r0), &e.to_string());
+        }
+        let f = self.system.frac;
+        if !(f > 0.0 && f < 1.0) {
+            return bad("system.frac", f.to_string(), "must lie in (0, 1)");
+        }
+        match self.data.source.as_str() {
+            "truth" => {}
+            "file" => {
+                if self.data.file.is_none() {
+                    return bad("data.file", "(missing)".into(), "source = \"file\" needs a file");
+                }
+            }
+            other => return bad("data.source", format!("{other:?}"), "expected \"truth\" or \"file\""),
+        }
+        for (name, v) in [("data.kappa", self.data.kappa), ("data.beta", self.data.beta)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, v.to_string(), "must be finite and >= 0");
+            }
+        }
+        if !self.data.p.is_finite() {
+            return bad("data.p", self.data.p.to_string(), "must be finite");
+        }
+        if !(self.data.rtol > 0.0 && self.data.rtol < 1e-3) {
+            return bad("data.rtol", self.data.rtol.to_string(), "must lie in (0, 1e-3)");
+        }
+        if !(self.data.dt_isco > 0.0 && self.data.dt_isco <= 4.0) {
+            return bad("data.dt_isco", self.data.dt_isco.to_string(), "must lie in (0, 4] (the phase must advance by less than pi per row)");
+        }
+        match self.model.entry.as_str() {
+            "shift" | "generator" | "direct" => {}
+            other => return bad("model.entry", format!("{other:?}"), "expected \"shift\", \"generator\" or \"direct\""),
+        }
+        match self.model.shift_a.as_str() {
+            "start" | "average" => {}
+            other => return bad("model.shift_a", format!("{other:?}"), "expected \"start\" or \"average\""),
+        }
+        if self.model.rate != "power-law" {
+            return bad("model.rate", format!("{:?}", self.model.rate), "expected \"power-law\"");
+        }
+        if self.model.entry != "direct" && !self.model.arm.starts_with("j2-") {
+            return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj)");
+        }
+        let sys = self.system()?;
+        if let Err(e) = crate::chain::WindowRule::parse(&self.model.window, &sys) {
+            return bad("model.window", format!("{:?}", self.model.window), &e.to_string());
+        }
+        match self.fit.method.as_str() {
+            "nelder-mead" | "lbfgs" | "nelder-mead+lbfgs" => {}
+            other => return bad("fit.method", format!("{other:?}"), "expected \"nelder-mead\", \"lbfgs\" or \"nelder-mead+lbfgs\""),
+        }
+        let [k0, k1] = self.fit.kappa_bounds;
+        if !(k0 > 0.0 && k1 > k0 && k1.is_finite()) {
+            return bad("fit.kappa_bounds", format!("[{k0}, {k1}]"), "need 0 < lower < upper");
+        }
+        let [p0, p1] = self.fit.p_bounds;
+        if !(p1 > p0 && p0.is_finite() && p1.is_finite()) {
+            return bad("fit.p_bounds", format!("[{p0}, {p1}]"), "need lower < upper, finite");
+        }
+        if self.fit.starts.is_empty() {
+            return bad("fit.starts", "[]".into(), "need at least one start");
+        }
+        let inside: Vec<_> = self.fit.starts.iter().filter(|s| s[0] >= k0 && s[0] <= k1 && s[1] >= p0 && s[1] <= p1).collect();
+        if inside.is_empty() {
+            return bad("fit.starts", format!("{:?}", self.fit.starts), "the bounds exclude every start");
+        }
+        let [lk0, lk1] = self.landscape.kappa;
+        if !(lk0 > 0.0 && lk1 > lk0) {
+            return bad("landscape.kappa", format!("[{lk0}, {lk1}]"), "need 0 < lower < upper");
+        }
+        let [lp0, lp1] = self.landscape.p;
+        if !(lp1 > lp0) {
+            return bad("landscape.p", format!("[{lp0}, {lp1}]"), "need lower < upper");
+        }
+        let [g0, g1] = self.landscape.grid;
+        if !(2..=400).contains(&g0) || !(2..=400).contains(&g1) {
+            return bad("landscape.grid", format!("[{g0}, {g1}]"), "each size in 2..=400");
+        }
+        if !(self.audit.ratio_max > 0.0) || !(self.audit.null_ratio > 0.0) {
+            return bad("audit", format!("ratio_max {}, null_ratio {}", self.audit.ratio_max, self.audit.null_ratio), "must be > 0");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    const MIN: &str = "name = \"t\"\n[data]\nsource = \"truth\"\nkappa = 3e-8\n";
+
+    #[test]
+    fn minimal_spec_parses_with_defaults() {
+        let s = FitSpec::parse(MIN, "t.toml").unwrap();
+        assert_eq!(s.model.arm, "j2-exp");
+        assert_eq!(s.model.window, "orbit");
+        assert_eq!(s.fit.starts.len(), 3);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_the_line() {
+        let text = format!("{MIN}colour = 3\n");
+        let e = FitSpec::parse(&text, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("t.toml:5") && e.contains("colour"), "{e}");
+    }
+
+    #[test]
+    fn bounds_that_exclude_every_start_are_rejected() {
+        let text = format!("{MIN}[fit]\nstarts = [[1e-3, 1.0]]\n");
+        let e = FitSpec::parse(&text, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("exclude every start"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        for (extra, field) in [
+            ("[system]\nfrac = 1.5\n", "system.frac"),
+            ("[model]\nentry = \"sideways\"\n", "model.entry"),
+            ("[model]\nwindow = \"-1\"\n", "model.window"),
+            ("[fit]\nkappa_bounds = [1e-5, 1e-9]\n", "fit.kappa_bounds"),
+        ] {
+            let e = FitSpec::parse(&format!("{MIN}{extra}"), "t.toml").unwrap_err().to_string();
+            assert!(e.contains(field), "{extra}: {e}");
+        }
+    }
+}

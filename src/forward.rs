@@ -1,0 +1,235 @@
+//! Forward models for the instrument (SPEC 5): a vacuum map plus a trial secular rate.
+//!
+//! Three ways for the trial rate to enter, chosen by the fit spec:
+//! - `Shift`: after every window, `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`,
+//!   `dE = Edot_theta(a) h` (the paper's freed secular scalar along the flux lock);
+//! - `Generator`: the trial force inside the generator chi1 (force-law families only),
+//!   which removes the cross term `exp(chi_vac + chi_drag) != Pi[exp(chi_vac); dE, dL]`;
+//! - `Direct`: the trial force inside the full force law, integrated by DOP853: the exact
+//!   model, and the floor of what any map-based fit can recover.
+//! Residuals are `wrap(angle_model(t_n) - phase_data(t_n))` continued along the model's own
+//! window endpoints; endpoints past the data's end are masked. Generic over [`Real`]: with
+//! dual parameters the residuals carry exact derivatives through the whole chain.
+
+use crate::chain::{self, Chain, WindowRule};
+use crate::error::{Error, Result};
+use crate::maps::j2::J2;
+use crate::projection::project;
+use crate::rates::{PowerLaw, RateModel};
+use crate::real::{c, lift, val, Real};
+use crate::system::{ang_mom, energy, semi_major, Drag, ForceLaw, System};
+use std::f64::consts::PI;
+
+/// How the trial rate enters the model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Entry {
+    /// Secular shift after each window; `average_a`: the rate's a is the mean of the window's
+    /// start and end (otherwise the start, as the paper).
+    Shift { average_a: bool },
+    /// Trial force inside the generator.
+    Generator,
+    /// Trial force inside the DOP853 force law, at this tolerance.
+    Direct { rtol: f64 },
+}
+
+impl Entry {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Entry::Shift { average_a: false } => "shift",
+            Entry::Shift { average_a: true } => "shift(a averaged)",
+            Entry::Generator => "generator",
+            Entry::Direct { .. } => "direct",
+        }
+    }
+}
+
+/// A forward model: the vacuum arm, its windows, the rate family and how it enters.
+#[derive(Clone, Debug)]
+pub struct Forward {
+    pub sys: System,
+    /// The vacuum arm (its law is the known vacuum force).
+    pub arm: J2<f64>,
+    pub rule: WindowRule,
+    pub entry: Entry,
+    pub rate: PowerLaw,
+    /// End of the modelled span.
+    pub t_end: f64,
+}
+
+/// Residuals of a model against data on the model's own (unmasked) endpoints.
+#[derive(Clone, Debug)]
+pub struct Residuals<T> {
+    pub t: Vec<f64>,
+    pub r: Vec<T>,
+    /// Windows of the model chain (including masked ones).
+    pub windows: usize,
+}
+
+impl<T: Real> Residuals<T> {
+    /// RMS of the residuals (rad).
+    pub fn rms(&self) -> f64 {
+        if self.r.is_empty() {
+            return f64::INFINITY;
+        }
+        (self.r.iter().map(|x| val(*x) * val(*x)).sum::<f64>() / self.r.len() as f64).sqrt()
+    }
+}
+
+impl Forward {
+    /// Trial drag force for parameters `theta = (ln kappa, p)`.
+    fn drag<T: Real>(theta: &[T]) -> Drag<T> {
+        Drag { kappa: theta[0].exp(), p: theta[1] }
+    }
+
+    /// Chain the model (theta = None: the vacuum model).
+    pub fn chain<T: Real>(&self, theta: Option<&[T]>) -> Result<Chain<T>> {
+        let z0: [T; 4] = lift(&self.sys.z0());
+        match self.entry {
+            Entry::Shift { average_a } => {
+                let arm: J2<T> = self.arm.lift();
+                let rate = self.rate;
+                chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |z, w, h| match theta {
+                    None => Ok(*w),
+                    Some(th) => {
+                        let a = if average_a { (semi_major(z) + semi_major(w)) * 0.5 } else { semi_major(z) };
+                        let de = rate.edot(th, a) * h;
+                        let omega = (a * a * a).sqrt().recip();
+                        project(w, energy(w) + de, ang_mom(w) + de / omega)
+                    }
+                })
+            }
+            Entry::Generator => {
+                let mut arm: J2<T> = self.arm.lift();
+                if let Some(th) = theta {
+                    arm.law.drag = Some(Self::drag(th));
+                }
+                chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |_, w, _| Ok(*w))
+            }
+            Entry::Direct { .. } => Err(Error::msg("the direct model is evaluated by Forward::direct_angles")),
+        }
+    }
+
+    /// The direct model's angles on a grid of one initial orbital period (f64 only).
+    pub fn direct_angles(&self, theta: Option<&[f64]>, rtol: f64) -> Result<(Vec<f64>, Vec<f64>)> {
+        let mut law = self.arm.law;
+        if let Some(th) = theta {
+            law.drag = Some(Self::drag(th));
+        }
+        let truth = crate::truth::Truth::solve(&self.sys, &law, self.t_end, rtol)?;
+        let step = crate::system::t_orb(&self.sys.z0())?;
+        let n = (self.t_end / step).floor() as usize;
+        let mut t = Vec::with_capacity(n + 1);
+        let mut ang = Vec::with_capacity(n + 1);
+        for i in 0..=n {
+            let ti = (i as f64 * step).min(self.t_end);
+            t.push(ti);
+            ang.push(truth.angle_at(ti)?);
+        }
+        Ok((t, ang))
+    }
+
+    /// Residuals of the model against `data` (a phase at any t, `None` past its range).
+    pub fn residuals<T: Real>(&self, theta: Option<&[T]>, data: &DataFn) -> Result<Residuals<T>> {
+        let (t, ang): (Vec<T>, Vec<T>) = match self.entry {
+            Entry::Direct { rtol } => {
+                if T::NDERIV > 0 {
+                    return Err(Error::msg("the direct (DOP853) model has no AD derivatives: use nelder-mead"));
+                }
+                let th: Option<Vec<f64>> = theta.map(|v| v.iter().map(|x| val(*x)).collect());
+                let (t, a) = self.direct_angles(th.as_deref(), rtol)?;
+                (t.into_iter().map(c).collect(), a.into_iter().map(c).collect())
+            }
+            _ => {
+                let ch = self.chain(theta)?;
+                let a = ch.z.iter().map(|z| z[1].atan2(z[0])).collect();
+                (ch.t, a)
+            }
+        };
+        continued_residuals(&t, &ang, data)
+    }
+}
+
+/// A data phase history as a function of time: `(phase, dphase/dt)` at t, `None` outside
+/// its range. The derivative carries the moving grid into the residuals' derivatives.
+pub type DataFn = dyn Fn(f64) -> Option<(f64, f64)> + Sync;
+
+/// `wrap(angle_n - data(t_n))` continued along n, from n = 1, masked past the data. With dual
+/// numbers the data phase is expanded to first order about the endpoint's real time, so the
+/// derivative includes the motion of the model's grid.
+pub fn continued_residuals<T: Real>(t: &[T], ang: &[T], data: &DataFn) -> Result<Residuals<T>> {
+    let mut out = Residuals { t: Vec::with_capacity(t.len()), r: Vec::with_capacity(t.len()), windows: t.len().saturating_sub(1) };
+    let mut prev = 0.0_f64;
+    for i in 1..t.len() {
+        let tv = val(t[i]);
+        let Some((d, dd)) = data(tv) else { break };
+        let raw = val(ang[i]) - d;
+        // the integer number of turns that keeps the difference continuous
+        let k = ((raw - prev) / (2.0 * PI)).round();
+        let r = if T::NDERIV > 0 { ang[i] - (t[i] - tv) * dd } else { ang[i] } - (d + 2.0 * PI * k);
+        prev = val(r);
+        out.t.push(tv);
+        out.r.push(r);
+    }
+    if out.r.is_empty() {
+        return Err(Error::msg("no model endpoint falls inside the data's time range"));
+    }
+    Ok(out)
+}
+
+/// The vacuum law plus a drag, for building data or direct models.
+pub fn law_with(sys: &System, kappa: f64, p: f64, beta: f64) -> ForceLaw<f64> {
+    let mut law = sys.vacuum();
+    if kappa > 0.0 {
+        law = law.with_drag(kappa, p);
+    }
+    if beta > 0.0 {
+        law = law.with_radial(beta);
+    }
+    law
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::real::DualSVec64;
+
+    fn model(entry: Entry, arm: &str) -> Forward {
+        let sys = System::paper();
+        Forward {
+            sys,
+            arm: J2::from_id(arm, sys.vacuum()).unwrap(),
+            rule: WindowRule::Orbits(1.0),
+            entry,
+            rate: PowerLaw,
+            t_end: 60.0,
+        }
+    }
+
+    /// Exact AD derivatives of every residual through the chained map, against central
+    /// differences (tolerance: FD truncation ~ h^2 |r'''| and rounding ~ 1e-16/h).
+    #[test]
+    fn ad_residual_derivatives_match_finite_differences() {
+        for (entry, arm) in [(Entry::Shift { average_a: false }, "j2-exp1"), (Entry::Generator, "j2-exp1"), (Entry::Shift { average_a: true }, "j2-single+proj")] {
+            let fwd = model(entry, arm);
+            let th = [(3e-6f64).ln(), 1.0];
+            let data = |t: f64| Some((t * 1.0 + 0.01 * t * t, 1.0 + 0.02 * t)); // any smooth phase history
+            let td = [DualSVec64::<2>::from(th[0]).derivative(0), DualSVec64::<2>::from(th[1]).derivative(1)];
+            let ad = fwd.residuals(Some(&td[..]), &data).unwrap();
+            for k in 0..2 {
+                let hstep = 1e-4;
+                let mut tp = th;
+                tp[k] += hstep;
+                let mut tm = th;
+                tm[k] -= hstep;
+                let rp = fwd.residuals::<f64>(Some(&tp), &data).unwrap();
+                let rm = fwd.residuals::<f64>(Some(&tm), &data).unwrap();
+                assert_eq!(rp.r.len(), ad.r.len());
+                for i in 0..ad.r.len() {
+                    let fd = (rp.r[i] - rm.r[i]) / (2.0 * hstep);
+                    let d = ad.r[i].eps.unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>)[k];
+                    assert!((fd - d).abs() < 1e-6 * (1.0 + d.abs()) + 1e-9, "{arm} {entry:?} k={k} i={i}: fd {fd:e} ad {d:e}");
+                }
+            }
+        }
+    }
+}
