@@ -1,1 +1,497 @@
-//! Phase histories and atomic file output. TODO(helper).
+//! User phase histories: a CSV `t,phase`, validated, unwrapped on its own grid and
+//! interpolated by a 4th-order local cubic Hermite (never extrapolated, never
+//! nearest-neighbour).
+//!
+//! Format: optional `#` comment lines and blank lines, a header `t,phase`, then one row per
+//! sample; fields may carry surrounding whitespace. The phase may be wrapped or unwrapped.
+
+use crate::error::{Error, Result};
+use crate::output::atomic_write;
+use std::f64::consts::PI;
+use std::path::Path;
+
+/// Fewest data rows accepted.
+pub const MIN_ROWS: usize = 8;
+
+/// A validated phase history; `phase` is unwrapped (continuous).
+#[derive(Clone, Debug)]
+pub struct PhaseHistory {
+    pub t: Vec<f64>,
+    pub phase: Vec<f64>,
+    pub source: String,
+    /// dphase/dt at the samples (5-point Lagrange derivative), for the Hermite interpolant.
+    slope: Vec<f64>,
+}
+
+fn wrap(x: f64) -> f64 {
+    crate::scoring::wrap(x)
+}
+
+impl PhaseHistory {
+    /// Read and validate a history from a CSV file.
+    pub fn read(path: &Path) -> Result<PhaseHistory> {
+        let source = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::File {
+            file: source.clone(),
+            line: 0,
+            why: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, &source)
+    }
+
+    /// Parse and validate CSV text; `source` names the file in errors.
+    pub fn parse(text: &str, source: &str) -> Result<PhaseHistory> {
+        let err = |line: usize, why: String| Error::File {
+            file: source.to_string(),
+            line,
+            why,
+        };
+        let mut header_seen = false;
+        let mut t: Vec<f64> = Vec::new();
+        let mut raw: Vec<f64> = Vec::new();
+        let mut lines_of: Vec<usize> = Vec::new();
+        let mut last_line = 0;
+        for (i, line) in text.lines().enumerate() {
+            let ln = i + 1;
+            last_line = ln;
+            let s = line.trim();
+            if s.is_empty() || s.starts_with('#') {
+                continue;
+            }
+            let fields: Vec<&str> = s.split(',').map(|f| f.trim()).collect();
+            if !header_seen {
+                if fields.len() == 2 && fields[0] == "t" && fields[1] == "phase" {
+                    header_seen = true;
+                    continue;
+                }
+                return Err(err(
+                    ln,
+                    format!("expected the header `t,phase`, found `{s}`"),
+                ));
+            }
+            if fields.len() != 2 {
+                return Err(err(
+                    ln,
+                    format!("expected 2 fields (t,phase), found {}", fields.len()),
+                ));
+            }
+            let mut vals = [0.0; 2];
+            for (k, name) in ["t", "phase"].iter().enumerate() {
+                let v: f64 = fields[k]
+                    .parse()
+                    .map_err(|_| err(ln, format!("non-numeric {name} value `{}`", fields[k])))?;
+                if !v.is_finite() {
+                    return Err(err(ln, format!("non-finite {name} value `{}`", fields[k])));
+                }
+                vals[k] = v;
+            }
+            if let Some(&tp) = t.last() {
+                if vals[0] <= tp {
+                    return Err(err(
+                        ln,
+                        format!(
+                            "t = {} does not increase strictly (previous row: t = {tp})",
+                            vals[0]
+                        ),
+                    ));
+                }
+            }
+            t.push(vals[0]);
+            raw.push(vals[1]);
+            lines_of.push(ln);
+        }
+        if !header_seen {
+            return Err(err(
+                last_line.max(1),
+                "missing header `t,phase` (no header found)".into(),
+            ));
+        }
+        if t.len() < MIN_ROWS {
+            return Err(err(
+                last_line.max(1),
+                format!("only {} data rows; at least {MIN_ROWS} are needed", t.len()),
+            ));
+        }
+        // Wrapped column: every value within one 2 pi band and at least one jump >= pi.
+        let (lo, hi) = raw
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let jumps = raw.windows(2).any(|w| (w[1] - w[0]).abs() >= PI);
+        let wrapped = jumps && hi - lo <= 2.0 * PI * (1.0 + 1e-9);
+        let mut steps = Vec::with_capacity(raw.len() - 1);
+        for k in 1..raw.len() {
+            let d = raw[k] - raw[k - 1];
+            let s = if wrapped { wrap(d) } else { d };
+            if s.abs() >= PI {
+                return Err(err(lines_of[k], format!("phase step {s:.4} rad >= pi from the previous row: sampling too coarse to unwrap")));
+            }
+            steps.push(s);
+        }
+        // A step against the dominant direction by more than pi/2 is an aliased step >= pi.
+        let net: f64 = steps.iter().sum();
+        for (k, &s) in steps.iter().enumerate() {
+            if s.abs() > PI / 2.0 && s * net < 0.0 {
+                return Err(err(lines_of[k + 1], format!("phase step {s:.4} rad runs against the phase's direction (a step >= pi aliased by wrapping): sampling too coarse to unwrap")));
+            }
+        }
+        let mut phase = Vec::with_capacity(raw.len());
+        phase.push(raw[0]);
+        for s in steps {
+            let p = *phase.last().unwrap() + s;
+            phase.push(p);
+        }
+        let slope = node_slopes(&t, &phase);
+        Ok(PhaseHistory {
+            t,
+            phase,
+            source: source.to_string(),
+            slope,
+        })
+    }
+
+    /// Unwrapped phase at `t` (cubic Hermite, 4th order); `None` outside `[t_first, t_last]`.
+    pub fn phase_at(&self, t: f64) -> Option<f64> {
+        if !(t >= self.t[0] && t <= *self.t.last().unwrap()) {
+            return None;
+        }
+        let k = (self.t.partition_point(|&x| x <= t)).clamp(1, self.t.len() - 1) - 1;
+        Some(self.hermite(k, t))
+    }
+
+    /// [`Self::phase_at`] for many times; linear-time for sorted `ts`.
+    pub fn phase_at_many(&self, ts: &[f64]) -> Vec<Option<f64>> {
+        let n = self.t.len();
+        let (t0, t1) = (self.t[0], self.t[n - 1]);
+        let mut k = 0;
+        ts.iter()
+            .map(|&t| {
+                if !(t >= t0 && t <= t1) {
+                    return None;
+                }
+                if t < self.t[k] {
+                    k = (self.t.partition_point(|&x| x <= t)).clamp(1, n - 1) - 1;
+                }
+                while k + 2 < n && self.t[k + 1] <= t {
+                    k += 1;
+                }
+                Some(self.hermite(k, t))
+            })
+            .collect()
+    }
+
+    fn hermite(&self, k: usize, t: f64) -> f64 {
+        let (xa, xb) = (self.t[k], self.t[k + 1]);
+        let h = xb - xa;
+        let s = (t - xa) / h;
+        let (s2, s3) = (s * s, s * s * s);
+        let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+        let h10 = s3 - 2.0 * s2 + s;
+        let h01 = -2.0 * s3 + 3.0 * s2;
+        let h11 = s3 - s2;
+        h00 * self.phase[k]
+            + h10 * h * self.slope[k]
+            + h01 * self.phase[k + 1]
+            + h11 * h * self.slope[k + 1]
+    }
+}
+
+/// Derivative at each node of the quartic through the 5 nearest nodes (O(h^4) accurate).
+fn node_slopes(t: &[f64], y: &[f64]) -> Vec<f64> {
+    let n = t.len();
+    let m = 5.min(n);
+    (0..n)
+        .map(|i| {
+            let start = i.saturating_sub(m / 2).min(n - m);
+            let xs = &t[start..start + m];
+            let ys = &y[start..start + m];
+            let ii = i - start;
+            // Barycentric weights (in coordinates relative to x_i for conditioning).
+            let w: Vec<f64> = (0..m)
+                .map(|j| {
+                    1.0 / (0..m)
+                        .filter(|&k| k != j)
+                        .map(|k| xs[j] - xs[k])
+                        .product::<f64>()
+                })
+                .collect();
+            let mut d = 0.0;
+            for j in 0..m {
+                if j != ii {
+                    let dij = (w[j] / w[ii]) / (xs[ii] - xs[j]);
+                    d += dij * (ys[j] - ys[ii]);
+                }
+            }
+            d
+        })
+        .collect()
+}
+
+/// CSV text `t,phase` with shortest round-trip representations (pairs up to the shorter).
+pub fn to_csv_string(t: &[f64], phase: &[f64]) -> String {
+    let mut s = String::from("t,phase\n");
+    for (a, b) in t.iter().zip(phase) {
+        s.push_str(&format!("{a:e},{b:e}\n"));
+    }
+    s
+}
+
+/// Write `t,phase` atomically; an error on unequal lengths or non-finite values.
+pub fn write_csv(path: &Path, t: &[f64], phase: &[f64]) -> Result<()> {
+    if t.len() != phase.len() {
+        return Err(Error::msg(format!(
+            "write {}: {} times but {} phases",
+            path.display(),
+            t.len(),
+            phase.len()
+        )));
+    }
+    if let Some(i) = (0..t.len()).find(|&i| !t[i].is_finite() || !phase[i].is_finite()) {
+        return Err(Error::msg(format!(
+            "write {}: non-finite value in row {i} (t = {}, phase = {})",
+            path.display(),
+            t[i],
+            phase[i]
+        )));
+    }
+    atomic_write(path, to_csv_string(t, phase).as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn csv(rows: &[(f64, f64)]) -> String {
+        let mut s = String::from("t,phase\n");
+        for (a, b) in rows {
+            s.push_str(&format!("{a},{b}\n"));
+        }
+        s
+    }
+
+    fn good_rows(n: usize) -> Vec<(f64, f64)> {
+        (0..n).map(|i| (i as f64 * 0.1, 0.5 * i as f64)).collect()
+    }
+
+    fn file_err(text: &str) -> (usize, String) {
+        match PhaseHistory::parse(text, "data.csv") {
+            Err(Error::File { file, line, why }) => {
+                assert_eq!(file, "data.csv");
+                let shown = Error::File {
+                    file: file.clone(),
+                    line,
+                    why: why.clone(),
+                }
+                .to_string();
+                assert!(shown.starts_with(&format!("data.csv:{line}:")), "{shown}");
+                (line, why)
+            }
+            other => panic!("expected a file error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn accepts_comments_whitespace_no_trailing_newline() {
+        let mut text = String::from("# my data\n# more\n  t , phase  \n");
+        for (i, (a, b)) in good_rows(10).iter().enumerate() {
+            text.push_str(&format!(" {a} ,\t{b} "));
+            if i < 9 {
+                text.push('\n');
+            }
+        }
+        let h = PhaseHistory::parse(&text, "x").unwrap();
+        assert_eq!(h.t.len(), 10);
+        assert_eq!(h.phase[9], 4.5);
+    }
+
+    #[test]
+    fn missing_or_wrong_header() {
+        let (line, why) = file_err("# c\n0,1\n1,2\n");
+        assert_eq!(line, 2);
+        assert!(why.contains("header"), "{why}");
+        let (line, why) = file_err("time,phase\n0,1\n");
+        assert_eq!(line, 1);
+        assert!(why.contains("`time,phase`"), "{why}");
+        let (line, why) = file_err("# only comments\n");
+        assert_eq!(line, 1);
+        assert!(why.contains("missing header"), "{why}");
+        let (_, why) = file_err("");
+        assert!(why.contains("missing header"), "{why}");
+    }
+
+    #[test]
+    fn wrong_field_count() {
+        let mut text = csv(&good_rows(10));
+        text.push_str("1.5,1,2\n");
+        let (line, why) = file_err(&text);
+        assert_eq!(line, 12);
+        assert!(
+            why.contains("expected 2 fields") && why.contains("found 3"),
+            "{why}"
+        );
+    }
+
+    #[test]
+    fn non_numeric_is_quoted() {
+        let text = "t,phase\n0,0\n0.1,abc\n";
+        let (line, why) = file_err(text);
+        assert_eq!(line, 3);
+        assert!(why.contains("non-numeric phase value `abc`"), "{why}");
+        let (line, why) = file_err("t,phase\n0,0\n,0.1\n");
+        assert_eq!(line, 3);
+        assert!(why.contains("non-numeric t value ``"), "{why}");
+    }
+
+    #[test]
+    fn non_finite() {
+        let (line, why) = file_err("t,phase\n0,0\n0.1,NaN\n");
+        assert_eq!(line, 3);
+        assert!(why.contains("non-finite phase value `NaN`"), "{why}");
+        let (line, why) = file_err("t,phase\ninf,0\n");
+        assert_eq!(line, 2);
+        assert!(why.contains("non-finite t value `inf`"), "{why}");
+    }
+
+    #[test]
+    fn t_not_increasing() {
+        let mut rows = good_rows(10);
+        rows[5].0 = rows[4].0;
+        let (line, why) = file_err(&csv(&rows));
+        assert_eq!(line, 7);
+        assert!(why.contains("does not increase strictly"), "{why}");
+    }
+
+    #[test]
+    fn coarse_step_unwrapped_column() {
+        let mut rows = good_rows(10);
+        for r in rows.iter_mut().skip(6) {
+            r.1 += 3.0; // step from row 5 to 6: 3.5 rad
+        }
+        let (line, why) = file_err(&csv(&rows));
+        assert_eq!(line, 8);
+        assert!(why.contains("sampling too coarse to unwrap"), "{why}");
+    }
+
+    #[test]
+    fn coarse_step_wrapped_column() {
+        // Phase advancing 1 rad per row, wrapped, with one step of 4 rad (aliased to -2.28).
+        let mut p = 0.0;
+        let mut rows = Vec::new();
+        for i in 0..12 {
+            p += if i == 7 {
+                4.0
+            } else if i == 0 {
+                0.0
+            } else {
+                1.0
+            };
+            rows.push((i as f64, wrap(p)));
+        }
+        let (line, why) = file_err(&csv(&rows));
+        assert_eq!(line, 9);
+        assert!(why.contains("sampling too coarse to unwrap"), "{why}");
+    }
+
+    #[test]
+    fn too_few_rows() {
+        let (line, why) = file_err(&csv(&good_rows(5)));
+        assert_eq!(line, 6);
+        assert!(why.contains("only 5 data rows"), "{why}");
+    }
+
+    #[test]
+    fn wrapped_and_unwrapped_columns_agree() {
+        let f = |t: f64| 2.3 * t + 0.1 * t * t;
+        let rows_u: Vec<(f64, f64)> = (0..200)
+            .map(|i| (i as f64 * 0.05, f(i as f64 * 0.05)))
+            .collect();
+        let rows_w: Vec<(f64, f64)> = rows_u.iter().map(|&(a, b)| (a, wrap(b))).collect();
+        let hu = PhaseHistory::parse(&csv(&rows_u), "u").unwrap();
+        let hw = PhaseHistory::parse(&csv(&rows_w), "w").unwrap();
+        let off = hu.phase[0] - hw.phase[0];
+        for (a, b) in hu.phase.iter().zip(&hw.phase) {
+            assert!((a - b - off).abs() < 1e-9);
+        }
+        // Retrograde (decreasing) phases are fine too.
+        let rows_r: Vec<(f64, f64)> = rows_u.iter().map(|&(a, b)| (a, wrap(-b))).collect();
+        let hr = PhaseHistory::parse(&csv(&rows_r), "r").unwrap();
+        assert!((hr.phase[199] - hr.phase[0] + (hu.phase[199] - hu.phase[0])).abs() < 1e-9);
+    }
+
+    fn max_err(n: usize) -> f64 {
+        // Smooth phase on a non-uniform grid; error measured between and at samples.
+        let f = |t: f64| 3.0 * t + 0.5 * (2.0 * t).sin() + 0.05 * t * t;
+        let ts: Vec<f64> = (0..=n)
+            .map(|i| {
+                let u = i as f64 / n as f64;
+                10.0 * (u + 0.05 * (2.0 * PI * u).sin())
+            })
+            .collect();
+        let ph: Vec<f64> = ts.iter().map(|&t| f(t)).collect();
+        let h = PhaseHistory::parse(&to_csv_string(&ts, &ph), "order").unwrap();
+        let probes: Vec<f64> = (0..=3001).map(|i| 10.0 * i as f64 / 3001.0).collect();
+        let many = h.phase_at_many(&probes);
+        probes
+            .iter()
+            .zip(&many)
+            .map(|(&t, v)| {
+                let single = h.phase_at(t).unwrap();
+                assert_eq!(Some(single), *v);
+                (single - f(t)).abs()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn interpolation_is_fourth_order() {
+        let (e1, e2, e3) = (max_err(80), max_err(160), max_err(320));
+        let (o1, o2) = ((e1 / e2).log2(), (e2 / e3).log2());
+        assert!(
+            o1 > 3.7 && o2 > 3.7,
+            "orders {o1} {o2} (errors {e1:e} {e2:e} {e3:e})"
+        );
+        assert!(e3 < 1e-6, "{e3:e}");
+    }
+
+    #[test]
+    fn masked_outside_never_extrapolated() {
+        let h = PhaseHistory::parse(&csv(&good_rows(10)), "m").unwrap();
+        assert_eq!(h.phase_at(-1e-12), None);
+        assert_eq!(h.phase_at(0.9 + 1e-9), None);
+        assert_eq!(h.phase_at(f64::NAN), None);
+        assert!((h.phase_at(0.9).unwrap() - 4.5).abs() < 1e-12);
+        assert!((h.phase_at(0.0).unwrap()).abs() < 1e-12);
+        let v = h.phase_at_many(&[-1.0, 0.05, 0.5, 2.0, 0.25]);
+        assert_eq!(v[0], None);
+        assert!((v[1].unwrap() - 0.25).abs() < 1e-12);
+        assert!((v[2].unwrap() - 2.5).abs() < 1e-12);
+        assert_eq!(v[3], None);
+        assert!(
+            (v[4].unwrap() - 1.25).abs() < 1e-12,
+            "unsorted input still correct"
+        );
+    }
+
+    #[test]
+    fn csv_round_trip_exact() {
+        let t: Vec<f64> = (0..20)
+            .map(|i| (i as f64).sqrt() * std::f64::consts::E + 1e-300 * i as f64)
+            .collect();
+        let p: Vec<f64> = t.iter().map(|x| 1.0 / 3.0 * x + 1e-17).collect();
+        let dir = std::env::temp_dir().join(format!("sinfonia-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("h.csv");
+        write_csv(&path, &t, &p).unwrap();
+        let h = PhaseHistory::read(&path).unwrap();
+        assert_eq!(h.t, t);
+        assert_eq!(h.phase, p);
+        assert!(write_csv(&path, &t, &p[..3]).is_err());
+        assert!(write_csv(&dir.join("no/such/dir.csv"), &t, &p).is_err());
+        match PhaseHistory::read(&dir.join("missing.csv")) {
+            Err(Error::File { file, .. }) => assert!(file.ends_with("missing.csv")),
+            other => panic!("{other:?}"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
