@@ -95,8 +95,10 @@ impl Score {
             "dphi = {:+.4e} rad (|dphi| = {:.3e}) at t = {:.4}",
             self.dphi_rad, self.abs_dphi_rad, self.t_final
         );
-        let phase = if self.lost {
+        let phase = if self.t_lost.is_some() {
             format!("{phase} [NOT A RESULT: track lost]")
+        } else if self.lost {
+            format!("{phase} [NOT A RESULT: scored span not covered]")
         } else {
             phase
         };
