@@ -366,10 +366,11 @@ fn draw_heatmap(
 
     // Colour bar, labelled in decades.
     let mut cb = ChartBuilder::on(&bar)
-        .margin_top(55)
+        .margin_top(20)
         .margin_bottom(75)
         .margin_right(10)
         .y_label_area_size(70)
+        .set_label_area_size(LabelAreaPosition::Top, 20)
         .caption("value (log)", ("sans-serif", 18))
         .build_cartesian_2d(0.0..1.0, lmin..lmax)
         .map_err(&e)?;

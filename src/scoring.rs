@@ -192,16 +192,32 @@ fn in_range(t: &[f64], t_max: f64) -> usize {
 pub fn dphi_series(t: &[f64], z: &[State], reference: &dyn Reference) -> Result<Vec<f64>> {
     check_grid(t, z)?;
     let m = in_range(t, reference.t_max());
-    let mut out = Vec::with_capacity(m);
+    Ok(series(t, z, reference, m)?.0)
+}
+
+/// Continued phase difference and `|r_arm / r_truth - 1|` at the first `m` endpoints, one
+/// truth evaluation each. A non-finite arm angle gives NaN there and leaves the
+/// continuation where it was.
+fn series(
+    t: &[f64],
+    z: &[State],
+    reference: &dyn Reference,
+    m: usize,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let mut dphi = Vec::with_capacity(m);
+    let mut drel = Vec::with_capacity(m);
     let mut prev = 0.0;
     for n in 0..m {
         let truth = reference.state_at(t[n])?;
         let raw = wrap(angle(&z[n]) - angle(&truth));
         let d = if n == 0 { raw } else { unwrap_diff(prev, raw) };
-        out.push(d);
-        prev = d;
+        if d.is_finite() {
+            prev = d;
+        }
+        dphi.push(d);
+        drel.push((radius(&z[n]) / radius(&truth) - 1.0).abs());
     }
-    Ok(out)
+    Ok((dphi, drel))
 }
 
 /// Score an arm `(t, z)` (its full endpoint grid from `t = 0`) against `reference` over
@@ -233,27 +249,21 @@ pub fn score(
         )));
     }
     let last = m - 1;
-    let dphi = dphi_series(&t[..m], &z[..m], reference)?;
+    let (dphi, drel) = series(t, z, reference, m)?;
     let h_last = t[last] - t[last - 1];
     let complete = t[last] + h_last > t_span;
 
     // trk: every endpoint is checked; the first with |dr/r| > 0.1 (or non-finite) ends tracking.
-    let mut t_lost = None;
-    let mut n_lost = m;
-    let mut max_dr_rel: f64 = 0.0;
-    for n in 0..m {
-        let truth = reference.state_at(t[n])?;
-        let rel = (radius(&z[n]) / radius(&truth) - 1.0).abs();
-        if !(rel <= TRK_THRESHOLD) {
-            t_lost = Some(t[n]);
-            n_lost = n;
-            if rel.is_finite() {
-                max_dr_rel = max_dr_rel.max(rel);
-            }
-            break;
-        }
-        max_dr_rel = max_dr_rel.max(rel);
-    }
+    let n_lost = drel
+        .iter()
+        .position(|&x| !(x <= TRK_THRESHOLD))
+        .unwrap_or(m);
+    let t_lost = (n_lost < m).then(|| t[n_lost]);
+    let max_dr_rel = drel[..(n_lost + 1).min(m)]
+        .iter()
+        .copied()
+        .filter(|x| x.is_finite())
+        .fold(0.0, f64::max);
     let trk = if n_lost < m {
         if n_lost == 0 {
             0.0
