@@ -13,14 +13,23 @@ use std::path::Path;
 /// Fewest data rows accepted.
 pub const MIN_ROWS: usize = 8;
 
-/// A validated phase history; `phase` is unwrapped (continuous).
+/// A phase history: `t` strictly increasing, `phase` unwrapped (continuous), as made by
+/// [`PhaseHistory::parse`] or [`PhaseHistory::new`].
 #[derive(Clone, Debug)]
 pub struct PhaseHistory {
     pub t: Vec<f64>,
     pub phase: Vec<f64>,
     pub source: String,
-    /// dphase/dt at the samples (5-point Lagrange derivative), for the Hermite interpolant.
-    slope: Vec<f64>,
+}
+
+/// [`PhaseHistory::read`].
+pub fn read(path: &Path) -> Result<PhaseHistory> {
+    PhaseHistory::read(path)
+}
+
+/// [`PhaseHistory::parse`].
+pub fn parse(text: &str, source: &str) -> Result<PhaseHistory> {
+    PhaseHistory::parse(text, source)
 }
 
 fn wrap(x: f64) -> f64 {
@@ -142,27 +151,46 @@ impl PhaseHistory {
             let p = *phase.last().unwrap() + s;
             phase.push(p);
         }
-        let slope = node_slopes(&t, &phase);
         Ok(PhaseHistory {
             t,
             phase,
             source: source.to_string(),
-            slope,
         })
+    }
+
+    /// Validate in-memory samples exactly as [`Self::parse`] does (errors name the line of
+    /// [`to_csv_string`]`(t, phase)`: row i on line i + 2).
+    pub fn new(t: &[f64], phase: &[f64], source: &str) -> Result<PhaseHistory> {
+        if t.len() != phase.len() {
+            return Err(Error::File {
+                file: source.to_string(),
+                line: 0,
+                why: format!("{} times but {} phases", t.len(), phase.len()),
+            });
+        }
+        Self::parse(&to_csv_string(t, phase), source)
+    }
+
+    fn len(&self) -> usize {
+        self.t.len().min(self.phase.len())
     }
 
     /// Unwrapped phase at `t` (cubic Hermite, 4th order); `None` outside `[t_first, t_last]`.
     pub fn phase_at(&self, t: f64) -> Option<f64> {
-        if !(t >= self.t[0] && t <= *self.t.last().unwrap()) {
+        let n = self.len();
+        if n < 2 || !(t >= self.t[0] && t <= self.t[n - 1]) {
             return None;
         }
-        let k = (self.t.partition_point(|&x| x <= t)).clamp(1, self.t.len() - 1) - 1;
+        let k = (self.t[..n].partition_point(|&x| x <= t)).clamp(1, n - 1) - 1;
         Some(self.hermite(k, t))
     }
 
     /// [`Self::phase_at`] for many times; linear-time for sorted `ts`.
     pub fn phase_at_many(&self, ts: &[f64]) -> Vec<Option<f64>> {
-        let n = self.t.len();
+        let n = self.len();
+        if n < 2 {
+            return vec![None; ts.len()];
+        }
         let (t0, t1) = (self.t[0], self.t[n - 1]);
         let mut k = 0;
         ts.iter()
@@ -171,7 +199,7 @@ impl PhaseHistory {
                     return None;
                 }
                 if t < self.t[k] {
-                    k = (self.t.partition_point(|&x| x <= t)).clamp(1, n - 1) - 1;
+                    k = (self.t[..n].partition_point(|&x| x <= t)).clamp(1, n - 1) - 1;
                 }
                 while k + 2 < n && self.t[k + 1] <= t {
                     k += 1;
@@ -190,42 +218,35 @@ impl PhaseHistory {
         let h10 = s3 - 2.0 * s2 + s;
         let h01 = -2.0 * s3 + 3.0 * s2;
         let h11 = s3 - s2;
+        let n = self.len();
+        let (ta, tb) = (&self.t[..n], &self.phase[..n]);
         h00 * self.phase[k]
-            + h10 * h * self.slope[k]
+            + h10 * h * node_slope(ta, tb, k)
             + h01 * self.phase[k + 1]
-            + h11 * h * self.slope[k + 1]
+            + h11 * h * node_slope(ta, tb, k + 1)
     }
 }
 
-/// Derivative at each node of the quartic through the 5 nearest nodes (O(h^4) accurate).
-fn node_slopes(t: &[f64], y: &[f64]) -> Vec<f64> {
+/// Derivative at node `i` of the polynomial through the (up to) 5 nearest nodes: O(h^4).
+fn node_slope(t: &[f64], y: &[f64], i: usize) -> f64 {
     let n = t.len();
     let m = 5.min(n);
-    (0..n)
-        .map(|i| {
-            let start = i.saturating_sub(m / 2).min(n - m);
-            let xs = &t[start..start + m];
-            let ys = &y[start..start + m];
-            let ii = i - start;
-            // Barycentric weights (in coordinates relative to x_i for conditioning).
-            let w: Vec<f64> = (0..m)
-                .map(|j| {
-                    1.0 / (0..m)
-                        .filter(|&k| k != j)
-                        .map(|k| xs[j] - xs[k])
-                        .product::<f64>()
-                })
-                .collect();
-            let mut d = 0.0;
-            for j in 0..m {
-                if j != ii {
-                    let dij = (w[j] / w[ii]) / (xs[ii] - xs[j]);
-                    d += dij * (ys[j] - ys[ii]);
-                }
-            }
-            d
-        })
-        .collect()
+    let start = i.saturating_sub(m / 2).min(n - m);
+    let (xs, ys) = (&t[start..start + m], &y[start..start + m]);
+    let ii = i - start;
+    // Barycentric weights; differentiation matrix row D_ij = (w_j / w_i) / (x_i - x_j).
+    let mut w = [0.0; 5];
+    for j in 0..m {
+        w[j] = 1.0
+            / (0..m)
+                .filter(|&k| k != j)
+                .map(|k| xs[j] - xs[k])
+                .product::<f64>();
+    }
+    (0..m)
+        .filter(|&j| j != ii)
+        .map(|j| (w[j] / w[ii]) / (xs[ii] - xs[j]) * (ys[j] - ys[ii]))
+        .sum()
 }
 
 /// CSV text `t,phase` with shortest round-trip representations (pairs up to the shorter).
@@ -447,6 +468,7 @@ mod tests {
     fn interpolation_is_fourth_order() {
         let (e1, e2, e3) = (max_err(80), max_err(160), max_err(320));
         let (o1, o2) = ((e1 / e2).log2(), (e2 / e3).log2());
+        eprintln!("interpolation errors {e1:.2e} {e2:.2e} {e3:.2e}, orders {o1:.2} {o2:.2}");
         assert!(
             o1 > 3.7 && o2 > 3.7,
             "orders {o1} {o2} (errors {e1:e} {e2:e} {e3:e})"
@@ -471,6 +493,38 @@ mod tests {
             (v[4].unwrap() - 1.25).abs() < 1e-12,
             "unsorted input still correct"
         );
+    }
+
+    #[test]
+    fn new_validates_like_parse() {
+        let t: Vec<f64> = (0..10).map(|i| i as f64).collect();
+        let p: Vec<f64> = t.iter().map(|x| 0.3 * x).collect();
+        let h = PhaseHistory::new(&t, &p, "mem").unwrap();
+        assert_eq!(h.phase, p);
+        let mut tb = t.clone();
+        tb[4] = 3.0;
+        match PhaseHistory::new(&tb, &p, "mem") {
+            Err(Error::File { line, why, .. }) => {
+                assert_eq!(line, 6);
+                assert!(why.contains("does not increase strictly"));
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(PhaseHistory::new(&t, &p[..5], "mem").is_err());
+        // A hand-built history with too few points masks instead of panicking.
+        let tiny = PhaseHistory {
+            t: vec![1.0],
+            phase: vec![],
+            source: "x".into(),
+        };
+        assert_eq!(tiny.phase_at(1.0), None);
+        assert_eq!(tiny.phase_at_many(&[1.0]), vec![None]);
+        let two = PhaseHistory {
+            t: vec![0.0, 1.0],
+            phase: vec![0.0, 2.0],
+            source: "x".into(),
+        };
+        assert!((two.phase_at(0.5).unwrap() - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -264,7 +264,7 @@ fn draw_heatmap(
     let root = BitMapBackend::new(tmp, (W, H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
     let (main, bar) = root.split_horizontally(W - 150);
-    let style = MarkStyleSet::default();
+    let style = MarkStyleSet;
     macro_rules! body {
         ($chart:ident) => {{
             $chart

@@ -256,7 +256,7 @@ pub fn score(
     // trk: every endpoint is checked; the first with |dr/r| > 0.1 (or non-finite) ends tracking.
     let n_lost = drel
         .iter()
-        .position(|&x| !(x <= TRK_THRESHOLD))
+        .position(|&x| x.is_nan() || x > TRK_THRESHOLD)
         .unwrap_or(m);
     let t_lost = (n_lost < m).then(|| t[n_lost]);
     let max_dr_rel = drel[..(n_lost + 1).min(m)]
