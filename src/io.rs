@@ -63,13 +63,16 @@ impl PhaseHistory {
         for (i, line) in text.lines().enumerate() {
             let ln = i + 1;
             last_line = ln;
-            let s = line.trim();
+            let s = line.trim_start_matches('\u{feff}').trim();
             if s.is_empty() || s.starts_with('#') {
                 continue;
             }
             let fields: Vec<&str> = s.split(',').map(|f| f.trim()).collect();
             if !header_seen {
-                if fields.len() == 2 && fields[0] == "t" && fields[1] == "phase" {
+                if fields.len() == 2
+                    && fields[0].eq_ignore_ascii_case("t")
+                    && fields[1].eq_ignore_ascii_case("phase")
+                {
                     header_seen = true;
                     continue;
                 }
@@ -314,7 +317,7 @@ mod tests {
 
     #[test]
     fn accepts_comments_whitespace_no_trailing_newline() {
-        let mut text = String::from("# my data\n# more\n  t , phase  \n");
+        let mut text = String::from("\u{feff}# my data\n# more\n\n  T , Phase  \n");
         for (i, (a, b)) in good_rows(10).iter().enumerate() {
             text.push_str(&format!(" {a} ,\t{b} "));
             if i < 9 {

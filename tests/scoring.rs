@@ -411,3 +411,19 @@ fn bad_grids_are_errors() {
     let s: Score = score(&sys, &t, &zn, &truth, 0.9).unwrap();
     assert_eq!(s.t_lost, Some(t[20]));
 }
+
+// The continued difference is only unambiguous while it moves less than pi per window; a
+// score where it moved more than pi/2 in one window says so.
+#[test]
+fn fast_moving_difference_is_warned() {
+    let sys = sys();
+    let truth = KeplerRef::new(circle(1.0), sys.t_coal);
+    let t = grid(1.0, 100.0);
+    let z: Vec<State> = t
+        .iter()
+        .map(|&tn| rotate(&flow_f64(&circle(1.0), tn).unwrap(), 2.0 * tn))
+        .collect();
+    let s = score(&sys, &t, &z, &truth, 0.01).unwrap();
+    assert!(s.max_step_rad > 1.9, "{}", s.max_step_rad);
+    assert!(s.summary().contains("WARNING"), "{}", s.summary());
+}
