@@ -601,8 +601,8 @@ fn draw_lines(
 mod tests {
     use super::*;
 
-    fn dir() -> PathBuf {
-        let d = std::env::temp_dir().join(format!("sinfonia-plot-{}", std::process::id()));
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("sinfonia-plot-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
     }
@@ -635,7 +635,7 @@ mod tests {
 
     #[test]
     fn heatmap_renders() {
-        let d = dir();
+        let d = dir("heat");
         let (xs, ys, mut v) = landscape();
         let marks = vec![
             Mark {
@@ -752,12 +752,12 @@ mod tests {
         .is_err());
         assert!(heatmap(&d, &xs, &ys, &v, "x", "y", "t", false, &[]).is_err());
         assert!(!d.join("bad.png").exists());
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]
     fn lines_render() {
-        let d = dir().join("lines");
-        std::fs::create_dir_all(&d).unwrap();
+        let d = dir("lines");
         let x: Vec<f64> = (0..200).map(|i| i as f64 * 35.0).collect();
         let s = vec![
             Series {
@@ -824,5 +824,6 @@ mod tests {
         }];
         assert!(lines(&d.join("bad.png"), &bad, "x", "y", "t", false).is_err());
         assert!(lines(&d.join("no/such/l.png"), &s, "x", "y", "t", false).is_err());
+        let _ = std::fs::remove_dir_all(&d);
     }
 }
