@@ -27,7 +27,7 @@ pub const FAIL_COST: f64 = 1e3;
 /// The fit objective: RMS phase residual (rad) of the forward model against the data.
 pub struct Objective<'a> {
     pub fwd: &'a Forward,
-    pub data: &'a crate::forward::DataFn,
+    pub data: &'a crate::forward::DataFn<'a>,
     /// Bounds on theta = (ln kappa, p).
     pub bounds: [[f64; 2]; 2],
     pub evals: AtomicU64,
@@ -37,7 +37,7 @@ pub struct Objective<'a> {
 }
 
 impl<'a> Objective<'a> {
-    pub fn new(fwd: &'a Forward, data: &'a crate::forward::DataFn, kappa_bounds: [f64; 2], p_bounds: [f64; 2]) -> Self {
+    pub fn new(fwd: &'a Forward, data: &'a crate::forward::DataFn<'a>, kappa_bounds: [f64; 2], p_bounds: [f64; 2]) -> Self {
         Objective {
             fwd,
             data,

@@ -129,7 +129,7 @@ impl Forward {
     }
 
     /// Residuals of the model against `data` (a phase at any t, `None` past its range).
-    pub fn residuals<T: Real>(&self, theta: Option<&[T]>, data: &DataFn) -> Result<Residuals<T>> {
+    pub fn residuals<T: Real>(&self, theta: Option<&[T]>, data: &DataFn<'_>) -> Result<Residuals<T>> {
         let (t, ang): (Vec<T>, Vec<T>) = match self.entry {
             Entry::Direct { rtol } => {
                 if T::NDERIV > 0 {
@@ -151,12 +151,12 @@ impl Forward {
 
 /// A data phase history as a function of time: `(phase, dphase/dt)` at t, `None` outside
 /// its range. The derivative carries the moving grid into the residuals' derivatives.
-pub type DataFn = dyn Fn(f64) -> Option<(f64, f64)> + Sync;
+pub type DataFn<'a> = dyn Fn(f64) -> Option<(f64, f64)> + Sync + 'a;
 
 /// `wrap(angle_n - data(t_n))` continued along n, from n = 1, masked past the data. With dual
 /// numbers the data phase is expanded to first order about the endpoint's real time, so the
 /// derivative includes the motion of the model's grid.
-pub fn continued_residuals<T: Real>(t: &[T], ang: &[T], data: &DataFn) -> Result<Residuals<T>> {
+pub fn continued_residuals<T: Real>(t: &[T], ang: &[T], data: &DataFn<'_>) -> Result<Residuals<T>> {
     let mut out = Residuals { t: Vec::with_capacity(t.len()), r: Vec::with_capacity(t.len()), windows: t.len().saturating_sub(1) };
     let mut prev = 0.0_f64;
     for i in 1..t.len() {

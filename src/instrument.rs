@@ -45,7 +45,7 @@ pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseH
         t.push(t_end);
     }
     let phase = t.iter().map(|&x| truth.phase_at(x)).collect::<Result<Vec<_>>>()?;
-    PhaseHistory::from_samples(t, phase, source)
+    PhaseHistory::new(&t, &phase, source)
 }
 
 /// The forward model a spec asks for.
@@ -183,7 +183,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     progress("floor: the vacuum model against the vacuum truth");
     let floor = fwd.residuals::<f64>(None, &vac)?.rms();
     let signal = fwd.residuals::<f64>(None, &data)?.rms();
-    let obj = Objective::new(fwd, &data as &DataFn, spec.fit.kappa_bounds, spec.fit.p_bounds);
+    let obj = Objective::new(fwd, &data as &DataFn<'_>, spec.fit.kappa_bounds, spec.fit.p_bounds);
     let starts: Vec<[f64; 2]> = spec
         .fit
         .starts
@@ -246,6 +246,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         Some(inj) if inj.kappa > 0.0 => (Some(best.kappa / inj.kappa - 1.0), Some(best.p / inj.p - 1.0)),
         _ => (None, None),
     };
+    let last_failure = obj.last_failure.lock().unwrap().clone();
     let windows = fwd.residuals::<f64>(Some(&PowerLaw::theta(best.kappa, best.p)), &data).map(|r| r.r.len()).unwrap_or(0);
     Ok(FitReport {
         spec: spec.name.clone(),
@@ -271,7 +272,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         evaluations: obj.evals.load(Ordering::Relaxed),
         gradient_evaluations: obj.grad_evals.load(Ordering::Relaxed),
         failed_evaluations: obj.failures.load(Ordering::Relaxed),
-        last_failure: obj.last_failure.lock().unwrap().clone(),
+        last_failure,
         wall_s: t0.elapsed().as_secs_f64(),
         wall_truth_s: prep.wall_truth_s,
         starts: runs,

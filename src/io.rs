@@ -212,6 +212,30 @@ impl PhaseHistory {
             .collect()
     }
 
+    /// Unwrapped phase and its time derivative at `t` (the same Hermite cubic);
+    /// `None` outside `[t_first, t_last]`.
+    pub fn phase_and_rate_at(&self, t: f64) -> Option<(f64, f64)> {
+        if !(t >= self.t[0] && t <= *self.t.last().unwrap()) {
+            return None;
+        }
+        let k = (self.t.partition_point(|&x| x <= t)).clamp(1, self.t.len() - 1) - 1;
+        let (xa, xb) = (self.t[k], self.t[k + 1]);
+        let h = xb - xa;
+        let s = (t - xa) / h;
+        let s2 = s * s;
+        let (ta, tb) = (&self.t[..], &self.phase[..]);
+        let (ma, mb) = (node_slope(ta, tb, k), node_slope(ta, tb, k + 1));
+        let (pa, pb) = (self.phase[k], self.phase[k + 1]);
+        let value = (2.0 * s2 * s - 3.0 * s2 + 1.0) * pa
+            + (s2 * s - 2.0 * s2 + s) * h * ma
+            + (-2.0 * s2 * s + 3.0 * s2) * pb
+            + (s2 * s - s2) * h * mb;
+        let rate = ((6.0 * s2 - 6.0 * s) * pa + (-6.0 * s2 + 6.0 * s) * pb) / h
+            + (3.0 * s2 - 4.0 * s + 1.0) * ma
+            + (3.0 * s2 - 2.0 * s) * mb;
+        Some((value, rate))
+    }
+
     fn hermite(&self, k: usize, t: f64) -> f64 {
         let (xa, xb) = (self.t[k], self.t[k + 1]);
         let h = xb - xa;
@@ -550,5 +574,26 @@ mod tests {
             other => panic!("{other:?}"),
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod rate_tests {
+    use super::*;
+
+    #[test]
+    fn rate_is_the_derivative_of_the_interpolant() {
+        let t: Vec<f64> = (0..200).map(|i| i as f64 * 0.05 + 0.001 * (i as f64).sin()).collect();
+        let phase: Vec<f64> = t.iter().map(|x| 1.3 * x + 0.02 * x * x).collect();
+        let h = PhaseHistory::new(&t, &phase, "mem").unwrap();
+        for &x in &[0.3, 2.71, 7.77] {
+            let (v, r) = h.phase_and_rate_at(x).unwrap();
+            assert!((v - h.phase_at(x).unwrap()).abs() < 1e-13);
+            let d = 1e-6;
+            let fd = (h.phase_at(x + d).unwrap() - h.phase_at(x - d).unwrap()) / (2.0 * d);
+            assert!((r - fd).abs() < 1e-7, "{r} vs {fd}");
+            assert!((r - (1.3 + 0.04 * x)).abs() < 1e-6);
+        }
+        assert!(h.phase_and_rate_at(100.0).is_none());
     }
 }

@@ -4,6 +4,8 @@
 //! (`integrators`, `maps`, `projection`) <- chaining and scoring (`chain`, `truth`,
 //! `scoring`) <- inference (`rates`, `fit`) <- I/O, plots and the CLI.
 
+pub mod arms;
+pub mod bench;
 pub mod chain;
 pub mod cli;
 pub mod error;

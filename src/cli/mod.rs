@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
+pub mod fit;
 pub mod simulate;
 
 #[derive(Parser, Debug)]
@@ -17,8 +19,16 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// The main job: fit the paper's injection and the vacuum null, render the landscape.
+    Run(fit::RunArgs),
     /// Integrate the truth (DOP853) and write the phase history.
     Simulate(simulate::SimulateArgs),
+    /// Benchmark the arms against the truth (SPEC Table 1).
+    Bench(bench::BenchArgs),
+    /// Fit a hidden drag to a phase history.
+    Fit(fit::FitArgs),
+    /// Render the residual landscape over (kappa, p).
+    Landscape(fit::LandscapeArgs),
 }
 
 /// Parse arguments, run, and return the process exit code.
@@ -32,7 +42,11 @@ pub fn main() -> i32 {
         }
     };
     let res = match cli.command {
+        Command::Run(a) => fit::run_main(&a),
         Command::Simulate(a) => simulate::run(&a),
+        Command::Bench(a) => bench::run(&a),
+        Command::Fit(a) => fit::run_fit(&a),
+        Command::Landscape(a) => fit::run_landscape(&a),
     };
     match res {
         Ok(()) => 0,

@@ -1,0 +1,137 @@
+//! The benchmark (SPEC 2 and Table 1): every arm chained from z0 to `frac * t_coal`, scored
+//! on its own window-endpoint grid against the dense DOP853 truth, and timed.
+//!
+//! Cost is microseconds per window, the median of 5 single-threaded timing runs over the
+//! first `min(windows, TIMING_WINDOWS)` windows (release build); adaptive arms report
+//! wall time per accepted step and their force-evaluation count.
+
+use crate::arms::{self, Arm};
+use crate::chain;
+use crate::error::Result;
+use crate::integrators::rk45;
+use crate::scoring::{score, Score};
+use crate::system::{ForceLaw, System};
+use crate::truth::Truth;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Windows per timing run.
+pub const TIMING_WINDOWS: usize = 4000;
+
+/// One row of the bench table.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub arm: String,
+    pub window: String,
+    pub windows: usize,
+    /// Signed phase error at the last endpoint at or before `frac * t_coal` (rad).
+    pub dphi_rad: f64,
+    /// trk@10% (fraction of the span).
+    pub trk: f64,
+    pub exponent: Option<f64>,
+    pub us_per_window: f64,
+    pub nfev: Option<u64>,
+    /// `|dphi|` at or below the truth's own error: the arm is truth-limited.
+    pub truth_limited: bool,
+    pub lost: bool,
+    pub wall_s: f64,
+    pub score: Score,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Run one bench id against `truth` (the truth's self-error `truth_err` marks truth-limited
+/// rows).
+pub fn run_row(id: &str, sys: &System, law: &ForceLaw<f64>, truth: &Truth, truth_err: f64, frac: f64) -> Result<BenchRow> {
+    let spec = arms::parse(id, sys, law)?;
+    let t_end = sys.t_end(frac);
+    let z0 = sys.z0();
+    let t0 = Instant::now();
+    let (t, z, nfev, us) = match &spec.built {
+        Arm::Map { map, rule } => {
+            let ch = chain::run(map.as_ref(), rule, sys, &z0, t_end, |_, w, _| Ok(*w))?;
+            let n = ch.windows().min(TIMING_WINDOWS);
+            let mut times = Vec::new();
+            for _ in 0..5 {
+                let s = Instant::now();
+                let mut zz = z0;
+                for i in 0..n {
+                    let h = ch.t[i + 1] - ch.t[i];
+                    zz = map.step(&zz, h)?;
+                }
+                std::hint::black_box(zz);
+                times.push(s.elapsed().as_secs_f64() * 1e6 / n.max(1) as f64);
+            }
+            (ch.t, ch.z, map.nfev(), median(times))
+        }
+        Arm::Rk45 { rtol } => {
+            let mut times = Vec::new();
+            let mut sol = None;
+            for _ in 0..3 {
+                let s = Instant::now();
+                let r = rk45::solve(law, sys, &z0, t_end, *rtol)?;
+                times.push(s.elapsed().as_secs_f64() * 1e6 / r.steps.max(1) as f64);
+                sol = Some(r);
+            }
+            let r = sol.unwrap();
+            (r.t, r.z, Some(r.nfev), median(times))
+        }
+        Arm::Dop853 { rtol } => {
+            let tr = Truth::solve(sys, law, t_end, *rtol)?;
+            let t: Vec<f64> = tr.step_times().to_vec();
+            let z = t.iter().map(|&x| tr.state_at(x)).collect::<Result<Vec<_>>>()?;
+            let us = tr.wall_s * 1e6 / tr.steps.max(1) as f64;
+            (t, z, Some(tr.nfev), us)
+        }
+    };
+    let wall_s = t0.elapsed().as_secs_f64();
+    let mut sc = score(sys, &t, &z, truth, frac)?;
+    sc.window_label = spec.window.clone();
+    Ok(BenchRow {
+        arm: spec.arm,
+        window: spec.window,
+        windows: sc.windows,
+        dphi_rad: sc.dphi_rad,
+        trk: sc.trk,
+        exponent: sc.exponent,
+        us_per_window: us,
+        nfev,
+        truth_limited: sc.abs_dphi_rad <= truth_err,
+        lost: sc.lost,
+        wall_s,
+        score: sc,
+    })
+}
+
+/// The table header and one formatted line per row (trk before the phase figure).
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut s = format!(
+        "{:<22} {:>12} {:>8} {:>7} {:>13} {:>9} {:>11} {:>12}\n",
+        "arm", "window", "windows", "trk", "dphi [rad]", "exponent", "us/window", "nfev"
+    );
+    for r in rows {
+        let phase = if r.lost {
+            format!("({:.3e})", r.dphi_rad)
+        } else if r.truth_limited {
+            format!("{:.2e}*", r.dphi_rad)
+        } else {
+            format!("{:.3e}", r.dphi_rad)
+        };
+        s.push_str(&format!(
+            "{:<22} {:>12} {:>8} {:>6.1}% {:>13} {:>9} {:>11.3} {:>12}\n",
+            r.arm,
+            r.window,
+            r.windows,
+            100.0 * r.trk,
+            phase,
+            r.exponent.map(|e| format!("{e:.2}")).unwrap_or("-".into()),
+            r.us_per_window,
+            r.nfev.map(|n| n.to_string()).unwrap_or("-".into()),
+        ));
+    }
+    s.push_str("* at or below the truth's own error (truth-limited); (..) track lost: not a result\n");
+    s
+}

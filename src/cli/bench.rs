@@ -1,0 +1,101 @@
+//! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
+
+use crate::arms::DEFAULT_BENCH;
+use crate::bench::{run_row, table, BenchRow};
+use crate::error::{Error, Result};
+use crate::output::{atomic_write, check_writable};
+use crate::system::System;
+use crate::truth::Truth;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Bench id `arm@window` (repeatable), e.g. `j2-exp1@isco`, `j2-exp@orbit`, `rk45@1e-12`.
+    /// Without it: every default arm.
+    #[arg(long = "arm")]
+    pub arms: Vec<String>,
+    /// Write the rows as a JSON array here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Truth tolerance (the reference every arm is scored against).
+    #[arg(long, default_value_t = 1e-14)]
+    pub rtol: f64,
+    /// Span as a fraction of t_coal, in (0, 1).
+    #[arg(long, default_value_t = 0.9)]
+    pub frac: f64,
+    /// List the default bench ids and exit.
+    #[arg(long)]
+    pub list: bool,
+}
+
+pub fn run(a: &BenchArgs) -> Result<()> {
+    if a.list {
+        for id in DEFAULT_BENCH {
+            println!("{id}");
+        }
+        return Ok(());
+    }
+    if !(a.frac > 0.0 && a.frac < 1.0) {
+        return Err(Error::domain("frac", a.frac, "must lie in (0, 1)"));
+    }
+    if !(a.rtol > 0.0 && a.rtol < 1e-6) {
+        return Err(Error::domain("rtol", a.rtol, "the truth tolerance must lie in (0, 1e-6)"));
+    }
+    if let Some(p) = &a.json {
+        check_writable(p)?;
+    }
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let ids: Vec<String> = if a.arms.is_empty() { DEFAULT_BENCH.iter().map(|s| s.to_string()).collect() } else { a.arms.clone() };
+    // validate every id before the long work
+    for id in &ids {
+        crate::arms::parse(id, &sys, &law)?;
+    }
+    let t_end = sys.t_end(a.frac);
+    let pb = ProgressBar::new(ids.len() as u64 + 2);
+    pb.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}").unwrap());
+    pb.set_message(format!("truth (DOP853, rtol {:e})", a.rtol));
+    let truth = Truth::solve(&sys, &law, t_end, a.rtol)?;
+    pb.inc(1);
+    pb.set_message("truth self-error (rtol 10x looser)");
+    let loose = Truth::solve(&sys, &law, t_end, a.rtol * 10.0)?;
+    let truth_err = (loose.phase_at(t_end)? - truth.phase_at(t_end)?).abs();
+    pb.inc(1);
+    let mut rows: Vec<BenchRow> = Vec::new();
+    let mut failures = Vec::new();
+    for id in &ids {
+        pb.set_message(id.clone());
+        match run_row(id, &sys, &law, &truth, truth_err, a.frac) {
+            Ok(r) => rows.push(r),
+            Err(e) => failures.push(format!("{id}: {e}")),
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    println!(
+        "SINFONIA bench: nu = {}, r0 = {} M, span 0 .. {} t_coal = {:.2}; truth DOP853 rtol {:e}: phase {:.7} rad, self-error {:.2e} rad (vs rtol {:e}), {} steps, {:.3} s",
+        sys.nu,
+        sys.r0,
+        a.frac,
+        t_end,
+        a.rtol,
+        truth.phase_at(t_end)?,
+        truth_err,
+        a.rtol * 10.0,
+        truth.steps,
+        truth.wall_s
+    );
+    print!("{}", table(&rows));
+    for f in &failures {
+        eprintln!("sinfonia: bench row failed: {f}");
+    }
+    if let Some(p) = &a.json {
+        let v = serde_json::to_string_pretty(&rows).map_err(|e| Error::msg(e.to_string()))?;
+        atomic_write(p, v.as_bytes())?;
+    }
+    if !failures.is_empty() {
+        return Err(Error::msg(format!("{} bench row(s) failed", failures.len())));
+    }
+    Ok(())
+}
