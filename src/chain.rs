@@ -28,11 +28,7 @@ impl WindowRule {
             WindowRule::Orbits(k) => {
                 let a = semi_major(z);
                 if !(val(a) > 0.0) || !val(a).is_finite() {
-                    return Err(Error::Escape {
-                        t: f64::NAN,
-                        r: val(crate::system::radius(z)),
-                        energy: val(crate::system::energy(z)),
-                    });
+                    return Err(Error::Escape { t: f64::NAN, r: val(crate::system::radius(z)), energy: val(crate::system::energy(z)) });
                 }
                 Ok((a * a * a).sqrt() * (2.0 * PI * k))
             }
@@ -51,13 +47,7 @@ impl WindowRule {
 
     /// Parse a bench label (`isco`, `orbit`, `2orbit`, `0.25orbit`, or a number).
     pub fn parse(s: &str, sys: &System) -> Result<Self> {
-        let bad = || {
-            Error::domain(
-                "window",
-                s,
-                "expected isco, orbit, <k>orbit or a positive number",
-            )
-        };
+        let bad = || Error::domain("window", s, "expected isco, orbit, <k>orbit or a positive number");
         let rule = if s == "isco" {
             WindowRule::Fixed(sys.t_isco)
         } else if s == "orbit" {
@@ -90,10 +80,7 @@ impl<T: Real> Chain<T> {
     }
     /// The `f64` grid and states.
     pub fn values(&self) -> (Vec<f64>, Vec<State>) {
-        (
-            self.t.iter().map(|&t| val(t)).collect(),
-            self.z.iter().map(vals).collect(),
-        )
+        (self.t.iter().map(|&t| val(t)).collect(), self.z.iter().map(vals).collect())
     }
 }
 
@@ -113,10 +100,7 @@ pub fn run<T: Real, M: WindowMap<T> + ?Sized>(
         WindowRule::Fixed(h) => (t_end / h) as usize + 2,
         WindowRule::Orbits(k) => (t_end / (2.0 * PI * k * 0.3)) as usize + 2,
     };
-    let mut out = Chain {
-        t: Vec::with_capacity(cap),
-        z: Vec::with_capacity(cap),
-    };
+    let mut out = Chain { t: Vec::with_capacity(cap), z: Vec::with_capacity(cap) };
     out.t.push(t);
     out.z.push(z);
     loop {

@@ -6,19 +6,10 @@ use thiserror::Error;
 pub enum Error {
     /// A user-supplied value outside its domain.
     #[error("invalid {name} = {value}: {why}")]
-    Domain {
-        name: String,
-        value: String,
-        why: String,
-    },
+    Domain { name: String, value: String, why: String },
     /// The trajectory crossed inside the ISCO.
     #[error("plunge: r = {r:.6} fell below the ISCO radius {r_isco:.6} at t = {t:.6} (phase {phase:.4} rad)")]
-    Plunge {
-        t: f64,
-        r: f64,
-        r_isco: f64,
-        phase: f64,
-    },
+    Plunge { t: f64, r: f64, r_isco: f64, phase: f64 },
     /// The trajectory became unbound (E >= 0) or ran away.
     #[error("escape: the orbit became unbound (E = {energy:.3e}, r = {r:.6}) at t = {t:.6}")]
     Escape { t: f64, r: f64, energy: f64 },
@@ -27,33 +18,16 @@ pub enum Error {
     NonFinite { t: f64, what: String },
     /// The universal Kepler equation did not converge.
     #[error("Kepler solve did not converge (h = {h:.6e}, r0 = {r0:.6e}, alpha = {alpha:.6e}, residual {residual:.3e})")]
-    Kepler {
-        h: f64,
-        r0: f64,
-        alpha: f64,
-        residual: f64,
-    },
+    Kepler { h: f64, r0: f64, alpha: f64, residual: f64 },
     /// A shell projection target that no state on the ray can reach.
     #[error("projection: target shell unreachable (E* = {e_target:.12e} below the circular minimum {e_min:.12e} of L* = {l_target:.12e})")]
-    Unreachable {
-        e_target: f64,
-        e_min: f64,
-        l_target: f64,
-    },
+    Unreachable { e_target: f64, e_min: f64, l_target: f64 },
     /// An iterative solve (Newton, fixed point) that did not converge.
     #[error("{what} did not converge after {iters} iterations (residual {residual:.3e})")]
-    NoConvergence {
-        what: String,
-        iters: usize,
-        residual: f64,
-    },
+    NoConvergence { what: String, iters: usize, residual: f64 },
     /// Problems with a user's file.
     #[error("{file}:{line}: {why}")]
-    File {
-        file: String,
-        line: usize,
-        why: String,
-    },
+    File { file: String, line: usize, why: String },
     /// Anything else, stated.
     #[error("{0}")]
     Msg(String),
@@ -63,11 +37,7 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
     pub fn domain(name: &str, value: impl std::fmt::Display, why: &str) -> Self {
-        Error::Domain {
-            name: name.into(),
-            value: value.to_string(),
-            why: why.into(),
-        }
+        Error::Domain { name: name.into(), value: value.to_string(), why: why.into() }
     }
     pub fn msg(s: impl Into<String>) -> Self {
         Error::Msg(s.into())

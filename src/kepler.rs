@@ -88,9 +88,7 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64) -> Result<f64> {
             let (c2, c3) = stumpff(z);
             let fpp = sigma0 * (1.0 - z * c2) + (1.0 - alpha * r0) * chi * (1.0 - z * c3);
             let n = 5.0;
-            let disc = ((n - 1.0) * (n - 1.0) * fp * fp - n * (n - 1.0) * f * fpp)
-                .abs()
-                .sqrt();
+            let disc = ((n - 1.0) * (n - 1.0) * fp * fp - n * (n - 1.0) * f * fpp).abs().sqrt();
             n * f / (fp + fp.signum() * disc)
         };
         chi -= step;
@@ -105,12 +103,7 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64) -> Result<f64> {
         prev = step.abs();
     }
     let (f, _) = kepler_fn(chi, r0, sigma0, alpha, h);
-    Err(Error::Kepler {
-        h,
-        r0,
-        alpha,
-        residual: f,
-    })
+    Err(Error::Kepler { h, r0, alpha, residual: f })
 }
 
 /// Kepler flow `PhiK_h(z)` (mu = 1) for any scalar type.
@@ -166,11 +159,7 @@ pub fn flow_dir<T: Real>(z: &[T; 4], v: &[T; 4], h: T) -> Result<([T; 4], [T; 4]
 /// Pull-back of a vector field value `F` at `PhiK_s(z)` to `z`:
 /// `M(s; z)^-1 F(PhiK_s(z)) = DPhiK_{-s}(w) F(w)`, `w = PhiK_s(z)`.
 /// Returns `(w, pulled-back vector)`.
-pub fn pullback<T: Real>(
-    z: &[T; 4],
-    s: T,
-    field: impl Fn(&[T; 4]) -> [T; 4],
-) -> Result<([T; 4], [T; 4])> {
+pub fn pullback<T: Real>(z: &[T; 4], s: T, field: impl Fn(&[T; 4]) -> [T; 4]) -> Result<([T; 4], [T; 4])> {
     let w = flow(z, s)?;
     let fw = field(&w);
     let (_, v) = flow_dir(&w, &fw, -s)?;
@@ -189,9 +178,7 @@ pub fn jacobian(z: &[f64; 4], h: f64) -> Result<([f64; 4], Matrix4<f64>)> {
     let mut w = [0.0; 4];
     for i in 0..4 {
         w[i] = out[i].re;
-        let d = out[i]
-            .eps
-            .unwrap_generic(nalgebra::Const::<4>, nalgebra::Const::<1>);
+        let d = out[i].eps.unwrap_generic(nalgebra::Const::<4>, nalgebra::Const::<1>);
         for j in 0..4 {
             m[(i, j)] = d[j];
         }
@@ -216,10 +203,10 @@ mod tests {
 
     fn states() -> Vec<[f64; 4]> {
         vec![
-            [1.0, 0.0, -3.2e-5, 1.0], // the paper's z0 (near-circular)
-            [0.7, 0.4, 0.3, 0.9],     // eccentric
-            [1.0, 0.0, 0.0, 1.3],     // e = 0.69
-            [1.0, 0.0, 0.2, 1.5],     // hyperbolic
+            [1.0, 0.0, -3.2e-5, 1.0],               // the paper's z0 (near-circular)
+            [0.7, 0.4, 0.3, 0.9],                   // eccentric
+            [1.0, 0.0, 0.0, 1.3],                   // e = 0.69
+            [1.0, 0.0, 0.2, 1.5],                   // hyperbolic
         ]
     }
 
@@ -230,16 +217,10 @@ mod tests {
                 let w = flow_f64(&z, h).unwrap();
                 let de = (energy(&w) - energy(&z)).abs();
                 let dl = (ang_mom(&w) - ang_mom(&z)).abs();
-                assert!(
-                    de < 1e-13 && dl < 1e-13,
-                    "z={z:?} h={h} dE={de:e} dL={dl:e}"
-                );
+                assert!(de < 1e-13 && dl < 1e-13, "z={z:?} h={h} dE={de:e} dL={dl:e}");
                 let back = flow_f64(&w, -h).unwrap();
                 for i in 0..4 {
-                    assert!(
-                        (back[i] - z[i]).abs() < 1e-11,
-                        "reversibility z={z:?} h={h}: {back:?}"
-                    );
+                    assert!((back[i] - z[i]).abs() < 1e-11, "reversibility z={z:?} h={h}: {back:?}");
                 }
             }
         }
@@ -253,10 +234,7 @@ mod tests {
                 let (_, m) = jacobian(&z, h).unwrap();
                 // symplecticity: M^T J M = J
                 let err = (m.transpose() * j * m - j).abs().max();
-                assert!(
-                    err < 1e-9 * (1.0 + m.abs().max().powi(2)),
-                    "symplectic err {err:e} h={h}"
-                );
+                assert!(err < 1e-9 * (1.0 + m.abs().max().powi(2)), "symplectic err {err:e} h={h}");
                 for k in 0..4 {
                     let d = 1e-6;
                     let mut zp = z;
@@ -268,11 +246,7 @@ mod tests {
                     for i in 0..4 {
                         let fd = (fp[i] - fm[i]) / (2.0 * d);
                         let tol = 1e-6 * (1.0 + m.abs().max());
-                        assert!(
-                            (fd - m[(i, k)]).abs() < tol,
-                            "J[{i},{k}] fd {fd} ad {} h={h}",
-                            m[(i, k)]
-                        );
+                        assert!((fd - m[(i, k)]).abs() < tol, "J[{i},{k}] fd {fd} ad {} h={h}", m[(i, k)]);
                     }
                 }
             }

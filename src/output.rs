@@ -12,20 +12,10 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
         _ => std::path::PathBuf::from("."),
     };
     if !dir.is_dir() {
-        return Err(Error::msg(format!(
-            "cannot write {}: directory {} does not exist",
-            path.display(),
-            dir.display()
-        )));
+        return Err(Error::msg(format!("cannot write {}: directory {} does not exist", path.display(), dir.display())));
     }
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::msg(format!("cannot write {}: not a file path", path.display())))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let name = path.file_name().ok_or_else(|| Error::msg(format!("cannot write {}: not a file path", path.display())))?;
+    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
     let res = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -47,10 +37,7 @@ pub fn check_writable(path: &Path) -> Result<()> {
         _ => std::path::PathBuf::from("."),
     };
     if path.is_dir() {
-        return Err(Error::msg(format!(
-            "cannot write {}: it is a directory",
-            path.display()
-        )));
+        return Err(Error::msg(format!("cannot write {}: it is a directory", path.display())));
     }
     let probe = dir.join(format!(".sinfonia-probe{}", std::process::id()));
     match std::fs::File::create(&probe) {

@@ -30,11 +30,7 @@ pub fn project<T: Real>(w: &[T; 4], e_target: T, l_target: T) -> Result<[T; 4]> 
     let rc = l * l;
     let e_min = -(rc * 2.0).recip();
     if !(val(e_target) >= val(e_min)) || !val(e_target).is_finite() || !(val(e_target) < 0.0) {
-        return Err(Error::Unreachable {
-            e_target: val(e_target),
-            e_min: val(e_min),
-            l_target: val(l),
-        });
+        return Err(Error::Unreachable { e_target: val(e_target), e_min: val(e_min), l_target: val(l) });
     }
     // Newton in f64 from lambda = 1
     let (rf, prf, rcf, lf, ef) = (val(r), val(pr), val(rc), val(l), val(e_target));
@@ -63,11 +59,7 @@ pub fn project<T: Real>(w: &[T; 4], e_target: T, l_target: T) -> Result<[T; 4]> 
         let (e, _) = e_of(lam, rf, prf, rcf, lf);
         resid = e - ef;
         if !(resid.abs() <= 1e-15 * ef.abs()) {
-            return Err(Error::NoConvergence {
-                what: "shell projection Newton".into(),
-                iters: 60,
-                residual: resid,
-            });
+            return Err(Error::NoConvergence { what: "shell projection Newton".into(), iters: 60, residual: resid });
         }
     }
     let mut lam_t: T = c(lam);

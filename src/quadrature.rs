@@ -74,9 +74,7 @@ fn build(n: usize) -> GaussRule {
     // integration matrix: int_0^{s_k} l_j(s) ds, by an m-point Gauss rule on [0, s_k]
     // (exact: l_j has degree n-1).
     let m = n.div_ceil(2) + 1;
-    let (sub_x, sub_w) = if m == n {
-        (nodes.clone(), weights.clone())
-    } else {
+    let (sub_x, sub_w) = if m == n { (nodes.clone(), weights.clone()) } else {
         let r = build_plain(m);
         (r.0, r.1)
     };
@@ -97,11 +95,7 @@ fn build(n: usize) -> GaussRule {
             }
         }
     }
-    GaussRule {
-        nodes,
-        weights,
-        integ,
-    }
+    GaussRule { nodes, weights, integ }
 }
 
 fn build_plain(n: usize) -> (Vec<f64>, Vec<f64>) {
@@ -145,18 +139,11 @@ mod tests {
             assert!((sw - 1.0).abs() < 1e-14);
             // int_0^1 s^(2n-1) = 1/(2n)
             let d = 2 * n - 1;
-            let q: f64 = r
-                .nodes
-                .iter()
-                .zip(&r.weights)
-                .map(|(s, w)| w * s.powi(d as i32))
-                .sum();
+            let q: f64 = r.nodes.iter().zip(&r.weights).map(|(s, w)| w * s.powi(d as i32)).sum();
             assert!((q - 1.0 / (2 * n) as f64).abs() < 1e-13, "n={n} q={q}");
             // partial integrals of s^(n-1): s_k^n / n
             for k in 0..n {
-                let v: f64 = (0..n)
-                    .map(|j| r.s(k, j) * r.nodes[j].powi(n as i32 - 1))
-                    .sum();
+                let v: f64 = (0..n).map(|j| r.s(k, j) * r.nodes[j].powi(n as i32 - 1)).sum();
                 let exact = r.nodes[k].powi(n as i32) / n as f64;
                 assert!((v - exact).abs() < 1e-13, "n={n} k={k}");
             }

@@ -38,18 +38,10 @@ impl System {
 
     pub fn new(nu: f64, r0: f64) -> Result<Self> {
         if !nu.is_finite() || nu <= 0.0 || nu > 0.25 {
-            return Err(Error::domain(
-                "nu",
-                nu,
-                "the symmetric mass ratio must lie in (0, 1/4]",
-            ));
+            return Err(Error::domain("nu", nu, "the symmetric mass ratio must lie in (0, 1/4]"));
         }
         if !r0.is_finite() || r0 <= 6.0 {
-            return Err(Error::domain(
-                "r0",
-                r0,
-                "r0/M must be finite and outside the ISCO (r0 > 6)",
-            ));
+            return Err(Error::domain("r0", r0, "r0/M must be finite and outside the ISCO (r0 > 6)"));
         }
         let eps = nu * r0.powf(-2.5);
         Ok(Self {
@@ -74,11 +66,7 @@ impl System {
 
     /// The vacuum force law of this system (2.5PN radiation reaction only).
     pub fn vacuum(&self) -> ForceLaw<f64> {
-        ForceLaw {
-            eps: self.eps,
-            drag: None,
-            radial: None,
-        }
+        ForceLaw { eps: self.eps, drag: None, radial: None }
     }
 }
 
@@ -103,11 +91,7 @@ pub struct ForceLaw<T = f64> {
 impl ForceLaw<f64> {
     /// No perturbation at all (pure Kepler).
     pub fn none() -> Self {
-        ForceLaw {
-            eps: 0.0,
-            drag: None,
-            radial: None,
-        }
+        ForceLaw { eps: 0.0, drag: None, radial: None }
     }
     pub fn with_drag(mut self, kappa: f64, p: f64) -> Self {
         self.drag = Some(Drag { kappa, p });
@@ -121,10 +105,7 @@ impl ForceLaw<f64> {
     pub fn lift<T: Real>(&self) -> ForceLaw<T> {
         ForceLaw {
             eps: c(self.eps),
-            drag: self.drag.map(|d| Drag {
-                kappa: c(d.kappa),
-                p: c(d.p),
-            }),
+            drag: self.drag.map(|d| Drag { kappa: c(d.kappa), p: c(d.p) }),
             radial: self.radial.map(c),
         }
     }
@@ -150,8 +131,7 @@ impl<T: Real> ForceLaw<T> {
             // (16/5 r^-4 - 48/5 v^2 r^-3 + 24 (q.v)^2 r^-5) v
             let cv = ri4 * 3.2 - v2 * ri3 * 9.6 + qv * qv * ri5 * 24.0;
             // (16/15 (q.v) r^-6 + 144/5 v^2 (q.v) r^-5 - 40 (q.v)^3 r^-7) q
-            let cq =
-                qv * (ri4 * ri2 * (16.0 / 15.0) + v2 * ri5 * 28.8 - qv * qv * ri5 * ri2 * 40.0);
+            let cq = qv * (ri4 * ri2 * (16.0 / 15.0) + v2 * ri5 * 28.8 - qv * qv * ri5 * ri2 * 40.0);
             ax += self.eps * (cv * vx + cq * x);
             ay += self.eps * (cv * vy + cq * y);
         }
@@ -222,11 +202,7 @@ pub fn semi_major<T: Real>(z: &[T; 4]) -> T {
 pub fn t_orb(z: &State) -> Result<f64> {
     let e = energy(z);
     if !(e < 0.0) {
-        return Err(Error::Escape {
-            t: f64::NAN,
-            r: radius(z),
-            energy: e,
-        });
+        return Err(Error::Escape { t: f64::NAN, r: radius(z), energy: e });
     }
     let a = -0.5 / e;
     Ok(2.0 * PI * a.powf(1.5))
@@ -249,19 +225,11 @@ pub fn eccentricity(z: &State) -> f64 {
 /// Check a state for finiteness, plunge and escape, naming time and place on failure.
 pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
     if z.iter().any(|v| !v.is_finite()) {
-        return Err(Error::NonFinite {
-            t,
-            what: format!("z = {:?}", z),
-        });
+        return Err(Error::NonFinite { t, what: format!("z = {:?}", z) });
     }
     let r = radius(z);
     if r < sys.r_isco {
-        return Err(Error::Plunge {
-            t,
-            r,
-            r_isco: sys.r_isco,
-            phase: z[1].atan2(z[0]),
-        });
+        return Err(Error::Plunge { t, r, r_isco: sys.r_isco, phase: z[1].atan2(z[0]) });
     }
     let e = energy(z);
     if e >= 0.0 || r > 1e3 {

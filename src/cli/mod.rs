@@ -5,11 +5,7 @@ use clap::{Parser, Subcommand};
 pub mod simulate;
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "sinfonia",
-    version,
-    about = "Find hidden dissipative forces in the orbital phase of an inspiralling binary"
-)]
+#[command(name = "sinfonia", version, about = "Find hidden dissipative forces in the orbital phase of an inspiralling binary")]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
