@@ -48,6 +48,13 @@ pub struct Truth {
     pieces: Vec<u32>,
 }
 
+/// The value `a + 2 pi k` (integer k) nearest to `est`: the unwrapped phase is always the
+/// atan2 angle plus whole turns, so round-off never accumulates along the steps.
+#[inline]
+fn snap(est: f64, a: f64) -> f64 {
+    a + 2.0 * PI * ((est - a) / (2.0 * PI)).round()
+}
+
 /// Phase advance from the start of step `i` to `t` in `m` equal pieces (wrapped differences).
 fn sub_advance(d: &Dense, i: usize, t: f64, m: u32) -> f64 {
     let t0 = d.times()[i];
@@ -123,7 +130,8 @@ impl Truth {
                 2
             };
             pieces.push(m);
-            phi += sub_advance(&dense, i, t1, m);
+            let z1 = dense.node(i + 1);
+            phi = snap(phi + sub_advance(&dense, i, t1, m), z1[1].atan2(z1[0]));
             phase.push(phi);
         }
         let wall_s = t_start.elapsed().as_secs_f64();
@@ -156,7 +164,11 @@ impl Truth {
     /// Continuously unwrapped orbital phase at `t` (phase(0) = atan2 of z0).
     pub fn phase_at(&self, t: f64) -> Result<f64> {
         let (i, t) = self.dense.locate(t)?;
-        Ok(self.phase[i] + sub_advance(&self.dense, i, t, self.pieces[i]))
+        let z = self.dense.eval_in(i, t);
+        Ok(snap(
+            self.phase[i] + sub_advance(&self.dense, i, t, self.pieces[i]),
+            z[1].atan2(z[0]),
+        ))
     }
 
     /// Separation at `t`.
