@@ -397,3 +397,87 @@ fn one_window_matches_truth() {
     assert!(e < 1e-12);
     assert!(one_window(&law, &z, -1.0, 1e-13).is_err());
 }
+
+fn sim(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_sinfonia"))
+        .arg("simulate")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn cli_simulate_json_csv_and_errors() {
+    let o = sim(&["--json", "--frac", "0.05", "--rtol", "1e-12"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in [
+        "phase_end",
+        "r_end",
+        "t_end",
+        "nfev",
+        "wall_s",
+        "steps",
+        "rtol",
+        "system",
+    ] {
+        assert!(j.get(k).is_some(), "missing {k}");
+    }
+    assert_eq!(j["rtol_clamped"], false);
+    // CSV: header, rows every dt, then the end point; phases increasing.
+    let dir = std::env::temp_dir().join(format!("sinfonia-integ-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("phase.csv");
+    let o = sim(&[
+        "--frac",
+        "0.05",
+        "--dt",
+        "10",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,phase"));
+    let rows: Vec<(f64, f64)> = lines
+        .map(|l| {
+            let (a, b) = l.split_once(',').unwrap();
+            (a.parse().unwrap(), b.parse().unwrap())
+        })
+        .collect();
+    let t_end = 0.05 * System::paper().t_coal;
+    assert_eq!(rows.len(), 41);
+    assert_eq!(rows[1].0, 10.0);
+    assert!((rows.last().unwrap().0 - t_end).abs() < 1e-9);
+    assert!(rows.windows(2).all(|w| w[1].1 > w[0].1));
+    let _ = std::fs::remove_dir_all(&dir);
+    // A tolerance below what f64 holds is raised and reported.
+    let o = sim(&["--json", "--frac", "0.01", "--rtol", "1e-17"]);
+    assert!(o.status.success());
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["rtol_clamped"], true);
+    assert!(j["rtol"].as_f64().unwrap() > 2.3e-15);
+    // Validation: exit 1 with a named message; clap errors exit 2.
+    for (args, needle) in [
+        (vec!["--nu", "0.3"], "nu"),
+        (vec!["--r0", "6"], "r0"),
+        (vec!["--frac", "1"], "frac"),
+        (vec!["--rtol", "-1"], "rtol"),
+        (vec!["--rtol", "nan"], "rtol"),
+        (vec!["--dt", "0"], "dt"),
+        (vec!["--kappa", "3e-8"], "--p"),
+        (vec!["--p", "1"], "--kappa"),
+        (vec!["--kappa", "1e-3", "--p", "1"], "plunge"),
+        (vec!["--out", "/nonexistent-dir/x.csv"], "cannot write"),
+    ] {
+        let o = sim(&[args.as_slice(), &["--json"]].concat());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.starts_with("sinfonia: error:") && err.contains(needle),
+            "{args:?}: {err}"
+        );
+    }
+    assert_eq!(sim(&["--bogus"]).status.code(), Some(2));
+}

@@ -1,10 +1,245 @@
-//! `sinfonia simulate`. TODO(helper).
+//! `sinfonia simulate`: integrate the truth (DOP853, dense output) of the full force law and
+//! write its unwrapped phase history `t,phase` every `dt` plus the end point.
+//!
+//! Tolerance: the default rtol is 1e-14 (SPEC 2). DOP853 accepts rtol > 2.3e-15
+//! (`dop853::MIN_RTOL`); a smaller request is raised to just above it, and if the step size
+//! underflows the rtol is doubled until the solve completes (at most 10 times). The rtol
+//! actually used is printed on stderr when it differs and is in the JSON (`rtol`, with
+//! `rtol_requested` and `rtol_clamped`). On the paper's system 1e-14 runs as requested.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::integrators::dop853::{MIN_RTOL, STALL};
+use crate::output::{atomic_write, check_writable};
+use crate::system::{ForceLaw, System};
+use crate::truth::Truth;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::PathBuf;
+
+/// Most CSV rows `simulate` will write (guards against a tiny `--dt`).
+const MAX_ROWS: f64 = 5e7;
 
 #[derive(clap::Args, Debug)]
-pub struct SimulateArgs {}
+pub struct SimulateArgs {
+    /// Symmetric mass ratio, in (0, 1/4].
+    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
+    pub nu: f64,
+    /// Initial separation in units of M (> 6, outside the ISCO).
+    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
+    pub r0: f64,
+    /// Drag strength kappa of `a = -kappa r^-p v` (SPEC units; the paper's is 3e-8). Needs --p.
+    #[arg(long, allow_negative_numbers = true)]
+    pub kappa: Option<f64>,
+    /// Drag power p (the paper's is 1). Needs --kappa.
+    #[arg(long, allow_negative_numbers = true)]
+    pub p: Option<f64>,
+    /// Radial term beta of `a = -beta r^-3/2 q/r` (the paper's is 5e-4).
+    #[arg(long, allow_negative_numbers = true)]
+    pub beta: Option<f64>,
+    /// End of the span as a fraction of t_coal, in (0, 1).
+    #[arg(long, default_value_t = 0.9, allow_negative_numbers = true)]
+    pub frac: f64,
+    /// DOP853 relative tolerance (atol = 1e-3 rtol).
+    #[arg(long, default_value_t = 1e-14, allow_negative_numbers = true)]
+    pub rtol: f64,
+    /// Output spacing in time units (default T_isco).
+    #[arg(long, allow_negative_numbers = true)]
+    pub dt: Option<f64>,
+    /// Write the CSV here (atomically) instead of stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print a JSON summary on stdout (the CSV then goes only to --out).
+    #[arg(long)]
+    pub json: bool,
+}
 
-pub fn run(_a: &SimulateArgs) -> Result<()> {
+fn finite(name: &str, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::domain(name, v, "must be a finite number"))
+    }
+}
+
+/// The validated inputs.
+struct Plan {
+    sys: System,
+    law: ForceLaw<f64>,
+    t_end: f64,
+    dt: f64,
+    rtol: f64,
+}
+
+fn plan(a: &SimulateArgs) -> Result<Plan> {
+    finite("nu", a.nu)?;
+    finite("r0", a.r0)?;
+    let sys = System::new(a.nu, a.r0)?;
+    let frac = finite("frac", a.frac)?;
+    if !(frac > 0.0 && frac < 1.0) {
+        return Err(Error::domain(
+            "frac",
+            frac,
+            "the span is frac * t_coal with frac in (0, 1)",
+        ));
+    }
+    let rtol = finite("rtol", a.rtol)?;
+    if !(rtol > 0.0 && rtol < 1.0) {
+        return Err(Error::domain("rtol", rtol, "must lie in (0, 1)"));
+    }
+    let dt = match a.dt {
+        Some(d) => {
+            finite("dt", d)?;
+            if !(d > 0.0) {
+                return Err(Error::domain("dt", d, "the output spacing must be > 0"));
+            }
+            d
+        }
+        None => sys.t_isco,
+    };
+    let t_end = sys.t_end(frac);
+    if t_end / dt > MAX_ROWS {
+        return Err(Error::domain(
+            "dt",
+            dt,
+            &format!("would write {:.3e} rows (limit {MAX_ROWS:.0e})", t_end / dt),
+        ));
+    }
+    let mut law = sys.vacuum();
+    match (a.kappa, a.p) {
+        (Some(k), Some(p)) => {
+            finite("kappa", k)?;
+            finite("p", p)?;
+            if k < 0.0 {
+                return Err(Error::domain("kappa", k, "a drag strength must be >= 0"));
+            }
+            law = law.with_drag(k, p);
+        }
+        (Some(k), None) => {
+            return Err(Error::domain(
+                "kappa",
+                k,
+                "--kappa needs --p (the drag is -kappa r^-p v)",
+            ))
+        }
+        (None, Some(p)) => {
+            return Err(Error::domain(
+                "p",
+                p,
+                "--p needs --kappa (the drag is -kappa r^-p v)",
+            ))
+        }
+        (None, None) => {}
+    }
+    if let Some(b) = a.beta {
+        finite("beta", b)?;
+        law = law.with_radial(b);
+    }
+    Ok(Plan {
+        sys,
+        law,
+        t_end,
+        dt,
+        rtol,
+    })
+}
+
+/// Solve at `rtol`, raised if f64 cannot hold it. Returns the truth and the rtol used.
+fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
+    let mut rtol = p.rtol.max(MIN_RTOL * 1.0001);
+    for _ in 0..10 {
+        match Truth::solve(&p.sys, &p.law, p.t_end, rtol) {
+            Ok(t) => return Ok((t, rtol)),
+            Err(Error::Msg(m)) if m.starts_with(STALL) => rtol *= 2.0,
+            Err(e @ (Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. })) => {
+                return Err(Error::msg(format!(
+                    "the truth did not reach the requested end t = {} ({} t_coal): {e}",
+                    p.t_end,
+                    p.t_end / p.sys.t_coal
+                )))
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Err(Error::msg(format!(
+        "DOP853 could not complete the span at any rtol up to {rtol:.3e}"
+    )))
+}
+
+/// The CSV `t,phase`: every `dt` from 0, then the end point (shortest round-trip floats).
+fn csv(truth: &Truth, dt: f64) -> Result<(String, usize)> {
+    let t_end = truth.t_end();
+    let mut s = String::with_capacity(((t_end / dt) as usize + 2) * 40);
+    s.push_str("t,phase\n");
+    let mut rows = 0;
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 * dt;
+        if t >= t_end * (1.0 - 1e-12) {
+            break;
+        }
+        let _ = writeln!(s, "{},{}", t, truth.phase_at(t)?);
+        rows += 1;
+        k += 1;
+    }
+    let _ = writeln!(s, "{},{}", t_end, truth.phase_at(t_end)?);
+    Ok((s, rows + 1))
+}
+
+pub fn run(a: &SimulateArgs) -> Result<()> {
+    let p = plan(a)?;
+    if let Some(path) = &a.out {
+        check_writable(path)?;
+    }
+    let (truth, rtol) = solve_clamped(&p)?;
+    let clamped = rtol != p.rtol;
+    if clamped {
+        eprintln!(
+            "sinfonia: note: rtol {:e} is not reachable in f64 by DOP853; used {:e}",
+            p.rtol, rtol
+        );
+    }
+    let (text, rows) = csv(&truth, p.dt)?;
+    if let Some(path) = &a.out {
+        atomic_write(path, text.as_bytes())?;
+    }
+    let stdout_err = |e: std::io::Error| Error::msg(format!("cannot write to stdout: {e}"));
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        let t_end = truth.t_end();
+        let drag = p.law.drag;
+        let j = serde_json::json!({
+            "phase_end": truth.phase_at(t_end)?,
+            "r_end": truth.r_at(t_end)?,
+            "t_end": t_end,
+            "frac": t_end / p.sys.t_coal,
+            "nfev": truth.nfev,
+            "steps": truth.steps,
+            "rejected": truth.rejected,
+            "wall_s": truth.wall_s,
+            "rtol": rtol,
+            "rtol_requested": p.rtol,
+            "rtol_clamped": clamped,
+            "atol": truth.atol,
+            "dt": p.dt,
+            "rows": rows,
+            "out": a.out.as_ref().map(|o| o.display().to_string()),
+            "system": p.sys,
+            "law": {
+                "eps": p.law.eps,
+                "kappa": drag.map(|d| d.kappa),
+                "p": drag.map(|d| d.p),
+                "beta": p.law.radial,
+            },
+        });
+        writeln!(
+            out,
+            "{}",
+            serde_json::to_string_pretty(&j).map_err(|e| Error::msg(e.to_string()))?
+        )
+        .map_err(stdout_err)?;
+    } else if a.out.is_none() {
+        out.write_all(text.as_bytes()).map_err(stdout_err)?;
+    }
+    out.flush().map_err(stdout_err)?;
     Ok(())
 }

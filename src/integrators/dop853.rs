@@ -180,6 +180,9 @@ const FAC1: f64 = 0.333;
 const FAC2: f64 = 6.0;
 const UROUND: f64 = 2.3e-16;
 
+/// The smallest rtol DOP853 accepts (Hairer's `10 uround`).
+pub const MIN_RTOL: f64 = 10.0 * UROUND;
+
 /// `y + h * sum(a_j k_j)` componentwise.
 macro_rules! comb {
     ($y:expr, $h:expr; $a0:expr => $k0:expr $(, $a:expr => $k:expr)*) => {{
@@ -190,6 +193,9 @@ macro_rules! comb {
         o
     }};
 }
+
+/// Start of the error message when the step size underflows (tolerance not reachable).
+pub const STALL: &str = "DOP853: step size too small";
 
 /// Solver settings. The error per step is measured in the RMS norm of
 /// `err_i / (atol + rtol max(|y_i|, |y_new_i|))` and kept below 1.
@@ -395,7 +401,7 @@ where
     F: FnMut(f64, &Vec4) -> Vec4,
     C: FnMut(f64, &Vec4) -> Result<()>,
 {
-    if !(opt.rtol.is_finite() && opt.rtol > 10.0 * UROUND && opt.rtol < 1.0) {
+    if !(opt.rtol.is_finite() && opt.rtol > MIN_RTOL && opt.rtol < 1.0) {
         return Err(Error::domain(
             "rtol",
             opt.rtol,
@@ -470,9 +476,7 @@ where
             )));
         }
         if 0.1 * h.abs() <= x.abs() * UROUND || h <= 0.0 || !h.is_finite() {
-            return Err(Error::Msg(format!(
-                "DOP853: step size too small (h = {h:.3e}) at t = {x:.6}"
-            )));
+            return Err(Error::Msg(format!("{STALL}: h = {h:.3e} at t = {x:.6}")));
         }
         let mut last = false;
         if x + 1.01 * h - t_end > 0.0 {
