@@ -396,6 +396,28 @@ fn one_window_matches_truth() {
     println!("one_window vs dense truth: {e:.3e}");
     assert!(e < 1e-12);
     assert!(one_window(&law, &z, -1.0, 1e-13).is_err());
+    let t0 = std::time::Instant::now();
+    let mut acc = 0.0;
+    for k in 0..2000 {
+        acc += one_window(&law, &z, sys.t_isco * (1.0 + 1e-4 * k as f64), 1e-13).unwrap()[0];
+    }
+    std::hint::black_box(acc);
+    println!(
+        "one_window at T_isco, rtol 1e-13: {:.2} us",
+        t0.elapsed().as_secs_f64() * 1e6 / 2000.0
+    );
+    // A zero-length solve is the identity with an empty dense output.
+    let s = dop853::solve(
+        kepler_rhs,
+        0.0,
+        &z,
+        0.0,
+        &Options::new(1e-10, 1e-13).dense(true),
+        |_, _| Ok(()),
+    )
+    .unwrap();
+    assert_eq!(s.z, z);
+    assert!(s.dense.unwrap().eval(0.0).is_err());
 }
 
 fn sim(args: &[&str]) -> std::process::Output {
@@ -480,4 +502,21 @@ fn cli_simulate_json_csv_and_errors() {
         );
     }
     assert_eq!(sim(&["--bogus"]).status.code(), Some(2));
+}
+
+#[test]
+fn rk45_full_span_figure() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let t_end = sys.t_end(0.9);
+    let tr = Truth::solve(&sys, &law, t_end, 1e-13).unwrap();
+    let s = rk45::solve(&law, &sys, &sys.z0(), t_end, 1e-12).unwrap();
+    let d = dphi_along(&s.t, &s.z, &tr);
+    let end = d.last().unwrap().abs();
+    println!(
+        "rk45 rtol 1e-12 (atol 1e-15): dphi(0.9 t_coal) = {end:.3e} rad, nfev {}, steps {}",
+        s.nfev, s.steps
+    );
+    // Paper Table 1: 1.8e-4 rad, 3e6 evaluations (its atol is not stated).
+    assert!(end > 1e-6 && end < 1e-2 && s.nfev > 1_000_000 && s.nfev < 10_000_000);
 }

@@ -240,12 +240,14 @@ impl Options {
 
 /// Dense output: the `contd8` coefficients of every accepted step. The solution is a
 /// degree-7 polynomial on each step, continuous across steps.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct Dense {
     /// Step boundaries `t_0 < t_1 < ... < t_n` (`n` steps).
     t: Vec<f64>,
     /// Coefficients `rcont1..rcont8` of step `i`.
     c: Vec<[Vec4; 8]>,
+    /// The state at `t_n`.
+    last: Vec4,
 }
 
 impl Dense {
@@ -257,7 +259,7 @@ impl Dense {
         self.t[0]
     }
     pub fn t_end(&self) -> f64 {
-        *self.t.last().unwrap_or(&self.t[0])
+        self.t[self.t.len() - 1]
     }
     /// Number of steps.
     pub fn len(&self) -> usize {
@@ -271,12 +273,7 @@ impl Dense {
         if i < self.c.len() {
             self.c[i][0]
         } else {
-            let c = &self.c[self.c.len() - 1];
-            let mut o = [0.0; 4];
-            for k in 0..4 {
-                o[k] = c[0][k] + c[1][k];
-            }
-            o
+            self.last
         }
     }
 
@@ -433,6 +430,7 @@ where
         let mut d = Dense {
             t: Vec::with_capacity(cap),
             c: Vec::with_capacity(cap),
+            last: *z0,
         };
         d.t.push(t0);
         Some(d)
@@ -626,6 +624,7 @@ where
                 }
                 d.c.push(r);
                 d.t.push(if last { t_end } else { xph });
+                d.last = ynew;
             }
             let xn = if last { t_end } else { xph };
             if ynew.iter().any(|v| !v.is_finite()) {
