@@ -226,7 +226,7 @@ fn rk45_error_scaling() {
     let mut prev = f64::INFINITY;
     let mut errs = Vec::new();
     for rtol in [1e-7, 1e-9, 1e-11] {
-        let s = rk45::solve(&ForceLaw::none(), &sys, &z0, t_end, rtol).unwrap();
+        let s = rk45::solve_with(&ForceLaw::none(), &sys, &z0, t_end, rtol, 1e-3 * rtol).unwrap();
         let err = maxdiff(s.z.last().unwrap(), &exact);
         println!(
             "rk45 rtol {rtol:.0e}: err {err:.3e}, nfev {}, steps {}",
@@ -514,9 +514,17 @@ fn rk45_full_span_figure() {
     let d = dphi_along(&s.t, &s.z, &tr);
     let end = d.last().unwrap().abs();
     println!(
-        "rk45 rtol 1e-12 (atol 1e-15): dphi(0.9 t_coal) = {end:.3e} rad, nfev {}, steps {}",
+        "rk45 rtol 1e-12 (atol 1e-12): dphi(0.9 t_coal) = {end:.4e} rad, nfev {}, steps {}",
         s.nfev, s.steps
     );
-    // Paper Table 1: 1.8e-4 rad, 3e6 evaluations (its atol is not stated).
-    assert!(end > 1e-6 && end < 1e-2 && s.nfev > 1_000_000 && s.nfev < 10_000_000);
+    // Paper Table 1: 1.8e-4 rad, 3e6 evaluations; scipy RK45 at rtol = atol = 1e-12 gives
+    // 1.8135e-4 rad with 3,112,586 evaluations.
+    assert!((end - 1.81e-4).abs() < 0.05e-4, "dphi {end}");
+    assert!(s.nfev > 2_900_000 && s.nfev < 3_300_000);
+    let s = rk45::solve_with(&law, &sys, &sys.z0(), t_end, 1e-12, 1e-15).unwrap();
+    let end = dphi_along(&s.t, &s.z, &tr).last().unwrap().abs();
+    println!(
+        "rk45 rtol 1e-12 (atol 1e-15): dphi(0.9 t_coal) = {end:.4e} rad, nfev {}",
+        s.nfev
+    );
 }

@@ -48,8 +48,9 @@ pub struct Rk45Solution {
     pub atol: f64,
 }
 
-/// Solve the full force law from `z0` at t = 0 to `t_end` at `rtol` with `atol = 1e-3 rtol`
-/// (the state components are O(1), so the solve is effectively relative).
+/// Solve the full force law from `z0` at t = 0 to `t_end` at `rtol` with `atol = rtol`:
+/// the paper's setting for its RK45 row (rtol 1e-12 gives 1.8e-4 rad with 3.1e6
+/// evaluations here and in scipy's `solve_ivp(method='RK45', rtol=atol=1e-12)`).
 pub fn solve(
     law: &ForceLaw<f64>,
     sys: &System,
@@ -57,7 +58,7 @@ pub fn solve(
     t_end: f64,
     rtol: f64,
 ) -> Result<Rk45Solution> {
-    solve_with(law, sys, z0, t_end, rtol, 1e-3 * rtol)
+    solve_with(law, sys, z0, t_end, rtol, rtol)
 }
 
 /// As [`solve`] with an explicit `atol`. Every accepted endpoint is checked for plunge,
