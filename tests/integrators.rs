@@ -528,3 +528,26 @@ fn rk45_full_span_figure() {
         s.nfev
     );
 }
+
+#[test]
+fn dop853_classical_order_8_at_fixed_step() {
+    // A tolerance that accepts every step and h_max = h0 = h: DOP853 at a fixed step, on a
+    // mildly eccentric orbit (e = 0.1) where the asymptotic regime starts early.
+    let z0: State = [1.0, 0.0, 0.0, 1.05];
+    let t_orb = 2.0 * PI * (-0.5 / energy(&z0)).powf(1.5);
+    let err = |m: usize| {
+        let h = t_orb / m as f64;
+        let mut opt = Options::new(0.5, 1e6).h_max(h);
+        opt.h0 = Some(h);
+        let s = dop853::solve(kepler_rhs, 0.0, &z0, 2.0 * t_orb, &opt, |_, _| Ok(())).unwrap();
+        assert_eq!(s.rejected, 0);
+        maxdiff(&s.z, &flow_f64(&z0, 2.0 * t_orb).unwrap())
+    };
+    let (e1, e2) = (err(40), err(80));
+    println!(
+        "dop853 fixed step: err {e1:.3e} -> {e2:.3e}, ratio {:.1} (2^8 = 256)",
+        e1 / e2
+    );
+    let order = (e1 / e2).log2();
+    assert!(order > 7.3 && order < 8.7, "order {order}");
+}
