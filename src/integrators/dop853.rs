@@ -4,6 +4,8 @@
 //! (`contd8`, three extra stages per step). Coefficients transcribed from Hairer's published
 //! tables. Forward integration only (`t_end >= t0`), 4-dimensional states.
 
+#![allow(clippy::excessive_precision)] // coefficients as published
+
 use crate::error::{Error, Result};
 
 /// A 4-dimensional state.
@@ -335,6 +337,7 @@ pub struct Solution {
 }
 
 /// Hairer's initial step guess for a method of order `iord`.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn initial_step<F: FnMut(f64, &Vec4) -> Vec4>(
     f: &mut F,
     t0: f64,
