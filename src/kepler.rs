@@ -70,13 +70,16 @@ fn kepler_fn<T: Real>(chi: T, r0: T, sigma0: T, alpha: T, h: T) -> (T, T) {
 }
 
 /// Solve the universal Kepler equation for `chi` in `f64`.
-fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64) -> Result<f64> {
+fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<f64>) -> Result<f64> {
     if h == 0.0 {
         return Ok(0.0);
     }
-    // initial guess: mean motion for ellipses, otherwise the near-parabolic guess
+    // initial guess: a nearby solve's chi if given, else mean motion for ellipses, else the
+    // near-parabolic guess
     let mut chi = if alpha > 0.0 { h * alpha } else { h / r0 };
-    if alpha > 0.0 {
+    if let Some(g) = guess.filter(|g| g.is_finite() && g.signum() == h.signum()) {
+        chi = g;
+    } else if alpha > 0.0 {
         // reduce whole periods: chi advances by 2 pi / sqrt(alpha) per period
         let period = 2.0 * std::f64::consts::PI / (alpha * alpha.sqrt());
         let n = (h / period).trunc();
@@ -126,8 +129,13 @@ pub fn flow<T: Real>(z: &[T; 4], h: T) -> Result<[T; 4]> {
 
 /// Kepler flow and the converged universal anomaly `chi` of the solve.
 pub fn flow_chi<T: Real>(z: &[T; 4], h: T) -> Result<([T; 4], f64)> {
+    flow_chi_from(z, h, None)
+}
+
+/// [`flow_chi`] with Newton started from `guess` (the chi of a nearby solve), if given.
+pub fn flow_chi_from<T: Real>(z: &[T; 4], h: T, guess: Option<f64>) -> Result<([T; 4], f64)> {
     let (r0, sigma0, alpha) = elements(z);
-    let chi = solve_chi(val(r0), val(sigma0), val(alpha), val(h))?;
+    let chi = solve_chi(val(r0), val(sigma0), val(alpha), val(h), guess)?;
     Ok((eval_flow(z, h, chi, r0, sigma0, alpha), chi))
 }
 
@@ -209,10 +217,22 @@ pub fn pullback<T: Real>(
     s: T,
     field: impl Fn(&[T; 4]) -> [T; 4],
 ) -> Result<([T; 4], [T; 4])> {
-    let (w, chi) = flow_chi(z, s)?;
+    let (w, v, _) = pullback_from(z, s, None, field)?;
+    Ok((w, v))
+}
+
+/// [`pullback`] with the scalar solve started from `guess`; also returns the solve's chi.
+#[inline]
+pub fn pullback_from<T: Real>(
+    z: &[T; 4],
+    s: T,
+    guess: Option<f64>,
+    field: impl Fn(&[T; 4]) -> [T; 4],
+) -> Result<([T; 4], [T; 4], f64)> {
+    let (w, chi) = flow_chi_from(z, s, guess)?;
     let fw = field(&w);
     let back = flow_known_chi(&dual_state(&w, &fw), Dual::from_re(-s), -chi);
-    Ok((w, split(&back).1))
+    Ok((w, split(&back).1, chi))
 }
 
 /// The 4x4 Jacobian `M(h; z) = dPhiK_h(z)/dz` by forward-mode AD, with the endpoint.

@@ -9,6 +9,10 @@
 use crate::error::{Error, Result};
 use crate::real::{c, val, Real};
 
+/// Relative margin below the circular minimum `-1/(2 L*^2)` that is taken as rounding and
+/// projected onto the circular orbit (lambda = 0); larger deficits are an error.
+pub const CIRCULAR_SNAP: f64 = 1e-13;
+
 /// Energy after the rescale by `lambda`, and its derivative in `lambda`.
 #[inline]
 fn e_of<T: Real>(lambda: T, r: T, pr: T, rc: T, l: T) -> (T, T) {
@@ -29,12 +33,17 @@ pub fn project<T: Real>(w: &[T; 4], e_target: T, l_target: T) -> Result<[T; 4]> 
     let l = l_target;
     let rc = l * l;
     let e_min = -(rc * 2.0).recip();
-    if !(val(e_target) >= val(e_min)) || !val(e_target).is_finite() || !(val(e_target) < 0.0) {
-        return Err(Error::Unreachable {
-            e_target: val(e_target),
-            e_min: val(e_min),
-            l_target: val(l),
-        });
+    if !val(e_target).is_finite() || !(val(e_target) < 0.0) || !val(l).is_finite() {
+        return Err(Error::Unreachable { e_target: val(e_target), e_min: val(e_min), l_target: val(l) });
+    }
+    if val(e_target) <= val(e_min) {
+        // Below the circular minimum: unreachable, unless by a rounding-level margin, where
+        // the nearest state on the ray is the circular orbit itself (lambda = 0).
+        if val(e_min) - val(e_target) > CIRCULAR_SNAP * val(e_min).abs() {
+            return Err(Error::Unreachable { e_target: val(e_target), e_min: val(e_min), l_target: val(l) });
+        }
+        let vt = l / rc;
+        return Ok([ux * rc, uy * rc, -(uy * vt), ux * vt]);
     }
     // Newton in f64 from lambda = 1
     let (rf, prf, rcf, lf, ef) = (val(r), val(pr), val(rc), val(l), val(e_target));

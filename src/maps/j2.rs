@@ -17,7 +17,8 @@
 //! `s -> PhiK_s(z + chi1(z, s))`).
 
 use crate::error::{Error, Result};
-use crate::kepler::{flow, pullback};
+use crate::kepler::{flow_chi_from, pullback, pullback_from};
+use std::cell::RefCell;
 use crate::maps::WindowMap;
 use crate::projection::project;
 use crate::quadrature::{gauss, GaussRule};
@@ -52,6 +53,9 @@ pub enum Exponential {
     /// RK4 sub-steps doubled (1, 2, 4, ...) until successive results agree to `tol` (max norm
     /// on the state; the finer result is returned).
     Converged(f64),
+    /// `ceil(k h / T_orb)` RK4 sub-steps (at least 1): the default converged exponential
+    /// (one sub-step per orbit agrees with 4 per orbit to 4 digits of the chained phase).
+    Rk4PerOrbit(f64),
 }
 
 /// Along which window arc the projection's flux targets are integrated.
@@ -111,17 +115,61 @@ pub struct J2<T: Real = f64> {
 impl J2<f64> {
     /// Parse an arm id: `j2-single`, `j2-exp1`, `j2-exp`, `j2-omega2-1`, `j2-omega2`,
     /// `j2-v0`, each optionally with `+proj`.
+    ///
+    /// Options for convergence studies follow a colon, comma-separated: `mid=K` (K midpoint
+    /// sub-steps), `rk4=K` (K RK4 sub-steps), `rk4-per-orbit=X`, `tol=X` (converged to X), `nodes=N` (fixed
+    /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start` (projection arc);
+    /// e.g. `j2-exp:rk4=2,nodes=24+proj`.
     pub fn from_id(id: &str, law: ForceLaw<f64>) -> Result<Self> {
-        let (base, proj) = match id.strip_suffix("+proj") {
-            Some(b) => (b, Some(Arc::Own)),
-            None => (id, None),
+        let (id, proj_suffix) = match id.strip_suffix("+proj") {
+            Some(b) => (b, true),
+            None => (id, false),
+        };
+        let (base, opts) = match id.split_once(':') {
+            Some((b, o)) => (b, o),
+            None => (id, ""),
+        };
+        let mut m = Self::from_base(base, law, proj_suffix)?;
+        for opt in opts.split(',').filter(|s| !s.is_empty()) {
+            let bad = || Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start");
+            let (k, v) = opt.split_once('=').ok_or_else(bad)?;
+            let count = || v.parse::<usize>().ok().filter(|n| (1..=256).contains(n)).ok_or_else(bad);
+            match k {
+                "mid" => m.exp = Exponential::Midpoint(count()?),
+                "rk4" => m.exp = Exponential::Rk4(count()?),
+                "rk4-per-orbit" => m.exp = Exponential::Rk4PerOrbit(v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?),
+                "tol" => m.exp = Exponential::Converged(v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?),
+                "nodes" => m.nodes.fixed = Some(count()?),
+                "per-orbit" => m.nodes.per_orbit = v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?,
+                "arc" => {
+                    let arc = match v {
+                        "own" => Arc::Own,
+                        "mid" => Arc::Midpoint,
+                        "start" => Arc::Start,
+                        _ => return Err(bad()),
+                    };
+                    if m.proj.is_none() {
+                        return Err(Error::domain("arm option", opt, "arc= needs a projected arm (+proj)"));
+                    }
+                    m.proj = Some(arc);
+                }
+                _ => return Err(bad()),
+            }
+        }
+        Ok(m)
+    }
+
+    fn from_base(id: &str, law: ForceLaw<f64>, proj: bool) -> Result<Self> {
+        let (base, proj) = match proj {
+            true => (id, Some(Arc::Own)),
+            false => (id, None),
         };
         let (generator, exp) = match base {
             "j2-single" => (Generator::Omega1, Exponential::Single),
             "j2-exp1" => (Generator::Omega1, Exponential::Midpoint1),
-            "j2-exp" => (Generator::Omega1, Exponential::Converged(DEFAULT_EXP_TOL)),
+            "j2-exp" => (Generator::Omega1, Exponential::Rk4PerOrbit(1.0)),
             "j2-omega2-1" => (Generator::Omega12, Exponential::Midpoint1),
-            "j2-omega2" => (Generator::Omega12, Exponential::Converged(DEFAULT_EXP_TOL)),
+            "j2-omega2" => (Generator::Omega12, Exponential::Rk4PerOrbit(1.0)),
             "j2-v0" => (Generator::Zero, Exponential::Single),
             _ => return Err(Error::domain("arm", id, "unknown J2 arm")),
         };
@@ -146,6 +194,12 @@ impl J2<f64> {
             fp_tol: self.fp_tol,
         }
     }
+}
+
+thread_local! {
+    /// Per-thread warm starts of the node solves within one window: the universal anomaly of
+    /// each node's last Kepler solve (cleared at every window start).
+    static CHI: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Default tolerance of the converged exponential (max norm on the state, ~ 5 ulp at r ~ 1).
@@ -182,13 +236,26 @@ impl<T: Real> J2<T> {
         gauss(self.nodes.count(val(h), t_orb))
     }
 
-    /// `A(s_j)(w)` at the rule's nodes `s_j = h x_j`.
+    /// `A(s_j)(w)` at the rule's nodes `s_j = h x_j`. The scalar Kepler solves start from
+    /// the node's chi of the previous call in this window (states a generator apart).
     fn a_nodes(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<Vec<[T; 4]>> {
         let law = &self.law;
-        rule.nodes
-            .iter()
-            .map(|&x| pullback(w, h * x, |q| law.field(q)).map(|(_, v)| v))
-            .collect()
+        CHI.with(|c| {
+            let mut chis = c.borrow_mut();
+            let warm = chis.len() == rule.n();
+            if !warm {
+                chis.clear();
+                chis.resize(rule.n(), f64::NAN);
+            }
+            let mut out = Vec::with_capacity(rule.n());
+            for (k, &x) in rule.nodes.iter().enumerate() {
+                let g = if warm { Some(chis[k]) } else { None };
+                let (_, v, chi) = pullback_from(w, h * x, g, |q| law.field(q))?;
+                chis[k] = chi;
+                out.push(v);
+            }
+            Ok(out)
+        })
     }
 
     /// `chi1 = h sum_j w_j A_j`.
@@ -283,15 +350,24 @@ impl<T: Real> J2<T> {
                 Ok(u)
             }
             Exponential::Rk4(k) => self.rk4(z, vz, k.max(1), h, rule),
+            Exponential::Rk4PerOrbit(k) => {
+                let e = val(energy(z));
+                let t_orb = if e < 0.0 { 2.0 * PI * (-0.5 / e).powf(1.5) } else { val(h).abs() };
+                let n = ((k * val(h).abs() / t_orb) - 1e-9).ceil().max(1.0) as usize;
+                self.rk4(z, vz, n, h, rule)
+            }
             Exponential::Converged(tol) => {
                 let mut prev = self.rk4(z, vz, 1, h, rule)?;
                 let mut k = 2;
+                let mut d_prev = f64::INFINITY;
                 loop {
                     let next = self.rk4(z, vz, k, h, rule)?;
                     let d = dist(&next, &prev);
-                    if d <= tol {
+                    // converged, or the sub-step refinement stalled at rounding level
+                    if d <= tol || (d <= 1e3 * tol && d > 0.25 * d_prev) {
                         return Ok(next);
                     }
+                    d_prev = d;
                     if k >= 64 {
                         return Err(Error::NoConvergence {
                             what: "converged exponential (RK4 sub-steps)".into(),
@@ -395,7 +471,8 @@ impl<T: Real> J2<T> {
                     p
                 }
             };
-            let q = flow(&base, h * rule.nodes[k])?;
+            let g = CHI.with(|c| c.borrow().get(k).copied());
+            let (q, _) = flow_chi_from(&base, h * rule.nodes[k], g)?;
             let (e, l) = self.law.fluxes(&q);
             let wk: T = c(rule.weights[k]);
             de += wk * e;
@@ -424,9 +501,10 @@ impl<T: Real> WindowMap<T> for J2<T> {
 
     fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
         let rule = self.rule(z, h);
+        CHI.with(|c| c.borrow_mut().clear());
         let (vz, a) = self.v_full(z, h, &rule)?;
         let u = self.exponential(z, &vz, h, &rule)?;
-        let w = flow(&u, h)?;
+        let (w, _) = flow_chi_from(&u, h, None)?;
         match self.proj {
             None => Ok(w),
             Some(arc) => {
