@@ -18,4 +18,5 @@ pub mod quadrature;
 pub mod real;
 pub mod scoring;
 pub mod system;
+pub mod taylor;
 pub mod truth;

@@ -19,3 +19,6 @@ pub trait WindowMap<T: Real = f64>: Send + Sync {
         None
     }
 }
+
+pub mod j1;
+pub mod j2k;

@@ -1,0 +1,235 @@
+//! SIMFONIA-J1: the Taylor tower of the full field, `u + sum_{k=1..p} h^k/k! f_k(u)`.
+//!
+//! The tower is computed by truncated power-series arithmetic ([`crate::taylor`]): the state
+//! series `z(t) = sum_k z_k t^k` is built one order at a time from `(k+1) z_{k+1} =
+//! [f(z(t))]_k`, with `f` = Kepler + every term of the [`ForceLaw`], and the powers of
+//! `s = r^2` (`s^-3/2 .. s^-7/2`, `s^-p/2`, `s^-5/4`) by Miller's recurrence. No
+//! hand-expanded derivatives. The projected variant (`+proj`) maps the endpoint onto the
+//! shell `E* = E(z) + dE`, `L* = L(z) + dL`, with `(dE, dL)` the Gauss–Legendre integrals of
+//! `law.fluxes` along the map's own arc, the Taylor polynomial `t -> sum_k z_k t^k`.
+
+use crate::error::{Error, Result};
+use crate::maps::WindowMap;
+use crate::projection::project;
+use crate::quadrature::gauss;
+use crate::system::{ang_mom, energy, ForceLaw, State};
+use crate::taylor::{horner, mul_k, pow_k};
+
+/// Highest supported order p.
+pub const MAX_ORDER: usize = 30;
+const N: usize = MAX_ORDER + 1;
+
+/// Taylor coefficients `z_k` of the solution through `z_0 = u`, per component:
+/// `c[i][k]`, `k = 0..=order` (entries above `order` are zero).
+#[derive(Clone, Debug)]
+pub struct TaylorCoeffs {
+    pub c: [[f64; N]; 4],
+    pub order: usize,
+}
+
+impl TaylorCoeffs {
+    /// The polynomial arc `sum_k z_k t^k` at time `t` (t in units of SPEC 1).
+    #[inline]
+    pub fn eval(&self, t: f64) -> State {
+        let p = self.order + 1;
+        [
+            horner(&self.c[0][..p], t),
+            horner(&self.c[1][..p], t),
+            horner(&self.c[2][..p], t),
+            horner(&self.c[3][..p], t),
+        ]
+    }
+}
+
+/// Taylor coefficients of order `order` (1..=30) of the full field of `law` at `u`.
+pub fn coeffs(law: &ForceLaw<f64>, u: &State, order: usize) -> Result<TaylorCoeffs> {
+    if order == 0 || order > MAX_ORDER {
+        return Err(Error::domain("taylor order", order, "must lie in 1..=30"));
+    }
+    if u.iter().any(|v| !v.is_finite()) {
+        return Err(Error::NonFinite {
+            t: f64::NAN,
+            what: format!("Taylor start z = {u:?}"),
+        });
+    }
+    if u[0] * u[0] + u[1] * u[1] == 0.0 {
+        return Err(Error::domain("r", 0.0, "the Taylor tower needs r > 0"));
+    }
+    let z = [[0.0f64; N]; 4];
+    let mut z = z;
+    for i in 0..4 {
+        z[i][0] = u[i];
+    }
+    let rr = law.eps != 0.0;
+    let drag = law.drag;
+    let radial = law.radial;
+    // intermediate series
+    let mut s = [0.0; N]; // r^2
+    let mut ri3 = [0.0; N];
+    let mut gx = [0.0; N]; // x r^-3
+    let mut gy = [0.0; N];
+    // radiation reaction
+    let (mut v2, mut qv, mut qv2) = ([0.0; N], [0.0; N], [0.0; N]);
+    let (mut ri4, mut ri5, mut ri6, mut ri7) = ([0.0; N], [0.0; N], [0.0; N], [0.0; N]);
+    let (mut v2ri3, mut qv2ri5, mut v2ri5, mut qv2ri7) = ([0.0; N], [0.0; N], [0.0; N], [0.0; N]);
+    let (mut cv, mut inner, mut cq) = ([0.0; N], [0.0; N], [0.0; N]);
+    // drag and radial
+    let (mut rp, mut rad) = ([0.0; N], [0.0; N]);
+    let dp = drag.map(|d| -0.5 * d.p).unwrap_or(0.0);
+    for k in 0..order {
+        let [x, y, vx, vy] = &z;
+        s[k] = mul_k(x, x, k) + mul_k(y, y, k);
+        if k == 0 && !(s[0] > 0.0) {
+            return Err(Error::domain(
+                "r",
+                s[0].sqrt(),
+                "the Taylor tower needs r > 0",
+            ));
+        }
+        ri3[k] = pow_k(&s, -1.5, &ri3, k);
+        gx[k] = mul_k(x, &ri3, k);
+        gy[k] = mul_k(y, &ri3, k);
+        let mut ax = -gx[k];
+        let mut ay = -gy[k];
+        if rr {
+            v2[k] = mul_k(vx, vx, k) + mul_k(vy, vy, k);
+            qv[k] = mul_k(x, vx, k) + mul_k(y, vy, k);
+            qv2[k] = mul_k(&qv, &qv, k);
+            ri4[k] = pow_k(&s, -2.0, &ri4, k);
+            ri5[k] = pow_k(&s, -2.5, &ri5, k);
+            ri6[k] = pow_k(&s, -3.0, &ri6, k);
+            ri7[k] = pow_k(&s, -3.5, &ri7, k);
+            v2ri3[k] = mul_k(&v2, &ri3, k);
+            qv2ri5[k] = mul_k(&qv2, &ri5, k);
+            v2ri5[k] = mul_k(&v2, &ri5, k);
+            qv2ri7[k] = mul_k(&qv2, &ri7, k);
+            // (16/5 r^-4 - 48/5 v^2 r^-3 + 24 (q.v)^2 r^-5)
+            cv[k] = 3.2 * ri4[k] - 9.6 * v2ri3[k] + 24.0 * qv2ri5[k];
+            // (q.v) (16/15 r^-6 + 144/5 v^2 r^-5 - 40 (q.v)^2 r^-7)
+            inner[k] = (16.0 / 15.0) * ri6[k] + 28.8 * v2ri5[k] - 40.0 * qv2ri7[k];
+            cq[k] = mul_k(&qv, &inner, k);
+            ax += law.eps * (mul_k(&cv, vx, k) + mul_k(&cq, x, k));
+            ay += law.eps * (mul_k(&cv, vy, k) + mul_k(&cq, y, k));
+        }
+        if let Some(d) = drag {
+            // -kappa r^-p v
+            rp[k] = pow_k(&s, dp, &rp, k);
+            ax -= d.kappa * mul_k(&rp, vx, k);
+            ay -= d.kappa * mul_k(&rp, vy, k);
+        }
+        if let Some(beta) = radial {
+            // -beta r^-5/2 q
+            rad[k] = pow_k(&s, -1.25, &rad, k);
+            ax -= beta * mul_k(&rad, x, k);
+            ay -= beta * mul_k(&rad, y, k);
+        }
+        let kk = (k + 1) as f64;
+        let f = [vx[k], vy[k], ax, ay];
+        for i in 0..4 {
+            z[i][k + 1] = f[i] / kk;
+        }
+    }
+    if z.iter().any(|row| row.iter().any(|v| !v.is_finite())) {
+        return Err(Error::NonFinite {
+            t: f64::NAN,
+            what: format!("Taylor coefficients from z = {u:?}"),
+        });
+    }
+    Ok(TaylorCoeffs { c: z, order })
+}
+
+/// Taylor flow of the full field over `h` in `substeps` equal steps of order `order`
+/// (a high-order reference: order ~20, a few substeps at T_isco).
+pub fn taylor_flow(
+    law: &ForceLaw<f64>,
+    z: &State,
+    h: f64,
+    order: usize,
+    substeps: usize,
+) -> Result<State> {
+    if !h.is_finite() || substeps == 0 {
+        return Err(Error::domain(
+            "taylor step",
+            h,
+            "h must be finite and substeps >= 1",
+        ));
+    }
+    let dt = h / substeps as f64;
+    let mut w = *z;
+    for _ in 0..substeps {
+        w = coeffs(law, &w, order)?.eval(dt);
+    }
+    Ok(w)
+}
+
+/// Number of Gauss–Legendre nodes for flux targets over a window `h`: 8 up to 0.1 time
+/// units (T_isco = 0.0923), then 8 per further 0.1, at most 256.
+pub fn target_nodes(h: f64) -> usize {
+    ((8.0 * (h.abs() / 0.1).ceil()) as usize).clamp(8, 256)
+}
+
+/// Flux targets `(dE, dL) = int_0^h law.fluxes(arc(t)) dt` by an `n`-node Gauss rule.
+pub fn arc_targets(
+    law: &ForceLaw<f64>,
+    arc: impl Fn(f64) -> State,
+    h: f64,
+    n: usize,
+) -> (f64, f64) {
+    let g = gauss(n);
+    let (mut de, mut dl) = (0.0, 0.0);
+    for (s, w) in g.nodes.iter().zip(&g.weights) {
+        let (e, l) = law.fluxes(&arc(s * h));
+        de += w * e;
+        dl += w * l;
+    }
+    (de * h, dl * h)
+}
+
+/// The J1 Taylor-tower map of order `order`, optionally shell-projected.
+#[derive(Clone, Debug)]
+pub struct Taylor {
+    pub law: ForceLaw<f64>,
+    pub order: usize,
+    pub proj: bool,
+}
+
+impl Taylor {
+    pub fn new(law: ForceLaw<f64>, order: usize, proj: bool) -> Self {
+        Self { law, order, proj }
+    }
+}
+
+/// Projected Taylor endpoint: the endpoint of `tc` at `h`, mapped onto the shell with flux
+/// targets along the polynomial arc.
+pub fn project_on_arc(
+    law: &ForceLaw<f64>,
+    z: &State,
+    tc: &TaylorCoeffs,
+    w: &State,
+    h: f64,
+) -> Result<State> {
+    let (de, dl) = arc_targets(law, |t| tc.eval(t), h, target_nodes(h));
+    project(w, energy(z) + de, ang_mom(z) + dl)
+}
+
+impl WindowMap<f64> for Taylor {
+    fn id(&self) -> String {
+        format!(
+            "j1-taylor{}{}",
+            self.order,
+            if self.proj { "+proj" } else { "" }
+        )
+    }
+
+    fn step(&self, z: &State, h: f64) -> Result<State> {
+        if !h.is_finite() {
+            return Err(Error::domain("h", h, "window length must be finite"));
+        }
+        let tc = coeffs(&self.law, z, self.order)?;
+        let w = tc.eval(h);
+        if !self.proj {
+            return Ok(w);
+        }
+        project_on_arc(&self.law, z, &tc, &w, h)
+    }
+}
