@@ -322,5 +322,15 @@ fn j2k_maps_and_controls() {
         sinfonia::kepler::flow_f64(&z, h).unwrap()
     );
     assert_eq!(J2k::identity(&law, true).id(), "j2k-identity+proj");
+    // an unwritable cache is reported, not fatal
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("not-a-dir");
+    std::fs::write(&file, b"x").unwrap();
+    let mut cfg2 = cfg.clone();
+    cfg2.n_train = 512;
+    cfg2.degree = 3;
+    cfg2.cache_dir = Some(file.join("sub"));
+    let m2 = J2k::train(&sys, &law, &cfg2).unwrap();
+    assert!(m2.cache_error.is_some() && !m2.fit_from_cache);
     let _ = std::fs::remove_dir_all(&dir);
 }

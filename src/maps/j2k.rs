@@ -269,6 +269,8 @@ pub struct J2k {
     pub fit_from_cache: bool,
     pub seed: u64,
     pub n_train: usize,
+    /// Why the cache could not be written, if it could not (training still succeeded).
+    pub cache_error: Option<String>,
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
@@ -442,11 +444,12 @@ fn least_squares(feats: &[f64], y: &[[f64; 4]], nf: usize) -> Result<(Vec<f64>, 
 }
 
 /// Training data `(states, W_true)`, from the cache or computed (rayon, order-preserving).
+/// Returns `(states, W_true, from_cache, cache write error)`.
 fn training_data(
     sys: &System,
     law: &ForceLaw<f64>,
     cfg: &J2kConfig,
-) -> Result<(Vec<State>, Vec<State>, bool)> {
+) -> Result<(Vec<State>, Vec<State>, bool, Option<String>)> {
     let (dk, _) = keys(sys, law, cfg);
     let (dpath, _) = cache_paths(sys, law, cfg);
     let states = draw_states(&cfg.annulus, cfg.n_train, cfg.seed);
@@ -456,7 +459,7 @@ fn training_data(
                 .chunks_exact(4)
                 .map(|c| [c[0], c[1], c[2], c[3]])
                 .collect();
-            return Ok((states, ws, true));
+            return Ok((states, ws, true, None));
         }
     }
     let ws: Vec<State> = states
@@ -464,8 +467,10 @@ fn training_data(
         .map(|z| w_true(law, z, cfg.h))
         .collect::<Result<Vec<_>>>()?;
     let flat: Vec<f64> = ws.iter().flat_map(|w| w.iter().copied()).collect();
-    write_blob(&cfg.cache_dir(), &dpath, &dk, &flat)?;
-    Ok((states, ws, false))
+    let werr = write_blob(&cfg.cache_dir(), &dpath, &dk, &flat)
+        .err()
+        .map(|e| e.to_string());
+    Ok((states, ws, false, werr))
 }
 
 impl J2k {
@@ -508,6 +513,7 @@ impl J2k {
             fit_from_cache: false,
             seed: cfg.seed,
             n_train: cfg.n_train,
+            cache_error: None,
         };
         if let Some(v) = read_blob(&fpath, &fk) {
             if v.len() == 1 + 4 * nf {
@@ -520,7 +526,8 @@ impl J2k {
             }
         }
         let td = Instant::now();
-        let (states, ws, cached) = training_data(sys, law, cfg)?;
+        let (states, ws, cached, werr) = training_data(sys, law, cfg)?;
+        map.cache_error = werr;
         map.data_seconds = td.elapsed().as_secs_f64();
         map.data_from_cache = cached;
         let tf = Instant::now();
@@ -545,7 +552,9 @@ impl J2k {
         let mut blob = Vec::with_capacity(1 + 4 * nf);
         blob.push(res);
         blob.extend_from_slice(&map.coef);
-        write_blob(&cfg.cache_dir(), &fpath, &fk, &blob)?;
+        if let Err(e) = write_blob(&cfg.cache_dir(), &fpath, &fk, &blob) {
+            map.cache_error.get_or_insert(e.to_string());
+        }
         map.train_seconds = t0.elapsed().as_secs_f64();
         Ok(map)
     }
@@ -568,6 +577,7 @@ impl J2k {
             fit_from_cache: false,
             seed: 0,
             n_train: 0,
+            cache_error: None,
         }
     }
 
