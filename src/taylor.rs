@@ -5,13 +5,16 @@
 //! of the result itself, so that a Taylor integrator can build every series one order at a
 //! time (`(k+1) z_{k+1} = [f(z(t))]_k`). Powers use J.C.P. Miller's recurrence:
 //! `b = a^alpha`: `k a_0 b_k = sum_{j=1..k} (alpha j - (k - j)) a_j b_{k-j}`.
-//! [`Series`] wraps the same recurrences for whole truncated series.
+//! [`Series`] wraps the same recurrences for whole truncated `f64` series. Generic over
+//! [`Real`], so dual numbers carry derivatives through every coefficient.
+
+use crate::real::Real;
 
 /// Coefficient `k` of `a * b`.
 #[inline(always)]
-pub fn mul_k(a: &[f64], b: &[f64], k: usize) -> f64 {
-    let mut s = 0.0;
-    for j in 0..=k {
+pub fn mul_k<T: Real>(a: &[T], b: &[T], k: usize) -> T {
+    let mut s = a[0] * b[k];
+    for j in 1..=k {
         s += a[j] * b[k - j];
     }
     s
@@ -19,7 +22,7 @@ pub fn mul_k(a: &[f64], b: &[f64], k: usize) -> f64 {
 
 /// Coefficient `k` of `c = a / b` (uses `c[0..k]`; `b[0] != 0`).
 #[inline(always)]
-pub fn div_k(a: &[f64], b: &[f64], c: &[f64], k: usize) -> f64 {
+pub fn div_k<T: Real>(a: &[T], b: &[T], c: &[T], k: usize) -> T {
     let mut s = a[k];
     for j in 1..=k {
         s -= b[j] * c[k - j];
@@ -29,52 +32,65 @@ pub fn div_k(a: &[f64], b: &[f64], c: &[f64], k: usize) -> f64 {
 
 /// Coefficient `k` of `b = a^alpha` (Miller; uses `b[0..k]`; `a[0] > 0`).
 #[inline(always)]
-pub fn pow_k(a: &[f64], alpha: f64, b: &[f64], k: usize) -> f64 {
+pub fn pow_k<T: Real>(a: &[T], alpha: f64, b: &[T], k: usize) -> T {
     if k == 0 {
         return a[0].powf(alpha);
     }
-    let mut s = 0.0;
+    let mut s = T::zero();
     for j in 1..=k {
-        s += (alpha * j as f64 - (k - j) as f64) * a[j] * b[k - j];
+        s += a[j] * b[k - j] * (alpha * j as f64 - (k - j) as f64);
     }
-    s / (k as f64 * a[0])
+    s / (a[0] * k as f64)
+}
+
+/// [`pow_k`] with an exponent of type `T` (derivatives in the exponent).
+#[inline(always)]
+pub fn powt_k<T: Real>(a: &[T], alpha: T, b: &[T], k: usize) -> T {
+    if k == 0 {
+        return (alpha * a[0].ln()).exp();
+    }
+    let mut s = T::zero();
+    for j in 1..=k {
+        s += a[j] * b[k - j] * (alpha * j as f64 - (k - j) as f64);
+    }
+    s / (a[0] * k as f64)
 }
 
 /// Coefficient `k` of `b = exp(a)` (uses `b[0..k]`).
 #[inline(always)]
-pub fn exp_k(a: &[f64], b: &[f64], k: usize) -> f64 {
+pub fn exp_k<T: Real>(a: &[T], b: &[T], k: usize) -> T {
     if k == 0 {
         return a[0].exp();
     }
-    let mut s = 0.0;
+    let mut s = T::zero();
     for j in 1..=k {
-        s += j as f64 * a[j] * b[k - j];
+        s += a[j] * b[k - j] * j as f64;
     }
     s / k as f64
 }
 
 /// Coefficient `k` of `b = ln(a)` (uses `b[0..k]`; `a[0] > 0`).
 #[inline(always)]
-pub fn ln_k(a: &[f64], b: &[f64], k: usize) -> f64 {
+pub fn ln_k<T: Real>(a: &[T], b: &[T], k: usize) -> T {
     if k == 0 {
         return a[0].ln();
     }
-    let mut s = k as f64 * a[k];
+    let mut s = a[k] * k as f64;
     for j in 1..k {
-        s -= j as f64 * b[j] * a[k - j];
+        s -= b[j] * a[k - j] * j as f64;
     }
-    s / (k as f64 * a[0])
+    s / (a[0] * k as f64)
 }
 
 /// Coefficients `k` of `(s, c) = (sin a, cos a)` (uses `s[0..k]`, `c[0..k]`).
 #[inline(always)]
-pub fn sin_cos_k(a: &[f64], s: &[f64], c: &[f64], k: usize) -> (f64, f64) {
+pub fn sin_cos_k<T: Real>(a: &[T], s: &[T], c: &[T], k: usize) -> (T, T) {
     if k == 0 {
         return a[0].sin_cos();
     }
-    let (mut ss, mut cc) = (0.0, 0.0);
+    let (mut ss, mut cc) = (T::zero(), T::zero());
     for j in 1..=k {
-        let ja = j as f64 * a[j];
+        let ja = a[j] * j as f64;
         ss += ja * c[k - j];
         cc -= ja * s[k - j];
     }
@@ -83,8 +99,8 @@ pub fn sin_cos_k(a: &[f64], s: &[f64], c: &[f64], k: usize) -> (f64, f64) {
 
 /// Horner evaluation of `sum_k a[k] t^k`.
 #[inline(always)]
-pub fn horner(a: &[f64], t: f64) -> f64 {
-    let mut s = 0.0;
+pub fn horner<T: Real>(a: &[T], t: T) -> T {
+    let mut s = T::zero();
     for &v in a.iter().rev() {
         s = s * t + v;
     }

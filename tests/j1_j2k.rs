@@ -334,3 +334,73 @@ fn j2k_maps_and_controls() {
     assert!(m2.cache_error.is_some() && !m2.fit_from_cache);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn j1_generic_over_duals_gives_parameter_derivatives() {
+    use sinfonia::real::{lift, Dual64};
+    use sinfonia::system::Drag;
+    let sys = System::paper();
+    let h = sys.t_isco;
+    let (kappa, p) = (3e-8, 1.0);
+    // at r = 0.6 (ln r = -0.5) the drag depends visibly on its exponent p
+    let z_start = [0.6, 0.0, 0.0, 0.6f64.powf(-0.5)];
+    // the projection's lambda is ill-conditioned near the circle (dE/dlambda ~ e^2), so
+    // rounding differences between the f64 and dual paths grow there: looser tolerances.
+    for (proj, tol_re, tol_d) in [(false, 1e-14, 1e-6f64), (true, 1e-10, 1e-2)] {
+        let run_f64 = |k: f64, pp: f64| {
+            let m = Taylor::new(sys.vacuum().with_drag(k, pp), 7, proj);
+            let mut z = z_start;
+            for _ in 0..50 {
+                z = m.step(&z, h).unwrap();
+            }
+            z
+        };
+        let base = run_f64(kappa, p);
+        for which in 0..2 {
+            let mut law = sys.vacuum().with_drag(kappa, p).lift::<Dual64>();
+            law.drag = Some(if which == 0 {
+                Drag {
+                    kappa: Dual64::new(kappa, 1.0),
+                    p: Dual64::from(p),
+                }
+            } else {
+                Drag {
+                    kappa: Dual64::from(kappa),
+                    p: Dual64::new(p, 1.0),
+                }
+            });
+            let m = Taylor::new(law, 7, proj);
+            let mut z: [Dual64; 4] = lift(&z_start);
+            for _ in 0..50 {
+                z = m.step(&z, Dual64::from(h)).unwrap();
+            }
+            let d = if which == 0 { kappa * 0.1 } else { 1e-2 };
+            // central differences: exact for kappa (linear), O(d^2) for p
+            let tol_d = if which == 0 { tol_d } else { tol_d.max(1e-3) };
+            let (zp, zm) = if which == 0 {
+                (run_f64(kappa + d, p), run_f64(kappa - d, p))
+            } else {
+                (run_f64(kappa, p + d), run_f64(kappa, p - d))
+            };
+            let scale = zp
+                .iter()
+                .zip(&zm)
+                .map(|(a, b)| ((a - b) / (2.0 * d)).abs())
+                .fold(0.0, f64::max);
+            for i in 0..4 {
+                assert!(
+                    (z[i].re - base[i]).abs() < tol_re,
+                    "proj {proj}: real part {} vs {}",
+                    z[i].re,
+                    base[i]
+                );
+                let fd = (zp[i] - zm[i]) / (2.0 * d);
+                assert!(
+                    (z[i].eps - fd).abs() <= tol_d * scale,
+                    "proj {proj} param {which} comp {i}: ad {} fd {fd}",
+                    z[i].eps
+                );
+            }
+        }
+    }
+}

@@ -12,8 +12,9 @@ use crate::error::{Error, Result};
 use crate::maps::WindowMap;
 use crate::projection::project;
 use crate::quadrature::gauss;
-use crate::system::{ang_mom, energy, ForceLaw, State};
-use crate::taylor::{horner, mul_k, pow_k};
+use crate::real::{val, Real};
+use crate::system::{ang_mom, energy, ForceLaw};
+use crate::taylor::{horner, mul_k, pow_k, powt_k};
 
 /// Highest supported order p.
 pub const MAX_ORDER: usize = 30;
@@ -22,15 +23,15 @@ const N: usize = MAX_ORDER + 1;
 /// Taylor coefficients `z_k` of the solution through `z_0 = u`, per component:
 /// `c[i][k]`, `k = 0..=order` (entries above `order` are zero).
 #[derive(Clone, Debug)]
-pub struct TaylorCoeffs {
-    pub c: [[f64; N]; 4],
+pub struct TaylorCoeffs<T = f64> {
+    pub c: [[T; N]; 4],
     pub order: usize,
 }
 
-impl TaylorCoeffs {
+impl<T: Real> TaylorCoeffs<T> {
     /// The polynomial arc `sum_k z_k t^k` at time `t` (t in units of SPEC 1).
     #[inline]
-    pub fn eval(&self, t: f64) -> State {
+    pub fn eval(&self, t: T) -> [T; 4] {
         let p = self.order + 1;
         [
             horner(&self.c[0][..p], t),
@@ -42,47 +43,48 @@ impl TaylorCoeffs {
 }
 
 /// Taylor coefficients of order `order` (1..=30) of the full field of `law` at `u`.
-pub fn coeffs(law: &ForceLaw<f64>, u: &State, order: usize) -> Result<TaylorCoeffs> {
+pub fn coeffs<T: Real>(law: &ForceLaw<T>, u: &[T; 4], order: usize) -> Result<TaylorCoeffs<T>> {
     if order == 0 || order > MAX_ORDER {
         return Err(Error::domain("taylor order", order, "must lie in 1..=30"));
     }
-    if u.iter().any(|v| !v.is_finite()) {
+    if u.iter().any(|v| !val(*v).is_finite()) {
         return Err(Error::NonFinite {
             t: f64::NAN,
             what: format!("Taylor start z = {u:?}"),
         });
     }
-    if u[0] * u[0] + u[1] * u[1] == 0.0 {
+    if val(u[0] * u[0] + u[1] * u[1]) == 0.0 {
         return Err(Error::domain("r", 0.0, "the Taylor tower needs r > 0"));
     }
-    let z = [[0.0f64; N]; 4];
-    let mut z = z;
+    let zero = T::zero();
+    let mut z = [[zero; N]; 4];
     for i in 0..4 {
         z[i][0] = u[i];
     }
-    let rr = law.eps != 0.0;
+    let rr = val(law.eps) != 0.0;
     let drag = law.drag;
     let radial = law.radial;
     // intermediate series
-    let mut s = [0.0; N]; // r^2
-    let mut ri3 = [0.0; N];
-    let mut gx = [0.0; N]; // x r^-3
-    let mut gy = [0.0; N];
+    let mut s = [zero; N]; // r^2
+    let mut ri3 = [zero; N];
+    let mut gx = [zero; N]; // x r^-3
+    let mut gy = [zero; N];
     // radiation reaction
-    let (mut v2, mut qv, mut qv2) = ([0.0; N], [0.0; N], [0.0; N]);
-    let (mut ri4, mut ri5, mut ri6, mut ri7) = ([0.0; N], [0.0; N], [0.0; N], [0.0; N]);
-    let (mut v2ri3, mut qv2ri5, mut v2ri5, mut qv2ri7) = ([0.0; N], [0.0; N], [0.0; N], [0.0; N]);
-    let (mut cv, mut inner, mut cq) = ([0.0; N], [0.0; N], [0.0; N]);
+    let (mut v2, mut qv, mut qv2) = ([zero; N], [zero; N], [zero; N]);
+    let (mut ri4, mut ri5, mut ri6, mut ri7) = ([zero; N], [zero; N], [zero; N], [zero; N]);
+    let (mut v2ri3, mut qv2ri5, mut v2ri5, mut qv2ri7) =
+        ([zero; N], [zero; N], [zero; N], [zero; N]);
+    let (mut cv, mut inner, mut cq) = ([zero; N], [zero; N], [zero; N]);
     // drag and radial
-    let (mut rp, mut rad) = ([0.0; N], [0.0; N]);
-    let dp = drag.map(|d| -0.5 * d.p).unwrap_or(0.0);
+    let (mut rp, mut rad) = ([zero; N], [zero; N]);
+    let dp = drag.map(|d| d.p * -0.5).unwrap_or(zero);
     for k in 0..order {
         let [x, y, vx, vy] = &z;
         s[k] = mul_k(x, x, k) + mul_k(y, y, k);
-        if k == 0 && !(s[0] > 0.0) {
+        if k == 0 && !(val(s[0]) > 0.0) {
             return Err(Error::domain(
                 "r",
-                s[0].sqrt(),
+                val(s[0]).sqrt(),
                 "the Taylor tower needs r > 0",
             ));
         }
@@ -104,16 +106,16 @@ pub fn coeffs(law: &ForceLaw<f64>, u: &State, order: usize) -> Result<TaylorCoef
             v2ri5[k] = mul_k(&v2, &ri5, k);
             qv2ri7[k] = mul_k(&qv2, &ri7, k);
             // (16/5 r^-4 - 48/5 v^2 r^-3 + 24 (q.v)^2 r^-5)
-            cv[k] = 3.2 * ri4[k] - 9.6 * v2ri3[k] + 24.0 * qv2ri5[k];
+            cv[k] = ri4[k] * 3.2 - v2ri3[k] * 9.6 + qv2ri5[k] * 24.0;
             // (q.v) (16/15 r^-6 + 144/5 v^2 r^-5 - 40 (q.v)^2 r^-7)
-            inner[k] = (16.0 / 15.0) * ri6[k] + 28.8 * v2ri5[k] - 40.0 * qv2ri7[k];
+            inner[k] = ri6[k] * (16.0 / 15.0) + v2ri5[k] * 28.8 - qv2ri7[k] * 40.0;
             cq[k] = mul_k(&qv, &inner, k);
             ax += law.eps * (mul_k(&cv, vx, k) + mul_k(&cq, x, k));
             ay += law.eps * (mul_k(&cv, vy, k) + mul_k(&cq, y, k));
         }
         if let Some(d) = drag {
             // -kappa r^-p v
-            rp[k] = pow_k(&s, dp, &rp, k);
+            rp[k] = powt_k(&s, dp, &rp, k);
             ax -= d.kappa * mul_k(&rp, vx, k);
             ay -= d.kappa * mul_k(&rp, vy, k);
         }
@@ -129,7 +131,7 @@ pub fn coeffs(law: &ForceLaw<f64>, u: &State, order: usize) -> Result<TaylorCoef
             z[i][k + 1] = f[i] / kk;
         }
     }
-    if z.iter().any(|row| row.iter().any(|v| !v.is_finite())) {
+    if z.iter().any(|row| row.iter().any(|v| !val(*v).is_finite())) {
         return Err(Error::NonFinite {
             t: f64::NAN,
             what: format!("Taylor coefficients from z = {u:?}"),
@@ -140,17 +142,17 @@ pub fn coeffs(law: &ForceLaw<f64>, u: &State, order: usize) -> Result<TaylorCoef
 
 /// Taylor flow of the full field over `h` in `substeps` equal steps of order `order`
 /// (a high-order reference: order ~20, a few substeps at T_isco).
-pub fn taylor_flow(
-    law: &ForceLaw<f64>,
-    z: &State,
-    h: f64,
+pub fn taylor_flow<T: Real>(
+    law: &ForceLaw<T>,
+    z: &[T; 4],
+    h: T,
     order: usize,
     substeps: usize,
-) -> Result<State> {
-    if !h.is_finite() || substeps == 0 {
+) -> Result<[T; 4]> {
+    if !val(h).is_finite() || substeps == 0 {
         return Err(Error::domain(
             "taylor step",
-            h,
+            val(h),
             "h must be finite and substeps >= 1",
         ));
     }
@@ -169,50 +171,51 @@ pub fn target_nodes(h: f64) -> usize {
 }
 
 /// Flux targets `(dE, dL) = int_0^h law.fluxes(arc(t)) dt` by an `n`-node Gauss rule.
-pub fn arc_targets(
-    law: &ForceLaw<f64>,
-    arc: impl Fn(f64) -> State,
-    h: f64,
+pub fn arc_targets<T: Real>(
+    law: &ForceLaw<T>,
+    arc: impl Fn(T) -> [T; 4],
+    h: T,
     n: usize,
-) -> (f64, f64) {
+) -> (T, T) {
     let g = gauss(n);
-    let (mut de, mut dl) = (0.0, 0.0);
-    for (s, w) in g.nodes.iter().zip(&g.weights) {
-        let (e, l) = law.fluxes(&arc(s * h));
-        de += w * e;
-        dl += w * l;
+    let (mut de, mut dl) = (T::zero(), T::zero());
+    for (&s, &w) in g.nodes.iter().zip(&g.weights) {
+        let (e, l) = law.fluxes(&arc(h * s));
+        de += e * w;
+        dl += l * w;
     }
     (de * h, dl * h)
 }
 
-/// The J1 Taylor-tower map of order `order`, optionally shell-projected.
+/// The J1 Taylor-tower map of order `order` (1..=30), optionally shell-projected. Generic
+/// over [`Real`]: with dual-number law parameters a chain carries their derivatives.
 #[derive(Clone, Debug)]
-pub struct Taylor {
-    pub law: ForceLaw<f64>,
+pub struct Taylor<T = f64> {
+    pub law: ForceLaw<T>,
     pub order: usize,
     pub proj: bool,
 }
 
-impl Taylor {
-    pub fn new(law: ForceLaw<f64>, order: usize, proj: bool) -> Self {
+impl<T: Real> Taylor<T> {
+    pub fn new(law: ForceLaw<T>, order: usize, proj: bool) -> Self {
         Self { law, order, proj }
     }
 }
 
-/// Projected Taylor endpoint: the endpoint of `tc` at `h`, mapped onto the shell with flux
-/// targets along the polynomial arc.
-pub fn project_on_arc(
-    law: &ForceLaw<f64>,
-    z: &State,
-    tc: &TaylorCoeffs,
-    w: &State,
-    h: f64,
-) -> Result<State> {
-    let (de, dl) = arc_targets(law, |t| tc.eval(t), h, target_nodes(h));
+/// Projected Taylor endpoint: `w` mapped onto the shell `E(z) + dE`, `L(z) + dL` with flux
+/// targets along the polynomial arc of `tc` over `[0, h]`.
+pub fn project_on_arc<T: Real>(
+    law: &ForceLaw<T>,
+    z: &[T; 4],
+    tc: &TaylorCoeffs<T>,
+    w: &[T; 4],
+    h: T,
+) -> Result<[T; 4]> {
+    let (de, dl) = arc_targets(law, |t| tc.eval(t), h, target_nodes(val(h)));
     project(w, energy(z) + de, ang_mom(z) + dl)
 }
 
-impl WindowMap<f64> for Taylor {
+impl<T: Real> WindowMap<T> for Taylor<T> {
     fn id(&self) -> String {
         format!(
             "j1-taylor{}{}",
@@ -221,9 +224,9 @@ impl WindowMap<f64> for Taylor {
         )
     }
 
-    fn step(&self, z: &State, h: f64) -> Result<State> {
-        if !h.is_finite() {
-            return Err(Error::domain("h", h, "window length must be finite"));
+    fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
+        if !val(h).is_finite() {
+            return Err(Error::domain("h", val(h), "window length must be finite"));
         }
         let tc = coeffs(&self.law, z, self.order)?;
         let w = tc.eval(h);
