@@ -4,11 +4,14 @@
 //!
 //! Reference: the Taylor flow of the full field, order 20 with 2 substeps per window (the
 //! DOP853 truth is not merged yet); its floor is its difference from order 24 x 3 substeps.
-//! Run: `cargo run --release --example j1_j2k_table [--quick]`.
+//! J2K rows: median of three data draws (seeds DEFAULT_SEED + 0, 1, 2) and their band
+//! (max/min); `+proj` targets on the order-7 Taylor arc, `+proj-mid` on the Kepler arc of
+//! the interaction-picture midpoint (for the identity control: the Kepler arc of z).
+//! Run: `cargo run --release --example j1_j2k_table [--quick]` (`--quick`: 0.1 t_coal).
 
 use sinfonia::chain::{self, Chain, WindowRule};
 use sinfonia::maps::j1::{self, Taylor};
-use sinfonia::maps::j2k::{J2k, J2kConfig, DEFAULT_SEED};
+use sinfonia::maps::j2k::{J2k, J2kConfig, TargetArc, DEFAULT_SEED};
 use sinfonia::maps::WindowMap;
 use sinfonia::system::{radius, ForceLaw, State, System};
 use std::f64::consts::{PI, TAU};
@@ -174,6 +177,16 @@ fn main() {
             );
         }
     }
+    {
+        let mut m = J2k::identity(&law, true);
+        m.arc = TargetArc::Midpoint;
+        println!(
+            "{:<22} {:>34} {:>10.2}   (targets on the Kepler arc of z: SPEC's J2 V=0 check 4.1e-2, trk 100%)",
+            m.id(),
+            run_arm(&m, &sys, t_end, &reference).0,
+            us_per_window(&m, &sys)
+        );
+    }
     for proj in [false, true] {
         let m = J2k::identity(&law, proj);
         let spec = if proj {
@@ -197,7 +210,7 @@ fn main() {
     ];
     let spec_proj = ["3.4e-5", "2.4e-6", "1.1e-6", "6.1e-7", "7.2e-7"];
     for (i, (d, sraw)) in spec_raw.iter().enumerate() {
-        for proj in [false, true] {
+        for (proj, mid) in [(false, false), (true, false), (true, true)] {
             let mut rows = vec![];
             let mut cost = 0.0;
             let mut info = String::new();
@@ -206,7 +219,12 @@ fn main() {
                 cfg.seed = DEFAULT_SEED + s;
                 cfg.proj = proj;
                 let m = match J2k::train(&sys, &law, &cfg) {
-                    Ok(m) => m,
+                    Ok(mut m) => {
+                        if mid {
+                            m.arc = TargetArc::Midpoint;
+                        }
+                        m
+                    }
                     Err(e) => {
                         println!("j2k-d{d}: training failed: {e}");
                         continue;
@@ -235,14 +253,30 @@ fn main() {
             let trk = rows.iter().map(|r| r.1).fold(1.0, f64::min);
             let med = ds.get(ds.len() / 2).copied().unwrap_or(f64::NAN);
             let band = ds.last().unwrap_or(&f64::NAN) / ds.first().unwrap_or(&f64::NAN);
-            let id = format!("j2k-d{d}{}", if proj { "+proj" } else { "" });
-            let spec = if proj { spec_proj[i] } else { sraw };
+            let id = format!(
+                "j2k-d{d}{}",
+                if mid {
+                    "+proj-mid"
+                } else if proj {
+                    "+proj"
+                } else {
+                    ""
+                }
+            );
+            let spec = if mid {
+                "(targets on the midpoint Kepler arc)"
+            } else if proj {
+                spec_proj[i]
+            } else {
+                sraw
+            };
             println!(
-                "{:<22} {:>34} {:>10.2}   SPEC {spec}; seeds {:?}; {info}",
+                "{:<22} {:>34} {:>10.2}   SPEC {spec}; seeds {:?}; {}",
                 id,
                 format!("{med:.3e} rad (band {band:.2}x) trk {:.0}%", 100.0 * trk),
                 cost,
-                ds.iter().map(|v| format!("{v:.2e}")).collect::<Vec<_>>()
+                ds.iter().map(|v| format!("{v:.2e}")).collect::<Vec<_>>(),
+                if mid { "" } else { info.as_str() }
             );
         }
     }

@@ -19,7 +19,7 @@ use crate::kepler::flow_f64;
 use crate::maps::j1;
 use crate::maps::WindowMap;
 use crate::output::atomic_write;
-use crate::system::{radius, ForceLaw, State, System};
+use crate::system::{ang_mom, energy, radius, ForceLaw, State, System};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -247,6 +247,16 @@ pub fn state_from_invariants(x: &[f64; 3], ang: f64) -> State {
     [r * c, r * s, pr * c - pt * s, pr * s + pt * c]
 }
 
+/// The arc along which `+proj` integrates the force-law fluxes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TargetArc {
+    /// Order-7 Taylor polynomial of the full field from z (id `+proj`).
+    Taylor7,
+    /// Kepler arc of the interaction-picture midpoint, `PhiK_t((z + W(z))/2)`, with W the
+    /// map's own prediction (second order; id `+proj-mid`).
+    Midpoint,
+}
+
 /// A trained (or identity) J2K map.
 #[derive(Clone, Debug)]
 pub struct J2k {
@@ -255,6 +265,8 @@ pub struct J2k {
     pub degree: Option<usize>,
     pub h: f64,
     pub proj: bool,
+    /// Arc of the `+proj` flux targets (default [`TargetArc::Taylor7`]).
+    pub arc: TargetArc,
     pub annulus: Annulus,
     /// Coefficients, `coef[f * 4 + c]` for feature f, output component c.
     pub coef: Vec<f64>,
@@ -503,6 +515,7 @@ impl J2k {
             degree: Some(cfg.degree),
             h: cfg.h,
             proj: cfg.proj,
+            arc: TargetArc::Taylor7,
             annulus: cfg.annulus,
             coef: vec![],
             residual: f64::NAN,
@@ -567,6 +580,7 @@ impl J2k {
             degree: None,
             h: f64::NAN,
             proj,
+            arc: TargetArc::Taylor7,
             annulus: Annulus::default(),
             coef: vec![],
             residual: f64::NAN,
@@ -623,10 +637,10 @@ impl WindowMap<f64> for J2k {
             Some(d) => format!("j2k-d{d}"),
             None => "j2k-identity".into(),
         };
-        if self.proj {
-            base + "+proj"
-        } else {
-            base
+        match (self.proj, self.arc) {
+            (false, _) => base,
+            (true, TargetArc::Taylor7) => base + "+proj",
+            (true, TargetArc::Midpoint) => base + "+proj-mid",
         }
     }
 
@@ -646,7 +660,28 @@ impl WindowMap<f64> for J2k {
         if !self.proj {
             return Ok(end);
         }
-        let tc = j1::coeffs(&self.law, z, TARGET_ARC_ORDER)?;
-        j1::project_on_arc(&self.law, z, &tc, &end, h)
+        let (de, dl) = match self.arc {
+            TargetArc::Taylor7 => {
+                let tc = j1::coeffs(&self.law, z, TARGET_ARC_ORDER)?;
+                j1::arc_targets(&self.law, |t| tc.eval(t), h, j1::target_nodes(h))
+            }
+            TargetArc::Midpoint => {
+                let m = [
+                    (z[0] + w[0]) * 0.5,
+                    (z[1] + w[1]) * 0.5,
+                    (z[2] + w[2]) * 0.5,
+                    (z[3] + w[3]) * 0.5,
+                ];
+                let g = crate::quadrature::gauss(j1::target_nodes(h));
+                let (mut de, mut dl) = (0.0, 0.0);
+                for (s, wt) in g.nodes.iter().zip(&g.weights) {
+                    let (e, l) = self.law.fluxes(&flow_f64(&m, s * h)?);
+                    de += wt * e;
+                    dl += wt * l;
+                }
+                (de * h, dl * h)
+            }
+        };
+        j1::project_shell(&end, energy(z) + de, ang_mom(z) + dl)
     }
 }
