@@ -25,4 +25,5 @@ pub mod rates;
 pub mod real;
 pub mod scoring;
 pub mod system;
+pub mod taylor;
 pub mod truth;
