@@ -73,6 +73,31 @@ impl<'a> Objective<'a> {
         }
     }
 
+    /// Residual vector and its exact Jacobian in theta (forward-mode AD); `None` where the
+    /// model fails or theta leaves the bounds.
+    pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
+        self.grad_evals.fetch_add(1, Ordering::Relaxed);
+        if !self.inside(th) {
+            return None;
+        }
+        let td = [DualSVec64::<2>::from(th[0]).derivative(0), DualSVec64::<2>::from(th[1]).derivative(1)];
+        match self.fwd.residuals(Some(&td[..]), self.data) {
+            Ok(res) => Some(
+                res.r
+                    .iter()
+                    .map(|r| {
+                        let d = r.eps.unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
+                        (val(*r), [d[0], d[1]])
+                    })
+                    .unzip(),
+            ),
+            Err(e) => {
+                self.fail(&e);
+                None
+            }
+        }
+    }
+
     /// Mean square residual and its exact gradient in theta (forward-mode AD).
     pub fn ms_and_grad(&self, th: &[f64]) -> (f64, [f64; 2]) {
         self.grad_evals.fetch_add(1, Ordering::Relaxed);
@@ -179,6 +204,85 @@ pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<
 /// Nelder–Mead from every start, in parallel; results in start order.
 pub fn multi_start(obj: &Objective, starts: &[[f64; 2]], max_iters: u64) -> Vec<Result<RunResult>> {
     starts.par_iter().map(|s| nelder_mead(obj, *s, max_iters)).collect()
+}
+
+/// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (Gauss–Newton
+/// steps `(J^T J + lambda diag(J^T J)) delta = -J^T r`, lambda adapted by the gain), from
+/// theta0. Stops when a step changes theta by less than 1e-9 (in ln kappa and p) or the
+/// mean square by less than 1e-12 relative.
+pub fn levenberg_marquardt(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
+    let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
+    let mut th = theta0;
+    let ms = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64;
+    let (mut r, mut jac) = obj
+        .residuals_and_jacobian(&th)
+        .ok_or_else(|| Error::msg(format!("Levenberg–Marquardt: the forward model fails at the start kappa = {:.3e}, p = {}", th[0].exp(), th[1])))?;
+    let mut cost = ms(&r);
+    let mut lambda = 1e-3;
+    let mut iters = 0;
+    let mut status = "max iterations".to_string();
+    while iters < max_iters {
+        iters += 1;
+        let mut a = nalgebra::Matrix2::<f64>::zeros();
+        let mut g = nalgebra::Vector2::<f64>::zeros();
+        for (ri, ji) in r.iter().zip(&jac) {
+            for p in 0..2 {
+                g[p] += ji[p] * ri;
+                for q in 0..2 {
+                    a[(p, q)] += ji[p] * ji[q];
+                }
+            }
+        }
+        let mut accepted = false;
+        let mut done = false;
+        for _ in 0..30 {
+            let mut m = a;
+            for p in 0..2 {
+                m[(p, p)] += lambda * a[(p, p)].max(1e-300);
+            }
+            let Some(delta) = m.lu().solve(&(-g)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let trial = [th[0] + delta[0], th[1] + delta[1]];
+            let rms = obj.rms(&trial);
+            let tcost = rms * rms;
+            if tcost < cost {
+                let step = delta.abs().max();
+                let rel = (cost - tcost) / cost;
+                th = trial;
+                lambda = (lambda / 3.0).max(1e-12);
+                accepted = true;
+                cost = tcost;
+                if step < 1e-9 || rel < 1e-12 {
+                    status = format!("converged (step {step:.1e}, relative decrease {rel:.1e})");
+                    done = true;
+                }
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !accepted {
+            status = "converged (no decrease at any damping)".into();
+            break;
+        }
+        if done {
+            break;
+        }
+        match obj.residuals_and_jacobian(&th) {
+            Some((r2, j2)) => {
+                r = r2;
+                jac = j2;
+                cost = ms(&r);
+            }
+            None => {
+                status = "forward model failed at an accepted point".into();
+                break;
+            }
+        }
+    }
+    let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
+    Ok(to_result("lm", &theta0, &th, cost.sqrt(), iters, evals, status))
 }
 
 /// L-BFGS with exact AD gradients from theta0.

@@ -146,8 +146,11 @@ impl Default for ModelSpec {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitOptions {
-    /// `nelder-mead`, `lbfgs`, or `nelder-mead+lbfgs` (multi-start simplex, then L-BFGS with
-    /// exact AD gradients from the best start).
+    /// Optimisers joined by `+`: the first runs from every start (in parallel), each later one
+    /// from the best result so far. `lm` (Levenberg–Marquardt on the residual vector with its
+    /// exact AD Jacobian), `lbfgs` (L-BFGS with exact AD gradients), `nelder-mead`
+    /// (derivative-free; the only choice for the direct DOP853 model). E.g. `lm`,
+    /// `nelder-mead+lbfgs`.
     #[serde(default = "d_method")]
     pub method: String,
     /// Starts `[kappa, p]`.
@@ -163,9 +166,15 @@ pub struct FitOptions {
     /// L-BFGS iterations.
     #[serde(default = "d_lbfgs_iters")]
     pub lbfgs_iters: u64,
+    /// Levenberg–Marquardt iterations.
+    #[serde(default = "d_lm_iters")]
+    pub lm_iters: u64,
+}
+fn d_lm_iters() -> u64 {
+    30
 }
 fn d_method() -> String {
-    "nelder-mead+lbfgs".into()
+    "lm".into()
 }
 fn d_starts() -> Vec<[f64; 2]> {
     vec![[2e-8, 0.5], [5e-8, 1.5], [1e-8, 2.0]]
@@ -191,6 +200,7 @@ impl Default for FitOptions {
             p_bounds: d_pb(),
             nm_iters: d_nm_iters(),
             lbfgs_iters: d_lbfgs_iters(),
+            lm_iters: d_lm_iters(),
         }
     }
 }
@@ -324,9 +334,13 @@ impl FitSpec {
         if let Err(e) = crate::chain::WindowRule::parse(&self.model.window, &sys) {
             return bad("model.window", format!("{:?}", self.model.window), &e.to_string());
         }
-        match self.fit.method.as_str() {
-            "nelder-mead" | "lbfgs" | "nelder-mead+lbfgs" => {}
-            other => return bad("fit.method", format!("{other:?}"), "expected \"nelder-mead\", \"lbfgs\" or \"nelder-mead+lbfgs\""),
+        for m in self.fit.method.split('+') {
+            if !matches!(m, "nelder-mead" | "lbfgs" | "lm") {
+                return bad("fit.method", format!("{:?}", self.fit.method), "expected optimisers joined by '+': lm, lbfgs, nelder-mead (e.g. \"lm\", \"nelder-mead+lbfgs\")");
+            }
+            if self.model.entry == "direct" && m != "nelder-mead" {
+                return bad("fit.method", format!("{:?}", self.fit.method), "the direct DOP853 model has no AD derivatives: use \"nelder-mead\"");
+            }
         }
         let [k0, k1] = self.fit.kappa_bounds;
         if !(k0 > 0.0 && k1 > k0 && k1.is_finite()) {

@@ -191,24 +191,21 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         .filter(|s| s[0] >= spec.fit.kappa_bounds[0] && s[0] <= spec.fit.kappa_bounds[1] && s[1] >= spec.fit.p_bounds[0] && s[1] <= spec.fit.p_bounds[1])
         .map(|s| PowerLaw::theta(s[0], s[1]))
         .collect();
-    let method = spec.fit.method.as_str();
+    // method "a+b+...": `a` from every start (in parallel), each later one from the best so far
+    let mut stages = spec.fit.method.split('+');
+    let first = stages.next().unwrap_or("lm");
+    progress(&format!("{first} from {} starts", starts.len()));
     let mut runs = Vec::new();
-    if method.contains("nelder-mead") {
-        progress(&format!("Nelder–Mead from {} starts", starts.len()));
-        for r in fit::multi_start(&obj, &starts, spec.fit.nm_iters) {
-            runs.push(r?);
-        }
+    for r in starts.par_iter().map(|s| run_method(&obj, first, *s, spec)).collect::<Vec<_>>() {
+        runs.push(r?);
     }
     let mut best = runs.iter().min_by(|a, b| a.rms_rad.total_cmp(&b.rms_rad)).cloned();
     let mut polish = None;
-    if method.contains("lbfgs") {
-        let from = match &best {
-            Some(b) => PowerLaw::theta(b.kappa, b.p),
-            None => starts[0],
-        };
-        progress("L-BFGS with exact AD gradients");
-        let r = fit::lbfgs(&obj, from, spec.fit.lbfgs_iters)?;
-        if best.as_ref().map(|b| r.rms_rad <= b.rms_rad).unwrap_or(true) {
+    for stage in stages {
+        let b = best.clone().ok_or_else(|| Error::msg("no optimiser ran"))?;
+        progress(&format!("{stage} from the best start"));
+        let r = run_method(&obj, stage, PowerLaw::theta(b.kappa, b.p), spec)?;
+        if r.rms_rad <= b.rms_rad {
             best = Some(r.clone());
         }
         polish = Some(r);
@@ -278,6 +275,15 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         starts: runs,
         polish,
     })
+}
+
+fn run_method(obj: &Objective, method: &str, theta0: [f64; 2], spec: &FitSpec) -> Result<RunResult> {
+    match method {
+        "nelder-mead" => fit::nelder_mead(obj, theta0, spec.fit.nm_iters),
+        "lbfgs" => fit::lbfgs(obj, theta0, spec.fit.lbfgs_iters),
+        "lm" => fit::levenberg_marquardt(obj, theta0, spec.fit.lm_iters),
+        other => Err(Error::msg(format!("unknown fit method {other:?}"))),
+    }
 }
 
 /// RMS residual over a (kappa, p) grid: `rms[ip][ik]`.

@@ -410,9 +410,9 @@ fn shell_projection_accepts_rounding_level_shortfall_only() {
     let w: State = [0.9, 0.1, -0.01, 1.05];
     let l: f64 = ang_mom(&w);
     let e_min = -0.5 / (l * l);
-    let p = j1::project_shell(&w, e_min - 1e-15 * e_min.abs(), l).unwrap();
+    let p = sinfonia::projection::project(&w, e_min - 1e-15 * e_min.abs(), l).unwrap();
     assert!((energy(&p) - e_min).abs() < 1e-15 && (ang_mom::<f64>(&p) - l).abs() < 1e-15);
-    assert!(j1::project_shell(&w, e_min - 1e-10 * e_min.abs(), l).is_err());
-    let p = j1::project_shell(&w, e_min + 1e-9, l).unwrap();
+    assert!(sinfonia::projection::project(&w, e_min - 1e-10 * e_min.abs(), l).is_err());
+    let p = sinfonia::projection::project(&w, e_min + 1e-9, l).unwrap();
     assert!((energy::<f64>(&p) - e_min - 1e-9).abs() < 1e-15);
 }

@@ -212,23 +212,8 @@ pub fn project_on_arc<T: Real>(
     h: T,
 ) -> Result<[T; 4]> {
     let (de, dl) = arc_targets(law, |t| tc.eval(t), h, target_nodes(val(h)));
-    project_shell(w, energy(z) + de, ang_mom(z) + dl)
+    project(w, energy(z) + de, ang_mom(z) + dl)
 }
-
-/// [`project`] onto `(e_target, l_target)`, with a target energy below the circular minimum
-/// `-1/(2 L*^2)` by at most [`SHELL_SLACK`] (relative) raised to that minimum (the circular
-/// orbit); a larger shortfall stays an error.
-pub fn project_shell<T: Real>(w: &[T; 4], e_target: T, l_target: T) -> Result<[T; 4]> {
-    let e_min = -(l_target * l_target * 2.0).recip();
-    let gap = val(e_min) - val(e_target);
-    if gap > 0.0 && gap <= SHELL_SLACK * val(e_min).abs() {
-        return project(w, e_min, l_target);
-    }
-    project(w, e_target, l_target)
-}
-
-/// Relative shortfall below the circular shell accepted by [`project_shell`] (rounding).
-pub const SHELL_SLACK: f64 = 1e-13;
 
 impl<T: Real> WindowMap<T> for Taylor<T> {
     fn id(&self) -> String {

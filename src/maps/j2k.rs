@@ -682,6 +682,6 @@ impl WindowMap<f64> for J2k {
                 (de * h, dl * h)
             }
         };
-        j1::project_shell(&end, energy(z) + de, ang_mom(z) + dl)
+        crate::projection::project(&end, energy(z) + de, ang_mom(z) + dl)
     }
 }
