@@ -19,6 +19,10 @@ fn main() {
             acc += v[2];
         }
         let dp = t0.elapsed().as_secs_f64() / n as f64;
-        println!("h={h:.4}: flow {:.0} ns, pullback {:.0} ns  ({acc:.3})", dt * 1e9, dp * 1e9);
+        println!(
+            "h={h:.4}: flow {:.0} ns, pullback {:.0} ns  ({acc:.3})",
+            dt * 1e9,
+            dp * 1e9
+        );
     }
 }

@@ -15,7 +15,10 @@ use crate::system::{ForceLaw, System};
 /// A runnable bench row.
 pub enum Arm {
     /// A window map and its window rule.
-    Map { map: Box<dyn WindowMap<f64>>, rule: WindowRule },
+    Map {
+        map: Box<dyn WindowMap<f64>>,
+        rule: WindowRule,
+    },
     /// Adaptive Dormand–Prince 5(4) at a relative tolerance.
     Rk45 { rtol: f64 },
     /// DOP853 at `rtol` on its own step grid (the truth's own floor).
@@ -87,14 +90,26 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
         }
         match w.parse::<f64>() {
             Ok(v) if v > 0.0 && v < 1e-2 => Ok(v),
-            _ => Err(Error::domain("tolerance", w, "expected a number in (0, 1e-2), e.g. rk45@1e-12")),
+            _ => Err(Error::domain(
+                "tolerance",
+                w,
+                "expected a number in (0, 1e-2), e.g. rk45@1e-12",
+            )),
         }
     };
     let built = match arm.as_str() {
-        "rk45" => Arm::Rk45 { rtol: tol(&window, 1e-12)? },
-        "dop853-floor" => Arm::Dop853 { rtol: tol(&window, 1e-13)? },
+        "rk45" => Arm::Rk45 {
+            rtol: tol(&window, 1e-12)?,
+        },
+        "dop853-floor" => Arm::Dop853 {
+            rtol: tol(&window, 1e-13)?,
+        },
         _ => {
-            let w = if window.is_empty() { "isco" } else { window.as_str() };
+            let w = if window.is_empty() {
+                "isco"
+            } else {
+                window.as_str()
+            };
             let rule = WindowRule::parse(w, sys)?;
             let map: Box<dyn WindowMap<f64>> = match arm.as_str() {
                 "rk4" => Box::new(Rk4 { law: *law }),
@@ -102,7 +117,13 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
                 a if a.starts_with("j2-") => Box::new(J2::from_id(a, *law)?),
                 a if a.starts_with("j1-taylor") => Box::new(taylor(a, law)?),
                 a if a.starts_with("j2k-") => Box::new(j2k(a, sys, law, &rule)?),
-                a => return Err(Error::domain("arm", a, &format!("unknown arm; known: rk4, slim4, rk45, dop853-floor, {J2_IDS}, {OTHER_IDS}"))),
+                a => return Err(Error::domain(
+                    "arm",
+                    a,
+                    &format!(
+                        "unknown arm; known: rk4, slim4, rk45, dop853-floor, {J2_IDS}, {OTHER_IDS}"
+                    ),
+                )),
             };
             Arm::Map { map, rule }
         }
@@ -114,7 +135,8 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
     Ok(ArmSpec { arm, window, built })
 }
 
-const OTHER_IDS: &str = "j1-taylor<p>[+proj], j2k-d<d>[+proj|+proj-mid][:seed=N], j2k-identity[+proj|+proj-mid]";
+const OTHER_IDS: &str =
+    "j1-taylor<p>[+proj], j2k-d<d>[+proj|+proj-mid][:seed=N], j2k-identity[+proj|+proj-mid]";
 
 /// `j1-taylor<p>[+proj]`.
 fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
@@ -126,8 +148,18 @@ fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
         .strip_prefix("j1-taylor")
         .and_then(|p| p.parse::<usize>().ok())
         .filter(|p| (1..=crate::maps::j1::MAX_ORDER).contains(p))
-        .ok_or_else(|| Error::domain("arm", id, "expected j1-taylor<p> with 1 <= p <= 30, e.g. j1-taylor7+proj"))?;
-    Ok(Taylor { law: *law, order, proj })
+        .ok_or_else(|| {
+            Error::domain(
+                "arm",
+                id,
+                "expected j1-taylor<p> with 1 <= p <= 30, e.g. j1-taylor7+proj",
+            )
+        })?;
+    Ok(Taylor {
+        law: *law,
+        order,
+        proj,
+    })
 }
 
 /// `j2k-d<d>[+proj|+proj-mid][:seed=N]` and the identity controls; trained (or loaded from
@@ -135,7 +167,13 @@ fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
 fn j2k(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<J2k> {
     let bad = |why: &str| Error::domain("arm", id, why);
     let (id_main, seed) = match id.split_once(":seed=") {
-        Some((a, s)) => (a, Some(s.parse::<u64>().map_err(|_| bad("seed must be a non-negative integer"))?)),
+        Some((a, s)) => (
+            a,
+            Some(
+                s.parse::<u64>()
+                    .map_err(|_| bad("seed must be a non-negative integer"))?,
+            ),
+        ),
         None => (id, None),
     };
     let (base, proj, arc) = if let Some(b) = id_main.strip_suffix("+proj-mid") {
@@ -169,4 +207,5 @@ fn j2k(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result
     Ok(m)
 }
 
-const J2_IDS: &str = "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj)";
+const J2_IDS: &str =
+    "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj)";

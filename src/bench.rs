@@ -45,7 +45,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// Run one bench id against `truth` (the truth's self-error `truth_err` marks truth-limited
 /// rows).
-pub fn run_row(id: &str, sys: &System, law: &ForceLaw<f64>, truth: &Truth, truth_err: f64, frac: f64) -> Result<BenchRow> {
+pub fn run_row(
+    id: &str,
+    sys: &System,
+    law: &ForceLaw<f64>,
+    truth: &Truth,
+    truth_err: f64,
+    frac: f64,
+) -> Result<BenchRow> {
     let spec = arms::parse(id, sys, law)?;
     let t_end = sys.t_end(frac);
     let z0 = sys.z0();
@@ -82,7 +89,10 @@ pub fn run_row(id: &str, sys: &System, law: &ForceLaw<f64>, truth: &Truth, truth
         Arm::Dop853 { rtol } => {
             let tr = Truth::solve(sys, law, t_end, *rtol)?;
             let t: Vec<f64> = tr.step_times().to_vec();
-            let z = t.iter().map(|&x| tr.state_at(x)).collect::<Result<Vec<_>>>()?;
+            let z = t
+                .iter()
+                .map(|&x| tr.state_at(x))
+                .collect::<Result<Vec<_>>>()?;
             let us = tr.wall_s * 1e6 / tr.steps.max(1) as f64;
             (t, z, Some(tr.nfev), us)
         }
@@ -132,6 +142,8 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.nfev.map(|n| n.to_string()).unwrap_or("-".into()),
         ));
     }
-    s.push_str("* at or below the truth's own error (truth-limited); (..) track lost: not a result\n");
+    s.push_str(
+        "* at or below the truth's own error (truth-limited); (..) track lost: not a result\n",
+    );
     s
 }

@@ -37,7 +37,12 @@ pub struct Objective<'a> {
 }
 
 impl<'a> Objective<'a> {
-    pub fn new(fwd: &'a Forward, data: &'a crate::forward::DataFn<'a>, kappa_bounds: [f64; 2], p_bounds: [f64; 2]) -> Self {
+    pub fn new(
+        fwd: &'a Forward,
+        data: &'a crate::forward::DataFn<'a>,
+        kappa_bounds: [f64; 2],
+        p_bounds: [f64; 2],
+    ) -> Self {
         Objective {
             fwd,
             data,
@@ -50,7 +55,11 @@ impl<'a> Objective<'a> {
     }
 
     fn inside(&self, th: &[f64]) -> bool {
-        th.len() == 2 && th.iter().zip(&self.bounds).all(|(x, b)| x.is_finite() && *x >= b[0] && *x <= b[1])
+        th.len() == 2
+            && th
+                .iter()
+                .zip(&self.bounds)
+                .all(|(x, b)| x.is_finite() && *x >= b[0] && *x <= b[1])
     }
 
     fn fail(&self, e: &Error) {
@@ -80,13 +89,18 @@ impl<'a> Objective<'a> {
         if !self.inside(th) {
             return None;
         }
-        let td = [DualSVec64::<2>::from(th[0]).derivative(0), DualSVec64::<2>::from(th[1]).derivative(1)];
+        let td = [
+            DualSVec64::<2>::from(th[0]).derivative(0),
+            DualSVec64::<2>::from(th[1]).derivative(1),
+        ];
         match self.fwd.residuals(Some(&td[..]), self.data) {
             Ok(res) => Some(
                 res.r
                     .iter()
                     .map(|r| {
-                        let d = r.eps.unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
+                        let d = r
+                            .eps
+                            .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
                         (val(*r), [d[0], d[1]])
                     })
                     .unzip(),
@@ -104,7 +118,10 @@ impl<'a> Objective<'a> {
         if !self.inside(th) {
             return (FAIL_COST * FAIL_COST, [0.0, 0.0]);
         }
-        let td = [DualSVec64::<2>::from(th[0]).derivative(0), DualSVec64::<2>::from(th[1]).derivative(1)];
+        let td = [
+            DualSVec64::<2>::from(th[0]).derivative(0),
+            DualSVec64::<2>::from(th[1]).derivative(1),
+        ];
         match self.fwd.residuals(Some(&td[..]), self.data) {
             Ok(res) => {
                 let n = res.r.len() as f64;
@@ -112,7 +129,9 @@ impl<'a> Objective<'a> {
                 let mut g = [0.0; 2];
                 for r in &res.r {
                     let rv = val(*r);
-                    let d = r.eps.unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
+                    let d = r
+                        .eps
+                        .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
                     ms += rv * rv / n;
                     g[0] += 2.0 * rv * d[0] / n;
                     g[1] += 2.0 * rv * d[1] / n;
@@ -172,7 +191,15 @@ pub struct RunResult {
     pub status: String,
 }
 
-fn to_result(method: &str, start: &[f64], th: &[f64], rms: f64, iters: u64, evals: u64, status: String) -> RunResult {
+fn to_result(
+    method: &str,
+    start: &[f64],
+    th: &[f64],
+    rms: f64,
+    iters: u64,
+    evals: u64,
+    status: String,
+) -> RunResult {
     RunResult {
         method: method.into(),
         start_kappa: start[0].exp(),
@@ -189,8 +216,14 @@ fn to_result(method: &str, start: &[f64], th: &[f64], rms: f64, iters: u64, eval
 /// Nelder–Mead from one start theta0, initial simplex steps (0.3 in ln kappa, 0.3 in p).
 pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
     let before = obj.evals.load(Ordering::Relaxed);
-    let simplex = vec![theta0.to_vec(), vec![theta0[0] + 0.3, theta0[1]], vec![theta0[0], theta0[1] + 0.3]];
-    let solver = NelderMead::new(simplex).with_sd_tolerance(1e-12).map_err(|e| Error::msg(e.to_string()))?;
+    let simplex = vec![
+        theta0.to_vec(),
+        vec![theta0[0] + 0.3, theta0[1]],
+        vec![theta0[0], theta0[1] + 0.3],
+    ];
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(1e-12)
+        .map_err(|e| Error::msg(e.to_string()))?;
     let res = Executor::new(NmProblem(obj), solver)
         .configure(|s| s.max_iters(max_iters))
         .run()
@@ -198,12 +231,23 @@ pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<
     let st = res.state();
     let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
     let evals = obj.evals.load(Ordering::Relaxed) - before;
-    Ok(to_result("nelder-mead", &theta0, &best, st.get_best_cost(), st.get_iter(), evals, format!("{:?}", st.get_termination_status())))
+    Ok(to_result(
+        "nelder-mead",
+        &theta0,
+        &best,
+        st.get_best_cost(),
+        st.get_iter(),
+        evals,
+        format!("{:?}", st.get_termination_status()),
+    ))
 }
 
 /// Nelder–Mead from every start, in parallel; results in start order.
 pub fn multi_start(obj: &Objective, starts: &[[f64; 2]], max_iters: u64) -> Vec<Result<RunResult>> {
-    starts.par_iter().map(|s| nelder_mead(obj, *s, max_iters)).collect()
+    starts
+        .par_iter()
+        .map(|s| nelder_mead(obj, *s, max_iters))
+        .collect()
 }
 
 /// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (Gauss–Newton
@@ -214,9 +258,13 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: [f64; 2], max_iters: u64) ->
     let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
     let mut th = theta0;
     let ms = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64;
-    let (mut r, mut jac) = obj
-        .residuals_and_jacobian(&th)
-        .ok_or_else(|| Error::msg(format!("Levenberg–Marquardt: the forward model fails at the start kappa = {:.3e}, p = {}", th[0].exp(), th[1])))?;
+    let (mut r, mut jac) = obj.residuals_and_jacobian(&th).ok_or_else(|| {
+        Error::msg(format!(
+            "Levenberg–Marquardt: the forward model fails at the start kappa = {:.3e}, p = {}",
+            th[0].exp(),
+            th[1]
+        ))
+    })?;
     let mut cost = ms(&r);
     let mut lambda = 1e-3;
     let mut iters = 0;
@@ -282,7 +330,15 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: [f64; 2], max_iters: u64) ->
         }
     }
     let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
-    Ok(to_result("lm", &theta0, &th, cost.sqrt(), iters, evals, status))
+    Ok(to_result(
+        "lm",
+        &theta0,
+        &th,
+        cost.sqrt(),
+        iters,
+        evals,
+        status,
+    ))
 }
 
 /// L-BFGS with exact AD gradients from theta0.
@@ -301,5 +357,13 @@ pub fn lbfgs(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunRes
     let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
     let rms = (st.get_best_cost() * LBFGS_SCALE).sqrt();
     let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
-    Ok(to_result("lbfgs", &theta0, &best, rms, st.get_iter(), evals, format!("{:?}", st.get_termination_status())))
+    Ok(to_result(
+        "lbfgs",
+        &theta0,
+        &best,
+        rms,
+        st.get_iter(),
+        evals,
+        format!("{:?}", st.get_termination_status()),
+    ))
 }

@@ -47,7 +47,11 @@ fn d_frac() -> f64 {
 }
 impl Default for SystemSpec {
     fn default() -> Self {
-        SystemSpec { nu: d_nu(), r0: d_r0(), frac: d_frac() }
+        SystemSpec {
+            nu: d_nu(),
+            r0: d_r0(),
+            frac: d_frac(),
+        }
     }
 }
 
@@ -230,7 +234,11 @@ fn d_null() -> f64 {
 }
 impl Default for AuditSpec {
     fn default() -> Self {
-        AuditSpec { ratio_max: d_ratio(), p_physical: d_pphys(), null_ratio: d_null() }
+        AuditSpec {
+            ratio_max: d_ratio(),
+            p_physical: d_pphys(),
+            null_ratio: d_null(),
+        }
     }
 }
 
@@ -258,22 +266,34 @@ fn d_grid() -> [usize; 2] {
 }
 impl Default for LandscapeSpec {
     fn default() -> Self {
-        LandscapeSpec { kappa: d_lk(), p: d_lp(), grid: d_grid() }
+        LandscapeSpec {
+            kappa: d_lk(),
+            p: d_lp(),
+            grid: d_grid(),
+        }
     }
 }
 
 impl FitSpec {
     /// Read and validate a spec file.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
         Self::parse(&text, &path.display().to_string())
     }
 
     /// Parse and validate spec text; `source` names it in messages.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
         let spec: FitSpec = toml::from_str(text).map_err(|e| {
-            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1).unwrap_or(0);
-            Error::File { file: source.into(), line, why: e.message().to_string() }
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                .unwrap_or(0);
+            Error::File {
+                file: source.into(),
+                line,
+                why: e.message().to_string(),
+            }
         })?;
         spec.validate(source)?;
         Ok(spec)
@@ -285,9 +305,17 @@ impl FitSpec {
     }
 
     fn validate(&self, src: &str) -> Result<()> {
-        let bad = |field: &str, value: String, why: &str| Err(Error::msg(format!("{src}: field `{field}` = {value}: {why}")));
+        let bad = |field: &str, value: String, why: &str| {
+            Err(Error::msg(format!(
+                "{src}: field `{field}` = {value}: {why}"
+            )))
+        };
         if let Err(e) = self.system() {
-            return bad("system", format!("nu {}, r0 {}", self.system.nu, self.system.r0), &e.to_string());
+            return bad(
+                "system",
+                format!("nu {}, r0 {}", self.system.nu, self.system.r0),
+                &e.to_string(),
+            );
         }
         let f = self.system.frac;
         if !(f > 0.0 && f < 1.0) {
@@ -297,12 +325,25 @@ impl FitSpec {
             "truth" => {}
             "file" => {
                 if self.data.file.is_none() {
-                    return bad("data.file", "(missing)".into(), "source = \"file\" needs a file");
+                    return bad(
+                        "data.file",
+                        "(missing)".into(),
+                        "source = \"file\" needs a file",
+                    );
                 }
             }
-            other => return bad("data.source", format!("{other:?}"), "expected \"truth\" or \"file\""),
+            other => {
+                return bad(
+                    "data.source",
+                    format!("{other:?}"),
+                    "expected \"truth\" or \"file\"",
+                )
+            }
         }
-        for (name, v) in [("data.kappa", self.data.kappa), ("data.beta", self.data.beta)] {
+        for (name, v) in [
+            ("data.kappa", self.data.kappa),
+            ("data.beta", self.data.beta),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, v.to_string(), "must be finite and >= 0");
             }
@@ -311,66 +352,134 @@ impl FitSpec {
             return bad("data.p", self.data.p.to_string(), "must be finite");
         }
         if !(self.data.rtol > 0.0 && self.data.rtol < 1e-3) {
-            return bad("data.rtol", self.data.rtol.to_string(), "must lie in (0, 1e-3)");
+            return bad(
+                "data.rtol",
+                self.data.rtol.to_string(),
+                "must lie in (0, 1e-3)",
+            );
         }
         if !(self.data.dt_isco > 0.0 && self.data.dt_isco <= 4.0) {
-            return bad("data.dt_isco", self.data.dt_isco.to_string(), "must lie in (0, 4] (the phase must advance by less than pi per row)");
+            return bad(
+                "data.dt_isco",
+                self.data.dt_isco.to_string(),
+                "must lie in (0, 4] (the phase must advance by less than pi per row)",
+            );
         }
         match self.model.entry.as_str() {
             "shift" | "generator" | "direct" => {}
-            other => return bad("model.entry", format!("{other:?}"), "expected \"shift\", \"generator\" or \"direct\""),
+            other => {
+                return bad(
+                    "model.entry",
+                    format!("{other:?}"),
+                    "expected \"shift\", \"generator\" or \"direct\"",
+                )
+            }
         }
         match self.model.shift_a.as_str() {
             "start" | "average" => {}
-            other => return bad("model.shift_a", format!("{other:?}"), "expected \"start\" or \"average\""),
+            other => {
+                return bad(
+                    "model.shift_a",
+                    format!("{other:?}"),
+                    "expected \"start\" or \"average\"",
+                )
+            }
         }
         if self.model.rate != "power-law" {
-            return bad("model.rate", format!("{:?}", self.model.rate), "expected \"power-law\"");
+            return bad(
+                "model.rate",
+                format!("{:?}", self.model.rate),
+                "expected \"power-law\"",
+            );
         }
         if self.model.entry != "direct" && !self.model.arm.starts_with("j2-") {
             return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj)");
         }
         let sys = self.system()?;
         if let Err(e) = crate::chain::WindowRule::parse(&self.model.window, &sys) {
-            return bad("model.window", format!("{:?}", self.model.window), &e.to_string());
+            return bad(
+                "model.window",
+                format!("{:?}", self.model.window),
+                &e.to_string(),
+            );
         }
         for m in self.fit.method.split('+') {
             if !matches!(m, "nelder-mead" | "lbfgs" | "lm") {
                 return bad("fit.method", format!("{:?}", self.fit.method), "expected optimisers joined by '+': lm, lbfgs, nelder-mead (e.g. \"lm\", \"nelder-mead+lbfgs\")");
             }
             if self.model.entry == "direct" && m != "nelder-mead" {
-                return bad("fit.method", format!("{:?}", self.fit.method), "the direct DOP853 model has no AD derivatives: use \"nelder-mead\"");
+                return bad(
+                    "fit.method",
+                    format!("{:?}", self.fit.method),
+                    "the direct DOP853 model has no AD derivatives: use \"nelder-mead\"",
+                );
             }
         }
         let [k0, k1] = self.fit.kappa_bounds;
         if !(k0 > 0.0 && k1 > k0 && k1.is_finite()) {
-            return bad("fit.kappa_bounds", format!("[{k0}, {k1}]"), "need 0 < lower < upper");
+            return bad(
+                "fit.kappa_bounds",
+                format!("[{k0}, {k1}]"),
+                "need 0 < lower < upper",
+            );
         }
         let [p0, p1] = self.fit.p_bounds;
         if !(p1 > p0 && p0.is_finite() && p1.is_finite()) {
-            return bad("fit.p_bounds", format!("[{p0}, {p1}]"), "need lower < upper, finite");
+            return bad(
+                "fit.p_bounds",
+                format!("[{p0}, {p1}]"),
+                "need lower < upper, finite",
+            );
         }
         if self.fit.starts.is_empty() {
             return bad("fit.starts", "[]".into(), "need at least one start");
         }
-        let inside: Vec<_> = self.fit.starts.iter().filter(|s| s[0] >= k0 && s[0] <= k1 && s[1] >= p0 && s[1] <= p1).collect();
+        let inside: Vec<_> = self
+            .fit
+            .starts
+            .iter()
+            .filter(|s| s[0] >= k0 && s[0] <= k1 && s[1] >= p0 && s[1] <= p1)
+            .collect();
         if inside.is_empty() {
-            return bad("fit.starts", format!("{:?}", self.fit.starts), "the bounds exclude every start");
+            return bad(
+                "fit.starts",
+                format!("{:?}", self.fit.starts),
+                "the bounds exclude every start",
+            );
         }
         let [lk0, lk1] = self.landscape.kappa;
         if !(lk0 > 0.0 && lk1 > lk0) {
-            return bad("landscape.kappa", format!("[{lk0}, {lk1}]"), "need 0 < lower < upper");
+            return bad(
+                "landscape.kappa",
+                format!("[{lk0}, {lk1}]"),
+                "need 0 < lower < upper",
+            );
         }
         let [lp0, lp1] = self.landscape.p;
         if !(lp1 > lp0) {
-            return bad("landscape.p", format!("[{lp0}, {lp1}]"), "need lower < upper");
+            return bad(
+                "landscape.p",
+                format!("[{lp0}, {lp1}]"),
+                "need lower < upper",
+            );
         }
         let [g0, g1] = self.landscape.grid;
         if !(2..=400).contains(&g0) || !(2..=400).contains(&g1) {
-            return bad("landscape.grid", format!("[{g0}, {g1}]"), "each size in 2..=400");
+            return bad(
+                "landscape.grid",
+                format!("[{g0}, {g1}]"),
+                "each size in 2..=400",
+            );
         }
         if !(self.audit.ratio_max > 0.0) || !(self.audit.null_ratio > 0.0) {
-            return bad("audit", format!("ratio_max {}, null_ratio {}", self.audit.ratio_max, self.audit.null_ratio), "must be > 0");
+            return bad(
+                "audit",
+                format!(
+                    "ratio_max {}, null_ratio {}",
+                    self.audit.ratio_max, self.audit.null_ratio
+                ),
+                "must be > 0",
+            );
         }
         Ok(())
     }
@@ -411,7 +520,9 @@ mod tests {
             ("[model]\nwindow = \"-1\"\n", "model.window"),
             ("[fit]\nkappa_bounds = [1e-5, 1e-9]\n", "fit.kappa_bounds"),
         ] {
-            let e = FitSpec::parse(&format!("{MIN}{extra}"), "t.toml").unwrap_err().to_string();
+            let e = FitSpec::parse(&format!("{MIN}{extra}"), "t.toml")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(field), "{extra}: {e}");
         }
     }

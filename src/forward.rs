@@ -78,7 +78,10 @@ impl<T: Real> Residuals<T> {
 impl Forward {
     /// Trial drag force for parameters `theta = (ln kappa, p)`.
     fn drag<T: Real>(theta: &[T]) -> Drag<T> {
-        Drag { kappa: theta[0].exp(), p: theta[1] }
+        Drag {
+            kappa: theta[0].exp(),
+            p: theta[1],
+        }
     }
 
     /// Chain the model (theta = None: the vacuum model).
@@ -88,24 +91,39 @@ impl Forward {
             Entry::Shift { average_a } => {
                 let arm: J2<T> = self.arm.lift();
                 let rate = self.rate;
-                chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |z, w, h| match theta {
-                    None => Ok(*w),
-                    Some(th) => {
-                        let a = if average_a { (semi_major(z) + semi_major(w)) * 0.5 } else { semi_major(z) };
-                        let de = rate.edot(th, a) * h;
-                        let omega = (a * a * a).sqrt().recip();
-                        project(w, energy(w) + de, ang_mom(w) + de / omega)
-                    }
-                })
+                chain::run(
+                    &arm,
+                    &self.rule,
+                    &self.sys,
+                    &z0,
+                    self.t_end,
+                    |z, w, h| match theta {
+                        None => Ok(*w),
+                        Some(th) => {
+                            let a = if average_a {
+                                (semi_major(z) + semi_major(w)) * 0.5
+                            } else {
+                                semi_major(z)
+                            };
+                            let de = rate.edot(th, a) * h;
+                            let omega = (a * a * a).sqrt().recip();
+                            project(w, energy(w) + de, ang_mom(w) + de / omega)
+                        }
+                    },
+                )
             }
             Entry::Generator => {
                 let mut arm: J2<T> = self.arm.lift();
                 if let Some(th) = theta {
                     arm.law.drag = Some(Self::drag(th));
                 }
-                chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |_, w, _| Ok(*w))
+                chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |_, w, _| {
+                    Ok(*w)
+                })
             }
-            Entry::Direct { .. } => Err(Error::msg("the direct model is evaluated by Forward::direct_angles")),
+            Entry::Direct { .. } => Err(Error::msg(
+                "the direct model is evaluated by Forward::direct_angles",
+            )),
         }
     }
 
@@ -129,15 +147,24 @@ impl Forward {
     }
 
     /// Residuals of the model against `data` (a phase at any t, `None` past its range).
-    pub fn residuals<T: Real>(&self, theta: Option<&[T]>, data: &DataFn<'_>) -> Result<Residuals<T>> {
+    pub fn residuals<T: Real>(
+        &self,
+        theta: Option<&[T]>,
+        data: &DataFn<'_>,
+    ) -> Result<Residuals<T>> {
         let (t, ang): (Vec<T>, Vec<T>) = match self.entry {
             Entry::Direct { rtol } => {
                 if T::NDERIV > 0 {
-                    return Err(Error::msg("the direct (DOP853) model has no AD derivatives: use nelder-mead"));
+                    return Err(Error::msg(
+                        "the direct (DOP853) model has no AD derivatives: use nelder-mead",
+                    ));
                 }
                 let th: Option<Vec<f64>> = theta.map(|v| v.iter().map(|x| val(*x)).collect());
                 let (t, a) = self.direct_angles(th.as_deref(), rtol)?;
-                (t.into_iter().map(c).collect(), a.into_iter().map(c).collect())
+                (
+                    t.into_iter().map(c).collect(),
+                    a.into_iter().map(c).collect(),
+                )
             }
             _ => {
                 let ch = self.chain(theta)?;
@@ -157,7 +184,11 @@ pub type DataFn<'a> = dyn Fn(f64) -> Option<(f64, f64)> + Sync + 'a;
 /// numbers the data phase is expanded to first order about the endpoint's real time, so the
 /// derivative includes the motion of the model's grid.
 pub fn continued_residuals<T: Real>(t: &[T], ang: &[T], data: &DataFn<'_>) -> Result<Residuals<T>> {
-    let mut out = Residuals { t: Vec::with_capacity(t.len()), r: Vec::with_capacity(t.len()), windows: t.len().saturating_sub(1) };
+    let mut out = Residuals {
+        t: Vec::with_capacity(t.len()),
+        r: Vec::with_capacity(t.len()),
+        windows: t.len().saturating_sub(1),
+    };
     let mut prev = 0.0_f64;
     for i in 1..t.len() {
         let tv = val(t[i]);
@@ -165,13 +196,19 @@ pub fn continued_residuals<T: Real>(t: &[T], ang: &[T], data: &DataFn<'_>) -> Re
         let raw = val(ang[i]) - d;
         // the integer number of turns that keeps the difference continuous
         let k = ((raw - prev) / (2.0 * PI)).round();
-        let r = if T::NDERIV > 0 { ang[i] - (t[i] - tv) * dd } else { ang[i] } - (d + 2.0 * PI * k);
+        let r = if T::NDERIV > 0 {
+            ang[i] - (t[i] - tv) * dd
+        } else {
+            ang[i]
+        } - (d + 2.0 * PI * k);
         prev = val(r);
         out.t.push(tv);
         out.r.push(r);
     }
     if out.r.is_empty() {
-        return Err(Error::msg("no model endpoint falls inside the data's time range"));
+        return Err(Error::msg(
+            "no model endpoint falls inside the data's time range",
+        ));
     }
     Ok(out)
 }
@@ -209,11 +246,18 @@ mod tests {
     /// differences (tolerance: FD truncation ~ h^2 |r'''| and rounding ~ 1e-16/h).
     #[test]
     fn ad_residual_derivatives_match_finite_differences() {
-        for (entry, arm) in [(Entry::Shift { average_a: false }, "j2-exp1"), (Entry::Generator, "j2-exp1"), (Entry::Shift { average_a: true }, "j2-single+proj")] {
+        for (entry, arm) in [
+            (Entry::Shift { average_a: false }, "j2-exp1"),
+            (Entry::Generator, "j2-exp1"),
+            (Entry::Shift { average_a: true }, "j2-single+proj"),
+        ] {
             let fwd = model(entry, arm);
             let th = [(3e-6f64).ln(), 1.0];
             let data = |t: f64| Some((t * 1.0 + 0.01 * t * t, 1.0 + 0.02 * t)); // any smooth phase history
-            let td = [DualSVec64::<2>::from(th[0]).derivative(0), DualSVec64::<2>::from(th[1]).derivative(1)];
+            let td = [
+                DualSVec64::<2>::from(th[0]).derivative(0),
+                DualSVec64::<2>::from(th[1]).derivative(1),
+            ];
             let ad = fwd.residuals(Some(&td[..]), &data).unwrap();
             for k in 0..2 {
                 let hstep = 1e-4;
@@ -226,8 +270,13 @@ mod tests {
                 assert_eq!(rp.r.len(), ad.r.len());
                 for i in 0..ad.r.len() {
                     let fd = (rp.r[i] - rm.r[i]) / (2.0 * hstep);
-                    let d = ad.r[i].eps.unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>)[k];
-                    assert!((fd - d).abs() < 1e-6 * (1.0 + d.abs()) + 1e-9, "{arm} {entry:?} k={k} i={i}: fd {fd:e} ad {d:e}");
+                    let d = ad.r[i]
+                        .eps
+                        .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>)[k];
+                    assert!(
+                        (fd - d).abs() < 1e-6 * (1.0 + d.abs()) + 1e-9,
+                        "{arm} {entry:?} k={k} i={i}: fd {fd:e} ad {d:e}"
+                    );
                 }
             }
         }

@@ -44,7 +44,10 @@ pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseH
     if t_end - t[n] > 1e-9 * dt {
         t.push(t_end);
     }
-    let phase = t.iter().map(|&x| truth.phase_at(x)).collect::<Result<Vec<_>>>()?;
+    let phase = t
+        .iter()
+        .map(|&x| truth.phase_at(x))
+        .collect::<Result<Vec<_>>>()?;
     PhaseHistory::new(&t, &phase, source)
 }
 
@@ -52,12 +55,27 @@ pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseH
 pub fn forward_model(spec: &FitSpec, sys: &System, t_end: f64) -> Result<Forward> {
     let rule = WindowRule::parse(&spec.model.window, sys)?;
     let entry = match spec.model.entry.as_str() {
-        "shift" => Entry::Shift { average_a: spec.model.shift_a == "average" },
+        "shift" => Entry::Shift {
+            average_a: spec.model.shift_a == "average",
+        },
         "generator" => Entry::Generator,
-        _ => Entry::Direct { rtol: spec.model.direct_rtol },
+        _ => Entry::Direct {
+            rtol: spec.model.direct_rtol,
+        },
     };
-    let arm = if matches!(entry, Entry::Direct { .. }) { J2::from_id("j2-exp", sys.vacuum())? } else { J2::from_id(&spec.model.arm, sys.vacuum())? };
-    Ok(Forward { sys: *sys, arm, rule, entry, rate: PowerLaw, t_end })
+    let arm = if matches!(entry, Entry::Direct { .. }) {
+        J2::from_id("j2-exp", sys.vacuum())?
+    } else {
+        J2::from_id(&spec.model.arm, sys.vacuum())?
+    };
+    Ok(Forward {
+        sys: *sys,
+        arm,
+        rule,
+        entry,
+        rate: PowerLaw,
+        t_end,
+    })
 }
 
 /// Build the data (synthesised or read), the vacuum truth and the forward model; check that
@@ -76,7 +94,11 @@ pub fn prepare(spec: &FitSpec, spec_dir: &Path, data_override: Option<&Path>) ->
             (PhaseHistory::read(&spec_dir.join(f))?, None)
         }
         (None, _) => {
-            let inj = Injection { kappa: spec.data.kappa, p: spec.data.p, beta: spec.data.beta };
+            let inj = Injection {
+                kappa: spec.data.kappa,
+                p: spec.data.p,
+                beta: spec.data.beta,
+            };
             if inj.kappa == 0.0 && inj.beta == 0.0 {
                 (vacuum.clone(), Some(inj))
             } else {
@@ -89,7 +111,15 @@ pub fn prepare(spec: &FitSpec, spec_dir: &Path, data_override: Option<&Path>) ->
     let wall_truth_s = t0.elapsed().as_secs_f64();
     check_data(&sys, &data, &vacuum)?;
     let forward = forward_model(spec, &sys, t_end.min(*data.t.last().unwrap()))?;
-    Ok(Prepared { sys, t_end, data, injection, vacuum, forward, wall_truth_s })
+    Ok(Prepared {
+        sys,
+        t_end,
+        data,
+        injection,
+        vacuum,
+        forward,
+        wall_truth_s,
+    })
 }
 
 /// A user's history must start at t = 0 from z0, cover a few orbits, and match the
@@ -98,7 +128,9 @@ pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory) -> R
     let src = &data.source;
     let t_first = data.t[0];
     if t_first.abs() > 1e-9 {
-        return Err(Error::msg(format!("{src}: the history starts at t = {t_first}, not at t = 0 (z0 of the spec's system)")));
+        return Err(Error::msg(format!(
+            "{src}: the history starts at t = {t_first}, not at t = 0 (z0 of the spec's system)"
+        )));
     }
     let t_orb0 = t_orb(&sys.z0())?;
     let t_last = *data.t.last().unwrap();
@@ -110,7 +142,9 @@ pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory) -> R
     }
     let phi0 = data.phase[0];
     if phi0.abs() > 0.05 {
-        return Err(Error::msg(format!("{src}: the phase at t = 0 is {phi0:.4} rad; the spec's z0 starts at phase 0")));
+        return Err(Error::msg(format!(
+            "{src}: the phase at t = 0 is {phi0:.4} rad; the spec's z0 starts at phase 0"
+        )));
     }
     // over the first 3 orbits any in-class drag shifts the phase by << 0.01 rad
     let t_check = 3.0 * t_orb0;
@@ -183,12 +217,22 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     progress("floor: the vacuum model against the vacuum truth");
     let floor = fwd.residuals::<f64>(None, &vac)?.rms();
     let signal = fwd.residuals::<f64>(None, &data)?.rms();
-    let obj = Objective::new(fwd, &data as &DataFn<'_>, spec.fit.kappa_bounds, spec.fit.p_bounds);
+    let obj = Objective::new(
+        fwd,
+        &data as &DataFn<'_>,
+        spec.fit.kappa_bounds,
+        spec.fit.p_bounds,
+    );
     let starts: Vec<[f64; 2]> = spec
         .fit
         .starts
         .iter()
-        .filter(|s| s[0] >= spec.fit.kappa_bounds[0] && s[0] <= spec.fit.kappa_bounds[1] && s[1] >= spec.fit.p_bounds[0] && s[1] <= spec.fit.p_bounds[1])
+        .filter(|s| {
+            s[0] >= spec.fit.kappa_bounds[0]
+                && s[0] <= spec.fit.kappa_bounds[1]
+                && s[1] >= spec.fit.p_bounds[0]
+                && s[1] <= spec.fit.p_bounds[1]
+        })
         .map(|s| PowerLaw::theta(s[0], s[1]))
         .collect();
     // method "a+b+...": `a` from every start (in parallel), each later one from the best so far
@@ -196,10 +240,17 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     let first = stages.next().unwrap_or("lm");
     progress(&format!("{first} from {} starts", starts.len()));
     let mut runs = Vec::new();
-    for r in starts.par_iter().map(|s| run_method(&obj, first, *s, spec)).collect::<Vec<_>>() {
+    for r in starts
+        .par_iter()
+        .map(|s| run_method(&obj, first, *s, spec))
+        .collect::<Vec<_>>()
+    {
         runs.push(r?);
     }
-    let mut best = runs.iter().min_by(|a, b| a.rms_rad.total_cmp(&b.rms_rad)).cloned();
+    let mut best = runs
+        .iter()
+        .min_by(|a, b| a.rms_rad.total_cmp(&b.rms_rad))
+        .cloned();
     let mut polish = None;
     for stage in stages {
         let b = best.clone().ok_or_else(|| Error::msg("no optimiser ran"))?;
@@ -215,8 +266,17 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     let ratio = residual / floor;
     let [pl, ph] = spec.audit.p_physical;
     let kb = spec.fit.kappa_bounds;
-    let at_bound = best.kappa <= kb[0] * 1.0001 || best.kappa >= kb[1] / 1.0001;
-    let physical = best.p >= pl && best.p <= ph && best.kappa > 0.0 && best.kappa < kb[1] / 1.0001;
+    let mut unphysical = Vec::new();
+    if !(best.p >= pl && best.p <= ph) {
+        unphysical.push(format!(
+            "p = {:.3} outside the physical range [{pl}, {ph}]",
+            best.p
+        ));
+    }
+    if best.kappa >= kb[1] / 1.0001 {
+        unphysical.push(format!("kappa = {:.3e} at the upper bound", best.kappa));
+    }
+    let physical = unphysical.is_empty();
     let mut reasons = Vec::new();
     let verdict = if signal <= spec.audit.null_ratio * floor {
         reasons.push(format!(
@@ -226,29 +286,40 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         "null"
     } else {
         if !physical {
-            reasons.push(format!("unphysical parameters: p = {:.3} outside [{pl}, {ph}] or kappa = {:.3e} at a bound", best.p, best.kappa));
+            reasons.push(format!("unphysical parameters: {}", unphysical.join(", ")));
         }
         if ratio > spec.audit.ratio_max {
             reasons.push(format!("residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {floor:.3e} rad (limit {})", spec.audit.ratio_max));
         }
         if reasons.is_empty() {
-            reasons.push(format!("physical parameters and a residual {ratio:.2} x the floor"));
+            reasons.push(format!(
+                "physical parameters and a residual {ratio:.2} x the floor"
+            ));
             "in-class"
         } else {
             "out-of-class"
         }
     };
-    let _ = at_bound;
     let (kerr, perr) = match prep.injection {
-        Some(inj) if inj.kappa > 0.0 => (Some(best.kappa / inj.kappa - 1.0), Some(best.p / inj.p - 1.0)),
+        Some(inj) if inj.kappa > 0.0 => (
+            Some(best.kappa / inj.kappa - 1.0),
+            Some(best.p / inj.p - 1.0),
+        ),
         _ => (None, None),
     };
     let last_failure = obj.last_failure.lock().unwrap().clone();
-    let windows = fwd.residuals::<f64>(Some(&PowerLaw::theta(best.kappa, best.p)), &data).map(|r| r.r.len()).unwrap_or(0);
+    let windows = fwd
+        .residuals::<f64>(Some(&PowerLaw::theta(best.kappa, best.p)), &data)
+        .map(|r| r.r.len())
+        .unwrap_or(0);
     Ok(FitReport {
         spec: spec.name.clone(),
         data_source: prep.data.source.clone(),
-        arm: if matches!(fwd.entry, Entry::Direct { .. }) { "dop853".into() } else { spec.model.arm.clone() },
+        arm: if matches!(fwd.entry, Entry::Direct { .. }) {
+            "dop853".into()
+        } else {
+            spec.model.arm.clone()
+        },
         window: spec.model.window.clone(),
         entry: fwd.entry.name().into(),
         rate: spec.model.rate.clone(),
@@ -277,7 +348,12 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     })
 }
 
-fn run_method(obj: &Objective, method: &str, theta0: [f64; 2], spec: &FitSpec) -> Result<RunResult> {
+fn run_method(
+    obj: &Objective,
+    method: &str,
+    theta0: [f64; 2],
+    spec: &FitSpec,
+) -> Result<RunResult> {
     match method {
         "nelder-mead" => fit::nelder_mead(obj, theta0, spec.fit.nm_iters),
         "lbfgs" => fit::lbfgs(obj, theta0, spec.fit.lbfgs_iters),
@@ -320,20 +396,44 @@ impl Landscape {
 }
 
 /// Evaluate the residual landscape in parallel (rows of p in order: deterministic).
-pub fn landscape(fwd: &Forward, data: &PhaseHistory, kappa: [f64; 2], p: [f64; 2], grid: [usize; 2], tick: &(dyn Fn() + Sync)) -> Landscape {
+pub fn landscape(
+    fwd: &Forward,
+    data: &PhaseHistory,
+    kappa: [f64; 2],
+    p: [f64; 2],
+    grid: [usize; 2],
+    tick: &(dyn Fn() + Sync),
+) -> Landscape {
     let [nk, np] = grid;
-    let ks: Vec<f64> = (0..nk).map(|i| (kappa[0].ln() + (kappa[1].ln() - kappa[0].ln()) * i as f64 / (nk - 1) as f64).exp()).collect();
-    let ps: Vec<f64> = (0..np).map(|i| p[0] + (p[1] - p[0]) * i as f64 / (np - 1) as f64).collect();
+    let ks: Vec<f64> = (0..nk)
+        .map(|i| {
+            (kappa[0].ln() + (kappa[1].ln() - kappa[0].ln()) * i as f64 / (nk - 1) as f64).exp()
+        })
+        .collect();
+    let ps: Vec<f64> = (0..np)
+        .map(|i| p[0] + (p[1] - p[0]) * i as f64 / (np - 1) as f64)
+        .collect();
     let d = data_fn(data);
-    let cells: Vec<(usize, usize)> = (0..np).flat_map(|ip| (0..nk).map(move |ik| (ip, ik))).collect();
+    let cells: Vec<(usize, usize)> = (0..np)
+        .flat_map(|ip| (0..nk).map(move |ik| (ip, ik)))
+        .collect();
     let vals: Vec<f64> = cells
         .par_iter()
         .map(|&(ip, ik)| {
-            let r = fwd.residuals::<f64>(Some(&PowerLaw::theta(ks[ik], ps[ip])), &d).map(|r| r.rms()).unwrap_or(f64::NAN);
+            let r = fwd
+                .residuals::<f64>(Some(&PowerLaw::theta(ks[ik], ps[ip])), &d)
+                .map(|r| r.rms())
+                .unwrap_or(f64::NAN);
             tick();
             r
         })
         .collect();
-    let rms = (0..np).map(|ip| vals[ip * nk..(ip + 1) * nk].to_vec()).collect();
-    Landscape { kappa: ks, p: ps, rms }
+    let rms = (0..np)
+        .map(|ip| vals[ip * nk..(ip + 1) * nk].to_vec())
+        .collect();
+    Landscape {
+        kappa: ks,
+        p: ps,
+        rms,
+    }
 }

@@ -583,7 +583,9 @@ mod rate_tests {
 
     #[test]
     fn rate_is_the_derivative_of_the_interpolant() {
-        let t: Vec<f64> = (0..200).map(|i| i as f64 * 0.05 + 0.001 * (i as f64).sin()).collect();
+        let t: Vec<f64> = (0..200)
+            .map(|i| i as f64 * 0.05 + 0.001 * (i as f64).sin())
+            .collect();
         let phase: Vec<f64> = t.iter().map(|x| 1.3 * x + 0.02 * x * x).collect();
         let h = PhaseHistory::new(&t, &phase, "mem").unwrap();
         for &x in &[0.3, 2.71, 7.77] {

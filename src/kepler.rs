@@ -108,7 +108,10 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<f64>) -> Re
         // Newton converges quadratically: once the step is below 1e-9 |chi| the next one
         // would be below rounding; also stop if it stalls at rounding level
         let rel = step.abs() / chi.abs().max(1e-300);
-        if (it < 30 && rel <= 1e-9) || rel <= 4.0 * f64::EPSILON || (step.abs() >= prev && rel <= 1e-12) {
+        if (it < 30 && rel <= 1e-9)
+            || rel <= 4.0 * f64::EPSILON
+            || (step.abs() >= prev && rel <= 1e-12)
+        {
             return Ok(chi);
         }
         prev = step.abs();

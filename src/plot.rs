@@ -170,7 +170,8 @@ fn fmt_tick(v: f64) -> String {
 
 /// Heatmap of `values[iy][ix]` at cell centres `(xs[ix], ys[iy])` on a log10 colour scale
 /// (viridis, colour bar in decades), with marks and a legend. Non-positive or non-finite
-/// cells are drawn grey. `log_x` puts x on a log axis (needs xs > 0).
+/// cells are drawn grey. `log_x` puts x on a log axis (needs xs > 0); `bar_label` titles the
+/// colour bar. Marks outside the axes are not drawn.
 #[allow(clippy::too_many_arguments)]
 pub fn heatmap(
     path: &Path,
@@ -180,6 +181,7 @@ pub fn heatmap(
     x_label: &str,
     y_label: &str,
     title: &str,
+    bar_label: &str,
     log_x: bool,
     marks: &[Mark],
 ) -> Result<()> {
@@ -213,7 +215,9 @@ pub fn heatmap(
         )));
     }
     let tmp = temp_png(path)?;
-    let res = draw_heatmap(&tmp, xs, ys, values, x_label, y_label, title, log_x, marks);
+    let res = draw_heatmap(
+        &tmp, xs, ys, values, x_label, y_label, title, bar_label, log_x, marks,
+    );
     finish(&tmp, path, res)
 }
 
@@ -226,6 +230,7 @@ fn draw_heatmap(
     x_label: &str,
     y_label: &str,
     title: &str,
+    bar_label: &str,
     log_x: bool,
     marks: &[Mark],
 ) -> Result<()> {
@@ -256,7 +261,11 @@ fn draw_heatmap(
             lmax = b;
         }
     }
-    let xe = edges(xs, log_x);
+    // a log x axis is drawn as a linear axis in log10(x), labelled with x itself: ticks then
+    // exist for any range, also within one decade
+    let tx = |x: f64| if log_x { x.log10() } else { x };
+    let xs_t: Vec<f64> = xs.iter().map(|&x| tx(x)).collect();
+    let xe = edges(&xs_t, false);
     let ye = edges(ys, false);
     let (x0, x1) = (xe[0], xe[xs.len()]);
     let (y0, y1) = (ye[0], ye[ys.len()]);
@@ -265,103 +274,102 @@ fn draw_heatmap(
     root.fill(&WHITE).map_err(&e)?;
     let (main, bar) = root.split_horizontally(W - 150);
     let style = MarkStyleSet;
-    macro_rules! body {
-        ($chart:ident) => {{
-            $chart
-                .configure_mesh()
-                .disable_mesh()
-                .x_desc(x_label)
-                .y_desc(y_label)
-                .x_label_formatter(&|v| fmt_tick(*v))
-                .y_label_formatter(&|v| fmt_tick(*v))
-                .label_style(("sans-serif", 18))
-                .axis_desc_style(("sans-serif", 22))
-                .draw()
-                .map_err(&e)?;
-            let mut cells = Vec::with_capacity(xs.len() * ys.len());
-            for iy in 0..ys.len() {
-                for ix in 0..xs.len() {
-                    let l = logs[iy][ix];
-                    let c = if l.is_finite() {
-                        viridis((l - lmin) / (lmax - lmin))
-                    } else {
-                        RGBColor(190, 190, 190)
-                    };
-                    cells.push(Rectangle::new(
-                        [(xe[ix], ye[iy]), (xe[ix + 1], ye[iy + 1])],
-                        c.filled(),
-                    ));
-                }
+    let mut chart = ChartBuilder::on(&main)
+        .caption(title, ("sans-serif", 24))
+        .margin(15)
+        .x_label_area_size(60)
+        .y_label_area_size(90)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .x_labels(8)
+        .x_label_formatter(&|v| {
+            if log_x {
+                fmt_tick(10f64.powf(*v))
+            } else {
+                fmt_tick(*v)
             }
-            $chart.draw_series(cells).map_err(&e)?;
-            for kind in [MarkStyle::Injection, MarkStyle::Start, MarkStyle::Minimum] {
-                let pts: Vec<&Mark> = marks
-                    .iter()
-                    .filter(|m| {
-                        m.style == kind
-                            && m.x.is_finite()
-                            && m.y.is_finite()
-                            && (!log_x || m.x > 0.0)
-                    })
-                    .collect();
-                for m in pts {
-                    let (c, label) = (
-                        style.color(kind),
-                        format!("{} ({})", m.label, style.name(kind)),
-                    );
-                    let p = (m.x, m.y);
-                    match kind {
-                        MarkStyle::Injection => $chart
-                            .draw_series(std::iter::once(Cross::new(p, 10, c.stroke_width(4))))
-                            .map_err(&e)?
-                            .label(label)
-                            .legend(move |(x, y)| Cross::new((x + 10, y), 7, c.stroke_width(3))),
-                        MarkStyle::Start => $chart
-                            .draw_series(std::iter::once(Circle::new(p, 8, c.stroke_width(3))))
-                            .map_err(&e)?
-                            .label(label)
-                            .legend(move |(x, y)| Circle::new((x + 10, y), 6, c.stroke_width(3))),
-                        MarkStyle::Minimum => $chart
-                            .draw_series(std::iter::once(TriangleMarker::new(p, 10, c.filled())))
-                            .map_err(&e)?
-                            .label(label)
-                            .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 7, c.filled())),
-                    };
-                    $chart
-                        .draw_series(std::iter::once(Circle::new(p, 2, BLACK.filled())))
-                        .map_err(&e)?;
-                }
-            }
-            if !marks.is_empty() {
-                $chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 17))
-                    .draw()
-                    .map_err(&e)?;
-            }
-        }};
+        })
+        .y_label_formatter(&|v| fmt_tick(*v))
+        .label_style(("sans-serif", 18))
+        .axis_desc_style(("sans-serif", 22))
+        .draw()
+        .map_err(&e)?;
+    let mut cells = Vec::with_capacity(xs.len() * ys.len());
+    for iy in 0..ys.len() {
+        for ix in 0..xs.len() {
+            let l = logs[iy][ix];
+            let c = if l.is_finite() {
+                viridis((l - lmin) / (lmax - lmin))
+            } else {
+                RGBColor(190, 190, 190)
+            };
+            cells.push(Rectangle::new(
+                [(xe[ix], ye[iy]), (xe[ix + 1], ye[iy + 1])],
+                c.filled(),
+            ));
+        }
     }
-    if log_x {
-        let mut chart = ChartBuilder::on(&main)
-            .caption(title, ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(60)
-            .y_label_area_size(90)
-            .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+    chart.draw_series(cells).map_err(&e)?;
+    for kind in [MarkStyle::Injection, MarkStyle::Start, MarkStyle::Minimum] {
+        let pts: Vec<&Mark> = marks
+            .iter()
+            .filter(|m| {
+                m.style == kind && m.x.is_finite() && m.y.is_finite() && (!log_x || m.x > 0.0)
+            })
+            .filter(|m| (x0..=x1).contains(&tx(m.x)) && (y0..=y1).contains(&m.y))
+            .collect();
+        for (i, m) in pts.iter().enumerate() {
+            let c = style.color(kind);
+            let p = (tx(m.x), m.y);
+            let drawn = match kind {
+                MarkStyle::Injection => chart
+                    .draw_series(std::iter::once(Cross::new(p, 10, c.stroke_width(4))))
+                    .map_err(&e)?,
+                MarkStyle::Start => chart
+                    .draw_series(std::iter::once(Circle::new(p, 8, c.stroke_width(3))))
+                    .map_err(&e)?,
+                MarkStyle::Minimum => chart
+                    .draw_series(std::iter::once(TriangleMarker::new(p, 10, c.filled())))
+                    .map_err(&e)?,
+            };
+            // one legend entry per kind
+            if i == 0 {
+                let label = if pts.len() > 1 {
+                    format!("{} (x{})", m.label, pts.len())
+                } else {
+                    m.label.clone()
+                };
+                match kind {
+                    MarkStyle::Injection => drawn
+                        .label(label)
+                        .legend(move |(x, y)| Cross::new((x + 10, y), 7, c.stroke_width(3))),
+                    MarkStyle::Start => drawn
+                        .label(label)
+                        .legend(move |(x, y)| Circle::new((x + 10, y), 6, c.stroke_width(3))),
+                    MarkStyle::Minimum => drawn
+                        .label(label)
+                        .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 7, c.filled())),
+                };
+            }
+            chart
+                .draw_series(std::iter::once(Circle::new(p, 2, BLACK.filled())))
+                .map_err(&e)?;
+        }
+    }
+    if !marks.is_empty() {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 17))
+            .draw()
             .map_err(&e)?;
-        body!(chart);
-    } else {
-        let mut chart = ChartBuilder::on(&main)
-            .caption(title, ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(60)
-            .y_label_area_size(90)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(&e)?;
-        body!(chart);
     }
 
     // Colour bar, labelled in decades.
@@ -371,7 +379,7 @@ fn draw_heatmap(
         .margin_right(10)
         .y_label_area_size(70)
         .set_label_area_size(LabelAreaPosition::Top, 20)
-        .caption("value (log)", ("sans-serif", 18))
+        .caption(bar_label, ("sans-serif", 18))
         .build_cartesian_2d(0.0..1.0, lmin..lmax)
         .map_err(&e)?;
     cb.configure_mesh()
@@ -403,13 +411,6 @@ impl MarkStyleSet {
             MarkStyle::Injection => RGBColor(230, 20, 20),
             MarkStyle::Start => WHITE,
             MarkStyle::Minimum => RGBColor(255, 0, 200),
-        }
-    }
-    fn name(&self, k: MarkStyle) -> &'static str {
-        match k {
-            MarkStyle::Injection => "injection",
-            MarkStyle::Start => "start",
-            MarkStyle::Minimum => "minimum",
         }
     }
 }
@@ -666,6 +667,7 @@ mod tests {
             "kappa",
             "p",
             "RMS residual (rad)",
+            "RMS [rad]",
             true,
             &marks,
         )
@@ -683,6 +685,7 @@ mod tests {
             "kappa",
             "p",
             "odd",
+            "RMS [rad]",
             false,
             &[],
         )
@@ -696,6 +699,7 @@ mod tests {
             "x",
             "y",
             "flat",
+            "RMS [rad]",
             true,
             &marks,
         )
@@ -709,6 +713,7 @@ mod tests {
             "x",
             "y",
             "nan",
+            "RMS [rad]",
             false,
             &[],
         )
@@ -721,6 +726,7 @@ mod tests {
             "x",
             "y",
             "one",
+            "RMS [rad]",
             true,
             &[],
         )
@@ -734,8 +740,9 @@ mod tests {
             "x",
             "y",
             "t",
+            "RMS [rad]",
             false,
-            &[]
+            &[],
         )
         .is_err());
         assert!(heatmap(
@@ -746,11 +753,12 @@ mod tests {
             "x",
             "y",
             "t",
+            "RMS [rad]",
             false,
-            &[]
+            &[],
         )
         .is_err());
-        assert!(heatmap(&d, &xs, &ys, &v, "x", "y", "t", false, &[]).is_err());
+        assert!(heatmap(&d, &xs, &ys, &v, "x", "y", "t", "v", false, &[]).is_err());
         assert!(!d.join("bad.png").exists());
         let _ = std::fs::remove_dir_all(&d);
     }

@@ -34,13 +34,21 @@ pub fn project<T: Real>(w: &[T; 4], e_target: T, l_target: T) -> Result<[T; 4]> 
     let rc = l * l;
     let e_min = -(rc * 2.0).recip();
     if !val(e_target).is_finite() || !(val(e_target) < 0.0) || !val(l).is_finite() {
-        return Err(Error::Unreachable { e_target: val(e_target), e_min: val(e_min), l_target: val(l) });
+        return Err(Error::Unreachable {
+            e_target: val(e_target),
+            e_min: val(e_min),
+            l_target: val(l),
+        });
     }
     if val(e_target) <= val(e_min) {
         // Below the circular minimum: unreachable, unless by a rounding-level margin, where
         // the nearest state on the ray is the circular orbit itself (lambda = 0).
         if val(e_min) - val(e_target) > CIRCULAR_SNAP * val(e_min).abs() {
-            return Err(Error::Unreachable { e_target: val(e_target), e_min: val(e_min), l_target: val(l) });
+            return Err(Error::Unreachable {
+                e_target: val(e_target),
+                e_min: val(e_min),
+                l_target: val(l),
+            });
         }
         let vt = l / rc;
         return Ok([ux * rc, uy * rc, -(uy * vt), ux * vt]);

@@ -58,7 +58,10 @@ mod tests {
                 let z = [a, 0.0, 0.0, v];
                 let (edot, _) = law.fluxes(&z);
                 let model = PowerLaw.edot(&PowerLaw::theta(kappa, p), a);
-                assert!((edot - model).abs() < 1e-13 * edot.abs(), "{edot} vs {model}");
+                assert!(
+                    (edot - model).abs() < 1e-13 * edot.abs(),
+                    "{edot} vs {model}"
+                );
                 assert!((energy(&z) + 0.5 / a).abs() < 1e-15);
             }
         }

@@ -40,21 +40,32 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         return Err(Error::domain("frac", a.frac, "must lie in (0, 1)"));
     }
     if !(a.rtol > 0.0 && a.rtol < 1e-6) {
-        return Err(Error::domain("rtol", a.rtol, "the truth tolerance must lie in (0, 1e-6)"));
+        return Err(Error::domain(
+            "rtol",
+            a.rtol,
+            "the truth tolerance must lie in (0, 1e-6)",
+        ));
     }
     if let Some(p) = &a.json {
         check_writable(p)?;
     }
     let sys = System::paper();
     let law = sys.vacuum();
-    let ids: Vec<String> = if a.arms.is_empty() { DEFAULT_BENCH.iter().map(|s| s.to_string()).collect() } else { a.arms.clone() };
+    let ids: Vec<String> = if a.arms.is_empty() {
+        DEFAULT_BENCH.iter().map(|s| s.to_string()).collect()
+    } else {
+        a.arms.clone()
+    };
     // validate every id before the long work
     for id in &ids {
         crate::arms::parse(id, &sys, &law)?;
     }
     let t_end = sys.t_end(a.frac);
     let pb = ProgressBar::new(ids.len() as u64 + 2);
-    pb.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}").unwrap());
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
+            .unwrap(),
+    );
     pb.set_message(format!("truth (DOP853, rtol {:e})", a.rtol));
     let truth = Truth::solve(&sys, &law, t_end, a.rtol)?;
     pb.inc(1);
@@ -95,7 +106,10 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         atomic_write(p, v.as_bytes())?;
     }
     if !failures.is_empty() {
-        return Err(Error::msg(format!("{} bench row(s) failed", failures.len())));
+        return Err(Error::msg(format!(
+            "{} bench row(s) failed",
+            failures.len()
+        )));
     }
     Ok(())
 }

@@ -55,9 +55,9 @@ pub struct RunArgs {
     /// Output directory (created if missing).
     #[arg(long, default_value = "sinfonia-out")]
     pub out: PathBuf,
-    /// Landscape grid `NxM` (kappa x p).
-    #[arg(long, default_value = "21x21")]
-    pub grid: String,
+    /// Landscape grid `NxM` (kappa x p), overriding the spec's.
+    #[arg(long)]
+    pub grid: Option<String>,
     /// Skip the landscape.
     #[arg(long)]
     pub no_landscape: bool,
@@ -83,7 +83,9 @@ fn parse_grid(s: &str) -> Result<[usize; 2]> {
 }
 
 fn spec_dir(p: &Path) -> PathBuf {
-    p.parent().map(|d| d.to_path_buf()).unwrap_or_else(|| PathBuf::from("."))
+    p.parent()
+        .map(|d| d.to_path_buf())
+        .unwrap_or_else(|| PathBuf::from("."))
 }
 
 fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
@@ -92,7 +94,10 @@ fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
 }
 
 fn prepare(spec: &FitSpec, dir: &Path, data: Option<&Path>) -> Result<Prepared> {
-    let pb = spinner(&format!("{}: truth solves (DOP853, rtol {:e})", spec.name, spec.data.rtol));
+    let pb = spinner(&format!(
+        "{}: truth solves (DOP853, rtol {:e})",
+        spec.name, spec.data.rtol
+    ));
     let r = instrument::prepare(spec, dir, data);
     pb.finish_and_clear();
     r
@@ -100,7 +105,9 @@ fn prepare(spec: &FitSpec, dir: &Path, data: Option<&Path>) -> Result<Prepared> 
 
 fn fit(spec: &FitSpec, prep: &Prepared) -> Result<FitReport> {
     let pb = spinner(&format!("{}: fitting", spec.name));
-    let r = instrument::run_fit(spec, prep, &|m| pb.set_message(format!("{}: {m}", spec.name)));
+    let r = instrument::run_fit(spec, prep, &|m| {
+        pb.set_message(format!("{}: {m}", spec.name))
+    });
     pb.finish_and_clear();
     r
 }
@@ -118,32 +125,51 @@ pub fn summary(r: &FitReport) -> String {
                 "  injection kappa = {:e}, p = {}{}: kappa {:+.4}%, p {:+.4}%\n",
                 inj.kappa,
                 inj.p,
-                if inj.beta > 0.0 { format!(", beta = {:e} (out of class)", inj.beta) } else { String::new() },
+                if inj.beta > 0.0 {
+                    format!(", beta = {:e} (out of class)", inj.beta)
+                } else {
+                    String::new()
+                },
                 100.0 * r.kappa_rel_err.unwrap_or(f64::NAN),
                 100.0 * r.p_rel_err.unwrap_or(f64::NAN)
             ));
         } else {
-            s.push_str(&format!("  vacuum data: kappa / 3e-8 = {:.3e}\n", r.kappa / 3e-8));
+            s.push_str(&format!(
+                "  vacuum data: kappa / 3e-8 = {:.3e}\n",
+                r.kappa / 3e-8
+            ));
         }
     }
     s.push_str(&format!(
         "  residual RMS {:.3e} rad | floor {:.3e} rad (vacuum model vs vacuum truth) | ratio {:.3} | signal {:.3e} rad\n",
         r.residual_rms_rad, r.floor_rms_rad, r.ratio, r.signal_rms_rad
     ));
-    s.push_str(&format!("  verdict: {} ({})\n", r.verdict, r.reasons.join("; ")));
+    s.push_str(&format!(
+        "  verdict: {} ({})\n",
+        r.verdict,
+        r.reasons.join("; ")
+    ));
     s.push_str(&format!(
         "  {} evaluations + {} gradients ({} failed) in {:.2} s (+ {:.2} s truth)\n",
         r.evaluations, r.gradient_evaluations, r.failed_evaluations, r.wall_s, r.wall_truth_s
     ));
     if let Some(f) = &r.last_failure {
-        s.push_str(&format!("  warning: the forward model failed on {} trial(s), last: {f}\n", r.failed_evaluations));
+        s.push_str(&format!(
+            "  warning: the forward model failed on {} trial(s), last: {f}\n",
+            r.failed_evaluations
+        ));
     }
     s
 }
 
 /// Dephasing against the vacuum truth of the data, the vacuum model and the fitted model,
 /// and the fitted model's residual, as two PNGs in `dir`.
-fn dephasing_plots(dir: &Path, name: &str, prep: &Prepared, r: &FitReport) -> Result<(PathBuf, PathBuf)> {
+fn dephasing_plots(
+    dir: &Path,
+    name: &str,
+    prep: &Prepared,
+    r: &FitReport,
+) -> Result<(PathBuf, PathBuf)> {
     let vac = data_fn(&prep.vacuum);
     let fwd = &prep.forward;
     let th = PowerLaw::theta(r.kappa.max(1e-300), r.p);
@@ -156,15 +182,33 @@ fn dephasing_plots(dir: &Path, name: &str, prep: &Prepared, r: &FitReport) -> Re
     // data against the vacuum truth on the data's own samples (decimated for the plot)
     let step = (prep.data.t.len() / 4000).max(1);
     let td: Vec<f64> = prep.data.t.iter().step_by(step).copied().collect();
-    let ang: Vec<f64> = td.iter().map(|&t| prep.data.phase_at(t).unwrap_or(f64::NAN)).collect();
+    let ang: Vec<f64> = td
+        .iter()
+        .map(|&t| prep.data.phase_at(t).unwrap_or(f64::NAN))
+        .collect();
     let dd = continued_residuals(&td, &ang, &vac).map(|r| (r.t, r.r))?;
     let p1 = dir.join(format!("{name}-dephasing.png"));
     plot::lines(
         &p1,
         &[
-            Series { name: "data - vacuum truth".into(), x: dd.0.clone(), y: dd.1.clone() },
-            Series { name: "vacuum model - vacuum truth".into(), x: tv, y: dv },
-            Series { name: format!("fitted model - vacuum truth (kappa {:.4e}, p {:.4})", r.kappa, r.p), x: tf.clone(), y: df.clone() },
+            Series {
+                name: "data - vacuum truth".into(),
+                x: dd.0.clone(),
+                y: dd.1.clone(),
+            },
+            Series {
+                name: "vacuum model - vacuum truth".into(),
+                x: tv,
+                y: dv,
+            },
+            Series {
+                name: format!(
+                    "fitted model - vacuum truth (kappa {:.4e}, p {:.4})",
+                    r.kappa, r.p
+                ),
+                x: tf.clone(),
+                y: df.clone(),
+            },
         ],
         "t [sqrt(r0^3/M)]",
         "dephasing [rad]",
@@ -176,35 +220,76 @@ fn dephasing_plots(dir: &Path, name: &str, prep: &Prepared, r: &FitReport) -> Re
     let p2 = dir.join(format!("{name}-residual.png"));
     plot::lines(
         &p2,
-        &[Series { name: format!("|fitted model - data| ({}@{})", r.arm, r.window), x: res.t.clone(), y: res.r.iter().map(|x| x.abs()).collect() }],
+        &[Series {
+            name: format!("|fitted model - data| ({}@{})", r.arm, r.window),
+            x: res.t.clone(),
+            y: res.r.iter().map(|x| x.abs()).collect(),
+        }],
         "t [sqrt(r0^3/M)]",
         "|residual| [rad]",
-        &format!("{name}: residual of the fit (RMS {:.2e} rad, floor {:.2e})", r.residual_rms_rad, r.floor_rms_rad),
+        &format!(
+            "{name}: residual of the fit (RMS {:.2e} rad, floor {:.2e})",
+            r.residual_rms_rad, r.floor_rms_rad
+        ),
         true,
     )?;
     Ok((p1, p2))
 }
 
 /// Landscape of a prepared fit, written as CSV and PNG.
-fn landscape(spec: &FitSpec, prep: &Prepared, grid: [usize; 2], png: &Path, csv: &Path, fitted: Option<&FitReport>) -> Result<Landscape> {
+fn landscape(
+    spec: &FitSpec,
+    prep: &Prepared,
+    grid: [usize; 2],
+    png: &Path,
+    csv: &Path,
+    fitted: Option<&FitReport>,
+) -> Result<Landscape> {
     let n = (grid[0] * grid[1]) as u64;
     let pb = ProgressBar::new(n);
-    pb.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] landscape {bar:30} {pos}/{len} eta {eta}").unwrap());
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] landscape {bar:30} {pos}/{len} eta {eta}",
+        )
+        .unwrap(),
+    );
     let tick = || pb.inc(1);
-    let l = instrument::landscape(&prep.forward, &prep.data, spec.landscape.kappa, spec.landscape.p, grid, &tick);
+    let l = instrument::landscape(
+        &prep.forward,
+        &prep.data,
+        spec.landscape.kappa,
+        spec.landscape.p,
+        grid,
+        &tick,
+    );
     pb.finish_and_clear();
     atomic_write(csv, l.to_csv().as_bytes())?;
     let mut marks = Vec::new();
     if let Some(inj) = &prep.injection {
         if inj.kappa > 0.0 {
-            marks.push(Mark { x: inj.kappa, y: inj.p, label: "injection".into(), style: MarkStyle::Injection });
+            marks.push(Mark {
+                x: inj.kappa,
+                y: inj.p,
+                label: "injection".into(),
+                style: MarkStyle::Injection,
+            });
         }
     }
     for s in &spec.fit.starts {
-        marks.push(Mark { x: s[0], y: s[1], label: "start".into(), style: MarkStyle::Start });
+        marks.push(Mark {
+            x: s[0],
+            y: s[1],
+            label: "start".into(),
+            style: MarkStyle::Start,
+        });
     }
     if let Some(r) = fitted {
-        marks.push(Mark { x: r.kappa, y: r.p, label: "fitted minimum".into(), style: MarkStyle::Minimum });
+        marks.push(Mark {
+            x: r.kappa,
+            y: r.p,
+            label: "fitted minimum".into(),
+            style: MarkStyle::Minimum,
+        });
     }
     plot::heatmap(
         png,
@@ -213,7 +298,14 @@ fn landscape(spec: &FitSpec, prep: &Prepared, grid: [usize; 2], png: &Path, csv:
         &l.rms,
         "kappa",
         "p",
-        &format!("{}: RMS phase residual [rad], {}@{} ({})", spec.name, spec.model.arm, spec.model.window, prep.forward.entry.name()),
+        &format!(
+            "{}: RMS phase residual, {}@{} ({})",
+            spec.name,
+            spec.model.arm,
+            spec.model.window,
+            prep.forward.entry.name()
+        ),
+        "RMS [rad]",
         true,
         &marks,
     )?;
@@ -224,14 +316,18 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
     let spec = FitSpec::read(&a.spec)?;
     if let Some(d) = &a.data {
         if !d.is_file() {
-            return Err(Error::msg(format!("data file {} does not exist", d.display())));
+            return Err(Error::msg(format!(
+                "data file {} does not exist",
+                d.display()
+            )));
         }
     }
     if let Some(p) = &a.json {
         check_writable(p)?;
     }
     if let Some(d) = &a.out {
-        std::fs::create_dir_all(d).map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
+        std::fs::create_dir_all(d)
+            .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
     }
     let prep = prepare(&spec, &spec_dir(&a.spec), a.data.as_deref())?;
     let r = fit(&spec, &prep)?;
@@ -244,7 +340,12 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
         let j = d.join(format!("{}.json", spec.name));
         write_json(&j, &r)?;
         let (p1, p2) = dephasing_plots(d, &spec.name, &prep, &r)?;
-        println!("  wrote {}, {}, {}", j.display(), p1.display(), p2.display());
+        println!(
+            "  wrote {}, {}, {}",
+            j.display(),
+            p1.display(),
+            p2.display()
+        );
     }
     Ok(())
 }
@@ -255,14 +356,26 @@ pub fn run_landscape(a: &LandscapeArgs) -> Result<()> {
         Some(g) => parse_grid(g)?,
         None => spec.landscape.grid,
     };
-    let png = a.png.clone().unwrap_or_else(|| PathBuf::from(format!("{}-landscape.png", spec.name)));
+    let png = a
+        .png
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}-landscape.png", spec.name)));
     let csv = a.csv.clone().unwrap_or_else(|| png.with_extension("csv"));
     check_writable(&png)?;
     check_writable(&csv)?;
     let prep = prepare(&spec, &spec_dir(&a.spec), a.data.as_deref())?;
     let l = landscape(&spec, &prep, grid, &png, &csv, None)?;
     let (k, p, rms) = l.minimum();
-    println!("{}: landscape {}x{} over kappa [{:e}, {:e}] x p [{}, {}]", spec.name, grid[0], grid[1], spec.landscape.kappa[0], spec.landscape.kappa[1], spec.landscape.p[0], spec.landscape.p[1]);
+    println!(
+        "{}: landscape {}x{} over kappa [{:e}, {:e}] x p [{}, {}]",
+        spec.name,
+        grid[0],
+        grid[1],
+        spec.landscape.kappa[0],
+        spec.landscape.kappa[1],
+        spec.landscape.p[0],
+        spec.landscape.p[1]
+    );
     println!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad");
     println!("  wrote {}, {}", csv.display(), png.display());
     Ok(())
@@ -270,12 +383,20 @@ pub fn run_landscape(a: &LandscapeArgs) -> Result<()> {
 
 /// The main job: the paper's injection and the vacuum null, with the landscape and plots.
 pub fn run_main(a: &RunArgs) -> Result<()> {
-    let grid = parse_grid(&a.grid)?;
-    std::fs::create_dir_all(&a.out).map_err(|e| Error::msg(format!("cannot create output directory {}: {e}", a.out.display())))?;
+    let grid_override = a.grid.as_deref().map(parse_grid).transpose()?;
+    std::fs::create_dir_all(&a.out).map_err(|e| {
+        Error::msg(format!(
+            "cannot create output directory {}: {e}",
+            a.out.display()
+        ))
+    })?;
     check_writable(&a.out.join("probe.json"))?;
     let here = PathBuf::from(".");
     let mut reports = Vec::new();
-    for (text, src) in [(PAPER_DRAG, "fits/paper-drag.toml (embedded)"), (VACUUM_NULL, "fits/vacuum-null.toml (embedded)")] {
+    for (text, src) in [
+        (PAPER_DRAG, "fits/paper-drag.toml (embedded)"),
+        (VACUUM_NULL, "fits/vacuum-null.toml (embedded)"),
+    ] {
         let spec = FitSpec::parse(text, src)?;
         let prep = prepare(&spec, &here, None)?;
         let r = fit(&spec, &prep)?;
@@ -283,8 +404,14 @@ pub fn run_main(a: &RunArgs) -> Result<()> {
         let j = a.out.join(format!("{}.json", spec.name));
         write_json(&j, &r)?;
         let (p1, p2) = dephasing_plots(&a.out, &spec.name, &prep, &r)?;
-        println!("  wrote {}, {}, {}", j.display(), p1.display(), p2.display());
+        println!(
+            "  wrote {}, {}, {}",
+            j.display(),
+            p1.display(),
+            p2.display()
+        );
         if spec.name == "paper-drag" && !a.no_landscape {
+            let grid = grid_override.unwrap_or(spec.landscape.grid);
             let png = a.out.join("paper-drag-landscape.png");
             let csv = a.out.join("paper-drag-landscape.csv");
             let l = landscape(&spec, &prep, grid, &png, &csv, Some(&r))?;

@@ -18,13 +18,13 @@
 
 use crate::error::{Error, Result};
 use crate::kepler::{flow_chi_from, pullback, pullback_from};
-use std::cell::RefCell;
 use crate::maps::WindowMap;
 use crate::projection::project;
 use crate::quadrature::{gauss, GaussRule};
 use crate::real::{c, val, Dual, Real};
 use crate::system::{ang_mom, energy, ForceLaw};
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 use std::f64::consts::PI;
 
 /// The Magnus generator.
@@ -131,16 +131,34 @@ impl J2<f64> {
         };
         let mut m = Self::from_base(base, law, proj_suffix)?;
         for opt in opts.split(',').filter(|s| !s.is_empty()) {
-            let bad = || Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start");
+            let bad = || {
+                Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start")
+            };
             let (k, v) = opt.split_once('=').ok_or_else(bad)?;
-            let count = || v.parse::<usize>().ok().filter(|n| (1..=256).contains(n)).ok_or_else(bad);
+            let count = || {
+                v.parse::<usize>()
+                    .ok()
+                    .filter(|n| (1..=256).contains(n))
+                    .ok_or_else(bad)
+            };
             match k {
                 "mid" => m.exp = Exponential::Midpoint(count()?),
                 "rk4" => m.exp = Exponential::Rk4(count()?),
-                "rk4-per-orbit" => m.exp = Exponential::Rk4PerOrbit(v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?),
-                "tol" => m.exp = Exponential::Converged(v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?),
+                "rk4-per-orbit" => {
+                    m.exp = Exponential::Rk4PerOrbit(
+                        v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?,
+                    )
+                }
+                "tol" => {
+                    m.exp = Exponential::Converged(
+                        v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?,
+                    )
+                }
                 "nodes" => m.nodes.fixed = Some(count()?),
-                "per-orbit" => m.nodes.per_orbit = v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?,
+                "per-orbit" => {
+                    m.nodes.per_orbit =
+                        v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?
+                }
                 "arc" => {
                     let arc = match v {
                         "own" => Arc::Own,
@@ -149,7 +167,11 @@ impl J2<f64> {
                         _ => return Err(bad()),
                     };
                     if m.proj.is_none() {
-                        return Err(Error::domain("arm option", opt, "arc= needs a projected arm (+proj)"));
+                        return Err(Error::domain(
+                            "arm option",
+                            opt,
+                            "arc= needs a projected arm (+proj)",
+                        ));
                     }
                     m.proj = Some(arc);
                 }
@@ -352,7 +374,11 @@ impl<T: Real> J2<T> {
             Exponential::Rk4(k) => self.rk4(z, vz, k.max(1), h, rule),
             Exponential::Rk4PerOrbit(k) => {
                 let e = val(energy(z));
-                let t_orb = if e < 0.0 { 2.0 * PI * (-0.5 / e).powf(1.5) } else { val(h).abs() };
+                let t_orb = if e < 0.0 {
+                    2.0 * PI * (-0.5 / e).powf(1.5)
+                } else {
+                    val(h).abs()
+                };
                 let n = ((k * val(h).abs() / t_orb) - 1e-9).ceil().max(1.0) as usize;
                 self.rk4(z, vz, n, h, rule)
             }
