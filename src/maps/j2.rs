@@ -80,7 +80,7 @@ pub struct NodeRule {
 impl Default for NodeRule {
     fn default() -> Self {
         NodeRule {
-            min: 8,
+            min: 4,
             per_orbit: 16.0,
             fixed: None,
         }
@@ -121,10 +121,10 @@ impl J2<f64> {
     /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start` (projection arc);
     /// e.g. `j2-exp:rk4=2,nodes=24+proj`.
     pub fn from_id(id: &str, law: ForceLaw<f64>) -> Result<Self> {
-        let (id, proj_suffix) = match id.strip_suffix("+proj") {
-            Some(b) => (b, true),
-            None => (id, false),
-        };
+        // `+proj` may stand before or after the options
+        let proj_suffix = id.contains("+proj");
+        let id = id.replacen("+proj", "", 1);
+        let id = id.as_str();
         let (base, opts) = match id.split_once(':') {
             Some((b, o)) => (b, o),
             None => (id, ""),
