@@ -540,3 +540,10 @@ impl<T: Real> WindowMap<T> for J2<T> {
         }
     }
 }
+
+/// The exact interaction-picture endpoint `W_true(z) = PhiK_{-h}(Phi_true_h(z))` from one
+/// converged DOP853 solve of the window (for distillation targets and checks).
+pub fn w_true(law: &ForceLaw<f64>, z: &[f64; 4], h: f64, rtol: f64) -> Result<[f64; 4]> {
+    let end = crate::truth::one_window(law, z, h, rtol)?;
+    crate::kepler::flow_f64(&end, -h)
+}
