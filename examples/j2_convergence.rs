@@ -10,14 +10,24 @@
 //!    from z0, and the chained dephasing that a per-window energy error implies (linear
 //!    response along the chain), against the measured ladder.
 //!
-//! Run: `cargo run --release --example j2_convergence` (a few minutes, single core).
+//! Run: `cargo run --release --example j2_convergence` (under a minute, single core).
+//!
+//! Measured on this build: truth floor 4.2e-8 rad. `j2-exp@orbit` 1.391e-3 and
+//! `j2-omega2@orbit` 4.690e-4 rad, both unchanged to 2e-7 rad by nodes (8/16/32 per orbit)
+//! and by the exponential (rk4 = 1/2/4, tol = 1e-15): neither limits them, the Magnus
+//! truncation does (mid = 8/16 are limited by the midpoint sub-steps: 1.81e-3/1.50e-3 and
+//! 8.9e-4/5.7e-4). The exp1 ladder: -2.22e-6, -1.41e-4, 2.15e-4, 2.85e-2, 0.441, 7.06 rad at
+//! T_isco, 1/4, 1/2, 1, 2, 4 orbits; 7.06 at 16, 32 and 48 nodes per orbit; mid = 2/4 give
+//! 1.77/0.457 (1/K^2). exp1's one-window energy error grows as h^5 (-1.56e-10, -5.06e-9,
+//! -1.63e-7 at 1, 2, 4 orbits), and the linear response of the chain to it predicts 2.70e-2,
+//! 0.434, 6.86 rad (measured 2.85e-2, 0.441, 7.06): the paper's 7.1 is right, 0.577 is not.
 
 use sinfonia::chain::{self, WindowRule};
 use sinfonia::maps::j2::J2;
 use sinfonia::maps::WindowMap;
 use sinfonia::scoring::{score, Score};
 use sinfonia::system::{energy, t_orb, ForceLaw, State, System};
-use sinfonia::truth::Truth;
+use sinfonia::truth::{one_window, wrap, Truth};
 use std::io::Write;
 use std::time::Instant;
 
@@ -78,34 +88,53 @@ fn header() {
     println!("|{}|", "-".repeat(121));
 }
 
+/// The true one-window flow as a window map (DOP853 at rtol 1e-14).
+struct TruthMap(ForceLaw<f64>);
+impl WindowMap<f64> for TruthMap {
+    fn id(&self) -> String {
+        "dop853-window".into()
+    }
+    fn step(&self, z: &State, h: f64) -> sinfonia::error::Result<State> {
+        one_window(&self.0, z, h, 1e-14)
+    }
+}
+
 /// Linear-response dephasing from a per-window energy error b_n = E(map(z_n)) - E(exact(z_n))
-/// along the chain `zs` (window h_n): the energy offset obeys
+/// along the exact chain (window h_n): the energy offset obeys
 /// `dE_{n+1} = dE_n (1 + 5 DeltaE_n / E_n) + b_n` (circular RR flux ~ (-E)^5), and the phase
 /// error at fixed time is `sum_n (3/2) omega_n h_n dE_n / E_n` (omega = (-2E)^{3/2}).
+/// Also returned: the sum of the per-window angle offsets `wrap(angle(map) - angle(exact))`
+/// (a phase offset made in one window is carried along unchanged), and the first b_n.
 fn predicted_dephasing(
     sys: &System,
-    map: &J2,
-    exact: &J2,
+    map: &dyn WindowMap<f64>,
+    exact: &dyn WindowMap<f64>,
     rule: WindowRule,
-) -> (f64, Vec<f64>) {
-    let ch = chain::run(exact, &rule, sys, &sys.z0(), sys.t_end(FRAC), |_, w, _| Ok(*w)).unwrap();
+) -> (f64, f64, f64) {
+    let ch = chain::run(exact, &rule, sys, &sys.z0(), sys.t_end(FRAC), |_, w, _| {
+        Ok(*w)
+    })
+    .unwrap();
     let (t, z) = ch.values();
     let mut de = 0.0;
     let mut phi = 0.0;
-    let mut b0 = Vec::new();
+    let mut ang = 0.0;
+    let mut b0 = f64::NAN;
     for n in 0..ch.windows() {
         let h = t[n + 1] - t[n];
         let e = energy(&z[n]);
-        let b = energy(&map.step(&z[n], h).unwrap()) - energy(&z[n + 1]);
-        if n < 3 {
-            b0.push(b);
+        let w = map.step(&z[n], h).unwrap();
+        let b = energy(&w) - energy(&z[n + 1]);
+        if n == 0 {
+            b0 = b;
         }
+        ang += wrap(w[1].atan2(w[0]) - z[n + 1][1].atan2(z[n + 1][0]));
         let omega = (-2.0 * e).powf(1.5);
         phi += 1.5 * omega * h * de / e;
         let de_window = energy(&z[n + 1]) - e;
         de = de * (1.0 + 5.0 * de_window / e) + b;
     }
-    (phi, b0)
+    (phi, ang, b0)
 }
 
 fn main() {
@@ -195,7 +224,11 @@ fn main() {
         "j2-exp:rk4=64",
     ] {
         // (tol=1e-15 is not reachable at 4 orbits within Converged's 64 sub-steps: rk4=64)
-        print_row(&run(&sys, &law, &truth, id, WindowRule::Orbits(4.0)), floor, None);
+        print_row(
+            &run(&sys, &law, &truth, id, WindowRule::Orbits(4.0)),
+            floor,
+            None,
+        );
     }
     for rule in [WindowRule::Orbits(0.5), WindowRule::Orbits(2.0)] {
         print_row(&run(&sys, &law, &truth, "j2-exp", rule), floor, None);
@@ -232,31 +265,41 @@ fn main() {
         prev = Some(d[0]);
     }
     println!();
-    println!("## chained dephasing predicted from the per-window energy error (linear response along the converged chain) vs measured");
+    println!("## chained dephasing predicted from the per-window errors (linear response along the exact chain) vs measured");
+    println!("(exact = the converged exponential rk4=64 of the same generator, or the DOP853 window; energy: the accumulated energy offset; angle: the summed per-window angle offsets)");
     println!(
-        "| {:<14} | {:>9} | {:>12} | {:>12} | {:>24} |",
-        "map", "window", "predicted", "measured", "b_0 (first window dE)"
+        "| {:<14} | {:>9} | {:>9} | {:>12} | {:>12} | {:>12} | {:>12} | {:>11} |",
+        "map", "window", "exact", "energy", "angle", "sum", "measured", "b_0"
     );
-    let cases: [(&str, f64, Option<f64>); 5] = [
-        ("j2-exp1", 1.0, Some(exp1_ladder[3])),
-        ("j2-exp1", 2.0, Some(exp1_ladder[4])),
-        ("j2-exp1", 4.0, Some(exp1_ladder[5])),
-        ("j2-exp:mid=2", 4.0, None),
-        ("j2-exp:mid=4", 4.0, None),
+    let dop = TruthMap(law);
+    let cases: [(&str, f64, Option<f64>, bool); 8] = [
+        ("j2-exp1", 1.0, Some(exp1_ladder[3]), false),
+        ("j2-exp1", 2.0, Some(exp1_ladder[4]), false),
+        ("j2-exp1", 4.0, Some(exp1_ladder[5]), false),
+        ("j2-exp:mid=2", 4.0, None, false),
+        ("j2-exp:mid=4", 4.0, None, false),
+        ("j2-exp1", 1.0, Some(exp1_ladder[3]), true),
+        ("j2-exp", 1.0, None, true),
+        ("j2-omega2", 1.0, None, true),
     ];
-    for (id, k, measured) in cases {
+    for (id, k, measured, vs_truth) in cases {
         let map = J2::from_id(id, law).unwrap();
         let rule = WindowRule::Orbits(k);
-        let (pred, b0) = predicted_dephasing(&sys, &map, &conv, rule);
+        let exact: &dyn WindowMap<f64> = if vs_truth { &dop } else { &conv };
+        let (pred, ang, b0) = predicted_dephasing(&sys, &map, exact, rule);
         let measured = measured.unwrap_or_else(|| run(&sys, &law, &truth, id, rule).sc.dphi_rad);
         println!(
-            "| {:<14} | {:>9} | {:>12.4e} | {:>12.4e} | {:>24.3e} |",
+            "| {:<14} | {:>9} | {:>9} | {:>12.4e} | {:>12.4e} | {:>12.4e} | {:>12.4e} | {:>11.3e} |",
             id,
             rule.label(&sys),
+            if vs_truth { "DOP853" } else { "rk4=64" },
             pred,
+            ang,
+            pred + ang,
             measured,
-            b0[0]
+            b0
         );
+        std::io::stdout().flush().ok();
     }
     println!("[total {:.0} s]", t0.elapsed().as_secs_f64());
 }
