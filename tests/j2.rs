@@ -79,7 +79,7 @@ fn chi1_converges_with_node_count() {
             .generator_at(&z, h)
             .unwrap()
     };
-    // T_isco: 4, 8, 16 nodes
+    // T_isco: 4, 8, 16 nodes (measured 2.7e-23, 2.1e-22 on |chi1| = 1.5e-6)
     let (a4, a8, a16) = (
         chi1(sys.t_isco, 4),
         chi1(sys.t_isco, 8),
@@ -101,10 +101,8 @@ fn chi1_converges_with_node_count() {
         d[1],
         d[2]
     );
-    assert!(
-        d[1] < 1e-16 * 1e2 && d[1] < 1e-11 * maxabs(&b[3]),
-        "16 vs 32 nodes at one orbit"
-    );
+    // measured: 2.4e-13 (8 vs 16), 2.6e-18 (16 vs 32), 3.4e-19 (32 vs 48) on |chi1| = 9.5e-4
+    assert!(d[1] < 1e-17, "16 vs 32 nodes at one orbit: {:e}", d[1]);
     assert!(d[0] > d[1], "not converging with the node count");
     // the default rule (16 per orbit, at least 8) is the 16-node value at one orbit
     let def = arm("j2-exp", law).generator_at(&z, t).unwrap();
