@@ -389,12 +389,15 @@ impl<T: Real> J2<T> {
                 loop {
                     let next = self.rk4(z, vz, k, h, rule)?;
                     let d = dist(&next, &prev);
-                    // converged, or the sub-step refinement stalled at rounding level
-                    if d <= tol || (d <= 1e3 * tol && d > 0.25 * d_prev) {
+                    // converged, or down to the rounding floor of k sub-steps (a random walk
+                    // of ~4 ulp per sub-step), or stalled there
+                    let zmax = z.iter().map(|x| val(*x).abs()).fold(0.0, f64::max);
+                    let floor = 4.0 * f64::EPSILON * (k as f64).sqrt() * zmax;
+                    if d <= tol.max(floor) || (d <= 1e3 * tol && d > 0.25 * d_prev) {
                         return Ok(next);
                     }
                     d_prev = d;
-                    if k >= 64 {
+                    if k >= 512 {
                         return Err(Error::NoConvergence {
                             what: "converged exponential (RK4 sub-steps)".into(),
                             iters: k,
