@@ -117,13 +117,15 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
                 a if a.starts_with("j2-") => Box::new(J2::from_id(a, *law)?),
                 a if a.starts_with("j1-taylor") => Box::new(taylor(a, law)?),
                 a if a.starts_with("j2k-") => Box::new(j2k(a, sys, law, &rule)?),
-                a => return Err(Error::domain(
-                    "arm",
-                    a,
-                    &format!(
+                a => {
+                    return Err(Error::domain(
+                        "arm",
+                        a,
+                        &format!(
                         "unknown arm; known: rk4, slim4, rk45, dop853-floor, {J2_IDS}, {OTHER_IDS}"
                     ),
-                )),
+                    ))
+                }
             };
             Arm::Map { map, rule }
         }
