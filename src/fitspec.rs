@@ -289,10 +289,27 @@ impl FitSpec {
                 .span()
                 .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
                 .unwrap_or(0);
+            // quote the offending line (it names the key and the value), unless the error
+            // concerns the whole document (a missing field)
+            let quoted = match e.span() {
+                Some(s)
+                    if s.end - s.start < text.len()
+                        && line > 0
+                        && !e.message().starts_with("missing field") =>
+                {
+                    text.lines()
+                        .nth(line - 1)
+                        .map(str::trim)
+                        .filter(|l| !l.is_empty())
+                        .map(|l| format!(" (in `{l}`)"))
+                        .unwrap_or_default()
+                }
+                _ => String::new(),
+            };
             Error::File {
                 file: source.into(),
                 line,
-                why: e.message().to_string(),
+                why: format!("{}{quoted}", e.message().trim_end()),
             }
         })?;
         spec.validate(source)?;

@@ -52,6 +52,13 @@ pub fn check_writable(path: &Path) -> Result<()> {
             path.display()
         )));
     }
+    if !dir.is_dir() {
+        return Err(Error::msg(format!(
+            "cannot write {}: directory {} does not exist",
+            path.display(),
+            dir.display()
+        )));
+    }
     let probe = dir.join(format!(".sinfonia-probe{}", std::process::id()));
     match std::fs::File::create(&probe) {
         Ok(_) => {

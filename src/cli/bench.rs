@@ -19,10 +19,10 @@ pub struct BenchArgs {
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Truth tolerance (the reference every arm is scored against).
-    #[arg(long, default_value_t = 1e-14)]
+    #[arg(long, default_value_t = 1e-14, allow_hyphen_values = true)]
     pub rtol: f64,
     /// Span as a fraction of t_coal, in (0, 1).
-    #[arg(long, default_value_t = 0.9)]
+    #[arg(long, default_value_t = 0.9, allow_hyphen_values = true)]
     pub frac: f64,
     /// List the default bench ids and exit.
     #[arg(long)]

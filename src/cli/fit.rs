@@ -40,7 +40,7 @@ pub struct LandscapeArgs {
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Grid `NxM` (kappa x p), overriding the spec's.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub grid: Option<String>,
     /// PNG heatmap path (default: <name>-landscape.png).
     #[arg(long)]
@@ -56,7 +56,7 @@ pub struct RunArgs {
     #[arg(long, default_value = "sinfonia-out")]
     pub out: PathBuf,
     /// Landscape grid `NxM` (kappa x p), overriding the spec's.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub grid: Option<String>,
     /// Skip the landscape.
     #[arg(long)]
@@ -100,7 +100,25 @@ fn prepare(spec: &FitSpec, dir: &Path, data: Option<&Path>) -> Result<Prepared> 
     ));
     let r = instrument::prepare(spec, dir, data);
     pb.finish_and_clear();
-    r
+    r.map_err(|e| match e {
+        Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. } => {
+            Error::msg(format!(
+                "{}: a truth solve did not reach the span end (system.frac = {} t_coal): {e}; lower system.frac or the injected data.kappa / data.beta",
+                spec.name, spec.system.frac
+            ))
+        }
+        e => e,
+    })
+}
+
+fn check_data_file(d: Option<&Path>) -> Result<()> {
+    match d {
+        Some(d) if !d.is_file() => Err(Error::msg(format!(
+            "data file {} does not exist",
+            d.display()
+        ))),
+        _ => Ok(()),
+    }
 }
 
 fn fit(spec: &FitSpec, prep: &Prepared) -> Result<FitReport> {
@@ -352,6 +370,7 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
 
 pub fn run_landscape(a: &LandscapeArgs) -> Result<()> {
     let spec = FitSpec::read(&a.spec)?;
+    check_data_file(a.data.as_deref())?;
     let grid = match &a.grid {
         Some(g) => parse_grid(g)?,
         None => spec.landscape.grid,

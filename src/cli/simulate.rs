@@ -22,28 +22,28 @@ const MAX_ROWS: f64 = 5e7;
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
     /// Symmetric mass ratio, in (0, 1/4].
-    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.25, allow_hyphen_values = true)]
     pub nu: f64,
     /// Initial separation in units of M (> 6, outside the ISCO).
-    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 100.0, allow_hyphen_values = true)]
     pub r0: f64,
     /// Drag strength kappa of `a = -kappa r^-p v` (SPEC units; the paper's is 3e-8). Needs --p.
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub kappa: Option<f64>,
     /// Drag power p (the paper's is 1). Needs --kappa.
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub p: Option<f64>,
     /// Radial term beta of `a = -beta r^-3/2 q/r` (the paper's is 5e-4).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub beta: Option<f64>,
     /// End of the span as a fraction of t_coal, in (0, 1).
-    #[arg(long, default_value_t = 0.9, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.9, allow_hyphen_values = true)]
     pub frac: f64,
     /// DOP853 relative tolerance (atol = 1e-3 rtol).
-    #[arg(long, default_value_t = 1e-14, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1e-14, allow_hyphen_values = true)]
     pub rtol: f64,
     /// Output spacing in time units (default T_isco).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub dt: Option<f64>,
     /// Write the CSV here (atomically) instead of stdout.
     #[arg(long)]
@@ -53,11 +53,21 @@ pub struct SimulateArgs {
     pub json: bool,
 }
 
+/// A number as a message shows it: plain when moderate, else in exponent form (so that
+/// `--dt 1e-300` is not printed with 300 digits).
+fn show(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e15).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 fn finite(name: &str, v: f64) -> Result<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(Error::domain(name, v, "must be a finite number"))
+        Err(Error::domain(name, show(v), "must be a finite number"))
     }
 }
 
@@ -73,24 +83,42 @@ struct Plan {
 fn plan(a: &SimulateArgs) -> Result<Plan> {
     finite("nu", a.nu)?;
     finite("r0", a.r0)?;
-    let sys = System::new(a.nu, a.r0)?;
+    let sys = System::new(a.nu, a.r0).map_err(|e| match e {
+        Error::Domain { name, why, .. } => Error::Domain {
+            value: show(if name == "nu" { a.nu } else { a.r0 }),
+            name,
+            why,
+        },
+        e => e,
+    })?;
+    if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
+        return Err(Error::domain(
+            "r0",
+            show(a.r0),
+            "too large: the coalescence time or the ISCO period is not representable in f64",
+        ));
+    }
     let frac = finite("frac", a.frac)?;
     if !(frac > 0.0 && frac < 1.0) {
         return Err(Error::domain(
             "frac",
-            frac,
+            show(frac),
             "the span is frac * t_coal with frac in (0, 1)",
         ));
     }
     let rtol = finite("rtol", a.rtol)?;
     if !(rtol > 0.0 && rtol < 1.0) {
-        return Err(Error::domain("rtol", rtol, "must lie in (0, 1)"));
+        return Err(Error::domain("rtol", show(rtol), "must lie in (0, 1)"));
     }
     let dt = match a.dt {
         Some(d) => {
             finite("dt", d)?;
             if !(d > 0.0) {
-                return Err(Error::domain("dt", d, "the output spacing must be > 0"));
+                return Err(Error::domain(
+                    "dt",
+                    show(d),
+                    "the output spacing must be > 0",
+                ));
             }
             d
         }
@@ -100,8 +128,13 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
     if t_end / dt > MAX_ROWS {
         return Err(Error::domain(
             "dt",
-            dt,
-            &format!("would write {:.3e} rows (limit {MAX_ROWS:.0e})", t_end / dt),
+            show(dt),
+            &format!(
+                "the span 0 .. {} ({} t_coal) would write {:.3e} rows (limit {MAX_ROWS:.0e}); raise --dt or lower --frac",
+                show(t_end),
+                show(frac),
+                t_end / dt
+            ),
         ));
     }
     let mut law = sys.vacuum();
@@ -110,21 +143,25 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
             finite("kappa", k)?;
             finite("p", p)?;
             if k < 0.0 {
-                return Err(Error::domain("kappa", k, "a drag strength must be >= 0"));
+                return Err(Error::domain(
+                    "kappa",
+                    show(k),
+                    "a drag strength must be >= 0",
+                ));
             }
             law = law.with_drag(k, p);
         }
         (Some(k), None) => {
             return Err(Error::domain(
                 "kappa",
-                k,
+                show(k),
                 "--kappa needs --p (the drag is -kappa r^-p v)",
             ))
         }
         (None, Some(p)) => {
             return Err(Error::domain(
                 "p",
-                p,
+                show(p),
                 "--p needs --kappa (the drag is -kappa r^-p v)",
             ))
         }
