@@ -597,6 +597,32 @@ fn fit_rejects_bad_data_files() {
     };
     // a missing data file
     fit("nope.csv").error(&["nope.csv", "does not exist"]);
+    // a failed fit leaves no (empty) output directory behind
+    sinfonia(
+        &t.0,
+        &["fit", "s.toml", "--data", "nope.csv", "--out", "od"],
+    )
+    .error(&["nope.csv"]);
+    t.write("nonnum0.csv", "t,phase\n0,0\n0.1,abc\n");
+    sinfonia(
+        &t.0,
+        &["fit", "s.toml", "--data", "nonnum0.csv", "--out", "od"],
+    )
+    .error(&["nonnum0.csv:3"]);
+    assert!(
+        !t.p("od").exists(),
+        "a failed fit left its output directory"
+    );
+    std::fs::create_dir(t.p("mine")).unwrap();
+    sinfonia(
+        &t.0,
+        &["fit", "s.toml", "--data", "nonnum0.csv", "--out", "mine"],
+    )
+    .error(&["nonnum0.csv:3"]);
+    assert!(
+        t.p("mine").is_dir(),
+        "a failed fit removed the user's directory"
+    );
     // not starting at t = 0
     t.write("shifted.csv", &map_rows(&text, |a, b| Some((a + 1.0, b))));
     fit("shifted.csv").error(&["shifted.csv", "t = 1", "t = 0"]);

@@ -41,6 +41,14 @@ pub fn main() -> i32 {
             return code;
         }
     };
+    // an output directory this run creates is removed again if the run fails before
+    // writing anything into it (remove_dir only removes an empty directory)
+    let new_dir = match &cli.command {
+        Command::Run(a) => Some(a.out.clone()),
+        Command::Fit(a) => a.out.clone(),
+        _ => None,
+    }
+    .filter(|d| !d.exists());
     let res = match cli.command {
         Command::Run(a) => fit::run_main(&a),
         Command::Simulate(a) => simulate::run(&a),
@@ -51,6 +59,9 @@ pub fn main() -> i32 {
     match res {
         Ok(()) => 0,
         Err(e) => {
+            if let Some(d) = new_dir {
+                let _ = std::fs::remove_dir(d);
+            }
             eprintln!("sinfonia: error: {e}");
             1
         }
