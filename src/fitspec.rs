@@ -274,6 +274,11 @@ impl Default for LandscapeSpec {
     }
 }
 
+/// Most samples of a synthesised history.
+const MAX_ROWS: f64 = 5e7;
+/// Most windows (an upper bound) of one forward-model evaluation.
+const MAX_WINDOWS: f64 = 1e6;
+
 impl FitSpec {
     /// Read and validate a spec file.
     pub fn read(path: &Path) -> Result<Self> {
@@ -368,12 +373,18 @@ impl FitSpec {
         if !self.data.p.is_finite() {
             return bad("data.p", self.data.p.to_string(), "must be finite");
         }
-        if !(self.data.rtol > 0.0 && self.data.rtol < 1e-3) {
-            return bad(
-                "data.rtol",
-                self.data.rtol.to_string(),
-                "must lie in (0, 1e-3)",
-            );
+        let min_rtol = crate::integrators::dop853::MIN_RTOL;
+        for (name, v) in [
+            ("data.rtol", self.data.rtol),
+            ("model.direct_rtol", self.model.direct_rtol),
+        ] {
+            if !(v > min_rtol && v < 1e-3) {
+                return bad(
+                    name,
+                    format!("{v:e}"),
+                    &format!("must lie in ({min_rtol:.2e}, 1e-3) (DOP853 in f64)"),
+                );
+            }
         }
         if !(self.data.dt_isco > 0.0 && self.data.dt_isco <= 4.0) {
             return bad(
@@ -413,12 +424,38 @@ impl FitSpec {
             return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj)");
         }
         let sys = self.system()?;
-        if let Err(e) = crate::chain::WindowRule::parse(&self.model.window, &sys) {
+        let t_end = sys.t_end(f);
+        let rows = t_end / (self.data.dt_isco * sys.t_isco);
+        if !(rows <= MAX_ROWS) {
             return bad(
-                "model.window",
-                format!("{:?}", self.model.window),
-                &e.to_string(),
+                "data.dt_isco",
+                format!("{:e}", self.data.dt_isco),
+                &format!("the span would be sampled at {rows:.3e} rows (limit {MAX_ROWS:.0e})"),
             );
+        }
+        match crate::chain::WindowRule::parse(&self.model.window, &sys) {
+            Err(e) => {
+                return bad(
+                    "model.window",
+                    format!("{:?}", self.model.window),
+                    &e.to_string(),
+                )
+            }
+            Ok(rule) => {
+                // an upper bound: no window is shorter than the ISCO orbit
+                let h_min = match rule {
+                    crate::chain::WindowRule::Fixed(h) => h,
+                    crate::chain::WindowRule::Orbits(k) => k * sys.t_isco,
+                };
+                let n = t_end / h_min;
+                if !(n <= MAX_WINDOWS) {
+                    return bad(
+                        "model.window",
+                        format!("{:?}", self.model.window),
+                        &format!("the span could take up to {n:.3e} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window"),
+                    );
+                }
+            }
         }
         for m in self.fit.method.split('+') {
             if !matches!(m, "nelder-mead" | "lbfgs" | "lm") {
@@ -465,7 +502,7 @@ impl FitSpec {
             );
         }
         let [lk0, lk1] = self.landscape.kappa;
-        if !(lk0 > 0.0 && lk1 > lk0) {
+        if !(lk0 > 0.0 && lk1 > lk0 && lk1.is_finite()) {
             return bad(
                 "landscape.kappa",
                 format!("[{lk0}, {lk1}]"),
@@ -473,11 +510,11 @@ impl FitSpec {
             );
         }
         let [lp0, lp1] = self.landscape.p;
-        if !(lp1 > lp0) {
+        if !(lp1 > lp0 && lp0.is_finite() && lp1.is_finite()) {
             return bad(
                 "landscape.p",
                 format!("[{lp0}, {lp1}]"),
-                "need lower < upper",
+                "need lower < upper, finite",
             );
         }
         let [g0, g1] = self.landscape.grid;

@@ -468,6 +468,11 @@ fn bench_list_bad_arms_and_numbers() {
         ("j2-exp@-1", vec!["window", "-1"]),
         ("rk45@0", vec!["tolerance", "0"]),
         ("rk45@nan", vec!["tolerance", "nan"]),
+        // these printed 300-digit numbers or ran without end
+        ("rk45@1e-300", vec!["tolerance", "1e-300"]),
+        ("dop853-floor@1e-300", vec!["tolerance", "1e-300"]),
+        ("j2-exp@1e-300", vec!["window", "1e-300", "windows"]),
+        ("j2-exp1@1e-9orbit", vec!["window", "1e-9orbit", "windows"]),
     ] {
         sinfonia(
             &t.0,
@@ -486,7 +491,7 @@ fn bench_list_bad_arms_and_numbers() {
     for v in ["nan", "inf", "-inf", "-1", "0", "1", "1e400"] {
         sinfonia(&t.0, &["bench", "--frac", v, "--json", "keep.json"]).error(&["frac"]);
     }
-    for v in ["nan", "inf", "-1", "0", "1e-3", "1e400"] {
+    for v in ["nan", "inf", "-1", "0", "1e-3", "1e400", "1e-300"] {
         sinfonia(&t.0, &["bench", "--rtol", v, "--json", "keep.json"]).error(&["rtol"]);
     }
     sinfonia(&t.0, &["bench", "--json", "/proc/x.json"]).error(&["/proc/x.json"]);
@@ -567,6 +572,45 @@ fn fit_rejects_bad_specs_naming_file_line_and_key() {
             "-1",
         ),
         ("arm = \"j2-exp\"", "arm = \"rk4\"", "model.arm", "rk4"),
+        // these used to panic (capacity overflow) or run without end
+        (
+            "p = 1.0",
+            "p = 1.0\ndt_isco = 1e-300",
+            "data.dt_isco",
+            "1e-300",
+        ),
+        (
+            "window = \"orbit\"",
+            "window = \"1e-300\"",
+            "model.window",
+            "windows",
+        ),
+        (
+            "window = \"orbit\"",
+            "window = \"1e-9orbit\"",
+            "model.window",
+            "windows",
+        ),
+        ("p = 1.0", "p = 1.0\nrtol = 1e-300", "data.rtol", "1e-300"),
+        ("p = 1.0", "p = 1.0\nrtol = nan", "data.rtol", "NaN"),
+        (
+            "window = \"orbit\"",
+            "window = \"orbit\"\ndirect_rtol = 0.0",
+            "model.direct_rtol",
+            "0",
+        ),
+        (
+            "p = 1.0",
+            "p = 1.0\n[landscape]\nkappa = [1e-8, inf]",
+            "landscape.kappa",
+            "inf",
+        ),
+        (
+            "p = 1.0",
+            "p = 1.0\n[landscape]\np = [nan, 1.0]",
+            "landscape.p",
+            "NaN",
+        ),
     ] {
         let text = short_spec("").replace(from, to);
         assert_ne!(text, short_spec(""));

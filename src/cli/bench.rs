@@ -1,13 +1,20 @@
 //! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
 
-use crate::arms::DEFAULT_BENCH;
+use crate::arms::{Arm, DEFAULT_BENCH};
 use crate::bench::{run_row, table, BenchRow};
+use crate::chain::WindowRule;
 use crate::error::{Error, Result};
+use crate::integrators::dop853::MIN_RTOL;
 use crate::output::{atomic_write, check_writable};
 use crate::system::System;
 use crate::truth::Truth;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
+
+/// Most windows a bench row may need (an upper bound: no window shorter than the ISCO orbit).
+const MAX_WINDOWS: f64 = 2e7;
+/// Smallest tolerance RK45 accepts.
+const RK45_MIN_RTOL: f64 = 1e-15;
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -39,11 +46,11 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     if !(a.frac > 0.0 && a.frac < 1.0) {
         return Err(Error::domain("frac", a.frac, "must lie in (0, 1)"));
     }
-    if !(a.rtol > 0.0 && a.rtol < 1e-6) {
+    if !(a.rtol > MIN_RTOL && a.rtol < 1e-6) {
         return Err(Error::domain(
             "rtol",
-            a.rtol,
-            "the truth tolerance must lie in (0, 1e-6)",
+            format!("{:e}", a.rtol),
+            &format!("the truth tolerance must lie in ({MIN_RTOL:.2e}, 1e-6) (DOP853 in f64)"),
         ));
     }
     if let Some(p) = &a.json {
@@ -56,11 +63,41 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     } else {
         a.arms.clone()
     };
+    let t_end = sys.t_end(a.frac);
     // validate every id before the long work
     for id in &ids {
-        crate::arms::parse(id, &sys, &law)?;
+        match crate::arms::parse(id, &sys, &law)?.built {
+            Arm::Map { rule, .. } => {
+                let h_min = match rule {
+                    WindowRule::Fixed(h) => h,
+                    WindowRule::Orbits(k) => k * sys.t_isco,
+                };
+                let n = t_end / h_min;
+                if !(n <= MAX_WINDOWS) {
+                    return Err(Error::domain(
+                        "window",
+                        id,
+                        &format!("the span 0 .. {} t_coal could take up to {n:.3e} windows (limit {MAX_WINDOWS:.0e}); use a longer window or a smaller --frac", a.frac),
+                    ));
+                }
+            }
+            Arm::Rk45 { rtol } if rtol <= RK45_MIN_RTOL => {
+                return Err(Error::domain(
+                    "tolerance",
+                    format!("{id} ({rtol:e})"),
+                    &format!("RK45 needs rtol > {RK45_MIN_RTOL:e}"),
+                ))
+            }
+            Arm::Dop853 { rtol } if rtol <= MIN_RTOL => {
+                return Err(Error::domain(
+                    "tolerance",
+                    format!("{id} ({rtol:e})"),
+                    &format!("DOP853 needs rtol > {MIN_RTOL:.2e}"),
+                ))
+            }
+            _ => {}
+        }
     }
-    let t_end = sys.t_end(a.frac);
     let pb = ProgressBar::new(ids.len() as u64 + 2);
     pb.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
