@@ -47,8 +47,8 @@ pub enum Error {
         iters: usize,
         residual: f64,
     },
-    /// Problems with a user's file.
-    #[error("{file}:{line}: {why}")]
+    /// Problems with a user's file (`line` 0: the file as a whole).
+    #[error("{}", file_message(.file, *.line, .why))]
     File {
         file: String,
         line: usize,
@@ -57,6 +57,14 @@ pub enum Error {
     /// Anything else, stated.
     #[error("{0}")]
     Msg(String),
+}
+
+fn file_message(file: &str, line: usize, why: &str) -> String {
+    if line == 0 {
+        format!("{file}: {why}")
+    } else {
+        format!("{file}:{line}: {why}")
+    }
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

@@ -641,6 +641,26 @@ fn fit_rejects_bad_data_files() {
     };
     // a missing data file
     fit("nope.csv").error(&["nope.csv", "does not exist"]);
+    // ... named by the spec (relative to the spec's directory)
+    std::fs::create_dir(t.p("specs")).unwrap();
+    let file_spec = short_spec("").replace(
+        "source = \"truth\"",
+        "source = \"file\"\nfile = \"../nope.csv\"",
+    );
+    t.write("specs/f.toml", &file_spec);
+    let o = sinfonia(&t.0, &["fit", "specs/f.toml"]);
+    o.error(&["nope.csv", "cannot read"]);
+    assert!(!o.stderr.contains(":0:"), "{}", o.stderr);
+    t.write(
+        "specs/g.toml",
+        &file_spec.replace("../nope.csv", "../data.csv"),
+    );
+    sinfonia(&t.0, &["fit", "specs/g.toml", "--json", "g.json"]).ok();
+    let j: serde_json::Value = serde_json::from_str(&t.read("g.json")).unwrap();
+    assert!(
+        j["data_source"].as_str().unwrap().ends_with("data.csv"),
+        "{j}"
+    );
     // a failed fit leaves no (empty) output directory behind
     sinfonia(
         &t.0,
@@ -934,5 +954,26 @@ fn landscape_bad_grid_and_outputs() {
     let csv = t.read("l.csv");
     assert!(csv.lines().count() >= 10, "{csv}");
     assert!(std::fs::metadata(t.p("l.png")).unwrap().len() > 100);
+    // a grid where the forward model loses the orbit everywhere: a warning, no crash
+    t.write(
+        "lost.toml",
+        &short_spec("\n[landscape]\nkappa = [1e-2, 1e-1]\np = [0.0, 1.0]\n"),
+    );
+    let o = sinfonia(
+        &t.0,
+        &[
+            "landscape",
+            "lost.toml",
+            "--data",
+            "data.csv",
+            "--grid",
+            "2x2",
+            "--png",
+            "lost.png",
+        ],
+    );
+    o.ok();
+    assert!(o.stderr.contains("warning"), "{}", o.stderr);
+    assert!(!o.stdout.contains("kappa = NaN"), "{}", o.stdout);
     t.assert_no_temporaries();
 }

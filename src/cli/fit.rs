@@ -395,7 +395,18 @@ pub fn run_landscape(a: &LandscapeArgs) -> Result<()> {
         spec.landscape.p[0],
         spec.landscape.p[1]
     );
-    println!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad");
+    let failed = l.rms.iter().flatten().filter(|x| !x.is_finite()).count();
+    if failed == grid[0] * grid[1] {
+        println!("  no grid minimum: the forward model lost the orbit at every grid point");
+    } else {
+        println!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad");
+    }
+    if failed > 0 {
+        eprintln!(
+            "sinfonia: warning: the forward model lost the orbit at {failed} of {} grid points (NaN in the CSV)",
+            grid[0] * grid[1]
+        );
+    }
     println!("  wrote {}, {}", csv.display(), png.display());
     Ok(())
 }
