@@ -789,6 +789,9 @@ fn fit_unwritable_outputs_and_plunging_data() {
     sinfonia(&t.0, &["fit", "s.toml", "--json", "no/dir/x.json"]).error(&["no/dir"]);
     sinfonia(&t.0, &["fit", "s.toml", "--out", "/proc/x"]).error(&["/proc/x"]);
     t.keep("keep.json");
+    // --out naming an existing file: refused, the file kept
+    sinfonia(&t.0, &["fit", "s.toml", "--out", "keep.json"]).error(&["keep.json"]);
+    assert_eq!(t.read("keep.json"), SENTINEL);
     // the spec's injected drag plunges the synthesised data before the span ends
     t.write(
         "plunge.toml",
