@@ -424,13 +424,20 @@ impl FitSpec {
             return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj)");
         }
         let sys = self.system()?;
+        if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
+            return bad(
+                "system.r0",
+                format!("{:e}", self.system.r0),
+                "too large: the coalescence time or the ISCO period is not representable in f64",
+            );
+        }
         let t_end = sys.t_end(f);
         let rows = t_end / (self.data.dt_isco * sys.t_isco);
         if !(rows <= MAX_ROWS) {
             return bad(
                 "data.dt_isco",
                 format!("{:e}", self.data.dt_isco),
-                &format!("the span would be sampled at {rows:.3e} rows (limit {MAX_ROWS:.0e})"),
+                &format!("the span 0 .. {t_end:e} would be sampled at {rows:.3e} rows (limit {MAX_ROWS:.0e}); raise data.dt_isco or lower system.frac"),
             );
         }
         match crate::chain::WindowRule::parse(&self.model.window, &sys) {

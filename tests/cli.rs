@@ -562,6 +562,8 @@ fn fit_rejects_bad_specs_naming_file_line_and_key() {
         ("frac = 0.05", "frac = -inf", "system.frac", "-inf"),
         ("r0 = 100.0", "r0 = 6.0", "r0", "6"),
         ("nu = 0.25", "nu = 0.5", "nu", "0.5"),
+        ("r0 = 100.0", "r0 = 1e300", "system.r0", "1e300"),
+        ("r0 = 100.0", "r0 = 1e6", "data.dt_isco", "rows"),
         ("kappa = 3e-8", "kappa = inf", "data.kappa", "inf"),
         ("kappa = 3e-8", "kappa = -1.0", "data.kappa", "-1"),
         ("p = 1.0", "p = nan", "data.p", "NaN"),
