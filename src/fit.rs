@@ -12,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::forward::Forward;
 use crate::real::{val, DualSVec64};
 use argmin::core::{CostFunction, Executor, Gradient, State};
+use argmin::solver::gradientdescent::SteepestDescent;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::quasinewton::LBFGS;
@@ -28,8 +29,10 @@ pub const FAIL_COST: f64 = 1e3;
 pub struct Objective<'a> {
     pub fwd: &'a Forward,
     pub data: &'a crate::forward::DataFn<'a>,
-    /// Bounds on theta = (ln kappa, p).
-    pub bounds: [[f64; 2]; 2],
+    /// Bounds on each parameter (power law: theta = (ln kappa, p)).
+    pub bounds: Vec<[f64; 2]>,
+    /// Gradients by the adjoint sweep (otherwise forward-mode AD over the parameters).
+    pub adjoint: bool,
     pub evals: AtomicU64,
     pub grad_evals: AtomicU64,
     pub failures: AtomicU64,
@@ -46,7 +49,29 @@ impl<'a> Objective<'a> {
         Objective {
             fwd,
             data,
-            bounds: [[kappa_bounds[0].ln(), kappa_bounds[1].ln()], p_bounds],
+            bounds: vec![[kappa_bounds[0].ln(), kappa_bounds[1].ln()], p_bounds],
+            adjoint: false,
+            evals: AtomicU64::new(0),
+            grad_evals: AtomicU64::new(0),
+            failures: AtomicU64::new(0),
+            last_failure: Mutex::new(None),
+        }
+    }
+
+    /// Objective for a free rate of `n` parameters, each within `[-bound, bound]`;
+    /// `adjoint`: gradients by the adjoint sweep.
+    pub fn free(
+        fwd: &'a Forward,
+        data: &'a crate::forward::DataFn<'a>,
+        n: usize,
+        bound: f64,
+        adjoint: bool,
+    ) -> Self {
+        Objective {
+            fwd,
+            data,
+            bounds: vec![[-bound, bound]; n],
+            adjoint,
             evals: AtomicU64::new(0),
             grad_evals: AtomicU64::new(0),
             failures: AtomicU64::new(0),
@@ -55,7 +80,7 @@ impl<'a> Objective<'a> {
     }
 
     fn inside(&self, th: &[f64]) -> bool {
-        th.len() == 2
+        th.len() == self.bounds.len()
             && th
                 .iter()
                 .zip(&self.bounds)
@@ -112,37 +137,61 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// Mean square residual and its exact gradient in theta (forward-mode AD).
-    pub fn ms_and_grad(&self, th: &[f64]) -> (f64, [f64; 2]) {
+    /// Mean square residual and its exact gradient in theta: forward-mode AD with one dual
+    /// direction per parameter (2 ..= 6 parameters), or the adjoint sweep.
+    pub fn ms_and_grad(&self, th: &[f64]) -> (f64, Vec<f64>) {
         self.grad_evals.fetch_add(1, Ordering::Relaxed);
+        let n = th.len();
         if !self.inside(th) {
-            return (FAIL_COST * FAIL_COST, [0.0, 0.0]);
+            return (FAIL_COST * FAIL_COST, vec![0.0; n]);
         }
-        let td = [
-            DualSVec64::<2>::from(th[0]).derivative(0),
-            DualSVec64::<2>::from(th[1]).derivative(1),
-        ];
-        match self.fwd.residuals(Some(&td[..]), self.data) {
-            Ok(res) => {
-                let n = res.r.len() as f64;
-                let mut ms = 0.0;
-                let mut g = [0.0; 2];
-                for r in &res.r {
-                    let rv = val(*r);
-                    let d = r
-                        .eps
-                        .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
-                    ms += rv * rv / n;
-                    g[0] += 2.0 * rv * d[0] / n;
-                    g[1] += 2.0 * rv * d[1] / n;
-                }
-                (ms, g)
+        let r = if self.adjoint {
+            self.fwd
+                .adjoint_ms_grad(th, self.data)
+                .map(|g| (g.ms, g.grad))
+        } else {
+            match n {
+                2 => self.forward_ms_grad::<2>(th),
+                3 => self.forward_ms_grad::<3>(th),
+                4 => self.forward_ms_grad::<4>(th),
+                5 => self.forward_ms_grad::<5>(th),
+                6 => self.forward_ms_grad::<6>(th),
+                _ => Err(Error::msg(format!(
+                    "forward-mode gradients take 2 ..= 6 parameters, not {n}: use the adjoint"
+                ))),
             }
+        };
+        match r {
+            Ok(v) => v,
             Err(e) => {
                 self.fail(&e);
-                (FAIL_COST * FAIL_COST, [0.0, 0.0])
+                (FAIL_COST * FAIL_COST, vec![0.0; n])
             }
         }
+    }
+
+    /// Forward-mode mean square and gradient with `N` dual directions.
+    pub fn forward_ms_grad<const N: usize>(&self, th: &[f64]) -> Result<(f64, Vec<f64>)> {
+        let td: Vec<DualSVec64<N>> = th
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| DualSVec64::<N>::from(x).derivative(k))
+            .collect();
+        let res = self.fwd.residuals(Some(&td[..]), self.data)?;
+        let n = res.r.len() as f64;
+        let mut ms = 0.0;
+        let mut g = vec![0.0; N];
+        for r in &res.r {
+            let rv = val(*r);
+            let d = r
+                .eps
+                .unwrap_generic(nalgebra::Const::<N>, nalgebra::Const::<1>);
+            ms += rv * rv / n;
+            for k in 0..N {
+                g[k] += 2.0 * rv * d[k] / n;
+            }
+        }
+        Ok((ms, g))
     }
 }
 
@@ -173,7 +222,7 @@ impl Gradient for LbfgsProblem<'_, '_> {
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
         let (_, g) = self.0.ms_and_grad(p);
-        Ok(vec![g[0] / LBFGS_SCALE, g[1] / LBFGS_SCALE])
+        Ok(g.iter().map(|x| x / LBFGS_SCALE).collect())
     }
 }
 
@@ -189,6 +238,8 @@ pub struct RunResult {
     pub iterations: u64,
     pub evaluations: u64,
     pub status: String,
+    /// The final parameters (internal parameterisation).
+    pub theta: Vec<f64>,
 }
 
 fn to_result(
@@ -210,17 +261,20 @@ fn to_result(
         iterations: iters,
         evaluations: evals,
         status,
+        theta: th.to_vec(),
     }
 }
 
-/// Nelder–Mead from one start theta0, initial simplex steps (0.3 in ln kappa, 0.3 in p).
-pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
+/// Nelder–Mead from one start theta0, initial simplex steps 0.3 in each parameter (power
+/// law: in ln kappa and p).
+pub fn nelder_mead(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
     let before = obj.evals.load(Ordering::Relaxed);
-    let simplex = vec![
-        theta0.to_vec(),
-        vec![theta0[0] + 0.3, theta0[1]],
-        vec![theta0[0], theta0[1] + 0.3],
-    ];
+    let mut simplex = vec![theta0.to_vec()];
+    for k in 0..theta0.len() {
+        let mut v = theta0.to_vec();
+        v[k] += 0.3;
+        simplex.push(v);
+    }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-12)
         .map_err(|e| Error::msg(e.to_string()))?;
@@ -233,7 +287,7 @@ pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<
     let evals = obj.evals.load(Ordering::Relaxed) - before;
     Ok(to_result(
         "nelder-mead",
-        &theta0,
+        theta0,
         &best,
         st.get_best_cost(),
         st.get_iter(),
@@ -243,10 +297,10 @@ pub fn nelder_mead(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<
 }
 
 /// Nelder–Mead from every start, in parallel; results in start order.
-pub fn multi_start(obj: &Objective, starts: &[[f64; 2]], max_iters: u64) -> Vec<Result<RunResult>> {
+pub fn multi_start(obj: &Objective, starts: &[Vec<f64>], max_iters: u64) -> Vec<Result<RunResult>> {
     starts
         .par_iter()
-        .map(|s| nelder_mead(obj, *s, max_iters))
+        .map(|s| nelder_mead(obj, s, max_iters))
         .collect()
 }
 
@@ -254,7 +308,10 @@ pub fn multi_start(obj: &Objective, starts: &[[f64; 2]], max_iters: u64) -> Vec<
 /// steps `(J^T J + lambda diag(J^T J)) delta = -J^T r`, lambda adapted by the gain), from
 /// theta0. Stops when a step changes theta by less than 1e-9 (in ln kappa and p) or the
 /// mean square by less than 1e-12 relative.
-pub fn levenberg_marquardt(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
+pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
+    let theta0: [f64; 2] = theta0.try_into().map_err(|_| {
+        Error::msg("Levenberg–Marquardt takes the power law's two parameters")
+    })?;
     let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
     let mut th = theta0;
     let ms = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64;
@@ -341,25 +398,48 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: [f64; 2], max_iters: u64) ->
     ))
 }
 
-/// L-BFGS with exact AD gradients from theta0.
-pub fn lbfgs(obj: &Objective, theta0: [f64; 2], max_iters: u64) -> Result<RunResult> {
-    let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
+/// L-BFGS with exact gradients (forward-mode AD or the adjoint) from theta0.
+pub fn lbfgs(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
     let ls = MoreThuenteLineSearch::new();
     let solver = LBFGS::new(ls, 7)
         .with_tolerance_grad(1e-10)
         .and_then(|s| s.with_tolerance_cost(1e-14))
         .map_err(|e| Error::msg(e.to_string()))?;
+    run_gradient_solver(obj, solver, "lbfgs", theta0, max_iters)
+}
+
+/// Steepest descent (first order: the step along `-grad` by a More–Thuente line search)
+/// with the same exact gradients, from theta0.
+pub fn gradient_descent(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
+    let solver = SteepestDescent::new(MoreThuenteLineSearch::new());
+    run_gradient_solver(obj, solver, "gradient-descent", theta0, max_iters)
+}
+
+fn run_gradient_solver<'o, 'a, S>(
+    obj: &'o Objective<'a>,
+    solver: S,
+    name: &str,
+    theta0: &[f64],
+    max_iters: u64,
+) -> Result<RunResult>
+where
+    S: argmin::core::Solver<
+        LbfgsProblem<'o, 'a>,
+        argmin::core::IterState<Vec<f64>, Vec<f64>, (), (), (), f64>,
+    >,
+{
+    let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
     let res = Executor::new(LbfgsProblem(obj), solver)
         .configure(|s| s.param(theta0.to_vec()).max_iters(max_iters))
         .run()
-        .map_err(|e| Error::msg(format!("L-BFGS: {e}")))?;
+        .map_err(|e| Error::msg(format!("{name}: {e}")))?;
     let st = res.state();
     let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
     let rms = (st.get_best_cost() * LBFGS_SCALE).sqrt();
     let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
     Ok(to_result(
-        "lbfgs",
-        &theta0,
+        name,
+        theta0,
         &best,
         rms,
         st.get_iter(),

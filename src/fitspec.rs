@@ -3,6 +3,7 @@
 //! message that names the file and the field.
 
 use crate::error::{Error, Result};
+use crate::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
 use crate::system::System;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -100,9 +101,25 @@ pub struct ModelSpec {
     /// Window rule: `orbit`, `isco`, `<k>orbit`, or a number.
     #[serde(default = "d_window")]
     pub window: String,
-    /// Rate family: `power-law`.
+    /// Rate family: `power-law` (theta = (ln kappa, p)); free functions of `ln a` (shift
+    /// entry only): `chebyshev` (log-rate Chebyshev series), `mlp` (tanh MLP log-rate).
     #[serde(default = "d_rate")]
     pub rate: String,
+    /// Chebyshev coefficients (2 ..= 6).
+    #[serde(default = "d_coefficients")]
+    pub coefficients: usize,
+    /// MLP hidden width (1 ..= 64; 2 + 3 x hidden weights).
+    #[serde(default = "d_hidden")]
+    pub hidden: usize,
+    /// Seed of the MLP's hidden-layer draw.
+    #[serde(default = "d_seed")]
+    pub seed: u64,
+    /// Scale of the MLP's initial output weights (0: the start is exactly the power law).
+    #[serde(default = "d_init_scale")]
+    pub init_scale: f64,
+    /// Separations `[a_min, a_max]` a free rate is defined on (held constant outside).
+    #[serde(default = "d_a_span")]
+    pub a_span: [f64; 2],
     /// How the trial rate enters: `shift` (secular shift along the flux lock after each
     /// window), `generator` (the trial force inside chi1), `direct` (the trial force inside
     /// the DOP853 force law).
@@ -125,6 +142,21 @@ fn d_window() -> String {
 fn d_rate() -> String {
     "power-law".into()
 }
+fn d_coefficients() -> usize {
+    5
+}
+fn d_hidden() -> usize {
+    8
+}
+fn d_seed() -> u64 {
+    1
+}
+fn d_init_scale() -> f64 {
+    0.1
+}
+fn d_a_span() -> [f64; 2] {
+    [0.55, 1.0]
+}
 fn d_entry() -> String {
     "shift".into()
 }
@@ -140,6 +172,11 @@ impl Default for ModelSpec {
             arm: d_arm(),
             window: d_window(),
             rate: d_rate(),
+            coefficients: d_coefficients(),
+            hidden: d_hidden(),
+            seed: d_seed(),
+            init_scale: d_init_scale(),
+            a_span: d_a_span(),
             entry: d_entry(),
             shift_a: d_shift_a(),
             direct_rtol: d_direct_rtol(),
@@ -153,8 +190,10 @@ pub struct FitOptions {
     /// Optimisers joined by `+`: the first runs from every start (in parallel), each later one
     /// from the best result so far. `lm` (Levenberg–Marquardt on the residual vector with its
     /// exact AD Jacobian), `lbfgs` (L-BFGS with exact AD gradients), `nelder-mead`
-    /// (derivative-free; the only choice for the direct DOP853 model). E.g. `lm`,
-    /// `nelder-mead+lbfgs`.
+    /// (derivative-free; the only choice for the direct DOP853 model), `gradient-descent`
+    /// (steepest descent with the exact gradients). E.g. `lm`, `nelder-mead+lbfgs`. Free
+    /// rates: `lbfgs`, `gradient-descent`, `nelder-mead`; their starts are the initial rates
+    /// `-kappa a^-(p+1)` of `starts`.
     #[serde(default = "d_method")]
     pub method: String,
     /// Starts `[kappa, p]`.
@@ -173,6 +212,25 @@ pub struct FitOptions {
     /// Levenberg–Marquardt iterations.
     #[serde(default = "d_lm_iters")]
     pub lm_iters: u64,
+    /// Gradient-descent iterations.
+    #[serde(default = "d_gd_iters")]
+    pub gd_iters: u64,
+    /// Gradients: `auto` (forward-mode AD up to 6 parameters, else the adjoint sweep),
+    /// `forward`, `adjoint` (shift entry only).
+    #[serde(default = "d_gradient")]
+    pub gradient: String,
+    /// Free rates: every parameter within `[-param_bound, param_bound]`.
+    #[serde(default = "d_param_bound")]
+    pub param_bound: f64,
+}
+fn d_gd_iters() -> u64 {
+    100
+}
+fn d_gradient() -> String {
+    "auto".into()
+}
+fn d_param_bound() -> f64 {
+    100.0
 }
 fn d_lm_iters() -> u64 {
     30
@@ -205,6 +263,9 @@ impl Default for FitOptions {
             nm_iters: d_nm_iters(),
             lbfgs_iters: d_lbfgs_iters(),
             lm_iters: d_lm_iters(),
+            gd_iters: d_gd_iters(),
+            gradient: d_gradient(),
+            param_bound: d_param_bound(),
         }
     }
 }
@@ -299,6 +360,34 @@ impl FitSpec {
         Ok(spec)
     }
 
+    /// The rate family of the spec (valid after parsing).
+    pub fn rate_model(&self) -> Rate {
+        let span = LogSpan {
+            a_min: self.model.a_span[0],
+            a_max: self.model.a_span[1],
+        };
+        match self.model.rate.as_str() {
+            "chebyshev" => Rate::Chebyshev(Chebyshev {
+                n: self.model.coefficients,
+                span,
+            }),
+            "mlp" => Rate::Mlp(Mlp {
+                hidden: self.model.hidden,
+                span,
+            }),
+            _ => Rate::PowerLaw,
+        }
+    }
+
+    /// The start parameters of the spec's rate family from a start `[kappa, p]`.
+    pub fn start_theta(&self, kappa: f64, p: f64) -> Vec<f64> {
+        match self.rate_model() {
+            Rate::PowerLaw => PowerLaw::theta(kappa, p).to_vec(),
+            Rate::Chebyshev(m) => m.from_power_law(kappa, p),
+            Rate::Mlp(m) => m.init(kappa, p, self.model.seed, self.model.init_scale),
+        }
+    }
+
     /// The system of the spec.
     pub fn system(&self) -> Result<System> {
         System::new(self.system.nu, self.system.r0)
@@ -385,11 +474,84 @@ impl FitSpec {
                 )
             }
         }
-        if self.model.rate != "power-law" {
+        let free = match self.model.rate.as_str() {
+            "power-law" => false,
+            "chebyshev" | "mlp" => true,
+            other => {
+                return bad(
+                    "model.rate",
+                    format!("{other:?}"),
+                    "expected \"power-law\", \"chebyshev\" or \"mlp\"",
+                )
+            }
+        };
+        if free && self.model.entry != "shift" {
             return bad(
-                "model.rate",
-                format!("{:?}", self.model.rate),
-                "expected \"power-law\"",
+                "model.entry",
+                format!("{:?}", self.model.entry),
+                "a free rate is no force law: it enters by the secular shift (entry = \"shift\")",
+            );
+        }
+        if !(2..=6).contains(&self.model.coefficients) {
+            return bad(
+                "model.coefficients",
+                self.model.coefficients.to_string(),
+                "must lie in 2 ..= 6",
+            );
+        }
+        if !(1..=64).contains(&self.model.hidden) {
+            return bad(
+                "model.hidden",
+                self.model.hidden.to_string(),
+                "must lie in 1 ..= 64",
+            );
+        }
+        if !(self.model.init_scale.is_finite() && self.model.init_scale >= 0.0) {
+            return bad(
+                "model.init_scale",
+                self.model.init_scale.to_string(),
+                "must be finite and >= 0",
+            );
+        }
+        let [a0, a1] = self.model.a_span;
+        if !(a0 > 0.0 && a1 > a0 && a1.is_finite()) {
+            return bad(
+                "model.a_span",
+                format!("[{a0}, {a1}]"),
+                "need 0 < a_min < a_max",
+            );
+        }
+        match self.fit.gradient.as_str() {
+            "auto" | "forward" => {}
+            "adjoint" if self.model.entry == "shift" => {}
+            "adjoint" => {
+                return bad(
+                    "fit.gradient",
+                    "\"adjoint\"".into(),
+                    "the adjoint sweep needs entry = \"shift\"",
+                )
+            }
+            other => {
+                return bad(
+                    "fit.gradient",
+                    format!("{other:?}"),
+                    "expected \"auto\", \"forward\" or \"adjoint\"",
+                )
+            }
+        }
+        let n_params = self.rate_model().n_params();
+        if self.fit.gradient == "forward" && n_params > 6 {
+            return bad(
+                "fit.gradient",
+                "\"forward\"".into(),
+                &format!("forward-mode AD takes at most 6 parameters; this rate has {n_params}: use \"adjoint\" or \"auto\""),
+            );
+        }
+        if !(self.fit.param_bound > 0.0 && self.fit.param_bound.is_finite()) {
+            return bad(
+                "fit.param_bound",
+                self.fit.param_bound.to_string(),
+                "must be finite and > 0",
             );
         }
         if self.model.entry != "direct" && !self.model.arm.starts_with("j2-") {
@@ -404,8 +566,15 @@ impl FitSpec {
             );
         }
         for m in self.fit.method.split('+') {
-            if !matches!(m, "nelder-mead" | "lbfgs" | "lm") {
-                return bad("fit.method", format!("{:?}", self.fit.method), "expected optimisers joined by '+': lm, lbfgs, nelder-mead (e.g. \"lm\", \"nelder-mead+lbfgs\")");
+            if !matches!(m, "nelder-mead" | "lbfgs" | "lm" | "gradient-descent") {
+                return bad("fit.method", format!("{:?}", self.fit.method), "expected optimisers joined by '+': lm, lbfgs, gradient-descent, nelder-mead (e.g. \"lm\", \"nelder-mead+lbfgs\")");
+            }
+            if free && m == "lm" {
+                return bad(
+                    "fit.method",
+                    format!("{:?}", self.fit.method),
+                    "lm takes the power law only; free rates: lbfgs, gradient-descent, nelder-mead",
+                );
             }
             if self.model.entry == "direct" && m != "nelder-mead" {
                 return bad(
@@ -519,6 +688,12 @@ mod tests {
             ("[model]\nentry = \"sideways\"\n", "model.entry"),
             ("[model]\nwindow = \"-1\"\n", "model.window"),
             ("[fit]\nkappa_bounds = [1e-5, 1e-9]\n", "fit.kappa_bounds"),
+            ("[model]\nrate = \"spline\"\n", "model.rate"),
+            ("[model]\nrate = \"mlp\"\nentry = \"generator\"\n", "model.entry"),
+            ("[model]\nrate = \"chebyshev\"\ncoefficients = 9\n", "model.coefficients"),
+            ("[model]\nrate = \"mlp\"\n[fit]\nmethod = \"lbfgs\"\ngradient = \"forward\"\n", "fit.gradient"),
+            ("[model]\nrate = \"chebyshev\"\n[fit]\nmethod = \"lm\"\n", "fit.method"),
+            ("[model]\na_span = [1.0, 0.5]\n", "model.a_span"),
         ] {
             let e = FitSpec::parse(&format!("{MIN}{extra}"), "t.toml")
                 .unwrap_err()

@@ -15,9 +15,10 @@ use crate::chain::{self, Chain, WindowRule};
 use crate::error::{Error, Result};
 use crate::maps::j2::J2;
 use crate::projection::project;
-use crate::rates::{PowerLaw, RateModel};
-use crate::real::{c, lift, val, Real};
-use crate::system::{ang_mom, energy, semi_major, Drag, ForceLaw, System};
+use crate::maps::WindowMap;
+use crate::rates::{Rate, RateModel};
+use crate::real::{c, lift, val, vals, DualSVec64, Real};
+use crate::system::{ang_mom, check_state, energy, semi_major, Drag, ForceLaw, System};
 use std::f64::consts::PI;
 
 /// How the trial rate enters the model.
@@ -51,7 +52,8 @@ pub struct Forward {
     pub arm: J2<f64>,
     pub rule: WindowRule,
     pub entry: Entry,
-    pub rate: PowerLaw,
+    /// The rate family (a free rate enters by the shift only).
+    pub rate: Rate,
     /// End of the modelled span.
     pub t_end: f64,
 }
@@ -99,19 +101,13 @@ impl Forward {
                     self.t_end,
                     |z, w, h| match theta {
                         None => Ok(*w),
-                        Some(th) => {
-                            let a = if average_a {
-                                (semi_major(z) + semi_major(w)) * 0.5
-                            } else {
-                                semi_major(z)
-                            };
-                            let de = rate.edot(th, a) * h;
-                            let omega = (a * a * a).sqrt().recip();
-                            project(w, energy(w) + de, ang_mom(w) + de / omega)
-                        }
+                        Some(th) => shift(&rate, th, z, w, h, average_a, T::zero()).map(|s| s.0),
                     },
                 )
             }
+            Entry::Generator if self.rate.is_free() => Err(Error::msg(
+                "a free rate enters by the shift only (entry = \"shift\")",
+            )),
             Entry::Generator => {
                 let mut arm: J2<T> = self.arm.lift();
                 if let Some(th) = theta {
@@ -176,6 +172,151 @@ impl Forward {
     }
 }
 
+/// The secular shift `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`, `dE = Edot(a) h + u` (`u`: an
+/// extra input, zero in the model, seeded for the adjoint). Returns the shifted state and `a`.
+#[allow(clippy::too_many_arguments)]
+fn shift<T: Real, R: RateModel>(
+    rate: &R,
+    th: &[T],
+    z: &[T; 4],
+    w: &[T; 4],
+    h: T,
+    average_a: bool,
+    u: T,
+) -> Result<([T; 4], T)> {
+    let a = if average_a {
+        (semi_major(z) + semi_major(w)) * 0.5
+    } else {
+        semi_major(z)
+    };
+    let de = rate.edot(th, a) * h + u;
+    let omega = (a * a * a).sqrt().recip();
+    Ok((project(w, energy(w) + de, ang_mom(w) + de / omega)?, a))
+}
+
+/// Mean square residual and its gradient by the adjoint method.
+#[derive(Clone, Debug)]
+pub struct AdjointGrad {
+    pub ms: f64,
+    pub grad: Vec<f64>,
+    /// Unmasked residuals.
+    pub n: usize,
+}
+
+/// One window's linearisation: `z' = F(z, u)`, `t' = t + h(z)`, `dE = Edot(a) h + u`.
+struct WindowLin {
+    /// `dz'/dz` (row i: component i of z'), and `dz'/du` in column 4.
+    jz: [[f64; 5]; 4],
+    /// `dh/dz`.
+    jh: [f64; 4],
+    /// `h` and the rate's `a` (values).
+    h: f64,
+    a: f64,
+}
+
+impl Forward {
+    /// Mean square residual against `data` and its exact gradient in theta by one forward
+    /// sweep that stores each window's Jacobian (forward-mode AD in the 4 state components
+    /// and the shift's energy input: `DualSVec64<5>`, independent of the number of rate
+    /// parameters) and one reverse sweep `lambda_n = dJ/dz_n`. The parameters enter only
+    /// through `dE_n = Edot(a_n; theta) h_n`, so `dJ/dtheta = sum_n (lambda_{n+1} . dz_{n+1}/du)
+    /// h_n dEdot/dtheta(a_n)`. Shift entry only.
+    pub fn adjoint_ms_grad(&self, theta: &[f64], data: &DataFn<'_>) -> Result<AdjointGrad> {
+        type D5 = DualSVec64<5>;
+        let Entry::Shift { average_a } = self.entry else {
+            return Err(Error::msg("the adjoint gradient needs the shift entry"));
+        };
+        if theta.len() != self.rate.n_params() {
+            return Err(Error::msg(format!(
+                "{} rate parameters given, the {} rate has {}",
+                theta.len(),
+                self.rate.kind(),
+                self.rate.n_params()
+            )));
+        }
+        let arm: J2<D5> = self.arm.lift();
+        let th5: Vec<D5> = theta.iter().map(|&x| D5::from(x)).collect();
+        let mut z = self.sys.z0();
+        let mut t = 0.0;
+        let mut ts = vec![0.0];
+        let mut zs = vec![z];
+        let mut lin: Vec<WindowLin> = Vec::new();
+        loop {
+            let zd: [D5; 4] = std::array::from_fn(|i| D5::from(z[i]).derivative(i));
+            let hd = self.rule.h(&zd)?;
+            if t + val(hd) > self.t_end * (1.0 + 1e-14) {
+                break;
+            }
+            let w = arm.step(&zd, hd)?;
+            let (w, a) = shift(
+                &self.rate,
+                &th5,
+                &zd,
+                &w,
+                hd,
+                average_a,
+                D5::from(0.0).derivative(4),
+            )?;
+            t += val(hd);
+            let wv = vals(&w);
+            check_state(&self.sys, &wv, t)?;
+            let d = |x: &D5| x.eps.unwrap_generic(nalgebra::Const::<5>, nalgebra::Const::<1>);
+            let mut jz = [[0.0; 5]; 4];
+            for i in 0..4 {
+                let di = d(&w[i]);
+                for j in 0..5 {
+                    jz[i][j] = di[j];
+                }
+            }
+            let dh = d(&hd);
+            lin.push(WindowLin {
+                jz,
+                jh: [dh[0], dh[1], dh[2], dh[3]],
+                h: val(hd),
+                a: val(a),
+            });
+            z = wv;
+            ts.push(t);
+            zs.push(z);
+        }
+        let ang: Vec<f64> = zs.iter().map(|z| z[1].atan2(z[0])).collect();
+        let res = continued_residuals(&ts, &ang, data)?;
+        let n = res.r.len();
+        let nf = n as f64;
+        let ms = res.r.iter().map(|r| r * r).sum::<f64>() / nf;
+        // reverse sweep over endpoints n .. 1 (endpoint i is chain index i)
+        let p = theta.len();
+        let mut grad = vec![0.0; p];
+        let mut dedot = vec![0.0; p];
+        let mut lz = [0.0; 4];
+        let mut lt = 0.0;
+        for i in (1..=n).rev() {
+            let zi = &zs[i];
+            let r = res.r[i - 1];
+            let (_, dd) = data(ts[i]).unwrap_or((0.0, 0.0));
+            let g = 2.0 * r / nf;
+            // d atan2(y, x) = (x dy - y dx) / r^2
+            let r2 = zi[0] * zi[0] + zi[1] * zi[1];
+            lz[0] += -g * zi[1] / r2;
+            lz[1] += g * zi[0] / r2;
+            lt += -g * dd;
+            // window i-1 -> i
+            let wl = &lin[i - 1];
+            let lu: f64 = (0..4).map(|k| lz[k] * wl.jz[k][4]).sum();
+            self.rate.edot_grad(theta, wl.a, &mut dedot);
+            for k in 0..p {
+                grad[k] += lu * wl.h * dedot[k];
+            }
+            let mut prev = [0.0; 4];
+            for (j, pj) in prev.iter_mut().enumerate() {
+                *pj = (0..4).map(|k| lz[k] * wl.jz[k][j]).sum::<f64>() + lt * wl.jh[j];
+            }
+            lz = prev;
+        }
+        Ok(AdjointGrad { ms, grad, n })
+    }
+}
+
 /// A data phase history as a function of time: `(phase, dphase/dt)` at t, `None` outside
 /// its range. The derivative carries the moving grid into the residuals' derivatives.
 pub type DataFn<'a> = dyn Fn(f64) -> Option<(f64, f64)> + Sync + 'a;
@@ -237,7 +378,7 @@ mod tests {
             arm: J2::from_id(arm, sys.vacuum()).unwrap(),
             rule: WindowRule::Orbits(1.0),
             entry,
-            rate: PowerLaw,
+            rate: Rate::PowerLaw,
             t_end: 60.0,
         }
     }

@@ -8,7 +8,8 @@ use crate::fitspec::FitSpec;
 use crate::forward::{law_with, DataFn, Entry, Forward};
 use crate::io::PhaseHistory;
 use crate::maps::j2::J2;
-use crate::rates::PowerLaw;
+use crate::rates::{PowerLaw, Rate, RateModel};
+use crate::real::Dual64;
 use crate::system::{t_orb, System};
 use crate::truth::Truth;
 use rayon::prelude::*;
@@ -73,7 +74,7 @@ pub fn forward_model(spec: &FitSpec, sys: &System, t_end: f64) -> Result<Forward
         arm,
         rule,
         entry,
-        rate: PowerLaw,
+        rate: spec.rate_model(),
         t_end,
     })
 }
@@ -206,6 +207,203 @@ pub struct FitReport {
     pub wall_truth_s: f64,
     pub starts: Vec<RunResult>,
     pub polish: Option<RunResult>,
+    /// The fitted parameters (internal parameterisation; power law: (ln kappa, p)).
+    pub theta: Vec<f64>,
+    /// Free rates: the recovered rate over the swept span, and the gradient's cost.
+    pub free_rate: Option<FreeRateReport>,
+}
+
+/// One row of the recovered-rate table.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct RateRow {
+    pub a: f64,
+    pub edot: f64,
+    /// The injected drag's rate `-kappa a^-(p+1)` (None where the data are not synthesised).
+    pub edot_injected: Option<f64>,
+    /// `edot / edot_injected` (None where the injection is unknown or zero).
+    pub ratio: Option<f64>,
+}
+
+/// The recovered free rate and what it cost.
+#[derive(Clone, Debug, Serialize)]
+pub struct FreeRateReport {
+    pub family: String,
+    pub n_params: usize,
+    /// Separations the fitted model sweeps (its window endpoints).
+    pub swept_a: [f64; 2],
+    /// The rate's own domain.
+    pub a_span: [f64; 2],
+    /// Max |ratio - 1| over the swept span (where the injection is known and nonzero).
+    pub max_abs_ratio_err: Option<f64>,
+    /// Local exponent `p_eff = -dln(-Edot)/dln a - 1` over the swept span: [min, max].
+    pub p_eff_range: [f64; 2],
+    /// Max `|Edot| / (3e-8 a^-2)` over the swept span (the paper's injection as the unit).
+    pub max_rate_over_paper: f64,
+    /// Gradient mode used: `forward(N)` or `adjoint`.
+    pub gradient: String,
+    /// Median wall time of one forward model (f64) and one gradient, and their ratio.
+    pub forward_wall_s: f64,
+    pub gradient_wall_s: f64,
+    pub gradient_cost_ratio: f64,
+    /// The other mode's cost ratio where both apply (forward-mode AD up to 6 parameters).
+    pub alt_gradient: Option<(String, f64)>,
+    pub table: Vec<RateRow>,
+    /// Where the table was written (set by the CLI).
+    pub table_path: Option<String>,
+}
+
+impl FreeRateReport {
+    /// CSV `a,edot,edot_injected,ratio` (empty fields where unknown).
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from("a,edot,edot_injected,ratio\n");
+        let o = |x: Option<f64>| x.map(|v| format!("{v:.10e}")).unwrap_or_default();
+        for r in &self.table {
+            s.push_str(&format!(
+                "{:.10e},{:.10e},{},{}\n",
+                r.a,
+                r.edot,
+                o(r.edot_injected),
+                o(r.ratio)
+            ));
+        }
+        s
+    }
+}
+
+/// Median wall time of `f` over `n` runs (s).
+fn median_wall(n: usize, mut f: impl FnMut()) -> f64 {
+    let mut v: Vec<f64> = (0..n)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v[n / 2]
+}
+
+/// The rate table, audits and cost of a fitted free rate.
+fn free_rate_report(
+    spec: &FitSpec,
+    prep: &Prepared,
+    obj: &Objective,
+    theta: &[f64],
+    start: &[f64],
+) -> Result<FreeRateReport> {
+    let fwd = &prep.forward;
+    let rate = fwd.rate;
+    let data = data_fn(&prep.data);
+    let ch = fwd.chain::<f64>(Some(theta))?;
+    let a_end: Vec<f64> = ch.z.iter().map(crate::system::semi_major).collect();
+    let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = a_end.iter().copied().fold(0.0, f64::max);
+    let inj = prep.injection.filter(|i| i.kappa > 0.0);
+    let known = prep.injection.is_some();
+    let n = 100;
+    let mut table = Vec::with_capacity(n);
+    let (mut pmin, mut pmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut worst: Option<f64> = None;
+    let mut max_paper: f64 = 0.0;
+    for i in 0..n {
+        let a = (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp();
+        let e = rate.edot(theta, a);
+        let td: Vec<Dual64> = theta.iter().map(|&x| Dual64::from(x)).collect();
+        let ed = rate.edot(&td, Dual64::new(a, 1.0));
+        let p_eff = -a * ed.eps / ed.re - 1.0;
+        pmin = pmin.min(p_eff);
+        pmax = pmax.max(p_eff);
+        max_paper = max_paper.max(e.abs() / (3e-8 * a.powi(-2)));
+        let ei = match (inj, known) {
+            (Some(j), _) => Some(-j.kappa * a.powf(-(j.p + 1.0))),
+            (None, true) => Some(0.0),
+            _ => None,
+        };
+        let ratio = inj.map(|_| e / ei.unwrap());
+        if let Some(r) = ratio {
+            worst = Some(worst.unwrap_or(0.0).max((r - 1.0).abs()));
+        }
+        table.push(RateRow {
+            a,
+            edot: e,
+            edot_injected: ei,
+            ratio,
+        });
+    }
+    // cost: one forward model against one gradient, at the start
+    let reps = 3;
+    let fwd_s = median_wall(reps, || {
+        let _ = fwd.residuals::<f64>(Some(start), &data);
+    });
+    let grad_s = median_wall(reps, || {
+        let _ = obj.ms_and_grad(start);
+    });
+    let np = rate.n_params();
+    let mode = if obj.adjoint {
+        "adjoint".to_string()
+    } else {
+        format!("forward({np})")
+    };
+    let alt = if obj.adjoint && np <= 6 {
+        let s = median_wall(reps, || {
+            let _ = forward_grad(obj, start);
+        });
+        Some((format!("forward({np})"), s / fwd_s))
+    } else if !obj.adjoint {
+        let s = median_wall(reps, || {
+            let _ = fwd.adjoint_ms_grad(start, &data);
+        });
+        Some(("adjoint".to_string(), s / fwd_s))
+    } else {
+        None
+    };
+    Ok(FreeRateReport {
+        family: rate.kind().into(),
+        n_params: np,
+        swept_a: [lo, hi],
+        a_span: spec.model.a_span,
+        max_abs_ratio_err: worst,
+        p_eff_range: [pmin, pmax],
+        max_rate_over_paper: max_paper,
+        gradient: mode,
+        forward_wall_s: fwd_s,
+        gradient_wall_s: grad_s,
+        gradient_cost_ratio: grad_s / fwd_s,
+        alt_gradient: alt,
+        table,
+        table_path: None,
+    })
+}
+
+/// Forward-mode gradient whatever the objective's mode (2 ..= 6 parameters).
+fn forward_grad(obj: &Objective, th: &[f64]) -> Result<(f64, Vec<f64>)> {
+    match th.len() {
+        2 => obj.forward_ms_grad::<2>(th),
+        3 => obj.forward_ms_grad::<3>(th),
+        4 => obj.forward_ms_grad::<4>(th),
+        5 => obj.forward_ms_grad::<5>(th),
+        6 => obj.forward_ms_grad::<6>(th),
+        n => Err(Error::msg(format!("no forward-mode gradient for {n} parameters"))),
+    }
+}
+
+/// Effective power law `(kappa, p)` of a rate: least squares of `ln(-Edot)` on `ln a`
+/// over `[a0, a1]`.
+pub fn effective_power_law(rate: &Rate, theta: &[f64], a0: f64, a1: f64) -> (f64, f64) {
+    let n = 64;
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for i in 0..n {
+        let x = a0.ln() + (a1.ln() - a0.ln()) * i as f64 / (n - 1) as f64;
+        let y = (-rate.edot(theta, x.exp())).ln();
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
+    }
+    let nf = n as f64;
+    let slope = (nf * sxy - sx * sy) / (nf * sxx - sx * sx);
+    let icpt = (sy - slope * sx) / nf;
+    (icpt.exp(), -slope - 1.0)
 }
 
 /// Run the fit the spec asks for on prepared data.
@@ -217,12 +415,31 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     progress("floor: the vacuum model against the vacuum truth");
     let floor = fwd.residuals::<f64>(None, &vac)?.rms();
     let signal = fwd.residuals::<f64>(None, &data)?.rms();
-    let obj = Objective::new(
-        fwd,
-        &data as &DataFn<'_>,
-        spec.fit.kappa_bounds,
-        spec.fit.p_bounds,
-    );
+    let rate = fwd.rate;
+    let np = rate.n_params();
+    let adjoint = match spec.fit.gradient.as_str() {
+        "adjoint" => true,
+        "forward" => false,
+        _ => np > 6,
+    };
+    let obj = if rate.is_free() {
+        Objective::free(
+            fwd,
+            &data as &DataFn<'_>,
+            np,
+            spec.fit.param_bound,
+            adjoint,
+        )
+    } else {
+        let mut o = Objective::new(
+            fwd,
+            &data as &DataFn<'_>,
+            spec.fit.kappa_bounds,
+            spec.fit.p_bounds,
+        );
+        o.adjoint = adjoint;
+        o
+    };
     let starts: Vec<[f64; 2]> = spec
         .fit
         .starts
@@ -233,7 +450,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
                 && s[1] >= spec.fit.p_bounds[0]
                 && s[1] <= spec.fit.p_bounds[1]
         })
-        .map(|s| PowerLaw::theta(s[0], s[1]))
+        .copied()
         .collect();
     // method "a+b+...": `a` from every start (in parallel), each later one from the best so far
     let mut stages = spec.fit.method.split('+');
@@ -242,7 +459,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     let mut runs = Vec::new();
     for r in starts
         .par_iter()
-        .map(|s| run_method(&obj, first, *s, spec))
+        .map(|s| run_method(&obj, first, &spec.start_theta(s[0], s[1]), *s, spec))
         .collect::<Vec<_>>()
     {
         runs.push(r?);
@@ -255,25 +472,53 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     for stage in stages {
         let b = best.clone().ok_or_else(|| Error::msg("no optimiser ran"))?;
         progress(&format!("{stage} from the best start"));
-        let r = run_method(&obj, stage, PowerLaw::theta(b.kappa, b.p), spec)?;
+        let th0 = if rate.is_free() {
+            b.theta.clone()
+        } else {
+            PowerLaw::theta(b.kappa, b.p).to_vec()
+        };
+        let r = run_method(&obj, stage, &th0, [b.start_kappa, b.start_p], spec)?;
         if r.rms_rad <= b.rms_rad {
             best = Some(r.clone());
         }
         polish = Some(r);
     }
-    let best = best.ok_or_else(|| Error::msg("no optimiser ran"))?;
+    let mut best = best.ok_or_else(|| Error::msg("no optimiser ran"))?;
+    let theta = if rate.is_free() {
+        best.theta.clone()
+    } else {
+        PowerLaw::theta(best.kappa, best.p).to_vec()
+    };
+    let free_rate = if rate.is_free() {
+        progress("the recovered rate, and the gradient's cost");
+        let first_start = spec.start_theta(starts[0][0], starts[0][1]);
+        let fr = free_rate_report(spec, prep, &obj, &theta, &first_start)?;
+        let (k, p) = effective_power_law(&rate, &theta, fr.swept_a[0], fr.swept_a[1]);
+        best.kappa = k;
+        best.p = p;
+        Some(fr)
+    } else {
+        None
+    };
     let residual = best.rms_rad;
     let ratio = residual / floor;
     let [pl, ph] = spec.audit.p_physical;
     let kb = spec.fit.kappa_bounds;
     let mut unphysical = Vec::new();
-    if !(best.p >= pl && best.p <= ph) {
+    if let Some(fr) = &free_rate {
+        let [a, b] = fr.p_eff_range;
+        if !(a >= pl && b <= ph) {
+            unphysical.push(format!(
+                "local exponent p_eff in [{a:.3}, {b:.3}] over the swept span leaves the physical range [{pl}, {ph}]"
+            ));
+        }
+    } else if !(best.p >= pl && best.p <= ph) {
         unphysical.push(format!(
             "p = {:.3} outside the physical range [{pl}, {ph}]",
             best.p
         ));
     }
-    if best.kappa >= kb[1] / 1.0001 {
+    if !rate.is_free() && best.kappa >= kb[1] / 1.0001 {
         unphysical.push(format!("kappa = {:.3e} at the upper bound", best.kappa));
     }
     let physical = unphysical.is_empty();
@@ -309,7 +554,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
     };
     let last_failure = obj.last_failure.lock().unwrap().clone();
     let windows = fwd
-        .residuals::<f64>(Some(&PowerLaw::theta(best.kappa, best.p)), &data)
+        .residuals::<f64>(Some(&theta), &data)
         .map(|r| r.r.len())
         .unwrap_or(0);
     Ok(FitReport {
@@ -345,21 +590,37 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         wall_truth_s: prep.wall_truth_s,
         starts: runs,
         polish,
+        theta,
+        free_rate,
     })
 }
 
+/// One optimiser from theta0; `start` is the start as `[kappa, p]` (a free rate's initial
+/// power law), and a free rate's result carries its effective power law over `a_span`.
 fn run_method(
     obj: &Objective,
     method: &str,
-    theta0: [f64; 2],
+    theta0: &[f64],
+    start: [f64; 2],
     spec: &FitSpec,
 ) -> Result<RunResult> {
-    match method {
+    let mut r = match method {
         "nelder-mead" => fit::nelder_mead(obj, theta0, spec.fit.nm_iters),
         "lbfgs" => fit::lbfgs(obj, theta0, spec.fit.lbfgs_iters),
+        "gradient-descent" => fit::gradient_descent(obj, theta0, spec.fit.gd_iters),
         "lm" => fit::levenberg_marquardt(obj, theta0, spec.fit.lm_iters),
         other => Err(Error::msg(format!("unknown fit method {other:?}"))),
+    }?;
+    let rate = obj.fwd.rate;
+    if rate.is_free() {
+        let [a0, a1] = spec.model.a_span;
+        let (k, p) = effective_power_law(&rate, &r.theta, a0, a1);
+        r.kappa = k;
+        r.p = p;
+        r.start_kappa = start[0];
+        r.start_p = start[1];
     }
+    Ok(r)
 }
 
 /// RMS residual over a (kappa, p) grid: `rms[ip][ik]`.
@@ -413,6 +674,9 @@ pub fn landscape(
     let ps: Vec<f64> = (0..np)
         .map(|i| p[0] + (p[1] - p[0]) * i as f64 / (np - 1) as f64)
         .collect();
+    let mut pl = fwd.clone();
+    pl.rate = Rate::PowerLaw;
+    let fwd = &pl;
     let d = data_fn(data);
     let cells: Vec<(usize, usize)> = (0..np)
         .flat_map(|ip| (0..nk).map(move |ik| (ip, ik)))

@@ -16,6 +16,8 @@ pub trait RateModel: Send + Sync {
     fn names(&self) -> Vec<String>;
     /// `Edot(a)` for parameters `theta` (internal parameterisation).
     fn edot<T: Real>(&self, theta: &[T], a: T) -> T;
+    /// `Edot(a)` and its exact gradient in `theta` (written into `grad`, length `n_params`).
+    fn edot_grad(&self, theta: &[f64], a: f64, grad: &mut [f64]) -> f64;
 }
 
 /// Power law `Edot = -kappa a^-(p+1)`, parameterised as `theta = (ln kappa, p)`: the
@@ -41,6 +43,248 @@ impl RateModel for PowerLaw {
     fn edot<T: Real>(&self, theta: &[T], a: T) -> T {
         -((theta[0] - (theta[1] + c::<T>(1.0)) * a.ln()).exp())
     }
+    fn edot_grad(&self, theta: &[f64], a: f64, grad: &mut [f64]) -> f64 {
+        let e = self.edot(theta, a);
+        grad[0] = e;
+        grad[1] = -e * a.ln();
+        e
+    }
+}
+
+/// The span of `ln a` a free rate is defined on, mapped affinely onto `x` in [-1, 1].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LogSpan {
+    pub a_min: f64,
+    pub a_max: f64,
+}
+
+impl LogSpan {
+    /// `(centre, half-width)` of the span in `ln a`.
+    fn affine(&self) -> (f64, f64) {
+        let (l0, l1) = (self.a_min.ln(), self.a_max.ln());
+        (0.5 * (l0 + l1), 0.5 * (l1 - l0))
+    }
+    /// `x(a)`, clamped to [-1, 1] (the rate is held constant in x outside the span).
+    #[inline]
+    pub fn x<T: Real>(&self, a: T) -> T {
+        let (m, h) = self.affine();
+        let x = (a.ln() - m) / h;
+        if x.re() > 1.0 {
+            T::one()
+        } else if x.re() < -1.0 {
+            -T::one()
+        } else {
+            x
+        }
+    }
+    /// `(g0, g1)` with `ln(-Edot) = g0 + g1 x` equal to the power law `-kappa a^-(p+1)`.
+    pub fn line(&self, kappa: f64, p: f64) -> (f64, f64) {
+        let (m, h) = self.affine();
+        (kappa.ln() - (p + 1.0) * m, -(p + 1.0) * h)
+    }
+}
+
+/// Chebyshev log-rate: `ln(-Edot) = sum_k c_k T_k(x)`, `x` the scaled `ln a` over `span`;
+/// `theta = (c_0 .. c_{n-1})`. Any power law is exact with `n >= 2`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Chebyshev {
+    pub n: usize,
+    pub span: LogSpan,
+}
+
+impl Chebyshev {
+    /// Coefficients of the power law `-kappa a^-(p+1)`.
+    pub fn from_power_law(&self, kappa: f64, p: f64) -> Vec<f64> {
+        let (g0, g1) = self.span.line(kappa, p);
+        let mut th = vec![0.0; self.n];
+        th[0] = g0;
+        if self.n > 1 {
+            th[1] = g1;
+        }
+        th
+    }
+}
+
+impl RateModel for Chebyshev {
+    fn n_params(&self) -> usize {
+        self.n
+    }
+    fn names(&self) -> Vec<String> {
+        (0..self.n).map(|k| format!("c{k}")).collect()
+    }
+    fn edot<T: Real>(&self, theta: &[T], a: T) -> T {
+        let x = self.span.x(a);
+        let (mut t0, mut t1) = (T::one(), x);
+        let mut g = theta[0];
+        for (k, &ck) in theta.iter().enumerate().skip(1) {
+            if k > 1 {
+                let t2 = x * t1 * 2.0 - t0;
+                t0 = t1;
+                t1 = t2;
+            }
+            g += ck * t1;
+        }
+        -g.exp()
+    }
+    fn edot_grad(&self, theta: &[f64], a: f64, grad: &mut [f64]) -> f64 {
+        let e = self.edot(theta, a);
+        let x = self.span.x(a);
+        let (mut t0, mut t1) = (1.0, x);
+        for (k, g) in grad.iter_mut().enumerate().take(self.n) {
+            *g = match k {
+                0 => e,
+                1 => e * x,
+                _ => {
+                    let t2 = 2.0 * x * t1 - t0;
+                    t0 = t1;
+                    t1 = t2;
+                    e * t2
+                }
+            };
+        }
+        e
+    }
+}
+
+/// Tanh MLP log-rate with a linear skip: `ln(-Edot) = b2 + s x + sum_j v_j tanh(w_j x + b_j)`,
+/// `x` the scaled `ln a`; `theta = (b2, s, w_1..w_H, b_1..b_H, v_1..v_H)`, `2 + 3H` weights.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Mlp {
+    pub hidden: usize,
+    pub span: LogSpan,
+}
+
+impl Mlp {
+    /// Weights whose skip is the power law `-kappa a^-(p+1)` and whose hidden layer is a
+    /// seeded draw (`w, b ~ N(0, 1)`, `v ~ N(0, init_scale^2)`): deterministic for a seed.
+    pub fn init(&self, kappa: f64, p: f64, seed: u64, init_scale: f64) -> Vec<f64> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        // Box–Muller from uniform draws (no extra distribution crate)
+        let mut normal = || {
+            let u1: f64 = rng.random::<f64>().max(1e-300);
+            let u2: f64 = rng.random::<f64>();
+            (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+        };
+        let (g0, g1) = self.span.line(kappa, p);
+        let h = self.hidden;
+        let mut th = vec![0.0; 2 + 3 * h];
+        th[0] = g0;
+        th[1] = g1;
+        for j in 0..h {
+            th[2 + j] = normal();
+            th[2 + h + j] = normal();
+        }
+        for j in 0..h {
+            th[2 + 2 * h + j] = init_scale * normal();
+        }
+        // keep the initial rate equal to the power law at the span's centre
+        let mut bias = 0.0;
+        for j in 0..h {
+            bias += th[2 + 2 * h + j] * th[2 + h + j].tanh();
+        }
+        th[0] -= bias;
+        th
+    }
+}
+
+impl RateModel for Mlp {
+    fn n_params(&self) -> usize {
+        2 + 3 * self.hidden
+    }
+    fn names(&self) -> Vec<String> {
+        let h = self.hidden;
+        let mut v = vec!["b_out".to_string(), "skip".to_string()];
+        v.extend((0..h).map(|j| format!("w{j}")));
+        v.extend((0..h).map(|j| format!("b{j}")));
+        v.extend((0..h).map(|j| format!("v{j}")));
+        v
+    }
+    fn edot<T: Real>(&self, theta: &[T], a: T) -> T {
+        let h = self.hidden;
+        let x = self.span.x(a);
+        let mut g = theta[0] + theta[1] * x;
+        for j in 0..h {
+            g += theta[2 + 2 * h + j] * (theta[2 + j] * x + theta[2 + h + j]).tanh();
+        }
+        -g.exp()
+    }
+    fn edot_grad(&self, theta: &[f64], a: f64, grad: &mut [f64]) -> f64 {
+        let h = self.hidden;
+        let x = self.span.x(a);
+        let mut g = theta[0] + theta[1] * x;
+        for j in 0..h {
+            let t = (theta[2 + j] * x + theta[2 + h + j]).tanh();
+            let v = theta[2 + 2 * h + j];
+            g += v * t;
+            let dpre = v * (1.0 - t * t);
+            grad[2 + j] = dpre * x;
+            grad[2 + h + j] = dpre;
+            grad[2 + 2 * h + j] = t;
+        }
+        grad[0] = 1.0;
+        grad[1] = x;
+        let e = -g.exp();
+        for gk in grad.iter_mut().take(2 + 3 * h) {
+            *gk *= e;
+        }
+        e
+    }
+}
+
+/// The rate families a fit spec can choose.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Rate {
+    PowerLaw,
+    Chebyshev(Chebyshev),
+    Mlp(Mlp),
+}
+
+impl Rate {
+    /// Spec name: `power-law`, `chebyshev`, `mlp`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Rate::PowerLaw => "power-law",
+            Rate::Chebyshev(_) => "chebyshev",
+            Rate::Mlp(_) => "mlp",
+        }
+    }
+    /// Whether the rate is a free function of a (not a force law).
+    pub fn is_free(&self) -> bool {
+        !matches!(self, Rate::PowerLaw)
+    }
+}
+
+impl RateModel for Rate {
+    fn n_params(&self) -> usize {
+        match self {
+            Rate::PowerLaw => 2,
+            Rate::Chebyshev(m) => m.n_params(),
+            Rate::Mlp(m) => m.n_params(),
+        }
+    }
+    fn names(&self) -> Vec<String> {
+        match self {
+            Rate::PowerLaw => PowerLaw.names(),
+            Rate::Chebyshev(m) => m.names(),
+            Rate::Mlp(m) => m.names(),
+        }
+    }
+    #[inline]
+    fn edot<T: Real>(&self, theta: &[T], a: T) -> T {
+        match self {
+            Rate::PowerLaw => PowerLaw.edot(theta, a),
+            Rate::Chebyshev(m) => m.edot(theta, a),
+            Rate::Mlp(m) => m.edot(theta, a),
+        }
+    }
+    fn edot_grad(&self, theta: &[f64], a: f64, grad: &mut [f64]) -> f64 {
+        match self {
+            Rate::PowerLaw => PowerLaw.edot_grad(theta, a, grad),
+            Rate::Chebyshev(m) => m.edot_grad(theta, a, grad),
+            Rate::Mlp(m) => m.edot_grad(theta, a, grad),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -63,6 +307,59 @@ mod tests {
                     "{edot} vs {model}"
                 );
                 assert!((energy(&z) + 0.5 / a).abs() < 1e-15);
+            }
+        }
+    }
+
+    /// `edot_grad` against forward-mode AD of `edot` for every family, and power laws exact.
+    #[test]
+    fn rate_gradients_match_ad_and_power_laws_are_exact() {
+        use crate::real::Dual64;
+        let span = LogSpan {
+            a_min: 0.55,
+            a_max: 1.0,
+        };
+        let cheb = Chebyshev { n: 5, span };
+        let mlp = Mlp { hidden: 4, span };
+        let models = [
+            (Rate::PowerLaw, PowerLaw::theta(3e-8, 1.0).to_vec()),
+            (Rate::Chebyshev(cheb), vec![-17.0, -0.6, 0.1, -0.05, 0.02]),
+            (Rate::Mlp(mlp), mlp.init(3e-8, 1.0, 7, 0.3)),
+        ];
+        for (m, th) in &models {
+            for a in [0.56, 0.7, 0.93] {
+                let mut g = vec![0.0; m.n_params()];
+                let e = m.edot_grad(th, a, &mut g);
+                assert!((e - m.edot(th, a)).abs() <= 1e-15 * e.abs());
+                for k in 0..th.len() {
+                    let td: Vec<Dual64> = th
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &x)| {
+                            if i == k {
+                                Dual64::new(x, 1.0)
+                            } else {
+                                Dual64::from(x)
+                            }
+                        })
+                        .collect();
+                    let d = m.edot(&td, Dual64::from(a)).eps;
+                    assert!(
+                        (d - g[k]).abs() <= 1e-12 * e.abs(),
+                        "{} k={k}: {d:e} vs {:e}",
+                        m.kind(),
+                        g[k]
+                    );
+                }
+            }
+        }
+        for (kappa, p) in [(3e-8, 1.0), (1e-7, 2.5)] {
+            let th = cheb.from_power_law(kappa, p);
+            let tm = mlp.init(kappa, p, 3, 0.0);
+            for a in [0.56, 0.8, 1.0] {
+                let want = -kappa * a.powf(-(p + 1.0));
+                assert!((cheb.edot(&th, a) / want - 1.0).abs() < 1e-12);
+                assert!((mlp.edot(&tm, a) / want - 1.0).abs() < 1e-12);
             }
         }
     }

@@ -6,7 +6,7 @@ use crate::forward::continued_residuals;
 use crate::instrument::{self, data_fn, FitReport, Landscape, Prepared};
 use crate::output::{atomic_write, check_writable};
 use crate::plot::{self, Mark, MarkStyle, Series};
-use crate::rates::PowerLaw;
+use crate::rates::RateModel;
 use crate::real::val;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -118,7 +118,40 @@ pub fn summary(r: &FitReport) -> String {
         "{}: forward model {}@{} (trial rate: {}), {} windows, data: {}\n",
         r.spec, r.arm, r.window, r.entry, r.windows, r.data_source
     );
-    s.push_str(&format!("  kappa = {:.6e}   p = {:.6}\n", r.kappa, r.p));
+    match &r.free_rate {
+        None => s.push_str(&format!("  kappa = {:.6e}   p = {:.6}\n", r.kappa, r.p)),
+        Some(f) => {
+            s.push_str(&format!(
+                "  free rate: {} ({} parameters) over a in [{}, {}]; swept a = {:.4} .. {:.4}\n",
+                f.family, f.n_params, f.a_span[0], f.a_span[1], f.swept_a[0], f.swept_a[1]
+            ));
+            s.push_str(&format!(
+                "  effective power law over the swept span: kappa = {:.6e}   p = {:.6}; local p_eff in [{:.4}, {:.4}]\n",
+                r.kappa, r.p, f.p_eff_range[0], f.p_eff_range[1]
+            ));
+            if let Some(w) = f.max_abs_ratio_err {
+                s.push_str(&format!(
+                    "  recovered / injected rate over the swept span: max |ratio - 1| = {:.4}%\n",
+                    100.0 * w
+                ));
+            }
+            s.push_str(&format!(
+                "  max |Edot| / (3e-8 a^-2) over the swept span = {:.3e}\n",
+                f.max_rate_over_paper
+            ));
+            s.push_str(&format!(
+                "  gradient: {}, {:.3} s against {:.3} s for one forward model: cost ratio {:.2}{}\n",
+                f.gradient,
+                f.gradient_wall_s,
+                f.forward_wall_s,
+                f.gradient_cost_ratio,
+                f.alt_gradient
+                    .as_ref()
+                    .map(|(m, x)| format!(" ({m}: {x:.2})"))
+                    .unwrap_or_default()
+            ));
+        }
+    }
     if let Some(inj) = &r.injection {
         if inj.kappa > 0.0 {
             s.push_str(&format!(
@@ -172,7 +205,7 @@ fn dephasing_plots(
 ) -> Result<(PathBuf, PathBuf)> {
     let vac = data_fn(&prep.vacuum);
     let fwd = &prep.forward;
-    let th = PowerLaw::theta(r.kappa.max(1e-300), r.p);
+    let th = r.theta.clone();
     let model = |theta: Option<&[f64]>| -> Result<(Vec<f64>, Vec<f64>)> {
         let res = fwd.residuals::<f64>(theta, &vac)?;
         Ok((res.t, res.r.iter().map(|x| val(*x)).collect()))
@@ -202,10 +235,13 @@ fn dephasing_plots(
                 y: dv,
             },
             Series {
-                name: format!(
-                    "fitted model - vacuum truth (kappa {:.4e}, p {:.4})",
-                    r.kappa, r.p
-                ),
+                name: match &r.free_rate {
+                    None => format!(
+                        "fitted model - vacuum truth (kappa {:.4e}, p {:.4})",
+                        r.kappa, r.p
+                    ),
+                    Some(f) => format!("fitted model - vacuum truth ({} rate)", f.family),
+                },
                 x: tf.clone(),
                 y: df.clone(),
             },
@@ -234,6 +270,61 @@ fn dephasing_plots(
         true,
     )?;
     Ok((p1, p2))
+}
+
+/// A free rate's table as CSV and its plot (recovered / injected rate against a, or the
+/// recovered |Edot| where no injection is known), the swept span shaded.
+fn rate_outputs(dir: &Path, name: &str, prep: &Prepared, r: &mut FitReport) -> Result<Vec<PathBuf>> {
+    let Some(f) = r.free_rate.as_mut() else {
+        return Ok(Vec::new());
+    };
+    let csv = dir.join(format!("{name}-rate.csv"));
+    atomic_write(&csv, f.to_csv().as_bytes())?;
+    f.table_path = Some(csv.display().to_string());
+    // the rate over its whole domain, the swept span marked
+    let rate = prep.forward.rate;
+    let [a0, a1] = f.a_span;
+    let n = 200;
+    let xs: Vec<f64> = (0..n)
+        .map(|i| (a0.ln() + (a1.ln() - a0.ln()) * i as f64 / (n - 1) as f64).exp())
+        .collect();
+    let inj = prep.injection.filter(|i| i.kappa > 0.0);
+    let (ys, ylab, log_y, title) = match inj {
+        Some(j) => (
+            xs.iter()
+                .map(|&a| rate.edot(&r.theta, a) / (-j.kappa * a.powf(-(j.p + 1.0))))
+                .collect::<Vec<_>>(),
+            "recovered / injected Edot",
+            false,
+            format!(
+                "{name}: recovered rate ({}) / injected -{:e} a^-{}",
+                f.family,
+                j.kappa,
+                j.p + 1.0
+            ),
+        ),
+        None => (
+            xs.iter().map(|&a| rate.edot(&r.theta, a).abs()).collect(),
+            "|Edot| recovered",
+            true,
+            format!("{name}: recovered |Edot| ({})", f.family),
+        ),
+    };
+    let png = dir.join(format!("{name}-rate.png"));
+    plot::lines_with_span(
+        &png,
+        &[Series {
+            name: format!("{} rate", f.family),
+            x: xs,
+            y: ys,
+        }],
+        "a [r0]",
+        ylab,
+        &title,
+        log_y,
+        Some((f.swept_a[0], f.swept_a[1], "swept by the inspiral".into())),
+    )?;
+    Ok(vec![csv, png])
 }
 
 /// Landscape of a prepared fit, written as CSV and PNG.
@@ -330,8 +421,12 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
             .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
     }
     let prep = prepare(&spec, &spec_dir(&a.spec), a.data.as_deref())?;
-    let r = fit(&spec, &prep)?;
+    let mut r = fit(&spec, &prep)?;
     print!("{}", summary(&r));
+    let mut rate_files = Vec::new();
+    if let Some(d) = &a.out {
+        rate_files = rate_outputs(d, &spec.name, &prep, &mut r)?;
+    }
     if let Some(p) = &a.json {
         write_json(p, &r)?;
         println!("  wrote {}", p.display());
@@ -346,6 +441,9 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
             p1.display(),
             p2.display()
         );
+        for f in &rate_files {
+            println!("  wrote {}", f.display());
+        }
     }
     Ok(())
 }
