@@ -86,7 +86,7 @@ pub fn chain_check() {
         arm: J2::from_id("j2-exp1", sys.vacuum()).unwrap(),
         rule: WindowRule::Orbits(1.0),
         entry: Entry::Shift { average_a: false },
-        rate: sinfonia::rates::PowerLaw,
+        rate: sinfonia::rates::Rate::PowerLaw,
         t_end: 20.0,
     };
     let th = [(3e-6f64).ln(), 1.0];

@@ -235,6 +235,9 @@ pub struct FreeRateReport {
     pub a_span: [f64; 2],
     /// Max |ratio - 1| over the swept span (where the injection is known and nonzero).
     pub max_abs_ratio_err: Option<f64>,
+    /// The same over the central 80% of the swept span in ln a (the ends, the first and
+    /// last orbits, carry the least phase leverage).
+    pub max_abs_ratio_err_inner: Option<f64>,
     /// Local exponent `p_eff = -dln(-Edot)/dln a - 1` over the swept span: [min, max].
     pub p_eff_range: [f64; 2],
     /// Max `|Edot| / (3e-8 a^-2)` over the swept span (the paper's injection as the unit).
@@ -296,14 +299,17 @@ fn free_rate_report(
     let data = data_fn(&prep.data);
     let ch = fwd.chain::<f64>(Some(theta))?;
     let a_end: Vec<f64> = ch.z.iter().map(crate::system::semi_major).collect();
-    let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = a_end.iter().copied().fold(0.0, f64::max);
+    // within the rate's own domain (outside it a free rate is held constant)
+    let [d0, d1] = spec.model.a_span;
+    let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min).max(d0);
+    let hi = a_end.iter().copied().fold(0.0, f64::max).min(d1);
     let inj = prep.injection.filter(|i| i.kappa > 0.0);
     let known = prep.injection.is_some();
     let n = 100;
     let mut table = Vec::with_capacity(n);
     let (mut pmin, mut pmax) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut worst: Option<f64> = None;
+    let mut worst_inner: Option<f64> = None;
     let mut max_paper: f64 = 0.0;
     for i in 0..n {
         let a = (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp();
@@ -322,6 +328,9 @@ fn free_rate_report(
         let ratio = inj.map(|_| e / ei.unwrap());
         if let Some(r) = ratio {
             worst = Some(worst.unwrap_or(0.0).max((r - 1.0).abs()));
+            if (10..n - 10).contains(&i) {
+                worst_inner = Some(worst_inner.unwrap_or(0.0).max((r - 1.0).abs()));
+            }
         }
         table.push(RateRow {
             a,
@@ -363,6 +372,7 @@ fn free_rate_report(
         swept_a: [lo, hi],
         a_span: spec.model.a_span,
         max_abs_ratio_err: worst,
+        max_abs_ratio_err_inner: worst_inner,
         p_eff_range: [pmin, pmax],
         max_rate_over_paper: max_paper,
         gradient: mode,

@@ -356,7 +356,7 @@ mod tests {
         for (kappa, p) in [(3e-8, 1.0), (1e-7, 2.5)] {
             let th = cheb.from_power_law(kappa, p);
             let tm = mlp.init(kappa, p, 3, 0.0);
-            for a in [0.56, 0.8, 1.0] {
+            for a in [0.56f64, 0.8, 1.0] {
                 let want = -kappa * a.powf(-(p + 1.0));
                 assert!((cheb.edot(&th, a) / want - 1.0).abs() < 1e-12);
                 assert!((mlp.edot(&tm, a) / want - 1.0).abs() < 1e-12);

@@ -131,8 +131,9 @@ pub fn summary(r: &FitReport) -> String {
             ));
             if let Some(w) = f.max_abs_ratio_err {
                 s.push_str(&format!(
-                    "  recovered / injected rate over the swept span: max |ratio - 1| = {:.4}%\n",
-                    100.0 * w
+                    "  recovered / injected rate: max |ratio - 1| = {:.4}% over the swept span, {:.4}% over its central 80% in ln a\n",
+                    100.0 * w,
+                    100.0 * f.max_abs_ratio_err_inner.unwrap_or(f64::NAN)
                 ));
             }
             s.push_str(&format!(
