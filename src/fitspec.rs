@@ -125,8 +125,9 @@ pub struct ModelSpec {
     /// the DOP853 force law).
     #[serde(default = "d_entry")]
     pub entry: String,
-    /// Where the shift's semi-major axis is taken: `start` (window start, the paper) or
-    /// `average` (mean of start and end).
+    /// Where the shift's semi-major axis is taken: `start` (window start, the paper),
+    /// `average` (mean of start and end), or `split`: half the shift before the window at
+    /// its start's a, half after it at its end's a (removes the shift's leading cross term).
     #[serde(default = "d_shift_a")]
     pub shift_a: String,
     /// Truth tolerance for entry = direct.
@@ -465,12 +466,12 @@ impl FitSpec {
             }
         }
         match self.model.shift_a.as_str() {
-            "start" | "average" => {}
+            "start" | "average" | "split" => {}
             other => {
                 return bad(
                     "model.shift_a",
                     format!("{other:?}"),
-                    "expected \"start\" or \"average\"",
+                    "expected \"start\", \"average\" or \"split\"",
                 )
             }
         }

@@ -3,6 +3,10 @@
 //! Three ways for the trial rate to enter, chosen by the fit spec:
 //! - `Shift`: after every window, `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`,
 //!   `dE = Edot_theta(a) h` (the paper's freed secular scalar along the flux lock);
+//! - `SplitShift`: the same shift split symmetrically about the vacuum window (half before
+//!   it at the start's a, half after it at the end's a), which removes the leading cross
+//!   term of the end-of-window shift (the phase the decaying orbit gains within a window);
+//!   any rate, free functions included;
 //! - `Generator`: the trial force inside the generator chi1 (force-law families only),
 //!   which removes the cross term `exp(chi_vac + chi_drag) != Pi[exp(chi_vac); dE, dL]`;
 //! - `Direct`: the trial force inside the full force law, integrated by DOP853: the exact
@@ -27,6 +31,8 @@ pub enum Entry {
     /// Secular shift after each window; `average_a`: the rate's a is the mean of the window's
     /// start and end (otherwise the start, as the paper).
     Shift { average_a: bool },
+    /// Half the shift before each window (a at its start), half after it (a at its end).
+    SplitShift,
     /// Trial force inside the generator.
     Generator,
     /// Trial force inside the DOP853 force law, at this tolerance.
@@ -38,6 +44,7 @@ impl Entry {
         match self {
             Entry::Shift { average_a: false } => "shift",
             Entry::Shift { average_a: true } => "shift(a averaged)",
+            Entry::SplitShift => "split shift",
             Entry::Generator => "generator",
             Entry::Direct { .. } => "direct",
         }
@@ -105,6 +112,10 @@ impl Forward {
                     },
                 )
             }
+            Entry::SplitShift => {
+                let arm: J2<T> = self.arm.lift();
+                self.split_chain(&arm, theta, &z0)
+            }
             Entry::Generator if self.rate.is_free() => Err(Error::msg(
                 "a free rate enters by the shift only (entry = \"shift\")",
             )),
@@ -121,6 +132,44 @@ impl Forward {
                 "the direct model is evaluated by Forward::direct_angles",
             )),
         }
+    }
+
+    /// The split-shift chain: `z -> Pi_half(M(Pi_half(z)))`, the chain rules of
+    /// [`chain::run`] (windows while the endpoint stays at or before `t_end`, every endpoint
+    /// checked).
+    fn split_chain<T: Real>(
+        &self,
+        arm: &J2<T>,
+        theta: Option<&[T]>,
+        z0: &[T; 4],
+    ) -> Result<Chain<T>> {
+        let mut t = T::zero();
+        let mut z = *z0;
+        let mut out = Chain {
+            t: vec![t],
+            z: vec![z],
+        };
+        loop {
+            let h = self.rule.h(&z)?;
+            if val(t) + val(h) > self.t_end * (1.0 + 1e-14) {
+                break;
+            }
+            let w = match theta {
+                None => arm.step(&z, h)?,
+                Some(th) => {
+                    let half = h * 0.5;
+                    let (z1, _) = shift(&self.rate, th, &z, &z, half, false, T::zero())?;
+                    let w = arm.step(&z1, h)?;
+                    shift(&self.rate, th, &w, &w, half, false, T::zero())?.0
+                }
+            };
+            t += h;
+            check_state(&self.sys, &vals(&w), val(t))?;
+            z = w;
+            out.t.push(t);
+            out.z.push(z);
+        }
+        Ok(out)
     }
 
     /// The direct model's angles on a grid of one initial orbital period (f64 only).
@@ -203,28 +252,30 @@ pub struct AdjointGrad {
     pub n: usize,
 }
 
-/// One window's linearisation: `z' = F(z, u)`, `t' = t + h(z)`, `dE = Edot(a) h + u`.
+/// One window's linearisation: `z' = F(z, u1, u2)`, `t' = t + h(z)`, with the energy
+/// inputs `dE_k = Edot(a_k) h_k + u_k` (the shift: one; the split shift: two halves).
 struct WindowLin {
-    /// `dz'/dz` (row i: component i of z'), and `dz'/du` in column 4.
-    jz: [[f64; 5]; 4],
+    /// `dz'/dz` (row i: component i of z'), `dz'/du1`, `dz'/du2` in columns 4, 5.
+    jz: [[f64; 6]; 4],
     /// `dh/dz`.
     jh: [f64; 4],
-    /// `h` and the rate's `a` (values).
-    h: f64,
-    a: f64,
+    /// Each input's `(h_k, a_k)` (values; `h_k = 0` where unused).
+    parts: [(f64, f64); 2],
 }
 
 impl Forward {
     /// Mean square residual against `data` and its exact gradient in theta by one forward
     /// sweep that stores each window's Jacobian (forward-mode AD in the 4 state components
-    /// and the shift's energy input: `DualSVec64<5>`, independent of the number of rate
+    /// and the shifts' energy inputs: `DualSVec64<6>`, independent of the number of rate
     /// parameters) and one reverse sweep `lambda_n = dJ/dz_n`. The parameters enter only
-    /// through `dE_n = Edot(a_n; theta) h_n`, so `dJ/dtheta = sum_n (lambda_{n+1} . dz_{n+1}/du)
-    /// h_n dEdot/dtheta(a_n)`. Shift entry only.
+    /// through `dE = Edot(a; theta) h` of each shift, so `dJ/dtheta = sum_n sum_k
+    /// (lambda_{n+1} . dz_{n+1}/du_k) h_k dEdot/dtheta(a_k)`. Shift entries only.
     pub fn adjoint_ms_grad(&self, theta: &[f64], data: &DataFn<'_>) -> Result<AdjointGrad> {
-        type D5 = DualSVec64<5>;
-        let Entry::Shift { average_a } = self.entry else {
-            return Err(Error::msg("the adjoint gradient needs the shift entry"));
+        type D6 = DualSVec64<6>;
+        let (split, average_a) = match self.entry {
+            Entry::Shift { average_a } => (false, average_a),
+            Entry::SplitShift => (true, false),
+            _ => return Err(Error::msg("the adjoint gradient needs a shift entry")),
         };
         if theta.len() != self.rate.n_params() {
             return Err(Error::msg(format!(
@@ -234,37 +285,40 @@ impl Forward {
                 self.rate.n_params()
             )));
         }
-        let arm: J2<D5> = self.arm.lift();
-        let th5: Vec<D5> = theta.iter().map(|&x| D5::from(x)).collect();
+        let arm: J2<D6> = self.arm.lift();
+        let th6: Vec<D6> = theta.iter().map(|&x| D6::from(x)).collect();
         let mut z = self.sys.z0();
         let mut t = 0.0;
         let mut ts = vec![0.0];
         let mut zs = vec![z];
         let mut lin: Vec<WindowLin> = Vec::new();
+        let d = |x: &D6| x.eps.unwrap_generic(nalgebra::Const::<6>, nalgebra::Const::<1>);
         loop {
-            let zd: [D5; 4] = std::array::from_fn(|i| D5::from(z[i]).derivative(i));
+            let zd: [D6; 4] = std::array::from_fn(|i| D6::from(z[i]).derivative(i));
             let hd = self.rule.h(&zd)?;
             if t + val(hd) > self.t_end * (1.0 + 1e-14) {
                 break;
             }
-            let w = arm.step(&zd, hd)?;
-            let (w, a) = shift(
-                &self.rate,
-                &th5,
-                &zd,
-                &w,
-                hd,
-                average_a,
-                D5::from(0.0).derivative(4),
-            )?;
+            let u1 = D6::from(0.0).derivative(4);
+            let u2 = D6::from(0.0).derivative(5);
+            let (w, parts) = if split {
+                let half = hd * 0.5;
+                let (z1, a1) = shift(&self.rate, &th6, &zd, &zd, half, false, u1)?;
+                let w = arm.step(&z1, hd)?;
+                let (w, a2) = shift(&self.rate, &th6, &w, &w, half, false, u2)?;
+                (w, [(val(half), val(a1)), (val(half), val(a2))])
+            } else {
+                let w = arm.step(&zd, hd)?;
+                let (w, a) = shift(&self.rate, &th6, &zd, &w, hd, average_a, u1)?;
+                (w, [(val(hd), val(a)), (0.0, 1.0)])
+            };
             t += val(hd);
             let wv = vals(&w);
             check_state(&self.sys, &wv, t)?;
-            let d = |x: &D5| x.eps.unwrap_generic(nalgebra::Const::<5>, nalgebra::Const::<1>);
-            let mut jz = [[0.0; 5]; 4];
+            let mut jz = [[0.0; 6]; 4];
             for i in 0..4 {
                 let di = d(&w[i]);
-                for j in 0..5 {
+                for j in 0..6 {
                     jz[i][j] = di[j];
                 }
             }
@@ -272,8 +326,7 @@ impl Forward {
             lin.push(WindowLin {
                 jz,
                 jh: [dh[0], dh[1], dh[2], dh[3]],
-                h: val(hd),
-                a: val(a),
+                parts,
             });
             z = wv;
             ts.push(t);
@@ -302,10 +355,15 @@ impl Forward {
             lt += -g * dd;
             // window i-1 -> i
             let wl = &lin[i - 1];
-            let lu: f64 = (0..4).map(|k| lz[k] * wl.jz[k][4]).sum();
-            self.rate.edot_grad(theta, wl.a, &mut dedot);
-            for k in 0..p {
-                grad[k] += lu * wl.h * dedot[k];
+            for (col, &(hk, ak)) in wl.parts.iter().enumerate() {
+                if hk == 0.0 {
+                    continue;
+                }
+                let lu: f64 = (0..4).map(|k| lz[k] * wl.jz[k][4 + col]).sum();
+                self.rate.edot_grad(theta, ak, &mut dedot);
+                for k in 0..p {
+                    grad[k] += lu * hk * dedot[k];
+                }
             }
             let mut prev = [0.0; 4];
             for (j, pj) in prev.iter_mut().enumerate() {
@@ -391,6 +449,7 @@ mod tests {
             (Entry::Shift { average_a: false }, "j2-exp1"),
             (Entry::Generator, "j2-exp1"),
             (Entry::Shift { average_a: true }, "j2-single+proj"),
+            (Entry::SplitShift, "j2-exp1"),
         ] {
             let fwd = model(entry, arm);
             let th = [(3e-6f64).ln(), 1.0];

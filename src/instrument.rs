@@ -56,6 +56,7 @@ pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseH
 pub fn forward_model(spec: &FitSpec, sys: &System, t_end: f64) -> Result<Forward> {
     let rule = WindowRule::parse(&spec.model.window, sys)?;
     let entry = match spec.model.entry.as_str() {
+        "shift" if spec.model.shift_a == "split" => Entry::SplitShift,
         "shift" => Entry::Shift {
             average_a: spec.model.shift_a == "average",
         },

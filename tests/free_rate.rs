@@ -24,13 +24,13 @@ fn data() -> PhaseHistory {
     sample(&truth, T_END, 0.25 * sys.t_isco, "test truth").unwrap()
 }
 
-fn model(rate: Rate, arm: &str, average_a: bool) -> Forward {
+fn model(rate: Rate, arm: &str, entry: Entry) -> Forward {
     let sys = System::paper();
     Forward {
         sys,
         arm: J2::from_id(arm, sys.vacuum()).unwrap(),
         rule: WindowRule::Orbits(1.0),
-        entry: Entry::Shift { average_a },
+        entry,
         rate,
         t_end: T_END,
     }
@@ -74,28 +74,32 @@ fn adjoint_gradient_matches_forward_mode_and_finite_differences() {
     let h = data();
     let d = data_fn(&h);
     let cheb = Chebyshev { n: 5, span: SPAN };
-    let cases: Vec<(Rate, Vec<f64>, &str, bool)> = vec![
+    let mut wiggly = cheb.from_power_law(2.5e-6, 0.7);
+    wiggly[2] = 0.05;
+    wiggly[3] = -0.02;
+    wiggly[4] = 0.01;
+    let cases: Vec<(Rate, Vec<f64>, &str, Entry)> = vec![
         (
             Rate::PowerLaw,
             PowerLaw::theta(2.5e-6, 0.7).to_vec(),
             "j2-exp1",
-            false,
+            Entry::Shift { average_a: false },
         ),
         (
             Rate::Chebyshev(cheb),
-            {
-                let mut t = cheb.from_power_law(2.5e-6, 0.7);
-                t[2] = 0.05;
-                t[3] = -0.02;
-                t[4] = 0.01;
-                t
-            },
+            wiggly.clone(),
             "j2-exp",
-            true,
+            Entry::SplitShift,
+        ),
+        (
+            Rate::Chebyshev(cheb),
+            wiggly,
+            "j2-exp",
+            Entry::Shift { average_a: true },
         ),
     ];
-    for (rate, th, arm, avg) in cases {
-        let fwd = model(rate, arm, avg);
+    for (rate, th, arm, entry) in cases {
+        let fwd = model(rate, arm, entry);
         let adj = fwd.adjoint_ms_grad(&th, &d).unwrap();
         let obj = Objective::free(&fwd, &d, th.len(), 100.0, false);
         let (ms_f, g_f) = match th.len() {
@@ -103,9 +107,10 @@ fn adjoint_gradient_matches_forward_mode_and_finite_differences() {
             _ => obj.forward_ms_grad::<5>(&th).unwrap(),
         };
         assert!((adj.ms - ms_f).abs() <= 1e-14 * ms_f, "{ms_f} {}", adj.ms);
-        close(&adj.grad, &g_f, 1e-9, &format!("{} adjoint vs forward", rate.kind()));
+        let what = format!("{} {}", rate.kind(), entry.name());
+        close(&adj.grad, &g_f, 1e-9, &format!("{what}: adjoint vs forward"));
         let fd = central_difference(&fwd, &th, &d, 1e-4);
-        close(&adj.grad, &fd, 1e-5, &format!("{} adjoint vs FD", rate.kind()));
+        close(&adj.grad, &fd, 1e-5, &format!("{what}: adjoint vs FD"));
     }
 }
 
@@ -118,7 +123,7 @@ fn mlp_adjoint_gradient_matches_finite_differences() {
         span: SPAN,
     };
     let th = mlp.init(2.5e-6, 0.7, 11, 0.2);
-    let fwd = model(Rate::Mlp(mlp), "j2-exp", true);
+    let fwd = model(Rate::Mlp(mlp), "j2-exp", Entry::SplitShift);
     let adj = fwd.adjoint_ms_grad(&th, &d).unwrap();
     assert_eq!(adj.grad.len(), 14);
     let fd = central_difference(&fwd, &th, &d, 1e-4);
