@@ -309,9 +309,9 @@ pub fn multi_start(obj: &Objective, starts: &[Vec<f64>], max_iters: u64) -> Vec<
 /// theta0. Stops when a step changes theta by less than 1e-9 (in ln kappa and p) or the
 /// mean square by less than 1e-12 relative.
 pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
-    let theta0: [f64; 2] = theta0.try_into().map_err(|_| {
-        Error::msg("Levenberg–Marquardt takes the power law's two parameters")
-    })?;
+    let theta0: [f64; 2] = theta0
+        .try_into()
+        .map_err(|_| Error::msg("Levenberg–Marquardt takes the power law's two parameters"))?;
     let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
     let mut th = theta0;
     let ms = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64;

@@ -690,10 +690,22 @@ mod tests {
             ("[model]\nwindow = \"-1\"\n", "model.window"),
             ("[fit]\nkappa_bounds = [1e-5, 1e-9]\n", "fit.kappa_bounds"),
             ("[model]\nrate = \"spline\"\n", "model.rate"),
-            ("[model]\nrate = \"mlp\"\nentry = \"generator\"\n", "model.entry"),
-            ("[model]\nrate = \"chebyshev\"\ncoefficients = 9\n", "model.coefficients"),
-            ("[model]\nrate = \"mlp\"\n[fit]\nmethod = \"lbfgs\"\ngradient = \"forward\"\n", "fit.gradient"),
-            ("[model]\nrate = \"chebyshev\"\n[fit]\nmethod = \"lm\"\n", "fit.method"),
+            (
+                "[model]\nrate = \"mlp\"\nentry = \"generator\"\n",
+                "model.entry",
+            ),
+            (
+                "[model]\nrate = \"chebyshev\"\ncoefficients = 9\n",
+                "model.coefficients",
+            ),
+            (
+                "[model]\nrate = \"mlp\"\n[fit]\nmethod = \"lbfgs\"\ngradient = \"forward\"\n",
+                "fit.gradient",
+            ),
+            (
+                "[model]\nrate = \"chebyshev\"\n[fit]\nmethod = \"lm\"\n",
+                "fit.method",
+            ),
             ("[model]\na_span = [1.0, 0.5]\n", "model.a_span"),
         ] {
             let e = FitSpec::parse(&format!("{MIN}{extra}"), "t.toml")

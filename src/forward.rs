@@ -18,8 +18,8 @@
 use crate::chain::{self, Chain, WindowRule};
 use crate::error::{Error, Result};
 use crate::maps::j2::J2;
-use crate::projection::project;
 use crate::maps::WindowMap;
+use crate::projection::project;
 use crate::rates::{Rate, RateModel};
 use crate::real::{c, lift, val, vals, DualSVec64, Real};
 use crate::system::{ang_mom, check_state, energy, semi_major, Drag, ForceLaw, System};
@@ -292,7 +292,10 @@ impl Forward {
         let mut ts = vec![0.0];
         let mut zs = vec![z];
         let mut lin: Vec<WindowLin> = Vec::new();
-        let d = |x: &D6| x.eps.unwrap_generic(nalgebra::Const::<6>, nalgebra::Const::<1>);
+        let d = |x: &D6| {
+            x.eps
+                .unwrap_generic(nalgebra::Const::<6>, nalgebra::Const::<1>)
+        };
         loop {
             let zd: [D6; 4] = std::array::from_fn(|i| D6::from(z[i]).derivative(i));
             let hd = self.rule.h(&zd)?;

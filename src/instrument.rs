@@ -394,7 +394,9 @@ fn forward_grad(obj: &Objective, th: &[f64]) -> Result<(f64, Vec<f64>)> {
         4 => obj.forward_ms_grad::<4>(th),
         5 => obj.forward_ms_grad::<5>(th),
         6 => obj.forward_ms_grad::<6>(th),
-        n => Err(Error::msg(format!("no forward-mode gradient for {n} parameters"))),
+        n => Err(Error::msg(format!(
+            "no forward-mode gradient for {n} parameters"
+        ))),
     }
 }
 
@@ -434,13 +436,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         _ => np > 6,
     };
     let obj = if rate.is_free() {
-        Objective::free(
-            fwd,
-            &data as &DataFn<'_>,
-            np,
-            spec.fit.param_bound,
-            adjoint,
-        )
+        Objective::free(fwd, &data as &DataFn<'_>, np, spec.fit.param_bound, adjoint)
     } else {
         let mut o = Objective::new(
             fwd,

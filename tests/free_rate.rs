@@ -47,7 +47,12 @@ fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::forward::DataFn<'_>) -> f64 {
     r.r.iter().map(|x| x * x).sum::<f64>() / r.r.len() as f64
 }
 
-fn central_difference(fwd: &Forward, th: &[f64], d: &sinfonia::forward::DataFn<'_>, step: f64) -> Vec<f64> {
+fn central_difference(
+    fwd: &Forward,
+    th: &[f64],
+    d: &sinfonia::forward::DataFn<'_>,
+    step: f64,
+) -> Vec<f64> {
     (0..th.len())
         .map(|k| {
             let mut p = th.to_vec();
@@ -108,7 +113,12 @@ fn adjoint_gradient_matches_forward_mode_and_finite_differences() {
         };
         assert!((adj.ms - ms_f).abs() <= 1e-14 * ms_f, "{ms_f} {}", adj.ms);
         let what = format!("{} {}", rate.kind(), entry.name());
-        close(&adj.grad, &g_f, 1e-9, &format!("{what}: adjoint vs forward"));
+        close(
+            &adj.grad,
+            &g_f,
+            1e-9,
+            &format!("{what}: adjoint vs forward"),
+        );
         let fd = central_difference(&fwd, &th, &d, 1e-4);
         close(&adj.grad, &fd, 1e-5, &format!("{what}: adjoint vs FD"));
     }
@@ -139,8 +149,14 @@ fn mlp_adjoint_gradient_matches_finite_differences() {
 fn shipped_free_rate_specs_parse() {
     for (text, name) in [
         (include_str!("../fits/free-rate.toml"), "free-rate.toml"),
-        (include_str!("../fits/free-rate-null.toml"), "free-rate-null.toml"),
-        (include_str!("../fits/free-rate-mlp.toml"), "free-rate-mlp.toml"),
+        (
+            include_str!("../fits/free-rate-null.toml"),
+            "free-rate-null.toml",
+        ),
+        (
+            include_str!("../fits/free-rate-mlp.toml"),
+            "free-rate-mlp.toml",
+        ),
     ] {
         let s = FitSpec::parse(text, name).unwrap();
         assert!(s.rate_model().is_free(), "{name}");

@@ -275,7 +275,12 @@ fn dephasing_plots(
 
 /// A free rate's table as CSV and its plot (recovered / injected rate against a, or the
 /// recovered |Edot| where no injection is known), the swept span shaded.
-fn rate_outputs(dir: &Path, name: &str, prep: &Prepared, r: &mut FitReport) -> Result<Vec<PathBuf>> {
+fn rate_outputs(
+    dir: &Path,
+    name: &str,
+    prep: &Prepared,
+    r: &mut FitReport,
+) -> Result<Vec<PathBuf>> {
     let Some(f) = r.free_rate.as_mut() else {
         return Ok(Vec::new());
     };
