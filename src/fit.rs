@@ -2,8 +2,10 @@
 //!
 //! The problem (a [`CostFunction`] and a [`Gradient`]) is kept apart from the solvers, so any
 //! solver runs on it: Nelder–Mead from several starts (in parallel with rayon, one simplex
-//! per start, results in start order), and L-BFGS with exact gradients from forward-mode AD
-//! through the chained map (dual parameters, no finite differences). Parameters are
+//! per start, results in start order), L-BFGS and steepest descent with exact gradients
+//! (forward-mode AD through the chained map with one dual direction per parameter, or the
+//! adjoint sweep of [`Forward::adjoint_ms_grad`] for many parameters; no finite
+//! differences), and Levenberg–Marquardt (power law). Power-law parameters are
 //! `theta = (ln kappa, p)`: kappa's scale is handled by the log. Bounds act as a wall (a
 //! large cost outside), so every start inside the bounds stays there. A forward model that
 //! loses the orbit gives a large cost and a counted warning, never a crash.
@@ -172,6 +174,12 @@ impl<'a> Objective<'a> {
 
     /// Forward-mode mean square and gradient with `N` dual directions.
     pub fn forward_ms_grad<const N: usize>(&self, th: &[f64]) -> Result<(f64, Vec<f64>)> {
+        if th.len() != N {
+            return Err(Error::msg(format!(
+                "{} parameters given to a {N}-direction gradient",
+                th.len()
+            )));
+        }
         let td: Vec<DualSVec64<N>> = th
             .iter()
             .enumerate()
