@@ -1,5 +1,7 @@
 //! The instrument (SPEC 5): from a fit spec and a phase history to a fitted secular rate,
-//! its forward-model floor, the audits and a verdict; and the residual landscape.
+//! its forward-model floor, the audits and a verdict; and the residual landscape. A free
+//! rate (Chebyshev or MLP log-rate) also gets its recovered rate tabulated over the swept
+//! span against the injection, its local exponent audited, and its gradient's cost timed.
 
 use crate::chain::WindowRule;
 use crate::error::{Error, Result};
