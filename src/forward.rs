@@ -3,6 +3,10 @@
 //! Three ways for the trial rate to enter, chosen by the fit spec:
 //! - `Shift`: after every window, `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`,
 //!   `dE = Edot_theta(a) h` (the paper's freed secular scalar along the flux lock);
+//! - `SplitShift`: the same shift split symmetrically about the vacuum window (half before
+//!   it at the start's a, half after it at the end's a), which removes the leading cross
+//!   term of the end-of-window shift (the phase the decaying orbit gains within a window);
+//!   any rate, free functions included;
 //! - `Generator`: the trial force inside the generator chi1 (force-law families only),
 //!   which removes the cross term `exp(chi_vac + chi_drag) != Pi[exp(chi_vac); dE, dL]`;
 //! - `Direct`: the trial force inside the full force law, integrated by DOP853: the exact
@@ -14,10 +18,11 @@
 use crate::chain::{self, Chain, WindowRule};
 use crate::error::{Error, Result};
 use crate::maps::j2::J2;
+use crate::maps::WindowMap;
 use crate::projection::project;
-use crate::rates::{PowerLaw, RateModel};
-use crate::real::{c, lift, val, Real};
-use crate::system::{ang_mom, energy, semi_major, Drag, ForceLaw, System};
+use crate::rates::{Rate, RateModel};
+use crate::real::{c, lift, val, vals, DualSVec64, Real};
+use crate::system::{ang_mom, check_state, energy, semi_major, Drag, ForceLaw, System};
 use std::f64::consts::PI;
 
 /// How the trial rate enters the model.
@@ -26,6 +31,8 @@ pub enum Entry {
     /// Secular shift after each window; `average_a`: the rate's a is the mean of the window's
     /// start and end (otherwise the start, as the paper).
     Shift { average_a: bool },
+    /// Half the shift before each window (a at its start), half after it (a at its end).
+    SplitShift,
     /// Trial force inside the generator.
     Generator,
     /// Trial force inside the DOP853 force law, at this tolerance.
@@ -37,6 +44,7 @@ impl Entry {
         match self {
             Entry::Shift { average_a: false } => "shift",
             Entry::Shift { average_a: true } => "shift(a averaged)",
+            Entry::SplitShift => "split shift",
             Entry::Generator => "generator",
             Entry::Direct { .. } => "direct",
         }
@@ -51,7 +59,8 @@ pub struct Forward {
     pub arm: J2<f64>,
     pub rule: WindowRule,
     pub entry: Entry,
-    pub rate: PowerLaw,
+    /// The rate family (a free rate enters by the shift only).
+    pub rate: Rate,
     /// End of the modelled span.
     pub t_end: f64,
 }
@@ -99,19 +108,17 @@ impl Forward {
                     self.t_end,
                     |z, w, h| match theta {
                         None => Ok(*w),
-                        Some(th) => {
-                            let a = if average_a {
-                                (semi_major(z) + semi_major(w)) * 0.5
-                            } else {
-                                semi_major(z)
-                            };
-                            let de = rate.edot(th, a) * h;
-                            let omega = (a * a * a).sqrt().recip();
-                            project(w, energy(w) + de, ang_mom(w) + de / omega)
-                        }
+                        Some(th) => shift(&rate, th, z, w, h, average_a, T::zero()).map(|s| s.0),
                     },
                 )
             }
+            Entry::SplitShift => {
+                let arm: J2<T> = self.arm.lift();
+                self.split_chain(&arm, theta, &z0)
+            }
+            Entry::Generator if self.rate.is_free() => Err(Error::msg(
+                "a free rate enters by the shift only (entry = \"shift\")",
+            )),
             Entry::Generator => {
                 let mut arm: J2<T> = self.arm.lift();
                 if let Some(th) = theta {
@@ -125,6 +132,44 @@ impl Forward {
                 "the direct model is evaluated by Forward::direct_angles",
             )),
         }
+    }
+
+    /// The split-shift chain: `z -> Pi_half(M(Pi_half(z)))`, the chain rules of
+    /// [`chain::run`] (windows while the endpoint stays at or before `t_end`, every endpoint
+    /// checked).
+    fn split_chain<T: Real>(
+        &self,
+        arm: &J2<T>,
+        theta: Option<&[T]>,
+        z0: &[T; 4],
+    ) -> Result<Chain<T>> {
+        let mut t = T::zero();
+        let mut z = *z0;
+        let mut out = Chain {
+            t: vec![t],
+            z: vec![z],
+        };
+        loop {
+            let h = self.rule.h(&z)?;
+            if val(t) + val(h) > self.t_end * (1.0 + 1e-14) {
+                break;
+            }
+            let w = match theta {
+                None => arm.step(&z, h)?,
+                Some(th) => {
+                    let half = h * 0.5;
+                    let (z1, _) = shift(&self.rate, th, &z, &z, half, false, T::zero())?;
+                    let w = arm.step(&z1, h)?;
+                    shift(&self.rate, th, &w, &w, half, false, T::zero())?.0
+                }
+            };
+            t += h;
+            check_state(&self.sys, &vals(&w), val(t))?;
+            z = w;
+            out.t.push(t);
+            out.z.push(z);
+        }
+        Ok(out)
     }
 
     /// The direct model's angles on a grid of one initial orbital period (f64 only).
@@ -173,6 +218,163 @@ impl Forward {
             }
         };
         continued_residuals(&t, &ang, data)
+    }
+}
+
+/// The secular shift `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`, `dE = Edot(a) h + u` (`u`: an
+/// extra input, zero in the model, seeded for the adjoint). Returns the shifted state and `a`.
+#[allow(clippy::too_many_arguments)]
+fn shift<T: Real, R: RateModel>(
+    rate: &R,
+    th: &[T],
+    z: &[T; 4],
+    w: &[T; 4],
+    h: T,
+    average_a: bool,
+    u: T,
+) -> Result<([T; 4], T)> {
+    let a = if average_a {
+        (semi_major(z) + semi_major(w)) * 0.5
+    } else {
+        semi_major(z)
+    };
+    let de = rate.edot(th, a) * h + u;
+    let omega = (a * a * a).sqrt().recip();
+    Ok((project(w, energy(w) + de, ang_mom(w) + de / omega)?, a))
+}
+
+/// Mean square residual and its gradient by the adjoint method.
+#[derive(Clone, Debug)]
+pub struct AdjointGrad {
+    pub ms: f64,
+    pub grad: Vec<f64>,
+    /// Unmasked residuals.
+    pub n: usize,
+}
+
+/// One window's linearisation: `z' = F(z, u1, u2)`, `t' = t + h(z)`, with the energy
+/// inputs `dE_k = Edot(a_k) h_k + u_k` (the shift: one; the split shift: two halves).
+struct WindowLin {
+    /// `dz'/dz` (row i: component i of z'), `dz'/du1`, `dz'/du2` in columns 4, 5.
+    jz: [[f64; 6]; 4],
+    /// `dh/dz`.
+    jh: [f64; 4],
+    /// Each input's `(h_k, a_k)` (values; `h_k = 0` where unused).
+    parts: [(f64, f64); 2],
+}
+
+impl Forward {
+    /// Mean square residual against `data` and its exact gradient in theta by one forward
+    /// sweep that stores each window's Jacobian (forward-mode AD in the 4 state components
+    /// and the shifts' energy inputs: `DualSVec64<6>`, independent of the number of rate
+    /// parameters) and one reverse sweep `lambda_n = dJ/dz_n`. The parameters enter only
+    /// through `dE = Edot(a; theta) h` of each shift, so `dJ/dtheta = sum_n sum_k
+    /// (lambda_{n+1} . dz_{n+1}/du_k) h_k dEdot/dtheta(a_k)`. Shift entries only.
+    pub fn adjoint_ms_grad(&self, theta: &[f64], data: &DataFn<'_>) -> Result<AdjointGrad> {
+        type D6 = DualSVec64<6>;
+        let (split, average_a) = match self.entry {
+            Entry::Shift { average_a } => (false, average_a),
+            Entry::SplitShift => (true, false),
+            _ => return Err(Error::msg("the adjoint gradient needs a shift entry")),
+        };
+        if theta.len() != self.rate.n_params() {
+            return Err(Error::msg(format!(
+                "{} rate parameters given, the {} rate has {}",
+                theta.len(),
+                self.rate.kind(),
+                self.rate.n_params()
+            )));
+        }
+        let arm: J2<D6> = self.arm.lift();
+        let th6: Vec<D6> = theta.iter().map(|&x| D6::from(x)).collect();
+        let mut z = self.sys.z0();
+        let mut t = 0.0;
+        let mut ts = vec![0.0];
+        let mut zs = vec![z];
+        let mut lin: Vec<WindowLin> = Vec::new();
+        let d = |x: &D6| {
+            x.eps
+                .unwrap_generic(nalgebra::Const::<6>, nalgebra::Const::<1>)
+        };
+        loop {
+            let zd: [D6; 4] = std::array::from_fn(|i| D6::from(z[i]).derivative(i));
+            let hd = self.rule.h(&zd)?;
+            if t + val(hd) > self.t_end * (1.0 + 1e-14) {
+                break;
+            }
+            let u1 = D6::from(0.0).derivative(4);
+            let u2 = D6::from(0.0).derivative(5);
+            let (w, parts) = if split {
+                let half = hd * 0.5;
+                let (z1, a1) = shift(&self.rate, &th6, &zd, &zd, half, false, u1)?;
+                let w = arm.step(&z1, hd)?;
+                let (w, a2) = shift(&self.rate, &th6, &w, &w, half, false, u2)?;
+                (w, [(val(half), val(a1)), (val(half), val(a2))])
+            } else {
+                let w = arm.step(&zd, hd)?;
+                let (w, a) = shift(&self.rate, &th6, &zd, &w, hd, average_a, u1)?;
+                (w, [(val(hd), val(a)), (0.0, 1.0)])
+            };
+            t += val(hd);
+            let wv = vals(&w);
+            check_state(&self.sys, &wv, t)?;
+            let mut jz = [[0.0; 6]; 4];
+            for i in 0..4 {
+                let di = d(&w[i]);
+                for j in 0..6 {
+                    jz[i][j] = di[j];
+                }
+            }
+            let dh = d(&hd);
+            lin.push(WindowLin {
+                jz,
+                jh: [dh[0], dh[1], dh[2], dh[3]],
+                parts,
+            });
+            z = wv;
+            ts.push(t);
+            zs.push(z);
+        }
+        let ang: Vec<f64> = zs.iter().map(|z| z[1].atan2(z[0])).collect();
+        let res = continued_residuals(&ts, &ang, data)?;
+        let n = res.r.len();
+        let nf = n as f64;
+        let ms = res.r.iter().map(|r| r * r).sum::<f64>() / nf;
+        // reverse sweep over endpoints n .. 1 (endpoint i is chain index i)
+        let p = theta.len();
+        let mut grad = vec![0.0; p];
+        let mut dedot = vec![0.0; p];
+        let mut lz = [0.0; 4];
+        let mut lt = 0.0;
+        for i in (1..=n).rev() {
+            let zi = &zs[i];
+            let r = res.r[i - 1];
+            let (_, dd) = data(ts[i]).unwrap_or((0.0, 0.0));
+            let g = 2.0 * r / nf;
+            // d atan2(y, x) = (x dy - y dx) / r^2
+            let r2 = zi[0] * zi[0] + zi[1] * zi[1];
+            lz[0] += -g * zi[1] / r2;
+            lz[1] += g * zi[0] / r2;
+            lt += -g * dd;
+            // window i-1 -> i
+            let wl = &lin[i - 1];
+            for (col, &(hk, ak)) in wl.parts.iter().enumerate() {
+                if hk == 0.0 {
+                    continue;
+                }
+                let lu: f64 = (0..4).map(|k| lz[k] * wl.jz[k][4 + col]).sum();
+                self.rate.edot_grad(theta, ak, &mut dedot);
+                for k in 0..p {
+                    grad[k] += lu * hk * dedot[k];
+                }
+            }
+            let mut prev = [0.0; 4];
+            for (j, pj) in prev.iter_mut().enumerate() {
+                *pj = (0..4).map(|k| lz[k] * wl.jz[k][j]).sum::<f64>() + lt * wl.jh[j];
+            }
+            lz = prev;
+        }
+        Ok(AdjointGrad { ms, grad, n })
     }
 }
 
@@ -237,7 +439,7 @@ mod tests {
             arm: J2::from_id(arm, sys.vacuum()).unwrap(),
             rule: WindowRule::Orbits(1.0),
             entry,
-            rate: PowerLaw,
+            rate: Rate::PowerLaw,
             t_end: 60.0,
         }
     }
@@ -250,6 +452,7 @@ mod tests {
             (Entry::Shift { average_a: false }, "j2-exp1"),
             (Entry::Generator, "j2-exp1"),
             (Entry::Shift { average_a: true }, "j2-single+proj"),
+            (Entry::SplitShift, "j2-exp1"),
         ] {
             let fwd = model(entry, arm);
             let th = [(3e-6f64).ln(), 1.0];
