@@ -141,7 +141,7 @@ const OTHER_IDS: &str =
     "j1-taylor<p>[+proj], j2k-d<d>[+proj|+proj-mid][:seed=N], j2k-identity[+proj|+proj-mid]";
 
 /// `j1-taylor<p>[+proj]`.
-fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
+pub fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
     let (base, proj) = match id.strip_suffix("+proj") {
         Some(b) => (b, true),
         None => (id, false),
@@ -166,7 +166,7 @@ fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
 
 /// `j2k-d<d>[+proj|+proj-mid][:seed=N]` and the identity controls; trained (or loaded from
 /// the cache) for the fixed window of `rule`.
-fn j2k(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<J2k> {
+pub fn j2k(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<J2k> {
     let bad = |why: &str| Error::domain("arm", id, why);
     let (id_main, seed) = match id.split_once(":seed=") {
         Some((a, s)) => (

@@ -105,6 +105,20 @@ pub fn run<T: Real, M: WindowMap<T> + ?Sized>(
     sys: &System,
     z0: &[T; 4],
     t_end: f64,
+    after: impl FnMut(&[T; 4], &[T; 4], T) -> Result<[T; 4]>,
+) -> Result<Chain<T>> {
+    run_hooked(map, rule, sys, z0, t_end, |z, _| Ok(*z), after)
+}
+
+/// [`run`] with a hook `before(z, h)` applied to each window's start state before the map
+/// (the window length `h` is taken from the unhooked state).
+pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
+    map: &M,
+    rule: &WindowRule,
+    sys: &System,
+    z0: &[T; 4],
+    t_end: f64,
+    mut before: impl FnMut(&[T; 4], T) -> Result<[T; 4]>,
     mut after: impl FnMut(&[T; 4], &[T; 4], T) -> Result<[T; 4]>,
 ) -> Result<Chain<T>> {
     let mut t = T::zero();
@@ -124,7 +138,8 @@ pub fn run<T: Real, M: WindowMap<T> + ?Sized>(
         if val(t) + val(h) > t_end * (1.0 + 1e-14) {
             break;
         }
-        let w = map.step(&z, h).map_err(|e| at_time(e, val(t)))?;
+        let zs = before(&z, h).map_err(|e| at_time(e, val(t)))?;
+        let w = map.step(&zs, h).map_err(|e| at_time(e, val(t)))?;
         let w = after(&z, &w, h).map_err(|e| at_time(e, val(t)))?;
         t += h;
         check_state(sys, &vals(&w), val(t))?;

@@ -94,7 +94,8 @@ fn d_dt() -> f64 {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelSpec {
-    /// Forward-model arm (a J2 id, e.g. `j2-exp`, `j2-exp1`, `j2-exp+proj`; ignored for
+    /// Forward-model arm (a J2 id, e.g. `j2-exp`, `j2-exp1`, `j2-exp+proj`, a J1 id
+    /// `j1-taylor7+proj`, or a J2K id `j2k-d8+proj` with nelder-mead; ignored for
     /// entry = direct).
     #[serde(default = "d_arm")]
     pub arm: String,
@@ -583,8 +584,15 @@ impl FitSpec {
                 "must be finite and > 0",
             );
         }
-        if self.model.entry != "direct" && !self.model.arm.starts_with("j2-") {
-            return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj)");
+        let arm = self.model.arm.as_str();
+        if self.model.entry != "direct" && !(arm.starts_with("j2-") || arm.starts_with("j1-taylor") || arm.starts_with("j2k-")) {
+            return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj), J1 (j1-taylor<p>[+proj]) or J2K (j2k-d<d>[+proj])");
+        }
+        if arm.starts_with("j2k-") && self.model.entry == "generator" {
+            return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");
+        }
+        if arm.starts_with("j2k-") && self.fit.method.split('+').any(|m| m != "nelder-mead") {
+            return bad("fit.method", format!("{:?}", self.fit.method), "J2K has no AD derivatives: use \"nelder-mead\"");
         }
         let sys = self.system()?;
         if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {

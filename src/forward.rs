@@ -17,7 +17,7 @@
 
 use crate::chain::{self, Chain, WindowRule};
 use crate::error::{Error, Result};
-use crate::maps::j2::J2;
+use crate::maps::vacuum::{Lifted, VacuumArm};
 use crate::maps::WindowMap;
 use crate::projection::project;
 use crate::rates::{Rate, RateModel};
@@ -56,7 +56,7 @@ impl Entry {
 pub struct Forward {
     pub sys: System,
     /// The vacuum arm (its law is the known vacuum force).
-    pub arm: J2<f64>,
+    pub arm: VacuumArm,
     pub rule: WindowRule,
     pub entry: Entry,
     /// The rate family (a free rate enters by the shift only).
@@ -98,7 +98,7 @@ impl Forward {
         let z0: [T; 4] = lift(&self.sys.z0());
         match self.entry {
             Entry::Shift { average_a } => {
-                let arm: J2<T> = self.arm.lift();
+                let arm = self.arm.lift::<T>(None)?;
                 let rate = self.rate;
                 chain::run(
                     &arm,
@@ -113,17 +113,14 @@ impl Forward {
                 )
             }
             Entry::SplitShift => {
-                let arm: J2<T> = self.arm.lift();
+                let arm = self.arm.lift::<T>(None)?;
                 self.split_chain(&arm, theta, &z0)
             }
             Entry::Generator if self.rate.is_free() => Err(Error::msg(
                 "a free rate enters by the shift only (entry = \"shift\")",
             )),
             Entry::Generator => {
-                let mut arm: J2<T> = self.arm.lift();
-                if let Some(th) = theta {
-                    arm.law.drag = Some(Self::drag(th));
-                }
+                let arm = self.arm.lift::<T>(theta.map(Self::drag))?;
                 chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |_, w, _| {
                     Ok(*w)
                 })
@@ -134,47 +131,27 @@ impl Forward {
         }
     }
 
-    /// The split-shift chain: `z -> Pi_half(M(Pi_half(z)))`, the chain rules of
-    /// [`chain::run`] (windows while the endpoint stays at or before `t_end`, every endpoint
-    /// checked).
+    /// The split-shift chain: `z -> Pi_half(M(Pi_half(z)))`, each half-shift's a at its own
+    /// state (the chain rules of [`chain::run`]).
     fn split_chain<T: Real>(
         &self,
-        arm: &J2<T>,
+        arm: &Lifted<T>,
         theta: Option<&[T]>,
         z0: &[T; 4],
     ) -> Result<Chain<T>> {
-        let mut t = T::zero();
-        let mut z = *z0;
-        let mut out = Chain {
-            t: vec![t],
-            z: vec![z],
+        let rate = self.rate;
+        let half = |z: &[T; 4], h: T| match theta {
+            None => Ok(*z),
+            Some(th) => shift(&rate, th, z, z, h * 0.5, false, T::zero()).map(|s| s.0),
         };
-        loop {
-            let h = self.rule.h(&z)?;
-            if val(t) + val(h) > self.t_end * (1.0 + 1e-14) {
-                break;
-            }
-            let w = match theta {
-                None => arm.step(&z, h)?,
-                Some(th) => {
-                    let half = h * 0.5;
-                    let (z1, _) = shift(&self.rate, th, &z, &z, half, false, T::zero())?;
-                    let w = arm.step(&z1, h)?;
-                    shift(&self.rate, th, &w, &w, half, false, T::zero())?.0
-                }
-            };
-            t += h;
-            check_state(&self.sys, &vals(&w), val(t))?;
-            z = w;
-            out.t.push(t);
-            out.z.push(z);
-        }
-        Ok(out)
+        chain::run_hooked(arm, &self.rule, &self.sys, z0, self.t_end, half, |_, w, h| {
+            half(w, h)
+        })
     }
 
     /// The direct model's angles on a grid of one initial orbital period (f64 only).
     pub fn direct_angles(&self, theta: Option<&[f64]>, rtol: f64) -> Result<(Vec<f64>, Vec<f64>)> {
-        let mut law = self.arm.law;
+        let mut law = self.arm.law();
         if let Some(th) = theta {
             law.drag = Some(Self::drag(th));
         }
@@ -285,7 +262,7 @@ impl Forward {
                 self.rate.n_params()
             )));
         }
-        let arm: J2<D6> = self.arm.lift();
+        let arm = self.arm.lift::<D6>(None)?;
         let th6: Vec<D6> = theta.iter().map(|&x| D6::from(x)).collect();
         let mut z = self.sys.z0();
         let mut t = 0.0;
@@ -436,7 +413,7 @@ mod tests {
         let sys = System::paper();
         Forward {
             sys,
-            arm: J2::from_id(arm, sys.vacuum()).unwrap(),
+            arm: VacuumArm::J2(crate::maps::j2::J2::from_id(arm, sys.vacuum()).unwrap()),
             rule: WindowRule::Orbits(1.0),
             entry,
             rate: Rate::PowerLaw,

@@ -10,6 +10,7 @@ use crate::fitspec::FitSpec;
 use crate::forward::{law_with, DataFn, Entry, Forward};
 use crate::io::PhaseHistory;
 use crate::maps::j2::J2;
+use crate::maps::vacuum::VacuumArm;
 use crate::rates::{PowerLaw, Rate, RateModel};
 use crate::real::Dual64;
 use crate::system::{t_orb, System};
@@ -68,9 +69,9 @@ pub fn forward_model(spec: &FitSpec, sys: &System, t_end: f64) -> Result<Forward
         },
     };
     let arm = if matches!(entry, Entry::Direct { .. }) {
-        J2::from_id("j2-exp", sys.vacuum())?
+        VacuumArm::J2(J2::from_id("j2-exp", sys.vacuum())?)
     } else {
-        J2::from_id(&spec.model.arm, sys.vacuum())?
+        VacuumArm::from_id(&spec.model.arm, sys, sys.vacuum(), &rule)?
     };
     Ok(Forward {
         sys: *sys,

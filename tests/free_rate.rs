@@ -28,7 +28,7 @@ fn model(rate: Rate, arm: &str, entry: Entry) -> Forward {
     let sys = System::paper();
     Forward {
         sys,
-        arm: J2::from_id(arm, sys.vacuum()).unwrap(),
+        arm: sinfonia::maps::vacuum::VacuumArm::J2(J2::from_id(arm, sys.vacuum()).unwrap()),
         rule: WindowRule::Orbits(1.0),
         entry,
         rate,

@@ -24,3 +24,4 @@ pub trait WindowMap<T: Real = f64>: Send + Sync {
 
 pub mod j1;
 pub mod j2k;
+pub mod vacuum;
