@@ -1,0 +1,41 @@
+//! The instrument end to end on the shipped specs (SPEC 5, issue 4's figures), full span.
+//! Tolerances: the issue's targets (kappa within 0.1% and p within 2% for the default
+//! forward model; the paper's vacuum null kappa / 3e-8 <= 2e-10) and the verdicts.
+
+use sinfonia::fitspec::FitSpec;
+use sinfonia::instrument::{prepare, run_fit, FitReport};
+use std::path::Path;
+
+fn fit(spec: &str) -> FitReport {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits").join(spec);
+    let spec = FitSpec::read(&path).unwrap();
+    let prep = prepare(&spec, path.parent().unwrap(), None).unwrap();
+    run_fit(&spec, &prep, &|_| {}).unwrap()
+}
+
+#[test]
+fn the_papers_injection_is_recovered_by_the_default_model() {
+    let r = fit("paper-drag.toml");
+    let (dk, dp) = (r.kappa_rel_err.unwrap(), r.p_rel_err.unwrap());
+    assert!(dk.abs() < 1e-3 && dp.abs() < 2e-2, "kappa {dk:+e}, p {dp:+e}");
+    assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
+    // the in-class fit sits below its own forward-model floor (paper: ~10x)
+    assert!(r.residual_rms_rad < r.floor_rms_rad, "{} vs {}", r.residual_rms_rad, r.floor_rms_rad);
+    assert_eq!(r.failed_evaluations, 0);
+}
+
+#[test]
+fn the_vacuum_gives_a_clean_null() {
+    let r = fit("vacuum-null.toml");
+    assert_eq!(r.verdict, "null", "{:?}", r.reasons);
+    assert!(r.kappa / 3e-8 <= 2e-10, "kappa / 3e-8 = {:e}", r.kappa / 3e-8);
+}
+
+#[test]
+fn a_radial_force_is_exposed_as_out_of_class() {
+    let r = fit("out-of-class.toml");
+    assert_eq!(r.verdict, "out-of-class", "{:?}", r.reasons);
+    // both audits fire: unphysical parameters and a residual far above the floor
+    assert!(!r.physical, "p = {}", r.p);
+    assert!(r.ratio > 10.0, "ratio {}", r.ratio);
+}
