@@ -585,14 +585,20 @@ impl FitSpec {
             );
         }
         let arm = self.model.arm.as_str();
-        if self.model.entry != "direct" && !(arm.starts_with("j2-") || arm.starts_with("j1-taylor") || arm.starts_with("j2k-")) {
+        if self.model.entry != "direct"
+            && !(arm.starts_with("j2-") || arm.starts_with("j1-taylor") || arm.starts_with("j2k-"))
+        {
             return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj), J1 (j1-taylor<p>[+proj]) or J2K (j2k-d<d>[+proj])");
         }
         if arm.starts_with("j2k-") && self.model.entry == "generator" {
             return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");
         }
         if arm.starts_with("j2k-") && self.fit.method.split('+').any(|m| m != "nelder-mead") {
-            return bad("fit.method", format!("{:?}", self.fit.method), "J2K has no AD derivatives: use \"nelder-mead\"");
+            return bad(
+                "fit.method",
+                format!("{:?}", self.fit.method),
+                "J2K has no AD derivatives: use \"nelder-mead\"",
+            );
         }
         let sys = self.system()?;
         if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {

@@ -193,6 +193,9 @@ pub struct FitReport {
     pub residual_rms_rad: f64,
     /// The same forward model (vacuum) against the vacuum truth.
     pub floor_rms_rad: f64,
+    /// The same model at the fitted parameters against the truth of the fitted force (power
+    /// law, physical fits): the floor the residual is audited against when larger.
+    pub floor_at_fit_rms_rad: Option<f64>,
     /// The vacuum model against the data: how much the data depart from the vacuum.
     pub signal_rms_rad: f64,
     pub ratio: f64,
@@ -511,7 +514,6 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         None
     };
     let residual = best.rms_rad;
-    let ratio = residual / floor;
     let [pl, ph] = spec.audit.p_physical;
     let kb = spec.fit.kappa_bounds;
     let mut unphysical = Vec::new();
@@ -532,6 +534,18 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         unphysical.push(format!("kappa = {:.3e} at the upper bound", best.kappa));
     }
     let physical = unphysical.is_empty();
+    // The model's own error at the fitted point: the same forward model against the truth of
+    // the fitted force (power law, physical fits only). It includes how the trial rate enters
+    // (e.g. the shift's cross term), which the vacuum floor cannot see.
+    let floor_at_fit = if !rate.is_free() && physical && !matches!(fwd.entry, Entry::Direct { .. })
+    {
+        progress("floor at the fitted point: the model against the truth of the fitted force");
+        floor_at(spec, prep, best.kappa, best.p).ok()
+    } else {
+        None
+    };
+    let audit_floor = floor_at_fit.map_or(floor, |f| f.max(floor));
+    let ratio = residual / audit_floor;
     let mut reasons = Vec::new();
     let verdict = if signal <= spec.audit.null_ratio * floor {
         reasons.push(format!(
@@ -544,7 +558,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
             reasons.push(format!("unphysical parameters: {}", unphysical.join(", ")));
         }
         if ratio > spec.audit.ratio_max {
-            reasons.push(format!("residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {floor:.3e} rad (limit {})", spec.audit.ratio_max));
+            reasons.push(format!("residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {audit_floor:.3e} rad (limit {})", spec.audit.ratio_max));
         }
         if reasons.is_empty() {
             reasons.push(format!(
@@ -583,6 +597,7 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
         p: best.p,
         residual_rms_rad: residual,
         floor_rms_rad: floor,
+        floor_at_fit_rms_rad: floor_at_fit,
         signal_rms_rad: signal,
         ratio,
         physical,
@@ -607,6 +622,23 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
 
 /// One optimiser from theta0; `start` is the start as `[kappa, p]` (a free rate's initial
 /// power law), and a free rate's result carries its effective power law over `a_span`.
+/// RMS of the forward model at `(kappa, p)` against the truth synthesised with that drag.
+fn floor_at(spec: &FitSpec, prep: &Prepared, kappa: f64, p: f64) -> Result<f64> {
+    let law = law_with(&prep.sys, kappa, p, 0.0);
+    let truth = Truth::solve(&prep.sys, &law, prep.forward.t_end, spec.data.rtol)?;
+    let hist = sample(
+        &truth,
+        prep.forward.t_end,
+        spec.data.dt_isco * prep.sys.t_isco,
+        "truth at the fit",
+    )?;
+    let d = data_fn(&hist);
+    Ok(prep
+        .forward
+        .residuals::<f64>(Some(&PowerLaw::theta(kappa, p)), &d)?
+        .rms())
+}
+
 fn run_method(
     obj: &Objective,
     method: &str,

@@ -126,12 +126,25 @@ fn build_plain(n: usize) -> (Vec<f64>, Vec<f64>) {
     (xs, ws)
 }
 
-/// The cached n-point rule on [0, 1].
+/// The cached n-point rule on [0, 1] (a per-thread cache in front of a shared one, so the
+/// hot path takes no lock).
 pub fn gauss(n: usize) -> Arc<GaussRule> {
+    thread_local! {
+        static LOCAL: std::cell::RefCell<HashMap<usize, Arc<GaussRule>>> = std::cell::RefCell::new(HashMap::new());
+    }
+    if let Some(r) = LOCAL.with(|c| c.borrow().get(&n).cloned()) {
+        return r;
+    }
     static CACHE: OnceLock<Mutex<HashMap<usize, Arc<GaussRule>>>> = OnceLock::new();
     let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
-    let mut g = cache.lock().unwrap();
-    g.entry(n).or_insert_with(|| Arc::new(build(n))).clone()
+    let r = cache
+        .lock()
+        .unwrap()
+        .entry(n)
+        .or_insert_with(|| Arc::new(build(n)))
+        .clone();
+    LOCAL.with(|c| c.borrow_mut().insert(n, r.clone()));
+    r
 }
 
 #[cfg(test)]

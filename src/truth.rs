@@ -14,18 +14,7 @@ use crate::scoring::Reference;
 use crate::system::{ang_mom, check_state, radius, ForceLaw, State, System};
 use std::f64::consts::PI;
 
-/// `x` wrapped into `(-pi, pi]`.
-#[inline]
-pub fn wrap(x: f64) -> f64 {
-    let y = x - 2.0 * PI * (x / (2.0 * PI)).round();
-    if y <= -PI {
-        y + 2.0 * PI
-    } else if y > PI {
-        y - 2.0 * PI
-    } else {
-        y
-    }
-}
+pub use crate::scoring::wrap;
 
 /// A dense DOP853 truth trajectory.
 #[derive(Clone, Debug)]

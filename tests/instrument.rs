@@ -7,7 +7,9 @@ use sinfonia::instrument::{prepare, run_fit, FitReport};
 use std::path::Path;
 
 fn fit(spec: &str) -> FitReport {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits").join(spec);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fits")
+        .join(spec);
     let spec = FitSpec::read(&path).unwrap();
     let prep = prepare(&spec, path.parent().unwrap(), None).unwrap();
     run_fit(&spec, &prep, &|_| {}).unwrap()
@@ -17,10 +19,18 @@ fn fit(spec: &str) -> FitReport {
 fn the_papers_injection_is_recovered_by_the_default_model() {
     let r = fit("paper-drag.toml");
     let (dk, dp) = (r.kappa_rel_err.unwrap(), r.p_rel_err.unwrap());
-    assert!(dk.abs() < 1e-3 && dp.abs() < 2e-2, "kappa {dk:+e}, p {dp:+e}");
+    assert!(
+        dk.abs() < 1e-3 && dp.abs() < 2e-2,
+        "kappa {dk:+e}, p {dp:+e}"
+    );
     assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
     // the in-class fit sits below its own forward-model floor (paper: ~10x)
-    assert!(r.residual_rms_rad < r.floor_rms_rad, "{} vs {}", r.residual_rms_rad, r.floor_rms_rad);
+    assert!(
+        r.residual_rms_rad < r.floor_rms_rad,
+        "{} vs {}",
+        r.residual_rms_rad,
+        r.floor_rms_rad
+    );
     assert_eq!(r.failed_evaluations, 0);
 }
 
@@ -28,7 +38,11 @@ fn the_papers_injection_is_recovered_by_the_default_model() {
 fn the_vacuum_gives_a_clean_null() {
     let r = fit("vacuum-null.toml");
     assert_eq!(r.verdict, "null", "{:?}", r.reasons);
-    assert!(r.kappa / 3e-8 <= 2e-10, "kappa / 3e-8 = {:e}", r.kappa / 3e-8);
+    assert!(
+        r.kappa / 3e-8 <= 2e-10,
+        "kappa / 3e-8 = {:e}",
+        r.kappa / 3e-8
+    );
 }
 
 #[test]

@@ -193,8 +193,12 @@ pub fn summary(r: &FitReport) -> String {
         }
     }
     s.push_str(&format!(
-        "  residual RMS {:.3e} rad | floor {:.3e} rad (vacuum model vs vacuum truth) | ratio {:.3} | signal {:.3e} rad\n",
-        r.residual_rms_rad, r.floor_rms_rad, r.ratio, r.signal_rms_rad
+        "  residual RMS {:.3e} rad | floor {:.3e} rad (vacuum model vs vacuum truth){} | ratio {:.3} | signal {:.3e} rad\n",
+        r.residual_rms_rad,
+        r.floor_rms_rad,
+        r.floor_at_fit_rms_rad.map(|f| format!(", {f:.3e} rad at the fit")).unwrap_or_default(),
+        r.ratio,
+        r.signal_rms_rad
     ));
     s.push_str(&format!(
         "  verdict: {} ({})\n",

@@ -36,9 +36,15 @@ impl VacuumArm {
         } else if id.starts_with("j1-taylor") {
             Ok(VacuumArm::J1(crate::arms::taylor(id, &law)?))
         } else if id.starts_with("j2k-") {
-            Ok(VacuumArm::J2k(Arc::new(crate::arms::j2k(id, sys, &law, rule)?)))
+            Ok(VacuumArm::J2k(Arc::new(crate::arms::j2k(
+                id, sys, &law, rule,
+            )?)))
         } else {
-            Err(Error::domain("model.arm", id, "forward models are J2 (j2-...), J1 (j1-taylor<p>[+proj]) or J2K (j2k-...) arms"))
+            Err(Error::domain(
+                "model.arm",
+                id,
+                "forward models are J2 (j2-...), J1 (j1-taylor<p>[+proj]) or J2K (j2k-...) arms",
+            ))
         }
     }
 
@@ -75,7 +81,9 @@ impl VacuumArm {
                     return Err(Error::msg("J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")"));
                 }
                 if T::NDERIV > 0 {
-                    return Err(Error::msg("J2K has no AD derivatives: fit it with nelder-mead"));
+                    return Err(Error::msg(
+                        "J2K has no AD derivatives: fit it with nelder-mead",
+                    ));
                 }
                 Ok(Lifted::J2k(m.clone()))
             }
