@@ -19,10 +19,10 @@ use crate::chain::{self, Chain, WindowRule};
 use crate::error::{Error, Result};
 use crate::maps::vacuum::{Lifted, VacuumArm};
 use crate::maps::WindowMap;
-use crate::projection::project;
+use crate::projection::project_delta;
 use crate::rates::{Rate, RateModel};
 use crate::real::{c, lift, val, vals, DualSVec64, Real};
-use crate::system::{ang_mom, check_state, energy, semi_major, Drag, ForceLaw, System};
+use crate::system::{check_state, semi_major, Drag, ForceLaw, System};
 use std::f64::consts::PI;
 
 /// How the trial rate enters the model.
@@ -223,7 +223,7 @@ fn shift<T: Real, R: RateModel>(
     };
     let de = rate.edot(th, a) * h + u;
     let omega = (a * a * a).sqrt().recip();
-    Ok((project(w, energy(w) + de, ang_mom(w) + de / omega)?, a))
+    Ok((project_delta(w, de, de / omega, w)?, a))
 }
 
 /// Mean square residual and its gradient by the adjoint method.

@@ -558,11 +558,12 @@ fn chained_runs_order_the_arms() {
         eprint!(" {id} {x:.2e}");
     }
     eprintln!();
-    // v0+proj > single > exp1 ~ exp > single+proj > exp1+proj > omega2 (near the floor)
+    // v0+proj > single > exp1 ~ exp; the projection improves each map (z+chi1 by five
+    // orders, exp1 by ~4x); z+chi1+proj and omega2 reach the truth floor within 10x
     assert!(d[0] > 3.0 * d[1] && d[1] > 100.0 * d[2]);
     assert!((d[2] - d[3]).abs() < 0.01 * d[2], "exp1 vs exp at T_isco");
-    assert!(d[3] > 3.0 * d[4] && d[4] > 3.0 * d[5] && d[5] > d[6]);
-    assert!(d[6] < 10.0 * floor);
+    assert!(d[1] > 1e4 * d[4] && d[2] > 3.0 * d[5]);
+    assert!(d[4] < 10.0 * floor && d[6] < 10.0 * floor);
 
     let t_end = 50.0 * t_orb(&z).unwrap() * (1.0 + 1e-9);
     let truth = Truth::solve(&sys, &law, t_end, 1e-14).unwrap();

@@ -10,10 +10,10 @@
 
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
-use crate::projection::project;
+use crate::projection::project_delta;
 use crate::quadrature::gauss;
 use crate::real::{val, Real};
-use crate::system::{ang_mom, energy, ForceLaw};
+use crate::system::ForceLaw;
 use crate::taylor::{horner, mul_k, pow_k, powt_k};
 
 /// Highest supported order p.
@@ -212,7 +212,7 @@ pub fn project_on_arc<T: Real>(
     h: T,
 ) -> Result<[T; 4]> {
     let (de, dl) = arc_targets(law, |t| tc.eval(t), h, target_nodes(val(h)));
-    project(w, energy(z) + de, ang_mom(z) + dl)
+    project_delta(z, de, dl, w)
 }
 
 impl<T: Real> WindowMap<T> for Taylor<T> {

@@ -19,10 +19,10 @@
 use crate::error::{Error, Result};
 use crate::kepler::{flow_chi_from, pullback, pullback_from};
 use crate::maps::WindowMap;
-use crate::projection::project;
+use crate::projection::project_delta;
 use crate::quadrature::{gauss, GaussRule};
 use crate::real::{c, val, Dual, Real};
-use crate::system::{ang_mom, energy, ForceLaw};
+use crate::system::{energy, ForceLaw};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::f64::consts::PI;
@@ -538,7 +538,7 @@ impl<T: Real> WindowMap<T> for J2<T> {
             None => Ok(w),
             Some(arc) => {
                 let (de, dl) = self.flux_targets(z, &u, &a, h, &rule, arc)?;
-                project(&w, energy(z) + de, ang_mom(z) + dl)
+                project_delta(z, de, dl, &w)
             }
         }
     }

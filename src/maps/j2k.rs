@@ -19,7 +19,7 @@ use crate::kepler::flow_f64;
 use crate::maps::j1;
 use crate::maps::WindowMap;
 use crate::output::atomic_write;
-use crate::system::{ang_mom, energy, radius, ForceLaw, State, System};
+use crate::system::{radius, ForceLaw, State, System};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -682,6 +682,6 @@ impl WindowMap<f64> for J2k {
                 (de * h, dl * h)
             }
         };
-        crate::projection::project(&end, energy(z) + de, ang_mom(z) + dl)
+        crate::projection::project_delta(z, de, dl, &end)
     }
 }
