@@ -53,3 +53,43 @@ fn a_radial_force_is_exposed_as_out_of_class() {
     assert!(!r.physical, "p = {}", r.p);
     assert!(r.ratio > 10.0, "ratio {}", r.ratio);
 }
+
+/// Same inputs, same bits, whatever the thread count: the landscape and a multi-start fit
+/// under rayon pools of 1 and 2 threads (short span).
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fits")
+        .join("paper-drag.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("frac = 0.9", "frac = 0.1")
+        .replace("method = \"lm\"", "method = \"nelder-mead\"")
+        .replace("nm_iters = 150", "nm_iters = 20");
+    let spec = FitSpec::parse(&text, "short.toml").unwrap();
+    let prep = prepare(&spec, path.parent().unwrap(), None).unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let l = sinfonia::instrument::landscape(
+                &prep.forward,
+                &prep.data,
+                [2e-8, 4e-8],
+                [0.5, 1.5],
+                [3, 3],
+                &|| {},
+            );
+            let r = run_fit(&spec, &prep, &|_| {}).unwrap();
+            let starts: Vec<(u64, u64)> = r
+                .starts
+                .iter()
+                .map(|s| (s.kappa.to_bits(), s.p.to_bits()))
+                .collect();
+            (l.to_csv(), r.kappa.to_bits(), r.p.to_bits(), starts)
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
