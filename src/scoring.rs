@@ -13,6 +13,15 @@ use serde::Serialize;
 use std::f64::consts::PI;
 use std::fmt;
 
+impl Reference for crate::truth::Truth {
+    fn state_at(&self, t: f64) -> Result<State> {
+        crate::truth::Truth::state_at(self, t)
+    }
+    fn t_max(&self) -> f64 {
+        self.t_end()
+    }
+}
+
 /// A reference trajectory that can be evaluated at any time of its range (dense output).
 pub trait Reference: Sync {
     /// State at time `t`; an error outside `[0, t_max]` (never extrapolated).
@@ -127,17 +136,7 @@ impl fmt::Display for Score {
     }
 }
 
-/// Wrap an angle to `(-pi, pi]`.
-pub fn wrap(x: f64) -> f64 {
-    let y = x - 2.0 * PI * (x / (2.0 * PI)).round();
-    if y <= -PI {
-        y + 2.0 * PI
-    } else if y > PI {
-        y - 2.0 * PI
-    } else {
-        y
-    }
-}
+pub use crate::system::wrap;
 
 /// The value congruent to `raw_wrapped` modulo 2 pi nearest to `prev` (continuation step).
 pub fn unwrap_diff(prev: f64, raw_wrapped: f64) -> f64 {

@@ -206,6 +206,18 @@ impl<T: Real> ForceLaw<T> {
     }
 }
 
+/// An angle wrapped to `(-pi, pi]`.
+pub fn wrap(x: f64) -> f64 {
+    let y = x - 2.0 * PI * (x / (2.0 * PI)).round();
+    if y <= -PI {
+        y + 2.0 * PI
+    } else if y > PI {
+        y - 2.0 * PI
+    } else {
+        y
+    }
+}
+
 /// Kepler energy `v^2/2 - 1/r`.
 #[inline]
 pub fn energy<T: Real>(z: &[T; 4]) -> T {

@@ -10,11 +10,10 @@
 
 use crate::error::{Error, Result};
 use crate::integrators::dop853::{self, Dense, Options};
-use crate::scoring::Reference;
 use crate::system::{ang_mom, check_state, radius, ForceLaw, State, System};
 use std::f64::consts::PI;
 
-pub use crate::scoring::wrap;
+pub use crate::system::wrap;
 
 /// A dense DOP853 truth trajectory.
 #[derive(Clone, Debug)]
@@ -177,15 +176,6 @@ impl Truth {
     /// Final state (exact step value).
     pub fn z_end(&self) -> State {
         self.dense.node(self.dense.len())
-    }
-}
-
-impl Reference for Truth {
-    fn state_at(&self, t: f64) -> Result<State> {
-        Truth::state_at(self, t)
-    }
-    fn t_max(&self) -> f64 {
-        self.t_end()
     }
 }
 
