@@ -248,11 +248,6 @@ fn dephasing_plots(
         &p1,
         &[
             Series {
-                name: "data - vacuum truth".into(),
-                x: dd.0.clone(),
-                y: dd.1.clone(),
-            },
-            Series {
                 name: "vacuum model - vacuum truth".into(),
                 x: tv,
                 y: dv,
@@ -267,6 +262,12 @@ fn dephasing_plots(
                 },
                 x: tf.clone(),
                 y: df.clone(),
+            },
+            // drawn last, on top of the fitted model that it should hide
+            Series {
+                name: "data - vacuum truth".into(),
+                x: dd.0.clone(),
+                y: dd.1.clone(),
             },
         ],
         "t [sqrt(r0^3/M)]",

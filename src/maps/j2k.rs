@@ -101,7 +101,8 @@ pub struct J2kConfig {
     /// Window length the map is trained for (time units of SPEC 1).
     pub h: f64,
     pub proj: bool,
-    /// Cache directory; `None`: `$SINFONIA_CACHE`, else `target/sinfonia-cache`.
+    /// Cache directory; `None`: `$SINFONIA_CACHE`, else `$XDG_CACHE_HOME/sinfonia`, else
+    /// `$HOME/.cache/sinfonia`, else `sinfonia-cache` in the system temporary directory.
     pub cache_dir: Option<PathBuf>,
     pub annulus: Annulus,
 }
@@ -122,9 +123,17 @@ impl J2kConfig {
     fn cache_dir(&self) -> PathBuf {
         match &self.cache_dir {
             Some(d) => d.clone(),
-            None => std::env::var_os("SINFONIA_CACHE")
-                .map(PathBuf::from)
-                .unwrap_or_else(|| PathBuf::from("target/sinfonia-cache")),
+            None => {
+                let env = |k: &str| {
+                    std::env::var_os(k)
+                        .filter(|v| !v.is_empty())
+                        .map(PathBuf::from)
+                };
+                env("SINFONIA_CACHE")
+                    .or_else(|| env("XDG_CACHE_HOME").map(|d| d.join("sinfonia")))
+                    .or_else(|| env("HOME").map(|d| d.join(".cache").join("sinfonia")))
+                    .unwrap_or_else(|| std::env::temp_dir().join("sinfonia-cache"))
+            }
         }
     }
 }
