@@ -520,22 +520,12 @@ impl J2k {
         let (_, fk) = keys(sys, law, cfg);
         let (_, fpath) = cache_paths(sys, law, cfg);
         let mut map = J2k {
-            law: *law,
             degree: Some(cfg.degree),
             h: cfg.h,
-            proj: cfg.proj,
-            arc: TargetArc::Taylor7,
             annulus: cfg.annulus,
-            coef: vec![],
-            residual: f64::NAN,
-            train_seconds: 0.0,
-            data_seconds: 0.0,
-            fit_seconds: 0.0,
-            data_from_cache: false,
-            fit_from_cache: false,
             seed: cfg.seed,
             n_train: cfg.n_train,
-            cache_error: None,
+            ..J2k::identity(law, cfg.proj)
         };
         if let Some(v) = read_blob(&fpath, &fk) {
             if v.len() == 1 + 4 * nf {
