@@ -3,9 +3,9 @@
 //! training cost. `cargo run --release --example j1_j2k_table`.
 
 use sinfonia::bench::run_row;
+use sinfonia::integrators::truth::Truth;
 use sinfonia::maps::j2k::DEFAULT_SEED;
-use sinfonia::system::System;
-use sinfonia::truth::Truth;
+use sinfonia::physics::system::System;
 
 fn main() {
     let sys = System::paper();

@@ -22,12 +22,12 @@
 //! -1.63e-7 at 1, 2, 4 orbits), and the linear response of the chain to it predicts 2.70e-2,
 //! 0.434, 6.86 rad (measured 2.85e-2, 0.441, 7.06): the paper's 7.1 is right, 0.577 is not.
 
-use sinfonia::chain::{self, WindowRule};
+use sinfonia::bench::scoring::{score, Score};
+use sinfonia::integrators::truth::{one_window, wrap, Truth};
+use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::j2::J2;
 use sinfonia::maps::WindowMap;
-use sinfonia::scoring::{score, Score};
-use sinfonia::system::{energy, t_orb, ForceLaw, State, System};
-use sinfonia::truth::{one_window, wrap, Truth};
+use sinfonia::physics::system::{energy, t_orb, ForceLaw, State, System};
 use std::io::Write;
 use std::time::Instant;
 

@@ -3,8 +3,8 @@
 //!
 //! `cargo run --release --example truth_speed`
 
-use sinfonia::system::System;
-use sinfonia::truth::Truth;
+use sinfonia::integrators::truth::Truth;
+use sinfonia::physics::system::System;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sys = System::paper();

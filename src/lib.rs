@@ -1,29 +1,28 @@
 //! SINFONIA: finite-time flow maps for long inspirals, and the freed secular scalar as an
-//! instrument for hidden dissipative forces. Layers, bottom up:
-//! physics (`real`, `system`, `kepler`, `quadrature`) <- integrators and maps
-//! (`integrators`, `maps`, `projection`) <- chaining and scoring (`chain`, `truth`,
-//! `scoring`) <- inference (`rates`, `fit`) <- I/O, plots and the CLI.
+//! instrument for hidden dissipative forces.
+//!
+//! The folders are the layers; each module uses only its own layer and those below it
+//! (checked by `tests/layers.rs`). Bottom up:
+//!
+//! 0. `error`, `output` — typed errors; atomic file writes.
+//! 1. [`physics`] — the scalar trait, the system and its forces, Kepler flow, Taylor series, quadrature, projection.
+//! 2. [`integrators`] — DOP853 (dense output), RK45, and the truth built on DOP853.
+//! 3. [`maps`] — the `WindowMap` trait and `WindowRule`, chaining, and one file per arm (J2, J1, J2K, RK4, Slim4).
+//! 4. [`bench`] — the arm registry, SPEC 2's scoring, the benchmark table.
+//! 5. [`inference`] — rates, phase histories, fit specs, forward models, optimisers, the instrument.
+//! 6. [`cli`] — the commands and the plots.
 
-pub mod arms;
-pub mod bench;
-pub mod chain;
-pub mod cli;
 pub mod error;
-pub mod fit;
-pub mod fitspec;
-pub mod forward;
-pub mod instrument;
-pub mod integrators;
-pub mod io;
-pub mod kepler;
-pub mod maps;
 pub mod output;
-pub mod plot;
-pub mod projection;
-pub mod quadrature;
-pub mod rates;
-pub mod real;
-pub mod scoring;
-pub mod system;
-pub mod taylor;
-pub mod truth;
+
+pub mod physics;
+
+pub mod integrators;
+
+pub mod maps;
+
+pub mod bench;
+
+pub mod inference;
+
+pub mod cli;

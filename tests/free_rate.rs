@@ -2,16 +2,16 @@
 //! parameter — the adjoint sweep against forward-mode AD and against central differences —
 //! on a short span, and the shipped free-rate specs.
 
-use sinfonia::chain::WindowRule;
-use sinfonia::fit::Objective;
-use sinfonia::fitspec::FitSpec;
-use sinfonia::forward::{law_with, Entry, Forward};
-use sinfonia::instrument::{data_fn, sample};
-use sinfonia::io::PhaseHistory;
+use sinfonia::inference::forward::{law_with, Entry, Forward};
+use sinfonia::inference::history::PhaseHistory;
+use sinfonia::inference::instrument::{data_fn, sample};
+use sinfonia::inference::optimise::Objective;
+use sinfonia::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate};
+use sinfonia::inference::spec::FitSpec;
+use sinfonia::integrators::truth::Truth;
+use sinfonia::maps::chain::WindowRule;
 use sinfonia::maps::j2::J2;
-use sinfonia::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate};
-use sinfonia::system::System;
-use sinfonia::truth::Truth;
+use sinfonia::physics::system::System;
 
 const T_END: f64 = 250.0;
 const KAPPA: f64 = 3e-6;
@@ -42,7 +42,7 @@ const SPAN: LogSpan = LogSpan {
 };
 
 /// Mean square by f64 residuals.
-fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::forward::DataFn<'_>) -> f64 {
+fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::inference::forward::DataFn<'_>) -> f64 {
     let r = fwd.residuals::<f64>(Some(th), d).unwrap();
     r.r.iter().map(|x| x * x).sum::<f64>() / r.r.len() as f64
 }
@@ -50,7 +50,7 @@ fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::forward::DataFn<'_>) -> f64 {
 fn central_difference(
     fwd: &Forward,
     th: &[f64],
-    d: &sinfonia::forward::DataFn<'_>,
+    d: &sinfonia::inference::forward::DataFn<'_>,
     step: f64,
 ) -> Vec<f64> {
     (0..th.len())

@@ -2,8 +2,8 @@
 //! Tolerances: the targets (kappa within 0.1% and p within 2% for the default
 //! forward model; the paper's vacuum null kappa / 3e-8 <= 2e-10) and the verdicts.
 
-use sinfonia::fitspec::FitSpec;
-use sinfonia::instrument::{prepare, run_fit, FitReport};
+use sinfonia::inference::instrument::{prepare, run_fit, FitReport};
+use sinfonia::inference::spec::FitSpec;
 use std::path::Path;
 
 fn fit(spec: &str) -> FitReport {
@@ -74,7 +74,7 @@ fn results_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            let l = sinfonia::instrument::landscape(
+            let l = sinfonia::inference::instrument::landscape(
                 &prep.forward,
                 &prep.data,
                 [2e-8, 4e-8],

@@ -2,17 +2,17 @@
 //! truth figures, the RK4 and Slim4 calibration checks, plunge detection.
 //! Run with `cargo test --release --test integrators`.
 
-use sinfonia::chain::{self, WindowRule};
+use sinfonia::bench::scoring::Reference;
 use sinfonia::error::Error;
 use sinfonia::integrators::dop853::{self, Options};
-use sinfonia::integrators::rk4::Rk4;
 use sinfonia::integrators::rk45;
-use sinfonia::integrators::slim4::{slim4_step, Slim4};
-use sinfonia::kepler::flow_f64;
+use sinfonia::integrators::truth::{one_window, wrap, Truth};
+use sinfonia::maps::chain::{self, WindowRule};
+use sinfonia::maps::rk4::Rk4;
+use sinfonia::maps::slim4::{slim4_step, Slim4};
 use sinfonia::maps::WindowMap;
-use sinfonia::scoring::Reference;
-use sinfonia::system::{energy, ForceLaw, State, System};
-use sinfonia::truth::{one_window, wrap, Truth};
+use sinfonia::physics::kepler::flow_f64;
+use sinfonia::physics::system::{energy, ForceLaw, State, System};
 use std::f64::consts::PI;
 
 /// An eccentric Kepler orbit (e = 0.44, a = 1.786, period ~15.0).

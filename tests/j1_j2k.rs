@@ -1,11 +1,11 @@
 //! SIMFONIA-J1 (Taylor tower) and SIMFONIA-J2K (Chebyshev EDMD) checks.
 
-use sinfonia::chain::{self, WindowRule};
+use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::j1::{self, Taylor};
 use sinfonia::maps::j2k::{self, J2k, J2kConfig};
 use sinfonia::maps::WindowMap;
-use sinfonia::system::{ang_mom, energy, State, System};
-use sinfonia::taylor::Series;
+use sinfonia::physics::system::{ang_mom, energy, State, System};
+use sinfonia::physics::taylor::Series;
 use std::path::PathBuf;
 
 fn err(a: &State, b: &State) -> f64 {
@@ -23,7 +23,7 @@ fn err2(a: &State, b: &State) -> f64 {
         .sqrt()
 }
 
-fn reference(law: &sinfonia::system::ForceLaw, z: &State, h: f64) -> State {
+fn reference(law: &sinfonia::physics::system::ForceLaw, z: &State, h: f64) -> State {
     j1::taylor_flow(law, z, h, 26, 6).unwrap()
 }
 
@@ -185,7 +185,7 @@ fn j1_short_chain_taylor7_proj_tracks_reference() {
     }
 }
 
-struct RefMap(sinfonia::system::ForceLaw);
+struct RefMap(sinfonia::physics::system::ForceLaw);
 impl WindowMap<f64> for RefMap {
     fn id(&self) -> String {
         "ref".into()
@@ -319,7 +319,7 @@ fn j2k_maps_and_controls() {
     assert_eq!(id.id(), "j2k-identity");
     assert_eq!(
         id.step(&z, h).unwrap(),
-        sinfonia::kepler::flow_f64(&z, h).unwrap()
+        sinfonia::physics::kepler::flow_f64(&z, h).unwrap()
     );
     assert_eq!(J2k::identity(&law, true).id(), "j2k-identity+proj");
     // an unwritable cache is reported, not fatal
@@ -337,8 +337,8 @@ fn j2k_maps_and_controls() {
 
 #[test]
 fn j1_generic_over_duals_gives_parameter_derivatives() {
-    use sinfonia::real::{lift, Dual64};
-    use sinfonia::system::Drag;
+    use sinfonia::physics::real::{lift, Dual64};
+    use sinfonia::physics::system::Drag;
     let sys = System::paper();
     let h = sys.t_isco;
     let (kappa, p) = (3e-8, 1.0);
@@ -410,9 +410,9 @@ fn shell_projection_accepts_rounding_level_shortfall_only() {
     let w: State = [0.9, 0.1, -0.01, 1.05];
     let l: f64 = ang_mom(&w);
     let e_min = -0.5 / (l * l);
-    let p = sinfonia::projection::project(&w, e_min - 1e-15 * e_min.abs(), l).unwrap();
+    let p = sinfonia::physics::projection::project(&w, e_min - 1e-15 * e_min.abs(), l).unwrap();
     assert!((energy(&p) - e_min).abs() < 1e-15 && (ang_mom::<f64>(&p) - l).abs() < 1e-15);
-    assert!(sinfonia::projection::project(&w, e_min - 1e-10 * e_min.abs(), l).is_err());
-    let p = sinfonia::projection::project(&w, e_min + 1e-9, l).unwrap();
+    assert!(sinfonia::physics::projection::project(&w, e_min - 1e-10 * e_min.abs(), l).is_err());
+    let p = sinfonia::physics::projection::project(&w, e_min + 1e-9, l).unwrap();
     assert!((energy::<f64>(&p) - e_min - 1e-9).abs() < 1e-15);
 }

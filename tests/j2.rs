@@ -5,14 +5,14 @@
 //! chained runs against a DOP853 truth.
 //! Run with `cargo test --release --test j2 -- --nocapture` to see the measured numbers.
 
-use sinfonia::chain::{self, WindowRule};
-use sinfonia::kepler::{flow_f64, pullback};
+use sinfonia::bench::scoring::score;
+use sinfonia::integrators::truth::{one_window, Truth};
+use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::j2::J2;
 use sinfonia::maps::WindowMap;
-use sinfonia::quadrature::gauss;
-use sinfonia::scoring::score;
-use sinfonia::system::{ang_mom, energy, t_orb, ForceLaw, State, System};
-use sinfonia::truth::{one_window, Truth};
+use sinfonia::physics::kepler::{flow_f64, pullback};
+use sinfonia::physics::quadrature::gauss;
+use sinfonia::physics::system::{ang_mom, energy, t_orb, ForceLaw, State, System};
 
 fn setup() -> (System, ForceLaw<f64>, State) {
     let sys = System::paper();

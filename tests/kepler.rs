@@ -7,9 +7,9 @@
 
 use nalgebra::{Matrix4, Vector4};
 use sinfonia::integrators::dop853::{self, Options};
-use sinfonia::kepler::{flow, flow_f64, jacobian, pullback, symplectic_j};
-use sinfonia::real::{Dual, Dual64};
-use sinfonia::system::{ang_mom, energy, ForceLaw, State, System};
+use sinfonia::physics::kepler::{flow, flow_f64, jacobian, pullback, symplectic_j};
+use sinfonia::physics::real::{Dual, Dual64};
+use sinfonia::physics::system::{ang_mom, energy, ForceLaw, State, System};
 use std::f64::consts::PI;
 
 const EPS: f64 = f64::EPSILON;

@@ -4,11 +4,11 @@
 //! agreement to 5% (10% where only the paper's 2-digit figure exists), and for rows at the
 //! truth floor only an upper bound.
 
-use sinfonia::arms::{self, Arm};
-use sinfonia::chain;
-use sinfonia::scoring::{score, Score};
-use sinfonia::system::System;
-use sinfonia::truth::Truth;
+use sinfonia::bench::registry::{self, Arm};
+use sinfonia::bench::scoring::{score, Score};
+use sinfonia::integrators::truth::Truth;
+use sinfonia::maps::chain;
+use sinfonia::physics::system::System;
 use std::sync::OnceLock;
 
 fn truth() -> &'static Truth {
@@ -22,7 +22,7 @@ fn truth() -> &'static Truth {
 fn run(id: &str) -> Score {
     let sys = System::paper();
     let law = sys.vacuum();
-    let spec = arms::parse(id, &sys, &law).unwrap();
+    let spec = registry::parse(id, &sys, &law).unwrap();
     let Arm::Map { map, rule } = spec.built else {
         panic!("{id} is not a window map")
     };

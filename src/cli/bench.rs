@@ -1,13 +1,13 @@
 //! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
 
-use crate::arms::{Arm, DEFAULT_BENCH};
+use crate::bench::registry::{Arm, DEFAULT_BENCH};
 use crate::bench::{run_row, table, BenchRow};
-use crate::chain::WindowRule;
 use crate::error::{Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
+use crate::integrators::truth::Truth;
+use crate::maps::chain::WindowRule;
 use crate::output::{atomic_write, check_writable};
-use crate::system::System;
-use crate::truth::Truth;
+use crate::physics::system::System;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
@@ -66,7 +66,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     let t_end = sys.t_end(a.frac);
     // validate every id before the long work
     for id in &ids {
-        match crate::arms::parse(id, &sys, &law)?.built {
+        match crate::bench::registry::parse(id, &sys, &law)?.built {
             Arm::Map { rule, .. } => {
                 let h_min = match rule {
                     WindowRule::Fixed(h) => h,

@@ -1,13 +1,13 @@
 //! `sinfonia fit`, `sinfonia landscape` and `sinfonia run` (the main job).
 
+use crate::cli::plot::{self, Mark, MarkStyle, Series};
 use crate::error::{Error, Result};
-use crate::fitspec::FitSpec;
-use crate::forward::continued_residuals;
-use crate::instrument::{self, data_fn, FitReport, Landscape, Prepared};
+use crate::inference::forward::continued_residuals;
+use crate::inference::instrument::{self, data_fn, FitReport, Landscape, Prepared};
+use crate::inference::rates::RateModel;
+use crate::inference::spec::FitSpec;
 use crate::output::{atomic_write, check_writable};
-use crate::plot::{self, Mark, MarkStyle, Series};
-use crate::rates::RateModel;
-use crate::real::val;
+use crate::physics::real::val;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod fit;
+pub mod plot;
 pub mod simulate;
 
 #[derive(Parser, Debug)]

@@ -9,9 +9,9 @@
 
 use crate::error::{Error, Result};
 use crate::integrators::dop853::{MIN_RTOL, STALL};
+use crate::integrators::truth::Truth;
 use crate::output::{atomic_write, check_writable};
-use crate::system::{ForceLaw, System};
-use crate::truth::Truth;
+use crate::physics::system::{ForceLaw, System};
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::PathBuf;

@@ -5,7 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::integrators::dop853::initial_step;
-use crate::system::{check_state, ForceLaw, State, System};
+use crate::physics::system::{check_state, ForceLaw, State, System};
 
 const A21: f64 = 1.0 / 5.0;
 const A31: f64 = 3.0 / 40.0;

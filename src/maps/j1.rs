@@ -1,6 +1,6 @@
 //! SIMFONIA-J1: the Taylor tower of the full field, `u + sum_{k=1..p} h^k/k! f_k(u)`.
 //!
-//! The tower is computed by truncated power-series arithmetic ([`crate::taylor`]): the state
+//! The tower is computed by truncated power-series arithmetic ([`crate::physics::taylor`]): the state
 //! series `z(t) = sum_k z_k t^k` is built one order at a time from `(k+1) z_{k+1} =
 //! [f(z(t))]_k`, with `f` = Kepler + every term of the [`ForceLaw`], and the powers of
 //! `s = r^2` (`s^-3/2 .. s^-7/2`, `s^-p/2`, `s^-5/4`) by Miller's recurrence. No
@@ -10,11 +10,11 @@
 
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
-use crate::projection::project_delta;
-use crate::quadrature::gauss;
-use crate::real::{val, Real};
-use crate::system::ForceLaw;
-use crate::taylor::{horner, mul_k, pow_k, powt_k};
+use crate::physics::projection::project_delta;
+use crate::physics::quadrature::gauss;
+use crate::physics::real::{val, Real};
+use crate::physics::system::ForceLaw;
+use crate::physics::taylor::{horner, mul_k, pow_k, powt_k};
 
 /// Highest supported order p.
 pub const MAX_ORDER: usize = 30;
@@ -235,4 +235,28 @@ impl<T: Real> WindowMap<T> for Taylor<T> {
         }
         project_on_arc(&self.law, z, &tc, &w, h)
     }
+}
+
+/// `j1-taylor<p>[+proj]`.
+pub fn from_id(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
+    let (base, proj) = match id.strip_suffix("+proj") {
+        Some(b) => (b, true),
+        None => (id, false),
+    };
+    let order = base
+        .strip_prefix("j1-taylor")
+        .and_then(|p| p.parse::<usize>().ok())
+        .filter(|p| (1..=MAX_ORDER).contains(p))
+        .ok_or_else(|| {
+            Error::domain(
+                "arm",
+                id,
+                &format!("expected j1-taylor<p> with 1 <= p <= {MAX_ORDER}, e.g. j1-taylor7+proj"),
+            )
+        })?;
+    Ok(Taylor {
+        law: *law,
+        order,
+        proj,
+    })
 }

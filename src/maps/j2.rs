@@ -17,12 +17,12 @@
 //! `s -> PhiK_s(z + chi1(z, s))`).
 
 use crate::error::{Error, Result};
-use crate::kepler::{flow_chi_from, pullback, pullback_from};
 use crate::maps::WindowMap;
-use crate::projection::project_delta;
-use crate::quadrature::{gauss, GaussRule};
-use crate::real::{c, val, Dual, Real};
-use crate::system::{energy, ForceLaw};
+use crate::physics::kepler::{flow_chi_from, pullback, pullback_from};
+use crate::physics::projection::project_delta;
+use crate::physics::quadrature::{gauss, GaussRule};
+use crate::physics::real::{c, val, Dual, Real};
+use crate::physics::system::{energy, ForceLaw};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::f64::consts::PI;
@@ -547,6 +547,6 @@ impl<T: Real> WindowMap<T> for J2<T> {
 /// The exact interaction-picture endpoint `W_true(z) = PhiK_{-h}(Phi_true_h(z))` from one
 /// converged DOP853 solve of the window (for distillation targets and checks).
 pub fn w_true(law: &ForceLaw<f64>, z: &[f64; 4], h: f64, rtol: f64) -> Result<[f64; 4]> {
-    let end = crate::truth::one_window(law, z, h, rtol)?;
-    crate::kepler::flow_f64(&end, -h)
+    let end = crate::integrators::truth::one_window(law, z, h, rtol)?;
+    crate::physics::kepler::flow_f64(&end, -h)
 }

@@ -15,11 +15,11 @@
 //! mismatched cache file is detected (magic, key, length, checksum) and retrained.
 
 use crate::error::{Error, Result};
-use crate::kepler::flow_f64;
 use crate::maps::j1;
-use crate::maps::WindowMap;
+use crate::maps::{WindowMap, WindowRule};
 use crate::output::atomic_write;
-use crate::system::{radius, ForceLaw, State, System};
+use crate::physics::kepler::flow_f64;
+use crate::physics::system::{radius, ForceLaw, State, System};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -630,6 +630,51 @@ impl J2k {
     }
 }
 
+/// `j2k-d<d>[+proj|+proj-mid][:seed=N]` and the identity controls; trained (or loaded from
+/// the cache) for the fixed window of `rule`.
+pub fn from_id(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<J2k> {
+    let bad = |why: &str| Error::domain("arm", id, why);
+    let (id_main, seed) = match id.split_once(":seed=") {
+        Some((a, s)) => (
+            a,
+            Some(
+                s.parse::<u64>()
+                    .map_err(|_| bad("seed must be a non-negative integer"))?,
+            ),
+        ),
+        None => (id, None),
+    };
+    let (base, proj, arc) = if let Some(b) = id_main.strip_suffix("+proj-mid") {
+        (b, true, TargetArc::Midpoint)
+    } else if let Some(b) = id_main.strip_suffix("+proj") {
+        (b, true, TargetArc::Taylor7)
+    } else {
+        (id_main, false, TargetArc::Taylor7)
+    };
+    let h = match *rule {
+        WindowRule::Fixed(h) => h,
+        WindowRule::Orbits(_) => return Err(bad("J2K is trained for a fixed window (e.g. @isco)")),
+    };
+    let mut m = if base == "j2k-identity" {
+        J2k::identity(law, proj)
+    } else {
+        let d = base
+            .strip_prefix("j2k-d")
+            .and_then(|d| d.parse::<usize>().ok())
+            .filter(|d| (1..=20).contains(d))
+            .ok_or_else(|| bad("expected j2k-d<d> with 1 <= d <= 20, or j2k-identity"))?;
+        let mut cfg = J2kConfig::new(sys, d);
+        cfg.h = h;
+        cfg.proj = proj;
+        if let Some(s) = seed {
+            cfg.seed = s;
+        }
+        J2k::train(sys, law, &cfg)?
+    };
+    m.arc = arc;
+    Ok(m)
+}
+
 impl WindowMap<f64> for J2k {
     fn id(&self) -> String {
         let base = match self.degree {
@@ -671,7 +716,7 @@ impl WindowMap<f64> for J2k {
                     (z[2] + w[2]) * 0.5,
                     (z[3] + w[3]) * 0.5,
                 ];
-                let g = crate::quadrature::gauss(j1::target_nodes(h));
+                let g = crate::physics::quadrature::gauss(j1::target_nodes(h));
                 let (mut de, mut dl) = (0.0, 0.0);
                 for (s, wt) in g.nodes.iter().zip(&g.weights) {
                     let (e, l) = self.law.fluxes(&flow_f64(&m, s * h)?);
@@ -681,6 +726,6 @@ impl WindowMap<f64> for J2k {
                 (de * h, dl * h)
             }
         };
-        crate::projection::project_delta(z, de, dl, &end)
+        crate::physics::projection::project_delta(z, de, dl, &end)
     }
 }

@@ -1,13 +1,14 @@
 //! The arms: every window map of the paper behind one trait.
 //!
 //! A [`WindowMap`] advances a state by one window of length `h`; together with a
-//! [`WindowRule`](crate::chain::WindowRule) it is a benchmark row, a calibration floor and a
+//! [`WindowRule`] it is a benchmark row, a calibration floor and a
 //! forward model alike. Maps written over [`Real`] implement `WindowMap<T>` for every scalar,
 //! so a fit can differentiate through a whole chain by forward-mode AD.
 
 use crate::error::Result;
-use crate::real::Real;
+use crate::physics::real::Real;
 
+pub mod chain;
 pub mod j2;
 
 /// One window `z_n -> z_{n+1}` of length `h`.
@@ -24,4 +25,8 @@ pub trait WindowMap<T: Real = f64>: Send + Sync {
 
 pub mod j1;
 pub mod j2k;
+pub mod rk4;
+pub mod slim4;
 pub mod vacuum;
+
+pub use chain::WindowRule;

@@ -1,14 +1,14 @@
 //! The vacuum arm of a forward model: any map of the bench that can be chained with dual
 //! numbers (J2, J1) or, for derivative-free fits, in `f64` only (J2K).
 
-use crate::chain::WindowRule;
 use crate::error::{Error, Result};
+use crate::maps::chain::WindowRule;
 use crate::maps::j1::Taylor;
 use crate::maps::j2::J2;
 use crate::maps::j2k::J2k;
 use crate::maps::WindowMap;
-use crate::real::{lift, val, vals, Real};
-use crate::system::{Drag, ForceLaw, System};
+use crate::physics::real::{lift, val, vals, Real};
+use crate::physics::system::{Drag, ForceLaw, System};
 use std::sync::Arc;
 
 /// A forward model's vacuum map.
@@ -34,9 +34,9 @@ impl VacuumArm {
         if id.starts_with("j2-") {
             Ok(VacuumArm::J2(J2::from_id(id, law)?))
         } else if id.starts_with("j1-taylor") {
-            Ok(VacuumArm::J1(crate::arms::taylor(id, &law)?))
+            Ok(VacuumArm::J1(crate::maps::j1::from_id(id, &law)?))
         } else if id.starts_with("j2k-") {
-            Ok(VacuumArm::J2k(Arc::new(crate::arms::j2k(
+            Ok(VacuumArm::J2k(Arc::new(crate::maps::j2k::from_id(
                 id, sys, &law, rule,
             )?)))
         } else {

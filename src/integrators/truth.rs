@@ -10,10 +10,10 @@
 
 use crate::error::{Error, Result};
 use crate::integrators::dop853::{self, Dense, Options};
-use crate::system::{ang_mom, check_state, radius, ForceLaw, State, System};
+use crate::physics::system::{ang_mom, check_state, radius, ForceLaw, State, System};
 use std::f64::consts::PI;
 
-pub use crate::system::wrap;
+pub use crate::physics::system::wrap;
 
 /// A dense DOP853 truth trajectory.
 #[derive(Clone, Debug)]

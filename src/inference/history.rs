@@ -33,7 +33,7 @@ pub fn parse(text: &str, source: &str) -> Result<PhaseHistory> {
 }
 
 fn wrap(x: f64) -> f64 {
-    crate::system::wrap(x)
+    crate::physics::system::wrap(x)
 }
 
 impl PhaseHistory {

@@ -7,7 +7,7 @@
 //! yields derivatives by forward-mode AD (in the state and in the force parameters).
 
 use crate::error::{Error, Result};
-use crate::real::{c, val, Real};
+use crate::physics::real::{c, val, Real};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 

@@ -3,14 +3,14 @@
 //! Window maps (every J2 variant, RK4, Slim4, J1, J2K) chain on a window rule; RK45 and the
 //! DOP853 floor are adaptive and scored on their own accepted-step grids.
 
-use crate::chain::WindowRule;
 use crate::error::{Error, Result};
-use crate::integrators::{rk4::Rk4, slim4::Slim4};
-use crate::maps::j1::Taylor;
+use crate::maps::chain::WindowRule;
+use crate::maps::j1;
 use crate::maps::j2::J2;
-use crate::maps::j2k::{J2k, J2kConfig, TargetArc};
+use crate::maps::j2k;
 use crate::maps::WindowMap;
-use crate::system::{ForceLaw, System};
+use crate::maps::{rk4::Rk4, slim4::Slim4};
+use crate::physics::system::{ForceLaw, System};
 
 /// A runnable bench row.
 pub enum Arm {
@@ -115,8 +115,8 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
                 "rk4" => Box::new(Rk4 { law: *law }),
                 "slim4" => Box::new(Slim4 { law: *law }),
                 a if a.starts_with("j2-") => Box::new(J2::from_id(a, *law)?),
-                a if a.starts_with("j1-taylor") => Box::new(taylor(a, law)?),
-                a if a.starts_with("j2k-") => Box::new(j2k(a, sys, law, &rule)?),
+                a if a.starts_with("j1-taylor") => Box::new(j1::from_id(a, law)?),
+                a if a.starts_with("j2k-") => Box::new(j2k::from_id(a, sys, law, &rule)?),
                 a => {
                     return Err(Error::domain(
                         "arm",
@@ -139,75 +139,6 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
 
 const OTHER_IDS: &str =
     "j1-taylor<p>[+proj], j2k-d<d>[+proj|+proj-mid][:seed=N], j2k-identity[+proj|+proj-mid]";
-
-/// `j1-taylor<p>[+proj]`.
-pub fn taylor(id: &str, law: &ForceLaw<f64>) -> Result<Taylor> {
-    let (base, proj) = match id.strip_suffix("+proj") {
-        Some(b) => (b, true),
-        None => (id, false),
-    };
-    let order = base
-        .strip_prefix("j1-taylor")
-        .and_then(|p| p.parse::<usize>().ok())
-        .filter(|p| (1..=crate::maps::j1::MAX_ORDER).contains(p))
-        .ok_or_else(|| {
-            Error::domain(
-                "arm",
-                id,
-                "expected j1-taylor<p> with 1 <= p <= 30, e.g. j1-taylor7+proj",
-            )
-        })?;
-    Ok(Taylor {
-        law: *law,
-        order,
-        proj,
-    })
-}
-
-/// `j2k-d<d>[+proj|+proj-mid][:seed=N]` and the identity controls; trained (or loaded from
-/// the cache) for the fixed window of `rule`.
-pub fn j2k(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<J2k> {
-    let bad = |why: &str| Error::domain("arm", id, why);
-    let (id_main, seed) = match id.split_once(":seed=") {
-        Some((a, s)) => (
-            a,
-            Some(
-                s.parse::<u64>()
-                    .map_err(|_| bad("seed must be a non-negative integer"))?,
-            ),
-        ),
-        None => (id, None),
-    };
-    let (base, proj, arc) = if let Some(b) = id_main.strip_suffix("+proj-mid") {
-        (b, true, TargetArc::Midpoint)
-    } else if let Some(b) = id_main.strip_suffix("+proj") {
-        (b, true, TargetArc::Taylor7)
-    } else {
-        (id_main, false, TargetArc::Taylor7)
-    };
-    let h = match *rule {
-        WindowRule::Fixed(h) => h,
-        WindowRule::Orbits(_) => return Err(bad("J2K is trained for a fixed window (e.g. @isco)")),
-    };
-    let mut m = if base == "j2k-identity" {
-        J2k::identity(law, proj)
-    } else {
-        let d = base
-            .strip_prefix("j2k-d")
-            .and_then(|d| d.parse::<usize>().ok())
-            .filter(|d| (1..=20).contains(d))
-            .ok_or_else(|| bad("expected j2k-d<d> with 1 <= d <= 20, or j2k-identity"))?;
-        let mut cfg = J2kConfig::new(sys, d);
-        cfg.h = h;
-        cfg.proj = proj;
-        if let Some(s) = seed {
-            cfg.seed = s;
-        }
-        J2k::train(sys, law, &cfg)?
-    };
-    m.arc = arc;
-    Ok(m)
-}
 
 const J2_IDS: &str =
     "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj)";

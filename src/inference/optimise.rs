@@ -11,8 +11,8 @@
 //! loses the orbit gives a large cost and a counted warning, never a crash.
 
 use crate::error::{Error, Result};
-use crate::forward::Forward;
-use crate::real::{val, DualSVec64};
+use crate::inference::forward::Forward;
+use crate::physics::real::{val, DualSVec64};
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::gradientdescent::SteepestDescent;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -30,7 +30,7 @@ pub const FAIL_COST: f64 = 1e3;
 /// The fit objective: RMS phase residual (rad) of the forward model against the data.
 pub struct Objective<'a> {
     pub fwd: &'a Forward,
-    pub data: &'a crate::forward::DataFn<'a>,
+    pub data: &'a crate::inference::forward::DataFn<'a>,
     /// Bounds on each parameter (power law: theta = (ln kappa, p)).
     pub bounds: Vec<[f64; 2]>,
     /// Gradients by the adjoint sweep (otherwise forward-mode AD over the parameters).
@@ -44,7 +44,7 @@ pub struct Objective<'a> {
 impl<'a> Objective<'a> {
     pub fn new(
         fwd: &'a Forward,
-        data: &'a crate::forward::DataFn<'a>,
+        data: &'a crate::inference::forward::DataFn<'a>,
         kappa_bounds: [f64; 2],
         p_bounds: [f64; 2],
     ) -> Self {
@@ -64,7 +64,7 @@ impl<'a> Objective<'a> {
     /// `adjoint`: gradients by the adjoint sweep.
     pub fn free(
         fwd: &'a Forward,
-        data: &'a crate::forward::DataFn<'a>,
+        data: &'a crate::inference::forward::DataFn<'a>,
         n: usize,
         bound: f64,
         adjoint: bool,

@@ -13,8 +13,8 @@
 //! absolute, would fix lambda only to ~1e-7).
 
 use crate::error::{Error, Result};
-use crate::real::{c, val, Real};
-use crate::system::ang_mom;
+use crate::physics::real::{c, val, Real};
+use crate::physics::system::ang_mom;
 
 /// Relative margin (of `|E_min|`) below the circular minimum `-1/(2 L*^2)` that is taken as
 /// rounding and projected onto the circular orbit (lambda = 0); larger deficits are an error.
@@ -144,7 +144,7 @@ pub fn project_excess<T: Real>(w: &[T; 4], excess: T, l_target: T) -> Result<[T;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::system::{ang_mom, energy};
+    use crate::physics::system::{ang_mom, energy};
 
     #[test]
     fn lands_on_both_targets() {

@@ -7,8 +7,8 @@
 
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
-use crate::real::{DualSVec64, Real};
-use crate::system::{ForceLaw, State};
+use crate::physics::real::{DualSVec64, Real};
+use crate::physics::system::{ForceLaw, State};
 use nalgebra::{Matrix4, Vector4};
 
 /// Slim4 window map (id `slim4`).

@@ -8,14 +8,14 @@
 //! on a coarse grid; and a [`Score`] whose track was lost says so before its phase figure.
 
 use crate::error::{Error, Result};
-use crate::system::{radius, State, System};
+use crate::physics::system::{radius, State, System};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::fmt;
 
-impl Reference for crate::truth::Truth {
+impl Reference for crate::integrators::truth::Truth {
     fn state_at(&self, t: f64) -> Result<State> {
-        crate::truth::Truth::state_at(self, t)
+        crate::integrators::truth::Truth::state_at(self, t)
     }
     fn t_max(&self) -> f64 {
         self.t_end()
@@ -136,7 +136,7 @@ impl fmt::Display for Score {
     }
 }
 
-pub use crate::system::wrap;
+pub use crate::physics::system::wrap;
 
 /// The value congruent to `raw_wrapped` modulo 2 pi nearest to `prev` (continuation step).
 pub fn unwrap_diff(prev: f64, raw_wrapped: f64) -> f64 {

@@ -15,14 +15,14 @@
 //! window endpoints; endpoints past the data's end are masked. Generic over [`Real`]: with
 //! dual parameters the residuals carry exact derivatives through the whole chain.
 
-use crate::chain::{self, Chain, WindowRule};
 use crate::error::{Error, Result};
+use crate::inference::rates::{Rate, RateModel};
+use crate::maps::chain::{self, Chain, WindowRule};
 use crate::maps::vacuum::{Lifted, VacuumArm};
 use crate::maps::WindowMap;
-use crate::projection::project_delta;
-use crate::rates::{Rate, RateModel};
-use crate::real::{c, lift, val, vals, DualSVec64, Real};
-use crate::system::{check_state, semi_major, Drag, ForceLaw, System};
+use crate::physics::projection::project_delta;
+use crate::physics::real::{c, lift, val, vals, DualSVec64, Real};
+use crate::physics::system::{check_state, semi_major, Drag, ForceLaw, System};
 use std::f64::consts::PI;
 
 /// How the trial rate enters the model.
@@ -161,8 +161,8 @@ impl Forward {
         if let Some(th) = theta {
             law.drag = Some(Self::drag(th));
         }
-        let truth = crate::truth::Truth::solve(&self.sys, &law, self.t_end, rtol)?;
-        let step = crate::system::t_orb(&self.sys.z0())?;
+        let truth = crate::integrators::truth::Truth::solve(&self.sys, &law, self.t_end, rtol)?;
+        let step = crate::physics::system::t_orb(&self.sys.z0())?;
         let n = (self.t_end / step).floor() as usize;
         let mut t = Vec::with_capacity(n + 1);
         let mut ang = Vec::with_capacity(n + 1);
@@ -413,7 +413,7 @@ pub fn law_with(sys: &System, kappa: f64, p: f64, beta: f64) -> ForceLaw<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::real::DualSVec64;
+    use crate::physics::real::DualSVec64;
 
     fn model(entry: Entry, arm: &str) -> Forward {
         let sys = System::paper();

@@ -5,7 +5,7 @@
 //! `dL/dE = 1/omega`. Generic over [`Real`] in both parameters and state, so fits get exact
 //! derivatives by forward-mode AD through the chained map.
 
-use crate::real::{c, Real};
+use crate::physics::real::{c, Real};
 use serde::{Deserialize, Serialize};
 
 /// A family of secular energy rates.
@@ -290,7 +290,7 @@ impl RateModel for Rate {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::system::{energy, ForceLaw};
+    use crate::physics::system::{energy, ForceLaw};
 
     #[test]
     fn power_law_is_the_circular_energy_rate_of_the_drag_force() {
@@ -314,7 +314,7 @@ mod tests {
     /// `edot_grad` against forward-mode AD of `edot` for every family, and power laws exact.
     #[test]
     fn rate_gradients_match_ad_and_power_laws_are_exact() {
-        use crate::real::Dual64;
+        use crate::physics::real::Dual64;
         let span = LogSpan {
             a_min: 0.55,
             a_max: 1.0,

@@ -3,8 +3,8 @@
 //! message that names the file and the field.
 
 use crate::error::{Error, Result};
-use crate::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
-use crate::system::System;
+use crate::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
+use crate::physics::system::System;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -617,7 +617,7 @@ impl FitSpec {
                 &format!("the span 0 .. {t_end:e} would be sampled at {rows:.3e} rows (limit {MAX_ROWS:.0e}); raise data.dt_isco or lower system.frac"),
             );
         }
-        match crate::chain::WindowRule::parse(&self.model.window, &sys) {
+        match crate::maps::chain::WindowRule::parse(&self.model.window, &sys) {
             Err(e) => {
                 return bad(
                     "model.window",
@@ -628,8 +628,8 @@ impl FitSpec {
             Ok(rule) => {
                 // an upper bound: no window is shorter than the ISCO orbit
                 let h_min = match rule {
-                    crate::chain::WindowRule::Fixed(h) => h,
-                    crate::chain::WindowRule::Orbits(k) => k * sys.t_isco,
+                    crate::maps::chain::WindowRule::Fixed(h) => h,
+                    crate::maps::chain::WindowRule::Orbits(k) => k * sys.t_isco,
                 };
                 let n = t_end / h_min;
                 if !(n <= MAX_WINDOWS) {

@@ -3,18 +3,18 @@
 //! rate (Chebyshev or MLP log-rate) also gets its recovered rate tabulated over the swept
 //! span against the injection, its local exponent audited, and its gradient's cost timed.
 
-use crate::chain::WindowRule;
 use crate::error::{Error, Result};
-use crate::fit::{self, Objective, RunResult};
-use crate::fitspec::FitSpec;
-use crate::forward::{law_with, DataFn, Entry, Forward};
-use crate::io::PhaseHistory;
+use crate::inference::forward::{law_with, DataFn, Entry, Forward};
+use crate::inference::history::PhaseHistory;
+use crate::inference::optimise::{self, Objective, RunResult};
+use crate::inference::rates::{PowerLaw, Rate, RateModel};
+use crate::inference::spec::FitSpec;
+use crate::integrators::truth::Truth;
+use crate::maps::chain::WindowRule;
 use crate::maps::j2::J2;
 use crate::maps::vacuum::VacuumArm;
-use crate::rates::{PowerLaw, Rate, RateModel};
-use crate::real::Dual64;
-use crate::system::{t_orb, System};
-use crate::truth::Truth;
+use crate::physics::real::Dual64;
+use crate::physics::system::{t_orb, System};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
@@ -305,7 +305,10 @@ fn free_rate_report(
     let rate = fwd.rate;
     let data = data_fn(&prep.data);
     let ch = fwd.chain::<f64>(Some(theta))?;
-    let a_end: Vec<f64> = ch.z.iter().map(crate::system::semi_major).collect();
+    let a_end: Vec<f64> =
+        ch.z.iter()
+            .map(crate::physics::system::semi_major)
+            .collect();
     // within the rate's own domain (outside it a free rate is held constant)
     let [d0, d1] = spec.model.a_span;
     let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min).max(d0);
@@ -647,10 +650,10 @@ fn run_method(
     spec: &FitSpec,
 ) -> Result<RunResult> {
     let mut r = match method {
-        "nelder-mead" => fit::nelder_mead(obj, theta0, spec.fit.nm_iters),
-        "lbfgs" => fit::lbfgs(obj, theta0, spec.fit.lbfgs_iters),
-        "gradient-descent" => fit::gradient_descent(obj, theta0, spec.fit.gd_iters),
-        "lm" => fit::levenberg_marquardt(obj, theta0, spec.fit.lm_iters),
+        "nelder-mead" => optimise::nelder_mead(obj, theta0, spec.fit.nm_iters),
+        "lbfgs" => optimise::lbfgs(obj, theta0, spec.fit.lbfgs_iters),
+        "gradient-descent" => optimise::gradient_descent(obj, theta0, spec.fit.gd_iters),
+        "lm" => optimise::levenberg_marquardt(obj, theta0, spec.fit.lm_iters),
         other => Err(Error::msg(format!("unknown fit method {other:?}"))),
     }?;
     let rate = obj.fwd.rate;

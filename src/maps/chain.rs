@@ -6,8 +6,8 @@
 
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
-use crate::real::{c, val, vals, Real};
-use crate::system::{check_state, semi_major, State, System};
+use crate::physics::real::{c, val, vals, Real};
+use crate::physics::system::{check_state, semi_major, State, System};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -30,8 +30,8 @@ impl WindowRule {
                 if !(val(a) > 0.0) || !val(a).is_finite() {
                     return Err(Error::Escape {
                         t: f64::NAN,
-                        r: val(crate::system::radius(z)),
-                        energy: val(crate::system::energy(z)),
+                        r: val(crate::physics::system::radius(z)),
+                        energy: val(crate::physics::system::energy(z)),
                     });
                 }
                 Ok((a * a * a).sqrt() * (2.0 * PI * k))

@@ -5,13 +5,16 @@
 //! first `min(windows, TIMING_WINDOWS)` windows (release build); adaptive arms report
 //! wall time per accepted step and their force-evaluation count.
 
-use crate::arms::{self, Arm};
-use crate::chain;
+pub mod registry;
+pub mod scoring;
+
+use crate::bench::scoring::{score, Score};
 use crate::error::Result;
 use crate::integrators::rk45;
-use crate::scoring::{score, Score};
-use crate::system::{ForceLaw, System};
-use crate::truth::Truth;
+use crate::integrators::truth::Truth;
+use crate::maps::chain;
+use crate::physics::system::{ForceLaw, System};
+use registry::Arm;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -53,7 +56,7 @@ pub fn run_row(
     truth_err: f64,
     frac: f64,
 ) -> Result<BenchRow> {
-    let spec = arms::parse(id, sys, law)?;
+    let spec = registry::parse(id, sys, law)?;
     let t_end = sys.t_end(frac);
     let z0 = sys.z0();
     let t0 = Instant::now();

@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
-use crate::system::{ForceLaw, State};
+use crate::physics::system::{ForceLaw, State};
 
 /// RK4 window map (id `rk4`).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -7,7 +7,7 @@
 //! state. Conserves E and L to rounding; the Jacobian is symplectic.
 
 use crate::error::{Error, Result};
-use crate::real::{lift, val, Dual, Real};
+use crate::physics::real::{lift, val, Dual, Real};
 use nalgebra::Matrix4;
 
 /// Stumpff functions `(c2(z), c3(z))`, series for small |z|.
@@ -240,7 +240,7 @@ pub fn pullback_from<T: Real>(
 
 /// The 4x4 Jacobian `M(h; z) = dPhiK_h(z)/dz` by forward-mode AD, with the endpoint.
 pub fn jacobian(z: &[f64; 4], h: f64) -> Result<([f64; 4], Matrix4<f64>)> {
-    use crate::real::DualSVec64;
+    use crate::physics::real::DualSVec64;
     let mut zd: [DualSVec64<4>; 4] = lift(z);
     for (i, zi) in zd.iter_mut().enumerate() {
         *zi = zi.derivative(i);
@@ -273,7 +273,7 @@ pub fn symplectic_j() -> Matrix4<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::system::{ang_mom, energy};
+    use crate::physics::system::{ang_mom, energy};
 
     fn states() -> Vec<[f64; 4]> {
         vec![

@@ -8,7 +8,7 @@
 //! [`Series`] wraps the same recurrences for whole truncated `f64` series. Generic over
 //! [`Real`], so dual numbers carry derivatives through every coefficient.
 
-use crate::real::Real;
+use crate::physics::real::Real;
 
 /// Coefficient `k` of `a * b`.
 #[inline(always)]

@@ -1,0 +1,9 @@
+//! Inference: rate models, phase histories, fit specs, forward models (with their adjoint),
+//! optimisers and the instrument (data checks, floors, audits, verdicts, landscapes).
+
+pub mod forward;
+pub mod history;
+pub mod instrument;
+pub mod optimise;
+pub mod rates;
+pub mod spec;

@@ -1,0 +1,10 @@
+//! Physics: the scalar trait, the binary and its forces, the Kepler flow, truncated Taylor
+//! series, Gauss–Legendre quadrature and the shell projection. Everything here is written
+//! once over [`real::Real`] and depends on nothing above it.
+
+pub mod kepler;
+pub mod projection;
+pub mod quadrature;
+pub mod real;
+pub mod system;
+pub mod taylor;
