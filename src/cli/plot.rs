@@ -9,6 +9,23 @@ use std::path::{Path, PathBuf};
 const W: u32 = 1000;
 const H: u32 = 720;
 
+/// DejaVu Sans, embedded so that text renders through ab_glyph (pure Rust) with no system
+/// font or fontconfig; licence in assets/DejaVuSans-LICENSE.txt.
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+
+/// Registers the embedded font as "sans-serif" (the family every figure names), once.
+fn register_font() -> Result<()> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::msg("the embedded font could not be read"))
+    }
+}
+
 /// Kind of a marked point on a heatmap.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MarkStyle {
@@ -270,6 +287,7 @@ fn draw_heatmap(
     let (x0, x1) = (xe[0], xe[xs.len()]);
     let (y0, y1) = (ye[0], ye[ys.len()]);
 
+    register_font()?;
     let root = BitMapBackend::new(tmp, (W, H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
     let (main, bar) = root.split_horizontally(W - 150);
@@ -501,6 +519,7 @@ fn draw_lines(
         (y0, y1)
     };
     let span = span.filter(|s| s.0.is_finite() && s.1.is_finite());
+    register_font()?;
     let root = BitMapBackend::new(tmp, (W, H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
     macro_rules! body {
