@@ -137,7 +137,13 @@ impl PhaseHistory {
             let d = raw[k] - raw[k - 1];
             let s = if wrapped { wrap(d) } else { d };
             if s.abs() >= PI {
-                return Err(err(lines_of[k], format!("phase step {s:.4} rad >= pi from the previous row: sampling too coarse to unwrap")));
+                // a step that overflows f64 (phases near +-1.8e308) is named by its two values
+                let step = if s.is_finite() {
+                    format!("{s:.4} rad")
+                } else {
+                    format!("from {:e} to {:e}", raw[k - 1], raw[k])
+                };
+                return Err(err(lines_of[k], format!("phase step {step} >= pi from the previous row: sampling too coarse to unwrap")));
             }
             steps.push(s);
         }

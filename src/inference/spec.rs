@@ -609,12 +609,20 @@ impl FitSpec {
             );
         }
         let t_end = sys.t_end(f);
+        // a count for a message: an overflow to inf is shown as "more than 1e308"
+        let count = |x: f64| {
+            if x.is_finite() {
+                format!("{x:.3e}")
+            } else {
+                "more than 1e308".into()
+            }
+        };
         let rows = t_end / (self.data.dt_isco * sys.t_isco);
         if !(rows <= MAX_ROWS) {
             return bad(
                 "data.dt_isco",
                 format!("{:e}", self.data.dt_isco),
-                &format!("the span 0 .. {t_end:e} would be sampled at {rows:.3e} rows (limit {MAX_ROWS:.0e}); raise data.dt_isco or lower system.frac"),
+                &format!("the span 0 .. {t_end:e} would be sampled at {} rows (limit {MAX_ROWS:.0e}); raise data.dt_isco or lower system.frac", count(rows)),
             );
         }
         match crate::maps::chain::WindowRule::parse(&self.model.window, &sys) {
@@ -636,7 +644,7 @@ impl FitSpec {
                     return bad(
                         "model.window",
                         format!("{:?}", self.model.window),
-                        &format!("the span could take up to {n:.3e} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window"),
+                        &format!("the span could take up to {} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window", count(n)),
                     );
                 }
             }
@@ -675,6 +683,14 @@ impl FitSpec {
                 format!("[{p0}, {p1}]"),
                 "need lower < upper, finite",
             );
+        }
+        if let Some(s) = self
+            .fit
+            .starts
+            .iter()
+            .find(|s| !s.iter().all(|v| v.is_finite()))
+        {
+            return bad("fit.starts", format!("{s:?}"), "every start must be finite");
         }
         if self.fit.starts.is_empty() {
             return bad("fit.starts", "[]".into(), "need at least one start");
@@ -716,14 +732,23 @@ impl FitSpec {
                 "each size in 2..=400",
             );
         }
-        if !(self.audit.ratio_max > 0.0) || !(self.audit.null_ratio > 0.0) {
+        let [pp0, pp1] = self.audit.p_physical;
+        if !(pp0 < pp1 && pp0.is_finite() && pp1.is_finite()) {
+            return bad(
+                "audit.p_physical",
+                format!("[{pp0}, {pp1}]"),
+                "need lower < upper, finite",
+            );
+        }
+        let finite_pos = |v: f64| v > 0.0 && v.is_finite();
+        if !finite_pos(self.audit.ratio_max) || !finite_pos(self.audit.null_ratio) {
             return bad(
                 "audit",
                 format!(
                     "ratio_max {}, null_ratio {}",
                     self.audit.ratio_max, self.audit.null_ratio
                 ),
-                "must be > 0",
+                "must be finite and > 0",
             );
         }
         Ok(())
