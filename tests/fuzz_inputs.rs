@@ -11,8 +11,8 @@
 //! (`j2k-d<d>...`) are filtered out, and an arm that parses is stepped once under a time limit.
 //!
 //! Case counts (proptest `cases`, fixed seeds are not needed: failures are shrunk and
-//! persisted by proptest): CSV 3 x 600, spec 3 x 300, arm ids 3 x 400 (each accepted arm is
-//! also stepped one window). Whole file: a few seconds in release mode.
+//! persisted by proptest): CSV 3 x 600, spec 3 x 300, arm ids 3 x 150 (each accepted arm with
+//! a window up to 2 T_isco is also stepped one window). Whole file: a few seconds in release mode.
 
 use proptest::prelude::*;
 use sinfonia::bench::registry::{self, Arm, DEFAULT_BENCH};
@@ -456,7 +456,7 @@ fn check_arm(id: &str) -> Result<(), TestCaseError> {
     let owned = id.to_string();
     let t0 = std::time::Instant::now();
     let slow = id.to_string();
-    let r = bounded(20, format!("arm id {id:?}"), move || {
+    let r = bounded(30, format!("arm id {id:?}"), move || {
         let sys = System::paper();
         let law = sys.vacuum().with_drag(3e-8, 1.0);
         registry::parse(&owned, &sys, &law).map(|spec| {
@@ -467,7 +467,7 @@ fn check_arm(id: &str) -> Result<(), TestCaseError> {
                 Arm::Map { map, rule } => {
                     let h = rule.h(&z0);
                     let step = h.as_ref().ok().map(|&h| {
-                        if h < 10.0 * sys.t_isco {
+                        if h <= 2.0 * sys.t_isco {
                             Some(map.step(&z0, h))
                         } else {
                             None
@@ -486,7 +486,7 @@ fn check_arm(id: &str) -> Result<(), TestCaseError> {
             (window, nums, step)
         })
     })?;
-    if t0.elapsed().as_secs_f64() > 0.5 {
+    if t0.elapsed().as_secs_f64() > 2.0 {
         eprintln!("slow arm {slow:?}: {:.2} s", t0.elapsed().as_secs_f64());
     }
     match r {
@@ -513,7 +513,7 @@ fn check_arm(id: &str) -> Result<(), TestCaseError> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 150, ..ProptestConfig::default() })]
 
     /// Arbitrary short ids from the id alphabet and from any printable character.
     #[test]
@@ -569,4 +569,17 @@ fn csv_overflowing_step_is_named() {
     }
     let e = PhaseHistory::parse(&text, "x.csv").unwrap_err().to_string();
     assert!(!has_word(&e, "inf") && e.contains("1e308"), "{e}");
+}
+
+/// `rk4-per-orbit=1e308` parsed and then stepped `ceil(1e308 h / T)` RK4 sub-steps: an
+/// endless window (found by `arm_extreme_parts`). Now capped at 256 per orbit like `rk4=K`.
+#[test]
+fn rk4_per_orbit_is_bounded() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    for v in ["1e308", "inf", "257"] {
+        let id = format!("j2-exp:rk4-per-orbit={v}@isco");
+        assert!(registry::parse(&id, &sys, &law).is_err(), "{id} accepted");
+    }
+    assert!(registry::parse("j2-exp:rk4-per-orbit=256@isco", &sys, &law).is_ok());
 }

@@ -145,8 +145,12 @@ impl J2<f64> {
                 "mid" => m.exp = Exponential::Midpoint(count()?),
                 "rk4" => m.exp = Exponential::Rk4(count()?),
                 "rk4-per-orbit" => {
+                    // at most 256 per orbit, like rk4=K: 1e308 would be an endless step
                     m.exp = Exponential::Rk4PerOrbit(
-                        v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?,
+                        v.parse::<f64>()
+                            .ok()
+                            .filter(|x| *x > 0.0 && *x <= 256.0)
+                            .ok_or_else(bad)?,
                     )
                 }
                 "tol" => {
