@@ -1,20 +1,16 @@
-//! `sinfonia fit`, `sinfonia landscape` and `sinfonia run` (the main job).
+//! `sinfonia fit`: fit a hidden drag to a phase history, and the pieces the main job shares
+//! (preparing under a spinner, the summary, the dephasing plots).
 
-use crate::cli::plot::{self, Mark, MarkStyle, Series};
+use crate::cli::plot::{self, Series};
 use crate::error::{Error, Result};
 use crate::inference::forward::continued_residuals;
-use crate::inference::instrument::{self, data_fn, FitReport, Landscape, Prepared};
-use crate::inference::rates::RateModel;
-use crate::inference::spec::FitSpec;
+use crate::inference::instrument::{self, data_fn, FitReport, Prepared};
+use crate::inference::rates::{RateModel, PAPER_KAPPA};
+use crate::inference::spec::FitPlan;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::real::val;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-
-/// The paper's injection, embedded so the main job runs from any directory.
-pub const PAPER_DRAG: &str = include_str!("../../fits/paper-drag.toml");
-/// The vacuum null, embedded.
-pub const VACUUM_NULL: &str = include_str!("../../fits/vacuum-null.toml");
 
 #[derive(clap::Args, Debug)]
 pub struct FitArgs {
@@ -32,38 +28,7 @@ pub struct FitArgs {
     pub out: Option<PathBuf>,
 }
 
-#[derive(clap::Args, Debug)]
-pub struct LandscapeArgs {
-    /// Fit spec (TOML).
-    pub spec: PathBuf,
-    /// A phase history replacing the spec's data source.
-    #[arg(long)]
-    pub data: Option<PathBuf>,
-    /// Grid `NxM` (kappa x p), overriding the spec's.
-    #[arg(long, allow_hyphen_values = true)]
-    pub grid: Option<String>,
-    /// PNG heatmap path (default: <name>-landscape.png).
-    #[arg(long)]
-    pub png: Option<PathBuf>,
-    /// CSV path (default: <name>-landscape.csv beside the PNG).
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct RunArgs {
-    /// Output directory (created if missing).
-    #[arg(long, default_value = "sinfonia-out")]
-    pub out: PathBuf,
-    /// Landscape grid `NxM` (kappa x p), overriding the spec's.
-    #[arg(long, allow_hyphen_values = true)]
-    pub grid: Option<String>,
-    /// Skip the landscape.
-    #[arg(long)]
-    pub no_landscape: bool,
-}
-
-fn spinner(msg: &str) -> ProgressBar {
+pub(crate) fn spinner(msg: &str) -> ProgressBar {
     let pb = ProgressBar::new_spinner();
     pb.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}").unwrap());
     pb.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -71,47 +36,38 @@ fn spinner(msg: &str) -> ProgressBar {
     pb
 }
 
-fn parse_grid(s: &str) -> Result<[usize; 2]> {
-    let bad = || Error::domain("grid", s, "expected NxM with 2 <= N, M <= 400, e.g. 21x21");
-    let (a, b) = s.split_once('x').ok_or_else(bad)?;
-    let n: usize = a.trim().parse().map_err(|_| bad())?;
-    let m: usize = b.trim().parse().map_err(|_| bad())?;
-    if !(2..=400).contains(&n) || !(2..=400).contains(&m) {
-        return Err(bad());
-    }
-    Ok([n, m])
-}
-
-fn spec_dir(p: &Path) -> PathBuf {
+pub(crate) fn spec_dir(p: &Path) -> PathBuf {
     p.parent()
         .map(|d| d.to_path_buf())
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
+pub(crate) fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
     let s = serde_json::to_string_pretty(v).map_err(|e| Error::msg(e.to_string()))?;
     atomic_write(path, s.as_bytes())
 }
 
-fn prepare(spec: &FitSpec, dir: &Path, data: Option<&Path>) -> Result<Prepared> {
+/// Prepare a plan's data and forward model under a spinner.
+pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result<Prepared> {
     let pb = spinner(&format!(
         "{}: truth solves (DOP853, rtol {:e})",
-        spec.name, spec.data.rtol
+        plan.name(),
+        plan.spec.data.rtol
     ));
-    let r = instrument::prepare(spec, dir, data);
+    let r = instrument::prepare(plan, dir, data);
     pb.finish_and_clear();
     r.map_err(|e| match e {
         Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. } => {
             Error::msg(format!(
                 "{}: a truth solve did not reach the span end (system.frac = {} t_coal): {e}; lower system.frac or the injected data.kappa / data.beta",
-                spec.name, spec.system.frac
+                plan.name(), plan.spec.system.frac
             ))
         }
         e => e,
     })
 }
 
-fn check_data_file(d: Option<&Path>) -> Result<()> {
+pub(crate) fn check_data_file(d: Option<&Path>) -> Result<()> {
     match d {
         Some(d) if !d.is_file() => Err(Error::msg(format!(
             "data file {} does not exist",
@@ -121,10 +77,11 @@ fn check_data_file(d: Option<&Path>) -> Result<()> {
     }
 }
 
-fn fit(spec: &FitSpec, prep: &Prepared) -> Result<FitReport> {
-    let pb = spinner(&format!("{}: fitting", spec.name));
-    let r = instrument::run_fit(spec, prep, &|m| {
-        pb.set_message(format!("{}: {m}", spec.name))
+/// Fit and audit under a spinner that shows the instrument's progress.
+pub(crate) fn fit_with_progress(plan: &FitPlan, prep: &Prepared) -> Result<FitReport> {
+    let pb = spinner(&format!("{}: fitting", plan.name()));
+    let r = instrument::fit_and_audit(plan, prep, &|m| {
+        pb.set_message(format!("{}: {m}", plan.name()))
     });
     pb.finish_and_clear();
     r
@@ -133,8 +90,8 @@ fn fit(spec: &FitSpec, prep: &Prepared) -> Result<FitReport> {
 /// Human summary of a fit.
 pub fn summary(r: &FitReport) -> String {
     let mut s = format!(
-        "{}: forward model {}@{} (trial rate: {}), {} windows, data: {}\n",
-        r.spec, r.arm, r.window, r.entry, r.windows, r.data_source
+        "{}: forward model {}@{} (trial rate: {}), {} residuals, data: {}\n",
+        r.spec, r.arm, r.window, r.entry, r.residuals, r.data_source
     );
     match &r.free_rate {
         None => s.push_str(&format!("  kappa = {:.6e}   p = {:.6}\n", r.kappa, r.p)),
@@ -155,7 +112,7 @@ pub fn summary(r: &FitReport) -> String {
                 ));
             }
             s.push_str(&format!(
-                "  max |Edot| / (3e-8 a^-2) over the swept span = {:.3e}\n",
+                "  max |Edot| / ({PAPER_KAPPA:e} a^-2) over the swept span = {:.3e}\n",
                 f.max_rate_over_paper
             ));
             s.push_str(&format!(
@@ -187,8 +144,8 @@ pub fn summary(r: &FitReport) -> String {
             ));
         } else {
             s.push_str(&format!(
-                "  vacuum data: kappa / 3e-8 = {:.3e}\n",
-                r.kappa / 3e-8
+                "  vacuum data: kappa / {PAPER_KAPPA:e} = {:.3e}\n",
+                r.kappa / PAPER_KAPPA
             ));
         }
     }
@@ -220,7 +177,7 @@ pub fn summary(r: &FitReport) -> String {
 
 /// Dephasing against the vacuum truth of the data, the vacuum model and the fitted model,
 /// and the fitted model's residual, as two PNGs in `dir`.
-fn dephasing_plots(
+pub(crate) fn dephasing_plots(
     dir: &Path,
     name: &str,
     prep: &Prepared,
@@ -356,92 +313,11 @@ fn rate_outputs(
     Ok(vec![csv, png])
 }
 
-/// Landscape of a prepared fit, written as CSV and PNG.
-fn landscape(
-    spec: &FitSpec,
-    prep: &Prepared,
-    grid: [usize; 2],
-    png: &Path,
-    csv: &Path,
-    fitted: Option<&FitReport>,
-) -> Result<Landscape> {
-    let n = (grid[0] * grid[1]) as u64;
-    let pb = ProgressBar::new(n);
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] landscape {bar:30} {pos}/{len} eta {eta}",
-        )
-        .unwrap(),
-    );
-    let tick = || pb.inc(1);
-    let l = instrument::landscape(
-        &prep.forward,
-        &prep.data,
-        spec.landscape.kappa,
-        spec.landscape.p,
-        grid,
-        &tick,
-    );
-    pb.finish_and_clear();
-    atomic_write(csv, l.to_csv().as_bytes())?;
-    let mut marks = Vec::new();
-    if let Some(inj) = &prep.injection {
-        if inj.kappa > 0.0 {
-            marks.push(Mark {
-                x: inj.kappa,
-                y: inj.p,
-                label: "injection".into(),
-                style: MarkStyle::Injection,
-            });
-        }
-    }
-    for s in &spec.fit.starts {
-        marks.push(Mark {
-            x: s[0],
-            y: s[1],
-            label: "start".into(),
-            style: MarkStyle::Start,
-        });
-    }
-    if let Some(r) = fitted {
-        marks.push(Mark {
-            x: r.kappa,
-            y: r.p,
-            label: "fitted minimum".into(),
-            style: MarkStyle::Minimum,
-        });
-    }
-    plot::heatmap(
-        png,
-        &l.kappa,
-        &l.p,
-        &l.rms,
-        "kappa",
-        "p",
-        &format!(
-            "{}: RMS phase residual, {}@{} ({})",
-            spec.name,
-            spec.model.arm,
-            spec.model.window,
-            prep.forward.entry.name()
-        ),
-        "RMS [rad]",
-        true,
-        &marks,
-    )?;
-    Ok(l)
-}
-
-pub fn run_fit(a: &FitArgs) -> Result<()> {
-    let spec = FitSpec::read(&a.spec)?;
-    if let Some(d) = &a.data {
-        if !d.is_file() {
-            return Err(Error::msg(format!(
-                "data file {} does not exist",
-                d.display()
-            )));
-        }
-    }
+/// `sinfonia fit`.
+pub fn run(a: &FitArgs) -> Result<()> {
+    let plan = FitPlan::read(&a.spec)?;
+    let name = plan.name();
+    check_data_file(a.data.as_deref())?;
     if let Some(p) = &a.json {
         check_writable(p)?;
     }
@@ -449,21 +325,21 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
         std::fs::create_dir_all(d)
             .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
     }
-    let prep = prepare(&spec, &spec_dir(&a.spec), a.data.as_deref())?;
-    let mut r = fit(&spec, &prep)?;
+    let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
+    let mut r = fit_with_progress(&plan, &prep)?;
     print!("{}", summary(&r));
     let mut rate_files = Vec::new();
     if let Some(d) = &a.out {
-        rate_files = rate_outputs(d, &spec.name, &prep, &mut r)?;
+        rate_files = rate_outputs(d, name, &prep, &mut r)?;
     }
     if let Some(p) = &a.json {
         write_json(p, &r)?;
         println!("  wrote {}", p.display());
     }
     if let Some(d) = &a.out {
-        let j = d.join(format!("{}.json", spec.name));
+        let j = d.join(format!("{}.json", name));
         write_json(&j, &r)?;
-        let (p1, p2) = dephasing_plots(d, &spec.name, &prep, &r)?;
+        let (p1, p2) = dephasing_plots(d, name, &prep, &r)?;
         println!(
             "  wrote {}, {}, {}",
             j.display(),
@@ -474,92 +350,5 @@ pub fn run_fit(a: &FitArgs) -> Result<()> {
             println!("  wrote {}", f.display());
         }
     }
-    Ok(())
-}
-
-pub fn run_landscape(a: &LandscapeArgs) -> Result<()> {
-    let spec = FitSpec::read(&a.spec)?;
-    check_data_file(a.data.as_deref())?;
-    let grid = match &a.grid {
-        Some(g) => parse_grid(g)?,
-        None => spec.landscape.grid,
-    };
-    let png = a
-        .png
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("{}-landscape.png", spec.name)));
-    let csv = a.csv.clone().unwrap_or_else(|| png.with_extension("csv"));
-    check_writable(&png)?;
-    check_writable(&csv)?;
-    let prep = prepare(&spec, &spec_dir(&a.spec), a.data.as_deref())?;
-    let l = landscape(&spec, &prep, grid, &png, &csv, None)?;
-    let (k, p, rms) = l.minimum();
-    println!(
-        "{}: landscape {}x{} over kappa [{:e}, {:e}] x p [{}, {}]",
-        spec.name,
-        grid[0],
-        grid[1],
-        spec.landscape.kappa[0],
-        spec.landscape.kappa[1],
-        spec.landscape.p[0],
-        spec.landscape.p[1]
-    );
-    let failed = l.rms.iter().flatten().filter(|x| !x.is_finite()).count();
-    if failed == grid[0] * grid[1] {
-        println!("  no grid minimum: the forward model lost the orbit at every grid point");
-    } else {
-        println!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad");
-    }
-    if failed > 0 {
-        eprintln!(
-            "sinfonia: warning: the forward model lost the orbit at {failed} of {} grid points (NaN in the CSV)",
-            grid[0] * grid[1]
-        );
-    }
-    println!("  wrote {}, {}", csv.display(), png.display());
-    Ok(())
-}
-
-/// The main job: the paper's injection and the vacuum null, with the landscape and plots.
-pub fn run_main(a: &RunArgs) -> Result<()> {
-    let grid_override = a.grid.as_deref().map(parse_grid).transpose()?;
-    std::fs::create_dir_all(&a.out).map_err(|e| {
-        Error::msg(format!(
-            "cannot create output directory {}: {e}",
-            a.out.display()
-        ))
-    })?;
-    check_writable(&a.out.join("probe.json"))?;
-    let here = PathBuf::from(".");
-    let mut reports = Vec::new();
-    for (text, src) in [
-        (PAPER_DRAG, "fits/paper-drag.toml (embedded)"),
-        (VACUUM_NULL, "fits/vacuum-null.toml (embedded)"),
-    ] {
-        let spec = FitSpec::parse(text, src)?;
-        let prep = prepare(&spec, &here, None)?;
-        let r = fit(&spec, &prep)?;
-        print!("{}", summary(&r));
-        let j = a.out.join(format!("{}.json", spec.name));
-        write_json(&j, &r)?;
-        let (p1, p2) = dephasing_plots(&a.out, &spec.name, &prep, &r)?;
-        println!(
-            "  wrote {}, {}, {}",
-            j.display(),
-            p1.display(),
-            p2.display()
-        );
-        if spec.name == "paper-drag" && !a.no_landscape {
-            let grid = grid_override.unwrap_or(spec.landscape.grid);
-            let png = a.out.join("paper-drag-landscape.png");
-            let csv = a.out.join("paper-drag-landscape.csv");
-            let l = landscape(&spec, &prep, grid, &png, &csv, Some(&r))?;
-            let (k, p, rms) = l.minimum();
-            println!("  landscape {}x{}: grid minimum kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad; wrote {}, {}", grid[0], grid[1], csv.display(), png.display());
-        }
-        reports.push(r);
-    }
-    write_json(&a.out.join("run.json"), &reports)?;
-    println!("wrote {}", a.out.join("run.json").display());
     Ok(())
 }

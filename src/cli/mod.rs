@@ -4,7 +4,9 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod fit;
+pub mod landscape;
 pub mod plot;
+pub mod run;
 pub mod simulate;
 
 #[derive(Parser, Debug)]
@@ -21,7 +23,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// The main job: fit the paper's injection and the vacuum null, render the landscape.
-    Run(fit::RunArgs),
+    Run(run::RunArgs),
     /// Integrate the truth (DOP853) and write the phase history.
     Simulate(simulate::SimulateArgs),
     /// Benchmark the arms against the truth (SPEC Table 1).
@@ -29,7 +31,7 @@ pub enum Command {
     /// Fit a hidden drag to a phase history.
     Fit(fit::FitArgs),
     /// Render the residual landscape over (kappa, p).
-    Landscape(fit::LandscapeArgs),
+    Landscape(landscape::LandscapeArgs),
 }
 
 /// Parse arguments, run, and return the process exit code.
@@ -51,11 +53,11 @@ pub fn main() -> i32 {
     }
     .filter(|d| !d.exists());
     let res = match cli.command {
-        Command::Run(a) => fit::run_main(&a),
+        Command::Run(a) => run::run(&a),
         Command::Simulate(a) => simulate::run(&a),
         Command::Bench(a) => bench::run(&a),
-        Command::Fit(a) => fit::run_fit(&a),
-        Command::Landscape(a) => fit::run_landscape(&a),
+        Command::Fit(a) => fit::run(&a),
+        Command::Landscape(a) => landscape::run(&a),
     };
     match res {
         Ok(()) => 0,

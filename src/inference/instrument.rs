@@ -6,11 +6,11 @@
 use crate::error::{Error, Result};
 use crate::inference::forward::{law_with, DataFn, Entry, Forward};
 use crate::inference::history::PhaseHistory;
-use crate::inference::optimise::{self, Objective, RunResult};
-use crate::inference::rates::{PowerLaw, Rate, RateModel};
-use crate::inference::spec::FitSpec;
+use crate::inference::optimise::{self, Objective, Run};
+use crate::inference::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
+pub use crate::inference::spec::Injection;
+use crate::inference::spec::{DataPlan, FitPlan, MAX_FORWARD_PARAMS};
 use crate::integrators::truth::Truth;
-use crate::maps::chain::WindowRule;
 use crate::maps::j2::J2;
 use crate::maps::vacuum::VacuumArm;
 use crate::physics::real::Dual64;
@@ -20,14 +20,6 @@ use serde::Serialize;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Instant;
-
-/// The injected force of synthesised data.
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct Injection {
-    pub kappa: f64,
-    pub p: f64,
-    pub beta: f64,
-}
 
 /// Everything a fit needs besides the optimiser.
 pub struct Prepared {
@@ -55,67 +47,49 @@ pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseH
     PhaseHistory::new(&t, &phase, source)
 }
 
-/// The forward model a spec asks for.
-pub fn forward_model(spec: &FitSpec, sys: &System, t_end: f64) -> Result<Forward> {
-    let rule = WindowRule::parse(&spec.model.window, sys)?;
-    let entry = match spec.model.entry.as_str() {
-        "shift" if spec.model.shift_a == "split" => Entry::SplitShift,
-        "shift" => Entry::Shift {
-            average_a: spec.model.shift_a == "average",
-        },
-        "generator" => Entry::Generator,
-        _ => Entry::Direct {
-            rtol: spec.model.direct_rtol,
-        },
-    };
-    let arm = if matches!(entry, Entry::Direct { .. }) {
-        VacuumArm::J2(J2::from_id("j2-exp", sys.vacuum())?)
-    } else {
-        VacuumArm::from_id(&spec.model.arm, sys, sys.vacuum(), &rule)?
+/// The forward model a plan asks for, over `0 .. t_end`.
+pub fn forward_model(plan: &FitPlan, t_end: f64) -> Result<Forward> {
+    let sys = &plan.sys;
+    let arm = match &plan.arm {
+        Some(id) => VacuumArm::from_id(id, sys, sys.vacuum(), &plan.rule)?,
+        // the direct model integrates the force law and never calls its arm
+        None => VacuumArm::J2(J2::from_id("j2-exp", sys.vacuum())?),
     };
     Ok(Forward {
         sys: *sys,
         arm,
-        rule,
-        entry,
-        rate: spec.rate_model(),
+        rule: plan.rule,
+        entry: plan.entry,
+        rate: plan.rate,
         t_end,
     })
 }
 
 /// Build the data (synthesised or read), the vacuum truth and the forward model; check that
-/// the data fit the spec's system.
-pub fn prepare(spec: &FitSpec, spec_dir: &Path, data_override: Option<&Path>) -> Result<Prepared> {
-    let sys = spec.system()?;
-    let t_end = sys.t_end(spec.system.frac);
-    let dt = spec.data.dt_isco * sys.t_isco;
+/// the data fit the plan's system.
+pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) -> Result<Prepared> {
+    let sys = plan.sys;
+    let t_end = plan.t_end;
+    let (rtol, dt) = (plan.spec.data.rtol, plan.spec.data.dt_isco * sys.t_isco);
     let t0 = Instant::now();
-    let vac_truth = Truth::solve(&sys, &sys.vacuum(), t_end, spec.data.rtol)?;
+    let vac_truth = Truth::solve(&sys, &sys.vacuum(), t_end, rtol)?;
     let vacuum = sample(&vac_truth, t_end, dt, "vacuum truth")?;
-    let (data, injection) = match (data_override, spec.data.source.as_str()) {
+    let (data, injection) = match (data_override, &plan.data) {
         (Some(p), _) => (PhaseHistory::read(p)?, None),
-        (None, "file") => {
-            let f = spec.data.file.as_deref().unwrap_or_default();
-            (PhaseHistory::read(&spec_dir.join(f))?, None)
-        }
-        (None, _) => {
-            let inj = Injection {
-                kappa: spec.data.kappa,
-                p: spec.data.p,
-                beta: spec.data.beta,
-            };
+        (None, DataPlan::File(f)) => (PhaseHistory::read(&spec_dir.join(f))?, None),
+        (None, &DataPlan::Truth(inj)) => {
             if inj.kappa == 0.0 && inj.beta == 0.0 {
                 (vacuum.clone(), Some(inj))
             } else {
                 let law = law_with(&sys, inj.kappa, inj.p, inj.beta);
-                let truth = Truth::solve(&sys, &law, t_end, spec.data.rtol)?;
+                let truth = Truth::solve(&sys, &law, t_end, rtol)?;
                 (sample(&truth, t_end, dt, "synthesised truth")?, Some(inj))
             }
         }
     };
     let wall_truth_s = t0.elapsed().as_secs_f64();
     check_data(&sys, &data, &vacuum)?;
-    let forward = forward_model(spec, &sys, t_end.min(*data.t.last().unwrap()))?;
+    let forward = forward_model(plan, t_end.min(*data.t.last().unwrap()))?;
     Ok(Prepared {
         sys,
         t_end,
@@ -178,6 +152,25 @@ pub fn data_fn(h: &PhaseHistory) -> impl Fn(f64) -> Option<(f64, f64)> + Sync + 
     move |t| h.phase_and_rate_at(t)
 }
 
+/// One optimiser run as reported: its start and result as `(kappa, p)` (a free rate: its
+/// start's initial power law, and its effective power law over the rate's domain), and the
+/// parameters themselves.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunReport {
+    pub method: String,
+    pub start_kappa: f64,
+    pub start_p: f64,
+    pub kappa: f64,
+    pub p: f64,
+    pub rms_rad: f64,
+    pub iterations: u64,
+    /// This run's own cost and gradient evaluations.
+    pub evaluations: u64,
+    pub status: String,
+    /// The final parameters (internal parameterisation).
+    pub theta: Vec<f64>,
+}
+
 /// Result of a fit: what the user reads and what the JSON holds.
 #[derive(Clone, Debug, Serialize)]
 pub struct FitReport {
@@ -205,15 +198,21 @@ pub struct FitReport {
     pub injection: Option<Injection>,
     pub kappa_rel_err: Option<f64>,
     pub p_rel_err: Option<f64>,
-    pub windows: usize,
+    /// Residuals of the fitted model (its unmasked window endpoints); the key `windows` is
+    /// kept for the shipped JSON.
+    #[serde(rename = "windows")]
+    pub residuals: usize,
+    /// Cost evaluations and gradient evaluations in all: the runs' own counts (which add
+    /// up to `evaluations + gradient_evaluations`) plus, for a free rate, the gradients
+    /// timed for its cost.
     pub evaluations: u64,
     pub gradient_evaluations: u64,
     pub failed_evaluations: u64,
     pub last_failure: Option<String>,
     pub wall_s: f64,
     pub wall_truth_s: f64,
-    pub starts: Vec<RunResult>,
-    pub polish: Option<RunResult>,
+    pub starts: Vec<RunReport>,
+    pub polish: Option<RunReport>,
     /// The fitted parameters (internal parameterisation; power law: (ln kappa, p)).
     pub theta: Vec<f64>,
     /// Free rates: the recovered rate over the swept span, and the gradient's cost.
@@ -295,7 +294,7 @@ fn median_wall(n: usize, mut f: impl FnMut()) -> f64 {
 
 /// The rate table, audits and cost of a fitted free rate.
 fn free_rate_report(
-    spec: &FitSpec,
+    plan: &FitPlan,
     prep: &Prepared,
     obj: &Objective,
     theta: &[f64],
@@ -310,7 +309,7 @@ fn free_rate_report(
             .map(crate::physics::system::semi_major)
             .collect();
     // within the rate's own domain (outside it a free rate is held constant)
-    let [d0, d1] = spec.model.a_span;
+    let [d0, d1] = plan.spec.model.a_span;
     let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min).max(d0);
     let hi = a_end.iter().copied().fold(0.0, f64::max).min(d1);
     let inj = prep.injection.filter(|i| i.kappa > 0.0);
@@ -329,7 +328,7 @@ fn free_rate_report(
         let p_eff = -a * ed.eps / ed.re - 1.0;
         pmin = pmin.min(p_eff);
         pmax = pmax.max(p_eff);
-        max_paper = max_paper.max(e.abs() / (3e-8 * a.powi(-2)));
+        max_paper = max_paper.max(e.abs() / (PAPER_KAPPA * a.powi(-2)));
         let ei = match (inj, known) {
             (Some(j), _) => Some(-j.kappa * a.powf(-(j.p + 1.0))),
             (None, true) => Some(0.0),
@@ -363,9 +362,9 @@ fn free_rate_report(
     } else {
         format!("forward({np})")
     };
-    let alt = if obj.adjoint && np <= 6 {
+    let alt = if obj.adjoint && np <= MAX_FORWARD_PARAMS {
         let s = median_wall(reps, || {
-            let _ = forward_grad(obj, start);
+            let _ = obj.forward_grad(start);
         });
         Some((format!("forward({np})"), s / fwd_s))
     } else if !obj.adjoint {
@@ -380,7 +379,7 @@ fn free_rate_report(
         family: rate.kind().into(),
         n_params: np,
         swept_a: [lo, hi],
-        a_span: spec.model.a_span,
+        a_span: plan.spec.model.a_span,
         max_abs_ratio_err: worst,
         max_abs_ratio_err_inner: worst_inner,
         p_eff_range: [pmin, pmax],
@@ -393,20 +392,6 @@ fn free_rate_report(
         table,
         table_path: None,
     })
-}
-
-/// Forward-mode gradient whatever the objective's mode (2 ..= 6 parameters).
-fn forward_grad(obj: &Objective, th: &[f64]) -> Result<(f64, Vec<f64>)> {
-    match th.len() {
-        2 => obj.forward_ms_grad::<2>(th),
-        3 => obj.forward_ms_grad::<3>(th),
-        4 => obj.forward_ms_grad::<4>(th),
-        5 => obj.forward_ms_grad::<5>(th),
-        6 => obj.forward_ms_grad::<6>(th),
-        n => Err(Error::msg(format!(
-            "no forward-mode gradient for {n} parameters"
-        ))),
-    }
 }
 
 /// Effective power law `(kappa, p)` of a rate: least squares of `ln(-Edot)` on `ln a`
@@ -428,140 +413,214 @@ pub fn effective_power_law(rate: &Rate, theta: &[f64], a0: f64, a1: f64) -> (f64
     (icpt.exp(), -slope - 1.0)
 }
 
-/// Run the fit the spec asks for on prepared data.
-pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Result<FitReport> {
-    let t0 = Instant::now();
-    let fwd = &prep.forward;
-    let data = data_fn(&prep.data);
+/// The vacuum model's floor (against the vacuum truth) and the data's signal (the vacuum
+/// model against the data), RMS in rad.
+fn vacuum_floor_and_signal(prep: &Prepared, data: &DataFn<'_>) -> Result<(f64, f64)> {
     let vac = data_fn(&prep.vacuum);
-    progress("floor: the vacuum model against the vacuum truth");
+    let fwd = &prep.forward;
     let floor = fwd.residuals::<f64>(None, &vac)?.rms();
-    let signal = fwd.residuals::<f64>(None, &data)?.rms();
-    let rate = fwd.rate;
-    let np = rate.n_params();
-    let adjoint = match spec.fit.gradient.as_str() {
-        "adjoint" => true,
-        "forward" => false,
-        _ => np > 6,
-    };
-    let obj = if rate.is_free() {
-        Objective::free(fwd, &data as &DataFn<'_>, np, spec.fit.param_bound, adjoint)
+    let signal = fwd.residuals::<f64>(None, data)?.rms();
+    Ok((floor, signal))
+}
+
+/// The objective of the plan's rate family on the data.
+fn objective<'a>(plan: &FitPlan, fwd: &'a Forward, data: &'a DataFn<'a>) -> Objective<'a> {
+    let rate = plan.rate;
+    let fit = &plan.spec.fit;
+    let mut obj = if rate.is_free() {
+        Objective::free(fwd, data, rate.n_params(), fit.param_bound, plan.adjoint)
     } else {
-        let mut o = Objective::new(
-            fwd,
-            &data as &DataFn<'_>,
-            spec.fit.kappa_bounds,
-            spec.fit.p_bounds,
-        );
-        o.adjoint = adjoint;
-        o
+        Objective::new(fwd, data, fit.kappa_bounds, fit.p_bounds)
     };
-    let starts: Vec<[f64; 2]> = spec
-        .fit
-        .starts
-        .iter()
-        .filter(|s| {
-            s[0] >= spec.fit.kappa_bounds[0]
-                && s[0] <= spec.fit.kappa_bounds[1]
-                && s[1] >= spec.fit.p_bounds[0]
-                && s[1] <= spec.fit.p_bounds[1]
-        })
-        .copied()
-        .collect();
-    // method "a+b+...": `a` from every start (in parallel), each later one from the best so far
-    let mut stages = spec.fit.method.split('+');
-    let first = stages.next().unwrap_or("lm");
-    progress(&format!("{first} from {} starts", starts.len()));
-    let mut runs = Vec::new();
-    for r in starts
-        .par_iter()
-        .map(|s| run_method(&obj, first, &spec.start_theta(s[0], s[1]), *s, spec))
-        .collect::<Vec<_>>()
-    {
-        runs.push(r?);
-    }
-    let mut best = runs
-        .iter()
-        .min_by(|a, b| a.rms_rad.total_cmp(&b.rms_rad))
-        .cloned();
-    let mut polish = None;
-    for stage in stages {
-        let b = best.clone().ok_or_else(|| Error::msg("no optimiser ran"))?;
-        progress(&format!("{stage} from the best start"));
-        let th0 = if rate.is_free() {
-            b.theta.clone()
-        } else {
-            PowerLaw::theta(b.kappa, b.p).to_vec()
-        };
-        let r = run_method(&obj, stage, &th0, [b.start_kappa, b.start_p], spec)?;
-        if r.rms_rad <= b.rms_rad {
-            best = Some(r.clone());
+    obj.adjoint = plan.adjoint;
+    obj
+}
+
+/// A run and the start `[kappa, p]` it descends from.
+struct Descent {
+    run: Run,
+    start: [f64; 2],
+}
+
+/// Which run is best.
+#[derive(Clone, Copy)]
+enum Best {
+    Start(usize),
+    Polish(usize),
+}
+
+/// What the optimisers found.
+struct Optimised {
+    /// The first optimiser from every start, in start order.
+    starts: Vec<Descent>,
+    /// The later optimisers (method `a+b+...`), each from the best so far.
+    polishes: Vec<Descent>,
+    best: Best,
+}
+
+impl Optimised {
+    fn best(&self) -> &Descent {
+        match self.best {
+            Best::Start(i) => &self.starts[i],
+            Best::Polish(i) => &self.polishes[i],
         }
-        polish = Some(r);
     }
-    let mut best = best.ok_or_else(|| Error::msg("no optimiser ran"))?;
-    let theta = if rate.is_free() {
-        best.theta.clone()
-    } else {
-        PowerLaw::theta(best.kappa, best.p).to_vec()
+}
+
+/// The plan's method: its first optimiser from every start (in parallel; results and
+/// counts in start order), each later one from the best so far.
+fn optimise(plan: &FitPlan, obj: &Objective, progress: &dyn Fn(&str)) -> Result<Optimised> {
+    let method = plan.method();
+    let fit = &plan.spec.fit;
+    let first = method.first();
+    progress(&format!(
+        "{} from {} starts",
+        first.name(),
+        plan.starts.len()
+    ));
+    let runs: Vec<Result<Run>> = plan
+        .starts
+        .par_iter()
+        .map(|&s| optimise::run(obj, first, &plan.start_theta(s), fit))
+        .collect();
+    let mut starts = Vec::with_capacity(runs.len());
+    for (run, &start) in runs.into_iter().zip(&plan.starts) {
+        let run = run?;
+        obj.record(&run);
+        starts.push(Descent { run, start });
+    }
+    let best = (0..starts.len())
+        .min_by(|&a, &b| starts[a].run.rms_rad.total_cmp(&starts[b].run.rms_rad))
+        .ok_or_else(|| Error::msg("no optimiser ran"))?;
+    let mut out = Optimised {
+        starts,
+        polishes: Vec::new(),
+        best: Best::Start(best),
     };
-    let free_rate = if rate.is_free() {
-        progress("the recovered rate, and the gradient's cost");
-        let first_start = spec.start_theta(starts[0][0], starts[0][1]);
-        let fr = free_rate_report(spec, prep, &obj, &theta, &first_start)?;
-        let (k, p) = effective_power_law(&rate, &theta, fr.swept_a[0], fr.swept_a[1]);
-        best.kappa = k;
-        best.p = p;
-        Some(fr)
+    for &stage in method.polish() {
+        progress(&format!("{} from the best start", stage.name()));
+        let b = out.best();
+        let (start, best_rms) = (b.start, b.run.rms_rad);
+        let run = optimise::run(obj, stage, &b.run.theta, fit)?;
+        obj.record(&run);
+        if run.rms_rad <= best_rms {
+            out.best = Best::Polish(out.polishes.len());
+        }
+        out.polishes.push(Descent { run, start });
+    }
+    Ok(out)
+}
+
+/// `(kappa, p)` of parameters, for reports: the power law's own, or a free rate's
+/// effective power law over `span`.
+fn as_power_law(rate: &Rate, theta: &[f64], span: [f64; 2]) -> (f64, f64) {
+    if rate.is_free() {
+        effective_power_law(rate, theta, span[0], span[1])
     } else {
-        None
+        PowerLaw::kappa_p(theta)
+    }
+}
+
+/// A run as reported (a free rate's `(kappa, p)` over its domain).
+fn run_report(plan: &FitPlan, d: &Descent) -> RunReport {
+    let rate = plan.rate;
+    let r = &d.run;
+    let (start_kappa, start_p) = if rate.is_free() {
+        (d.start[0], d.start[1])
+    } else {
+        PowerLaw::kappa_p(&r.theta0)
     };
-    let residual = best.rms_rad;
-    let [pl, ph] = spec.audit.p_physical;
-    let kb = spec.fit.kappa_bounds;
+    let (kappa, p) = as_power_law(&rate, &r.theta, plan.spec.model.a_span);
+    RunReport {
+        method: r.method.name().into(),
+        start_kappa,
+        start_p,
+        kappa,
+        p,
+        rms_rad: r.rms_rad,
+        iterations: r.iterations,
+        evaluations: r.evaluations,
+        status: r.status.clone(),
+        theta: r.theta.clone(),
+    }
+}
+
+/// The fitted point as audited and reported.
+struct Fitted<'t> {
+    theta: &'t [f64],
+    /// Power law: its own; free rate: its effective power law over the swept span.
+    kappa: f64,
+    p: f64,
+    residual: f64,
+}
+
+/// The audits' outcome.
+struct Audit {
+    physical: bool,
+    floor_at_fit: Option<f64>,
+    ratio: f64,
+    verdict: &'static str,
+    reasons: Vec<String>,
+}
+
+/// Physical parameters, the residual against the floor (the vacuum floor, or the model's own
+/// error at the fitted point where larger), and the null test: the verdict.
+fn audit(
+    plan: &FitPlan,
+    prep: &Prepared,
+    fit: &Fitted,
+    free_rate: Option<&FreeRateReport>,
+    (floor, signal): (f64, f64),
+    progress: &dyn Fn(&str),
+) -> Audit {
+    let rate = plan.rate;
+    let a = &plan.spec.audit;
+    let [pl, ph] = a.p_physical;
+    let kb = plan.spec.fit.kappa_bounds;
     let mut unphysical = Vec::new();
-    if let Some(fr) = &free_rate {
+    if let Some(fr) = free_rate {
         let [a, b] = fr.p_eff_range;
         if !(a >= pl && b <= ph) {
             unphysical.push(format!(
                 "local exponent p_eff in [{a:.3}, {b:.3}] over the swept span leaves the physical range [{pl}, {ph}]"
             ));
         }
-    } else if !(best.p >= pl && best.p <= ph) {
+    } else if !(fit.p >= pl && fit.p <= ph) {
         unphysical.push(format!(
             "p = {:.3} outside the physical range [{pl}, {ph}]",
-            best.p
+            fit.p
         ));
     }
-    if !rate.is_free() && best.kappa >= kb[1] / 1.0001 {
-        unphysical.push(format!("kappa = {:.3e} at the upper bound", best.kappa));
+    if !rate.is_free() && fit.kappa >= kb[1] / 1.0001 {
+        unphysical.push(format!("kappa = {:.3e} at the upper bound", fit.kappa));
     }
     let physical = unphysical.is_empty();
     // The model's own error at the fitted point: the same forward model against the truth of
     // the fitted force (power law, physical fits only). It includes how the trial rate enters
     // (e.g. the shift's cross term), which the vacuum floor cannot see.
-    let floor_at_fit = if !rate.is_free() && physical && !matches!(fwd.entry, Entry::Direct { .. })
-    {
+    let direct = matches!(plan.entry, Entry::Direct { .. });
+    let floor_at_fit = if !rate.is_free() && physical && !direct {
         progress("floor at the fitted point: the model against the truth of the fitted force");
-        floor_at(spec, prep, best.kappa, best.p).ok()
+        floor_at(plan, prep, fit).ok()
     } else {
         None
     };
     let audit_floor = floor_at_fit.map_or(floor, |f| f.max(floor));
+    let residual = fit.residual;
     let ratio = residual / audit_floor;
     let mut reasons = Vec::new();
-    let verdict = if signal <= spec.audit.null_ratio * floor {
+    let verdict = if signal <= a.null_ratio * floor {
         reasons.push(format!(
             "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag",
-            spec.audit.null_ratio
+            a.null_ratio
         ));
         "null"
     } else {
         if !physical {
             reasons.push(format!("unphysical parameters: {}", unphysical.join(", ")));
         }
-        if ratio > spec.audit.ratio_max {
-            reasons.push(format!("residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {audit_floor:.3e} rad (limit {})", spec.audit.ratio_max));
+        if ratio > a.ratio_max {
+            reasons.push(format!("residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {audit_floor:.3e} rad (limit {})", a.ratio_max));
         }
         if reasons.is_empty() {
             reasons.push(format!(
@@ -572,100 +631,104 @@ pub fn run_fit(spec: &FitSpec, prep: &Prepared, progress: &dyn Fn(&str)) -> Resu
             "out-of-class"
         }
     };
-    let (kerr, perr) = match prep.injection {
-        Some(inj) if inj.kappa > 0.0 => (
-            Some(best.kappa / inj.kappa - 1.0),
-            Some(best.p / inj.p - 1.0),
-        ),
-        _ => (None, None),
-    };
-    let last_failure = obj.last_failure.lock().unwrap().clone();
-    let windows = fwd
-        .residuals::<f64>(Some(&theta), &data)
-        .map(|r| r.r.len())
-        .unwrap_or(0);
-    Ok(FitReport {
-        spec: spec.name.clone(),
-        data_source: prep.data.source.clone(),
-        arm: if matches!(fwd.entry, Entry::Direct { .. }) {
-            "dop853".into()
-        } else {
-            spec.model.arm.clone()
-        },
-        window: spec.model.window.clone(),
-        entry: fwd.entry.name().into(),
-        rate: spec.model.rate.clone(),
-        method: spec.fit.method.clone(),
-        kappa: best.kappa,
-        p: best.p,
-        residual_rms_rad: residual,
-        floor_rms_rad: floor,
-        floor_at_fit_rms_rad: floor_at_fit,
-        signal_rms_rad: signal,
-        ratio,
+    Audit {
         physical,
-        verdict: verdict.into(),
+        floor_at_fit,
+        ratio,
+        verdict,
         reasons,
-        injection: prep.injection,
-        kappa_rel_err: kerr,
-        p_rel_err: perr,
-        windows,
-        evaluations: obj.evals.load(Ordering::Relaxed),
-        gradient_evaluations: obj.grad_evals.load(Ordering::Relaxed),
-        failed_evaluations: obj.failures.load(Ordering::Relaxed),
-        last_failure,
-        wall_s: t0.elapsed().as_secs_f64(),
-        wall_truth_s: prep.wall_truth_s,
-        starts: runs,
-        polish,
-        theta,
-        free_rate,
-    })
+    }
 }
 
-/// One optimiser from theta0; `start` is the start as `[kappa, p]` (a free rate's initial
-/// power law), and a free rate's result carries its effective power law over `a_span`.
-/// RMS of the forward model at `(kappa, p)` against the truth synthesised with that drag.
-fn floor_at(spec: &FitSpec, prep: &Prepared, kappa: f64, p: f64) -> Result<f64> {
-    let law = law_with(&prep.sys, kappa, p, 0.0);
-    let truth = Truth::solve(&prep.sys, &law, prep.forward.t_end, spec.data.rtol)?;
+/// RMS of the forward model at the fitted power law against the truth synthesised with
+/// that drag.
+fn floor_at(plan: &FitPlan, prep: &Prepared, fit: &Fitted) -> Result<f64> {
+    let law = law_with(&prep.sys, fit.kappa, fit.p, 0.0);
+    let data = &plan.spec.data;
+    let truth = Truth::solve(&prep.sys, &law, prep.forward.t_end, data.rtol)?;
     let hist = sample(
         &truth,
         prep.forward.t_end,
-        spec.data.dt_isco * prep.sys.t_isco,
+        data.dt_isco * prep.sys.t_isco,
         "truth at the fit",
     )?;
     let d = data_fn(&hist);
-    Ok(prep
-        .forward
-        .residuals::<f64>(Some(&PowerLaw::theta(kappa, p)), &d)?
-        .rms())
+    Ok(prep.forward.residuals::<f64>(Some(fit.theta), &d)?.rms())
 }
 
-fn run_method(
-    obj: &Objective,
-    method: &str,
-    theta0: &[f64],
-    start: [f64; 2],
-    spec: &FitSpec,
-) -> Result<RunResult> {
-    let mut r = match method {
-        "nelder-mead" => optimise::nelder_mead(obj, theta0, spec.fit.nm_iters),
-        "lbfgs" => optimise::lbfgs(obj, theta0, spec.fit.lbfgs_iters),
-        "gradient-descent" => optimise::gradient_descent(obj, theta0, spec.fit.gd_iters),
-        "lm" => optimise::levenberg_marquardt(obj, theta0, spec.fit.lm_iters),
-        other => Err(Error::msg(format!("unknown fit method {other:?}"))),
-    }?;
-    let rate = obj.fwd.rate;
-    if rate.is_free() {
-        let [a0, a1] = spec.model.a_span;
-        let (k, p) = effective_power_law(&rate, &r.theta, a0, a1);
-        r.kappa = k;
-        r.p = p;
-        r.start_kappa = start[0];
-        r.start_p = start[1];
-    }
-    Ok(r)
+/// Fit the plan's rate to the prepared data, and audit it: the floors, the optimisers from
+/// the starts, a free rate's recovered rate, the audits and the report.
+pub fn fit_and_audit(
+    plan: &FitPlan,
+    prep: &Prepared,
+    progress: &dyn Fn(&str),
+) -> Result<FitReport> {
+    let t0 = Instant::now();
+    let data = data_fn(&prep.data);
+    progress("floor: the vacuum model against the vacuum truth");
+    let floors = vacuum_floor_and_signal(prep, &data)?;
+    let obj = objective(plan, &prep.forward, &data);
+    let found = optimise(plan, &obj, progress)?;
+    let best = &found.best().run;
+    let theta = best.theta.clone();
+    let rate = plan.rate;
+    let free_rate = if rate.is_free() {
+        progress("the recovered rate, and the gradient's cost");
+        let first_start = plan.start_theta(plan.starts[0]);
+        Some(free_rate_report(plan, prep, &obj, &theta, &first_start)?)
+    } else {
+        None
+    };
+    let span = free_rate
+        .as_ref()
+        .map_or(plan.spec.model.a_span, |f| f.swept_a);
+    let (kappa, p) = as_power_law(&rate, &theta, span);
+    let fitted = Fitted {
+        theta: &theta,
+        kappa,
+        p,
+        residual: best.rms_rad,
+    };
+    let audit = audit(plan, prep, &fitted, free_rate.as_ref(), floors, progress);
+    let (kerr, perr) = match prep.injection {
+        Some(inj) if inj.kappa > 0.0 => (Some(kappa / inj.kappa - 1.0), Some(p / inj.p - 1.0)),
+        _ => (None, None),
+    };
+    let totals = &obj.totals;
+    let report = FitReport {
+        spec: plan.name().into(),
+        data_source: prep.data.source.clone(),
+        arm: plan.arm_label().into(),
+        window: plan.spec.model.window.clone(),
+        entry: plan.entry.name().into(),
+        rate: rate.kind().into(),
+        method: plan.method().to_string(),
+        kappa,
+        p,
+        residual_rms_rad: best.rms_rad,
+        floor_rms_rad: floors.0,
+        floor_at_fit_rms_rad: audit.floor_at_fit,
+        signal_rms_rad: floors.1,
+        ratio: audit.ratio,
+        physical: audit.physical,
+        verdict: audit.verdict.into(),
+        reasons: audit.reasons,
+        injection: prep.injection,
+        kappa_rel_err: kerr,
+        p_rel_err: perr,
+        residuals: best.residuals,
+        evaluations: totals.evals.load(Ordering::Relaxed),
+        gradient_evaluations: totals.grad_evals.load(Ordering::Relaxed),
+        failed_evaluations: totals.failures.load(Ordering::Relaxed),
+        last_failure: totals.last_failure.lock().unwrap().clone(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        wall_truth_s: prep.wall_truth_s,
+        starts: found.starts.iter().map(|d| run_report(plan, d)).collect(),
+        polish: found.polishes.last().map(|d| run_report(plan, d)),
+        theta,
+        free_rate,
+    };
+    Ok(report)
 }
 
 /// RMS residual over a (kappa, p) grid: `rms[ip][ik]`.

@@ -1,8 +1,9 @@
-//! Fitting the freed secular scalar: argmin problems and solvers.
+//! Fitting the freed secular scalar: argmin problems and solvers, each run counting its own
+//! evaluations in a [`Tally`] (runs from several starts go in parallel in the instrument).
 //!
 //! The problem (a [`CostFunction`] and a [`Gradient`]) is kept apart from the solvers, so any
-//! solver runs on it: Nelder–Mead from several starts (in parallel with rayon, one simplex
-//! per start, results in start order), L-BFGS and steepest descent with exact gradients
+//! solver runs on it: Nelder–Mead (one simplex per start), L-BFGS and steepest descent with
+//! exact gradients
 //! (forward-mode AD through the chained map with one dual direction per parameter, or the
 //! adjoint sweep of [`Forward::adjoint_ms_grad`] for many parameters; no finite
 //! differences), and Levenberg–Marquardt (power law). Power-law parameters are
@@ -12,20 +13,64 @@
 
 use crate::error::{Error, Result};
 use crate::inference::forward::Forward;
+use crate::inference::spec::{FitOptions, Optimiser, MAX_FORWARD_PARAMS};
 use crate::physics::real::{val, DualSVec64};
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::gradientdescent::SteepestDescent;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::quasinewton::LBFGS;
-use rayon::prelude::*;
-use serde::Serialize;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
 /// Cost returned where the forward model fails (plunge, escape, no convergence) or the
 /// parameters leave the bounds: far above any RMS a model that tracks the data can reach.
 pub const FAIL_COST: f64 = 1e3;
+
+/// Evaluation counts: of one optimiser run (each run owns its own, so a run's counts do not
+/// depend on the runs beside it), or the totals of an objective.
+#[derive(Debug, Default)]
+pub struct Tally {
+    pub evals: AtomicU64,
+    pub grad_evals: AtomicU64,
+    pub failures: AtomicU64,
+    pub last_failure: Mutex<Option<String>>,
+    /// The lowest RMS evaluated and the number of residuals it was taken over.
+    best: Mutex<Option<(f64, usize)>>,
+}
+
+impl Tally {
+    fn fail(&self, e: &Error) {
+        self.failures.fetch_add(1, Ordering::Relaxed);
+        *self.last_failure.lock().unwrap() = Some(e.to_string());
+    }
+
+    fn saw(&self, rms: f64, residuals: usize) {
+        let mut b = self.best.lock().unwrap();
+        if b.map_or(true, |(r, _)| rms < r) {
+            *b = Some((rms, residuals));
+        }
+    }
+
+    /// Cost and gradient evaluations together.
+    pub fn all_evals(&self) -> u64 {
+        self.evals.load(Ordering::Relaxed) + self.grad_evals.load(Ordering::Relaxed)
+    }
+
+    /// Add another tally's counts (its last failure, if any, becomes this one's).
+    fn absorb(&self, o: &Tally) {
+        for (a, b) in [
+            (&self.evals, &o.evals),
+            (&self.grad_evals, &o.grad_evals),
+            (&self.failures, &o.failures),
+        ] {
+            a.fetch_add(b.load(Ordering::Relaxed), Ordering::Relaxed);
+        }
+        if let Some(f) = o.last_failure.lock().unwrap().clone() {
+            *self.last_failure.lock().unwrap() = Some(f);
+        }
+    }
+}
 
 /// The fit objective: RMS phase residual (rad) of the forward model against the data.
 pub struct Objective<'a> {
@@ -35,10 +80,30 @@ pub struct Objective<'a> {
     pub bounds: Vec<[f64; 2]>,
     /// Gradients by the adjoint sweep (otherwise forward-mode AD over the parameters).
     pub adjoint: bool,
-    pub evals: AtomicU64,
-    pub grad_evals: AtomicU64,
-    pub failures: AtomicU64,
-    pub last_failure: Mutex<Option<String>>,
+    /// Every evaluation: each run's tally is added when it ends, calls made on the objective
+    /// itself directly.
+    pub totals: Tally,
+}
+
+/// One optimiser run's view of the objective: the same costs, counted in its own tally.
+pub struct Probe<'o, 'a> {
+    pub obj: &'o Objective<'a>,
+    pub tally: Tally,
+}
+
+impl Probe<'_, '_> {
+    /// RMS residual at theta (rad); `FAIL_COST` outside the bounds or where the model fails.
+    pub fn rms(&self, th: &[f64]) -> f64 {
+        self.obj.rms_in(th, &self.tally)
+    }
+    /// See [`Objective::residuals_and_jacobian`].
+    pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
+        self.obj.jacobian_in(th, &self.tally)
+    }
+    /// See [`Objective::ms_and_grad`].
+    pub fn ms_and_grad(&self, th: &[f64]) -> (f64, Vec<f64>) {
+        self.obj.ms_and_grad_in(th, &self.tally)
+    }
 }
 
 impl<'a> Objective<'a> {
@@ -53,10 +118,7 @@ impl<'a> Objective<'a> {
             data,
             bounds: vec![[kappa_bounds[0].ln(), kappa_bounds[1].ln()], p_bounds],
             adjoint: false,
-            evals: AtomicU64::new(0),
-            grad_evals: AtomicU64::new(0),
-            failures: AtomicU64::new(0),
-            last_failure: Mutex::new(None),
+            totals: Tally::default(),
         }
     }
 
@@ -74,11 +136,22 @@ impl<'a> Objective<'a> {
             data,
             bounds: vec![[-bound, bound]; n],
             adjoint,
-            evals: AtomicU64::new(0),
-            grad_evals: AtomicU64::new(0),
-            failures: AtomicU64::new(0),
-            last_failure: Mutex::new(None),
+            totals: Tally::default(),
         }
+    }
+
+    /// A view for one optimiser run, with its own tally (see [`Objective::record`]).
+    pub fn probe(&self) -> Probe<'_, 'a> {
+        Probe {
+            obj: self,
+            tally: Tally::default(),
+        }
+    }
+
+    /// Add a finished run's counts to the totals (in start order: the last failure
+    /// reported is then the same whatever the thread count).
+    pub fn record(&self, run: &Run) {
+        self.totals.absorb(&run.tally);
     }
 
     fn inside(&self, th: &[f64]) -> bool {
@@ -89,21 +162,24 @@ impl<'a> Objective<'a> {
                 .all(|(x, b)| x.is_finite() && *x >= b[0] && *x <= b[1])
     }
 
-    fn fail(&self, e: &Error) {
-        self.failures.fetch_add(1, Ordering::Relaxed);
-        *self.last_failure.lock().unwrap() = Some(e.to_string());
-    }
-
     /// RMS residual at theta (rad); `FAIL_COST` outside the bounds or where the model fails.
     pub fn rms(&self, th: &[f64]) -> f64 {
-        self.evals.fetch_add(1, Ordering::Relaxed);
+        self.rms_in(th, &self.totals)
+    }
+
+    fn rms_in(&self, th: &[f64], t: &Tally) -> f64 {
+        t.evals.fetch_add(1, Ordering::Relaxed);
         if !self.inside(th) {
             return FAIL_COST;
         }
         match self.fwd.residuals::<f64>(Some(th), self.data) {
-            Ok(r) => r.rms(),
+            Ok(r) => {
+                let rms = r.rms();
+                t.saw(rms, r.r.len());
+                rms
+            }
             Err(e) => {
-                self.fail(&e);
+                t.fail(&e);
                 FAIL_COST
             }
         }
@@ -112,7 +188,11 @@ impl<'a> Objective<'a> {
     /// Residual vector and its exact Jacobian in theta (forward-mode AD); `None` where the
     /// model fails or theta leaves the bounds.
     pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
-        self.grad_evals.fetch_add(1, Ordering::Relaxed);
+        self.jacobian_in(th, &self.totals)
+    }
+
+    fn jacobian_in(&self, th: &[f64], t: &Tally) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
+        t.grad_evals.fetch_add(1, Ordering::Relaxed);
         if !self.inside(th) {
             return None;
         }
@@ -121,8 +201,9 @@ impl<'a> Objective<'a> {
             DualSVec64::<2>::from(th[1]).derivative(1),
         ];
         match self.fwd.residuals(Some(&td[..]), self.data) {
-            Ok(res) => Some(
-                res.r
+            Ok(res) => {
+                let (r, j): (Vec<f64>, Vec<[f64; 2]>) = res
+                    .r
                     .iter()
                     .map(|r| {
                         let d = r
@@ -130,10 +211,15 @@ impl<'a> Objective<'a> {
                             .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
                         (val(*r), [d[0], d[1]])
                     })
-                    .unzip(),
-            ),
+                    .unzip();
+                if !r.is_empty() {
+                    let rms = (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
+                    t.saw(rms, r.len());
+                }
+                Some((r, j))
+            }
             Err(e) => {
-                self.fail(&e);
+                t.fail(&e);
                 None
             }
         }
@@ -142,7 +228,11 @@ impl<'a> Objective<'a> {
     /// Mean square residual and its exact gradient in theta: forward-mode AD with one dual
     /// direction per parameter (2 ..= 6 parameters), or the adjoint sweep.
     pub fn ms_and_grad(&self, th: &[f64]) -> (f64, Vec<f64>) {
-        self.grad_evals.fetch_add(1, Ordering::Relaxed);
+        self.ms_and_grad_in(th, &self.totals)
+    }
+
+    fn ms_and_grad_in(&self, th: &[f64], t: &Tally) -> (f64, Vec<f64>) {
+        t.grad_evals.fetch_add(1, Ordering::Relaxed);
         let n = th.len();
         if !self.inside(th) {
             return (FAIL_COST * FAIL_COST, vec![0.0; n]);
@@ -152,23 +242,29 @@ impl<'a> Objective<'a> {
                 .adjoint_ms_grad(th, self.data)
                 .map(|g| (g.ms, g.grad))
         } else {
-            match n {
-                2 => self.forward_ms_grad::<2>(th),
-                3 => self.forward_ms_grad::<3>(th),
-                4 => self.forward_ms_grad::<4>(th),
-                5 => self.forward_ms_grad::<5>(th),
-                6 => self.forward_ms_grad::<6>(th),
-                _ => Err(Error::msg(format!(
-                    "forward-mode gradients take 2 ..= 6 parameters, not {n}: use the adjoint"
-                ))),
-            }
+            self.forward_grad(th)
         };
         match r {
             Ok(v) => v,
             Err(e) => {
-                self.fail(&e);
+                t.fail(&e);
                 (FAIL_COST * FAIL_COST, vec![0.0; n])
             }
+        }
+    }
+
+    /// Forward-mode mean square and gradient whatever the objective's mode, one dual
+    /// direction per parameter (2 ..= [`MAX_FORWARD_PARAMS`]); not counted.
+    pub fn forward_grad(&self, th: &[f64]) -> Result<(f64, Vec<f64>)> {
+        match th.len() {
+            2 => self.forward_ms_grad::<2>(th),
+            3 => self.forward_ms_grad::<3>(th),
+            4 => self.forward_ms_grad::<4>(th),
+            5 => self.forward_ms_grad::<5>(th),
+            6 => self.forward_ms_grad::<6>(th),
+            n => Err(Error::msg(format!(
+                "forward-mode gradients take 2 ..= {MAX_FORWARD_PARAMS} parameters, not {n}: use the adjoint"
+            ))),
         }
     }
 
@@ -207,8 +303,8 @@ impl<'a> Objective<'a> {
 /// a good fit and the line search's absolute tolerances are meaningful.
 const LBFGS_SCALE: f64 = 1e-6;
 
-struct NmProblem<'o, 'a>(&'o Objective<'a>);
-impl CostFunction for NmProblem<'_, '_> {
+struct NmProblem<'p, 'o, 'a>(&'p Probe<'o, 'a>);
+impl CostFunction for NmProblem<'_, '_, '_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
@@ -216,8 +312,8 @@ impl CostFunction for NmProblem<'_, '_> {
     }
 }
 
-struct LbfgsProblem<'o, 'a>(&'o Objective<'a>);
-impl CostFunction for LbfgsProblem<'_, '_> {
+struct LbfgsProblem<'p, 'o, 'a>(&'p Probe<'o, 'a>);
+impl CostFunction for LbfgsProblem<'_, '_, '_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
@@ -225,7 +321,7 @@ impl CostFunction for LbfgsProblem<'_, '_> {
         Ok(r * r / LBFGS_SCALE)
     }
 }
-impl Gradient for LbfgsProblem<'_, '_> {
+impl Gradient for LbfgsProblem<'_, '_, '_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
@@ -234,49 +330,64 @@ impl Gradient for LbfgsProblem<'_, '_> {
     }
 }
 
-/// One optimiser run.
-#[derive(Clone, Debug, Serialize)]
-pub struct RunResult {
-    pub method: String,
-    pub start_kappa: f64,
-    pub start_p: f64,
-    pub kappa: f64,
-    pub p: f64,
+/// One optimiser run, in the rate's own parameters.
+#[derive(Debug)]
+pub struct Run {
+    pub method: Optimiser,
+    /// The start.
+    pub theta0: Vec<f64>,
+    /// The best parameters found.
+    pub theta: Vec<f64>,
     pub rms_rad: f64,
+    /// Residuals the best RMS was taken over (0 if no evaluation succeeded).
+    pub residuals: usize,
     pub iterations: u64,
+    /// This run's own cost and gradient evaluations.
     pub evaluations: u64,
     pub status: String,
-    /// The final parameters (internal parameterisation).
-    pub theta: Vec<f64>,
+    /// This run's counts (see [`Objective::record`]).
+    pub tally: Tally,
 }
 
-fn to_result(
-    method: &str,
-    start: &[f64],
-    th: &[f64],
-    rms: f64,
-    iters: u64,
-    evals: u64,
-    status: String,
-) -> RunResult {
-    RunResult {
-        method: method.into(),
-        start_kappa: start[0].exp(),
-        start_p: start[1],
-        kappa: th[0].exp(),
-        p: th[1],
-        rms_rad: rms,
-        iterations: iters,
-        evaluations: evals,
-        status,
-        theta: th.to_vec(),
+impl Probe<'_, '_> {
+    fn finish(
+        self,
+        method: Optimiser,
+        theta0: &[f64],
+        theta: Vec<f64>,
+        rms_rad: f64,
+        iterations: u64,
+        status: String,
+    ) -> Run {
+        let residuals = self.tally.best.lock().unwrap().map_or(0, |b| b.1);
+        Run {
+            method,
+            theta0: theta0.to_vec(),
+            theta,
+            rms_rad,
+            residuals,
+            iterations,
+            evaluations: self.tally.all_evals(),
+            status,
+            tally: self.tally,
+        }
+    }
+}
+
+/// Run one optimiser from theta0 with the spec's iteration limit for it.
+pub fn run(obj: &Objective, method: Optimiser, theta0: &[f64], fit: &FitOptions) -> Result<Run> {
+    match method {
+        Optimiser::NelderMead => nelder_mead(obj, theta0, fit.nm_iters),
+        Optimiser::Lbfgs => lbfgs(obj, theta0, fit.lbfgs_iters),
+        Optimiser::GradientDescent => gradient_descent(obj, theta0, fit.gd_iters),
+        Optimiser::Lm => levenberg_marquardt(obj, theta0, fit.lm_iters),
     }
 }
 
 /// Nelder–Mead from one start theta0, initial simplex steps 0.3 in each parameter (power
 /// law: in ln kappa and p).
-pub fn nelder_mead(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
-    let before = obj.evals.load(Ordering::Relaxed);
+pub fn nelder_mead(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
+    let probe = obj.probe();
     let mut simplex = vec![theta0.to_vec()];
     for k in 0..theta0.len() {
         let mut v = theta0.to_vec();
@@ -286,41 +397,27 @@ pub fn nelder_mead(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Ru
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-12)
         .map_err(|e| Error::msg(e.to_string()))?;
-    let res = Executor::new(NmProblem(obj), solver)
+    let res = Executor::new(NmProblem(&probe), solver)
         .configure(|s| s.max_iters(max_iters))
         .run()
         .map_err(|e| Error::msg(format!("Nelder–Mead: {e}")))?;
     let st = res.state();
     let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
-    let evals = obj.evals.load(Ordering::Relaxed) - before;
-    Ok(to_result(
-        "nelder-mead",
-        theta0,
-        &best,
-        st.get_best_cost(),
-        st.get_iter(),
-        evals,
-        format!("{:?}", st.get_termination_status()),
-    ))
-}
-
-/// Nelder–Mead from every start, in parallel; results in start order.
-pub fn multi_start(obj: &Objective, starts: &[Vec<f64>], max_iters: u64) -> Vec<Result<RunResult>> {
-    starts
-        .par_iter()
-        .map(|s| nelder_mead(obj, s, max_iters))
-        .collect()
+    let (cost, iters) = (st.get_best_cost(), st.get_iter());
+    let status = format!("{:?}", st.get_termination_status());
+    drop(res);
+    Ok(probe.finish(Optimiser::NelderMead, theta0, best, cost, iters, status))
 }
 
 /// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (Gauss–Newton
 /// steps `(J^T J + lambda diag(J^T J)) delta = -J^T r`, lambda adapted by the gain), from
 /// theta0. Stops when a step changes theta by less than 1e-9 (in ln kappa and p) or the
 /// mean square by less than 1e-12 relative.
-pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
+pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
     let theta0: [f64; 2] = theta0
         .try_into()
         .map_err(|_| Error::msg("Levenberg–Marquardt takes the power law's two parameters"))?;
-    let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
+    let obj = obj.probe();
     let mut th = theta0;
     let ms = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64;
     let (mut r, mut jac) = obj.residuals_and_jacobian(&th).ok_or_else(|| {
@@ -394,64 +491,66 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
             }
         }
     }
-    let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
-    Ok(to_result(
-        "lm",
+    Ok(obj.finish(
+        Optimiser::Lm,
         &theta0,
-        &th,
+        th.to_vec(),
         cost.sqrt(),
         iters,
-        evals,
         status,
     ))
 }
 
 /// L-BFGS with exact gradients (forward-mode AD or the adjoint) from theta0.
-pub fn lbfgs(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
+pub fn lbfgs(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
     let ls = MoreThuenteLineSearch::new();
     let solver = LBFGS::new(ls, 7)
         .with_tolerance_grad(1e-10)
         .and_then(|s| s.with_tolerance_cost(1e-14))
         .map_err(|e| Error::msg(e.to_string()))?;
-    run_gradient_solver(obj, solver, "lbfgs", theta0, max_iters)
+    let probe = obj.probe();
+    let (best, rms, iters, status) =
+        run_gradient_solver(&probe, solver, Optimiser::Lbfgs, theta0, max_iters)?;
+    Ok(probe.finish(Optimiser::Lbfgs, theta0, best, rms, iters, status))
 }
 
 /// Steepest descent (first order: the step along `-grad` by a More–Thuente line search)
 /// with the same exact gradients, from theta0.
-pub fn gradient_descent(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<RunResult> {
+pub fn gradient_descent(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
     let solver = SteepestDescent::new(MoreThuenteLineSearch::new());
-    run_gradient_solver(obj, solver, "gradient-descent", theta0, max_iters)
+    let probe = obj.probe();
+    let m = Optimiser::GradientDescent;
+    let (best, rms, iters, status) = run_gradient_solver(&probe, solver, m, theta0, max_iters)?;
+    Ok(probe.finish(m, theta0, best, rms, iters, status))
 }
 
-fn run_gradient_solver<'o, 'a, S>(
-    obj: &'o Objective<'a>,
+/// The best parameters, RMS, iterations and status of a gradient solver's run.
+type Outcome = (Vec<f64>, f64, u64, String);
+
+fn run_gradient_solver<'p, 'o, 'a, S>(
+    probe: &'p Probe<'o, 'a>,
     solver: S,
-    name: &str,
+    method: Optimiser,
     theta0: &[f64],
     max_iters: u64,
-) -> Result<RunResult>
+) -> Result<Outcome>
 where
     S: argmin::core::Solver<
-        LbfgsProblem<'o, 'a>,
+        LbfgsProblem<'p, 'o, 'a>,
         argmin::core::IterState<Vec<f64>, Vec<f64>, (), (), (), f64>,
     >,
 {
-    let before = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed);
-    let res = Executor::new(LbfgsProblem(obj), solver)
+    let res = Executor::new(LbfgsProblem(probe), solver)
         .configure(|s| s.param(theta0.to_vec()).max_iters(max_iters))
         .run()
-        .map_err(|e| Error::msg(format!("{name}: {e}")))?;
+        .map_err(|e| Error::msg(format!("{}: {e}", method.name())))?;
     let st = res.state();
     let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
     let rms = (st.get_best_cost() * LBFGS_SCALE).sqrt();
-    let evals = obj.evals.load(Ordering::Relaxed) + obj.grad_evals.load(Ordering::Relaxed) - before;
-    Ok(to_result(
-        name,
-        theta0,
-        &best,
+    Ok((
+        best,
         rms,
         st.get_iter(),
-        evals,
         format!("{:?}", st.get_termination_status()),
     ))
 }

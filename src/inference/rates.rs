@@ -30,7 +30,15 @@ impl PowerLaw {
     pub fn theta(kappa: f64, p: f64) -> [f64; 2] {
         [kappa.ln(), p]
     }
+    /// `(kappa, p)` from `theta = (ln kappa, p)`.
+    pub fn kappa_p(theta: &[f64]) -> (f64, f64) {
+        (theta[0].exp(), theta[1])
+    }
 }
+
+/// The paper's injected drag amplitude (SPEC 5: `-kappa r^-p v`, kappa = 3e-8, p = 1), the
+/// unit of rates in reports.
+pub const PAPER_KAPPA: f64 = 3e-8;
 
 impl RateModel for PowerLaw {
     fn n_params(&self) -> usize {

@@ -1,12 +1,153 @@
 //! Fit specs (TOML): the system, the data source, the forward model, the optimiser, the
-//! audit and the landscape. Unknown keys are rejected; every value is validated with a
-//! message that names the file and the field.
+//! audit and the landscape. Unknown keys are rejected; every choice is deserialised into
+//! its enum (a bad value names the file, the line and the key), and [`FitPlan::parse`]
+//! checks the values together and resolves them into the [`FitPlan`] the instrument runs:
+//! no string is matched after parsing.
 
 use crate::error::{Error, Result};
+use crate::inference::forward::Entry;
 use crate::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
+use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::Path;
+use std::str::FromStr;
+
+/// Spec choices with a fixed set of values: deserialised from (and named by) their
+/// kebab-case spec names.
+macro_rules! choice {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $s:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+        pub enum $name {
+            $($(#[$vm])* #[serde(rename = $s)] $v),+
+        }
+        impl $name {
+            /// The spec name.
+            pub fn name(self) -> &'static str {
+                match self { $($name::$v => $s),+ }
+            }
+        }
+    };
+}
+
+choice!(
+    /// Where the phase history comes from.
+    DataSource {
+        /// Synthesised by the DOP853 truth with the injected force law.
+        Truth = "truth",
+        /// A CSV file.
+        File = "file",
+    }
+);
+
+choice!(
+    /// How the trial rate enters the forward model.
+    EntryKind {
+        Shift = "shift",
+        Generator = "generator",
+        Direct = "direct",
+    }
+);
+
+choice!(
+    /// Where the shift's semi-major axis is taken.
+    ShiftA {
+        Start = "start",
+        Average = "average",
+        Split = "split",
+    }
+);
+
+choice!(
+    /// The rate family.
+    RateFamily {
+        PowerLaw = "power-law",
+        Chebyshev = "chebyshev",
+        Mlp = "mlp",
+    }
+);
+
+choice!(
+    /// How gradients are taken.
+    GradientMode {
+        /// Forward-mode AD up to [`MAX_FORWARD_PARAMS`] parameters, else the adjoint sweep.
+        Auto = "auto",
+        Forward = "forward",
+        Adjoint = "adjoint",
+    }
+);
+
+choice!(
+    /// One optimiser.
+    Optimiser {
+        Lm = "lm",
+        Lbfgs = "lbfgs",
+        NelderMead = "nelder-mead",
+        GradientDescent = "gradient-descent",
+    }
+);
+
+/// Most parameters forward-mode AD takes (one dual direction each).
+pub const MAX_FORWARD_PARAMS: usize = 6;
+
+/// Optimisers joined by `+` (at least one): the first from every start, each later one from
+/// the best result so far.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Method(Vec<Optimiser>);
+
+impl Method {
+    /// The optimiser run from every start.
+    pub fn first(&self) -> Optimiser {
+        self.0[0]
+    }
+    /// The optimisers run after it, each from the best result so far.
+    pub fn polish(&self) -> &[Optimiser] {
+        &self.0[1..]
+    }
+    /// Every optimiser in order.
+    pub fn stages(&self) -> &[Optimiser] {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let names: Vec<&str> = self.0.iter().map(|o| o.name()).collect();
+        f.write_str(&names.join("+"))
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        s.split('+')
+            .map(|m| {
+                Optimiser::deserialize(serde::de::value::StrDeserializer::<
+                    serde::de::value::Error,
+                >::new(m))
+                .map_err(|_| {
+                    format!("{s:?}: expected optimisers joined by '+': lm, lbfgs, gradient-descent, nelder-mead (e.g. \"lm\", \"nelder-mead+lbfgs\")")
+                })
+            })
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map(Method)
+    }
+}
+
+impl<'de> Deserialize<'de> for Method {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
+impl Serialize for Method {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -61,7 +202,7 @@ impl Default for SystemSpec {
 #[serde(deny_unknown_fields)]
 pub struct DataSpec {
     /// `truth`: synthesised by the DOP853 truth with the force law below; `file`: a CSV.
-    pub source: String,
+    pub source: DataSource,
     /// Injected drag amplitude (source = truth); 0 for the vacuum.
     #[serde(default)]
     pub kappa: f64,
@@ -105,7 +246,7 @@ pub struct ModelSpec {
     /// Rate family: `power-law` (theta = (ln kappa, p)); free functions of `ln a` (shift
     /// entry only): `chebyshev` (log-rate Chebyshev series), `mlp` (tanh MLP log-rate).
     #[serde(default = "d_rate")]
-    pub rate: String,
+    pub rate: RateFamily,
     /// Chebyshev coefficients (2 ..= 6).
     #[serde(default = "d_coefficients")]
     pub coefficients: usize,
@@ -125,12 +266,12 @@ pub struct ModelSpec {
     /// window), `generator` (the trial force inside chi1), `direct` (the trial force inside
     /// the DOP853 force law).
     #[serde(default = "d_entry")]
-    pub entry: String,
+    pub entry: EntryKind,
     /// Where the shift's semi-major axis is taken: `start` (window start, the paper),
     /// `average` (mean of start and end), or `split`: half the shift before the window at
     /// its start's a, half after it at its end's a (removes the shift's leading cross term).
     #[serde(default = "d_shift_a")]
-    pub shift_a: String,
+    pub shift_a: ShiftA,
     /// Truth tolerance for entry = direct.
     #[serde(default = "d_direct_rtol")]
     pub direct_rtol: f64,
@@ -141,8 +282,8 @@ fn d_arm() -> String {
 fn d_window() -> String {
     "orbit".into()
 }
-fn d_rate() -> String {
-    "power-law".into()
+fn d_rate() -> RateFamily {
+    RateFamily::PowerLaw
 }
 fn d_coefficients() -> usize {
     5
@@ -159,11 +300,11 @@ fn d_init_scale() -> f64 {
 fn d_a_span() -> [f64; 2] {
     [0.55, 1.0]
 }
-fn d_entry() -> String {
-    "shift".into()
+fn d_entry() -> EntryKind {
+    EntryKind::Shift
 }
-fn d_shift_a() -> String {
-    "start".into()
+fn d_shift_a() -> ShiftA {
+    ShiftA::Start
 }
 fn d_direct_rtol() -> f64 {
     1e-12
@@ -197,7 +338,7 @@ pub struct FitOptions {
     /// rates: `lbfgs`, `gradient-descent`, `nelder-mead`; their starts are the initial rates
     /// `-kappa a^-(p+1)` of `starts`.
     #[serde(default = "d_method")]
-    pub method: String,
+    pub method: Method,
     /// Starts `[kappa, p]`.
     #[serde(default = "d_starts")]
     pub starts: Vec<[f64; 2]>,
@@ -220,7 +361,7 @@ pub struct FitOptions {
     /// Gradients: `auto` (forward-mode AD up to 6 parameters, else the adjoint sweep),
     /// `forward`, `adjoint` (shift entry only).
     #[serde(default = "d_gradient")]
-    pub gradient: String,
+    pub gradient: GradientMode,
     /// Free rates: every parameter within `[-param_bound, param_bound]`.
     #[serde(default = "d_param_bound")]
     pub param_bound: f64,
@@ -228,8 +369,8 @@ pub struct FitOptions {
 fn d_gd_iters() -> u64 {
     100
 }
-fn d_gradient() -> String {
-    "auto".into()
+fn d_gradient() -> GradientMode {
+    GradientMode::Auto
 }
 fn d_param_bound() -> f64 {
     100.0
@@ -237,8 +378,8 @@ fn d_param_bound() -> f64 {
 fn d_lm_iters() -> u64 {
     30
 }
-fn d_method() -> String {
-    "lm".into()
+fn d_method() -> Method {
+    Method(vec![Optimiser::Lm])
 }
 fn d_starts() -> Vec<[f64; 2]> {
     vec![[2e-8, 0.5], [5e-8, 1.5], [1e-8, 2.0]]
@@ -341,75 +482,191 @@ impl Default for LandscapeSpec {
 const MAX_ROWS: f64 = 5e7;
 /// Most windows (an upper bound) of one forward-model evaluation.
 const MAX_WINDOWS: f64 = 1e6;
+/// Sizes a landscape grid may take along each axis.
+pub const GRID_SIZES: std::ops::RangeInclusive<usize> = 2..=400;
 
-impl FitSpec {
-    /// Read and validate a spec file.
+/// Whether a landscape grid `[n_kappa, n_p]` is within [`GRID_SIZES`].
+pub fn grid_ok(grid: [usize; 2]) -> bool {
+    grid.iter().all(|n| GRID_SIZES.contains(n))
+}
+
+/// The injected force of synthesised data.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Injection {
+    pub kappa: f64,
+    pub p: f64,
+    pub beta: f64,
+}
+
+/// Where the phase history comes from, resolved.
+#[derive(Clone, Debug)]
+pub enum DataPlan {
+    /// Synthesised by the DOP853 truth with this force.
+    Truth(Injection),
+    /// A CSV file, relative to the spec's directory.
+    File(String),
+}
+
+/// A validated spec with every choice resolved into the type that runs it.
+#[derive(Clone, Debug)]
+pub struct FitPlan {
+    /// The spec as written (its numbers: tolerances, iterations, bounds, audit, landscape).
+    pub spec: FitSpec,
+    pub sys: System,
+    /// End of the span (`system.frac` t_coal).
+    pub t_end: f64,
+    pub data: DataPlan,
+    pub rule: WindowRule,
+    pub entry: Entry,
+    /// The vacuum arm's id (`None`: the direct DOP853 model, which has no map).
+    pub arm: Option<String>,
+    pub rate: Rate,
+    /// Gradients by the adjoint sweep (otherwise forward-mode AD).
+    pub adjoint: bool,
+    /// The starts `[kappa, p]` within the bounds (at least one).
+    pub starts: Vec<[f64; 2]>,
+}
+
+impl FitPlan {
+    /// Read, validate and resolve a spec file.
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
         Self::parse(&text, &path.display().to_string())
     }
 
-    /// Parse and validate spec text; `source` names it in messages.
+    /// Parse, validate and resolve spec text; `source` names it in messages.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
-        let spec: FitSpec = toml::from_str(text).map_err(|e| {
+        FitSpec::parse(text, source)?.plan(source)
+    }
+
+    /// The spec's name (used for output files).
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    /// The optimisers.
+    pub fn method(&self) -> &Method {
+        &self.spec.fit.method
+    }
+
+    /// The forward model's name in reports: the arm id, or `dop853` for the direct model.
+    pub fn arm_label(&self) -> &str {
+        self.arm.as_deref().unwrap_or("dop853")
+    }
+
+    /// The start parameters of the plan's rate from a start `[kappa, p]`.
+    pub fn start_theta(&self, start: [f64; 2]) -> Vec<f64> {
+        let [kappa, p] = start;
+        match self.rate {
+            Rate::PowerLaw => PowerLaw::theta(kappa, p).to_vec(),
+            Rate::Chebyshev(m) => m.from_power_law(kappa, p),
+            Rate::Mlp(m) => m.init(kappa, p, self.spec.model.seed, self.spec.model.init_scale),
+        }
+    }
+}
+
+/// The dotted key (`table.key`) that line `line` (1-based) of a TOML text sets, if any.
+fn key_at(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let here = lines.get(line.checked_sub(1)?)?.trim();
+    let (key, _) = here.split_once('=')?;
+    let key = key.trim();
+    if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
+        return None;
+    }
+    let table = lines[..line - 1].iter().rev().find_map(|l| {
+        let l = l.trim();
+        l.strip_prefix('[')
+            .and_then(|r| r.split_once(']'))
+            .map(|(t, _)| t.trim().to_string())
+    });
+    Some(match table {
+        Some(t) => format!("{t}.{key}"),
+        None => key.to_string(),
+    })
+}
+
+impl FitSpec {
+    /// Parse spec text (the schema only: keys, types and choices); `source` names it in
+    /// messages. [`FitSpec::plan`] checks the values.
+    pub fn parse(text: &str, source: &str) -> Result<Self> {
+        toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
                 .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
                 .unwrap_or(0);
+            let msg = e.message().trim_end();
             // quote the offending line (it names the key and the value), unless the error
             // concerns the whole document (a missing field)
+            let whole = msg.starts_with("missing field");
             let quoted = match e.span() {
-                Some(s)
-                    if s.end - s.start < text.len()
-                        && line > 0
-                        && !e.message().starts_with("missing field") =>
-                {
-                    text.lines()
-                        .nth(line - 1)
-                        .map(str::trim)
-                        .filter(|l| !l.is_empty())
-                        .map(|l| format!(" (in `{l}`)"))
-                        .unwrap_or_default()
+                Some(s) if s.end - s.start < text.len() && line > 0 && !whole => text
+                    .lines()
+                    .nth(line - 1)
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty())
+                    .map(|l| format!(" (in `{l}`)"))
+                    .unwrap_or_default(),
+                _ => String::new(),
+            };
+            // a bad value: name its key as the validation messages do
+            let field = match key_at(text, line) {
+                Some(k) if !whole && !msg.starts_with("unknown field") => {
+                    format!("field `{k}`: ")
                 }
                 _ => String::new(),
             };
             Error::File {
                 file: source.into(),
                 line,
-                why: format!("{}{quoted}", e.message().trim_end()),
+                why: format!("{field}{msg}{quoted}"),
             }
-        })?;
-        spec.validate(source)?;
-        Ok(spec)
+        })
     }
 
-    /// The rate family of the spec (valid after parsing).
+    /// The rate family of the spec.
     pub fn rate_model(&self) -> Rate {
         let span = LogSpan {
             a_min: self.model.a_span[0],
             a_max: self.model.a_span[1],
         };
-        match self.model.rate.as_str() {
-            "chebyshev" => Rate::Chebyshev(Chebyshev {
+        match self.model.rate {
+            RateFamily::PowerLaw => Rate::PowerLaw,
+            RateFamily::Chebyshev => Rate::Chebyshev(Chebyshev {
                 n: self.model.coefficients,
                 span,
             }),
-            "mlp" => Rate::Mlp(Mlp {
+            RateFamily::Mlp => Rate::Mlp(Mlp {
                 hidden: self.model.hidden,
                 span,
             }),
-            _ => Rate::PowerLaw,
         }
     }
 
-    /// The start parameters of the spec's rate family from a start `[kappa, p]`.
-    pub fn start_theta(&self, kappa: f64, p: f64) -> Vec<f64> {
-        match self.rate_model() {
-            Rate::PowerLaw => PowerLaw::theta(kappa, p).to_vec(),
-            Rate::Chebyshev(m) => m.from_power_law(kappa, p),
-            Rate::Mlp(m) => m.init(kappa, p, self.model.seed, self.model.init_scale),
+    /// How the trial rate enters the forward model.
+    pub fn entry(&self) -> Entry {
+        match (self.model.entry, self.model.shift_a) {
+            (EntryKind::Shift, ShiftA::Split) => Entry::SplitShift,
+            (EntryKind::Shift, a) => Entry::Shift {
+                average_a: a == ShiftA::Average,
+            },
+            (EntryKind::Generator, _) => Entry::Generator,
+            (EntryKind::Direct, _) => Entry::Direct {
+                rtol: self.model.direct_rtol,
+            },
         }
+    }
+
+    /// The starts within the bounds.
+    pub fn starts_in_bounds(&self) -> Vec<[f64; 2]> {
+        let ([k0, k1], [p0, p1]) = (self.fit.kappa_bounds, self.fit.p_bounds);
+        self.fit
+            .starts
+            .iter()
+            .filter(|s| s[0] >= k0 && s[0] <= k1 && s[1] >= p0 && s[1] <= p1)
+            .copied()
+            .collect()
     }
 
     /// The system of the spec.
@@ -417,42 +674,42 @@ impl FitSpec {
         System::new(self.system.nu, self.system.r0)
     }
 
-    fn validate(&self, src: &str) -> Result<()> {
+    /// Check the values together and resolve them into a plan; `src` names the spec.
+    pub fn plan(self, src: &str) -> Result<FitPlan> {
         let bad = |field: &str, value: String, why: &str| {
             Err(Error::msg(format!(
                 "{src}: field `{field}` = {value}: {why}"
             )))
         };
-        if let Err(e) = self.system() {
-            return bad(
-                "system",
-                format!("nu {}, r0 {}", self.system.nu, self.system.r0),
-                &e.to_string(),
-            );
-        }
+        let sys = match self.system() {
+            Ok(s) => s,
+            Err(e) => {
+                return bad(
+                    "system",
+                    format!("nu {}, r0 {}", self.system.nu, self.system.r0),
+                    &e.to_string(),
+                )
+            }
+        };
         let f = self.system.frac;
         if !(f > 0.0 && f < 1.0) {
             return bad("system.frac", f.to_string(), "must lie in (0, 1)");
         }
-        match self.data.source.as_str() {
-            "truth" => {}
-            "file" => {
-                if self.data.file.is_none() {
-                    return bad(
-                        "data.file",
-                        "(missing)".into(),
-                        "source = \"file\" needs a file",
-                    );
-                }
-            }
-            other => {
+        let data = match (self.data.source, &self.data.file) {
+            (DataSource::Truth, _) => DataPlan::Truth(Injection {
+                kappa: self.data.kappa,
+                p: self.data.p,
+                beta: self.data.beta,
+            }),
+            (DataSource::File, Some(f)) => DataPlan::File(f.clone()),
+            (DataSource::File, None) => {
                 return bad(
-                    "data.source",
-                    format!("{other:?}"),
-                    "expected \"truth\" or \"file\"",
+                    "data.file",
+                    "(missing)".into(),
+                    "source = \"file\" needs a file",
                 )
             }
-        }
+        };
         for (name, v) in [
             ("data.kappa", self.data.kappa),
             ("data.beta", self.data.beta),
@@ -484,41 +741,14 @@ impl FitSpec {
                 "must lie in (0, 4] (the phase must advance by less than pi per row)",
             );
         }
-        match self.model.entry.as_str() {
-            "shift" | "generator" | "direct" => {}
-            other => {
-                return bad(
-                    "model.entry",
-                    format!("{other:?}"),
-                    "expected \"shift\", \"generator\" or \"direct\"",
-                )
-            }
-        }
-        match self.model.shift_a.as_str() {
-            "start" | "average" | "split" => {}
-            other => {
-                return bad(
-                    "model.shift_a",
-                    format!("{other:?}"),
-                    "expected \"start\", \"average\" or \"split\"",
-                )
-            }
-        }
-        let free = match self.model.rate.as_str() {
-            "power-law" => false,
-            "chebyshev" | "mlp" => true,
-            other => {
-                return bad(
-                    "model.rate",
-                    format!("{other:?}"),
-                    "expected \"power-law\", \"chebyshev\" or \"mlp\"",
-                )
-            }
-        };
-        if free && self.model.entry != "shift" {
+        let entry_name = format!("{:?}", self.model.entry.name());
+        let free = self.model.rate != RateFamily::PowerLaw;
+        let shift = self.model.entry == EntryKind::Shift;
+        let direct = self.model.entry == EntryKind::Direct;
+        if free && !shift {
             return bad(
                 "model.entry",
-                format!("{:?}", self.model.entry),
+                entry_name,
                 "a free rate is no force law: it enters by the secular shift (entry = \"shift\")",
             );
         }
@@ -551,32 +781,27 @@ impl FitSpec {
                 "need 0 < a_min < a_max",
             );
         }
-        match self.fit.gradient.as_str() {
-            "auto" | "forward" => {}
-            "adjoint" if self.model.entry == "shift" => {}
-            "adjoint" => {
-                return bad(
-                    "fit.gradient",
-                    "\"adjoint\"".into(),
-                    "the adjoint sweep needs entry = \"shift\"",
-                )
-            }
-            other => {
-                return bad(
-                    "fit.gradient",
-                    format!("{other:?}"),
-                    "expected \"auto\", \"forward\" or \"adjoint\"",
-                )
-            }
+        if self.fit.gradient == GradientMode::Adjoint && !shift {
+            return bad(
+                "fit.gradient",
+                "\"adjoint\"".into(),
+                "the adjoint sweep needs entry = \"shift\"",
+            );
         }
-        let n_params = self.rate_model().n_params();
-        if self.fit.gradient == "forward" && n_params > 6 {
+        let rate = self.rate_model();
+        let n_params = rate.n_params();
+        if self.fit.gradient == GradientMode::Forward && n_params > MAX_FORWARD_PARAMS {
             return bad(
                 "fit.gradient",
                 "\"forward\"".into(),
-                &format!("forward-mode AD takes at most 6 parameters; this rate has {n_params}: use \"adjoint\" or \"auto\""),
+                &format!("forward-mode AD takes at most {MAX_FORWARD_PARAMS} parameters; this rate has {n_params}: use \"adjoint\" or \"auto\""),
             );
         }
+        let adjoint = match self.fit.gradient {
+            GradientMode::Adjoint => true,
+            GradientMode::Forward => false,
+            GradientMode::Auto => n_params > MAX_FORWARD_PARAMS,
+        };
         if !(self.fit.param_bound > 0.0 && self.fit.param_bound.is_finite()) {
             return bad(
                 "fit.param_bound",
@@ -585,22 +810,23 @@ impl FitSpec {
             );
         }
         let arm = self.model.arm.as_str();
-        if self.model.entry != "direct"
+        let method = &self.fit.method;
+        let method_name = format!("{:?}", method.to_string());
+        if !direct
             && !(arm.starts_with("j2-") || arm.starts_with("j1-taylor") || arm.starts_with("j2k-"))
         {
             return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj), J1 (j1-taylor<p>[+proj]) or J2K (j2k-d<d>[+proj])");
         }
-        if arm.starts_with("j2k-") && self.model.entry == "generator" {
+        if arm.starts_with("j2k-") && self.model.entry == EntryKind::Generator {
             return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");
         }
-        if arm.starts_with("j2k-") && self.fit.method.split('+').any(|m| m != "nelder-mead") {
+        if arm.starts_with("j2k-") && method.stages().iter().any(|m| *m != Optimiser::NelderMead) {
             return bad(
                 "fit.method",
-                format!("{:?}", self.fit.method),
+                method_name,
                 "J2K has no AD derivatives: use \"nelder-mead\"",
             );
         }
-        let sys = self.system()?;
         if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
             return bad(
                 "system.r0",
@@ -617,7 +843,7 @@ impl FitSpec {
                 &format!("the span 0 .. {t_end:e} would be sampled at {rows:.3e} rows (limit {MAX_ROWS:.0e}); raise data.dt_isco or lower system.frac"),
             );
         }
-        match crate::maps::chain::WindowRule::parse(&self.model.window, &sys) {
+        let rule = match WindowRule::parse(&self.model.window, &sys) {
             Err(e) => {
                 return bad(
                     "model.window",
@@ -625,37 +851,33 @@ impl FitSpec {
                     &e.to_string(),
                 )
             }
-            Ok(rule) => {
-                // an upper bound: no window is shorter than the ISCO orbit
-                let h_min = match rule {
-                    crate::maps::chain::WindowRule::Fixed(h) => h,
-                    crate::maps::chain::WindowRule::Orbits(k) => k * sys.t_isco,
-                };
-                let n = t_end / h_min;
-                if !(n <= MAX_WINDOWS) {
-                    return bad(
-                        "model.window",
-                        format!("{:?}", self.model.window),
-                        &format!("the span could take up to {n:.3e} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window"),
-                    );
-                }
-            }
+            Ok(rule) => rule,
+        };
+        // an upper bound: no window is shorter than the ISCO orbit
+        let h_min = match rule {
+            WindowRule::Fixed(h) => h,
+            WindowRule::Orbits(k) => k * sys.t_isco,
+        };
+        let n = t_end / h_min;
+        if !(n <= MAX_WINDOWS) {
+            return bad(
+                "model.window",
+                format!("{:?}", self.model.window),
+                &format!("the span could take up to {n:.3e} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window"),
+            );
         }
-        for m in self.fit.method.split('+') {
-            if !matches!(m, "nelder-mead" | "lbfgs" | "lm" | "gradient-descent") {
-                return bad("fit.method", format!("{:?}", self.fit.method), "expected optimisers joined by '+': lm, lbfgs, gradient-descent, nelder-mead (e.g. \"lm\", \"nelder-mead+lbfgs\")");
-            }
-            if free && m == "lm" {
+        for &m in method.stages() {
+            if free && m == Optimiser::Lm {
                 return bad(
                     "fit.method",
-                    format!("{:?}", self.fit.method),
+                    method_name,
                     "lm takes the power law only; free rates: lbfgs, gradient-descent, nelder-mead",
                 );
             }
-            if self.model.entry == "direct" && m != "nelder-mead" {
+            if direct && m != Optimiser::NelderMead {
                 return bad(
                     "fit.method",
-                    format!("{:?}", self.fit.method),
+                    method_name,
                     "the direct DOP853 model has no AD derivatives: use \"nelder-mead\"",
                 );
             }
@@ -679,13 +901,8 @@ impl FitSpec {
         if self.fit.starts.is_empty() {
             return bad("fit.starts", "[]".into(), "need at least one start");
         }
-        let inside: Vec<_> = self
-            .fit
-            .starts
-            .iter()
-            .filter(|s| s[0] >= k0 && s[0] <= k1 && s[1] >= p0 && s[1] <= p1)
-            .collect();
-        if inside.is_empty() {
+        let starts = self.starts_in_bounds();
+        if starts.is_empty() {
             return bad(
                 "fit.starts",
                 format!("{:?}", self.fit.starts),
@@ -709,11 +926,11 @@ impl FitSpec {
             );
         }
         let [g0, g1] = self.landscape.grid;
-        if !(2..=400).contains(&g0) || !(2..=400).contains(&g1) {
+        if !grid_ok(self.landscape.grid) {
             return bad(
                 "landscape.grid",
                 format!("[{g0}, {g1}]"),
-                "each size in 2..=400",
+                &format!("each size in {GRID_SIZES:?}"),
             );
         }
         if !(self.audit.ratio_max > 0.0) || !(self.audit.null_ratio > 0.0) {
@@ -726,7 +943,20 @@ impl FitSpec {
                 "must be > 0",
             );
         }
-        Ok(())
+        let entry = self.entry();
+        let arm = (!direct).then(|| self.model.arm.clone());
+        Ok(FitPlan {
+            spec: self,
+            sys,
+            t_end,
+            data,
+            rule,
+            entry,
+            arm,
+            rate,
+            adjoint,
+            starts,
+        })
     }
 }
 
@@ -753,7 +983,7 @@ mod tests {
     #[test]
     fn bounds_that_exclude_every_start_are_rejected() {
         let text = format!("{MIN}[fit]\nstarts = [[1e-3, 1.0]]\n");
-        let e = FitSpec::parse(&text, "t.toml").unwrap_err().to_string();
+        let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
         assert!(e.contains("exclude every start"), "{e}");
     }
 
@@ -783,10 +1013,45 @@ mod tests {
             ),
             ("[model]\na_span = [1.0, 0.5]\n", "model.a_span"),
         ] {
-            let e = FitSpec::parse(&format!("{MIN}{extra}"), "t.toml")
+            let e = FitPlan::parse(&format!("{MIN}{extra}"), "t.toml")
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(field), "{extra}: {e}");
         }
+    }
+
+    #[test]
+    fn bad_choices_name_the_file_line_and_key() {
+        for (extra, line, field) in [
+            ("[model]\nentry = \"sideways\"\n", 6, "model.entry"),
+            ("[fit]\nmethod = \"lm+newton\"\n", 6, "fit.method"),
+            ("[fit]\ngradient = \"reverse\"\n", 6, "fit.gradient"),
+            ("[model]\nshift_a = \"end\"\n", 6, "model.shift_a"),
+        ] {
+            let e = FitPlan::parse(&format!("{MIN}{extra}"), "t.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("t.toml:{line}")) && e.contains(field),
+                "{extra}: {e}"
+            );
+        }
+        let e = FitPlan::parse(&MIN.replace("truth", "disk"), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.toml:3") && e.contains("data.source"), "{e}");
+    }
+
+    #[test]
+    fn the_plan_resolves_every_choice() {
+        let text = format!("{MIN}[model]\nshift_a = \"split\"\n[fit]\nmethod = \"nelder-mead+lbfgs\"\nstarts = [[1e-3, 1.0], [2e-8, 1.0]]\n");
+        let p = FitPlan::parse(&text, "t.toml").unwrap();
+        assert_eq!(p.entry, Entry::SplitShift);
+        assert_eq!(p.method().first(), Optimiser::NelderMead);
+        assert_eq!(p.method().polish(), &[Optimiser::Lbfgs]);
+        assert_eq!(p.method().to_string(), "nelder-mead+lbfgs");
+        assert_eq!(p.starts, vec![[2e-8, 1.0]]);
+        assert_eq!(p.arm_label(), "j2-exp");
+        assert!(!p.adjoint);
     }
 }
