@@ -7,7 +7,7 @@ use sinfonia::inference::history::PhaseHistory;
 use sinfonia::inference::instrument::{data_fn, sample};
 use sinfonia::inference::optimise::Objective;
 use sinfonia::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate};
-use sinfonia::inference::spec::FitSpec;
+use sinfonia::inference::spec::{EntryKind, FitPlan};
 use sinfonia::integrators::truth::Truth;
 use sinfonia::maps::chain::WindowRule;
 use sinfonia::maps::j2::J2;
@@ -107,10 +107,7 @@ fn adjoint_gradient_matches_forward_mode_and_finite_differences() {
         let fwd = model(rate, arm, entry);
         let adj = fwd.adjoint_ms_grad(&th, &d).unwrap();
         let obj = Objective::free(&fwd, &d, th.len(), 100.0, false);
-        let (ms_f, g_f) = match th.len() {
-            2 => obj.forward_ms_grad::<2>(&th).unwrap(),
-            _ => obj.forward_ms_grad::<5>(&th).unwrap(),
-        };
+        let (ms_f, g_f) = obj.forward_grad(&th).unwrap();
         assert!((adj.ms - ms_f).abs() <= 1e-14 * ms_f, "{ms_f} {}", adj.ms);
         let what = format!("{} {}", rate.kind(), entry.name());
         close(
@@ -158,8 +155,8 @@ fn shipped_free_rate_specs_parse() {
             "free-rate-mlp.toml",
         ),
     ] {
-        let s = FitSpec::parse(text, name).unwrap();
-        assert!(s.rate_model().is_free(), "{name}");
-        assert_eq!(s.model.entry, "shift");
+        let s = FitPlan::parse(text, name).unwrap();
+        assert!(s.rate.is_free(), "{name}");
+        assert_eq!(s.spec.model.entry, EntryKind::Shift);
     }
 }

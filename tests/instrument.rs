@@ -2,17 +2,18 @@
 //! Tolerances: the targets (kappa within 0.1% and p within 2% for the default
 //! forward model; the paper's vacuum null kappa / 3e-8 <= 2e-10) and the verdicts.
 
-use sinfonia::inference::instrument::{prepare, run_fit, FitReport};
-use sinfonia::inference::spec::FitSpec;
+use sinfonia::inference::instrument::{fit_and_audit, prepare, FitReport};
+use sinfonia::inference::rates::PAPER_KAPPA;
+use sinfonia::inference::spec::FitPlan;
 use std::path::Path;
 
 fn fit(spec: &str) -> FitReport {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("fits")
         .join(spec);
-    let spec = FitSpec::read(&path).unwrap();
-    let prep = prepare(&spec, path.parent().unwrap(), None).unwrap();
-    run_fit(&spec, &prep, &|_| {}).unwrap()
+    let plan = FitPlan::read(&path).unwrap();
+    let prep = prepare(&plan, path.parent().unwrap(), None).unwrap();
+    fit_and_audit(&plan, &prep, &|_| {}).unwrap()
 }
 
 #[test]
@@ -39,9 +40,9 @@ fn the_vacuum_gives_a_clean_null() {
     let r = fit("vacuum-null.toml");
     assert_eq!(r.verdict, "null", "{:?}", r.reasons);
     assert!(
-        r.kappa / 3e-8 <= 2e-10,
+        r.kappa / PAPER_KAPPA <= 2e-10,
         "kappa / 3e-8 = {:e}",
-        r.kappa / 3e-8
+        r.kappa / PAPER_KAPPA
     );
 }
 
@@ -66,8 +67,8 @@ fn results_do_not_depend_on_the_thread_count() {
         .replace("frac = 0.9", "frac = 0.1")
         .replace("method = \"lm\"", "method = \"nelder-mead\"")
         .replace("nm_iters = 150", "nm_iters = 20");
-    let spec = FitSpec::parse(&text, "short.toml").unwrap();
-    let prep = prepare(&spec, path.parent().unwrap(), None).unwrap();
+    let plan = FitPlan::parse(&text, "short.toml").unwrap();
+    let prep = prepare(&plan, path.parent().unwrap(), None).unwrap();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -82,7 +83,7 @@ fn results_do_not_depend_on_the_thread_count() {
                 [3, 3],
                 &|| {},
             );
-            let r = run_fit(&spec, &prep, &|_| {}).unwrap();
+            let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
             let starts: Vec<(u64, u64)> = r
                 .starts
                 .iter()
@@ -90,6 +91,48 @@ fn results_do_not_depend_on_the_thread_count() {
                 .collect();
             (l.to_csv(), r.kappa.to_bits(), r.p.to_bits(), starts)
         })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+/// Each start counts its own evaluations: the counts add up to the totals and are the same
+/// under rayon pools of 1 and 2 threads (three Nelder–Mead starts, then an L-BFGS polish,
+/// short span).
+#[test]
+fn per_start_evaluation_counts_add_up_and_do_not_depend_on_the_thread_count() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fits")
+        .join("paper-drag.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("frac = 0.9", "frac = 0.1")
+        .replace("method = \"lm\"", "method = \"nelder-mead+lbfgs\"")
+        .replace("nm_iters = 150", "nm_iters = 20")
+        .replace("lbfgs_iters = 40", "lbfgs_iters = 3");
+    let plan = FitPlan::parse(&text, "short.toml").unwrap();
+    assert_eq!(plan.starts.len(), 3);
+    let prep = prepare(&plan, path.parent().unwrap(), None).unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let r = pool.install(|| fit_and_audit(&plan, &prep, &|_| {}).unwrap());
+        let per_run: Vec<u64> = r
+            .starts
+            .iter()
+            .chain(r.polish.as_ref())
+            .map(|s| s.evaluations)
+            .collect();
+        assert_eq!(
+            per_run.iter().sum::<u64>(),
+            r.evaluations + r.gradient_evaluations,
+            "{threads} threads: {per_run:?} vs {} + {}",
+            r.evaluations,
+            r.gradient_evaluations
+        );
+        assert!(per_run.iter().all(|&n| n > 0), "{per_run:?}");
+        (per_run, r.evaluations, r.gradient_evaluations)
     };
     assert_eq!(run(1), run(2));
 }
