@@ -1,0 +1,312 @@
+//! SIMFONIA-J2K: the interaction-picture map on a Chebyshev dictionary (EDMD with a decoder).
+//!
+//! `Phi(z) = PhiK_h(D_z[A psi(x(z))])` with the invariants `x = (r, sqrt(r) pr,
+//! sqrt(r) ptheta)` (`pr = q^.v`, `ptheta = theta^.v` the tangential velocity), `psi` the
+//! tensor Chebyshev dictionary of total degree `d` (`C(d+3, 3)` features) on `x` scaled to
+//! [-1, 1] by the training annulus, and `A` a 4 x N matrix by SVD least squares against
+//! `W_true = PhiK_{-h}(Phi_true_h(z))` on `n_train` seeded states of the annulus. The
+//! decoder `D_z` returns `z + increment` with the increment in z's own orbital frame
+//! (radial `q^`, tangential `theta^`) and the amplitude prior `|a_pert(z)| (h^2/2, h)` for
+//! the (position, velocity) parts, so the regression targets are O(1). The projected variant
+//! maps the endpoint onto the shell with flux targets along the order-7 Taylor arc of the
+//! full field ([`j1::coeffs`], second-order accurate and more).
+//!
+//! Training (data and fit) is cached on disk under a key of all its inputs; a corrupt or
+//! mismatched cache file is detected (magic, key, length, checksum) and retrained.
+//!
+//! Files: this one holds the map (dictionary, decoder, id, window step); [`train`] the
+//! training data and the least squares; [`cache`] the disk cache.
+
+use crate::error::{Error, Result};
+use crate::maps::j1;
+use crate::maps::{WindowMap, WindowRule};
+use crate::physics::kepler::flow_f64;
+use crate::physics::system::{radius, ForceLaw, State, System};
+
+pub mod cache;
+pub mod train;
+
+pub use cache::cache_paths;
+pub use train::{
+    draw_states, state_from_invariants, w_true, Annulus, J2kConfig, CODE_VERSION, DEFAULT_SEED,
+    RCOND, TRUTH_ORDER, TRUTH_SUBSTEPS,
+};
+
+/// Taylor order of the flux-target arc of `+proj`.
+pub const TARGET_ARC_ORDER: usize = 7;
+/// Highest total Chebyshev degree of the dictionary.
+pub const MAX_DEGREE: usize = 20;
+
+/// Number of dictionary features of total degree `d` in 3 variables: `C(d+3, 3)`.
+pub const fn n_features(d: usize) -> usize {
+    (d + 1) * (d + 2) * (d + 3) / 6
+}
+
+/// Invariants `x(z) = (r, sqrt(r) pr, sqrt(r) ptheta)` and the frame `(q^, theta^)`.
+#[inline]
+pub fn invariants(z: &State) -> ([f64; 3], [f64; 2], [f64; 2]) {
+    let r = radius(z);
+    let qh = [z[0] / r, z[1] / r];
+    let th = [-qh[1], qh[0]];
+    let pr = qh[0] * z[2] + qh[1] * z[3];
+    let pt = th[0] * z[2] + th[1] * z[3];
+    let sr = r.sqrt();
+    ([r, sr * pr, sr * pt], qh, th)
+}
+
+/// Dictionary `psi(x)` of total degree `d` into `out` (length `n_features(d)`), with `x`
+/// scaled to [-1, 1] by `lo`, `hi`. Order: `T_i(u0) T_j(u1) T_k(u2)`, i, then j, then k.
+pub fn dictionary(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3], d: usize, out: &mut [f64]) {
+    let mut t = [[0.0f64; MAX_DEGREE + 1]; 3];
+    for a in 0..3 {
+        let u = 2.0 * (x[a] - lo[a]) / (hi[a] - lo[a]) - 1.0;
+        t[a][0] = 1.0;
+        if d >= 1 {
+            t[a][1] = u;
+        }
+        for n in 2..=d {
+            t[a][n] = 2.0 * u * t[a][n - 1] - t[a][n - 2];
+        }
+    }
+    let mut m = 0;
+    for i in 0..=d {
+        for j in 0..=d - i {
+            let tij = t[0][i] * t[1][j];
+            for k in 0..=d - i - j {
+                out[m] = tij * t[2][k];
+                m += 1;
+            }
+        }
+    }
+}
+
+/// Amplitude prior `(A_q, A_v) = |a_pert(z)| (h^2/2, h)` (1 where the force vanishes).
+#[inline]
+pub(super) fn prior(law: &ForceLaw<f64>, z: &State, h: f64) -> (f64, f64) {
+    let a = law.accel(z);
+    let mut m = (a[0] * a[0] + a[1] * a[1]).sqrt();
+    if !(m > 0.0) || !m.is_finite() {
+        m = 1.0;
+    }
+    (m * h * h * 0.5, m * h)
+}
+
+/// Decode a prediction `c` (4 frame components over the prior) into `w`.
+fn decode(
+    law: &ForceLaw<f64>,
+    z: &State,
+    c: &[f64; 4],
+    h: f64,
+    qh: &[f64; 2],
+    th: &[f64; 2],
+) -> State {
+    let (aq, av) = prior(law, z, h);
+    [
+        z[0] + aq * (c[0] * qh[0] + c[1] * th[0]),
+        z[1] + aq * (c[0] * qh[1] + c[1] * th[1]),
+        z[2] + av * (c[2] * qh[0] + c[3] * th[0]),
+        z[3] + av * (c[2] * qh[1] + c[3] * th[1]),
+    ]
+}
+
+/// The arc along which `+proj` integrates the force-law fluxes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TargetArc {
+    /// Order-7 Taylor polynomial of the full field from z (id `+proj`).
+    Taylor7,
+    /// Kepler arc of the interaction-picture midpoint, `PhiK_t((z + W(z))/2)`, with W the
+    /// map's own prediction (second order; id `+proj-mid`).
+    Midpoint,
+}
+
+/// A trained (or identity) J2K map.
+#[derive(Clone, Debug)]
+pub struct J2k {
+    pub law: ForceLaw<f64>,
+    /// Dictionary degree; `None` for the identity control (W = id).
+    pub degree: Option<usize>,
+    pub h: f64,
+    pub proj: bool,
+    /// Arc of the `+proj` flux targets (default [`TargetArc::Taylor7`]).
+    pub arc: TargetArc,
+    pub annulus: Annulus,
+    /// Coefficients, `coef[f * 4 + c]` for feature f, output component c.
+    pub coef: Vec<f64>,
+    /// Relative training residual `|Psi C - Y|_F / |Y|_F`.
+    pub residual: f64,
+    /// Wall time of the `train` call (s), of its data part and of its fit part.
+    pub train_seconds: f64,
+    pub data_seconds: f64,
+    pub fit_seconds: f64,
+    /// Whether data / fit came from the cache.
+    pub data_from_cache: bool,
+    pub fit_from_cache: bool,
+    pub seed: u64,
+    pub n_train: usize,
+    /// Why the cache could not be written, if it could not (training still succeeded).
+    pub cache_error: Option<String>,
+}
+
+impl J2k {
+    /// The identity interaction-picture control (W = id: pure Kepler drift), optionally
+    /// projected with the same flux targets as the trained `+proj` maps.
+    pub fn identity(law: &ForceLaw<f64>, proj: bool) -> J2k {
+        J2k {
+            law: *law,
+            degree: None,
+            h: f64::NAN,
+            proj,
+            arc: TargetArc::Taylor7,
+            annulus: Annulus::default(),
+            coef: vec![],
+            residual: f64::NAN,
+            train_seconds: 0.0,
+            data_seconds: 0.0,
+            fit_seconds: 0.0,
+            data_from_cache: false,
+            fit_from_cache: false,
+            seed: 0,
+            n_train: 0,
+            cache_error: None,
+        }
+    }
+
+    /// Predicted interaction-picture endpoint `W(z)` for the trained window.
+    pub fn predict_w(&self, z: &State) -> Result<State> {
+        if z.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                t: f64::NAN,
+                what: format!("J2K input z = {z:?}"),
+            });
+        }
+        let d = match self.degree {
+            None => return Ok(*z),
+            Some(d) => d,
+        };
+        let (x, qh, th) = invariants(z);
+        if !(x[0] > 0.0) {
+            return Err(Error::domain("r", x[0], "J2K needs r > 0"));
+        }
+        let nf = n_features(d);
+        let mut psi = [0.0f64; n_features(MAX_DEGREE)];
+        dictionary(
+            &x,
+            &self.annulus.lo(),
+            &self.annulus.hi(),
+            d,
+            &mut psi[..nf],
+        );
+        let mut c = [0.0f64; 4];
+        for (f, p) in psi[..nf].iter().enumerate() {
+            let row = &self.coef[f * 4..f * 4 + 4];
+            for k in 0..4 {
+                c[k] += p * row[k];
+            }
+        }
+        Ok(decode(&self.law, z, &c, self.h, &qh, &th))
+    }
+}
+
+/// `j2k-d<d>[+proj|+proj-mid][:seed=N]` and the identity controls; trained (or loaded from
+/// the cache) for the fixed window of `rule`.
+pub fn from_id(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<J2k> {
+    let bad = |why: &str| Error::domain("arm", id, why);
+    let (id_main, seed) = match id.split_once(":seed=") {
+        Some((a, s)) => (
+            a,
+            Some(
+                s.parse::<u64>()
+                    .map_err(|_| bad("seed must be a non-negative integer"))?,
+            ),
+        ),
+        None => (id, None),
+    };
+    let (base, proj, arc) = if let Some(b) = id_main.strip_suffix("+proj-mid") {
+        (b, true, TargetArc::Midpoint)
+    } else if let Some(b) = id_main.strip_suffix("+proj") {
+        (b, true, TargetArc::Taylor7)
+    } else {
+        (id_main, false, TargetArc::Taylor7)
+    };
+    let h = match *rule {
+        WindowRule::Fixed(h) => h,
+        WindowRule::Orbits(_) => return Err(bad("J2K is trained for a fixed window (e.g. @isco)")),
+    };
+    let mut m = if base == "j2k-identity" {
+        J2k::identity(law, proj)
+    } else {
+        let d = base
+            .strip_prefix("j2k-d")
+            .and_then(|d| d.parse::<usize>().ok())
+            .filter(|d| (1..=MAX_DEGREE).contains(d))
+            .ok_or_else(|| {
+                bad(&format!(
+                    "expected j2k-d<d> with 1 <= d <= {MAX_DEGREE}, or j2k-identity"
+                ))
+            })?;
+        let mut cfg = J2kConfig::new(sys, d);
+        cfg.h = h;
+        cfg.proj = proj;
+        if let Some(s) = seed {
+            cfg.seed = s;
+        }
+        J2k::train(sys, law, &cfg)?
+    };
+    m.arc = arc;
+    Ok(m)
+}
+
+impl WindowMap<f64> for J2k {
+    fn id(&self) -> String {
+        let base = match self.degree {
+            Some(d) => format!("j2k-d{d}"),
+            None => "j2k-identity".into(),
+        };
+        match (self.proj, self.arc) {
+            (false, _) => base,
+            (true, TargetArc::Taylor7) => base + "+proj",
+            (true, TargetArc::Midpoint) => base + "+proj-mid",
+        }
+    }
+
+    fn step(&self, z: &State, h: f64) -> Result<State> {
+        if !h.is_finite() {
+            return Err(Error::domain("h", h, "window length must be finite"));
+        }
+        if self.degree.is_some() && (h - self.h).abs() > 1e-12 * self.h {
+            return Err(Error::domain(
+                "h",
+                h,
+                &format!("this J2K map is trained for h = {}", self.h),
+            ));
+        }
+        let w = self.predict_w(z)?;
+        let end = flow_f64(&w, h)?;
+        if !self.proj {
+            return Ok(end);
+        }
+        let (de, dl) = match self.arc {
+            TargetArc::Taylor7 => {
+                let tc = j1::coeffs(&self.law, z, TARGET_ARC_ORDER)?;
+                j1::arc_targets(&self.law, |t| tc.eval(t), h, j1::target_nodes(h))
+            }
+            TargetArc::Midpoint => {
+                let m = [
+                    (z[0] + w[0]) * 0.5,
+                    (z[1] + w[1]) * 0.5,
+                    (z[2] + w[2]) * 0.5,
+                    (z[3] + w[3]) * 0.5,
+                ];
+                let g = crate::physics::quadrature::gauss(j1::target_nodes(h));
+                let (mut de, mut dl) = (0.0, 0.0);
+                for (s, wt) in g.nodes.iter().zip(&g.weights) {
+                    let (e, l) = self.law.fluxes(&flow_f64(&m, s * h)?);
+                    de += wt * e;
+                    dl += wt * l;
+                }
+                (de * h, dl * h)
+            }
+        };
+        crate::physics::projection::project_delta(z, de, dl, &end)
+    }
+}
