@@ -20,11 +20,16 @@ pub enum Error {
         phase: f64,
     },
     /// The trajectory became unbound (E >= 0) or ran away.
-    #[error("escape: the orbit became unbound (E = {energy:.3e}, r = {r:.6}) at t = {t:.6}")]
-    Escape { t: f64, r: f64, energy: f64 },
-    /// A non-finite number appeared.
-    #[error("non-finite state at t = {t:.6}: {what}")]
-    NonFinite { t: f64, what: String },
+    /// `t`: `None` where the code that saw it does not know the time (a window map, a
+    /// window rule); the chain fills in the window's start.
+    #[error("escape: the orbit became unbound (E = {energy:.3e}, r = {r:.6}) {}", at(*.t))]
+    Escape { t: Option<f64>, r: f64, energy: f64 },
+    /// A non-finite number appeared (`t` as for [`Error::Escape`]).
+    #[error("non-finite state {}: {what}", at(*.t))]
+    NonFinite { t: Option<f64>, what: String },
+    /// DOP853's step size underflowed at `t`: the tolerance is not reachable there.
+    #[error("DOP853: step size too small: h = {h:.3e} at t = {t:.6}")]
+    Stall { h: f64, t: f64 },
     /// The universal Kepler equation did not converge.
     #[error("Kepler solve did not converge (h = {h:.6e}, r0 = {r0:.6e}, alpha = {alpha:.6e}, residual {residual:.3e})")]
     Kepler {
@@ -57,6 +62,14 @@ pub enum Error {
     /// Anything else, stated.
     #[error("{0}")]
     Msg(String),
+}
+
+/// `at t = ...`, or `at an unknown time`.
+fn at(t: Option<f64>) -> String {
+    match t {
+        Some(t) => format!("at t = {t:.6}"),
+        None => "at an unknown time".into(),
+    }
 }
 
 fn file_message(file: &str, line: usize, why: &str) -> String {

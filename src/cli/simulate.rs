@@ -8,7 +8,7 @@
 //! `rtol_requested` and `rtol_clamped`). On the paper's system 1e-14 runs as requested.
 
 use crate::error::{Error, Result};
-use crate::integrators::dop853::{MIN_RTOL, STALL};
+use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::{ForceLaw, System};
@@ -186,7 +186,7 @@ fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
     for _ in 0..10 {
         match Truth::solve(&p.sys, &p.law, p.t_end, rtol) {
             Ok(t) => return Ok((t, rtol)),
-            Err(Error::Msg(m)) if m.starts_with(STALL) => rtol *= 2.0,
+            Err(Error::Stall { .. }) => rtol *= 2.0,
             Err(e @ (Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. })) => {
                 return Err(Error::msg(format!(
                     "the truth did not reach the requested end t = {} ({} t_coal): {e}",

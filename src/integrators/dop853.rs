@@ -196,9 +196,6 @@ macro_rules! comb {
     }};
 }
 
-/// Start of the error message when the step size underflows (tolerance not reachable).
-pub const STALL: &str = "DOP853: step size too small";
-
 /// Solver settings. The error per step is measured in the RMS norm of
 /// `err_i / (atol + rtol max(|y_i|, |y_new_i|))` and kept below 1.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -418,7 +415,7 @@ where
     }
     if z0.iter().any(|v| !v.is_finite()) {
         return Err(Error::NonFinite {
-            t: t0,
+            t: Some(t0),
             what: format!("initial state {z0:?}"),
         });
     }
@@ -477,7 +474,7 @@ where
             )));
         }
         if 0.1 * h.abs() <= x.abs() * UROUND || h <= 0.0 || !h.is_finite() {
-            return Err(Error::Msg(format!("{STALL}: h = {h:.3e} at t = {x:.6}")));
+            return Err(Error::Stall { h, t: x });
         }
         let mut last = false;
         if x + 1.01 * h - t_end > 0.0 {
@@ -632,7 +629,7 @@ where
             let xn = if last { t_end } else { xph };
             if ynew.iter().any(|v| !v.is_finite()) {
                 return Err(Error::NonFinite {
-                    t: xn,
+                    t: Some(xn),
                     what: format!("DOP853 state {ynew:?}"),
                 });
             }

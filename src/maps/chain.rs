@@ -29,7 +29,7 @@ impl WindowRule {
                 let a = semi_major(z);
                 if !(val(a) > 0.0) || !val(a).is_finite() {
                     return Err(Error::Escape {
-                        t: f64::NAN,
+                        t: None,
                         r: val(crate::physics::system::radius(z)),
                         energy: val(crate::physics::system::energy(z)),
                     });
@@ -153,8 +153,12 @@ pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
 /// Stamp a window start time onto errors that lack one.
 fn at_time(e: Error, t: f64) -> Error {
     match e {
-        Error::Escape { r, energy, .. } => Error::Escape { t, r, energy },
-        Error::NonFinite { what, .. } => Error::NonFinite { t, what },
+        Error::Escape { t: None, r, energy } => Error::Escape {
+            t: Some(t),
+            r,
+            energy,
+        },
+        Error::NonFinite { t: None, what } => Error::NonFinite { t: Some(t), what },
         Error::Msg(m) => Error::Msg(format!("at t = {t:.6}: {m}")),
         other => other,
     }

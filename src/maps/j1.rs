@@ -49,7 +49,7 @@ pub fn coeffs<T: Real>(law: &ForceLaw<T>, u: &[T; 4], order: usize) -> Result<Ta
     }
     if u.iter().any(|v| !val(*v).is_finite()) {
         return Err(Error::NonFinite {
-            t: f64::NAN,
+            t: None,
             what: format!("Taylor start z = {u:?}"),
         });
     }
@@ -133,7 +133,7 @@ pub fn coeffs<T: Real>(law: &ForceLaw<T>, u: &[T; 4], order: usize) -> Result<Ta
     }
     if z.iter().any(|row| row.iter().any(|v| !val(*v).is_finite())) {
         return Err(Error::NonFinite {
-            t: f64::NAN,
+            t: None,
             what: format!("Taylor coefficients from z = {u:?}"),
         });
     }

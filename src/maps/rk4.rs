@@ -43,7 +43,7 @@ impl WindowMap<f64> for Rk4 {
         let w = rk4_step(&self.law, z, h);
         if w.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
-                t: f64::NAN,
+                t: None,
                 what: format!("rk4 step from {z:?}"),
             });
         }

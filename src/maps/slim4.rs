@@ -119,7 +119,7 @@ pub fn slim4_step(law: &ForceLaw<f64>, z: &State, h: f64) -> Result<State> {
         chord += 1;
         if r.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
-                t: f64::NAN,
+                t: None,
                 what: format!("slim4 residual from {z:?}"),
             });
         }
@@ -145,7 +145,7 @@ pub fn slim4_step(law: &ForceLaw<f64>, z: &State, h: f64) -> Result<State> {
             let w = [u[2], u[3], p2[0], p2[1]];
             if w.iter().any(|v| !v.is_finite()) {
                 return Err(Error::NonFinite {
-                    t: f64::NAN,
+                    t: None,
                     what: format!("slim4 step from {z:?}"),
                 });
             }

@@ -247,7 +247,7 @@ pub fn t_orb(z: &State) -> Result<f64> {
     let e = energy(z);
     if !(e < 0.0) {
         return Err(Error::Escape {
-            t: f64::NAN,
+            t: None,
             r: radius(z),
             energy: e,
         });
@@ -274,7 +274,7 @@ pub fn eccentricity(z: &State) -> f64 {
 pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
     if z.iter().any(|v| !v.is_finite()) {
         return Err(Error::NonFinite {
-            t,
+            t: Some(t),
             what: format!("z = {:?}", z),
         });
     }
@@ -289,7 +289,11 @@ pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
     }
     let e = energy(z);
     if e >= 0.0 || r > 1e3 {
-        return Err(Error::Escape { t, r, energy: e });
+        return Err(Error::Escape {
+            t: Some(t),
+            r,
+            energy: e,
+        });
     }
     Ok(())
 }

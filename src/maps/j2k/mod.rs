@@ -175,7 +175,7 @@ impl J2k {
     pub fn predict_w(&self, z: &State) -> Result<State> {
         if z.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
-                t: f64::NAN,
+                t: None,
                 what: format!("J2K input z = {z:?}"),
             });
         }
