@@ -1,15 +1,13 @@
 //! The arm registry: one switch from a bench id (`arm@window`) to a runnable arm.
 //!
-//! Window maps (every J2 variant, RK4, Slim4, J1, J2K) chain on a window rule; RK45 and the
-//! DOP853 floor are adaptive and scored on their own accepted-step grids.
+//! Window maps (every family of the maps registry: J2, J1, J2K, RK4, Slim4) chain on a
+//! window rule; RK45 and the DOP853 floor are adaptive and scored on their own accepted-step
+//! grids, so they are parsed here.
 
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
-use crate::maps::j1;
-use crate::maps::j2::J2;
-use crate::maps::j2k;
+use crate::maps::registry::{self, ArmContext};
 use crate::maps::WindowMap;
-use crate::maps::{rk4::Rk4, slim4::Slim4};
 use crate::physics::system::{ForceLaw, System};
 
 /// A runnable bench row.
@@ -111,19 +109,21 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
                 window.as_str()
             };
             let rule = WindowRule::parse(w, sys)?;
-            let map: Box<dyn WindowMap<f64>> = match arm.as_str() {
-                "rk4" => Box::new(Rk4 { law: *law }),
-                "slim4" => Box::new(Slim4 { law: *law }),
-                a if a.starts_with("j2-") => Box::new(J2::from_id(a, *law)?),
-                a if a.starts_with("j1-taylor") => Box::new(j1::from_id(a, law)?),
-                a if a.starts_with("j2k-") => Box::new(j2k::from_id(a, sys, law, &rule)?),
-                a => {
+            let cx = ArmContext {
+                sys,
+                law,
+                rule: &rule,
+            };
+            let map = match registry::family(&arm) {
+                Some(f) => (f.build)(&arm, &cx)?,
+                None => {
                     return Err(Error::domain(
                         "arm",
-                        a,
+                        &arm,
                         &format!(
-                        "unknown arm; known: rk4, slim4, rk45, dop853-floor, {J2_IDS}, {OTHER_IDS}"
-                    ),
+                            "unknown arm; known: {}, {ADAPTIVE_IDS}",
+                            registry::known_ids(false)
+                        ),
                     ))
                 }
             };
@@ -137,8 +137,5 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
     Ok(ArmSpec { arm, window, built })
 }
 
-const OTHER_IDS: &str =
-    "j1-taylor<p>[+proj], j2k-d<d>[+proj|+proj-mid][:seed=N], j2k-identity[+proj|+proj-mid]";
-
-const J2_IDS: &str =
-    "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj)";
+/// The adaptive rows, which are not window maps.
+const ADAPTIVE_IDS: &str = "rk45[@rtol], dop853-floor[@rtol]";

@@ -585,10 +585,15 @@ impl FitSpec {
             );
         }
         let arm = self.model.arm.as_str();
-        if self.model.entry != "direct"
-            && !(arm.starts_with("j2-") || arm.starts_with("j1-taylor") || arm.starts_with("j2k-"))
-        {
-            return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj), J1 (j1-taylor<p>[+proj]) or J2K (j2k-d<d>[+proj])");
+        if self.model.entry != "direct" && !crate::maps::registry::is_fit_id(arm) {
+            return bad(
+                "model.arm",
+                format!("{:?}", self.model.arm),
+                &format!(
+                    "unknown arm; forward models use {}",
+                    crate::maps::registry::known_ids(true)
+                ),
+            );
         }
         if arm.starts_with("j2k-") && self.model.entry == "generator" {
             return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");

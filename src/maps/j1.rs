@@ -9,11 +9,12 @@
 //! `law.fluxes` along the map's own arc, the Taylor polynomial `t -> sum_k z_k t^k`.
 
 use crate::error::{Error, Result};
+use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::WindowMap;
 use crate::physics::projection::project_delta;
 use crate::physics::quadrature::gauss;
 use crate::physics::real::{val, Real};
-use crate::physics::system::ForceLaw;
+use crate::physics::system::{Drag, ForceLaw};
 use crate::physics::taylor::{horner, mul_k, pow_k, powt_k};
 
 /// Highest supported order p.
@@ -45,7 +46,11 @@ impl<T: Real> TaylorCoeffs<T> {
 /// Taylor coefficients of order `order` (1..=30) of the full field of `law` at `u`.
 pub fn coeffs<T: Real>(law: &ForceLaw<T>, u: &[T; 4], order: usize) -> Result<TaylorCoeffs<T>> {
     if order == 0 || order > MAX_ORDER {
-        return Err(Error::domain("taylor order", order, "must lie in 1..=30"));
+        return Err(Error::domain(
+            "taylor order",
+            order,
+            &format!("must lie in 1..={MAX_ORDER}"),
+        ));
     }
     if u.iter().any(|v| !val(*v).is_finite()) {
         return Err(Error::NonFinite {
@@ -187,7 +192,7 @@ pub fn arc_targets<T: Real>(
     (de * h, dl * h)
 }
 
-/// The J1 Taylor-tower map of order `order` (1..=30), optionally shell-projected. Generic
+/// The J1 Taylor-tower map of order `order` (1..=[`MAX_ORDER`]), optionally shell-projected. Generic
 /// over [`Real`]: with dual-number law parameters a chain carries their derivatives.
 #[derive(Clone, Debug)]
 pub struct Taylor<T = f64> {
@@ -234,6 +239,26 @@ impl<T: Real> WindowMap<T> for Taylor<T> {
             return Ok(w);
         }
         project_on_arc(&self.law, z, &tc, &w, h)
+    }
+}
+
+impl ArmFamily for Taylor<f64> {
+    const PREFIX: &'static str = "j1-taylor";
+    const IDS: &'static str = "j1-taylor<p>[+proj]";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        from_id(id, cx.law)
+    }
+}
+
+impl FitArm for Taylor<f64> {
+    type Lifted<T: Real> = Taylor<T>;
+    fn law(&self) -> ForceLaw<f64> {
+        self.law
+    }
+    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<Taylor<T>> {
+        let mut law: ForceLaw<T> = self.law.lift();
+        law.drag = drag.or(law.drag);
+        Ok(Taylor::new(law, self.order, self.proj))
     }
 }
 

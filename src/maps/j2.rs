@@ -17,12 +17,13 @@
 //! `s -> PhiK_s(z + chi1(z, s))`).
 
 use crate::error::{Error, Result};
+use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::WindowMap;
 use crate::physics::kepler::{flow_chi_from, pullback, pullback_from};
 use crate::physics::projection::project_delta;
 use crate::physics::quadrature::{gauss, GaussRule};
 use crate::physics::real::{c, val, Dual, Real};
-use crate::physics::system::{energy, ForceLaw};
+use crate::physics::system::{energy, Drag, ForceLaw};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::f64::consts::PI;
@@ -549,4 +550,25 @@ impl<T: Real> WindowMap<T> for J2<T> {
 pub fn w_true(law: &ForceLaw<f64>, z: &[f64; 4], h: f64, rtol: f64) -> Result<[f64; 4]> {
     let end = crate::integrators::truth::one_window(law, z, h, rtol)?;
     crate::physics::kepler::flow_f64(&end, -h)
+}
+
+impl ArmFamily for J2<f64> {
+    const PREFIX: &'static str = "j2-";
+    const IDS: &'static str =
+        "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj)";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        J2::from_id(id, *cx.law)
+    }
+}
+
+impl FitArm for J2<f64> {
+    type Lifted<T: Real> = J2<T>;
+    fn law(&self) -> ForceLaw<f64> {
+        self.law
+    }
+    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<J2<T>> {
+        let mut a: J2<T> = J2::lift(self);
+        a.law.drag = drag.or(a.law.drag);
+        Ok(a)
+    }
 }

@@ -4,12 +4,15 @@
 //! [`WindowRule`] it is a benchmark row, a calibration floor and a
 //! forward model alike. Maps written over [`Real`] implement `WindowMap<T>` for every scalar,
 //! so a fit can differentiate through a whole chain by forward-mode AD.
+//!
+//! The registry of arm families is the [`arm_registry!`](crate::arm_registry) table at the
+//! end of this file (one line per family; see [`registry`]).
 
 use crate::error::Result;
 use crate::physics::real::Real;
 
 pub mod chain;
-pub mod j2;
+pub mod registry;
 
 /// One window `z_n -> z_{n+1}` of length `h`.
 pub trait WindowMap<T: Real = f64>: Send + Sync {
@@ -23,10 +26,37 @@ pub trait WindowMap<T: Real = f64>: Send + Sync {
     }
 }
 
-pub mod j1;
-pub mod j2k;
-pub mod rk4;
-pub mod slim4;
+impl<T: Real, M: WindowMap<T> + ?Sized> WindowMap<T> for std::sync::Arc<M> {
+    fn id(&self) -> String {
+        (**self).id()
+    }
+    fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
+        (**self).step(z, h)
+    }
+    fn nfev(&self) -> Option<u64> {
+        (**self).nfev()
+    }
+}
+
 pub mod vacuum;
 
 pub use chain::WindowRule;
+
+// The arm families: one file each, one line each in the table below.
+pub mod j1;
+pub mod j2;
+pub mod j2k;
+pub mod rk4;
+pub mod slim4;
+
+crate::arm_registry! {
+    fit {
+        J2(j2::J2<f64>),
+        J1(j1::Taylor<f64>),
+        J2k(std::sync::Arc<j2k::J2k>),
+    }
+    bench {
+        rk4::Rk4,
+        slim4::Slim4,
+    }
+}

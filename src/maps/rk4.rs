@@ -2,6 +2,7 @@
 //! (order 4, 4 force evaluations per window, nothing conserved exactly).
 
 use crate::error::{Error, Result};
+use crate::maps::registry::{ArmContext, ArmFamily};
 use crate::maps::WindowMap;
 use crate::physics::system::{ForceLaw, State};
 
@@ -48,5 +49,16 @@ impl WindowMap<f64> for Rk4 {
             });
         }
         Ok(w)
+    }
+}
+
+impl ArmFamily for Rk4 {
+    const PREFIX: &'static str = "rk4";
+    const IDS: &'static str = "rk4";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        if id != Self::IDS {
+            return Err(Error::domain("arm", id, "unknown arm; did you mean rk4?"));
+        }
+        Ok(Rk4 { law: *cx.law })
     }
 }

@@ -6,6 +6,7 @@
 //! doubled action at the physical limit.
 
 use crate::error::{Error, Result};
+use crate::maps::registry::{ArmContext, ArmFamily};
 use crate::maps::WindowMap;
 use crate::physics::real::{DualSVec64, Real};
 use crate::physics::system::{ForceLaw, State};
@@ -170,5 +171,16 @@ impl WindowMap<f64> for Slim4 {
     }
     fn step(&self, z: &State, h: f64) -> Result<State> {
         slim4_step(&self.law, z, h)
+    }
+}
+
+impl ArmFamily for Slim4 {
+    const PREFIX: &'static str = "slim4";
+    const IDS: &'static str = "slim4";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        if id != Self::IDS {
+            return Err(Error::domain("arm", id, "unknown arm; did you mean slim4?"));
+        }
+        Ok(Slim4 { law: *cx.law })
     }
 }

@@ -19,9 +19,13 @@
 
 use crate::error::{Error, Result};
 use crate::maps::j1;
+use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::{WindowMap, WindowRule};
 use crate::physics::kepler::flow_f64;
-use crate::physics::system::{radius, ForceLaw, State, System};
+use crate::physics::real::{lift, val, vals, Real};
+use crate::physics::system::{radius, Drag, ForceLaw, State, System};
+use std::marker::PhantomData;
+use std::sync::Arc;
 
 pub mod cache;
 pub mod train;
@@ -308,5 +312,50 @@ impl WindowMap<f64> for J2k {
             }
         };
         crate::physics::projection::project_delta(z, de, dl, &end)
+    }
+}
+
+/// Forward models hold the trained map behind an `Arc` (it is shared, not copied, by every
+/// model evaluation).
+impl ArmFamily for Arc<J2k> {
+    const PREFIX: &'static str = "j2k-";
+    const IDS: &'static str = "j2k-d<d>[+proj|+proj-mid][:seed=N], j2k-identity[+proj|+proj-mid]";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        Ok(Arc::new(from_id(id, cx.sys, cx.law, cx.rule)?))
+    }
+}
+
+/// The J2K map as a map over `T`: built only for `T = f64` (see [`FitArm::lift`]), where the
+/// conversions are the identity.
+pub struct OnF64<T>(pub Arc<J2k>, PhantomData<fn() -> T>);
+
+impl<T: Real> WindowMap<T> for OnF64<T> {
+    fn id(&self) -> String {
+        self.0.id()
+    }
+    fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
+        Ok(lift(&self.0.step(&vals(z), val(h))?))
+    }
+}
+
+/// Trained on the vacuum; `f64` only (no AD), shift entries only.
+impl FitArm for Arc<J2k> {
+    type Lifted<T: Real> = OnF64<T>;
+    fn law(&self) -> ForceLaw<f64> {
+        self.law
+    }
+    fn differentiable(&self) -> bool {
+        false
+    }
+    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<OnF64<T>> {
+        if drag.is_some() {
+            return Err(Error::msg("J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")"));
+        }
+        if T::NDERIV > 0 {
+            return Err(Error::msg(
+                "J2K has no AD derivatives: fit it with nelder-mead",
+            ));
+        }
+        Ok(OnF64(self.clone(), PhantomData))
     }
 }
