@@ -1,6 +1,6 @@
 //! Forward models for the instrument (SPEC 5): a vacuum map plus a trial secular rate.
 //!
-//! Three ways for the trial rate to enter, chosen by the fit spec:
+//! Four ways for the trial rate to enter, chosen by the fit spec:
 //! - `Shift`: after every window, `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`,
 //!   `dE = Edot_theta(a) h` (the paper's freed secular scalar along the flux lock);
 //! - `SplitShift`: the same shift split symmetrically about the vacuum window (half before
@@ -19,10 +19,9 @@ use crate::error::{Error, Result};
 use crate::inference::rates::{Rate, RateModel};
 use crate::maps::chain::{self, Chain, WindowRule};
 use crate::maps::vacuum::{Lifted, VacuumArm};
-use crate::maps::WindowMap;
 use crate::physics::projection::project_delta;
 use crate::physics::real::{c, lift, val, vals, DualSVec64, Real};
-use crate::physics::system::{check_state, semi_major, Drag, ForceLaw, System};
+use crate::physics::system::{semi_major, Drag, ForceLaw, State, System};
 use std::f64::consts::PI;
 
 /// How the trial rate enters the model.
@@ -270,37 +269,17 @@ impl Forward {
         }
         let arm = self.arm.lift::<D6>(None)?;
         let th6: Vec<D6> = theta.iter().map(|&x| D6::from(x)).collect();
-        let mut z = self.sys.z0();
-        let mut t = 0.0;
-        let mut ts = vec![0.0];
-        let mut zs = vec![z];
-        let mut lin: Vec<WindowLin> = Vec::new();
         let d = |x: &D6| {
             x.eps
                 .unwrap_generic(nalgebra::Const::<6>, nalgebra::Const::<1>)
         };
-        loop {
-            let zd: [D6; 4] = std::array::from_fn(|i| D6::from(z[i]).derivative(i));
-            let hd = self.rule.h(&zd)?;
-            if t + val(hd) > self.t_end * (1.0 + 1e-14) {
-                break;
-            }
-            let u1 = D6::from(0.0).derivative(4);
-            let u2 = D6::from(0.0).derivative(5);
-            let (w, parts) = if split {
-                let half = hd * 0.5;
-                let (z1, a1) = shift(&self.rate, &th6, &zd, &zd, half, false, u1)?;
-                let w = arm.step(&z1, hd)?;
-                let (w, a2) = shift(&self.rate, &th6, &w, &w, half, false, u2)?;
-                (w, [(val(half), val(a1)), (val(half), val(a2))])
-            } else {
-                let w = arm.step(&zd, hd)?;
-                let (w, a) = shift(&self.rate, &th6, &zd, &w, hd, average_a, u1)?;
-                (w, [(val(hd), val(a)), (0.0, 1.0)])
-            };
-            t += val(hd);
-            let wv = vals(&w);
-            check_state(&self.sys, &wv, t)?;
+        // each window starts from a freshly seeded state (derivatives in its 4 components)
+        let seed = |z: &State| -> [D6; 4] { std::array::from_fn(|i| D6::from(z[i]).derivative(i)) };
+        let u1 = || D6::from(0.0).derivative(4);
+        let u2 = || D6::from(0.0).derivative(5);
+        let mut lin: Vec<WindowLin> = Vec::new();
+        // store the window's Jacobian and return its endpoint, reseeded
+        let mut record = |w: &[D6; 4], hd: D6, parts: [(f64, f64); 2]| {
             let mut jz = [[0.0; 6]; 4];
             for i in 0..4 {
                 let di = d(&w[i]);
@@ -314,10 +293,36 @@ impl Forward {
                 jh: [dh[0], dh[1], dh[2], dh[3]],
                 parts,
             });
-            z = wv;
-            ts.push(t);
-            zs.push(z);
-        }
+            seed(&vals(w))
+        };
+        let z0 = seed(&self.sys.z0());
+        let ch = if split {
+            let first = std::cell::Cell::new((0.0, 0.0));
+            chain::run_hooked(
+                &arm,
+                &self.rule,
+                &self.sys,
+                &z0,
+                self.t_end,
+                |z, hd| {
+                    let half = hd * 0.5;
+                    let (z1, a1) = shift(&self.rate, &th6, z, z, half, false, u1())?;
+                    first.set((val(half), val(a1)));
+                    Ok(z1)
+                },
+                |_, w, hd| {
+                    let half = hd * 0.5;
+                    let (w, a2) = shift(&self.rate, &th6, w, w, half, false, u2())?;
+                    Ok(record(&w, hd, [first.get(), (val(half), val(a2))]))
+                },
+            )?
+        } else {
+            chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |z, w, hd| {
+                let (w, a) = shift(&self.rate, &th6, z, w, hd, average_a, u1())?;
+                Ok(record(&w, hd, [(val(hd), val(a)), (0.0, 1.0)]))
+            })?
+        };
+        let (ts, zs) = ch.values();
         let ang: Vec<f64> = zs.iter().map(|z| z[1].atan2(z[0])).collect();
         let res = continued_residuals(&ts, &ang, data)?;
         let n = res.r.len();
