@@ -23,10 +23,11 @@
 //! 0.434, 6.86 rad (measured 2.85e-2, 0.441, 7.06): the paper's 7.1 is right, 0.577 is not.
 
 use sinfonia::bench::scoring::{score, Score};
-use sinfonia::integrators::truth::{one_window, wrap, Truth};
+use sinfonia::integrators::truth::{one_window, Truth};
 use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::j2::J2;
 use sinfonia::maps::WindowMap;
+use sinfonia::physics::system::wrap;
 use sinfonia::physics::system::{energy, t_orb, ForceLaw, State, System};
 use std::io::Write;
 use std::time::Instant;

@@ -7,6 +7,24 @@ use std::path::Path;
 
 /// Write `bytes` to `path` atomically (temporary file in the same directory, then rename).
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+    atomic_write_with(path, "", |tmp| {
+        (|| -> std::io::Result<()> {
+            let mut f = std::fs::File::create(tmp)?;
+            f.write_all(bytes)?;
+            f.sync_all()
+        })()
+        .map_err(|e| Error::msg(format!("cannot write {}: {e}", path.display())))
+    })
+}
+
+/// Let `produce` write a temporary file beside `path` (its name ends in `ext`, e.g. `.png`
+/// for an encoder that picks the format by extension), then rename it onto `path`; on any
+/// failure the temporary file is removed and `path` is left as it was.
+pub fn atomic_write_with(
+    path: &Path,
+    ext: &str,
+    produce: impl FnOnce(&Path) -> Result<()>,
+) -> Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => std::path::PathBuf::from("."),
@@ -22,21 +40,18 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
         .file_name()
         .ok_or_else(|| Error::msg(format!("cannot write {}: not a file path", path.display())))?;
     let tmp = dir.join(format!(
-        ".{}.tmp{}",
+        ".{}.tmp{}{ext}",
         name.to_string_lossy(),
         std::process::id()
     ));
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+    let res = produce(&tmp).and_then(|_| {
         std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = res {
+            .map_err(|e| Error::msg(format!("cannot write {}: {e}", path.display())))
+    });
+    if res.is_err() {
         let _ = std::fs::remove_file(&tmp);
-        return Err(Error::msg(format!("cannot write {}: {e}", path.display())));
     }
-    Ok(())
+    res
 }
 
 /// Check early that `path` could be written (its directory exists and is writable), so that

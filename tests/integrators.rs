@@ -6,12 +6,13 @@ use sinfonia::bench::scoring::Reference;
 use sinfonia::error::Error;
 use sinfonia::integrators::dop853::{self, Options};
 use sinfonia::integrators::rk45;
-use sinfonia::integrators::truth::{one_window, wrap, Truth};
+use sinfonia::integrators::truth::{one_window, Truth};
 use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::rk4::Rk4;
 use sinfonia::maps::slim4::{slim4_step, Slim4};
 use sinfonia::maps::WindowMap;
 use sinfonia::physics::kepler::flow_f64;
+use sinfonia::physics::system::wrap;
 use sinfonia::physics::system::{energy, ForceLaw, State, System};
 use std::f64::consts::PI;
 

@@ -1,10 +1,10 @@
 //! The five diagnostic failure modes of SPEC 2, each shown impossible by construction, on
 //! synthetic references with exact answers (Kepler circles, an analytic inspiral).
 
-use sinfonia::bench::scoring::{dphi_series, score, unwrap_diff, wrap, Reference, Score};
+use sinfonia::bench::scoring::{dphi_series, score, unwrap_diff, Reference, Score};
 use sinfonia::error::{Error, Result};
 use sinfonia::physics::kepler::flow_f64;
-use sinfonia::physics::system::{State, System};
+use sinfonia::physics::system::{wrap, State, System};
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -136,7 +136,7 @@ impl fmt::Display for Score {
     }
 }
 
-pub use crate::physics::system::wrap;
+use crate::physics::system::wrap;
 
 /// The value congruent to `raw_wrapped` modulo 2 pi nearest to `prev` (continuation step).
 pub fn unwrap_diff(prev: f64, raw_wrapped: f64) -> f64 {

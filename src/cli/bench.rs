@@ -5,7 +5,6 @@ use crate::bench::{run_row, table, BenchRow};
 use crate::error::{Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
-use crate::maps::chain::WindowRule;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -68,11 +67,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     for id in &ids {
         match crate::bench::registry::parse(id, &sys, &law)?.built {
             Arm::Map { rule, .. } => {
-                let h_min = match rule {
-                    WindowRule::Fixed(h) => h,
-                    WindowRule::Orbits(k) => k * sys.t_isco,
-                };
-                let n = t_end / h_min;
+                let n = t_end / rule.h_min(&sys);
                 if !(n <= MAX_WINDOWS) {
                     return Err(Error::domain(
                         "window",

@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use plotters::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const W: u32 = 1000;
 const H: u32 = 720;
@@ -36,34 +36,6 @@ pub struct Series {
 
 fn perr<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> Error + '_ {
     move |e| Error::msg(format!("cannot draw {}: {e}", path.display()))
-}
-
-/// Temporary `.png` path beside `path` (checks that the directory is writable).
-fn temp_png(path: &Path) -> Result<PathBuf> {
-    crate::output::check_writable(path)?;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::msg(format!("cannot draw {}: not a file path", path.display())))?;
-    Ok(dir.join(format!(
-        ".{}.tmp{}.png",
-        name.to_string_lossy(),
-        std::process::id()
-    )))
-}
-
-fn finish(tmp: &Path, path: &Path, res: Result<()>) -> Result<()> {
-    let res = res.and_then(|_| {
-        std::fs::rename(tmp, path)
-            .map_err(|e| Error::msg(format!("cannot write {}: {e}", path.display())))
-    });
-    if res.is_err() {
-        let _ = std::fs::remove_file(tmp);
-    }
-    res
 }
 
 /// Viridis, 9 anchors, linear between them; `u` in [0, 1].
@@ -214,11 +186,12 @@ pub fn heatmap(
             path.display()
         )));
     }
-    let tmp = temp_png(path)?;
-    let res = draw_heatmap(
-        &tmp, xs, ys, values, x_label, y_label, title, bar_label, log_x, marks,
-    );
-    finish(&tmp, path, res)
+    crate::output::check_writable(path)?;
+    crate::output::atomic_write_with(path, ".png", |tmp| {
+        draw_heatmap(
+            tmp, xs, ys, values, x_label, y_label, title, bar_label, log_x, marks,
+        )
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -447,9 +420,10 @@ pub fn lines_with_span(
             s.y.len()
         )));
     }
-    let tmp = temp_png(path)?;
-    let res = draw_lines(&tmp, series, x_label, y_label, title, log_y, span);
-    finish(&tmp, path, res)
+    crate::output::check_writable(path)?;
+    crate::output::atomic_write_with(path, ".png", |tmp| {
+        draw_lines(tmp, series, x_label, y_label, title, log_y, span)
+    })
 }
 
 const PALETTE: [RGBColor; 8] = [

@@ -6,7 +6,7 @@
 //! sample; fields may carry surrounding whitespace. The phase may be wrapped or unwrapped.
 
 use crate::error::{Error, Result};
-use crate::output::atomic_write;
+use crate::physics::system::wrap;
 use std::f64::consts::PI;
 use std::path::Path;
 
@@ -20,20 +20,6 @@ pub struct PhaseHistory {
     pub t: Vec<f64>,
     pub phase: Vec<f64>,
     pub source: String,
-}
-
-/// [`PhaseHistory::read`].
-pub fn read(path: &Path) -> Result<PhaseHistory> {
-    PhaseHistory::read(path)
-}
-
-/// [`PhaseHistory::parse`].
-pub fn parse(text: &str, source: &str) -> Result<PhaseHistory> {
-    PhaseHistory::parse(text, source)
-}
-
-fn wrap(x: f64) -> f64 {
-    crate::physics::system::wrap(x)
 }
 
 impl PhaseHistory {
@@ -180,12 +166,17 @@ impl PhaseHistory {
 
     /// Unwrapped phase at `t` (cubic Hermite, 4th order); `None` outside `[t_first, t_last]`.
     pub fn phase_at(&self, t: f64) -> Option<f64> {
+        self.segment(t).map(|k| self.hermite(k, t).0)
+    }
+
+    /// The interval `k` (nodes k, k + 1) that holds `t`; `None` outside `[t_first, t_last]`
+    /// or for fewer than 2 nodes.
+    fn segment(&self, t: f64) -> Option<usize> {
         let n = self.len();
         if n < 2 || !(t >= self.t[0] && t <= self.t[n - 1]) {
             return None;
         }
-        let k = (self.t[..n].partition_point(|&x| x <= t)).clamp(1, n - 1) - 1;
-        Some(self.hermite(k, t))
+        Some((self.t[..n].partition_point(|&x| x <= t)).clamp(1, n - 1) - 1)
     }
 
     /// [`Self::phase_at`] for many times; linear-time for sorted `ts`.
@@ -207,7 +198,7 @@ impl PhaseHistory {
                 while k + 2 < n && self.t[k + 1] <= t {
                     k += 1;
                 }
-                Some(self.hermite(k, t))
+                Some(self.hermite(k, t).0)
             })
             .collect()
     }
@@ -215,28 +206,11 @@ impl PhaseHistory {
     /// Unwrapped phase and its time derivative at `t` (the same Hermite cubic);
     /// `None` outside `[t_first, t_last]`.
     pub fn phase_and_rate_at(&self, t: f64) -> Option<(f64, f64)> {
-        if !(t >= self.t[0] && t <= *self.t.last().unwrap()) {
-            return None;
-        }
-        let k = (self.t.partition_point(|&x| x <= t)).clamp(1, self.t.len() - 1) - 1;
-        let (xa, xb) = (self.t[k], self.t[k + 1]);
-        let h = xb - xa;
-        let s = (t - xa) / h;
-        let s2 = s * s;
-        let (ta, tb) = (&self.t[..], &self.phase[..]);
-        let (ma, mb) = (node_slope(ta, tb, k), node_slope(ta, tb, k + 1));
-        let (pa, pb) = (self.phase[k], self.phase[k + 1]);
-        let value = (2.0 * s2 * s - 3.0 * s2 + 1.0) * pa
-            + (s2 * s - 2.0 * s2 + s) * h * ma
-            + (-2.0 * s2 * s + 3.0 * s2) * pb
-            + (s2 * s - s2) * h * mb;
-        let rate = ((6.0 * s2 - 6.0 * s) * pa + (-6.0 * s2 + 6.0 * s) * pb) / h
-            + (3.0 * s2 - 4.0 * s + 1.0) * ma
-            + (3.0 * s2 - 2.0 * s) * mb;
-        Some((value, rate))
+        self.segment(t).map(|k| self.hermite(k, t))
     }
 
-    fn hermite(&self, k: usize, t: f64) -> f64 {
+    /// The cubic Hermite of interval `k` at `t`: value and time derivative.
+    fn hermite(&self, k: usize, t: f64) -> (f64, f64) {
         let (xa, xb) = (self.t[k], self.t[k + 1]);
         let h = xb - xa;
         let s = (t - xa) / h;
@@ -247,10 +221,13 @@ impl PhaseHistory {
         let h11 = s3 - s2;
         let n = self.len();
         let (ta, tb) = (&self.t[..n], &self.phase[..n]);
-        h00 * self.phase[k]
-            + h10 * h * node_slope(ta, tb, k)
-            + h01 * self.phase[k + 1]
-            + h11 * h * node_slope(ta, tb, k + 1)
+        let (ma, mb) = (node_slope(ta, tb, k), node_slope(ta, tb, k + 1));
+        let (pa, pb) = (self.phase[k], self.phase[k + 1]);
+        let value = h00 * pa + h10 * h * ma + h01 * pb + h11 * h * mb;
+        let rate = ((6.0 * s2 - 6.0 * s) * pa + (-6.0 * s2 + 6.0 * s) * pb) / h
+            + (3.0 * s2 - 4.0 * s + 1.0) * ma
+            + (3.0 * s2 - 2.0 * s) * mb;
+        (value, rate)
     }
 }
 
@@ -285,30 +262,30 @@ pub fn to_csv_string(t: &[f64], phase: &[f64]) -> String {
     s
 }
 
-/// Write `t,phase` atomically; an error on unequal lengths or non-finite values.
-pub fn write_csv(path: &Path, t: &[f64], phase: &[f64]) -> Result<()> {
-    if t.len() != phase.len() {
-        return Err(Error::msg(format!(
-            "write {}: {} times but {} phases",
-            path.display(),
-            t.len(),
-            phase.len()
-        )));
-    }
-    if let Some(i) = (0..t.len()).find(|&i| !t[i].is_finite() || !phase[i].is_finite()) {
-        return Err(Error::msg(format!(
-            "write {}: non-finite value in row {i} (t = {}, phase = {})",
-            path.display(),
-            t[i],
-            phase[i]
-        )));
-    }
-    atomic_write(path, to_csv_string(t, phase).as_bytes())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Write `t,phase` atomically; an error on unequal lengths or non-finite values.
+    fn write_csv(path: &Path, t: &[f64], phase: &[f64]) -> Result<()> {
+        if t.len() != phase.len() {
+            return Err(Error::msg(format!(
+                "write {}: {} times but {} phases",
+                path.display(),
+                t.len(),
+                phase.len()
+            )));
+        }
+        if let Some(i) = (0..t.len()).find(|&i| !t[i].is_finite() || !phase[i].is_finite()) {
+            return Err(Error::msg(format!(
+                "write {}: non-finite value in row {i} (t = {}, phase = {})",
+                path.display(),
+                t[i],
+                phase[i]
+            )));
+        }
+        crate::output::atomic_write(path, to_csv_string(t, phase).as_bytes())
+    }
 
     fn csv(rows: &[(f64, f64)]) -> String {
         let mut s = String::from("t,phase\n");

@@ -7,9 +7,7 @@
 #![allow(clippy::excessive_precision)] // coefficients as published
 
 use crate::error::{Error, Result};
-
-/// A 4-dimensional state.
-pub type Vec4 = [f64; 4];
+use crate::physics::system::State;
 
 // Nodes.
 const C2: f64 = 0.526001519587677318785587544488e-01;
@@ -244,9 +242,9 @@ pub struct Dense {
     /// Step boundaries `t_0 < t_1 < ... < t_n` (`n` steps).
     t: Vec<f64>,
     /// Coefficients `rcont1..rcont8` of step `i`.
-    c: Vec<[Vec4; 8]>,
+    c: Vec<[State; 8]>,
     /// The state at `t_n`.
-    last: Vec4,
+    last: State,
 }
 
 impl Dense {
@@ -268,7 +266,7 @@ impl Dense {
         self.c.is_empty()
     }
     /// State at the start of step `i` (exact step value, no interpolation).
-    pub fn node(&self, i: usize) -> Vec4 {
+    pub fn node(&self, i: usize) -> State {
         if i < self.c.len() {
             self.c[i][0]
         } else {
@@ -295,7 +293,7 @@ impl Dense {
 
     /// Evaluate step `i`'s polynomial at `t` (Hairer's `contd8`).
     #[inline]
-    pub fn eval_in(&self, i: usize, t: f64) -> Vec4 {
+    pub fn eval_in(&self, i: usize, t: f64) -> State {
         let h = self.t[i + 1] - self.t[i];
         let s = (t - self.t[i]) / h;
         let s1 = 1.0 - s;
@@ -309,7 +307,7 @@ impl Dense {
     }
 
     /// The solution at any `t` in `[t0, t_end]`; an error outside (never extrapolated).
-    pub fn eval(&self, t: f64) -> Result<Vec4> {
+    pub fn eval(&self, t: f64) -> Result<State> {
         let (i, t) = self.locate(t)?;
         Ok(self.eval_in(i, t))
     }
@@ -322,7 +320,7 @@ pub struct Solution {
     /// Final time (= the requested `t_end`).
     pub t: f64,
     /// Final state.
-    pub z: Vec4,
+    pub z: State,
     /// Right-hand-side evaluations.
     pub nfev: u64,
     /// Accepted steps.
@@ -335,11 +333,11 @@ pub struct Solution {
 
 /// Hairer's initial step guess for a method of order `iord`.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn initial_step<F: FnMut(f64, &Vec4) -> Vec4>(
+pub(crate) fn initial_step<F: FnMut(f64, &State) -> State>(
     f: &mut F,
     t0: f64,
-    y0: &Vec4,
-    f0: &Vec4,
+    y0: &State,
+    f0: &State,
     iord: i32,
     rtol: f64,
     atol: f64,
@@ -389,14 +387,14 @@ pub(crate) fn initial_step<F: FnMut(f64, &Vec4) -> Vec4>(
 pub fn solve<F, C>(
     mut f: F,
     t0: f64,
-    z0: &Vec4,
+    z0: &State,
     t_end: f64,
     opt: &Options,
     mut check: C,
 ) -> Result<Solution>
 where
-    F: FnMut(f64, &Vec4) -> Vec4,
-    C: FnMut(f64, &Vec4) -> Result<()>,
+    F: FnMut(f64, &State) -> State,
+    C: FnMut(f64, &State) -> Result<()>,
 {
     if !(opt.rtol.is_finite() && opt.rtol > MIN_RTOL && opt.rtol < 1.0) {
         return Err(Error::domain(

@@ -13,7 +13,7 @@ use crate::integrators::dop853::{self, Dense, Options};
 use crate::physics::system::{ang_mom, check_state, radius, ForceLaw, State, System};
 use std::f64::consts::PI;
 
-pub use crate::physics::system::wrap;
+use crate::physics::system::wrap;
 
 /// A dense DOP853 truth trajectory.
 #[derive(Clone, Debug)]

@@ -39,6 +39,15 @@ impl WindowRule {
         }
     }
 
+    /// A lower bound on the window length over the span (an `Orbits` window is never
+    /// shorter than that many ISCO orbits), for bounding the number of windows.
+    pub fn h_min(&self, sys: &System) -> f64 {
+        match *self {
+            WindowRule::Fixed(h) => h,
+            WindowRule::Orbits(k) => k * sys.t_isco,
+        }
+    }
+
     /// Bench label: `isco` for T_isco, `orbit`, `2orbit`, `0.25orbit`, or the number.
     pub fn label(&self, sys: &System) -> String {
         match *self {

@@ -23,10 +23,9 @@ use crate::physics::kepler::{flow_chi_from, pullback, pullback_from};
 use crate::physics::projection::project_delta;
 use crate::physics::quadrature::{gauss, GaussRule};
 use crate::physics::real::{c, val, Dual, Real};
-use crate::physics::system::{energy, Drag, ForceLaw};
+use crate::physics::system::{energy, period_of_energy, Drag, ForceLaw};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
-use std::f64::consts::PI;
 
 /// The Magnus generator.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -251,11 +250,7 @@ fn dist<T: Real>(a: &[T; 4], b: &[T; 4]) -> f64 {
 impl<T: Real> J2<T> {
     fn rule(&self, z: &[T; 4], h: T) -> std::sync::Arc<GaussRule> {
         let e = val(energy(z));
-        let t_orb = if e < 0.0 {
-            2.0 * PI * (-0.5 / e).powf(1.5)
-        } else {
-            val(h).abs()
-        };
+        let t_orb = period_of_energy(e).unwrap_or(val(h).abs());
         gauss(self.nodes.count(val(h), t_orb))
     }
 
@@ -375,11 +370,7 @@ impl<T: Real> J2<T> {
             Exponential::Rk4(k) => self.rk4(z, vz, k.max(1), h, rule),
             Exponential::Rk4PerOrbit(k) => {
                 let e = val(energy(z));
-                let t_orb = if e < 0.0 {
-                    2.0 * PI * (-0.5 / e).powf(1.5)
-                } else {
-                    val(h).abs()
-                };
+                let t_orb = period_of_energy(e).unwrap_or(val(h).abs());
                 let n = ((k * val(h).abs() / t_orb) - 1e-9).ceil().max(1.0) as usize;
                 self.rk4(z, vz, n, h, rule)
             }
@@ -543,13 +534,6 @@ impl<T: Real> WindowMap<T> for J2<T> {
             }
         }
     }
-}
-
-/// The exact interaction-picture endpoint `W_true(z) = PhiK_{-h}(Phi_true_h(z))` from one
-/// converged DOP853 solve of the window (for distillation targets and checks).
-pub fn w_true(law: &ForceLaw<f64>, z: &[f64; 4], h: f64, rtol: f64) -> Result<[f64; 4]> {
-    let end = crate::integrators::truth::one_window(law, z, h, rtol)?;
-    crate::physics::kepler::flow_f64(&end, -h)
 }
 
 impl ArmFamily for J2<f64> {

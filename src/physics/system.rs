@@ -245,15 +245,20 @@ pub fn semi_major<T: Real>(z: &[T; 4]) -> T {
 /// Kepler period `2 pi a^(3/2)`; an error for unbound states.
 pub fn t_orb(z: &State) -> Result<f64> {
     let e = energy(z);
+    period_of_energy(e).ok_or(Error::Escape {
+        t: None,
+        r: radius(z),
+        energy: e,
+    })
+}
+
+/// Kepler period `2 pi a^(3/2)`, `a = -1/(2E)`, of specific energy `e`; `None` unless bound.
+pub fn period_of_energy(e: f64) -> Option<f64> {
     if !(e < 0.0) {
-        return Err(Error::Escape {
-            t: None,
-            r: radius(z),
-            energy: e,
-        });
+        return None;
     }
     let a = -0.5 / e;
-    Ok(2.0 * PI * a.powf(1.5))
+    Some(2.0 * PI * a.powf(1.5))
 }
 
 /// Circular orbital frequency `a^(-3/2)`.
