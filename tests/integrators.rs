@@ -2,6 +2,8 @@
 //! truth figures, the RK4 and Slim4 calibration checks, plunge detection.
 //! Run with `cargo test --release --test integrators`.
 
+mod common;
+use common::maxdiff;
 use sinfonia::bench::scoring::Reference;
 use sinfonia::error::Error;
 use sinfonia::integrators::dop853::{self, Options};
@@ -21,13 +23,6 @@ fn ecc() -> (State, f64) {
     let z = [1.0, 0.0, 0.0, 1.2];
     let a = -0.5 / energy(&z);
     (z, 2.0 * PI * a.powf(1.5))
-}
-
-fn maxdiff(a: &State, b: &State) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
 }
 
 /// Robust phase difference along a grid: wrap(angle_arm - angle_truth), continued.

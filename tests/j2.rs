@@ -5,6 +5,8 @@
 //! chained runs against a DOP853 truth.
 //! Run with `cargo test --release --test j2 -- --nocapture` to see the measured numbers.
 
+mod common;
+use common::{maxdiff, w_true};
 use sinfonia::bench::scoring::score;
 use sinfonia::integrators::truth::{one_window, Truth};
 use sinfonia::maps::chain::{self, WindowRule};
@@ -25,12 +27,6 @@ fn arm(id: &str, law: ForceLaw<f64>) -> J2 {
     J2::from_id(id, law).unwrap()
 }
 
-fn maxdiff(a: &State, b: &State) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
-}
 fn maxabs(a: &State) -> f64 {
     a.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
@@ -62,12 +58,6 @@ fn rk4_flow(v: &dyn Fn(&State) -> State, z: &State, k: usize) -> State {
 /// The generator field `w -> V(w)` of an arm for window h.
 fn field(m: &J2, h: f64) -> impl Fn(&State) -> State + '_ {
     move |w: &State| m.generator_at(w, h).unwrap()
-}
-
-/// `W_true(z) = PhiK_{-h}(Phi_true_h(z))` from one DOP853 window at rtol 1e-14.
-fn w_true(law: &ForceLaw<f64>, z: &State, h: f64) -> (State, State) {
-    let end = one_window(law, z, h, 1e-14).unwrap();
-    (flow_f64(&end, -h).unwrap(), end)
 }
 
 #[test]

@@ -5,6 +5,8 @@
 //! differences, the pull-back identity and derivatives through nested dual numbers.
 //! Run with `cargo test --release --test kepler -- --nocapture` to see the measured numbers.
 
+mod common;
+use common::maxdiff;
 use nalgebra::{Matrix4, Vector4};
 use sinfonia::integrators::dop853::{self, Options};
 use sinfonia::physics::kepler::{flow, flow_f64, jacobian, pullback, symplectic_j};
@@ -57,12 +59,6 @@ fn r_peri(z: &State) -> f64 {
 
 fn maxabs(a: &State) -> f64 {
     a.iter().fold(0.0, |m, x| m.max(x.abs()))
-}
-fn maxdiff(a: &State, b: &State) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
 }
 
 #[test]

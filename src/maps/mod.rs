@@ -5,7 +5,7 @@
 //! forward model alike. Maps written over [`Real`] implement `WindowMap<T>` for every scalar,
 //! so a fit can differentiate through a whole chain by forward-mode AD.
 //!
-//! The registry of arm families is the [`arm_registry!`](crate::arm_registry) table at the
+//! The registry of arm families is the `arm_registry!` table at the
 //! end of this file (one line per family; see [`registry`]).
 
 use crate::error::Result;
@@ -49,7 +49,7 @@ pub mod j2k;
 pub mod rk4;
 pub mod slim4;
 
-crate::arm_registry! {
+registry::arm_registry! {
     fit {
         J2(j2::J2<f64>),
         J1(j1::Taylor<f64>),

@@ -2,7 +2,7 @@
 //!
 //! Each family's file implements [`ArmFamily`] (its id prefix, a one-line id help, and the
 //! parser); a family that fits can use implements [`FitArm`] too (its known law and its lift
-//! to any scalar type). The table itself is one [`arm_registry!`] line per family in
+//! to any scalar type). The table itself is one `arm_registry!` line per family in
 //! `maps/mod.rs`; from it come [`VacuumArm`](crate::maps::VacuumArm) (the forward models'
 //! closed enum), [`Lifted`](crate::maps::Lifted) and [`FAMILIES`](crate::maps::FAMILIES),
 //! which the bench registry and the fit spec read.
@@ -87,7 +87,6 @@ pub fn unknown(name: &str, id: &str, fit_only: bool) -> Error {
 /// The registry table: `fit { Variant(Type), ... } bench { Type, ... }`. Each type
 /// implements [`ArmFamily`]; fit types implement [`FitArm`] as well, and each becomes a
 /// variant of `VacuumArm` and `Lifted`. Bench-only types must implement `WindowMap<f64>`.
-#[macro_export]
 macro_rules! arm_registry {
     (fit { $($v:ident($ty:ty)),* $(,)? } bench { $($bty:ty),* $(,)? }) => {
         /// Every arm family, in the order ids are matched.
@@ -180,3 +179,4 @@ macro_rules! arm_registry {
         }
     };
 }
+pub(crate) use arm_registry;
