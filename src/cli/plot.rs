@@ -575,6 +575,7 @@ fn draw_lines(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     fn dir(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("sinfonia-plot-{name}-{}", std::process::id()));
