@@ -2,16 +2,19 @@
 //! truth figures, the RK4 and Slim4 calibration checks, plunge detection.
 //! Run with `cargo test --release --test integrators`.
 
+mod common;
+use common::maxdiff;
 use sinfonia::bench::scoring::Reference;
 use sinfonia::error::Error;
 use sinfonia::integrators::dop853::{self, Options};
 use sinfonia::integrators::rk45;
-use sinfonia::integrators::truth::{one_window, wrap, Truth};
+use sinfonia::integrators::truth::{one_window, Truth};
 use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::rk4::Rk4;
 use sinfonia::maps::slim4::{slim4_step, Slim4};
 use sinfonia::maps::WindowMap;
 use sinfonia::physics::kepler::flow_f64;
+use sinfonia::physics::system::wrap;
 use sinfonia::physics::system::{energy, ForceLaw, State, System};
 use std::f64::consts::PI;
 
@@ -20,13 +23,6 @@ fn ecc() -> (State, f64) {
     let z = [1.0, 0.0, 0.0, 1.2];
     let a = -0.5 / energy(&z);
     (z, 2.0 * PI * a.powf(1.5))
-}
-
-fn maxdiff(a: &State, b: &State) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
 }
 
 /// Robust phase difference along a grid: wrap(angle_arm - angle_truth), continued.

@@ -7,9 +7,7 @@
 #![allow(clippy::excessive_precision)] // coefficients as published
 
 use crate::error::{Error, Result};
-
-/// A 4-dimensional state.
-pub type Vec4 = [f64; 4];
+use crate::physics::system::State;
 
 // Nodes.
 const C2: f64 = 0.526001519587677318785587544488e-01;
@@ -196,9 +194,6 @@ macro_rules! comb {
     }};
 }
 
-/// Start of the error message when the step size underflows (tolerance not reachable).
-pub const STALL: &str = "DOP853: step size too small";
-
 /// Solver settings. The error per step is measured in the RMS norm of
 /// `err_i / (atol + rtol max(|y_i|, |y_new_i|))` and kept below 1.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -247,9 +242,9 @@ pub struct Dense {
     /// Step boundaries `t_0 < t_1 < ... < t_n` (`n` steps).
     t: Vec<f64>,
     /// Coefficients `rcont1..rcont8` of step `i`.
-    c: Vec<[Vec4; 8]>,
+    c: Vec<[State; 8]>,
     /// The state at `t_n`.
-    last: Vec4,
+    last: State,
 }
 
 impl Dense {
@@ -271,7 +266,7 @@ impl Dense {
         self.c.is_empty()
     }
     /// State at the start of step `i` (exact step value, no interpolation).
-    pub fn node(&self, i: usize) -> Vec4 {
+    pub fn node(&self, i: usize) -> State {
         if i < self.c.len() {
             self.c[i][0]
         } else {
@@ -298,7 +293,7 @@ impl Dense {
 
     /// Evaluate step `i`'s polynomial at `t` (Hairer's `contd8`).
     #[inline]
-    pub fn eval_in(&self, i: usize, t: f64) -> Vec4 {
+    pub fn eval_in(&self, i: usize, t: f64) -> State {
         let h = self.t[i + 1] - self.t[i];
         let s = (t - self.t[i]) / h;
         let s1 = 1.0 - s;
@@ -312,7 +307,7 @@ impl Dense {
     }
 
     /// The solution at any `t` in `[t0, t_end]`; an error outside (never extrapolated).
-    pub fn eval(&self, t: f64) -> Result<Vec4> {
+    pub fn eval(&self, t: f64) -> Result<State> {
         let (i, t) = self.locate(t)?;
         Ok(self.eval_in(i, t))
     }
@@ -325,7 +320,7 @@ pub struct Solution {
     /// Final time (= the requested `t_end`).
     pub t: f64,
     /// Final state.
-    pub z: Vec4,
+    pub z: State,
     /// Right-hand-side evaluations.
     pub nfev: u64,
     /// Accepted steps.
@@ -338,11 +333,11 @@ pub struct Solution {
 
 /// Hairer's initial step guess for a method of order `iord`.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn initial_step<F: FnMut(f64, &Vec4) -> Vec4>(
+pub(crate) fn initial_step<F: FnMut(f64, &State) -> State>(
     f: &mut F,
     t0: f64,
-    y0: &Vec4,
-    f0: &Vec4,
+    y0: &State,
+    f0: &State,
     iord: i32,
     rtol: f64,
     atol: f64,
@@ -392,14 +387,14 @@ pub(crate) fn initial_step<F: FnMut(f64, &Vec4) -> Vec4>(
 pub fn solve<F, C>(
     mut f: F,
     t0: f64,
-    z0: &Vec4,
+    z0: &State,
     t_end: f64,
     opt: &Options,
     mut check: C,
 ) -> Result<Solution>
 where
-    F: FnMut(f64, &Vec4) -> Vec4,
-    C: FnMut(f64, &Vec4) -> Result<()>,
+    F: FnMut(f64, &State) -> State,
+    C: FnMut(f64, &State) -> Result<()>,
 {
     if !(opt.rtol.is_finite() && opt.rtol > MIN_RTOL && opt.rtol < 1.0) {
         return Err(Error::domain(
@@ -418,7 +413,7 @@ where
     }
     if z0.iter().any(|v| !v.is_finite()) {
         return Err(Error::NonFinite {
-            t: t0,
+            t: Some(t0),
             what: format!("initial state {z0:?}"),
         });
     }
@@ -477,7 +472,7 @@ where
             )));
         }
         if 0.1 * h.abs() <= x.abs() * UROUND || h <= 0.0 || !h.is_finite() {
-            return Err(Error::Msg(format!("{STALL}: h = {h:.3e} at t = {x:.6}")));
+            return Err(Error::Stall { h, t: x });
         }
         let mut last = false;
         if x + 1.01 * h - t_end > 0.0 {
@@ -632,7 +627,7 @@ where
             let xn = if last { t_end } else { xph };
             if ynew.iter().any(|v| !v.is_finite()) {
                 return Err(Error::NonFinite {
-                    t: xn,
+                    t: Some(xn),
                     what: format!("DOP853 state {ynew:?}"),
                 });
             }

@@ -29,13 +29,22 @@ impl WindowRule {
                 let a = semi_major(z);
                 if !(val(a) > 0.0) || !val(a).is_finite() {
                     return Err(Error::Escape {
-                        t: f64::NAN,
+                        t: None,
                         r: val(crate::physics::system::radius(z)),
                         energy: val(crate::physics::system::energy(z)),
                     });
                 }
                 Ok((a * a * a).sqrt() * (2.0 * PI * k))
             }
+        }
+    }
+
+    /// A lower bound on the window length over the span (an `Orbits` window is never
+    /// shorter than that many ISCO orbits), for bounding the number of windows.
+    pub fn h_min(&self, sys: &System) -> f64 {
+        match *self {
+            WindowRule::Fixed(h) => h,
+            WindowRule::Orbits(k) => k * sys.t_isco,
         }
     }
 
@@ -153,8 +162,12 @@ pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
 /// Stamp a window start time onto errors that lack one.
 fn at_time(e: Error, t: f64) -> Error {
     match e {
-        Error::Escape { r, energy, .. } => Error::Escape { t, r, energy },
-        Error::NonFinite { what, .. } => Error::NonFinite { t, what },
+        Error::Escape { t: None, r, energy } => Error::Escape {
+            t: Some(t),
+            r,
+            energy,
+        },
+        Error::NonFinite { t: None, what } => Error::NonFinite { t: Some(t), what },
         Error::Msg(m) => Error::Msg(format!("at t = {t:.6}: {m}")),
         other => other,
     }

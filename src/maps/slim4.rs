@@ -6,6 +6,7 @@
 //! doubled action at the physical limit.
 
 use crate::error::{Error, Result};
+use crate::maps::registry::{ArmContext, ArmFamily};
 use crate::maps::WindowMap;
 use crate::physics::real::{DualSVec64, Real};
 use crate::physics::system::{ForceLaw, State};
@@ -119,7 +120,7 @@ pub fn slim4_step(law: &ForceLaw<f64>, z: &State, h: f64) -> Result<State> {
         chord += 1;
         if r.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
-                t: f64::NAN,
+                t: None,
                 what: format!("slim4 residual from {z:?}"),
             });
         }
@@ -145,7 +146,7 @@ pub fn slim4_step(law: &ForceLaw<f64>, z: &State, h: f64) -> Result<State> {
             let w = [u[2], u[3], p2[0], p2[1]];
             if w.iter().any(|v| !v.is_finite()) {
                 return Err(Error::NonFinite {
-                    t: f64::NAN,
+                    t: None,
                     what: format!("slim4 step from {z:?}"),
                 });
             }
@@ -170,5 +171,16 @@ impl WindowMap<f64> for Slim4 {
     }
     fn step(&self, z: &State, h: f64) -> Result<State> {
         slim4_step(&self.law, z, h)
+    }
+}
+
+impl ArmFamily for Slim4 {
+    const PREFIX: &'static str = "slim4";
+    const IDS: &'static str = "slim4";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        if id != Self::IDS {
+            return Err(Error::domain("arm", id, "unknown arm; did you mean slim4?"));
+        }
+        Ok(Slim4 { law: *cx.law })
     }
 }

@@ -245,15 +245,20 @@ pub fn semi_major<T: Real>(z: &[T; 4]) -> T {
 /// Kepler period `2 pi a^(3/2)`; an error for unbound states.
 pub fn t_orb(z: &State) -> Result<f64> {
     let e = energy(z);
+    period_of_energy(e).ok_or(Error::Escape {
+        t: None,
+        r: radius(z),
+        energy: e,
+    })
+}
+
+/// Kepler period `2 pi a^(3/2)`, `a = -1/(2E)`, of specific energy `e`; `None` unless bound.
+pub fn period_of_energy(e: f64) -> Option<f64> {
     if !(e < 0.0) {
-        return Err(Error::Escape {
-            t: f64::NAN,
-            r: radius(z),
-            energy: e,
-        });
+        return None;
     }
     let a = -0.5 / e;
-    Ok(2.0 * PI * a.powf(1.5))
+    Some(2.0 * PI * a.powf(1.5))
 }
 
 /// Circular orbital frequency `a^(-3/2)`.
@@ -274,7 +279,7 @@ pub fn eccentricity(z: &State) -> f64 {
 pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
     if z.iter().any(|v| !v.is_finite()) {
         return Err(Error::NonFinite {
-            t,
+            t: Some(t),
             what: format!("z = {:?}", z),
         });
     }
@@ -289,7 +294,11 @@ pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
     }
     let e = energy(z);
     if e >= 0.0 || r > 1e3 {
-        return Err(Error::Escape { t, r, energy: e });
+        return Err(Error::Escape {
+            t: Some(t),
+            r,
+            energy: e,
+        });
     }
     Ok(())
 }
