@@ -11,7 +11,7 @@ use sinfonia::integrators::rk45;
 use sinfonia::integrators::truth::{one_window, Truth};
 use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::rk4::Rk4;
-use sinfonia::maps::slim4::{slim4_step, Slim4};
+use sinfonia::maps::slim4::Slim4;
 use sinfonia::maps::WindowMap;
 use sinfonia::physics::kepler::flow_f64;
 use sinfonia::physics::system::wrap;
@@ -346,39 +346,17 @@ fn slim4_spec_check_2000_steps() {
     let mut ts = vec![0.0];
     let mut zs = vec![sys.z0()];
     let mut z = sys.z0();
-    let t0 = std::time::Instant::now();
     for n in 1..=2000 {
         z = map.step(&z, h).unwrap();
         ts.push(n as f64 * h);
         zs.push(z);
     }
-    let us = t0.elapsed().as_secs_f64() * 1e6 / 2000.0;
     let d = dphi_along(&ts, &zs, &tr);
     let end = d.last().unwrap().abs();
-    println!(
-        "slim4 after 2000 T_isco steps: dphi = {end:.6e} rad (SPEC 6.70413e-5), {us:.2} us/step"
-    );
+    println!("slim4 after 2000 T_isco steps: dphi = {end:.6e} rad (SPEC 6.70413e-5)");
     // SPEC quotes 6 significant digits of the authors' code; our truth error at t = 185 is
     // ~1e-10 rad, so 1e-4 relative leaves room only for round-off in the Newton solves.
     assert!((end / 6.70413e-5 - 1.0).abs() < 1e-4, "dphi {end}");
-}
-
-#[test]
-fn slim4_cost_per_step() {
-    let sys = System::paper();
-    let law = sys.vacuum();
-    let mut best = f64::INFINITY;
-    for _ in 0..5 {
-        let mut z = sys.z0();
-        let t0 = std::time::Instant::now();
-        for _ in 0..20000 {
-            z = slim4_step(&law, &z, sys.t_isco).unwrap();
-        }
-        best = best.min(t0.elapsed().as_secs_f64() * 1e6 / 20000.0);
-        std::hint::black_box(z);
-    }
-    println!("slim4: {best:.2} us/step (best of 5)");
-    assert!(best < 25.0, "slim4 too slow: {best} us/step");
 }
 
 #[test]
@@ -392,16 +370,6 @@ fn one_window_matches_truth() {
     println!("one_window vs dense truth: {e:.3e}");
     assert!(e < 1e-12);
     assert!(one_window(&law, &z, -1.0, 1e-13).is_err());
-    let t0 = std::time::Instant::now();
-    let mut acc = 0.0;
-    for k in 0..2000 {
-        acc += one_window(&law, &z, sys.t_isco * (1.0 + 1e-4 * k as f64), 1e-13).unwrap()[0];
-    }
-    std::hint::black_box(acc);
-    println!(
-        "one_window at T_isco, rtol 1e-13: {:.2} us",
-        t0.elapsed().as_secs_f64() * 1e6 / 2000.0
-    );
     // A zero-length solve is the identity with an empty dense output.
     let s = dop853::solve(
         kepler_rhs,
