@@ -1,6 +1,6 @@
 //! Fuzzing on stable Rust (issue 10, item 18): property tests (proptest) that feed arbitrary
 //! bytes and mutated valid inputs to the three parsers a user reaches with text — the CSV
-//! reader (`PhaseHistory::parse`), the fit-spec parser (`FitSpec::parse`) and the arm-id
+//! reader (`PhaseHistory::parse`), the fit-spec parser (`FitPlan::parse`: schema, values, the resolved plan) and the arm-id
 //! parser (`bench::registry::parse`) — and require an `Ok` or an `Err`, never a panic, a hang
 //! or a non-finite number: every number of an `Ok` result is finite, and an `Err`'s message
 //! holds no `NaN` / `inf` that the input did not spell itself.
@@ -17,7 +17,7 @@
 use proptest::prelude::*;
 use sinfonia::bench::registry::{self, Arm, DEFAULT_BENCH};
 use sinfonia::inference::history::{to_csv_string, PhaseHistory};
-use sinfonia::inference::spec::FitSpec;
+use sinfonia::inference::spec::FitPlan;
 use sinfonia::physics::system::System;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::mpsc;
@@ -354,13 +354,11 @@ fn floats(v: &toml::Value, path: &str, out: &mut Vec<(String, f64)>) {
 fn check_spec(text: &str) -> Result<(), TestCaseError> {
     let owned = text.to_string();
     let r = bounded(10, format!("spec {text:?}"), move || {
-        FitSpec::parse(&owned, "fuzz.toml").map(|s| {
-            let sys = s.system();
-            (toml::Value::try_from(&s), sys.is_ok())
-        })
+        // the whole check a spec gets before any work: schema, values, the resolved plan
+        FitPlan::parse(&owned, "fuzz.toml").map(|p| toml::Value::try_from(&p.spec))
     })?;
     match r {
-        Ok((value, _)) => {
+        Ok(value) => {
             let value =
                 value.map_err(|e| TestCaseError::fail(format!("spec does not serialise: {e}")))?;
             let mut fl = Vec::new();
@@ -412,7 +410,7 @@ proptest! {
 #[test]
 fn shipped_specs_parse() {
     for (name, text) in shipped_specs() {
-        FitSpec::parse(&text, &name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        FitPlan::parse(&text, &name).unwrap_or_else(|e| panic!("{name}: {e}"));
         check_spec(&text).unwrap();
     }
 }
