@@ -11,8 +11,8 @@ pub enum Error {
         value: String,
         why: String,
     },
-    /// The trajectory crossed inside the ISCO.
-    #[error("plunge: r = {r:.6} fell below the ISCO radius {r_isco:.6} at t = {t:.6} (phase {phase:.4} rad)")]
+    /// The trajectory crossed inside the ISCO (`phase`: the accumulated phase there).
+    #[error("plunge: r = {r:.6} fell below the ISCO radius {r_isco:.6} at t = {t:.6} (accumulated phase {phase:.4} rad)")]
     Plunge {
         t: f64,
         r: f64,
@@ -59,6 +59,9 @@ pub enum Error {
         line: usize,
         why: String,
     },
+    /// Standard output could not be written (closed pipe, full disk).
+    #[error("cannot write to standard output: {0}")]
+    Stdout(String),
     /// Anything else, stated.
     #[error("{0}")]
     Msg(String),
@@ -92,5 +95,13 @@ impl Error {
     }
     pub fn msg(s: impl Into<String>) -> Self {
         Error::Msg(s.into())
+    }
+    /// A failed write to standard output.
+    pub fn stdout(e: std::io::Error) -> Self {
+        let why = match e.kind() {
+            std::io::ErrorKind::BrokenPipe => "broken pipe (the reader has closed it)".to_string(),
+            _ => e.to_string(),
+        };
+        Error::Stdout(why)
     }
 }

@@ -7,6 +7,7 @@ use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
+use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
@@ -38,7 +39,7 @@ pub struct BenchArgs {
 pub fn run(a: &BenchArgs) -> Result<()> {
     if a.list {
         for id in DEFAULT_BENCH {
-            println!("{id}");
+            outln!("{id}")?;
         }
         return Ok(());
     }
@@ -116,7 +117,15 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         pb.inc(1);
     }
     pb.finish_and_clear();
-    println!(
+    // the file first: a closed stdout must not lose it
+    if let Some(p) = &a.json {
+        let v = serde_json::to_string_pretty(&rows).map_err(|e| Error::msg(e.to_string()))?;
+        atomic_write(p, v.as_bytes())?;
+    }
+    for f in &failures {
+        eprintln!("sinfonia: bench row failed: {f}");
+    }
+    outln!(
         "SINFONIA bench: nu = {}, r0 = {} M, span 0 .. {} t_coal = {:.2}; truth DOP853 rtol {:e}: phase {:.7} rad, self-error {:.2e} rad (vs rtol {:e}), {} steps, {:.3} s",
         sys.nu,
         sys.r0,
@@ -128,15 +137,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         a.rtol * 10.0,
         truth.steps,
         truth.wall_s
-    );
-    print!("{}", table(&rows));
-    for f in &failures {
-        eprintln!("sinfonia: bench row failed: {f}");
-    }
-    if let Some(p) = &a.json {
-        let v = serde_json::to_string_pretty(&rows).map_err(|e| Error::msg(e.to_string()))?;
-        atomic_write(p, v.as_bytes())?;
-    }
+    )?;
+    out!("{}", table(&rows))?;
     if !failures.is_empty() {
         return Err(Error::msg(format!(
             "{} bench row(s) failed",

@@ -1,6 +1,8 @@
 //! The command line (clap derive). Each subcommand lives in its own file.
 
+use crate::error::{Error, Result};
 use clap::{Parser, Subcommand};
+use std::io::Write as _;
 
 pub mod bench;
 pub mod fit;
@@ -34,16 +36,60 @@ pub enum Command {
     Landscape(landscape::LandscapeArgs),
 }
 
-/// Parse arguments, run, and return the process exit code.
+/// Write formatted text to standard output and flush it; a closed or full stdout is an
+/// [`Error::Stdout`] (exit 1 with a message), never a panic. Used by [`outln!`](crate::outln)
+/// and [`out!`](crate::out).
+pub fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
+    let mut o = std::io::stdout().lock();
+    o.write_fmt(args).map_err(Error::stdout)?;
+    o.flush().map_err(Error::stdout)
+}
+
+/// Raw bytes to standard output, as [`write_stdout`].
+pub fn write_stdout_bytes(b: &[u8]) -> Result<()> {
+    let mut o = std::io::stdout().lock();
+    o.write_all(b).map_err(Error::stdout)?;
+    o.flush().map_err(Error::stdout)
+}
+
+/// `println!` that returns `Result<(), Error>` instead of panicking on a closed or full
+/// stdout: `outln!("{x}")?;`.
+#[macro_export]
+macro_rules! outln {
+    () => {
+        $crate::cli::write_stdout(format_args!("\n"))
+    };
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// `print!` that returns `Result<(), Error>` (see [`outln!`](crate::outln)).
+#[macro_export]
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!($($arg)*))
+    };
+}
+
+/// Parse arguments, run, and return the process exit code: 0 on success, 1 on an error
+/// (`sinfonia: error: ...` on stderr), 2 on a usage error, 130/143 on SIGINT/SIGTERM.
 pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
+            if e.use_stderr() {
+                // clap's own `error: ...`, with our prefix like every other error
+                let text = e.render().to_string();
+                eprint!("sinfonia: {}", text);
+                return 2;
+            }
+            // --help, --version: a closed stdout is no failure worth a message here
             let _ = e.print();
-            return code;
+            return 0;
         }
     };
+    crate::output::install_signal_cleanup();
     // an output directory this run creates is removed again if the run fails before
     // writing anything into it (remove_dir only removes an empty directory)
     let new_dir = match &cli.command {

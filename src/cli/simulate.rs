@@ -7,13 +7,14 @@
 //! actually used is printed on stderr when it differs and is in the JSON (`rtol`, with
 //! `rtol_requested` and `rtol_clamped`). On the paper's system 1e-14 runs as requested.
 
+use crate::cli::write_stdout_bytes;
 use crate::error::{Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
+use crate::outln;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::{ForceLaw, System};
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::PathBuf;
 
 /// Most CSV rows `simulate` will write (guards against a tiny `--dt`).
@@ -28,12 +29,12 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 100.0, allow_hyphen_values = true)]
     pub r0: f64,
     /// Drag strength kappa of `a = -kappa r^-p v` (SPEC units; the paper's is 3e-8). Needs --p.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, requires = "p")]
     pub kappa: Option<f64>,
     /// Drag power p (the paper's is 1). Needs --kappa.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, requires = "kappa")]
     pub p: Option<f64>,
-    /// Radial term beta of `a = -beta r^-3/2 q/r` (the paper's is 5e-4).
+    /// Radial term beta >= 0 of `a = -beta r^-3/2 q/r`, an inward force (the paper's is 5e-4).
     #[arg(long, allow_hyphen_values = true)]
     pub beta: Option<f64>,
     /// End of the span as a fraction of t_coal, in (0, 1).
@@ -42,7 +43,8 @@ pub struct SimulateArgs {
     /// DOP853 relative tolerance (atol = 1e-3 rtol).
     #[arg(long, default_value_t = 1e-14, allow_hyphen_values = true)]
     pub rtol: f64,
-    /// Output spacing in time units (default T_isco).
+    /// Output spacing in time units. Default: T_isco, or less where the phase would advance
+    /// by more than pi/4 per row at the end of the span (short spans near the ISCO, small r0).
     #[arg(long, allow_hyphen_values = true)]
     pub dt: Option<f64>,
     /// Write the CSV here (atomically) instead of stdout.
@@ -76,7 +78,8 @@ struct Plan {
     sys: System,
     law: ForceLaw<f64>,
     t_end: f64,
-    dt: f64,
+    /// `None`: the default, chosen from the solved orbit ([`default_dt`]).
+    dt: Option<f64>,
     rtol: f64,
 }
 
@@ -91,6 +94,16 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
         },
         e => e,
     })?;
+    if !(sys.eps > 0.0 && sys.eps.is_normal()) {
+        return Err(Error::domain(
+            "nu",
+            show(a.nu),
+            &format!(
+                "too small: the radiation coupling nu r0^-2.5 = {} underflows f64 (coalescence time not representable)",
+                show(sys.eps)
+            ),
+        ));
+    }
     if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
         return Err(Error::domain(
             "r0",
@@ -120,23 +133,12 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
                     "the output spacing must be > 0",
                 ));
             }
-            d
+            Some(d)
         }
-        None => sys.t_isco,
+        None => None,
     };
     let t_end = sys.t_end(frac);
-    if t_end / dt > MAX_ROWS {
-        return Err(Error::domain(
-            "dt",
-            show(dt),
-            &format!(
-                "the span 0 .. {} ({} t_coal) would write {:.3e} rows (limit {MAX_ROWS:.0e}); raise --dt or lower --frac",
-                show(t_end),
-                show(frac),
-                t_end / dt
-            ),
-        ));
-    }
+    check_rows(t_end, frac, dt.unwrap_or(sys.t_isco))?;
     let mut law = sys.vacuum();
     match (a.kappa, a.p) {
         (Some(k), Some(p)) => {
@@ -169,6 +171,14 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
     }
     if let Some(b) = a.beta {
         finite("beta", b)?;
+        if b < 0.0 {
+            // as the spec's data.beta: the radial term is an inward force
+            return Err(Error::domain(
+                "beta",
+                show(b),
+                "must be finite and >= 0 (the radial term -beta r^-3/2 q/r pulls inward)",
+            ));
+        }
         law = law.with_radial(b);
     }
     Ok(Plan {
@@ -180,6 +190,38 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
     })
 }
 
+/// Refuse a spacing that would write more than [`MAX_ROWS`] rows.
+fn check_rows(t_end: f64, frac: f64, dt: f64) -> Result<()> {
+    if t_end / dt > MAX_ROWS {
+        return Err(Error::domain(
+            "dt",
+            show(dt),
+            &format!(
+                "the span 0 .. {} ({} t_coal) would write {:.3e} rows (limit {MAX_ROWS:.0e}); raise --dt or lower --frac",
+                show(t_end),
+                show(frac),
+                t_end / dt
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The default output spacing: T_isco, unless the angular rate `L / r^2` at the end of the
+/// span (the fastest point of an inspiral) would advance the phase by more than pi/4 per
+/// row; then `(pi/4) / rate`. On the paper's system (r0 = 100, frac 0.9) the end rate times
+/// T_isco is 0.22 rad, so the default stays T_isco.
+fn default_dt(sys: &System, truth: &Truth) -> f64 {
+    let z = truth.z_end();
+    let rate = crate::physics::system::ang_mom(&z).abs() / (z[0] * z[0] + z[1] * z[1]);
+    let limit = std::f64::consts::FRAC_PI_4;
+    if rate.is_finite() && rate * sys.t_isco > limit {
+        limit / rate
+    } else {
+        sys.t_isco
+    }
+}
+
 /// Solve at `rtol`, raised if f64 cannot hold it. Returns the truth and the rtol used.
 fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
     let mut rtol = p.rtol.max(MIN_RTOL * 1.0001);
@@ -187,6 +229,20 @@ fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
         match Truth::solve(&p.sys, &p.law, p.t_end, rtol) {
             Ok(t) => return Ok((t, rtol)),
             Err(Error::Stall { .. }) => rtol *= 2.0,
+            Err(Error::Escape {
+                t: Some(t),
+                r,
+                energy,
+            }) if r < 1.0 && p.law.radial.is_some_and(|b| b > 0.0) => {
+                // an inward force that overwhelms gravity raises the Kepler energy while the
+                // orbit falls in: it is no escape
+                return Err(Error::msg(format!(
+                    "the truth did not reach the requested end t = {} ({} t_coal): the orbit left the near-Kepler regime at t = {t:.6}: the Kepler energy became non-negative (E = {energy:.3e}) while it fell inward to r = {r:.6} under the inward radial force (beta = {}); beta is far too large for a perturbation of the Kepler orbit",
+                    p.t_end,
+                    p.t_end / p.sys.t_coal,
+                    show(p.law.radial.unwrap_or(0.0))
+                )));
+            }
             Err(e @ (Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. })) => {
                 return Err(Error::msg(format!(
                     "the truth did not reach the requested end t = {} ({} t_coal): {e}",
@@ -235,12 +291,13 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
             p.rtol, rtol
         );
     }
-    let (text, rows) = csv(&truth, p.dt)?;
+    let dt = p.dt.unwrap_or_else(|| default_dt(&p.sys, &truth));
+    check_rows(p.t_end, p.t_end / p.sys.t_coal, dt)?;
+    let (text, rows) = csv(&truth, dt)?;
+    // the file first: a closed stdout must not lose it
     if let Some(path) = &a.out {
         atomic_write(path, text.as_bytes())?;
     }
-    let stdout_err = |e: std::io::Error| Error::msg(format!("cannot write to stdout: {e}"));
-    let mut out = std::io::stdout().lock();
     if a.json {
         let t_end = truth.t_end();
         let drag = p.law.drag;
@@ -257,7 +314,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
             "rtol_requested": p.rtol,
             "rtol_clamped": clamped,
             "atol": truth.atol,
-            "dt": p.dt,
+            "dt": dt,
             "rows": rows,
             "out": a.out.as_ref().map(|o| o.display().to_string()),
             "system": p.sys,
@@ -268,15 +325,12 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
                 "beta": p.law.radial,
             },
         });
-        writeln!(
-            out,
+        outln!(
             "{}",
             serde_json::to_string_pretty(&j).map_err(|e| Error::msg(e.to_string()))?
-        )
-        .map_err(stdout_err)?;
+        )?;
     } else if a.out.is_none() {
-        out.write_all(text.as_bytes()).map_err(stdout_err)?;
+        write_stdout_bytes(text.as_bytes())?;
     }
-    out.flush().map_err(stdout_err)?;
     Ok(())
 }

@@ -5,7 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::integrators::dop853::initial_step;
-use crate::physics::system::{check_state, ForceLaw, State, System};
+use crate::physics::system::{check_state, ForceLaw, PhaseTrack, State, System};
 
 const A21: f64 = 1.0 / 5.0;
 const A31: f64 = 3.0 / 40.0;
@@ -81,6 +81,7 @@ pub fn solve_with(
         return Err(Error::domain("t_end", t_end, "must be finite and > 0"));
     }
     check_state(sys, z0, 0.0)?;
+    let mut track = PhaseTrack::new(z0, 0.0);
     let f = |z: &State| law.rhs(z);
     let mut out = Rk45Solution {
         t: vec![0.0],
@@ -160,7 +161,7 @@ pub fn solve_with(
         }
         if err <= 1.0 {
             let xn = if last { t_end } else { x + h };
-            check_state(sys, &ynew, xn)?;
+            track.check(sys, &ynew, xn)?;
             out.steps += 1;
             out.t.push(xn);
             out.z.push(ynew);

@@ -10,7 +10,7 @@
 
 use crate::error::{Error, Result};
 use crate::integrators::dop853::{self, Dense, Options};
-use crate::physics::system::{ang_mom, check_state, radius, ForceLaw, State, System};
+use crate::physics::system::{ang_mom, check_state, radius, ForceLaw, PhaseTrack, State, System};
 use std::f64::consts::PI;
 
 use crate::physics::system::wrap;
@@ -91,13 +91,14 @@ impl Truth {
         let atol = 1e-3 * rtol;
         let opt = Options::new(rtol, atol).dense(true);
         let t_start = std::time::Instant::now();
+        let mut track = PhaseTrack::new(z0, 0.0);
         let sol = dop853::solve(
             |_t, z| law.rhs(z),
             0.0,
             z0,
             t_end,
             &opt,
-            |t, z| check_state(sys, z, t),
+            |t, z| track.check(sys, z, t),
         )?;
         let dense = sol.dense.expect("dense output requested");
         // Unwrapped phase at the step boundaries, summed over sub-pieces of each step.

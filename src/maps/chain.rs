@@ -7,7 +7,7 @@
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
 use crate::physics::real::{c, val, vals, Real};
-use crate::physics::system::{check_state, semi_major, State, System};
+use crate::physics::system::{semi_major, PhaseTrack, State, System};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -142,6 +142,7 @@ pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
     };
     out.t.push(t);
     out.z.push(z);
+    let mut track = PhaseTrack::new(&vals(&z), val(t));
     loop {
         let h = rule.h(&z).map_err(|e| at_time(e, val(t)))?;
         if val(t) + val(h) > t_end * (1.0 + 1e-14) {
@@ -151,7 +152,7 @@ pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
         let w = map.step(&zs, h).map_err(|e| at_time(e, val(t)))?;
         let w = after(&z, &w, h).map_err(|e| at_time(e, val(t)))?;
         t += h;
-        check_state(sys, &vals(&w), val(t))?;
+        track.check(sys, &vals(&w), val(t))?;
         z = w;
         out.t.push(t);
         out.z.push(z);

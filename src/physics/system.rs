@@ -275,8 +275,15 @@ pub fn eccentricity(z: &State) -> f64 {
     (1.0 + 2.0 * e * l * l).max(0.0).sqrt()
 }
 
-/// Check a state for finiteness, plunge and escape, naming time and place on failure.
+/// Check a state for finiteness, plunge and escape, naming time and place on failure (a
+/// plunge names the atan2 angle: use [`PhaseTrack::check`] along a trajectory to name the
+/// accumulated phase).
 pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
+    check_state_at(sys, z, t, z[1].atan2(z[0]))
+}
+
+/// [`check_state`] with the accumulated phase `phase` of `z` for the plunge message.
+fn check_state_at(sys: &System, z: &State, t: f64, phase: f64) -> Result<()> {
     if z.iter().any(|v| !v.is_finite()) {
         return Err(Error::NonFinite {
             t: Some(t),
@@ -289,7 +296,7 @@ pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
             t,
             r,
             r_isco: sys.r_isco,
-            phase: z[1].atan2(z[0]),
+            phase,
         });
     }
     let e = energy(z);
@@ -301,4 +308,58 @@ pub fn check_state(sys: &System, z: &State, t: f64) -> Result<()> {
         });
     }
     Ok(())
+}
+
+/// The accumulated (unwrapped) phase along a sequence of checked states, for messages: each
+/// new state's atan2 angle plus the whole turns that the trapezoid estimate of the angular
+/// rate `L / r^2` over the interval predicts (exact for a near-circular orbit whose phase
+/// step the estimate gets to within pi).
+#[derive(Clone, Copy, Debug)]
+pub struct PhaseTrack {
+    t: f64,
+    phase: f64,
+    rate: f64,
+}
+
+impl PhaseTrack {
+    /// Start at state `z` at time `t` (phase: its atan2 angle).
+    pub fn new(z: &State, t: f64) -> Self {
+        PhaseTrack {
+            t,
+            phase: z[1].atan2(z[0]),
+            rate: ang_rate(z),
+        }
+    }
+
+    /// The accumulated phase so far.
+    pub fn phase(&self) -> f64 {
+        self.phase
+    }
+
+    /// Advance to state `z` at time `t` and return its accumulated phase.
+    pub fn advance(&mut self, z: &State, t: f64) -> f64 {
+        let rate = ang_rate(z);
+        let a = z[1].atan2(z[0]);
+        let est = self.phase + 0.5 * (self.rate + rate) * (t - self.t);
+        let phase = if est.is_finite() && a.is_finite() {
+            a + 2.0 * PI * ((est - a) / (2.0 * PI)).round()
+        } else {
+            a
+        };
+        if phase.is_finite() {
+            *self = PhaseTrack { t, phase, rate };
+        }
+        phase
+    }
+
+    /// Advance to `z` at `t` and [`check_state`] it, a plunge naming the accumulated phase.
+    pub fn check(&mut self, sys: &System, z: &State, t: f64) -> Result<()> {
+        let phase = self.advance(z, t);
+        check_state_at(sys, z, t, phase)
+    }
+}
+
+/// Angular rate `L / r^2`.
+fn ang_rate(z: &State) -> f64 {
+    ang_mom(z) / (z[0] * z[0] + z[1] * z[1])
 }
