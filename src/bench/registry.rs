@@ -75,11 +75,41 @@ pub const DEFAULT_BENCH: &[&str] = &[
     "j2k-d10+proj@isco",
 ];
 
-/// Build the arm of a bench id `arm[@window]` for the force law `law` (the window defaults
-/// to `isco`; for `rk45` and `dop853-floor` the part after `@` is the tolerance).
+/// Build the arm of a bench id `arm@window` for the force law `law`. A window map needs its
+/// window (`j2-exp@isco`); for `rk45` and `dop853-floor` the part after `@` is the tolerance,
+/// which may be left out with its `@` (`rk45`: 1e-12, `dop853-floor`: 1e-13). An empty part
+/// on either side of `@` is an error naming the id.
 pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
+    let adaptive = |a: &str| a == "rk45" || a == "dop853-floor";
     let (arm, window) = match id.split_once('@') {
+        Some((a, _)) if a.is_empty() => {
+            return Err(Error::domain(
+                "bench id",
+                format!("{id:?}"),
+                "no arm before '@' (ids are arm@window, e.g. j2-exp@isco)",
+            ))
+        }
+        Some((a, w)) if w.is_empty() => {
+            let what = if adaptive(a) {
+                format!("a tolerance (e.g. {a}@1e-12), or no '@' for the default")
+            } else {
+                format!("a window (e.g. {a}@isco or {a}@orbit)")
+            };
+            return Err(Error::domain(
+                "bench id",
+                format!("{id:?}"),
+                &format!("nothing after '@': expected {what}"),
+            ));
+        }
         Some((a, w)) => (a.to_string(), w.to_string()),
+        None if adaptive(id) => (id.to_string(), String::new()),
+        None if registry::family(id).is_some() => return Err(Error::domain(
+            "bench id",
+            format!("{id:?}"),
+            &format!(
+                "a window map needs its window: ids are arm@window, e.g. {id}@isco or {id}@orbit"
+            ),
+        )),
         None => (id.to_string(), String::new()),
     };
     let tol = |w: &str, default: f64| -> Result<f64> {
@@ -103,12 +133,7 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
             rtol: tol(&window, 1e-13)?,
         },
         _ => {
-            let w = if window.is_empty() {
-                "isco"
-            } else {
-                window.as_str()
-            };
-            let rule = WindowRule::parse(w, sys)?;
+            let rule = WindowRule::parse(&window, sys)?;
             let cx = ArmContext {
                 sys,
                 law,

@@ -129,6 +129,13 @@ impl J2<f64> {
             Some((b, o)) => (b, o),
             None => (id, ""),
         };
+        if id.contains(':') && opts.split(',').any(|o| o.is_empty()) {
+            return Err(Error::domain(
+                "arm",
+                format!("{id:?}"),
+                "an empty option after ':' or ',' (options are comma-separated, e.g. j2-exp:rk4=2,nodes=24)",
+            ));
+        }
         let mut m = Self::from_base(base, law, proj_suffix)?;
         for opt in opts.split(',').filter(|s| !s.is_empty()) {
             let bad = || {

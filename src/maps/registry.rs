@@ -55,14 +55,41 @@ pub struct Family {
     pub build: fn(&str, &ArmContext<'_>) -> Result<Box<dyn WindowMap<f64>>>,
 }
 
-/// The family that claims `id` (by its prefix), if any.
+/// The family that claims `id` (by its prefix), if any. An arm id never holds `@` (that
+/// is a bench id's window): such an id is claimed by no family.
 pub fn family(id: &str) -> Option<&'static Family> {
+    if id.contains('@') {
+        return None;
+    }
     FAMILIES.iter().find(|f| id.starts_with(f.prefix))
 }
 
 /// Whether `id` names a family that forward models can use (parsing it may still fail).
+/// An id with `@` is none (see [`check_arm_id`]).
 pub fn is_fit_id(id: &str) -> bool {
     family(id).is_some_and(|f| f.fit)
+}
+
+/// The first check of an arm id as a field `name` holds it: no `@` (a bench id's window;
+/// a fit's window is its own field) and not empty.
+pub fn check_arm_id(name: &str, id: &str) -> Result<()> {
+    if id.is_empty() {
+        return Err(Error::domain(
+            name,
+            "\"\"",
+            "an arm id is needed, e.g. j2-exp",
+        ));
+    }
+    if let Some((arm, w)) = id.split_once('@') {
+        return Err(Error::domain(
+            name,
+            format!("{id:?}"),
+            &format!(
+                "an arm id has no '@window' (here {w:?}): write the arm alone ({arm:?}) and the window in its own field"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The families' id help, comma-separated (`fit_only`: only those fits can use).
@@ -129,6 +156,7 @@ macro_rules! arm_registry {
                 law: $crate::physics::system::ForceLaw<f64>,
                 rule: &$crate::maps::WindowRule,
             ) -> $crate::error::Result<Self> {
+                $crate::maps::registry::check_arm_id("model.arm", id)?;
                 let cx = $crate::maps::registry::ArmContext { sys, law: &law, rule };
                 $(if id.starts_with(<$ty as $crate::maps::registry::ArmFamily>::PREFIX) {
                     return Ok(VacuumArm::$v(

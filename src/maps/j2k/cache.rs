@@ -78,10 +78,26 @@ pub(super) fn read_blob(path: &Path, key: &str) -> Option<Vec<f64>> {
     )
 }
 
+/// Write a cache blob. A failure is returned and, the first time in a process, also warned
+/// of on stderr (the J2K map still works: it trains again next time).
 pub(super) fn write_blob(dir: &Path, path: &Path, key: &str, data: &[f64]) -> Result<()> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| Error::msg(format!("cannot create cache dir {}: {e}", dir.display())))?;
-    atomic_write(path, &blob_bytes(key, data))
+    let res = std::fs::create_dir_all(dir)
+        .map_err(|e| Error::msg(format!("cannot create cache dir {}: {e}", dir.display())))
+        .and_then(|_| atomic_write(path, &blob_bytes(key, data)));
+    if let Err(e) = &res {
+        warn_once(e);
+    }
+    res
+}
+
+/// One stderr warning per process for an unusable cache directory.
+fn warn_once(e: &Error) {
+    static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
+        eprintln!(
+            "sinfonia: warning: the J2K cache is not usable ({e}); J2K trains without it (set SINFONIA_CACHE to a writable directory)"
+        );
+    }
 }
 
 /// Cache file paths `(data, fit)` of a training configuration.
