@@ -439,8 +439,8 @@ fn base_ids() -> Vec<String> {
             "j2-exp:mid=4,per-orbit=2@2orbit",
             "j2-exp:rk4=3@isco",
             "j2-exp:rk4-per-orbit=2@0.1",
-            "j2-single+proj:arc=start",
-            "j1-taylor5",
+            "j2-single+proj:arc=start@isco",
+            "j1-taylor5@isco",
             "rk45",
             "dop853-floor",
         ]
