@@ -103,13 +103,15 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
         }
         Some((a, w)) => (a.to_string(), w.to_string()),
         None if adaptive(id) => (id.to_string(), String::new()),
-        None if registry::family(id).is_some() => return Err(Error::domain(
-            "bench id",
-            format!("{id:?}"),
-            &format!(
+        None if registry::family(id).is_some() => {
+            return Err(Error::domain(
+                "bench id",
+                format!("{id:?}"),
+                &format!(
                 "a window map needs its window: ids are arm@window, e.g. {id}@isco or {id}@orbit"
             ),
-        )),
+            ))
+        }
         None => (id.to_string(), String::new()),
     };
     let tol = |w: &str, default: f64| -> Result<f64> {
