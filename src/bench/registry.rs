@@ -112,7 +112,16 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
             ),
             ))
         }
-        None => (id.to_string(), String::new()),
+        None => {
+            return Err(Error::domain(
+                "arm",
+                id,
+                &format!(
+                    "unknown arm; known: {}, {ADAPTIVE_IDS}",
+                    registry::known_ids(false)
+                ),
+            ))
+        }
     };
     let tol = |w: &str, default: f64| -> Result<f64> {
         if w.is_empty() {

@@ -94,7 +94,9 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
         },
         e => e,
     })?;
-    if !(sys.eps > 0.0 && sys.eps.is_normal()) {
+    // nu underflows the coupling on its own only where r0^-2.5 is itself representable
+    let r_part = a.r0.powf(-2.5);
+    if !(sys.eps > 0.0 && sys.eps.is_normal()) && r_part > 0.0 && r_part.is_normal() {
         return Err(Error::domain(
             "nu",
             show(a.nu),
