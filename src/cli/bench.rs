@@ -70,10 +70,29 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             Arm::Map { rule, .. } => {
                 let n = t_end / rule.h_min(&sys);
                 if !(n <= MAX_WINDOWS) {
+                    let n = if n.is_finite() {
+                        format!("{n:.3e}")
+                    } else {
+                        "more than 1e308".into()
+                    };
                     return Err(Error::domain(
                         "window",
                         id,
-                        &format!("the span 0 .. {} t_coal could take up to {n:.3e} windows (limit {MAX_WINDOWS:.0e}); use a longer window or a smaller --frac", a.frac),
+                        &format!("the span 0 .. {} t_coal could take up to {n} windows (limit {MAX_WINDOWS:.0e}); use a longer window or a smaller --frac", a.frac),
+                    ));
+                }
+                // scoring needs at least two windows (a growth exponent, a track fraction)
+                let h0 = rule.h(&sys.z0())?;
+                if !(2.0 * h0 <= t_end) {
+                    let h0 = if h0.is_finite() {
+                        format!("{h0:.4e}")
+                    } else {
+                        "more than 1e308".into()
+                    };
+                    return Err(Error::domain(
+                        "window",
+                        id,
+                        &format!("one window from z0 is {h0} long, more than half the span 0 .. {t_end:.2}: scoring needs at least two windows; use a shorter window or a larger --frac"),
                     ));
                 }
             }
