@@ -54,8 +54,16 @@ pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result
         plan.name(),
         plan.spec.data.rtol
     ));
+    for w in &plan.warnings {
+        pb.suspend(|| eprintln!("sinfonia: warning: {w}"));
+    }
     let r = instrument::prepare(plan, dir, data);
     pb.finish_and_clear();
+    if let Ok(p) = &r {
+        for w in &p.warnings {
+            eprintln!("sinfonia: warning: {w}");
+        }
+    }
     r.map_err(|e| match e {
         Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. } => {
             Error::msg(format!(
@@ -141,6 +149,12 @@ pub fn summary(r: &FitReport) -> String {
                 },
                 100.0 * r.kappa_rel_err.unwrap_or(f64::NAN),
                 100.0 * r.p_rel_err.unwrap_or(f64::NAN)
+            ));
+        } else if inj.beta > 0.0 {
+            s.push_str(&format!(
+                "  radial-only data (kappa = 0, beta = {:e}: out of class): kappa / {PAPER_KAPPA:e} = {:.3e}\n",
+                inj.beta,
+                r.kappa / PAPER_KAPPA
             ));
         } else {
             s.push_str(&format!(

@@ -9,7 +9,7 @@ use crate::inference::history::PhaseHistory;
 use crate::inference::optimise::{self, Objective, Run};
 use crate::inference::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
 pub use crate::inference::spec::Injection;
-use crate::inference::spec::{DataPlan, FitPlan, MAX_FORWARD_PARAMS};
+use crate::inference::spec::{AuditSpec, DataPlan, FitPlan, MAX_FORWARD_PARAMS};
 use crate::integrators::truth::Truth;
 use crate::maps::j2::J2;
 use crate::maps::vacuum::VacuumArm;
@@ -31,6 +31,8 @@ pub struct Prepared {
     pub vacuum: PhaseHistory,
     pub forward: Forward,
     pub wall_truth_s: f64,
+    /// What the preparation dropped (e.g. data rows past the span): for stderr.
+    pub warnings: Vec<String>,
 }
 
 /// Sample a truth's unwrapped phase every `dt` (plus the end point) as a phase history.
@@ -89,6 +91,16 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
     };
     let wall_truth_s = t0.elapsed().as_secs_f64();
     check_data(&sys, &data, &vacuum)?;
+    let mut warnings = Vec::new();
+    let past = data.t.iter().filter(|&&t| t > t_end * (1.0 + 1e-12)).count();
+    if past > 0 {
+        warnings.push(format!(
+            "{}: {past} of {} rows lie past the spec's span (t > {t_end:.6} = system.frac {} t_coal) and are not fitted; raise system.frac to use them",
+            data.source,
+            data.t.len(),
+            plan.spec.system.frac
+        ));
+    }
     let forward = forward_model(plan, t_end.min(*data.t.last().unwrap()))?;
     Ok(Prepared {
         sys,
@@ -98,6 +110,7 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
         vacuum,
         forward,
         wall_truth_s,
+        warnings,
     })
 }
 
@@ -167,6 +180,10 @@ pub struct RunReport {
     /// This run's own cost and gradient evaluations.
     pub evaluations: u64,
     pub status: String,
+    /// Whether the run stopped by its own convergence test (not at its iteration limit).
+    pub converged: bool,
+    /// A data-adapted start (the retry when the given starts stay far above the floor).
+    pub adapted: bool,
     /// The final parameters (internal parameterisation).
     pub theta: Vec<f64>,
 }
@@ -193,6 +210,8 @@ pub struct FitReport {
     pub signal_rms_rad: f64,
     pub ratio: f64,
     pub physical: bool,
+    /// Whether the best run converged (not stopped at its iteration limit).
+    pub converged: bool,
     pub verdict: String,
     pub reasons: Vec<String>,
     pub injection: Option<Injection>,
@@ -440,6 +459,8 @@ fn objective<'a>(plan: &FitPlan, fwd: &'a Forward, data: &'a DataFn<'a>) -> Obje
 struct Descent {
     run: Run,
     start: [f64; 2],
+    /// A data-adapted start.
+    adapted: bool,
 }
 
 /// Which run is best.
@@ -467,9 +488,144 @@ impl Optimised {
     }
 }
 
+/// The coarse grid of p the data-adapted starts are taken on (within the spec's p bounds).
+pub const ADAPTED_P: [f64; 7] = [-1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
+/// How many of the data-adapted starts (the lowest residuals) the first optimiser runs from.
+pub const ADAPTED_RUNS: usize = 3;
+
+/// The kappa at which the power law of exponent `p` dephases the model from the vacuum
+/// truth by `signal` (rad RMS, the data's measured dephasing from the vacuum model): a
+/// secant in `(ln kappa, ln dephasing)` from the paper's kappa (dephasing ~ kappa at small
+/// kappa), a few forward models; a kappa whose model loses the orbit is stepped back
+/// towards the last good one. `None` if no kappa in the bounds gives a model.
+pub fn kappa_for_dephasing(
+    fwd: &Forward,
+    vacuum: &PhaseHistory,
+    p: f64,
+    signal: f64,
+    kappa_bounds: [f64; 2],
+    evals: &std::sync::atomic::AtomicU64,
+) -> Option<f64> {
+    let vac = data_fn(vacuum);
+    let (lo, hi) = (kappa_bounds[0].ln(), kappa_bounds[1].ln());
+    let d = |lk: f64| -> Option<f64> {
+        evals.fetch_add(1, Ordering::Relaxed);
+        let r = fwd
+            .residuals::<f64>(Some(&[lk, p]), &vac)
+            .ok()?
+            .rms();
+        (r.is_finite() && r > 0.0).then(|| r.ln())
+    };
+    let target = signal.ln();
+    // a first kappa with a model: the paper's, stepped down by 10 while the model fails
+    let mut lk = PAPER_KAPPA.ln().clamp(lo, hi);
+    let mut ld = None;
+    for _ in 0..6 {
+        ld = d(lk);
+        if ld.is_some() || lk <= lo {
+            break;
+        }
+        lk = (lk - 10f64.ln()).max(lo);
+    }
+    let mut prev = (lk, ld?);
+    let mut best = prev;
+    let mut slope = 1.0;
+    for _ in 0..6 {
+        let (lk0, ld0) = prev;
+        if (ld0 - target).abs() < 0.05 {
+            break;
+        }
+        let mut step = ((target - ld0) / slope).clamp(-10.0, 10.0);
+        let mut next = None;
+        for _ in 0..4 {
+            let lk1 = (lk0 + step).clamp(lo, hi);
+            if let Some(ld1) = d(lk1) {
+                next = Some((lk1, ld1));
+                break;
+            }
+            step /= 2.0;
+        }
+        let Some((lk1, ld1)) = next else { break };
+        if (lk1 - lk0).abs() > 1e-12 {
+            let s = (ld1 - ld0) / (lk1 - lk0);
+            if s.is_finite() && s > 0.05 {
+                slope = s;
+            }
+        }
+        if (ld1 - target).abs() < (best.1 - target).abs() {
+            best = (lk1, ld1);
+        }
+        if (lk1 - lk0).abs() < 1e-9 {
+            break;
+        }
+        prev = (lk1, ld1);
+    }
+    Some(best.0.exp())
+}
+
+/// Data-adapted starts `[kappa, p]`: on the coarse grid [`ADAPTED_P`] of p, the kappa whose
+/// model dephases from the vacuum as much as the data do ([`kappa_for_dephasing`]); the
+/// [`ADAPTED_RUNS`] with the lowest residual against the data, best first.
+fn adapted_starts(plan: &FitPlan, prep: &Prepared, obj: &Objective, signal: f64) -> Vec<[f64; 2]> {
+    let fit = &plan.spec.fit;
+    let [p0, p1] = fit.p_bounds;
+    let mut cands: Vec<(f64, [f64; 2])> = ADAPTED_P
+        .par_iter()
+        .filter(|&&p| p >= p0 && p <= p1)
+        .filter_map(|&p| {
+            let k = kappa_for_dephasing(
+                &prep.forward,
+                &prep.vacuum,
+                p,
+                signal,
+                fit.kappa_bounds,
+                &obj.totals.evals,
+            )?;
+            let rms = obj.rms(&PowerLaw::theta(k, p));
+            (rms < optimise::FAIL_COST).then_some((rms, [k, p]))
+        })
+        .collect();
+    cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+    cands.into_iter().take(ADAPTED_RUNS).map(|c| c.1).collect()
+}
+
+/// The first optimiser from each start, in parallel (results and counts in start order).
+fn descend(
+    plan: &FitPlan,
+    obj: &Objective,
+    starts: &[[f64; 2]],
+    adapted: bool,
+) -> Result<Vec<Descent>> {
+    let first = plan.method().first();
+    let fit = &plan.spec.fit;
+    let runs: Vec<Result<Run>> = starts
+        .par_iter()
+        .map(|&s| optimise::run(obj, first, &plan.start_theta(s), fit))
+        .collect();
+    let mut out = Vec::with_capacity(runs.len());
+    for (run, &start) in runs.into_iter().zip(starts) {
+        let run = run?;
+        obj.record(&run);
+        out.push(Descent {
+            run,
+            start,
+            adapted,
+        });
+    }
+    Ok(out)
+}
+
 /// The plan's method: its first optimiser from every start (in parallel; results and
-/// counts in start order), each later one from the best so far.
-fn optimise(plan: &FitPlan, obj: &Objective, progress: &dyn Fn(&str)) -> Result<Optimised> {
+/// counts in start order), each later one from the best so far. A power law whose best
+/// start stays above `audit.ratio_max` x the vacuum floor is retried from data-adapted
+/// starts ([`adapted_starts`]) before the later optimisers.
+fn optimise(
+    plan: &FitPlan,
+    prep: &Prepared,
+    obj: &Objective,
+    (floor, signal): (f64, f64),
+    progress: &dyn Fn(&str),
+) -> Result<Optimised> {
     let method = plan.method();
     let fit = &plan.spec.fit;
     let first = method.first();
@@ -478,20 +634,27 @@ fn optimise(plan: &FitPlan, obj: &Objective, progress: &dyn Fn(&str)) -> Result<
         first.name(),
         plan.starts.len()
     ));
-    let runs: Vec<Result<Run>> = plan
-        .starts
-        .par_iter()
-        .map(|&s| optimise::run(obj, first, &plan.start_theta(s), fit))
-        .collect();
-    let mut starts = Vec::with_capacity(runs.len());
-    for (run, &start) in runs.into_iter().zip(&plan.starts) {
-        let run = run?;
-        obj.record(&run);
-        starts.push(Descent { run, start });
+    let mut starts = descend(plan, obj, &plan.starts, false)?;
+    let best_of = |starts: &[Descent]| {
+        (0..starts.len())
+            .min_by(|&a, &b| starts[a].run.rms_rad.total_cmp(&starts[b].run.rms_rad))
+            .ok_or_else(|| Error::msg("no optimiser ran"))
+    };
+    let mut best = best_of(&starts)?;
+    let far = starts[best].run.rms_rad > plan.spec.audit.ratio_max * floor;
+    if far && !plan.rate.is_free() && signal > floor {
+        progress("the starts stay far above the floor: data-adapted starts (kappa from the measured dephasing, along p)");
+        let extra = adapted_starts(plan, prep, obj, signal);
+        if !extra.is_empty() {
+            progress(&format!(
+                "{} from {} data-adapted starts",
+                first.name(),
+                extra.len()
+            ));
+            starts.extend(descend(plan, obj, &extra, true)?);
+            best = best_of(&starts)?;
+        }
     }
-    let best = (0..starts.len())
-        .min_by(|&a, &b| starts[a].run.rms_rad.total_cmp(&starts[b].run.rms_rad))
-        .ok_or_else(|| Error::msg("no optimiser ran"))?;
     let mut out = Optimised {
         starts,
         polishes: Vec::new(),
@@ -500,13 +663,17 @@ fn optimise(plan: &FitPlan, obj: &Objective, progress: &dyn Fn(&str)) -> Result<
     for &stage in method.polish() {
         progress(&format!("{} from the best start", stage.name()));
         let b = out.best();
-        let (start, best_rms) = (b.start, b.run.rms_rad);
+        let (start, best_rms, adapted) = (b.start, b.run.rms_rad, b.adapted);
         let run = optimise::run(obj, stage, &b.run.theta, fit)?;
         obj.record(&run);
         if run.rms_rad <= best_rms {
             out.best = Best::Polish(out.polishes.len());
         }
-        out.polishes.push(Descent { run, start });
+        out.polishes.push(Descent {
+            run,
+            start,
+            adapted,
+        });
     }
     Ok(out)
 }
@@ -541,6 +708,8 @@ fn run_report(plan: &FitPlan, d: &Descent) -> RunReport {
         iterations: r.iterations,
         evaluations: r.evaluations,
         status: r.status.clone(),
+        converged: r.converged,
+        adapted: d.adapted,
         theta: r.theta.clone(),
     }
 }
@@ -552,6 +721,7 @@ struct Fitted<'t> {
     kappa: f64,
     p: f64,
     residual: f64,
+    converged: bool,
 }
 
 /// The audits' outcome.
@@ -563,8 +733,116 @@ struct Audit {
     reasons: Vec<String>,
 }
 
+/// What the verdict is decided from (all RMS in rad).
+#[derive(Clone, Debug, Default)]
+pub struct VerdictInputs {
+    /// The vacuum model against the data.
+    pub signal: f64,
+    /// The vacuum model against the vacuum truth.
+    pub floor: f64,
+    /// The model at the fitted point against the truth of the fitted force, where known.
+    pub floor_at_fit: Option<f64>,
+    /// The fitted model against the data.
+    pub residual: f64,
+    /// Whether the best run converged.
+    pub converged: bool,
+    /// Why the fitted parameters are unphysical (empty: physical).
+    pub unphysical: Vec<String>,
+}
+
+/// The verdict and its grounds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    /// `null`, `inconclusive`, `not-converged`, `out-of-class` or `in-class`.
+    pub verdict: &'static str,
+    /// The floor the residual is audited against: the vacuum floor, or the floor at the
+    /// fit where larger.
+    pub audit_floor: f64,
+    /// Residual / audit floor.
+    pub ratio: f64,
+    pub reasons: Vec<String>,
+}
+
+/// The verdict, a pure function of the floors, the signal, the fit and the audit settings:
+/// - the vacuum model explains the data (signal <= `null_ratio` x floor): `null` if the
+///   model resolves drags (floor <= `floor_max_rad`), else `inconclusive`;
+/// - otherwise the fit decides: `in-class` if physical with a residual within `ratio_max` x
+///   the audit floor (an unconverged run that already meets this keeps it: a longer run
+///   can only lower the residual); an unconverged run that does not: `not-converged`;
+///   a converged one: `out-of-class`.
+pub fn decide(v: &VerdictInputs, a: &AuditSpec) -> Decision {
+    let (signal, floor, residual) = (v.signal, v.floor, v.residual);
+    let audit_floor = v.floor_at_fit.map_or(floor, |f| f.max(floor));
+    let ratio = residual / audit_floor;
+    let physical = v.unphysical.is_empty();
+    let fits = ratio <= a.ratio_max;
+    let mut reasons = Vec::new();
+    let verdict = if signal <= a.null_ratio * floor {
+        if floor <= a.floor_max_rad {
+            reasons.push(format!(
+                "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag (none above ~{:.2e} rad)",
+                a.null_ratio,
+                a.null_ratio * floor
+            ));
+            "null"
+        } else {
+            reasons.push(format!(
+                "the model's own vacuum error {floor:.3e} rad is not well below the signal {signal:.3e} rad (a null needs a floor <= audit.floor_max_rad = {} rad): it cannot tell a drag below ~{:.2e} rad",
+                a.floor_max_rad,
+                a.null_ratio * floor
+            ));
+            "inconclusive"
+        }
+    } else if !v.converged && !(fits && physical) {
+        reasons.push(format!(
+            "the best run stopped at its iteration limit with a residual {residual:.3e} rad ({ratio:.1} x the floor {audit_floor:.3e} rad){}: no verdict from an unconverged fit; raise the fit's iteration limits",
+            if physical { String::new() } else { format!(" and {}", v.unphysical.join(", ")) }
+        ));
+        "not-converged"
+    } else {
+        if !physical {
+            reasons.push(format!("unphysical parameters: {}", v.unphysical.join(", ")));
+        }
+        if !fits {
+            reasons.push(format!(
+                "residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {audit_floor:.3e} rad (limit {}): the class cannot explain the data; the data do not match the spec's system, or the force is out of class",
+                a.ratio_max
+            ));
+        }
+        if reasons.is_empty() {
+            reasons.push(format!(
+                "physical parameters and a residual {ratio:.2} x the floor{}",
+                if v.converged {
+                    ""
+                } else {
+                    " (the best run stopped at its iteration limit, already within the floor)"
+                }
+            ));
+            "in-class"
+        } else {
+            "out-of-class"
+        }
+    };
+    Decision {
+        verdict,
+        audit_floor,
+        ratio,
+        reasons,
+    }
+}
+
+/// The physical range `[lo, hi]` widened by the audit's tolerance (`p_tol` relative to each
+/// end's magnitude, at least 1).
+pub fn physical_range(a: &AuditSpec) -> [f64; 2] {
+    let [pl, ph] = a.p_physical;
+    [
+        pl - a.p_tol * pl.abs().max(1.0),
+        ph + a.p_tol * ph.abs().max(1.0),
+    ]
+}
+
 /// Physical parameters, the residual against the floor (the vacuum floor, or the model's own
-/// error at the fitted point where larger), and the null test: the verdict.
+/// error at the fitted point where larger), and the null test: the verdict ([`decide`]).
 fn audit(
     plan: &FitPlan,
     prep: &Prepared,
@@ -576,18 +854,19 @@ fn audit(
     let rate = plan.rate;
     let a = &plan.spec.audit;
     let [pl, ph] = a.p_physical;
+    let [tl, th] = physical_range(a);
     let kb = plan.spec.fit.kappa_bounds;
     let mut unphysical = Vec::new();
     if let Some(fr) = free_rate {
         let [a, b] = fr.p_eff_range;
-        if !(a >= pl && b <= ph) {
+        if !(a >= tl && b <= th) {
             unphysical.push(format!(
-                "local exponent p_eff in [{a:.3}, {b:.3}] over the swept span leaves the physical range [{pl}, {ph}]"
+                "local exponent p_eff in [{a:.3}, {b:.3}] over the swept span leaves the physical range [{pl}, {ph}] (with its tolerance: [{tl}, {th}])"
             ));
         }
-    } else if !(fit.p >= pl && fit.p <= ph) {
+    } else if !(fit.p >= tl && fit.p <= th) {
         unphysical.push(format!(
-            "p = {:.3} outside the physical range [{pl}, {ph}]",
+            "p = {:.3} outside the physical range [{pl}, {ph}] (with its tolerance: [{tl}, {th}])",
             fit.p
         ));
     }
@@ -605,38 +884,23 @@ fn audit(
     } else {
         None
     };
-    let audit_floor = floor_at_fit.map_or(floor, |f| f.max(floor));
-    let residual = fit.residual;
-    let ratio = residual / audit_floor;
-    let mut reasons = Vec::new();
-    let verdict = if signal <= a.null_ratio * floor {
-        reasons.push(format!(
-            "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag",
-            a.null_ratio
-        ));
-        "null"
-    } else {
-        if !physical {
-            reasons.push(format!("unphysical parameters: {}", unphysical.join(", ")));
-        }
-        if ratio > a.ratio_max {
-            reasons.push(format!("residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {audit_floor:.3e} rad (limit {})", a.ratio_max));
-        }
-        if reasons.is_empty() {
-            reasons.push(format!(
-                "physical parameters and a residual {ratio:.2} x the floor"
-            ));
-            "in-class"
-        } else {
-            "out-of-class"
-        }
-    };
+    let d = decide(
+        &VerdictInputs {
+            signal,
+            floor,
+            floor_at_fit,
+            residual: fit.residual,
+            converged: fit.converged,
+            unphysical,
+        },
+        a,
+    );
     Audit {
         physical,
         floor_at_fit,
-        ratio,
-        verdict,
-        reasons,
+        ratio: d.ratio,
+        verdict: d.verdict,
+        reasons: d.reasons,
     }
 }
 
@@ -668,7 +932,7 @@ pub fn fit_and_audit(
     progress("floor: the vacuum model against the vacuum truth");
     let floors = vacuum_floor_and_signal(prep, &data)?;
     let obj = objective(plan, &prep.forward, &data);
-    let found = optimise(plan, &obj, progress)?;
+    let found = optimise(plan, prep, &obj, floors, progress)?;
     let best = &found.best().run;
     let theta = best.theta.clone();
     let rate = plan.rate;
@@ -688,6 +952,7 @@ pub fn fit_and_audit(
         kappa,
         p,
         residual: best.rms_rad,
+        converged: best.converged,
     };
     let audit = audit(plan, prep, &fitted, free_rate.as_ref(), floors, progress);
     let (kerr, perr) = match prep.injection {
@@ -711,6 +976,7 @@ pub fn fit_and_audit(
         signal_rms_rad: floors.1,
         ratio: audit.ratio,
         physical: audit.physical,
+        converged: best.converged,
         verdict: audit.verdict.into(),
         reasons: audit.reasons,
         injection: prep.injection,
@@ -774,13 +1040,21 @@ pub fn landscape(
     tick: &(dyn Fn() + Sync),
 ) -> Landscape {
     let [nk, np] = grid;
+    // log-spaced kappa and linear p, each ending exactly on its bounds
     let ks: Vec<f64> = (0..nk)
-        .map(|i| {
-            (kappa[0].ln() + (kappa[1].ln() - kappa[0].ln()) * i as f64 / (nk - 1) as f64).exp()
+        .map(|i| match i {
+            0 => kappa[0],
+            i if i == nk - 1 => kappa[1],
+            i => (kappa[0].ln() + (kappa[1].ln() - kappa[0].ln()) * i as f64 / (nk - 1) as f64)
+                .exp(),
         })
         .collect();
     let ps: Vec<f64> = (0..np)
-        .map(|i| p[0] + (p[1] - p[0]) * i as f64 / (np - 1) as f64)
+        .map(|i| match i {
+            0 => p[0],
+            i if i == np - 1 => p[1],
+            i => p[0] + (p[1] - p[0]) * i as f64 / (np - 1) as f64,
+        })
         .collect();
     let mut pl = fwd.clone();
     pl.rate = Rate::PowerLaw;

@@ -345,6 +345,9 @@ pub struct Run {
     /// This run's own cost and gradient evaluations.
     pub evaluations: u64,
     pub status: String,
+    /// Whether the run stopped by its own convergence test (not at its iteration limit,
+    /// nor at a failed forward model).
+    pub converged: bool,
     /// This run's counts (see [`Objective::record`]).
     pub tally: Tally,
 }
@@ -357,7 +360,7 @@ impl Probe<'_, '_> {
         theta: Vec<f64>,
         rms_rad: f64,
         iterations: u64,
-        status: String,
+        (status, converged): (String, bool),
     ) -> Run {
         let residuals = self.tally.best.lock().unwrap().map_or(0, |b| b.1);
         Run {
@@ -369,6 +372,7 @@ impl Probe<'_, '_> {
             iterations,
             evaluations: self.tally.all_evals(),
             status,
+            converged,
             tally: self.tally,
         }
     }
@@ -404,9 +408,18 @@ pub fn nelder_mead(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Ru
     let st = res.state();
     let best = st.get_best_param().cloned().unwrap_or(theta0.to_vec());
     let (cost, iters) = (st.get_best_cost(), st.get_iter());
-    let status = format!("{:?}", st.get_termination_status());
+    let status = (
+        format!("{:?}", st.get_termination_status()),
+        argmin_converged(st.get_termination_reason()),
+    );
     drop(res);
     Ok(probe.finish(Optimiser::NelderMead, theta0, best, cost, iters, status))
+}
+
+/// Whether an argmin run stopped by its own convergence test (not at its iteration limit).
+fn argmin_converged(reason: Option<&argmin::core::TerminationReason>) -> bool {
+    use argmin::core::TerminationReason as R;
+    matches!(reason, Some(R::SolverConverged | R::TargetCostReached))
 }
 
 /// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (Gauss–Newton
@@ -431,6 +444,7 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
     let mut lambda = 1e-3;
     let mut iters = 0;
     let mut status = "max iterations".to_string();
+    let mut converged = false;
     while iters < max_iters {
         iters += 1;
         let mut a = nalgebra::Matrix2::<f64>::zeros();
@@ -466,6 +480,7 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
                 cost = tcost;
                 if step < 1e-9 || rel < 1e-12 {
                     status = format!("converged (step {step:.1e}, relative decrease {rel:.1e})");
+                    converged = true;
                     done = true;
                 }
                 break;
@@ -474,6 +489,7 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
         }
         if !accepted {
             status = "converged (no decrease at any damping)".into();
+            converged = true;
             break;
         }
         if done {
@@ -497,7 +513,7 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
         th.to_vec(),
         cost.sqrt(),
         iters,
-        status,
+        (status, converged),
     ))
 }
 
@@ -524,8 +540,9 @@ pub fn gradient_descent(obj: &Objective, theta0: &[f64], max_iters: u64) -> Resu
     Ok(probe.finish(m, theta0, best, rms, iters, status))
 }
 
-/// The best parameters, RMS, iterations and status of a gradient solver's run.
-type Outcome = (Vec<f64>, f64, u64, String);
+/// The best parameters, RMS, iterations, and status and convergence of a gradient solver's
+/// run.
+type Outcome = (Vec<f64>, f64, u64, (String, bool));
 
 fn run_gradient_solver<'p, 'o, 'a, S>(
     probe: &'p Probe<'o, 'a>,
@@ -551,6 +568,9 @@ where
         best,
         rms,
         st.get_iter(),
-        format!("{:?}", st.get_termination_status()),
+        (
+            format!("{:?}", st.get_termination_status()),
+            argmin_converged(st.get_termination_reason()),
+        ),
     ))
 }

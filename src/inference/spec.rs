@@ -264,9 +264,10 @@ pub struct ModelSpec {
     pub a_span: [f64; 2],
     /// How the trial rate enters: `shift` (secular shift along the flux lock after each
     /// window), `generator` (the trial force inside chi1), `direct` (the trial force inside
-    /// the DOP853 force law).
-    #[serde(default = "d_entry")]
-    pub entry: EntryKind,
+    /// the DOP853 force law). Unset: `generator` for the power law, `shift` for free rates
+    /// and J2K arms (which admit only the shift); see [`FitSpec::entry_kind`].
+    #[serde(default)]
+    pub entry: Option<EntryKind>,
     /// Where the shift's semi-major axis is taken: `start` (window start, the paper),
     /// `average` (mean of start and end), or `split`: half the shift before the window at
     /// its start's a, half after it at its end's a (removes the shift's leading cross term).
@@ -300,9 +301,6 @@ fn d_init_scale() -> f64 {
 fn d_a_span() -> [f64; 2] {
     [0.55, 1.0]
 }
-fn d_entry() -> EntryKind {
-    EntryKind::Shift
-}
 fn d_shift_a() -> ShiftA {
     ShiftA::Start
 }
@@ -320,7 +318,7 @@ impl Default for ModelSpec {
             seed: d_seed(),
             init_scale: d_init_scale(),
             a_span: d_a_span(),
-            entry: d_entry(),
+            entry: None,
             shift_a: d_shift_a(),
             direct_rtol: d_direct_rtol(),
         }
@@ -339,8 +337,8 @@ pub struct FitOptions {
     /// `-kappa a^-(p+1)` of `starts`.
     #[serde(default = "d_method")]
     pub method: Method,
-    /// Starts `[kappa, p]`.
-    #[serde(default = "d_starts")]
+    /// Starts `[kappa, p]` (exactly two numbers each).
+    #[serde(default = "d_starts", deserialize_with = "de_starts")]
     pub starts: Vec<[f64; 2]>,
     #[serde(default = "d_kb")]
     pub kappa_bounds: [f64; 2],
@@ -365,6 +363,20 @@ pub struct FitOptions {
     /// Free rates: every parameter within `[-param_bound, param_bound]`.
     #[serde(default = "d_param_bound")]
     pub param_bound: f64,
+}
+/// Starts as written: each exactly `[kappa, p]` (a third value is an error, not dropped).
+fn de_starts<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Vec<[f64; 2]>, D::Error> {
+    let v: Vec<Vec<f64>> = Vec::deserialize(d)?;
+    v.into_iter()
+        .map(|s| {
+            <[f64; 2]>::try_from(s.as_slice()).map_err(|_| {
+                serde::de::Error::custom(format!(
+                    "each start is [kappa, p]: {s:?} has {} values",
+                    s.len()
+                ))
+            })
+        })
+        .collect()
 }
 fn d_gd_iters() -> u64 {
     100
@@ -426,6 +438,24 @@ pub struct AuditSpec {
     /// Signal / floor below which the data show no significant drag (null).
     #[serde(default = "d_null")]
     pub null_ratio: f64,
+    /// The largest vacuum floor (rad RMS) of a model that may assert a null: above it the
+    /// model cannot resolve a drag of a few floors, and the verdict is `inconclusive`. The
+    /// default 0.1 rad lets a null exclude drags above ~`null_ratio` x 0.1 = 0.3 rad RMS,
+    /// a tenth of the paper's injection (3.36 rad RMS, 9.3 rad by the end), and passes the
+    /// paper's own exp1@orbit model (floor 2.85e-2 rad) with a margin of 3.5.
+    #[serde(default = "d_floor_max")]
+    pub floor_max_rad: f64,
+    /// Tolerance of the physical range of p, relative to each end's magnitude (at least 1):
+    /// a fit at `p_physical[1] (1 + p_tol)` is still physical. The default 0.01 sits above
+    /// the recovered p's error on the shipped injections (1.4e-3 at p = 1, 1.2e-4 at p = 6).
+    #[serde(default = "d_p_tol")]
+    pub p_tol: f64,
+}
+fn d_floor_max() -> f64 {
+    0.1
+}
+fn d_p_tol() -> f64 {
+    0.01
 }
 fn d_ratio() -> f64 {
     3.0
@@ -442,6 +472,8 @@ impl Default for AuditSpec {
             ratio_max: d_ratio(),
             p_physical: d_pphys(),
             null_ratio: d_null(),
+            floor_max_rad: d_floor_max(),
+            p_tol: d_p_tol(),
         }
     }
 }
@@ -525,6 +557,8 @@ pub struct FitPlan {
     pub adjoint: bool,
     /// The starts `[kappa, p]` within the bounds (at least one).
     pub starts: Vec<[f64; 2]>,
+    /// What the plan dropped or will ignore (e.g. starts outside the bounds): for stderr.
+    pub warnings: Vec<String>,
 }
 
 impl FitPlan {
@@ -645,8 +679,20 @@ impl FitSpec {
     }
 
     /// How the trial rate enters the forward model.
+    /// The entry as written, or its default: `generator` for the power law, `shift` for free
+    /// rates and J2K arms (the only entry they admit).
+    pub fn entry_kind(&self) -> EntryKind {
+        match self.model.entry {
+            Some(e) => e,
+            None if self.model.rate != RateFamily::PowerLaw || self.model.arm.starts_with("j2k-") => {
+                EntryKind::Shift
+            }
+            None => EntryKind::Generator,
+        }
+    }
+
     pub fn entry(&self) -> Entry {
-        match (self.model.entry, self.model.shift_a) {
+        match (self.entry_kind(), self.model.shift_a) {
             (EntryKind::Shift, ShiftA::Split) => Entry::SplitShift,
             (EntryKind::Shift, a) => Entry::Shift {
                 average_a: a == ShiftA::Average,
@@ -696,7 +742,14 @@ impl FitSpec {
             return bad("system.frac", f.to_string(), "must lie in (0, 1)");
         }
         let data = match (self.data.source, &self.data.file) {
-            (DataSource::Truth, _) => DataPlan::Truth(Injection {
+            (DataSource::Truth, Some(f)) => {
+                return bad(
+                    "data.file",
+                    format!("{f:?}"),
+                    "source = \"truth\" synthesises the data and would ignore the file: set source = \"file\" or remove file",
+                )
+            }
+            (DataSource::Truth, None) => DataPlan::Truth(Injection {
                 kappa: self.data.kappa,
                 p: self.data.p,
                 beta: self.data.beta,
@@ -741,10 +794,11 @@ impl FitSpec {
                 "must lie in (0, 4] (the phase must advance by less than pi per row)",
             );
         }
-        let entry_name = format!("{:?}", self.model.entry.name());
+        let entry_kind = self.entry_kind();
+        let entry_name = format!("{:?}", entry_kind.name());
         let free = self.model.rate != RateFamily::PowerLaw;
-        let shift = self.model.entry == EntryKind::Shift;
-        let direct = self.model.entry == EntryKind::Direct;
+        let shift = entry_kind == EntryKind::Shift;
+        let direct = entry_kind == EntryKind::Direct;
         if free && !shift {
             return bad(
                 "model.entry",
@@ -817,7 +871,7 @@ impl FitSpec {
         {
             return bad("model.arm", format!("{:?}", self.model.arm), "forward-model arms are the J2 maps (j2-exp, j2-exp1, j2-omega2, ... with optional +proj), J1 (j1-taylor<p>[+proj]) or J2K (j2k-d<d>[+proj])");
         }
-        if arm.starts_with("j2k-") && self.model.entry == EntryKind::Generator {
+        if arm.starts_with("j2k-") && entry_kind == EntryKind::Generator {
             return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");
         }
         if arm.starts_with("j2k-") && method.stages().iter().any(|m| *m != Optimiser::NelderMead) {
@@ -925,6 +979,21 @@ impl FitSpec {
                 "the bounds exclude every start",
             );
         }
+        let mut warnings = Vec::new();
+        let dropped: Vec<_> = self
+            .fit
+            .starts
+            .iter()
+            .filter(|s| !starts.contains(s))
+            .collect();
+        if !dropped.is_empty() {
+            warnings.push(format!(
+                "{src}: fit.starts {dropped:?} lie outside the bounds (kappa {:?}, p {:?}) and are dropped; {} start(s) remain",
+                self.fit.kappa_bounds,
+                self.fit.p_bounds,
+                starts.len()
+            ));
+        }
         let [lk0, lk1] = self.landscape.kappa;
         if !(lk0 > 0.0 && lk1 > lk0 && lk1.is_finite()) {
             return bad(
@@ -968,6 +1037,20 @@ impl FitSpec {
                 "must be finite and > 0",
             );
         }
+        if !finite_pos(self.audit.floor_max_rad) {
+            return bad(
+                "audit.floor_max_rad",
+                self.audit.floor_max_rad.to_string(),
+                "must be finite and > 0",
+            );
+        }
+        if !(self.audit.p_tol >= 0.0 && self.audit.p_tol < 1.0) {
+            return bad(
+                "audit.p_tol",
+                self.audit.p_tol.to_string(),
+                "must lie in [0, 1)",
+            );
+        }
         let entry = self.entry();
         let arm = (!direct).then(|| self.model.arm.clone());
         Ok(FitPlan {
@@ -981,6 +1064,7 @@ impl FitSpec {
             rate,
             adjoint,
             starts,
+            warnings,
         })
     }
 }
