@@ -92,7 +92,11 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
     let wall_truth_s = t0.elapsed().as_secs_f64();
     check_data(&sys, &data, &vacuum)?;
     let mut warnings = Vec::new();
-    let past = data.t.iter().filter(|&&t| t > t_end * (1.0 + 1e-12)).count();
+    let past = data
+        .t
+        .iter()
+        .filter(|&&t| t > t_end * (1.0 + 1e-12))
+        .count();
     if past > 0 {
         warnings.push(format!(
             "{}: {past} of {} rows lie past the spec's span (t > {t_end:.6} = system.frac {} t_coal) and are not fitted; raise system.frac to use them",
@@ -510,10 +514,7 @@ pub fn kappa_for_dephasing(
     let (lo, hi) = (kappa_bounds[0].ln(), kappa_bounds[1].ln());
     let d = |lk: f64| -> Option<f64> {
         evals.fetch_add(1, Ordering::Relaxed);
-        let r = fwd
-            .residuals::<f64>(Some(&[lk, p]), &vac)
-            .ok()?
-            .rms();
+        let r = fwd.residuals::<f64>(Some(&[lk, p]), &vac).ok()?.rms();
         (r.is_finite() && r > 0.0).then(|| r.ln())
     };
     let target = signal.ln();
@@ -780,9 +781,8 @@ pub fn decide(v: &VerdictInputs, a: &AuditSpec) -> Decision {
     let verdict = if signal <= a.null_ratio * floor {
         if floor <= a.floor_max_rad {
             reasons.push(format!(
-                "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag (none above ~{:.2e} rad)",
-                a.null_ratio,
-                a.null_ratio * floor
+                "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag",
+                a.null_ratio
             ));
             "null"
         } else {
@@ -801,7 +801,10 @@ pub fn decide(v: &VerdictInputs, a: &AuditSpec) -> Decision {
         "not-converged"
     } else {
         if !physical {
-            reasons.push(format!("unphysical parameters: {}", v.unphysical.join(", ")));
+            reasons.push(format!(
+                "unphysical parameters: {}",
+                v.unphysical.join(", ")
+            ));
         }
         if !fits {
             reasons.push(format!(
@@ -1045,8 +1048,9 @@ pub fn landscape(
         .map(|i| match i {
             0 => kappa[0],
             i if i == nk - 1 => kappa[1],
-            i => (kappa[0].ln() + (kappa[1].ln() - kappa[0].ln()) * i as f64 / (nk - 1) as f64)
-                .exp(),
+            i => {
+                (kappa[0].ln() + (kappa[1].ln() - kappa[0].ln()) * i as f64 / (nk - 1) as f64).exp()
+            }
         })
         .collect();
     let ps: Vec<f64> = (0..np)

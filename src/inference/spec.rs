@@ -684,7 +684,9 @@ impl FitSpec {
     pub fn entry_kind(&self) -> EntryKind {
         match self.model.entry {
             Some(e) => e,
-            None if self.model.rate != RateFamily::PowerLaw || self.model.arm.starts_with("j2k-") => {
+            None if self.model.rate != RateFamily::PowerLaw
+                || self.model.arm.starts_with("j2k-") =>
+            {
                 EntryKind::Shift
             }
             None => EntryKind::Generator,
