@@ -331,6 +331,7 @@ fn the_shift_entry_recovers_the_papers_injection_on_the_full_span() {
     assert!(r.converged);
 }
 
-/// Tolerances of the shift-entry recovery: a few times the measured errors.
+/// Tolerances of the shift-entry recovery: about 6x the measured errors (kappa -1.5e-4,
+/// p +8.3e-4 with the split shift and LM from (2e-8, 0.5)).
 const KAPPA_TOL: f64 = 1e-3;
-const P_TOL: f64 = 1e-2;
+const P_TOL: f64 = 5e-3;
