@@ -499,8 +499,8 @@ pub const ADAPTED_RUNS: usize = 3;
 
 /// The kappa at which the power law of exponent `p` dephases the model from the vacuum
 /// truth by `signal` (rad RMS, the data's measured dephasing from the vacuum model): a
-/// secant in `(ln kappa, ln dephasing)` from the paper's kappa (dephasing ~ kappa at small
-/// kappa), a few forward models; a kappa whose model loses the orbit is stepped back
+/// secant in `(ln kappa, ln dephasing)` from the bounds' geometric mean (dephasing ~ kappa
+/// at small kappa), a few forward models; a kappa whose model loses the orbit is stepped back
 /// towards the last good one. `None` if no kappa in the bounds gives a model.
 pub fn kappa_for_dephasing(
     fwd: &Forward,
@@ -518,8 +518,9 @@ pub fn kappa_for_dephasing(
         (r.is_finite() && r > 0.0).then(|| r.ln())
     };
     let target = signal.ln();
-    // a first kappa with a model: the paper's, stepped down by 10 while the model fails
-    let mut lk = PAPER_KAPPA.ln().clamp(lo, hi);
+    // a first kappa with a model: the bounds' geometric mean (nothing from the paper's
+    // injection), stepped down by 10 while the model fails
+    let mut lk = 0.5 * (lo + hi);
     let mut ld = None;
     for _ in 0..6 {
         ld = d(lk);

@@ -265,9 +265,9 @@ pub struct ModelSpec {
     /// How the trial rate enters: `shift` (secular shift along the flux lock after each
     /// window), `generator` (the trial force inside chi1), `direct` (the trial force inside
     /// the DOP853 force law). Unset: `generator` for the power law, `shift` for free rates
-    /// and J2K arms (which admit only the shift); see [`FitSpec::entry_kind`].
-    #[serde(default)]
-    pub entry: Option<EntryKind>,
+    /// and J2K arms (which admit only the shift), resolved by [`FitSpec::parse`].
+    #[serde(default = "d_entry")]
+    pub entry: EntryKind,
     /// Where the shift's semi-major axis is taken: `start` (window start, the paper),
     /// `average` (mean of start and end), or `split`: half the shift before the window at
     /// its start's a, half after it at its end's a (removes the shift's leading cross term).
@@ -301,6 +301,11 @@ fn d_init_scale() -> f64 {
 fn d_a_span() -> [f64; 2] {
     [0.55, 1.0]
 }
+/// The default entry as deserialised; [`FitSpec::parse`] resolves an unset entry by the rate
+/// and the arm ([`FitSpec::default_entry`]).
+fn d_entry() -> EntryKind {
+    EntryKind::Generator
+}
 fn d_shift_a() -> ShiftA {
     ShiftA::Start
 }
@@ -318,7 +323,7 @@ impl Default for ModelSpec {
             seed: d_seed(),
             init_scale: d_init_scale(),
             a_span: d_a_span(),
-            entry: None,
+            entry: d_entry(),
             shift_a: d_shift_a(),
             direct_rtol: d_direct_rtol(),
         }
@@ -625,6 +630,18 @@ impl FitSpec {
     /// Parse spec text (the schema only: keys, types and choices); `source` names it in
     /// messages. [`FitSpec::plan`] checks the values.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
+        let mut spec: FitSpec = Self::parse_schema(text, source)?;
+        let given = toml::from_str::<toml::Table>(text)
+            .ok()
+            .and_then(|t| t.get("model")?.as_table()?.get("entry").cloned())
+            .is_some();
+        if !given {
+            spec.model.entry = spec.default_entry();
+        }
+        Ok(spec)
+    }
+
+    fn parse_schema(text: &str, source: &str) -> Result<Self> {
         toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
@@ -678,21 +695,22 @@ impl FitSpec {
         }
     }
 
-    /// How the trial rate enters the forward model.
-    /// The entry as written, or its default: `generator` for the power law, `shift` for free
-    /// rates and J2K arms (the only entry they admit).
-    pub fn entry_kind(&self) -> EntryKind {
-        match self.model.entry {
-            Some(e) => e,
-            None if self.model.rate != RateFamily::PowerLaw
-                || self.model.arm.starts_with("j2k-") =>
-            {
-                EntryKind::Shift
-            }
-            None => EntryKind::Generator,
+    /// The entry of a spec without an `entry` line: `generator` for the power law, `shift`
+    /// for free rates and J2K arms (the only entry they admit).
+    pub fn default_entry(&self) -> EntryKind {
+        if self.model.rate != RateFamily::PowerLaw || self.model.arm.starts_with("j2k-") {
+            EntryKind::Shift
+        } else {
+            EntryKind::Generator
         }
     }
 
+    /// The entry.
+    pub fn entry_kind(&self) -> EntryKind {
+        self.model.entry
+    }
+
+    /// How the trial rate enters the forward model.
     pub fn entry(&self) -> Entry {
         match (self.entry_kind(), self.model.shift_a) {
             (EntryKind::Shift, ShiftA::Split) => Entry::SplitShift,
@@ -1096,6 +1114,43 @@ mod tests {
         let text = format!("{MIN}[fit]\nstarts = [[1e-3, 1.0]]\n");
         let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
         assert!(e.contains("exclude every start"), "{e}");
+    }
+
+    #[test]
+    fn nothing_is_dropped_silently() {
+        // a third value in a start is an error, not dropped
+        let text = format!("{MIN}[fit]\nstarts = [[3e-8, 1.0, 2.0]]\n");
+        let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("fit.starts") && e.contains("3 values"), "{e}");
+        // a start outside the bounds: dropped with a warning naming it
+        let text = format!("{MIN}[fit]\nstarts = [[2e-8, 0.5], [1e-3, 1.0]]\n");
+        let p = FitPlan::parse(&text, "t.toml").unwrap();
+        assert_eq!(p.starts, vec![[2e-8, 0.5]]);
+        assert!(
+            p.warnings.len() == 1 && p.warnings[0].contains("[[0.001, 1.0]]"),
+            "{:?}",
+            p.warnings
+        );
+        // a file with source = "truth" would be ignored: an error
+        let text = MIN.replace("source = \"truth\"", "source = \"truth\"\nfile = \"x.csv\"");
+        let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("data.file"), "{e}");
+    }
+
+    #[test]
+    fn the_default_entry_is_the_generator_for_the_power_law() {
+        let p = FitPlan::parse(MIN, "t.toml").unwrap();
+        assert_eq!(p.entry, Entry::Generator);
+        let free = format!("{MIN}[model]\nrate = \"chebyshev\"\n");
+        assert_eq!(
+            FitPlan::parse(&free, "t.toml").unwrap().spec.model.entry,
+            EntryKind::Shift
+        );
+        let shift = format!("{MIN}[model]\nentry = \"shift\"\n");
+        assert!(matches!(
+            FitPlan::parse(&shift, "t.toml").unwrap().entry,
+            Entry::Shift { .. }
+        ));
     }
 
     #[test]
