@@ -1141,7 +1141,7 @@ mod tests {
     fn the_default_entry_is_the_generator_for_the_power_law() {
         let p = FitPlan::parse(MIN, "t.toml").unwrap();
         assert_eq!(p.entry, Entry::Generator);
-        let free = format!("{MIN}[model]\nrate = \"chebyshev\"\n");
+        let free = format!("{MIN}[model]\nrate = \"chebyshev\"\n[fit]\nmethod = \"lbfgs\"\n");
         assert_eq!(
             FitPlan::parse(&free, "t.toml").unwrap().spec.model.entry,
             EntryKind::Shift
@@ -1210,7 +1210,7 @@ mod tests {
 
     #[test]
     fn the_plan_resolves_every_choice() {
-        let text = format!("{MIN}[model]\nshift_a = \"split\"\n[fit]\nmethod = \"nelder-mead+lbfgs\"\nstarts = [[1e-3, 1.0], [2e-8, 1.0]]\n");
+        let text = format!("{MIN}[model]\nentry = \"shift\"\nshift_a = \"split\"\n[fit]\nmethod = \"nelder-mead+lbfgs\"\nstarts = [[1e-3, 1.0], [2e-8, 1.0]]\n");
         let p = FitPlan::parse(&text, "t.toml").unwrap();
         assert_eq!(p.entry, Entry::SplitShift);
         assert_eq!(p.method().first(), Optimiser::NelderMead);
