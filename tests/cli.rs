@@ -854,11 +854,12 @@ fn fit_end_to_end_on_a_users_data_file() {
 fn fit_where_the_forward_model_loses_the_orbit_warns_without_crashing() {
     let t = Tmp::new("fitlose");
     simulate_data(&t, "data.csv", &[]);
-    // a start at a drag so strong that the forward model cannot hold the orbit
+    // a start at a drag so strong that the forward model cannot hold the orbit (the shift
+    // entry: the generator entry fails at the start itself, which LM reports as an error)
     t.write(
         "lose.toml",
         &short_spec(
-            "\n[fit]\nmethod = \"lm\"\nstarts = [[1e-3, 1.0]]\nkappa_bounds = [1e-14, 1e-2]\nlm_iters = 3\n",
+            "entry = \"shift\"\n\n[fit]\nmethod = \"lm\"\nstarts = [[1e-3, 1.0]]\nkappa_bounds = [1e-14, 1e-2]\nlm_iters = 3\n",
         ),
     );
     let o = sinfonia(
