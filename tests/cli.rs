@@ -840,6 +840,13 @@ fn fit_end_to_end_on_a_users_data_file() {
     assert!(j["injection"].is_null());
     assert!(j["windows"].as_u64().unwrap() > 10);
     assert!(j["verdict"].is_string());
+    // the convergence of the best run and of each start is reported
+    assert_eq!(j["converged"].as_bool(), Some(true), "{j}");
+    assert!(j["starts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|s| s["converged"].is_boolean() && s["adapted"].is_boolean()));
     for f in [
         "od/short.json",
         "od/short-dephasing.png",

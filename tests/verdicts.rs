@@ -335,3 +335,23 @@ fn the_shift_entry_recovers_the_papers_injection_on_the_full_span() {
 /// p +8.3e-4 with the split shift and LM from (2e-8, 0.5)).
 const KAPPA_TOL: f64 = 1e-3;
 const P_TOL: f64 = 5e-3;
+
+/// End to end: an optimiser stopped at its limit gives `not-converged` (LM with no
+/// iterations, from the data-adapted starts too), and a blind model (one quadrature node:
+/// a floor of hundreds of rad against the injection's 3.4 rad RMS) gives `inconclusive`.
+#[test]
+fn unconverged_fits_and_blind_models_assert_no_verdict() {
+    let run = |from: &str, to: &str| {
+        let text = spec_text("paper-drag.toml").replace(from, to);
+        let plan = FitPlan::parse(&text, "paper-drag-edit.toml").unwrap();
+        let prep = prepare(&plan, &dir(), None).unwrap();
+        fit_and_audit(&plan, &prep, &|_| {}).unwrap()
+    };
+    let r = run("lm_iters = 30", "lm_iters = 0");
+    assert_eq!(r.verdict, "not-converged", "{:?}", r.reasons);
+    assert!(!r.converged && r.starts.iter().all(|s| !s.converged));
+    assert!(r.starts.iter().any(|s| s.adapted), "no data-adapted retry");
+    let r = run("arm = \"j2-exp\"", "arm = \"j2-exp:nodes=1\"");
+    assert_eq!(r.verdict, "inconclusive", "{:?}", r.reasons);
+    assert!(r.floor_rms_rad > 10.0, "floor {}", r.floor_rms_rad);
+}
