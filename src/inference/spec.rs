@@ -264,7 +264,8 @@ pub struct ModelSpec {
     pub a_span: [f64; 2],
     /// How the trial rate enters: `shift` (secular shift along the flux lock after each
     /// window), `generator` (the trial force inside chi1), `direct` (the trial force inside
-    /// the DOP853 force law).
+    /// the DOP853 force law). Unset: `generator` for the power law, `shift` for free rates
+    /// and J2K arms (which admit only the shift), resolved by [`FitSpec::parse`].
     #[serde(default = "d_entry")]
     pub entry: EntryKind,
     /// Where the shift's semi-major axis is taken: `start` (window start, the paper),
@@ -300,8 +301,10 @@ fn d_init_scale() -> f64 {
 fn d_a_span() -> [f64; 2] {
     [0.55, 1.0]
 }
+/// The default entry as deserialised; [`FitSpec::parse`] resolves an unset entry by the rate
+/// and the arm ([`FitSpec::default_entry`]).
 fn d_entry() -> EntryKind {
-    EntryKind::Shift
+    EntryKind::Generator
 }
 fn d_shift_a() -> ShiftA {
     ShiftA::Start
@@ -339,8 +342,8 @@ pub struct FitOptions {
     /// `-kappa a^-(p+1)` of `starts`.
     #[serde(default = "d_method")]
     pub method: Method,
-    /// Starts `[kappa, p]`.
-    #[serde(default = "d_starts")]
+    /// Starts `[kappa, p]` (exactly two numbers each).
+    #[serde(default = "d_starts", deserialize_with = "de_starts")]
     pub starts: Vec<[f64; 2]>,
     #[serde(default = "d_kb")]
     pub kappa_bounds: [f64; 2],
@@ -365,6 +368,20 @@ pub struct FitOptions {
     /// Free rates: every parameter within `[-param_bound, param_bound]`.
     #[serde(default = "d_param_bound")]
     pub param_bound: f64,
+}
+/// Starts as written: each exactly `[kappa, p]` (a third value is an error, not dropped).
+fn de_starts<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Vec<[f64; 2]>, D::Error> {
+    let v: Vec<Vec<f64>> = Vec::deserialize(d)?;
+    v.into_iter()
+        .map(|s| {
+            <[f64; 2]>::try_from(s.as_slice()).map_err(|_| {
+                serde::de::Error::custom(format!(
+                    "each start is [kappa, p]: {s:?} has {} values",
+                    s.len()
+                ))
+            })
+        })
+        .collect()
 }
 fn d_gd_iters() -> u64 {
     100
@@ -426,6 +443,24 @@ pub struct AuditSpec {
     /// Signal / floor below which the data show no significant drag (null).
     #[serde(default = "d_null")]
     pub null_ratio: f64,
+    /// The largest vacuum floor (rad RMS) of a model that may assert a null: above it the
+    /// model cannot resolve a drag of a few floors, and the verdict is `inconclusive`. The
+    /// default 0.1 rad lets a null exclude drags above ~`null_ratio` x 0.1 = 0.3 rad RMS,
+    /// a tenth of the paper's injection (3.36 rad RMS, 9.3 rad by the end), and passes the
+    /// paper's own exp1@orbit model (floor 2.85e-2 rad) with a margin of 3.5.
+    #[serde(default = "d_floor_max")]
+    pub floor_max_rad: f64,
+    /// Tolerance of the physical range of p, relative to each end's magnitude (at least 1):
+    /// a fit at `p_physical[1] (1 + p_tol)` is still physical. The default 0.01 sits above
+    /// the recovered p's error on the shipped injections (1.4e-3 at p = 1, 1.2e-4 at p = 6).
+    #[serde(default = "d_p_tol")]
+    pub p_tol: f64,
+}
+fn d_floor_max() -> f64 {
+    0.1
+}
+fn d_p_tol() -> f64 {
+    0.01
 }
 fn d_ratio() -> f64 {
     3.0
@@ -442,6 +477,8 @@ impl Default for AuditSpec {
             ratio_max: d_ratio(),
             p_physical: d_pphys(),
             null_ratio: d_null(),
+            floor_max_rad: d_floor_max(),
+            p_tol: d_p_tol(),
         }
     }
 }
@@ -525,6 +562,8 @@ pub struct FitPlan {
     pub adjoint: bool,
     /// The starts `[kappa, p]` within the bounds (at least one).
     pub starts: Vec<[f64; 2]>,
+    /// What the plan dropped or will ignore (e.g. starts outside the bounds): for stderr.
+    pub warnings: Vec<String>,
 }
 
 impl FitPlan {
@@ -591,6 +630,18 @@ impl FitSpec {
     /// Parse spec text (the schema only: keys, types and choices); `source` names it in
     /// messages. [`FitSpec::plan`] checks the values.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
+        let mut spec: FitSpec = Self::parse_schema(text, source)?;
+        let given = toml::from_str::<toml::Table>(text)
+            .ok()
+            .and_then(|t| t.get("model")?.as_table()?.get("entry").cloned())
+            .is_some();
+        if !given {
+            spec.model.entry = spec.default_entry();
+        }
+        Ok(spec)
+    }
+
+    fn parse_schema(text: &str, source: &str) -> Result<Self> {
         toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
@@ -644,9 +695,24 @@ impl FitSpec {
         }
     }
 
+    /// The entry of a spec without an `entry` line: `generator` for the power law, `shift`
+    /// for free rates and J2K arms (the only entry they admit).
+    pub fn default_entry(&self) -> EntryKind {
+        if self.model.rate != RateFamily::PowerLaw || self.model.arm.starts_with("j2k-") {
+            EntryKind::Shift
+        } else {
+            EntryKind::Generator
+        }
+    }
+
+    /// The entry.
+    pub fn entry_kind(&self) -> EntryKind {
+        self.model.entry
+    }
+
     /// How the trial rate enters the forward model.
     pub fn entry(&self) -> Entry {
-        match (self.model.entry, self.model.shift_a) {
+        match (self.entry_kind(), self.model.shift_a) {
             (EntryKind::Shift, ShiftA::Split) => Entry::SplitShift,
             (EntryKind::Shift, a) => Entry::Shift {
                 average_a: a == ShiftA::Average,
@@ -696,7 +762,14 @@ impl FitSpec {
             return bad("system.frac", f.to_string(), "must lie in (0, 1)");
         }
         let data = match (self.data.source, &self.data.file) {
-            (DataSource::Truth, _) => DataPlan::Truth(Injection {
+            (DataSource::Truth, Some(f)) => {
+                return bad(
+                    "data.file",
+                    format!("{f:?}"),
+                    "source = \"truth\" synthesises the data and would ignore the file: set source = \"file\" or remove file",
+                )
+            }
+            (DataSource::Truth, None) => DataPlan::Truth(Injection {
                 kappa: self.data.kappa,
                 p: self.data.p,
                 beta: self.data.beta,
@@ -741,10 +814,11 @@ impl FitSpec {
                 "must lie in (0, 4] (the phase must advance by less than pi per row)",
             );
         }
-        let entry_name = format!("{:?}", self.model.entry.name());
+        let entry_kind = self.entry_kind();
+        let entry_name = format!("{:?}", entry_kind.name());
         let free = self.model.rate != RateFamily::PowerLaw;
-        let shift = self.model.entry == EntryKind::Shift;
-        let direct = self.model.entry == EntryKind::Direct;
+        let shift = entry_kind == EntryKind::Shift;
+        let direct = entry_kind == EntryKind::Direct;
         if free && !shift {
             return bad(
                 "model.entry",
@@ -822,7 +896,7 @@ impl FitSpec {
                 ),
             );
         }
-        if arm.starts_with("j2k-") && self.model.entry == EntryKind::Generator {
+        if arm.starts_with("j2k-") && entry_kind == EntryKind::Generator {
             return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");
         }
         if arm.starts_with("j2k-") && method.stages().iter().any(|m| *m != Optimiser::NelderMead) {
@@ -930,6 +1004,21 @@ impl FitSpec {
                 "the bounds exclude every start",
             );
         }
+        let mut warnings = Vec::new();
+        let dropped: Vec<_> = self
+            .fit
+            .starts
+            .iter()
+            .filter(|s| !starts.contains(s))
+            .collect();
+        if !dropped.is_empty() {
+            warnings.push(format!(
+                "{src}: fit.starts {dropped:?} lie outside the bounds (kappa {:?}, p {:?}) and are dropped; {} start(s) remain",
+                self.fit.kappa_bounds,
+                self.fit.p_bounds,
+                starts.len()
+            ));
+        }
         let [lk0, lk1] = self.landscape.kappa;
         if !(lk0 > 0.0 && lk1 > lk0 && lk1.is_finite()) {
             return bad(
@@ -973,6 +1062,20 @@ impl FitSpec {
                 "must be finite and > 0",
             );
         }
+        if !finite_pos(self.audit.floor_max_rad) {
+            return bad(
+                "audit.floor_max_rad",
+                self.audit.floor_max_rad.to_string(),
+                "must be finite and > 0",
+            );
+        }
+        if !(self.audit.p_tol >= 0.0 && self.audit.p_tol < 1.0) {
+            return bad(
+                "audit.p_tol",
+                self.audit.p_tol.to_string(),
+                "must lie in [0, 1)",
+            );
+        }
         let entry = self.entry();
         let arm = (!direct).then(|| self.model.arm.clone());
         Ok(FitPlan {
@@ -986,6 +1089,7 @@ impl FitSpec {
             rate,
             adjoint,
             starts,
+            warnings,
         })
     }
 }
@@ -1015,6 +1119,43 @@ mod tests {
         let text = format!("{MIN}[fit]\nstarts = [[1e-3, 1.0]]\n");
         let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
         assert!(e.contains("exclude every start"), "{e}");
+    }
+
+    #[test]
+    fn nothing_is_dropped_silently() {
+        // a third value in a start is an error, not dropped
+        let text = format!("{MIN}[fit]\nstarts = [[3e-8, 1.0, 2.0]]\n");
+        let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("fit.starts") && e.contains("3 values"), "{e}");
+        // a start outside the bounds: dropped with a warning naming it
+        let text = format!("{MIN}[fit]\nstarts = [[2e-8, 0.5], [1e-3, 1.0]]\n");
+        let p = FitPlan::parse(&text, "t.toml").unwrap();
+        assert_eq!(p.starts, vec![[2e-8, 0.5]]);
+        assert!(
+            p.warnings.len() == 1 && p.warnings[0].contains("[[0.001, 1.0]]"),
+            "{:?}",
+            p.warnings
+        );
+        // a file with source = "truth" would be ignored: an error
+        let text = MIN.replace("source = \"truth\"", "source = \"truth\"\nfile = \"x.csv\"");
+        let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("data.file"), "{e}");
+    }
+
+    #[test]
+    fn the_default_entry_is_the_generator_for_the_power_law() {
+        let p = FitPlan::parse(MIN, "t.toml").unwrap();
+        assert_eq!(p.entry, Entry::Generator);
+        let free = format!("{MIN}[model]\nrate = \"chebyshev\"\n[fit]\nmethod = \"lbfgs\"\n");
+        assert_eq!(
+            FitPlan::parse(&free, "t.toml").unwrap().spec.model.entry,
+            EntryKind::Shift
+        );
+        let shift = format!("{MIN}[model]\nentry = \"shift\"\n");
+        assert!(matches!(
+            FitPlan::parse(&shift, "t.toml").unwrap().entry,
+            Entry::Shift { .. }
+        ));
     }
 
     #[test]
@@ -1074,7 +1215,7 @@ mod tests {
 
     #[test]
     fn the_plan_resolves_every_choice() {
-        let text = format!("{MIN}[model]\nshift_a = \"split\"\n[fit]\nmethod = \"nelder-mead+lbfgs\"\nstarts = [[1e-3, 1.0], [2e-8, 1.0]]\n");
+        let text = format!("{MIN}[model]\nentry = \"shift\"\nshift_a = \"split\"\n[fit]\nmethod = \"nelder-mead+lbfgs\"\nstarts = [[1e-3, 1.0], [2e-8, 1.0]]\n");
         let p = FitPlan::parse(&text, "t.toml").unwrap();
         assert_eq!(p.entry, Entry::SplitShift);
         assert_eq!(p.method().first(), Optimiser::NelderMead);
