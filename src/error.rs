@@ -38,6 +38,9 @@ pub enum Error {
         alpha: f64,
         residual: f64,
     },
+    /// A shell projection target that is not a number (the trial rate or the flux left f64).
+    #[error("projection: the flux target is not finite (E* excess {excess:e}, L* = {l_target:e}): the trial rate or the force law overflowed f64")]
+    NonFiniteTarget { excess: f64, l_target: f64 },
     /// A shell projection target that no state on the ray can reach.
     #[error("projection: target shell unreachable (E* = {e_target:.12e} below the circular minimum {e_min:.12e} of L* = {l_target:.12e})")]
     Unreachable {

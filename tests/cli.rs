@@ -277,9 +277,9 @@ fn simulate_rejects_out_of_domain_numbers() {
     for v in ["nan", "inf", "1e400"] {
         cases.push(("--beta", v, vec![], "invalid beta"));
     }
-    // --kappa without --p and vice versa
-    cases.push(("--kappa", "1e-8", vec![], "--p"));
-    cases.push(("--p", "1", vec![], "--kappa"));
+    // --kappa without --p and vice versa: a usage error (exit 2) naming the missing flag
+    sinfonia(&t.0, &["simulate", "--kappa", "1e-8", "--out", "keep.csv"]).usage(&["--p"]);
+    sinfonia(&t.0, &["simulate", "--p", "1", "--out", "keep.csv"]).usage(&["--kappa"]);
     for (flag, v, extra, needle) in &cases {
         let mut args = vec!["simulate", flag, v, "--frac", "0.01", "--out", "keep.csv"];
         // the case's own --frac comes first; clap keeps the last, so put it after
@@ -373,14 +373,22 @@ fn simulate_plunge_and_escape_stop_with_when_and_where() {
     );
     o.error(&["plunge"]);
     assert!(o.stdout.is_empty(), "partial CSV on stdout");
-    // an outward force unbinds the orbit
+    // an outward radial force is not a physical input (beta >= 0); an inward one falls in
+    // and is named as such, with when and where
     let o = sinfonia(
         &t.0,
         &[
             "simulate", "--beta", "-1", "--frac", "0.5", "--out", "keep.csv",
         ],
     );
-    o.error(&["escape", "t = ", "r = "]);
+    o.error(&["invalid beta"]);
+    let o = sinfonia(
+        &t.0,
+        &[
+            "simulate", "--beta", "1", "--frac", "0.5", "--out", "keep.csv",
+        ],
+    );
+    o.error(&["fell inward", "t = ", "r = "]);
     assert_eq!(t.read("keep.csv"), SENTINEL);
     t.assert_no_temporaries();
     assert_eq!(t.entries(), vec!["keep.csv".to_string()]);

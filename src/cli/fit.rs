@@ -7,8 +7,9 @@ use crate::inference::forward::continued_residuals;
 use crate::inference::instrument::{self, data_fn, FitReport, Prepared};
 use crate::inference::rates::{RateModel, PAPER_KAPPA};
 use crate::inference::spec::FitPlan;
-use crate::output::{atomic_write, check_writable};
+use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use crate::physics::real::val;
+use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -332,37 +333,57 @@ pub fn run(a: &FitArgs) -> Result<()> {
     let plan = FitPlan::read(&a.spec)?;
     let name = plan.name();
     check_data_file(a.data.as_deref())?;
+    let mut outputs: Vec<PathBuf> = a.json.iter().cloned().collect();
+    if let Some(d) = &a.out {
+        outputs.push(d.join(format!("{name}.json")));
+    }
+    let mut inputs = vec![a.spec.clone()];
+    inputs.extend(a.data.iter().cloned());
+    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
+        inputs.push(f);
+    }
+    refuse_overwrite_inputs(
+        &outputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+        &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+    )?;
     if let Some(p) = &a.json {
         check_writable(p)?;
     }
     if let Some(d) = &a.out {
         std::fs::create_dir_all(d)
             .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
+        // an unwritable directory fails now, not after the fit
+        check_writable(&d.join(format!("{name}.json")))?;
     }
     let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
     let mut r = fit_with_progress(&plan, &prep)?;
-    print!("{}", summary(&r));
+    // the files first: a closed or full stdout must not lose them
+    let mut wrote = Vec::new();
     let mut rate_files = Vec::new();
     if let Some(d) = &a.out {
         rate_files = rate_outputs(d, name, &prep, &mut r)?;
     }
     if let Some(p) = &a.json {
         write_json(p, &r)?;
-        println!("  wrote {}", p.display());
+        wrote.push(format!("  wrote {}", p.display()));
     }
     if let Some(d) = &a.out {
         let j = d.join(format!("{}.json", name));
         write_json(&j, &r)?;
         let (p1, p2) = dephasing_plots(d, name, &prep, &r)?;
-        println!(
+        wrote.push(format!(
             "  wrote {}, {}, {}",
             j.display(),
             p1.display(),
             p2.display()
-        );
+        ));
         for f in &rate_files {
-            println!("  wrote {}", f.display());
+            wrote.push(format!("  wrote {}", f.display()));
         }
+    }
+    out!("{}", summary(&r))?;
+    for w in wrote {
+        outln!("{w}")?;
     }
     Ok(())
 }

@@ -5,7 +5,8 @@ use crate::cli::plot::{self, Mark, MarkStyle};
 use crate::error::{Error, Result};
 use crate::inference::instrument::{self, FitReport, Landscape, Prepared};
 use crate::inference::spec::{grid_ok, FitPlan, GRID_SIZES};
-use crate::output::{atomic_write, check_writable};
+use crate::outln;
+use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -139,12 +140,21 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("{}-landscape.png", spec.name)));
     let csv = a.csv.clone().unwrap_or_else(|| png.with_extension("csv"));
+    let mut inputs = vec![a.spec.clone()];
+    inputs.extend(a.data.iter().cloned());
+    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
+        inputs.push(f);
+    }
+    refuse_overwrite_inputs(
+        &[png.as_path(), csv.as_path()],
+        &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+    )?;
     check_writable(&png)?;
     check_writable(&csv)?;
     let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
     let l = render(&plan, &prep, grid, &png, &csv, None)?;
     let (k, p, rms) = l.minimum();
-    println!(
+    outln!(
         "{}: landscape {}x{} over kappa [{:e}, {:e}] x p [{}, {}]",
         spec.name,
         grid[0],
@@ -153,19 +163,19 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
         spec.landscape.kappa[1],
         spec.landscape.p[0],
         spec.landscape.p[1]
-    );
+    )?;
     let failed = l.rms.iter().flatten().filter(|x| !x.is_finite()).count();
     if failed == grid[0] * grid[1] {
-        println!("  no grid minimum: the forward model lost the orbit at every grid point");
+        outln!("  no grid minimum: the forward model lost the orbit at every grid point")?;
     } else {
-        println!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad");
+        outln!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad")?;
     }
     if failed > 0 {
         eprintln!(
-            "sinfonia: warning: the forward model lost the orbit at {failed} of {} grid points (NaN in the CSV)",
+            "sinfonia: warning: the forward model lost the orbit at {failed} of {} grid points (status `lost` in the CSV)",
             grid[0] * grid[1]
         );
     }
-    println!("  wrote {}, {}", csv.display(), png.display());
+    outln!("  wrote {}, {}", csv.display(), png.display())?;
     Ok(())
 }

@@ -5,8 +5,9 @@ use crate::cli::fit::{dephasing_plots, fit_with_progress, prepare, summary, writ
 use crate::cli::landscape::{self, parse_grid};
 use crate::error::{Error, Result};
 use crate::inference::spec::FitPlan;
-use crate::output::check_writable;
-use std::path::PathBuf;
+use crate::output::StagedDir;
+use crate::{out, outln};
+use std::path::{Path, PathBuf};
 
 /// The paper's injection, embedded so the main job runs from any directory.
 pub const PAPER_DRAG: &str = include_str!("../../fits/paper-drag.toml");
@@ -27,46 +28,57 @@ pub struct RunArgs {
 }
 
 /// The main job: the paper's injection and the vacuum null, with the landscape and plots.
+///
+/// The output directory appears whole or not at all: every file is written into a staged
+/// sibling directory that is renamed onto `--out` only when the whole job has succeeded (an
+/// error or a signal leaves `--out` as it was). Standard output comes last, so a closed
+/// stdout loses no file.
 pub fn run(a: &RunArgs) -> Result<()> {
     let grid_override = a.grid.as_deref().map(parse_grid).transpose()?;
-    std::fs::create_dir_all(&a.out).map_err(|e| {
-        Error::msg(format!(
-            "cannot create output directory {}: {e}",
-            a.out.display()
-        ))
-    })?;
-    check_writable(&a.out.join("probe.json"))?;
+    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| {
+            Error::msg(format!(
+                "cannot create output directory {}: {e}",
+                parent.display()
+            ))
+        })?;
+    }
+    let staged = StagedDir::new(&a.out)?;
+    let dir = staged.path().to_path_buf();
+    // the paths as they will be once the set is in place
+    let shown = |p: &Path| match p.file_name() {
+        Some(n) => a.out.join(n).display().to_string(),
+        None => p.display().to_string(),
+    };
     let here = PathBuf::from(".");
+    let mut text = String::new();
     let mut reports = Vec::new();
-    for (text, src) in [
+    for (spec_text, src) in [
         (PAPER_DRAG, "fits/paper-drag.toml (embedded)"),
         (VACUUM_NULL, "fits/vacuum-null.toml (embedded)"),
     ] {
-        let plan = FitPlan::parse(text, src)?;
+        let plan = FitPlan::parse(spec_text, src)?;
         let name = plan.name();
         let prep = prepare(&plan, &here, None)?;
         let r = fit_with_progress(&plan, &prep)?;
-        print!("{}", summary(&r));
-        let j = a.out.join(format!("{}.json", name));
+        text += &summary(&r);
+        let j = dir.join(format!("{}.json", name));
         write_json(&j, &r)?;
-        let (p1, p2) = dephasing_plots(&a.out, name, &prep, &r)?;
-        println!(
-            "  wrote {}, {}, {}",
-            j.display(),
-            p1.display(),
-            p2.display()
-        );
+        let (p1, p2) = dephasing_plots(&dir, name, &prep, &r)?;
+        text += &format!("  wrote {}, {}, {}\n", shown(&j), shown(&p1), shown(&p2));
         if name == "paper-drag" && !a.no_landscape {
             let grid = grid_override.unwrap_or(plan.spec.landscape.grid);
-            let png = a.out.join("paper-drag-landscape.png");
-            let csv = a.out.join("paper-drag-landscape.csv");
+            let png = dir.join("paper-drag-landscape.png");
+            let csv = dir.join("paper-drag-landscape.csv");
             let l = landscape::render(&plan, &prep, grid, &png, &csv, Some(&r))?;
             let (k, p, rms) = l.minimum();
-            println!("  landscape {}x{}: grid minimum kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad; wrote {}, {}", grid[0], grid[1], csv.display(), png.display());
+            text += &format!("  landscape {}x{}: grid minimum kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad; wrote {}, {}\n", grid[0], grid[1], shown(&csv), shown(&png));
         }
         reports.push(r);
     }
-    write_json(&a.out.join("run.json"), &reports)?;
-    println!("wrote {}", a.out.join("run.json").display());
+    write_json(&dir.join("run.json"), &reports)?;
+    staged.commit()?;
+    out!("{text}")?;
+    outln!("wrote {}", a.out.join("run.json").display())?;
     Ok(())
 }

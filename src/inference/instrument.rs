@@ -1010,12 +1010,19 @@ pub struct Landscape {
 }
 
 impl Landscape {
-    /// CSV with header `kappa,p,rms_rad`.
+    /// CSV with header `kappa,p,rms_rad,status`.
     pub fn to_csv(&self) -> String {
-        let mut s = String::from("kappa,p,rms_rad\n");
+        // a grid point where the model lost the orbit has no RMS: an empty field and the
+        // status `lost`, never a NaN in the numbers
+        let mut s = String::from("kappa,p,rms_rad,status\n");
         for (ip, p) in self.p.iter().enumerate() {
             for (ik, k) in self.kappa.iter().enumerate() {
-                s.push_str(&format!("{k:e},{p},{:e}\n", self.rms[ip][ik]));
+                let r = self.rms[ip][ik];
+                if r.is_finite() {
+                    s.push_str(&format!("{k:e},{p},{r:e},ok\n"));
+                } else {
+                    s.push_str(&format!("{k:e},{p},,lost\n"));
+                }
             }
         }
         s

@@ -517,6 +517,12 @@ impl Default for LandscapeSpec {
 
 /// Most samples of a synthesised history.
 const MAX_ROWS: f64 = 5e7;
+/// Largest MLP initial weight scale (see the check in [`FitSpec::plan`]).
+const MAX_INIT_SCALE: f64 = 10.0;
+/// Most starts a spec may list (each runs a whole optimiser).
+const MAX_STARTS: usize = 1000;
+/// Largest fit-spec file read.
+const MAX_SPEC_BYTES: u64 = 1 << 20;
 /// Most windows (an upper bound) of one forward-model evaluation.
 const MAX_WINDOWS: f64 = 1e6;
 /// Sizes a landscape grid may take along each axis.
@@ -569,6 +575,16 @@ pub struct FitPlan {
 impl FitPlan {
     /// Read, validate and resolve a spec file.
     pub fn read(path: &Path) -> Result<Self> {
+        // a spec is a page of TOML: refuse a huge file before parsing it
+        if let Ok(m) = std::fs::metadata(path) {
+            if m.len() > MAX_SPEC_BYTES {
+                return Err(Error::msg(format!(
+                    "{}: a fit spec of {} bytes (limit {MAX_SPEC_BYTES}): not a fit spec?",
+                    path.display(),
+                    m.len()
+                )));
+            }
+        }
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
         Self::parse(&text, &path.display().to_string())
@@ -577,6 +593,15 @@ impl FitPlan {
     /// Parse, validate and resolve spec text; `source` names it in messages.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
         FitSpec::parse(text, source)?.plan(source)
+    }
+
+    /// The data file the plan reads, resolved against the spec's directory (none for
+    /// synthesised data).
+    pub fn data_file(&self, spec_dir: &Path) -> Option<std::path::PathBuf> {
+        match &self.data {
+            DataPlan::File(f) => Some(spec_dir.join(f)),
+            DataPlan::Truth(_) => None,
+        }
     }
 
     /// The spec's name (used for output files).
@@ -757,6 +782,21 @@ impl FitSpec {
                 )
             }
         };
+        // the name becomes file names inside --out: a plain file stem, nothing else
+        let n = &self.name;
+        if n.is_empty()
+            || n.starts_with('.')
+            || n.len() > 100
+            || !n
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+        {
+            return bad(
+                "name",
+                format!("{n:?}"),
+                "must be a plain file stem: 1-100 of A-Z a-z 0-9 - _ . , not starting with '.'",
+            );
+        }
         let f = self.system.frac;
         if !(f > 0.0 && f < 1.0) {
             return bad("system.frac", f.to_string(), "must lie in (0, 1)");
@@ -840,11 +880,13 @@ impl FitSpec {
                 "must lie in 1 ..= 64",
             );
         }
-        if !(self.model.init_scale.is_finite() && self.model.init_scale >= 0.0) {
+        // the hidden layer's weights are drawn with this scale: past ~10 every tanh unit
+        // saturates for every a in the span, and beyond f64's range the rate is not a number
+        if !(self.model.init_scale >= 0.0 && self.model.init_scale <= MAX_INIT_SCALE) {
             return bad(
                 "model.init_scale",
-                self.model.init_scale.to_string(),
-                "must be finite and >= 0",
+                format!("{:e}", self.model.init_scale),
+                &format!("must lie in [0, {MAX_INIT_SCALE}]"),
             );
         }
         let [a0, a1] = self.model.a_span;
@@ -995,6 +1037,13 @@ impl FitSpec {
         }
         if self.fit.starts.is_empty() {
             return bad("fit.starts", "[]".into(), "need at least one start");
+        }
+        if self.fit.starts.len() > MAX_STARTS {
+            return bad(
+                "fit.starts",
+                format!("{} starts", self.fit.starts.len()),
+                &format!("at most {MAX_STARTS}: each start runs a whole optimiser"),
+            );
         }
         let starts = self.starts_in_bounds();
         if starts.is_empty() {

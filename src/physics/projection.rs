@@ -44,7 +44,13 @@ fn g_of<T: Real>(lambda: T, d: T, pr: T, rc: T) -> (T, T) {
 
 /// Project `w` onto the shell `E = e_target`, `L = l_target`.
 pub fn project<T: Real>(w: &[T; 4], e_target: T, l_target: T) -> Result<[T; 4]> {
-    if !val(e_target).is_finite() || !(val(e_target) < 0.0) {
+    if !val(e_target).is_finite() || !val(l_target).is_finite() {
+        return Err(Error::NonFiniteTarget {
+            excess: val(e_target),
+            l_target: val(l_target),
+        });
+    }
+    if !(val(e_target) < 0.0) {
         let e_min = -(l_target * l_target * 2.0).recip();
         return Err(Error::Unreachable {
             e_target: val(e_target),
@@ -76,6 +82,12 @@ pub fn project_excess<T: Real>(w: &[T; 4], excess: T, l_target: T) -> Result<[T;
     let l = l_target;
     let rc = l * l;
     let e_min = -(rc * 2.0).recip();
+    if !val(excess).is_finite() || !val(l).is_finite() {
+        return Err(Error::NonFiniteTarget {
+            excess: val(excess),
+            l_target: val(l),
+        });
+    }
     let unreachable = || Error::Unreachable {
         e_target: val(e_min) + val(excess),
         e_min: val(e_min),
