@@ -930,8 +930,8 @@ fn landscape_bad_grid_and_outputs() {
                 "keep.csv",
             ],
         )
-        .error(&["grid", &format!("= {g}:")]);
-        sinfonia(&t.0, &["run", "--grid", g, "--out", "rundir"]).error(&["grid"]);
+        .usage(&["sinfonia: error:", "grid", &format!("= {g}:")]);
+        sinfonia(&t.0, &["run", "--grid", g, "--out", "rundir"]).usage(&["grid"]);
     }
     assert!(
         !t.p("rundir").exists(),

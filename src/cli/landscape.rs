@@ -18,8 +18,8 @@ pub struct LandscapeArgs {
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Grid `NxM` (kappa x p), overriding the spec's.
-    #[arg(long, allow_hyphen_values = true)]
-    pub grid: Option<String>,
+    #[arg(long, allow_hyphen_values = true, value_parser = grid_arg)]
+    pub grid: Option<[usize; 2]>,
     /// PNG heatmap path (default: <name>-landscape.png).
     #[arg(long)]
     pub png: Option<PathBuf>,
@@ -48,6 +48,11 @@ pub(crate) fn parse_grid(s: &str) -> Result<[usize; 2]> {
         return Err(bad());
     }
     Ok([n, m])
+}
+
+/// `--grid` as clap parses it: a malformed grid is a usage error (exit 2).
+pub(crate) fn grid_arg(s: &str) -> std::result::Result<[usize; 2], String> {
+    parse_grid(s).map_err(|e| e.to_string())
 }
 
 /// Landscape of a prepared fit, written as CSV and PNG.
@@ -131,10 +136,7 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
     let plan = FitPlan::read(&a.spec)?;
     let spec = &plan.spec;
     check_data_file(a.data.as_deref())?;
-    let grid = match &a.grid {
-        Some(g) => parse_grid(g)?,
-        None => spec.landscape.grid,
-    };
+    let grid = a.grid.unwrap_or(spec.landscape.grid);
     let png = a
         .png
         .clone()

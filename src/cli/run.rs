@@ -2,7 +2,7 @@
 //! landscape and the plots).
 
 use crate::cli::fit::{dephasing_plots, fit_with_progress, prepare, summary, write_json};
-use crate::cli::landscape::{self, parse_grid};
+use crate::cli::landscape::{self, grid_arg};
 use crate::error::{Error, Result};
 use crate::inference::spec::FitPlan;
 use crate::output::StagedDir;
@@ -20,8 +20,8 @@ pub struct RunArgs {
     #[arg(long, default_value = "sinfonia-out")]
     pub out: PathBuf,
     /// Landscape grid `NxM` (kappa x p), overriding the spec's.
-    #[arg(long, allow_hyphen_values = true)]
-    pub grid: Option<String>,
+    #[arg(long, allow_hyphen_values = true, value_parser = grid_arg)]
+    pub grid: Option<[usize; 2]>,
     /// Skip the landscape.
     #[arg(long)]
     pub no_landscape: bool,
@@ -34,7 +34,7 @@ pub struct RunArgs {
 /// error or a signal leaves `--out` as it was). Standard output comes last, so a closed
 /// stdout loses no file.
 pub fn run(a: &RunArgs) -> Result<()> {
-    let grid_override = a.grid.as_deref().map(parse_grid).transpose()?;
+    let grid_override = a.grid;
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| {
             Error::msg(format!(
