@@ -452,8 +452,6 @@ fn cli_simulate_json_csv_and_errors() {
         (vec!["--rtol", "-1"], "rtol"),
         (vec!["--rtol", "nan"], "rtol"),
         (vec!["--dt", "0"], "dt"),
-        (vec!["--kappa", "3e-8"], "--p"),
-        (vec!["--p", "1"], "--kappa"),
         (vec!["--kappa", "1e-3", "--p", "1"], "plunge"),
         (vec!["--out", "/nonexistent-dir/x.csv"], "cannot write"),
     ] {
@@ -466,6 +464,15 @@ fn cli_simulate_json_csv_and_errors() {
         );
     }
     assert_eq!(sim(&["--bogus"]).status.code(), Some(2));
+    // --kappa and --p come together: one alone is a usage error naming the other
+    for (args, needle) in [(["--kappa", "3e-8"], "--p"), (["--p", "1"], "--kappa")] {
+        let o = sim(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(needle),
+            "{args:?}"
+        );
+    }
 }
 
 #[test]

@@ -12,7 +12,8 @@ fn layer(module: &str) -> Option<usize> {
         "maps" => 3,
         "bench" => 4,
         "inference" => 5,
-        "cli" => 6,
+        // the CLI's stdout macros (`#[macro_export]` puts them at the crate root)
+        "cli" | "out" | "outln" => 6,
         _ => return None,
     })
 }

@@ -11,6 +11,9 @@ use crate::physics::system::{semi_major, PhaseTrack, State, System};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
+/// Most orbits one window may span.
+pub const MAX_ORBITS: f64 = 1e12;
+
 /// How long each window is.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum WindowRule {
@@ -81,6 +84,14 @@ impl WindowRule {
         };
         if !(v.is_finite() && v > 0.0) {
             return Err(bad());
+        }
+        // k orbits of length 2 pi a^1.5 must stay a number: no span holds 1e12 orbits
+        if matches!(rule, WindowRule::Orbits(k) if k > MAX_ORBITS) {
+            return Err(Error::domain(
+                "window",
+                s,
+                &format!("at most {MAX_ORBITS:e} orbits per window"),
+            ));
         }
         Ok(rule)
     }
