@@ -7,7 +7,7 @@
 use crate::error::{Error, Result};
 use crate::maps::WindowMap;
 use crate::physics::real::{c, val, vals, Real};
-use crate::physics::system::{semi_major, PhaseTrack, State, System};
+use crate::physics::system::{check_state, semi_major, PhaseTrack, State, System};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -153,7 +153,6 @@ pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
     };
     out.t.push(t);
     out.z.push(z);
-    let mut track = PhaseTrack::new(&vals(&z), val(t));
     loop {
         let h = rule.h(&z).map_err(|e| at_time(e, val(t)))?;
         if val(t) + val(h) > t_end * (1.0 + 1e-14) {
@@ -163,12 +162,38 @@ pub fn run_hooked<T: Real, M: WindowMap<T> + ?Sized>(
         let w = map.step(&zs, h).map_err(|e| at_time(e, val(t)))?;
         let w = after(&z, &w, h).map_err(|e| at_time(e, val(t)))?;
         t += h;
-        track.check(sys, &vals(&w), val(t))?;
+        if let Err(e) = check_state(sys, &vals(&w), val(t)) {
+            return Err(with_accumulated_phase(e, &out, &vals(&w), val(t)));
+        }
         z = w;
         out.t.push(t);
         out.z.push(z);
     }
     Ok(out)
+}
+
+/// A plunge names the accumulated phase, not the atan2 angle: walk the stored endpoints
+/// with [`PhaseTrack`] (only on failure, so the window loop pays nothing for it).
+fn with_accumulated_phase<T: Real>(e: Error, out: &Chain<T>, w: &State, t: f64) -> Error {
+    let Error::Plunge {
+        t: t_plunge,
+        r,
+        r_isco,
+        ..
+    } = e
+    else {
+        return e;
+    };
+    let mut track = PhaseTrack::new(&vals(&out.z[0]), val(out.t[0]));
+    for (ti, zi) in out.t.iter().zip(&out.z).skip(1) {
+        track.advance(&vals(zi), val(*ti));
+    }
+    Error::Plunge {
+        t: t_plunge,
+        r,
+        r_isco,
+        phase: track.advance(w, t),
+    }
 }
 
 /// Stamp a window start time onto errors that lack one.
@@ -182,5 +207,61 @@ fn at_time(e: Error, t: f64) -> Error {
         Error::NonFinite { t: None, what } => Error::NonFinite { t: Some(t), what },
         Error::Msg(m) => Error::Msg(format!("at t = {t:.6}: {m}")),
         other => other,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A circular orbit advanced each window by its Kepler rate `r^-1.5` times `h`, then
+    /// shrunk by a fixed factor: it plunges after a known number of windows, having turned
+    /// through a known, many-turn angle that the atan2 alone would report wrapped.
+    struct Spiral {
+        shrink: f64,
+    }
+
+    impl WindowMap<f64> for Spiral {
+        fn id(&self) -> String {
+            "spiral".into()
+        }
+        fn step(&self, z: &[f64; 4], h: f64) -> Result<[f64; 4]> {
+            let r0 = (z[0] * z[0] + z[1] * z[1]).sqrt();
+            let phi = z[1].atan2(z[0]) + h * r0.powf(-1.5);
+            let r = r0 * self.shrink;
+            let v = r.recip().sqrt();
+            Ok([r * phi.cos(), r * phi.sin(), -v * phi.sin(), v * phi.cos()])
+        }
+    }
+
+    #[test]
+    fn a_plunge_names_the_accumulated_phase() {
+        let sys = System::paper();
+        let (shrink, h) = (0.98, 0.02);
+        let z0 = sys.z0();
+        let err = run(
+            &Spiral { shrink },
+            &WindowRule::Fixed(h),
+            &sys,
+            &z0,
+            1e3,
+            |_, w, _| Ok(*w),
+        )
+        .unwrap_err();
+        // r = 0.98^n falls below r_isco = 0.06 first at n = ceil(ln 0.06 / ln 0.98) = 140
+        let n = (sys.r_isco.ln() / shrink.ln()).ceil() as i32;
+        let want: f64 = (0..n).map(|k| h * shrink.powi(k).powf(-1.5)).sum();
+        match err {
+            Error::Plunge { t, phase, .. } => {
+                assert!((t - n as f64 * h).abs() < 1e-9, "t {t}");
+                // the turn count is exact; the angle itself carries the sum's rounding
+                assert!(
+                    (phase - want).abs() < 1e-9 * want,
+                    "phase {phase} vs {want}"
+                );
+                assert!(want > 4.0 * PI, "the test needs several turns: {want}");
+            }
+            other => panic!("expected a plunge, got {other}"),
+        }
     }
 }
