@@ -206,7 +206,7 @@ impl Forward {
 /// The secular shift `w -> Pi[w; E(w) + dE, L(w) + dE/omega]`, `dE = Edot(a) h + u` (`u`: an
 /// extra input, zero in the model, seeded for the adjoint). Returns the shifted state and `a`.
 #[allow(clippy::too_many_arguments)]
-fn shift<T: Real, R: RateModel>(
+pub fn shift<T: Real, R: RateModel>(
     rate: &R,
     th: &[T],
     z: &[T; 4],
