@@ -85,7 +85,8 @@ fn stumpff_matches_closed_forms_on_both_sides_of_the_switch() {
     let mut worst2: f64 = 0.0;
     let mut worst3: f64 = 0.0;
     for &m in &[
-        0.2, 0.3, 0.4, 0.45, 0.49, 0.499, 0.4999999, 0.5, 0.5000001, 0.51, 0.6, 1.0, 2.0,
+        1e-4, 1e-2, 0.1, 0.2, 0.3, 0.4, 0.45, 0.49, 0.499, 0.4999999, 0.5, 0.5000001, 0.51, 0.6,
+        1.0, 2.0,
     ] {
         for z in [m, -m] {
             let (c2, c3) = stumpff(z);
