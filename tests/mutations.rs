@@ -219,3 +219,94 @@ fn hermite_history_converges_at_fourth_order() {
     assert!(ev < 1e-7, "value error {ev:.3e} at h = 0.05");
     assert!(er < 1e-5, "rate error {er:.3e} at h = 0.05");
 }
+
+/// RGB pixels of a PNG file: (width, height, bytes).
+fn read_png(p: &std::path::Path) -> (usize, usize, Vec<u8>) {
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+    let mut r = dec.read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb, "expected an RGB PNG");
+    buf.truncate(info.buffer_size());
+    (info.width as usize, info.height as usize, buf)
+}
+
+/// Least-squares slope d(row)/d(column) of the pixels of colour `c` in columns `cols`, and
+/// how many columns hold one.
+fn slope_of(
+    img: &(usize, usize, Vec<u8>),
+    c: [u8; 3],
+    cols: std::ops::Range<usize>,
+) -> (f64, usize) {
+    let (w, h, b) = img;
+    let (mut pts, mut ncol) = (vec![], 0);
+    for x in cols {
+        let mut any = false;
+        for y in 0..*h {
+            let i = 3 * (y * w + x);
+            if b[i..i + 3] == c {
+                pts.push((x as f64, y as f64));
+                any = true;
+            }
+        }
+        ncol += any as usize;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    (sxy / sxx, ncol)
+}
+
+/// The line plot draws what it is given: a rising series in the first palette colour
+/// (31, 119, 180) and a falling one in the second (214, 39, 40), each across the plot.
+#[test]
+fn line_plot_draws_each_series_where_it_belongs() {
+    use sinfonia::cli::plot::{lines, Series};
+    let d = std::env::temp_dir().join(format!("sinfonia-mut-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join("lines.png");
+    let x: Vec<f64> = (0..101).map(|i| i as f64 / 100.0).collect();
+    let s = vec![
+        Series {
+            name: "rising".into(),
+            x: x.clone(),
+            y: x.clone(),
+        },
+        Series {
+            name: "falling".into(),
+            x: x.clone(),
+            y: x.iter().map(|v| 1.0 - v).collect(),
+        },
+    ];
+    lines(&p, &s, "t", "y", "test", false).unwrap();
+    let img = read_png(&p);
+    let (w, h) = (img.0, img.1);
+    assert_eq!((w, h), (1000, 720));
+    // The right half of the plot holds no legend (it sits upper left): only the lines.
+    let cols = w / 2..w - 30;
+    let (up, n_up) = slope_of(&img, [31, 119, 180], cols.clone());
+    let (down, n_down) = slope_of(&img, [214, 39, 40], cols.clone());
+    println!("rising: slope {up:.3} over {n_up} columns; falling: {down:.3} over {n_down}");
+    // Tolerance: the plot area is about 860 x 580 px for the 1000 x 720 image (margins,
+    // caption, label areas), so a unit diagonal has |slope| ~ 580/860 = 0.67 px per px;
+    // 0.5..0.9 allows for the exact layout. Columns: the lines span the whole right half
+    // bar the right margin (~20 px), so at least 90% of the scanned columns.
+    assert!(
+        (-0.9..-0.5).contains(&up),
+        "rising series slope {up} (rows per column)"
+    );
+    assert!(
+        (0.5..0.9).contains(&down),
+        "falling series slope {down} (rows per column)"
+    );
+    let want = (cols.len() as f64 * 0.9) as usize;
+    assert!(
+        n_up >= want && n_down >= want,
+        "columns {n_up}, {n_down} < {want}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
