@@ -293,8 +293,15 @@ fn line_plot_draws_each_series_where_it_belongs() {
     println!("rising: slope {up:.3} over {n_up} columns; falling: {down:.3} over {n_down}");
     // Tolerance: the plot area is about 860 x 580 px for the 1000 x 720 image (margins,
     // caption, label areas), so a unit diagonal has |slope| ~ 580/860 = 0.67 px per px;
-    // 0.5..0.9 allows for the exact layout. Columns: the lines span the whole right half
-    // bar the right margin (~20 px), so at least 90% of the scanned columns.
+    // measured 0.686; 0.5..0.9 allows for the exact layout. Columns: the lines span the
+    // whole right half bar the right margin (~20 px), so at least 90% of the scanned columns
+    // (measured 455 of 470).
+    let want = (cols.len() as f64 * 0.9) as usize;
+    assert!(
+        n_up >= want && n_down >= want,
+        "series drawn in {n_up} (rising, blue) and {n_down} (falling, red) of the right \
+         half's columns, fewer than {want}"
+    );
     assert!(
         (-0.9..-0.5).contains(&up),
         "rising series slope {up} (rows per column)"
@@ -302,11 +309,6 @@ fn line_plot_draws_each_series_where_it_belongs() {
     assert!(
         (0.5..0.9).contains(&down),
         "falling series slope {down} (rows per column)"
-    );
-    let want = (cols.len() as f64 * 0.9) as usize;
-    assert!(
-        n_up >= want && n_down >= want,
-        "columns {n_up}, {n_down} < {want}"
     );
     let _ = std::fs::remove_dir_all(&d);
 }
