@@ -185,9 +185,9 @@ fn hermite_history_converges_at_fourth_order() {
             let ph: Vec<f64> = t.iter().map(|&x| phi(x)).collect();
             let hist = PhaseHistory::new(&t, &ph, "test").unwrap();
             let (mut ev, mut er) = (0.0f64, 0.0f64);
-            for i in 0..n {
+            for &ti in &t[..n] {
                 for s in [0.25, 0.5, 0.8] {
-                    let x = t[i] + s * h;
+                    let x = ti + s * h;
                     let v = hist.phase_at(x).unwrap();
                     let (v2, r) = hist.phase_and_rate_at(x).unwrap();
                     assert_eq!(v, v2);
