@@ -108,3 +108,13 @@ impl Error {
         Error::Stdout(why)
     }
 }
+
+/// A large positive figure for a message: `1.234e5`, or "more than 1e308" where it overflowed
+/// f64 (never an "inf" the user did not type).
+pub fn large(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.3e}")
+    } else {
+        "more than 1e308".into()
+    }
+}

@@ -2,7 +2,7 @@
 
 use crate::bench::registry::{Arm, DEFAULT_BENCH};
 use crate::bench::{run_row, table, BenchRow};
-use crate::error::{Error, Result};
+use crate::error::{large, Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::output::{atomic_write, check_writable};
@@ -70,11 +70,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             Arm::Map { rule, .. } => {
                 let n = t_end / rule.h_min(&sys);
                 if !(n <= MAX_WINDOWS) {
-                    let n = if n.is_finite() {
-                        format!("{n:.3e}")
-                    } else {
-                        "more than 1e308".into()
-                    };
+                    let n = large(n);
                     return Err(Error::domain(
                         "window",
                         id,
@@ -84,11 +80,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 // scoring needs at least two windows (a growth exponent, a track fraction)
                 let h0 = rule.h(&sys.z0())?;
                 if !(2.0 * h0 <= t_end) {
-                    let h0 = if h0.is_finite() {
-                        format!("{h0:.4e}")
-                    } else {
-                        "more than 1e308".into()
-                    };
+                    let h0 = large(h0);
                     return Err(Error::domain(
                         "window",
                         id,

@@ -956,14 +956,7 @@ impl FitSpec {
             );
         }
         let t_end = sys.t_end(f);
-        // a count for a message: an overflow to inf is shown as "more than 1e308"
-        let count = |x: f64| {
-            if x.is_finite() {
-                format!("{x:.3e}")
-            } else {
-                "more than 1e308".into()
-            }
-        };
+        let count = crate::error::large;
         let rows = t_end / (self.data.dt_isco * sys.t_isco);
         if !(rows <= MAX_ROWS) {
             return bad(
