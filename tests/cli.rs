@@ -415,10 +415,22 @@ fn simulate_happy_path_csv_and_json() {
     // 0.01 t_coal of the paper's system: t_coal = 5 / (256 * 0.25 * 100^-2.5)
     let t_coal = 5.0 / (256.0 * 0.25 * 100f64.powf(-2.5));
     assert!((t_end - 0.01 * t_coal).abs() < 1e-9 * t_coal, "{t_end}");
-    assert!(r_end > 0.9 && r_end < 1.0, "{r_end}");
+    // The phase and radius at the end against the library's truth solved independently here
+    // (the paper's system, the vacuum law, the CLI's default rtol 1e-14). Same solver and
+    // tolerance, so they agree to round-off: 1e-9 rad on a phase of ~78 rad (and 1e-12 on
+    // r ~ 0.99) leaves room for a different step sequence while catching any lost turn or
+    // wrong span (one orbit here is ~6 rad).
+    let sys = sinfonia::physics::system::System::paper();
+    let truth = sinfonia::integrators::truth::Truth::solve(&sys, &sys.vacuum(), t_end, 1e-14)
+        .expect("truth solve");
+    let (phase_ref, r_ref) = (truth.phase_at(t_end).unwrap(), truth.r_at(t_end).unwrap());
     assert!(
-        phase_end > 0.9 * t_end && phase_end < 1.1 * t_end,
-        "{phase_end}"
+        (phase_end - phase_ref).abs() < 1e-9,
+        "phase_end {phase_end} vs truth {phase_ref}"
+    );
+    assert!(
+        (r_end - r_ref).abs() < 1e-12,
+        "r_end {r_end} vs truth {r_ref}"
     );
 
     let csv = t.read("h.csv");
@@ -837,7 +849,25 @@ fn fit_end_to_end_on_a_users_data_file() {
     let j: serde_json::Value = serde_json::from_str(&t.read("res.json")).unwrap();
     let kappa = j["kappa"].as_f64().unwrap();
     let p = j["p"].as_f64().unwrap();
-    assert!(kappa.is_finite() && kappa > 0.0 && p.is_finite(), "{j}");
+    // Against the injection (kappa = 3e-8, p = 1). Measured: kappa 2.978e-8 (rel. error
+    // 7.4e-3), so 2e-2 is a 2.7x margin. Over 0.05 t_coal r moves only ~5%, so kappa r^-p
+    // hardly sees p: p is loosely constrained (measured 2.23); the bound 1.5 on |p - 1|
+    // catches a fit that ran to a bound (or a p of the wrong sign) without claiming more.
+    assert!(
+        (kappa / 3e-8 - 1.0).abs() < 2e-2,
+        "kappa {kappa} vs 3e-8: {j}"
+    );
+    assert!((p - 1.0).abs() < 1.5, "p {p} vs 1: {j}");
+    // residual vs the floor at the fit (vacuum model vs vacuum truth): measured 0.0988;
+    // in-class needs the residual below the floor, and 0.2 keeps a 2x margin on the
+    // measured ratio. The reported ratio is residual / floor_at_fit (to round-off, 1e-9).
+    let ratio = j["ratio"].as_f64().unwrap();
+    assert!(ratio < 0.2, "residual/floor {ratio}: {j}");
+    let floor = j["floor_at_fit_rms_rad"].as_f64().unwrap();
+    assert!(
+        (ratio / (j["residual_rms_rad"].as_f64().unwrap() / floor) - 1.0).abs() < 1e-9,
+        "ratio is not residual/floor_at_fit: {j}"
+    );
     // the drag is found: the residual is far below the data's departure from the vacuum
     let (res, signal) = (
         j["residual_rms_rad"].as_f64().unwrap(),
