@@ -667,6 +667,52 @@ mod tests {
         )
         .unwrap();
         check_png(&p);
+        // Decode it: the requested size, and the colour scale's two ends where the data put
+        // them. The highest cell of `landscape()` is (xs[0], ys[24]) (value 18.7, top left;
+        // the bottom-right corner is 18.3) and gets exactly viridis(1); the lowest (1e-4 in
+        // the valley) gets exactly viridis(0). Rectangles are not antialiased, so the exact
+        // colours occur; the colour bar (the right 150 px) holds both too, so only the main
+        // area is searched.
+        let dec = png::Decoder::new(std::fs::File::open(&p).unwrap());
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (W, H), "image size");
+        let ch = match info.color_type {
+            png::ColorType::Rgb => 3,
+            png::ColorType::Rgba => 4,
+            c => panic!("colour type {c:?}"),
+        };
+        let at = |x: u32, y: u32| {
+            let i = (y as usize * info.line_size) + x as usize * ch;
+            (buf[i], buf[i + 1], buf[i + 2])
+        };
+        let (hi, lo) = (viridis(1.0), viridis(0.0));
+        let (hi, lo) = ((hi.0, hi.1, hi.2), (lo.0, lo.1, lo.2));
+        let (mut n_hi, mut sx_hi, mut sy_hi, mut n_lo) = (0u64, 0u64, 0u64, 0u64);
+        for y in 0..H {
+            for x in 0..W - 150 {
+                let c = at(x, y);
+                if c == hi {
+                    n_hi += 1;
+                    sx_hi += x as u64;
+                    sy_hi += y as u64;
+                } else if c == lo {
+                    n_lo += 1;
+                }
+            }
+        }
+        // one cell is ~(1000-150-105)/30 x (720-75)/25 ~ 25 x 26 px; ask for a quarter of it
+        assert!(n_hi > 150, "highest cell's colour {hi:?}: {n_hi} px");
+        assert!(n_lo > 150, "lowest cell's colour {lo:?}: {n_lo} px");
+        let (cx, cy) = (sx_hi / n_hi, sy_hi / n_hi);
+        assert!(
+            cx < ((W - 150) / 4) as u64 && cy < (H / 4) as u64,
+            "highest cell drawn at ({cx}, {cy}), not top left"
+        );
+        // the low end is the dark end of viridis
+        let lum = |c: (u8, u8, u8)| 0.299 * c.0 as f64 + 0.587 * c.1 as f64 + 0.114 * c.2 as f64;
+        assert!(lum(lo) < 0.5 * lum(hi), "{lo:?} not darker than {hi:?}");
         // Odd data: NaN, zeros, all-equal; linear x.
         v[3][4] = f64::NAN;
         v[5][5] = 0.0;
