@@ -214,7 +214,7 @@ fn slim4_fourth_order_and_energy() {
     println!("rk4 |dE| after 300 orbits: {rk_de:.3e}");
     // RK4 is not symplectic: its O(h^4) energy error per orbit accumulates over the 300
     // orbits (measured 1.19e-2, against slim4's bounded 4.6e-6: a factor ~2600), so it must
-    // exceed slim4's late |dE| by 100x, and stay below 0.1 (still a bound orbit, E0 ~ -0.5).
+    // exceed slim4's late |dE| by 100x, and stay below 0.1 (8x the measured value).
     assert!(
         rk_de > 100.0 * late && rk_de < 0.1,
         "rk4 |dE| {rk_de} vs slim4 {late}"
