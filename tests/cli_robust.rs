@@ -129,10 +129,11 @@ fn signal_when(
     child.wait_with_output().unwrap()
 }
 
-#[test]
-fn sigint_while_writing_removes_the_temporary_and_exits_130() {
-    let t = Tmp::new("sigint");
-    // a large CSV (about 110 MB): interrupted while its temporary is being written
+/// A large CSV (about 110 MB) signalled once its temporary exists (the handler is installed
+/// long before; a fixed sleep raced the whole job on a loaded machine): exit `code` with
+/// nothing left, or, where the write won the race, the whole file and nothing else.
+fn interrupted_while_writing(tag: &str, sig: &str, code: i32, name: &str) {
+    let t = Tmp::new(tag);
     let child = Command::new(BIN)
         .args([
             "simulate", "--frac", "0.5", "--dt", "0.001", "--out", "big.csv",
@@ -141,45 +142,27 @@ fn sigint_while_writing_removes_the_temporary_and_exits_130() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let o = signal_when(child, "-INT", Duration::from_secs(60), || {
+    let o = signal_when(child, sig, Duration::from_secs(60), || {
         !t.temporaries().is_empty()
     });
     let e = stderr(&o);
     if o.status.code() == Some(0) {
-        // the write won the race: the file is whole, and nothing else is left
-        assert!(t.p("big.csv").exists());
+        assert_eq!(t.names(), vec!["big.csv".to_string()]);
     } else {
-        assert_eq!(o.status.code(), Some(130), "{e}");
-        assert!(e.contains("interrupted by SIGINT"), "{e}");
-        assert!(!t.p("big.csv").exists(), "{:?}", t.names());
+        assert_eq!(o.status.code(), Some(code), "{e}");
+        assert!(e.contains(&format!("interrupted by {name}")), "{e}");
+        assert!(t.names().is_empty(), "{:?}", t.names());
     }
-    assert!(t.temporaries().is_empty(), "{:?}", t.names());
+}
+
+#[test]
+fn sigint_while_writing_removes_the_temporary_and_exits_130() {
+    interrupted_while_writing("sigint", "-INT", 130, "SIGINT");
 }
 
 #[test]
 fn sigterm_while_writing_exits_143_and_leaves_nothing() {
-    let t = Tmp::new("sigterm");
-    // signalled once the temporary exists (the handler is installed long before): a fixed
-    // sleep raced the whole job on a loaded machine and the job won
-    let child = Command::new(BIN)
-        .args([
-            "simulate", "--frac", "0.5", "--dt", "0.001", "--out", "h.csv",
-        ])
-        .current_dir(&t.0)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let o = signal_when(child, "-TERM", Duration::from_secs(60), || {
-        !t.temporaries().is_empty()
-    });
-    if o.status.code() == Some(0) {
-        // the write won the race: the file is whole, and nothing else is left
-        assert_eq!(t.names(), vec!["h.csv".to_string()]);
-    } else {
-        assert_eq!(o.status.code(), Some(143), "{}", stderr(&o));
-        assert!(stderr(&o).contains("interrupted by SIGTERM"));
-        assert!(t.names().is_empty(), "{:?}", t.names());
-    }
+    interrupted_while_writing("sigterm", "-TERM", 143, "SIGTERM");
 }
 
 #[test]

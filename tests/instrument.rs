@@ -12,7 +12,7 @@ fn fit(spec: &str) -> FitReport {
         .join("fits")
         .join(spec);
     let plan = FitPlan::read(&path).unwrap();
-    let prep = prepare(&plan, path.parent().unwrap(), None).unwrap();
+    let prep = prepare(&plan, &fits_dir(), None).unwrap();
     fit_and_audit(&plan, &prep, &|_| {}).unwrap()
 }
 
@@ -55,20 +55,31 @@ fn a_radial_force_is_exposed_as_out_of_class() {
     assert!(r.ratio > 10.0, "ratio {}", r.ratio);
 }
 
+/// The shipped specs' folder.
+fn fits_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fits")
+}
+
+/// The paper's spec over 0.1 t_coal with `method` and 20 Nelder–Mead iterations, plus `edits`.
+fn short_paper_drag(method: &str, edits: &[(&str, &str)]) -> FitPlan {
+    let path = fits_dir().join("paper-drag.toml");
+    let mut text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("frac = 0.9", "frac = 0.1")
+        .replace("method = \"lm\"", &format!("method = \"{method}\""))
+        .replace("nm_iters = 150", "nm_iters = 20");
+    for (from, to) in edits {
+        text = text.replace(from, to);
+    }
+    FitPlan::parse(&text, "short.toml").unwrap()
+}
+
 /// Same inputs, same bits, whatever the thread count: the landscape and a multi-start fit
 /// under rayon pools of 1 and 2 threads (short span).
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fits")
-        .join("paper-drag.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("frac = 0.9", "frac = 0.1")
-        .replace("method = \"lm\"", "method = \"nelder-mead\"")
-        .replace("nm_iters = 150", "nm_iters = 20");
-    let plan = FitPlan::parse(&text, "short.toml").unwrap();
-    let prep = prepare(&plan, path.parent().unwrap(), None).unwrap();
+    let plan = short_paper_drag("nelder-mead", &[]);
+    let prep = prepare(&plan, &fits_dir(), None).unwrap();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -100,18 +111,12 @@ fn results_do_not_depend_on_the_thread_count() {
 /// short span).
 #[test]
 fn per_start_evaluation_counts_add_up_and_do_not_depend_on_the_thread_count() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fits")
-        .join("paper-drag.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("frac = 0.9", "frac = 0.1")
-        .replace("method = \"lm\"", "method = \"nelder-mead+lbfgs\"")
-        .replace("nm_iters = 150", "nm_iters = 20")
-        .replace("lbfgs_iters = 40", "lbfgs_iters = 3");
-    let plan = FitPlan::parse(&text, "short.toml").unwrap();
+    let plan = short_paper_drag(
+        "nelder-mead+lbfgs",
+        &[("lbfgs_iters = 40", "lbfgs_iters = 3")],
+    );
     assert_eq!(plan.starts.len(), 3);
-    let prep = prepare(&plan, path.parent().unwrap(), None).unwrap();
+    let prep = prepare(&plan, &fits_dir(), None).unwrap();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
