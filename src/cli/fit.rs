@@ -102,15 +102,24 @@ pub fn summary(r: &FitReport) -> String {
         "{}: forward model {}@{} (trial rate: {}), {} residuals, data: {}\n",
         r.spec, r.arm, r.window, r.entry, r.residuals, r.data_source
     );
+    // every estimate comes with its optimiser's status
+    let status = if r.converged {
+        "optimiser converged"
+    } else {
+        "optimiser stopped at its iteration limit: not converged"
+    };
     match &r.free_rate {
-        None => s.push_str(&format!("  kappa = {:.6e}   p = {:.6}\n", r.kappa, r.p)),
+        None => s.push_str(&format!(
+            "  kappa = {:.6e}   p = {:.6}   ({status})\n",
+            r.kappa, r.p
+        )),
         Some(f) => {
             s.push_str(&format!(
                 "  free rate: {} ({} parameters) over a in [{}, {}]; swept a = {:.4} .. {:.4}\n",
                 f.family, f.n_params, f.a_span[0], f.a_span[1], f.swept_a[0], f.swept_a[1]
             ));
             s.push_str(&format!(
-                "  effective power law over the swept span: kappa = {:.6e}   p = {:.6}; local p_eff in [{:.4}, {:.4}]\n",
+                "  effective power law over the swept span: kappa = {:.6e}   p = {:.6}; local p_eff in [{:.4}, {:.4}] ({status})\n",
                 r.kappa, r.p, f.p_eff_range[0], f.p_eff_range[1]
             ));
             if let Some(w) = f.max_abs_ratio_err {
