@@ -4,6 +4,7 @@
 pub mod forward;
 pub mod history;
 pub mod instrument;
+pub mod noise;
 pub mod optimise;
 pub mod rates;
 pub mod spec;

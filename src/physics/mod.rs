@@ -8,3 +8,4 @@ pub mod quadrature;
 pub mod real;
 pub mod system;
 pub mod taylor;
+pub mod units;
