@@ -1,9 +1,13 @@
-//! User phase histories: a CSV `t,phase`, validated, unwrapped on its own grid and
-//! interpolated by a 4th-order local cubic Hermite (never extrapolated, never
-//! nearest-neighbour).
+//! User phase histories: a CSV `t,phase` (optionally `t,phase,sigma`), validated, unwrapped
+//! on its own grid and interpolated by a 4th-order local cubic Hermite (never extrapolated,
+//! never nearest-neighbour).
 //!
-//! Format: optional `#` comment lines and blank lines, a header `t,phase`, then one row per
-//! sample; fields may carry surrounding whitespace. The phase may be wrapped or unwrapped.
+//! Format: optional `#` comment lines and blank lines, a header `t,phase` or
+//! `t,phase,sigma` (case-insensitive), then one row per sample with as many fields as the
+//! header; fields may carry surrounding whitespace. The phase may be wrapped or unwrapped.
+//! The optional third column `sigma` is the per-sample 1-sigma phase noise, in the units of
+//! the phase column (finite and > 0 on every row); it is kept row for row with `t` and
+//! `phase` ([`PhaseHistory::sigma`]) and is not interpolated.
 
 use crate::error::{Error, Result};
 use crate::physics::system::wrap;
@@ -19,6 +23,9 @@ pub const MIN_ROWS: usize = 8;
 pub struct PhaseHistory {
     pub t: Vec<f64>,
     pub phase: Vec<f64>,
+    /// Per-sample 1-sigma phase noise (same units as `phase`, one per row, each finite and
+    /// > 0), from a `sigma` column or [`PhaseHistory::with_sigma`]; `None` when not given.
+    pub sigma: Option<Vec<f64>>,
     pub source: String,
 }
 
@@ -42,8 +49,11 @@ impl PhaseHistory {
             why,
         };
         let mut header_seen = false;
+        // with a `sigma` column: 3 fields per row
+        let mut with_sigma = false;
         let mut t: Vec<f64> = Vec::new();
         let mut raw: Vec<f64> = Vec::new();
+        let mut sig: Vec<f64> = Vec::new();
         let mut lines_of: Vec<usize> = Vec::new();
         let mut last_line = 0;
         for (i, line) in text.lines().enumerate() {
@@ -55,19 +65,27 @@ impl PhaseHistory {
             }
             let fields: Vec<&str> = s.split(',').map(|f| f.trim()).collect();
             if !header_seen {
-                if fields.len() == 2
+                if (fields.len() == 2 || fields.len() == 3)
                     && fields[0].eq_ignore_ascii_case("t")
                     && fields[1].eq_ignore_ascii_case("phase")
+                    && (fields.len() == 2 || fields[2].eq_ignore_ascii_case("sigma"))
                 {
                     header_seen = true;
+                    with_sigma = fields.len() == 3;
                     continue;
                 }
                 return Err(err(
                     ln,
-                    format!("expected the header `t,phase`, found `{s}`"),
+                    format!("expected the header `t,phase`, found `{s}` (`t,phase,sigma` is also accepted)"),
                 ));
             }
-            if fields.len() != 2 {
+            if with_sigma && fields.len() != 3 {
+                return Err(err(
+                    ln,
+                    format!("expected 3 fields (t,phase,sigma), found {}", fields.len()),
+                ));
+            }
+            if !with_sigma && fields.len() != 2 {
                 return Err(err(
                     ln,
                     format!("expected 2 fields (t,phase), found {}", fields.len()),
@@ -93,6 +111,21 @@ impl PhaseHistory {
                         ),
                     ));
                 }
+            }
+            if with_sigma {
+                let v: f64 = fields[2]
+                    .parse()
+                    .map_err(|_| err(ln, format!("non-numeric sigma value `{}`", fields[2])))?;
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(err(
+                        ln,
+                        format!(
+                            "sigma value `{}` must be finite and > 0 (the 1-sigma phase noise of the row)",
+                            fields[2]
+                        ),
+                    ));
+                }
+                sig.push(v);
             }
             t.push(vals[0]);
             raw.push(vals[1]);
@@ -149,8 +182,55 @@ impl PhaseHistory {
         Ok(PhaseHistory {
             t,
             phase,
+            sigma: with_sigma.then_some(sig),
             source: source.to_string(),
         })
+    }
+
+    /// This history with the per-sample noise `sigma` (one per row, each finite and > 0;
+    /// errors name row i as line i + 2, as [`Self::new`] does).
+    pub fn with_sigma(self, sigma: Vec<f64>) -> Result<PhaseHistory> {
+        if sigma.len() != self.t.len() {
+            return Err(Error::File {
+                file: self.source.clone(),
+                line: 0,
+                why: format!("{} sigmas for {} samples", sigma.len(), self.t.len()),
+            });
+        }
+        if let Some(i) = sigma.iter().position(|&v| !(v.is_finite() && v > 0.0)) {
+            return Err(Error::File {
+                file: self.source.clone(),
+                line: i + 2,
+                why: format!(
+                    "sigma value `{}` must be finite and > 0 (the 1-sigma phase noise of the row)",
+                    sigma[i]
+                ),
+            });
+        }
+        Ok(PhaseHistory {
+            sigma: Some(sigma),
+            ..self
+        })
+    }
+
+    /// The history in other units: times divided by `t_unit`, phase and sigma divided by
+    /// `phase_unit` (seconds and GW phase to code units and orbital phase: `t_unit` = T_u in
+    /// s, `phase_unit` = 2). The source is unchanged. Both units must be finite and > 0
+    /// (panics otherwise: a negative unit would reverse or flip the history).
+    pub fn rescaled(&self, t_unit: f64, phase_unit: f64) -> PhaseHistory {
+        assert!(
+            t_unit.is_finite() && t_unit > 0.0 && phase_unit.is_finite() && phase_unit > 0.0,
+            "PhaseHistory::rescaled: units must be finite and > 0 (t_unit {t_unit}, phase_unit {phase_unit})"
+        );
+        PhaseHistory {
+            t: self.t.iter().map(|&x| x / t_unit).collect(),
+            phase: self.phase.iter().map(|&x| x / phase_unit).collect(),
+            sigma: self
+                .sigma
+                .as_ref()
+                .map(|s| s.iter().map(|&x| x / phase_unit).collect()),
+            source: self.source.clone(),
+        }
     }
 
     /// Validate in-memory samples exactly as [`Self::parse`] does (errors name the line of
@@ -264,6 +344,16 @@ pub fn to_csv_string(t: &[f64], phase: &[f64]) -> String {
     let mut s = String::from("t,phase\n");
     for (a, b) in t.iter().zip(phase) {
         s.push_str(&format!("{a:e},{b:e}\n"));
+    }
+    s
+}
+
+/// CSV text `t,phase,sigma` with shortest round-trip representations (rows up to the
+/// shortest column).
+pub fn to_csv_string_sigma(t: &[f64], phase: &[f64], sigma: &[f64]) -> String {
+    let mut s = String::from("t,phase,sigma\n");
+    for ((a, b), c) in t.iter().zip(phase).zip(sigma) {
+        s.push_str(&format!("{a:e},{b:e},{c:e}\n"));
     }
     s
 }
@@ -525,6 +615,7 @@ mod tests {
         let tiny = PhaseHistory {
             t: vec![1.0],
             phase: vec![],
+            sigma: None,
             source: "x".into(),
         };
         assert_eq!(tiny.phase_at(1.0), None);
@@ -532,6 +623,7 @@ mod tests {
         let two = PhaseHistory {
             t: vec![0.0, 1.0],
             phase: vec![0.0, 2.0],
+            sigma: None,
             source: "x".into(),
         };
         assert!((two.phase_at(0.5).unwrap() - 1.0).abs() < 1e-12);
@@ -557,6 +649,156 @@ mod tests {
             other => panic!("{other:?}"),
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod sigma_tests {
+    use super::*;
+
+    fn grid(n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let t: Vec<f64> = (0..n).map(|i| 0.1 * i as f64 + 1e-3).collect();
+        let p: Vec<f64> = t.iter().map(|x| 1.0 / 3.0 * x + 0.02 * x * x).collect();
+        let s: Vec<f64> = (0..n).map(|i| 1e-2 * (1.0 + 0.1 * i as f64)).collect();
+        (t, p, s)
+    }
+
+    fn sigma_err(text: &str) -> (usize, String) {
+        match PhaseHistory::parse(text, "noisy.csv") {
+            Err(Error::File { file, line, why }) => {
+                assert_eq!(file, "noisy.csv");
+                (line, why)
+            }
+            other => panic!("expected a file error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn sigma_column_round_trip() {
+        let (t, p, s) = grid(12);
+        let text = to_csv_string_sigma(&t, &p, &s);
+        assert!(text.starts_with("t,phase,sigma\n"));
+        let h = PhaseHistory::parse(&text, "x").unwrap();
+        assert_eq!(h.t, t);
+        assert_eq!(h.phase, p);
+        assert_eq!(h.sigma.as_deref(), Some(&s[..]));
+        // header case-insensitive, comments and whitespace as for two columns
+        let mut text2 = String::from("# noisy\n  T , Phase , SIGMA \n");
+        for ((a, b), c) in t.iter().zip(&p).zip(&s) {
+            text2.push_str(&format!(" {a} ,\t{b} , {c}\n"));
+        }
+        let h2 = PhaseHistory::parse(&text2, "y").unwrap();
+        assert_eq!(h2.sigma.as_deref(), Some(&s[..]));
+        // two columns: no sigma
+        let h3 = PhaseHistory::parse(&to_csv_string(&t, &p), "z").unwrap();
+        assert!(h3.sigma.is_none());
+        assert!(PhaseHistory::new(&t, &p, "m").unwrap().sigma.is_none());
+        // with_sigma
+        let h4 = PhaseHistory::new(&t, &p, "m")
+            .unwrap()
+            .with_sigma(s.clone())
+            .unwrap();
+        assert_eq!(h4.sigma.as_deref(), Some(&s[..]));
+    }
+
+    #[test]
+    fn sigma_stays_aligned_through_unwrapping() {
+        // a wrapped phase column: sigma must follow its rows unchanged
+        let n = 40;
+        let t: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let p: Vec<f64> = t.iter().map(|x| wrap(1.1 * x)).collect();
+        let s: Vec<f64> = (0..n).map(|i| 0.01 + 1e-3 * i as f64).collect();
+        let h = PhaseHistory::parse(&to_csv_string_sigma(&t, &p, &s), "w").unwrap();
+        assert_eq!(h.sigma.as_deref(), Some(&s[..]));
+        assert!((h.phase[n - 1] - h.phase[0] - 1.1 * (n - 1) as f64).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_sigma_names_the_line_and_value() {
+        let (t, p, s) = grid(10);
+        for (bad, shown) in [
+            ("0", "`0`"),
+            ("-0.5", "`-0.5`"),
+            ("nan", "`nan`"),
+            ("inf", "`inf`"),
+        ] {
+            let mut text = String::from("t,phase,sigma\n");
+            for i in 0..10 {
+                let c = if i == 4 {
+                    bad.to_string()
+                } else {
+                    s[i].to_string()
+                };
+                text.push_str(&format!("{},{},{c}\n", t[i], p[i]));
+            }
+            let (line, why) = sigma_err(&text);
+            assert_eq!(line, 6, "{bad}: {why}");
+            assert!(why.contains("sigma") && why.contains(shown), "{bad}: {why}");
+            assert!(why.contains("> 0"), "{why}");
+        }
+        // non-numeric
+        let (line, why) = sigma_err("t,phase,sigma\n0,0,0.1\n0.1,0.2,abc\n");
+        assert_eq!(line, 3);
+        assert!(why.contains("non-numeric sigma value `abc`"), "{why}");
+        // a missing field: the expected count is named
+        let (line, why) = sigma_err("t,phase,sigma\n0,0,0.1\n0.1,0.2\n");
+        assert_eq!(line, 3);
+        assert!(
+            why.contains("expected 3 fields (t,phase,sigma)") && why.contains("found 2"),
+            "{why}"
+        );
+        let (line, why) = sigma_err("t,phase,sigma\n0,0,0.1\n0.1,0.2,\n");
+        assert_eq!(line, 3);
+        assert!(why.contains("non-numeric sigma value ``"), "{why}");
+        // a third field under a two-column header is still refused
+        let (line, why) = sigma_err("t,phase\n0,0\n0.1,0.2,0.3\n");
+        assert_eq!(line, 3);
+        assert!(why.contains("expected 2 fields"), "{why}");
+        // with_sigma: length and values
+        let h = PhaseHistory::new(&t, &p, "m").unwrap();
+        assert!(h.clone().with_sigma(s[..5].to_vec()).is_err());
+        let mut sb = s.clone();
+        sb[3] = -1.0;
+        match h.with_sigma(sb) {
+            Err(Error::File { line, why, .. }) => {
+                assert_eq!(line, 5);
+                assert!(why.contains("`-1`"), "{why}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn rescaled_round_trip() {
+        let (t, p, s) = grid(16);
+        let h = PhaseHistory::new(&t, &p, "src")
+            .unwrap()
+            .with_sigma(s.clone())
+            .unwrap();
+        let (tu, pu) = (1.37914e-2, 2.0);
+        let r = h.rescaled(tu, pu);
+        assert_eq!(r.source, "src");
+        for i in 0..t.len() {
+            assert_eq!(r.t[i], t[i] / tu);
+            assert_eq!(r.phase[i], p[i] / pu);
+            assert_eq!(r.sigma.as_ref().unwrap()[i], s[i] / pu);
+        }
+        let back = r.rescaled(1.0 / tu, 1.0 / pu);
+        for i in 0..t.len() {
+            assert!((back.t[i] - t[i]).abs() <= 1e-15 * t[i].abs());
+            assert!((back.phase[i] - p[i]).abs() <= 1e-15 * p[i].abs());
+            assert!((back.sigma.as_ref().unwrap()[i] - s[i]).abs() <= 1e-15 * s[i]);
+        }
+        // interpolation of the rescaled history is the rescaled interpolant
+        let x = 0.55;
+        let a = h.phase_at(x).unwrap() / pu;
+        let b = r.phase_at(x / tu).unwrap();
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        assert!(PhaseHistory::new(&t, &p, "m")
+            .unwrap()
+            .rescaled(2.0, 1.0)
+            .sigma
+            .is_none());
     }
 }
 
