@@ -6,14 +6,24 @@
 //! underflows the rtol is doubled until the solve completes (at most 10 times). The rtol
 //! actually used is printed on stderr when it differs and is in the JSON (`rtol`, with
 //! `rtol_requested` and `rtol_clamped`). On the paper's system 1e-14 runs as requested.
+//!
+//! Units and noise (SPEC 6). `--units physical --mass M` writes times in seconds
+//! (`t_code * T_u`, `T_u = (r0/M)^{3/2} M T_sun`), r0 from `--r0` or from `--f-gw0` (the
+//! initial GW frequency); `--phase gw` (the default in physical units) writes the (2,2) GW
+//! phase, twice the orbital one. `--noise SIGMA` adds seeded white Gaussian noise of 1-sigma
+//! SIGMA (in the units of the written phase) and a `sigma` column. Any of these puts `#`
+//! comment lines stating the units on top of the CSV; without them the output is the plain
+//! `t,phase` in code units and orbital phase. `--dt` is always in code time units.
 
 use crate::cli::write_stdout_bytes;
 use crate::error::{Error, Result};
+use crate::inference::noise::standard_normals;
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::outln;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::{ForceLaw, System};
+use crate::physics::units::{PhaseKind, Physical};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -43,16 +53,75 @@ pub struct SimulateArgs {
     /// DOP853 relative tolerance (atol = 1e-3 rtol).
     #[arg(long, default_value_t = 1e-14, allow_hyphen_values = true)]
     pub rtol: f64,
-    /// Output spacing in time units. Default: T_isco, or less where the phase would advance
-    /// by more than pi/4 per row at the end of the span (short spans near the ISCO, small r0).
+    /// Output spacing in code time units (T_u = sqrt(r0^3/M)), whatever --units. Default:
+    /// T_isco, or less where the phase would advance by more than pi/4 per row at the end of
+    /// the span (short spans near the ISCO, small r0).
     #[arg(long, allow_hyphen_values = true)]
     pub dt: Option<f64>,
+    /// Units of the written times: `code` (T_u) or `physical` (seconds; needs --mass).
+    #[arg(long, value_enum, default_value_t = Units::Code)]
+    pub units: Units,
+    /// Total mass M in solar masses (finite, > 0). Only with --units physical.
+    #[arg(long, allow_hyphen_values = true)]
+    pub mass: Option<f64>,
+    /// Initial GW frequency in Hz, instead of --r0 (r0 = (M pi f)^{-2/3} M). Only with
+    /// --units physical.
+    #[arg(long = "f-gw0", allow_hyphen_values = true, conflicts_with = "r0")]
+    pub f_gw0: Option<f64>,
+    /// Which phase to write: `orbital`, or `gw` (the (2,2) GW phase, 2x orbital). Default:
+    /// orbital in code units, gw in physical units.
+    #[arg(long, value_enum)]
+    pub phase: Option<PhaseArg>,
+    /// Add white Gaussian noise of 1-sigma SIGMA (finite, > 0) to the phase, in rad of the
+    /// written phase (orbital, or GW with --phase gw); the CSV gains a `sigma` column.
+    #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
+    pub noise: Option<f64>,
+    /// Seed of the noise draws (default 1). Only with --noise.
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Write the CSV here (atomically) instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print a JSON summary on stdout (the CSV then goes only to --out).
     #[arg(long)]
     pub json: bool,
+}
+
+/// The units of the written times.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Units {
+    /// Code units: times in T_u = sqrt(r0^3 / M).
+    #[default]
+    Code,
+    /// Seconds (needs --mass).
+    Physical,
+}
+
+impl Units {
+    fn name(self) -> &'static str {
+        match self {
+            Units::Code => "code",
+            Units::Physical => "physical",
+        }
+    }
+}
+
+/// The phase written (`--phase`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PhaseArg {
+    /// The orbital phase atan2(y, x).
+    Orbital,
+    /// The (2,2) gravitational-wave phase, twice the orbital one.
+    Gw,
+}
+
+impl From<PhaseArg> for PhaseKind {
+    fn from(p: PhaseArg) -> PhaseKind {
+        match p {
+            PhaseArg::Orbital => PhaseKind::Orbital,
+            PhaseArg::Gw => PhaseKind::Gw,
+        }
+    }
 }
 
 /// A number as a message shows it: plain when moderate, else in exponent form (so that
@@ -81,21 +150,117 @@ struct Plan {
     /// `None`: the default, chosen from the solved orbit ([`default_dt`]).
     dt: Option<f64>,
     rtol: f64,
+    /// The binary in physical units (`--units physical`).
+    phys: Option<Physical>,
+    phase: PhaseKind,
+    /// `(sigma, seed)` of `--noise`.
+    noise: Option<(f64, u64)>,
+}
+
+impl Plan {
+    /// Seconds per code time unit where physical, else 1.
+    fn t_scale(&self) -> f64 {
+        self.phys.map_or(1.0, |b| b.t_unit_s())
+    }
+}
+
+/// The binary of `--units physical` (`None` in code units), and the flags that need it.
+fn physical(a: &SimulateArgs) -> Result<Option<Physical>> {
+    if a.units == Units::Code {
+        if let Some(m) = a.mass {
+            return Err(Error::domain(
+                "mass",
+                show(m),
+                "--mass is only used with --units physical (code units have no mass scale)",
+            ));
+        }
+        if let Some(f) = a.f_gw0 {
+            return Err(Error::domain(
+                "f-gw0",
+                show(f),
+                "--f-gw0 is only used with --units physical (code units start at r0 = --r0)",
+            ));
+        }
+        return Ok(None);
+    }
+    let m = a.mass.ok_or_else(|| {
+        Error::msg("--units physical needs --mass M (the total mass in solar masses), none given")
+    })?;
+    if !(m.is_finite() && m > 0.0) {
+        return Err(Error::domain(
+            "mass",
+            show(m),
+            "--mass (the total mass in solar masses) must be finite and > 0",
+        ));
+    }
+    finite("nu", a.nu)?;
+    match a.f_gw0 {
+        Some(f) => {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(Error::domain(
+                    "f-gw0",
+                    show(f),
+                    "--f-gw0 (the initial GW frequency in Hz) must be finite and > 0",
+                ));
+            }
+            let b = Physical::from_f_gw0(m, a.nu, f)?;
+            if !(b.r0.is_finite() && b.r0 > 6.0) {
+                return Err(Error::domain(
+                    "f-gw0",
+                    show(f),
+                    &format!(
+                        "gives r0 = {} M at M = {} Msun, not outside the ISCO (r0 > 6 M): lower --f-gw0",
+                        show(b.r0),
+                        show(m)
+                    ),
+                ));
+            }
+            Ok(Some(b))
+        }
+        None => Ok(Some(Physical::new(m, a.nu, a.r0)?)),
+    }
 }
 
 fn plan(a: &SimulateArgs) -> Result<Plan> {
+    let noise = match (a.noise, a.seed) {
+        (Some(s), seed) => {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(Error::domain(
+                    "noise",
+                    show(s),
+                    "--noise SIGMA (the 1-sigma phase noise, rad) must be finite and > 0",
+                ));
+            }
+            Some((s, seed.unwrap_or(1)))
+        }
+        (None, Some(seed)) => {
+            return Err(Error::domain(
+                "seed",
+                seed,
+                "--seed only seeds the noise: give --noise SIGMA too",
+            ))
+        }
+        (None, None) => None,
+    };
+    let phys = physical(a)?;
+    let phase: PhaseKind = match (a.phase, phys) {
+        (Some(p), _) => p.into(),
+        (None, Some(_)) => PhaseKind::Gw,
+        (None, None) => PhaseKind::Orbital,
+    };
+    let r0 = phys.map_or(a.r0, |b| b.r0);
     finite("nu", a.nu)?;
-    finite("r0", a.r0)?;
-    let sys = System::new(a.nu, a.r0).map_err(|e| match e {
+    finite("r0", r0)?;
+    let sys = System::new(a.nu, r0).map_err(|e| match e {
         Error::Domain { name, why, .. } => Error::Domain {
-            value: show(if name == "nu" { a.nu } else { a.r0 }),
+            value: show(if name == "nu" { a.nu } else { r0 }),
             name,
             why,
         },
         e => e,
     })?;
     // nu underflows the coupling on its own only where r0^-2.5 is itself representable
-    let r_part = a.r0.powf(-2.5);
+    let r_part = r0.powf(-2.5);
     if !(sys.eps > 0.0 && sys.eps.is_normal()) && r_part > 0.0 && r_part.is_normal() {
         return Err(Error::domain(
             "nu",
@@ -109,7 +274,7 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
     if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
         return Err(Error::domain(
             "r0",
-            show(a.r0),
+            show(r0),
             "too large: the coalescence time or the ISCO period is not representable in f64",
         ));
     }
@@ -189,6 +354,9 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
         t_end,
         dt,
         rtol,
+        phys,
+        phase,
+        noise,
     })
 }
 
@@ -260,24 +428,70 @@ fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
     )))
 }
 
-/// The CSV `t,phase`: every `dt` from 0, then the end point (shortest round-trip floats).
-fn csv(truth: &Truth, dt: f64) -> Result<(String, usize)> {
-    let t_end = truth.t_end();
-    let mut s = String::with_capacity(((t_end / dt) as usize + 2) * 40);
-    s.push_str("t,phase\n");
-    let mut rows = 0;
-    let mut k = 0u64;
-    loop {
-        let t = k as f64 * dt;
-        if t >= t_end * (1.0 - 1e-12) {
-            break;
-        }
-        let _ = writeln!(s, "{},{}", t, truth.phase_at(t)?);
-        rows += 1;
-        k += 1;
+/// The `#` lines on top of the CSV: the units, the phase and the noise (empty for the
+/// default code units, orbital phase, no noise: that output is plain `t,phase`).
+fn comment(p: &Plan) -> String {
+    if p.phys.is_none() && p.phase == PhaseKind::Orbital && p.noise.is_none() {
+        return String::new();
     }
-    let _ = writeln!(s, "{},{}", t_end, truth.phase_at(t_end)?);
-    Ok((s, rows + 1))
+    let units = match p.phys {
+        Some(b) => format!(
+            "units physical (t in s, M = {} Msun, nu = {}, r0 = {} M, T_u = {} s)",
+            b.mass_msun,
+            p.sys.nu,
+            b.r0,
+            b.t_unit_s()
+        ),
+        None => format!(
+            "units code (t in T_u = sqrt(r0^3/M), nu = {}, r0 = {} M)",
+            p.sys.nu, p.sys.r0
+        ),
+    };
+    let phase = match p.phase {
+        PhaseKind::Orbital => "phase orbital".to_string(),
+        PhaseKind::Gw => "phase gw (2x orbital)".to_string(),
+    };
+    let noise = match p.noise {
+        Some((s, seed)) => format!(", noise sigma {s} rad, seed {seed}"),
+        None => String::new(),
+    };
+    format!("# sinfonia simulate: {units}, {phase}{noise}\n")
+}
+
+/// The CSV `t,phase` (or `t,phase,sigma` with noise): every `dt` (code units) from 0, then
+/// the end point (shortest round-trip floats), in the plan's units and phase.
+fn csv(p: &Plan, truth: &Truth, dt: f64) -> Result<(String, usize)> {
+    let t_end = truth.t_end();
+    let below = |k: u64| (k as f64 * dt) < t_end * (1.0 - 1e-12);
+    // the rows: every k with k dt below the end, then the end point
+    let mut n = 0u64;
+    while below(n) {
+        n += 1;
+    }
+    let rows = n as usize + 1;
+    let draws = p.noise.map(|(_, seed)| standard_normals(seed, rows));
+    let (ts, ps) = (p.t_scale(), p.phase.per_orbital());
+    let mut s = String::with_capacity(rows * if p.noise.is_some() { 60 } else { 40 } + 200);
+    s.push_str(&comment(p));
+    s.push_str(if p.noise.is_some() {
+        "t,phase,sigma\n"
+    } else {
+        "t,phase\n"
+    });
+    for i in 0..rows {
+        let t = if i + 1 < rows { i as f64 * dt } else { t_end };
+        let phase = truth.phase_at(t)? * ps;
+        let t_out = if p.phys.is_some() { t * ts } else { t };
+        match (p.noise, &draws) {
+            (Some((sigma, _)), Some(z)) => {
+                let _ = writeln!(s, "{},{},{}", t_out, phase + sigma * z[i], sigma);
+            }
+            _ => {
+                let _ = writeln!(s, "{},{}", t_out, phase);
+            }
+        }
+    }
+    Ok((s, rows))
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
@@ -295,17 +509,18 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     }
     let dt = p.dt.unwrap_or_else(|| default_dt(&p.sys, &truth));
     check_rows(p.t_end, p.t_end / p.sys.t_coal, dt)?;
-    let (text, rows) = csv(&truth, dt)?;
+    let (text, rows) = csv(&p, &truth, dt)?;
     // the file first: a closed stdout must not lose it
     if let Some(path) = &a.out {
         atomic_write(path, text.as_bytes())?;
     }
     if a.json {
         let t_end = truth.t_end();
+        let r_end = truth.r_at(t_end)?;
         let drag = p.law.drag;
-        let j = serde_json::json!({
+        let mut j = serde_json::json!({
             "phase_end": truth.phase_at(t_end)?,
-            "r_end": truth.r_at(t_end)?,
+            "r_end": r_end,
             "t_end": t_end,
             "frac": t_end / p.sys.t_coal,
             "nfev": truth.nfev,
@@ -326,7 +541,19 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
                 "p": drag.map(|d| d.p),
                 "beta": p.law.radial,
             },
+            "units": a.units.name(),
+            "phase": p.phase.name(),
+            "t_unit_s": p.phys.map(|b| b.t_unit_s()),
+            "mass_msun": p.phys.map(|b| b.mass_msun),
+            "noise_sigma": p.noise.map(|n| n.0),
+            "seed": p.noise.map(|n| n.1),
         });
+        if let Some(b) = p.phys {
+            // f_GW of the circular orbit at the start (r = r0) and at the end radius
+            j["f_gw_start_hz"] = serde_json::json!(b.f_gw0_hz());
+            j["f_gw_end_hz"] = serde_json::json!(b.f_gw_hz(r_end));
+            j["span_s"] = serde_json::json!(t_end * b.t_unit_s());
+        }
         outln!(
             "{}",
             serde_json::to_string_pretty(&j).map_err(|e| Error::msg(e.to_string()))?
