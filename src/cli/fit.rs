@@ -5,6 +5,7 @@ use crate::cli::plot::{self, Series};
 use crate::error::{Error, Result};
 use crate::inference::forward::continued_residuals;
 use crate::inference::instrument::{self, data_fn, FitReport, Prepared};
+use crate::inference::noisy::LikelihoodReport;
 use crate::inference::rates::{RateModel, PAPER_KAPPA};
 use crate::inference::spec::FitPlan;
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
@@ -173,6 +174,9 @@ pub fn summary(r: &FitReport) -> String {
             ));
         }
     }
+    if let Some(l) = &r.likelihood {
+        s.push_str(&likelihood_summary(l));
+    }
     s.push_str(&format!(
         "  residual RMS {:.3e} rad | floor {:.3e} rad (vacuum model vs vacuum truth){} | ratio {:.3} | signal {:.3e} rad\n",
         r.residual_rms_rad,
@@ -196,6 +200,76 @@ pub fn summary(r: &FitReport) -> String {
             r.failed_evaluations
         ));
     }
+    s
+}
+
+/// The likelihood block of the summary: estimates with errors, the correlation matrix,
+/// chi^2/dof, the likelihood ratio and the dephasing that survives the vacuum re-fit.
+fn likelihood_summary(l: &LikelihoodReport) -> String {
+    let mut s = format!(
+        "  joint likelihood fit over {} samples, sigma {} {:.4e} rad{} (code units, orbital phase):\n",
+        l.samples,
+        l.sigma_mode,
+        l.sigma_rad,
+        l.sigma_err_rad
+            .map(|e| format!(" +- {e:.2e}"))
+            .unwrap_or_default()
+    );
+    for (name, v) in &l.params {
+        let free = l.param_names.iter().any(|n| n == name);
+        match (free, l.errors.get(name)) {
+            (true, Some(e)) => s.push_str(&format!(
+                "    {name:<10} = {v:>16.9e} +- {e:.3e}  ({:.3e} relative)\n",
+                e / v.abs()
+            )),
+            (true, None) => s.push_str(&format!("    {name:<10} = {v:>16.9e} (no error: singular Fisher matrix)\n")),
+            (false, _) => s.push_str(&format!("    {name:<10} = {v:>16.9e} (fixed)\n")),
+        }
+    }
+    if !l.correlation.is_empty() {
+        s.push_str(&format!("    correlation ({}):\n", l.param_names.join(", ")));
+        for row in &l.correlation {
+            let cells: Vec<String> = row.iter().map(|c| format!("{c:+.3}")).collect();
+            s.push_str(&format!("      [{}]\n", cells.join(" ")));
+        }
+    }
+    s.push_str(&format!(
+        "    chi^2/dof = {:.5} ({:.1} / {}), ln L = {:.3}\n",
+        l.chi2_dof, l.chi2, l.dof, l.ln_likelihood
+    ));
+    s.push_str(&format!(
+        "    vacuum-only fit (same free vacuum parameters): Delta chi^2 = {:.4e}, significance {:.1} sigma ({})\n",
+        l.delta_chi2_vs_vacuum,
+        l.significance_sigma,
+        "Wilks chi^2_2, approximate"
+    ));
+    s.push_str(&format!(
+        "    dephasing surviving the vacuum re-fit: RMS {:.3e} rad, largest {:.3e} rad (raw dephasing at the end: {:.3} rad)\n",
+        l.vacuum_only_rms_rad, l.vacuum_only_max_abs_rad, l.raw_dephasing_rad
+    ));
+    if let Some(p) = &l.physical {
+        s.push_str(&format!(
+            "    physical units ({} phase): M = {} Msun, nu = {}, T_u = {:.6e} s, span {:.3} s\n",
+            p.phase, p.mass_msun, p.nu, p.t_unit_s, p.span_s
+        ));
+        s.push_str(&format!(
+            "      f_GW0 = {:.9} +- {:.2e} Hz, chirp mass = {:.9} +- {:.2e} Msun, phi0 = {:.3e}{} rad\n",
+            p.f_gw0_hz,
+            p.f_gw0_err_hz,
+            p.chirp_mass_msun,
+            p.chirp_mass_err_msun,
+            p.phi0_rad,
+            p.phi0_err_rad.map(|e| format!(" +- {e:.2e}")).unwrap_or_default()
+        ));
+        s.push_str(&format!(
+            "      residual RMS {:.3e} rad, surviving dephasing RMS {:.3e} rad, raw dephasing {:.3} rad, sigma {:.3e} rad\n",
+            p.residual_rms_rad, p.vacuum_only_rms_rad, p.raw_dephasing_rad, p.sigma_rad
+        ));
+    }
+    s.push_str(&format!(
+        "    cost: {:.3} s per likelihood, {:.3} s per Jacobian; {} iterations (vacuum-only: {})\n",
+        l.likelihood_eval_s, l.jacobian_eval_s, l.fit_iterations, l.vacuum_fit_iterations
+    ));
     s
 }
 

@@ -94,17 +94,32 @@ impl Forward {
 
     /// Chain the model (theta = None: the vacuum model).
     pub fn chain<T: Real>(&self, theta: Option<&[T]>) -> Result<Chain<T>> {
-        let z0: [T; 4] = lift(&self.sys.z0());
+        self.chain_with(theta, None, self.t_end)
+    }
+
+    /// [`Forward::chain`] with the radiation-reaction coupling replaced (`eps`: a fitted
+    /// vacuum parameter; it sets the law and the start `z0 = (1, 0, -64 eps / 5, 1)`) and
+    /// the span ending at `t_end`.
+    pub fn chain_with<T: Real>(
+        &self,
+        theta: Option<&[T]>,
+        eps: Option<T>,
+        t_end: f64,
+    ) -> Result<Chain<T>> {
+        let mut z0: [T; 4] = lift(&self.sys.z0());
+        if let Some(e) = eps {
+            z0[2] = e * (-64.0 / 5.0);
+        }
         match self.entry {
             Entry::Shift { average_a } => {
-                let arm = self.arm.lift::<T>(None)?;
+                let arm = self.arm.lift_with::<T>(None, eps)?;
                 let rate = self.rate;
                 chain::run(
                     &arm,
                     &self.rule,
                     &self.sys,
                     &z0,
-                    self.t_end,
+                    t_end,
                     |z, w, h| match theta {
                         None => Ok(*w),
                         Some(th) => shift(&rate, th, z, w, h, average_a, T::zero()).map(|s| s.0),
@@ -112,17 +127,15 @@ impl Forward {
                 )
             }
             Entry::SplitShift => {
-                let arm = self.arm.lift::<T>(None)?;
-                self.split_chain(&arm, theta, &z0)
+                let arm = self.arm.lift_with::<T>(None, eps)?;
+                self.split_chain(&arm, theta, &z0, t_end)
             }
             Entry::Generator if self.rate.is_free() => Err(Error::msg(
                 "a free rate enters by the shift only (entry = \"shift\")",
             )),
             Entry::Generator => {
-                let arm = self.arm.lift::<T>(theta.map(Self::drag))?;
-                chain::run(&arm, &self.rule, &self.sys, &z0, self.t_end, |_, w, _| {
-                    Ok(*w)
-                })
+                let arm = self.arm.lift_with::<T>(theta.map(Self::drag), eps)?;
+                chain::run(&arm, &self.rule, &self.sys, &z0, t_end, |_, w, _| Ok(*w))
             }
             Entry::Direct { .. } => Err(Error::msg(
                 "the direct model is evaluated by Forward::direct_angles",
@@ -137,6 +150,7 @@ impl Forward {
         arm: &Lifted<T>,
         theta: Option<&[T]>,
         z0: &[T; 4],
+        t_end: f64,
     ) -> Result<Chain<T>> {
         let rate = self.rate;
         let half = |z: &[T; 4], h: T| match theta {
@@ -148,7 +162,7 @@ impl Forward {
             &self.rule,
             &self.sys,
             z0,
-            self.t_end,
+            t_end,
             half,
             |_, w, h| half(w, h),
         )

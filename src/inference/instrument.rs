@@ -9,7 +9,7 @@ use crate::inference::history::PhaseHistory;
 use crate::inference::optimise::{self, Objective, Run};
 use crate::inference::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
 pub use crate::inference::spec::Injection;
-use crate::inference::spec::{AuditSpec, DataPlan, FitPlan, MAX_FORWARD_PARAMS};
+use crate::inference::spec::{AuditSpec, DataPlan, FitPlan, SigmaPlan, MAX_FORWARD_PARAMS};
 use crate::integrators::truth::Truth;
 use crate::maps::j2::J2;
 use crate::maps::vacuum::VacuumArm;
@@ -76,9 +76,21 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
     let t0 = Instant::now();
     let vac_truth = Truth::solve(&sys, &sys.vacuum(), t_end, rtol)?;
     let vacuum = sample(&vac_truth, t_end, dt, "vacuum truth")?;
-    let (data, injection) = match (data_override, &plan.data) {
-        (Some(p), _) => (PhaseHistory::read(p)?, None),
-        (None, DataPlan::File(f)) => (PhaseHistory::read(&spec_dir.join(f))?, None),
+    // a file's history in the spec's units and phase, converted to code units and orbital
+    // phase (SPEC 6)
+    let t_unit = plan.physical.map_or(1.0, |p| p.t_unit_s());
+    let per = plan.phase.per_orbital();
+    let read = |p: &Path| -> Result<PhaseHistory> {
+        let h = PhaseHistory::read(p)?;
+        Ok(if t_unit != 1.0 || per != 1.0 {
+            h.rescaled(t_unit, per)
+        } else {
+            h
+        })
+    };
+    let (mut data, injection) = match (data_override, &plan.data) {
+        (Some(p), _) => (read(p)?, None),
+        (None, DataPlan::File(f)) => (read(&spec_dir.join(f))?, None),
         (None, &DataPlan::Truth(inj)) => {
             if inj.kappa == 0.0 && inj.beta == 0.0 {
                 (vacuum.clone(), Some(inj))
@@ -89,8 +101,37 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
             }
         }
     };
+    // synthesised data in the likelihood mode with a known sigma: seeded white noise
+    let sigma = plan.likelihood.map(|l| l.sigma);
+    if let (Some(lp), DataPlan::Truth(_), None) = (&plan.likelihood, &plan.data, data_override) {
+        if let SigmaPlan::Known(sig) = lp.sigma {
+            let z = crate::inference::noise::standard_normals(lp.seed, data.t.len());
+            let noisy: Vec<f64> = data.phase.iter().zip(&z).map(|(p, n)| p + sig * n).collect();
+            data = PhaseHistory {
+                phase: noisy,
+                source: format!(
+                    "{} + noise (sigma {sig:e} rad, seed {})",
+                    data.source, lp.seed
+                ),
+                ..data
+            }
+            .with_sigma(vec![sig; z.len()])?;
+        }
+    }
+    // the noise the start checks must tolerate
+    let noise_sigma = match sigma {
+        Some(SigmaPlan::Known(s)) => s,
+        Some(SigmaPlan::Column) => data
+            .sigma
+            .as_ref()
+            .map_or(0.0, |v| v.iter().fold(0.0f64, |m, x| m.max(*x))),
+        _ => 0.0,
+    };
     let wall_truth_s = t0.elapsed().as_secs_f64();
-    check_data(&sys, &data, &vacuum)?;
+    // the start checks hold where the vacuum is fixed; free vacuum parameters absorb them
+    if !plan.likelihood.is_some_and(|l| l.vacuum_free()) {
+        check_data(&sys, &data, &vacuum, 0.05 + 5.0 * noise_sigma)?;
+    }
     let mut warnings = Vec::new();
     let past = data
         .t
@@ -120,7 +161,9 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
 
 /// A user's history must start at t = 0 from z0, cover a few orbits, and match the
 /// system's vacuum phase over the first orbits (where no plausible drag can act yet).
-pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory) -> Result<()> {
+/// `tol`: the largest phase mismatch tolerated at the start (rad; 0.05 for noiseless data,
+/// widened by 5 sigma for noisy ones).
+pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory, tol: f64) -> Result<()> {
     let src = &data.source;
     let t_first = data.t[0];
     if t_first.abs() > 1e-9 {
@@ -137,7 +180,7 @@ pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory) -> R
         )));
     }
     let phi0 = data.phase[0];
-    if phi0.abs() > 0.05 {
+    if phi0.abs() > tol {
         return Err(Error::msg(format!(
             "{src}: the phase at t = 0 is {phi0:.4} rad; the spec's z0 starts at phase 0"
         )));
@@ -155,7 +198,7 @@ pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory) -> R
             }
         }
     }
-    if worst.abs() > 0.05 {
+    if worst.abs() > tol {
         return Err(Error::msg(format!(
             "{src}: the data do not match the spec's system (nu = {}, r0 = {}): over the first 3 orbits the phase differs from its vacuum inspiral by {worst:.4} rad (at t = {t_worst:.3}); check the system and the units (SPEC 1: lengths in r0, times in sqrt(r0^3/M))",
             sys.nu, sys.r0
@@ -240,6 +283,10 @@ pub struct FitReport {
     pub theta: Vec<f64>,
     /// Free rates: the recovered rate over the swept span, and the gradient's cost.
     pub free_rate: Option<FreeRateReport>,
+    /// The likelihood mode (noise, free vacuum parameters): estimates with errors, the
+    /// correlation matrix, chi^2/dof, the likelihood ratio against the vacuum-only fit.
+    #[serde(flatten)]
+    pub likelihood: Option<crate::inference::noisy::LikelihoodReport>,
 }
 
 /// One row of the recovered-rate table.
@@ -924,6 +971,71 @@ fn floor_at(plan: &FitPlan, prep: &Prepared, fit: &Fitted) -> Result<f64> {
     Ok(prep.forward.residuals::<f64>(Some(fit.theta), &d)?.rms())
 }
 
+/// The likelihood mode's fit ([`crate::inference::noisy`]) as a fit report.
+fn noisy_report(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &crate::inference::spec::LikelihoodPlan,
+    floors: (f64, f64),
+    progress: &dyn Fn(&str),
+    t0: Instant,
+) -> Result<FitReport> {
+    let o = crate::inference::noisy::fit(plan, prep, lp, progress)?;
+    let (kerr, perr) = match prep.injection {
+        Some(inj) if inj.kappa > 0.0 => (Some(o.kappa / inj.kappa - 1.0), Some(o.p / inj.p - 1.0)),
+        _ => (None, None),
+    };
+    let run_of = |r: &crate::inference::noisy::StartRun| RunReport {
+        method: "lm (joint)".into(),
+        start_kappa: r.start[0],
+        start_p: r.start[1],
+        kappa: r.fit.full[0].exp(),
+        p: r.fit.full[1],
+        rms_rad: r.fit.rms_rad,
+        iterations: r.fit.run.iterations,
+        evaluations: r.fit.evals + r.fit.jacobians,
+        status: r.fit.run.status.clone(),
+        converged: r.fit.run.converged,
+        adapted: false,
+        theta: r.fit.full.to_vec(),
+    };
+    Ok(FitReport {
+        spec: plan.name().into(),
+        data_source: prep.data.source.clone(),
+        arm: plan.arm_label().into(),
+        window: plan.spec.model.window.clone(),
+        entry: plan.entry.name().into(),
+        rate: plan.rate.kind().into(),
+        method: "lm (joint likelihood)".into(),
+        kappa: o.kappa,
+        p: o.p,
+        residual_rms_rad: o.residual_rms_rad,
+        floor_rms_rad: floors.0,
+        floor_at_fit_rms_rad: None,
+        signal_rms_rad: floors.1,
+        ratio: o.residual_rms_rad / floors.0,
+        physical: o.physical,
+        converged: o.converged,
+        verdict: o.verdict.into(),
+        reasons: o.reasons,
+        injection: prep.injection,
+        kappa_rel_err: kerr,
+        p_rel_err: perr,
+        residuals: o.samples,
+        evaluations: o.evaluations,
+        gradient_evaluations: o.jacobians,
+        failed_evaluations: 0,
+        last_failure: None,
+        wall_s: t0.elapsed().as_secs_f64(),
+        wall_truth_s: prep.wall_truth_s,
+        starts: o.runs.iter().map(run_of).collect(),
+        polish: None,
+        theta: o.theta,
+        free_rate: None,
+        likelihood: Some(o.report),
+    })
+}
+
 /// Fit the plan's rate to the prepared data, and audit it: the floors, the optimisers from
 /// the starts, a free rate's recovered rate, the audits and the report.
 pub fn fit_and_audit(
@@ -935,6 +1047,9 @@ pub fn fit_and_audit(
     let data = data_fn(&prep.data);
     progress("floor: the vacuum model against the vacuum truth");
     let floors = vacuum_floor_and_signal(prep, &data)?;
+    if let Some(lp) = &plan.likelihood {
+        return noisy_report(plan, prep, lp, floors, progress, t0);
+    }
     let obj = objective(plan, &prep.forward, &data);
     let found = optimise(plan, prep, &obj, floors, progress)?;
     let best = &found.best().run;
@@ -997,6 +1112,7 @@ pub fn fit_and_audit(
         polish: found.polishes.last().map(|d| run_report(plan, d)),
         theta,
         free_rate,
+        likelihood: None,
     };
     Ok(report)
 }

@@ -4,7 +4,10 @@
 pub mod forward;
 pub mod history;
 pub mod instrument;
+pub mod joint;
+pub mod likelihood;
 pub mod noise;
+pub mod noisy;
 pub mod optimise;
 pub mod rates;
 pub mod spec;

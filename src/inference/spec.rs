@@ -9,6 +9,7 @@ use crate::inference::forward::Entry;
 use crate::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
 use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
+use crate::physics::units::{PhaseKind, Physical};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::Path;
 use std::str::FromStr;
@@ -75,6 +76,28 @@ choice!(
         Auto = "auto",
         Forward = "forward",
         Adjoint = "adjoint",
+    }
+);
+
+choice!(
+    /// The unit system of the spec's binary and its phase history (SPEC 6).
+    UnitSystem {
+        /// G = c = M = 1, lengths in r0, times in sqrt(r0^3/M) (SPEC 1).
+        Code = "code",
+        /// Total mass in solar masses, times in seconds.
+        Physical = "physical",
+    }
+);
+
+choice!(
+    /// A vacuum (nuisance) parameter that the likelihood fit may free (SPEC 6).
+    VacuumName {
+        /// The phase offset (rad, of the history's phase).
+        Phi0 = "phi0",
+        /// The ratio of the model's time unit to the data's (the initial orbital frequency).
+        TimeScale = "time_scale",
+        /// The radiation-reaction coupling (the chirp mass).
+        Eps = "eps",
     }
 );
 
@@ -165,6 +188,90 @@ pub struct FitSpec {
     pub audit: AuditSpec,
     #[serde(default)]
     pub landscape: LandscapeSpec,
+    /// White Gaussian phase noise (absent: noiseless data, the SPEC 2/5 protocol).
+    #[serde(default)]
+    pub noise: Option<NoiseSpec>,
+    /// The vacuum's nuisance parameters (absent: all fixed at the system's values).
+    #[serde(default)]
+    pub vacuum: Option<VacuumSpec>,
+}
+
+/// The per-sample phase noise: a known sigma, the CSV's third column, or fitted.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum SigmaSpec {
+    /// Known per-sample sigma (rad of the history's phase).
+    Value(f64),
+    /// The CSV's `sigma` column.
+    Column,
+    /// A free parameter (maximum likelihood: the residuals' RMS).
+    Fit,
+}
+
+impl<'de> Deserialize<'de> for SigmaSpec {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            N(f64),
+            S(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::N(v) => Ok(SigmaSpec::Value(v)),
+            Raw::S(s) if s == "column" => Ok(SigmaSpec::Column),
+            Raw::S(s) if s == "fit" => Ok(SigmaSpec::Fit),
+            Raw::S(s) => Err(serde::de::Error::custom(format!(
+                "sigma {s:?}: expected a number (rad), \"column\" or \"fit\""
+            ))),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSpec {
+    /// A number: the known per-sample sigma (rad, of the history's phase); `"column"`: the
+    /// CSV's third column; `"fit"`: a free parameter.
+    pub sigma: SigmaSpec,
+    /// Seed of the noise added to synthesised data (source = truth).
+    #[serde(default = "d_noise_seed")]
+    pub seed: u64,
+}
+fn d_noise_seed() -> u64 {
+    1
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VacuumSpec {
+    /// The fitted vacuum parameters (any subset of phi0, time_scale, eps).
+    #[serde(default)]
+    pub free: Vec<VacuumName>,
+    /// The phase offset (rad, of the history's phase): its value when fixed; when free the
+    /// fit starts from the data's own offset.
+    #[serde(default)]
+    pub phi0: f64,
+    #[serde(default = "d_phi0_bounds")]
+    pub phi0_bounds: [f64; 2],
+    /// The time scale s (model time = s x data time): value when fixed, start when free.
+    #[serde(default = "d_one")]
+    pub time_scale: f64,
+    #[serde(default = "d_ts_bounds")]
+    pub time_scale_bounds: [f64; 2],
+    /// The coupling eps (default: the system's `nu (M/r0)^{5/2}`): value or start.
+    #[serde(default)]
+    pub eps: Option<f64>,
+    /// Bounds on eps (default: 0.5 .. 2 x the system's).
+    #[serde(default)]
+    pub eps_bounds: Option<[f64; 2]>,
+}
+fn d_phi0_bounds() -> [f64; 2] {
+    [-2.0 * std::f64::consts::PI, 2.0 * std::f64::consts::PI]
+}
+fn d_one() -> f64 {
+    1.0
+}
+fn d_ts_bounds() -> [f64; 2] {
+    [0.99, 1.01]
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -172,11 +279,25 @@ pub struct FitSpec {
 pub struct SystemSpec {
     #[serde(default = "d_nu")]
     pub nu: f64,
-    #[serde(default = "d_r0")]
-    pub r0: f64,
+    /// Initial separation in units of M (default 100; with physical units it may be given
+    /// by `f_gw0` instead).
+    #[serde(default)]
+    pub r0: Option<f64>,
     /// Span as a fraction of t_coal.
     #[serde(default = "d_frac")]
     pub frac: f64,
+    /// `code` (SPEC 1) or `physical` (SPEC 6: `mass` in solar masses, times in seconds).
+    #[serde(default = "d_units")]
+    pub units: UnitSystem,
+    /// Total mass in solar masses (physical units).
+    #[serde(default)]
+    pub mass: Option<f64>,
+    /// Initial GW frequency in Hz (physical units; instead of r0).
+    #[serde(default)]
+    pub f_gw0: Option<f64>,
+}
+fn d_units() -> UnitSystem {
+    UnitSystem::Code
 }
 fn d_nu() -> f64 {
     0.25
@@ -191,8 +312,11 @@ impl Default for SystemSpec {
     fn default() -> Self {
         SystemSpec {
             nu: d_nu(),
-            r0: d_r0(),
+            r0: None,
             frac: d_frac(),
+            units: d_units(),
+            mass: None,
+            f_gw0: None,
         }
     }
 }
@@ -221,6 +345,10 @@ pub struct DataSpec {
     /// CSV path (source = file), relative to the spec file.
     #[serde(default)]
     pub file: Option<String>,
+    /// The history's phase: `orbital` or `gw` (twice the orbital phase). Default: orbital
+    /// in code units, gw in physical units.
+    #[serde(default)]
+    pub phase: Option<PhaseKind>,
 }
 fn d_p() -> f64 {
     1.0
@@ -455,6 +583,17 @@ pub struct AuditSpec {
     /// the recovered p's error on the shipped injections (1.4e-3 at p = 1, 1.2e-4 at p = 6).
     #[serde(default = "d_p_tol")]
     pub p_tol: f64,
+    /// With noise: the likelihood ratio's significance (sigma) below which the verdict is
+    /// `null` (no significant drag).
+    #[serde(default = "d_five")]
+    pub detect_sigma: f64,
+    /// With a known sigma: how many standard deviations of the chi^2 distribution,
+    /// `sqrt(2 / dof)`, chi^2/dof may lie above 1 before the class is rejected.
+    #[serde(default = "d_five")]
+    pub chi2_sigma: f64,
+}
+fn d_five() -> f64 {
+    5.0
 }
 fn d_floor_max() -> f64 {
     0.1
@@ -479,6 +618,8 @@ impl Default for AuditSpec {
             null_ratio: d_null(),
             floor_max_rad: d_floor_max(),
             p_tol: d_p_tol(),
+            detect_sigma: d_five(),
+            chi2_sigma: d_five(),
         }
     }
 }
@@ -570,6 +711,49 @@ pub struct FitPlan {
     pub starts: Vec<[f64; 2]>,
     /// What the plan dropped or will ignore (e.g. starts outside the bounds): for stderr.
     pub warnings: Vec<String>,
+    /// The binary in physical units (`system.units = "physical"`).
+    pub physical: Option<Physical>,
+    /// The history's phase (orbital or GW).
+    pub phase: PhaseKind,
+    /// The likelihood mode (`[noise]` or free vacuum parameters), resolved.
+    pub likelihood: Option<LikelihoodPlan>,
+}
+
+/// How the per-sample sigma is known, in rad of orbital phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SigmaPlan {
+    Known(f64),
+    Column,
+    Fitted,
+}
+
+/// One vacuum parameter of the likelihood fit: its value (fixed) or start (free) and bounds,
+/// in code units and orbital phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VacuumParam {
+    pub free: bool,
+    pub value: f64,
+    pub bounds: [f64; 2],
+}
+
+/// The likelihood mode: the noise model and the vacuum's nuisance parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LikelihoodPlan {
+    pub sigma: SigmaPlan,
+    /// Seed of the noise added to synthesised data.
+    pub seed: u64,
+    /// Whether the spec has a `[noise]` table (otherwise sigma is fitted).
+    pub noisy: bool,
+    pub phi0: VacuumParam,
+    pub time_scale: VacuumParam,
+    pub eps: VacuumParam,
+}
+
+impl LikelihoodPlan {
+    /// Whether any vacuum parameter is free.
+    pub fn vacuum_free(&self) -> bool {
+        self.phi0.free || self.time_scale.free || self.eps.free
+    }
 }
 
 impl FitPlan {
@@ -762,7 +946,53 @@ impl FitSpec {
 
     /// The system of the spec.
     pub fn system(&self) -> Result<System> {
-        System::new(self.system.nu, self.system.r0)
+        System::new(self.system.nu, self.r0()?)
+    }
+
+    /// The initial separation (M): `system.r0`, or from `system.f_gw0` in physical units.
+    pub fn r0(&self) -> Result<f64> {
+        match (self.system.r0, self.physical()?) {
+            (Some(r), _) => Ok(r),
+            (None, Some(p)) => Ok(p.r0),
+            (None, None) => Ok(d_r0()),
+        }
+    }
+
+    /// The binary in physical units (`None` in code units).
+    pub fn physical(&self) -> Result<Option<Physical>> {
+        let s = &self.system;
+        let bad = |f: &str, why: &str| Err(Error::msg(format!("field `system.{f}`: {why}")));
+        match s.units {
+            UnitSystem::Code => {
+                if s.mass.is_some() || s.f_gw0.is_some() {
+                    return bad(
+                        if s.mass.is_some() { "mass" } else { "f_gw0" },
+                        "physical quantities need units = \"physical\"",
+                    );
+                }
+                Ok(None)
+            }
+            UnitSystem::Physical => {
+                let Some(m) = s.mass else {
+                    return bad("mass", "units = \"physical\" needs the total mass in solar masses");
+                };
+                Ok(Some(match (s.r0, s.f_gw0) {
+                    (Some(_), Some(_)) => {
+                        return bad("f_gw0", "give r0 or f_gw0, not both");
+                    }
+                    (_, Some(f)) => Physical::from_f_gw0(m, s.nu, f)?,
+                    (r, None) => Physical::new(m, s.nu, r.unwrap_or(d_r0()))?,
+                }))
+            }
+        }
+    }
+
+    /// The history's phase.
+    pub fn phase_kind(&self) -> PhaseKind {
+        self.data.phase.unwrap_or(match self.system.units {
+            UnitSystem::Code => PhaseKind::Orbital,
+            UnitSystem::Physical => PhaseKind::Gw,
+        })
     }
 
     /// Check the values together and resolve them into a plan; `src` names the spec.
@@ -777,7 +1007,7 @@ impl FitSpec {
             Err(e) => {
                 return bad(
                     "system",
-                    format!("nu {}, r0 {}", self.system.nu, self.system.r0),
+                    format!("nu {}, r0 {:?}", self.system.nu, self.system.r0),
                     &e.to_string(),
                 )
             }
@@ -951,7 +1181,7 @@ impl FitSpec {
         if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
             return bad(
                 "system.r0",
-                format!("{:e}", self.system.r0),
+                format!("{:e}", sys.r0),
                 "too large: the coalescence time or the ISCO period is not representable in f64",
             );
         }
@@ -1120,6 +1350,32 @@ impl FitSpec {
         }
         let entry = self.entry();
         let arm = (!direct).then(|| self.model.arm.clone());
+        let physical = match self.physical() {
+            Ok(p) => p,
+            Err(e) => return Err(Error::msg(format!("{src}: {e}"))),
+        };
+        let phase = self.phase_kind();
+        let likelihood = match self.likelihood_plan(&sys, phase) {
+            Ok(l) => l,
+            Err(e) => return Err(Error::msg(format!("{src}: {e}"))),
+        };
+        if likelihood.is_some() {
+            let why = if rate.is_free() {
+                Some(("model.rate", format!("{:?}", self.model.rate.name()), "the likelihood mode ([noise] or [vacuum] free) fits the power law"))
+            } else if direct {
+                Some(("model.entry", entry_name.clone(), "the likelihood mode needs exact derivatives: entry = \"generator\" or \"shift\""))
+            } else if self.model.arm.starts_with("j2k-") {
+                Some(("model.arm", format!("{:?}", self.model.arm), "the likelihood mode needs exact derivatives: a j2 or j1 arm"))
+            } else {
+                None
+            };
+            if let Some((f, v, w)) = why {
+                return bad(f, v, w);
+            }
+        }
+        if physical.is_none() && self.data.phase == Some(PhaseKind::Gw) && self.data.source == DataSource::Truth {
+            return bad("data.phase", "\"gw\"".into(), "synthesised data in code units hold the orbital phase");
+        }
         Ok(FitPlan {
             spec: self,
             sys,
@@ -1132,7 +1388,103 @@ impl FitSpec {
             adjoint,
             starts,
             warnings,
+            physical,
+            phase,
+            likelihood,
         })
+    }
+
+    /// The likelihood plan (`None`: no `[noise]` and no free vacuum parameter), converted to
+    /// code units and orbital phase.
+    fn likelihood_plan(&self, sys: &System, phase: PhaseKind) -> Result<Option<LikelihoodPlan>> {
+        let vac = self.vacuum.clone();
+        let free_any = vac.as_ref().is_some_and(|v| !v.free.is_empty());
+        if self.noise.is_none() && !free_any {
+            if let Some(v) = &vac {
+                if v.eps.is_some() || v.phi0 != 0.0 || v.time_scale != 1.0 {
+                    return Err(Error::msg(
+                        "field `vacuum`: fixed vacuum values other than the system's need the likelihood mode: add [noise] or free a parameter",
+                    ));
+                }
+            }
+            return Ok(None);
+        }
+        let per = phase.per_orbital();
+        let sigma = match self.noise.as_ref().map(|n| n.sigma) {
+            None | Some(SigmaSpec::Fit) => SigmaPlan::Fitted,
+            Some(SigmaSpec::Column) => {
+                if self.data.source == DataSource::Truth {
+                    return Err(Error::msg(
+                        "field `noise.sigma` = \"column\": synthesised data (source = \"truth\") have no sigma column; give a number",
+                    ));
+                }
+                SigmaPlan::Column
+            }
+            Some(SigmaSpec::Value(v)) => {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(Error::msg(format!(
+                        "field `noise.sigma` = {v}: must be finite and > 0 (rad)"
+                    )));
+                }
+                SigmaPlan::Known(v / per)
+            }
+        };
+        if sigma == SigmaPlan::Fitted && self.data.source == DataSource::Truth && self.noise.is_none() {
+            // noiseless synthesised data with free vacuum parameters: sigma is the model's
+            // own error, fitted
+        }
+        let v = vac.unwrap_or(VacuumSpec {
+            free: Vec::new(),
+            phi0: 0.0,
+            phi0_bounds: d_phi0_bounds(),
+            time_scale: 1.0,
+            time_scale_bounds: d_ts_bounds(),
+            eps: None,
+            eps_bounds: None,
+        });
+        let is_free = |n: VacuumName| v.free.contains(&n);
+        let check = |name: &str, value: f64, b: [f64; 2], positive: bool| -> Result<()> {
+            if !(b[0] < b[1] && b[0].is_finite() && b[1].is_finite()) || (positive && b[0] <= 0.0) {
+                return Err(Error::msg(format!(
+                    "field `vacuum.{name}_bounds` = [{}, {}]: need {}lower < upper, finite",
+                    b[0],
+                    b[1],
+                    if positive { "0 < " } else { "" }
+                )));
+            }
+            if !(value >= b[0] && value <= b[1]) {
+                return Err(Error::msg(format!(
+                    "field `vacuum.{name}` = {value}: outside its bounds [{}, {}]",
+                    b[0], b[1]
+                )));
+            }
+            Ok(())
+        };
+        let eps = v.eps.unwrap_or(sys.eps);
+        let eps_b = v.eps_bounds.unwrap_or([0.5 * sys.eps, 2.0 * sys.eps]);
+        check("phi0", v.phi0, v.phi0_bounds, false)?;
+        check("time_scale", v.time_scale, v.time_scale_bounds, true)?;
+        check("eps", eps, eps_b, true)?;
+        Ok(Some(LikelihoodPlan {
+            sigma,
+            seed: self.noise.as_ref().map_or(d_noise_seed(), |n| n.seed),
+            noisy: self.noise.is_some(),
+            phi0: VacuumParam {
+                free: is_free(VacuumName::Phi0),
+                value: v.phi0 / per,
+                bounds: [v.phi0_bounds[0] / per, v.phi0_bounds[1] / per],
+            },
+            time_scale: VacuumParam {
+                free: is_free(VacuumName::TimeScale),
+                value: v.time_scale,
+                bounds: v.time_scale_bounds,
+            },
+            eps: VacuumParam {
+                free: is_free(VacuumName::Eps),
+                value: eps,
+                bounds: eps_b,
+            },
+        }))
     }
 }
 

@@ -255,9 +255,12 @@ impl FitArm for Taylor<f64> {
     fn law(&self) -> ForceLaw<f64> {
         self.law
     }
-    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<Taylor<T>> {
+    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<Taylor<T>> {
         let mut law: ForceLaw<T> = self.law.lift();
         law.drag = drag.or(law.drag);
+        if let Some(e) = eps {
+            law.eps = e;
+        }
         Ok(Taylor::new(law, self.order, self.proj))
     }
 }

@@ -561,9 +561,12 @@ impl FitArm for J2<f64> {
     fn law(&self) -> ForceLaw<f64> {
         self.law
     }
-    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<J2<T>> {
+    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<J2<T>> {
         let mut a: J2<T> = J2::lift(self);
         a.law.drag = drag.or(a.law.drag);
+        if let Some(e) = eps {
+            a.law.eps = e;
+        }
         Ok(a)
     }
 }

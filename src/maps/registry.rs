@@ -42,7 +42,13 @@ pub trait FitArm: ArmFamily + Clone + std::fmt::Debug {
     }
     /// The map over `T`, with an optional trial drag inside its force law (the generator
     /// entry).
-    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<Self::Lifted<T>>;
+    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<Self::Lifted<T>> {
+        self.lift_with(drag, None)
+    }
+    /// [`FitArm::lift`] with the radiation-reaction coupling `eps` replaced (a fitted vacuum
+    /// parameter, SPEC 6; `None`: the arm's own).
+    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>)
+        -> Result<Self::Lifted<T>>;
 }
 
 /// One row of the registry.
@@ -185,9 +191,18 @@ macro_rules! arm_registry {
                 &self,
                 drag: Option<$crate::physics::system::Drag<T>>,
             ) -> $crate::error::Result<Lifted<T>> {
+                self.lift_with(drag, None)
+            }
+
+            /// [`VacuumArm::lift`] with the coupling eps replaced (a fitted vacuum parameter).
+            pub fn lift_with<T: $crate::physics::real::Real>(
+                &self,
+                drag: Option<$crate::physics::system::Drag<T>>,
+                eps: Option<T>,
+            ) -> $crate::error::Result<Lifted<T>> {
                 match self {
                     $(VacuumArm::$v(m) => {
-                        Ok(Lifted::$v($crate::maps::registry::FitArm::lift(m, drag)?))
+                        Ok(Lifted::$v($crate::maps::registry::FitArm::lift_with(m, drag, eps)?))
                     })*
                 }
             }

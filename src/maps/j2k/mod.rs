@@ -347,7 +347,12 @@ impl FitArm for Arc<J2k> {
     fn differentiable(&self) -> bool {
         false
     }
-    fn lift<T: Real>(&self, drag: Option<Drag<T>>) -> Result<OnF64<T>> {
+    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<OnF64<T>> {
+        if eps.is_some_and(|e| val(e) != self.law.eps) {
+            return Err(Error::msg(
+                "J2K's dictionary is trained for one eps: fix eps (leave it out of vacuum.free)",
+            ));
+        }
         if drag.is_some() {
             return Err(Error::msg("J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")"));
         }

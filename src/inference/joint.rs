@@ -1,0 +1,521 @@
+//! The joint fit of a drag and the vacuum's nuisance parameters to a noisy phase history
+//! (SPEC 6): bounded Levenberg–Marquardt on the weighted residuals of [`Joint`] with their
+//! exact Jacobian (forward-mode AD), the Fisher matrix and covariance at the optimum, the
+//! likelihood ratio against the vacuum-only model, its significance, and the verdict.
+//!
+//! Levenberg–Marquardt is written here (argmin 0.11 has none): Marquardt's scaling
+//! `(J^T J + lambda diag(J^T J)) dx = -J^T r` makes the step independent of each
+//! parameter's units (ln kappa against a time scale known to 1e-7), and the converged
+//! normal matrix is the Fisher matrix itself, so the errors cost nothing extra. Steps are
+//! projected onto the bounds. Convergence: a step below 1e-3 of the parameters' 1-sigma
+//! errors (`dx^T F dx < 1e-6`, F the Fisher matrix in units of the fitted sigma), or no step
+//! that lowers chi^2 while the Newton decrement `g^T F^-1 g` is below 1e-6.
+//!
+//! A time scale or eps off by 1e-4 dephases the whole span by radians, where chi^2 has
+//! many local minima a turn apart. The fit therefore grows its span: the free vacuum
+//! parameters are fitted first over the first ~10 orbits, then over spans three times
+//! longer each, and only then, over the whole history, jointly with the drag from each of
+//! the spec's starts (in parallel, the lowest chi^2 kept, ties to the first start).
+
+use crate::error::{Error, Result};
+use crate::inference::likelihood::{Joint, Param};
+use crate::inference::spec::AuditSpec;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+/// One Levenberg–Marquardt run.
+#[derive(Clone, Debug)]
+pub struct LmRun {
+    /// The free parameters at the end (fit order, internal form).
+    pub x: Vec<f64>,
+    pub chi2: f64,
+    pub iterations: u64,
+    pub converged: bool,
+    pub status: String,
+    /// Residual evaluations (trial steps) and Jacobian evaluations.
+    pub evals: u64,
+    pub jacobians: u64,
+}
+
+/// The normal equations of residuals `r` and Jacobian rows `jac`: `(J^T J, J^T r)`.
+fn normal(r: &[f64], jac: &[Vec<f64>], k: usize) -> (DMatrix<f64>, DVector<f64>) {
+    let mut a = DMatrix::<f64>::zeros(k, k);
+    let mut g = DVector::<f64>::zeros(k);
+    for (ri, row) in r.iter().zip(jac) {
+        for p in 0..k {
+            g[p] += row[p] * ri;
+            for q in 0..=p {
+                a[(p, q)] += row[p] * row[q];
+            }
+        }
+    }
+    for p in 0..k {
+        for q in 0..p {
+            a[(q, p)] = a[(p, q)];
+        }
+    }
+    (a, g)
+}
+
+/// Bounded Levenberg–Marquardt over the first `n` samples from `x0` (fit order).
+pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
+    let k = x0.len();
+    let n = n.min(j.n());
+    let mut x = x0.to_vec();
+    let mut run = LmRun {
+        x: x.clone(),
+        chi2: f64::INFINITY,
+        iterations: 0,
+        converged: false,
+        status: String::new(),
+        evals: 0,
+        jacobians: 0,
+    };
+    if k == 0 {
+        run.chi2 = j.chi2(&x, n)?;
+        run.evals = 1;
+        run.converged = true;
+        run.status = "no free parameter".into();
+        return Ok(run);
+    }
+    let mut lambda = 1e-3;
+    let mut nu = 2.0;
+    let dof = n.saturating_sub(k).max(1) as f64;
+    while run.iterations < max_iter {
+        run.iterations += 1;
+        let (r, jac) = j.jacobian(&x, n)?;
+        run.jacobians += 1;
+        let chi2: f64 = r.iter().map(|v| v * v).sum();
+        run.chi2 = chi2;
+        // the fitted sigma's square (1 for known sigma at a good fit): the metric's unit
+        let s2 = if j.data.sigma_fitted {
+            (chi2 / dof).max(1e-300)
+        } else {
+            1.0
+        };
+        let (a, g) = normal(&r, &jac, k);
+        let diag: Vec<f64> = (0..k).map(|p| a[(p, p)].max(1e-300)).collect();
+        let mut accepted = false;
+        for _ in 0..40 {
+            let mut m = a.clone();
+            for p in 0..k {
+                m[(p, p)] += lambda * diag[p];
+            }
+            let Some(ch) = m.cholesky() else {
+                lambda *= nu;
+                nu *= 2.0;
+                continue;
+            };
+            let dx = ch.solve(&(-&g));
+            let xn: Vec<f64> = (0..k)
+                .map(|p| {
+                    let [lo, hi] = j.bounds[j.free[p].index()];
+                    (x[p] + dx[p]).clamp(lo, hi)
+                })
+                .collect();
+            let step = DVector::from_iterator(k, (0..k).map(|p| xn[p] - x[p]));
+            // the decrease the linearisation predicts for the (projected) step
+            let pred = -(2.0 * step.dot(&g) + (step.transpose() * &a * &step)[(0, 0)]);
+            run.evals += 1;
+            let c2 = j.chi2(&xn, n).unwrap_or(f64::INFINITY);
+            if c2.is_finite() && c2 < chi2 {
+                let metric = (step.transpose() * &a * &step)[(0, 0)] / s2;
+                // Nielsen's damping update from the gain ratio
+                let rho = if pred > 0.0 { (chi2 - c2) / pred } else { 0.0 };
+                lambda *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                lambda = lambda.max(1e-15);
+                nu = 2.0;
+                x = xn;
+                run.chi2 = c2;
+                accepted = true;
+                if metric < 1e-6 {
+                    run.converged = true;
+                    run.status = format!(
+                        "converged: the last step was {:.1e} sigma",
+                        metric.sqrt()
+                    );
+                }
+                break;
+            }
+            lambda *= nu;
+            nu *= 2.0;
+            if lambda > 1e16 {
+                break;
+            }
+        }
+        if run.converged {
+            break;
+        }
+        if !accepted {
+            // no step lowers chi^2: a minimum if the Newton decrement is negligible
+            let dec = a
+                .clone()
+                .cholesky()
+                .map(|c| (g.transpose() * c.solve(&g))[(0, 0)] / s2);
+            run.converged = dec.is_some_and(|d| d < 1e-6);
+            run.status = match dec {
+                Some(d) if d < 1e-6 => {
+                    format!("converged: no step lowers chi^2 (Newton decrement {d:.1e})")
+                }
+                Some(d) => format!("stalled: no step lowers chi^2, Newton decrement {d:.1e}"),
+                None => "stalled: singular normal matrix".into(),
+            };
+            break;
+        }
+    }
+    if !run.converged && run.status.is_empty() {
+        run.status = format!("stopped at the iteration limit ({max_iter})");
+    }
+    run.x = x;
+    Ok(run)
+}
+
+/// A fitted joint model with its uncertainties.
+#[derive(Clone, Debug)]
+pub struct JointFit {
+    pub free: Vec<Param>,
+    /// Every parameter at the optimum (internal form).
+    pub full: [f64; 5],
+    pub chi2: f64,
+    pub n: usize,
+    pub dof: usize,
+    /// The fitted sigma (orbital rad; sigma fitted only): `sqrt(chi^2_unweighted / dof)`.
+    pub sigma_hat: Option<f64>,
+    /// Covariance of the free parameters (internal form, fit order); `None` where the
+    /// Fisher matrix is singular (a parameter the data do not constrain).
+    pub cov: Option<DMatrix<f64>>,
+    /// The Fisher matrix (internal form), in units of the fitted sigma when fitted.
+    pub fisher: DMatrix<f64>,
+    pub run: LmRun,
+    /// Iterations of the span-growing stages before the final run.
+    pub stage_iterations: u64,
+    pub evals: u64,
+    pub jacobians: u64,
+    /// Unweighted residuals (orbital rad): RMS and largest magnitude.
+    pub rms_rad: f64,
+    pub max_abs_rad: f64,
+}
+
+impl JointFit {
+    /// The natural value of every free parameter (kappa, p, phi0, time_scale, eps).
+    pub fn natural(&self) -> Vec<f64> {
+        self.free
+            .iter()
+            .map(|p| p.natural(self.full[p.index()]))
+            .collect()
+    }
+
+    /// 1-sigma errors of the natural parameters (a log parameter's error times its value).
+    pub fn errors(&self) -> Option<Vec<f64>> {
+        let c = self.cov.as_ref()?;
+        Some(
+            self.free
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let e = c[(k, k)].max(0.0).sqrt();
+                    if p.is_log() {
+                        e * p.natural(self.full[p.index()])
+                    } else {
+                        e
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// The correlation matrix (fit order).
+    pub fn correlation(&self) -> Option<Vec<Vec<f64>>> {
+        let c = self.cov.as_ref()?;
+        let k = self.free.len();
+        Some(
+            (0..k)
+                .map(|a| {
+                    (0..k)
+                        .map(|b| c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt())
+                        .collect()
+                })
+                .collect(),
+        )
+    }
+
+    /// The internal covariance of two parameters (0 where either is fixed).
+    pub fn cov_of(&self, a: Param, b: Param) -> f64 {
+        let (Some(c), Some(i), Some(j)) = (
+            self.cov.as_ref(),
+            self.free.iter().position(|p| *p == a),
+            self.free.iter().position(|p| *p == b),
+        ) else {
+            return 0.0;
+        };
+        c[(i, j)]
+    }
+}
+
+/// The spans of the growing-span stages: ~10 orbits, then x3, strictly below the whole.
+fn stage_samples(j: &Joint<'_>) -> Vec<usize> {
+    let t = &j.data.t;
+    let t0 = t[0];
+    let total = t[t.len() - 1] - t0;
+    let mut out = Vec::new();
+    let mut span = 20.0 * PI;
+    while span < 0.6 * total {
+        let n = t.partition_point(|&x| x <= t0 + span);
+        if n >= 8 && out.last().is_none_or(|&m| n > m) {
+            out.push(n);
+        }
+        span *= 3.0;
+    }
+    out
+}
+
+/// Fit the vacuum parameters of `j` (those free) over growing spans; returns every
+/// parameter afterwards and the iterations spent.
+fn vacuum_stages(j: &Joint<'_>, max_iter: u64) -> Result<([f64; 5], u64)> {
+    let vac: Vec<Param> = j
+        .free
+        .iter()
+        .copied()
+        .filter(|p| !matches!(p, Param::LnKappa | Param::P))
+        .collect();
+    let mut base = j.base;
+    let mut iters = 0;
+    if vac.is_empty() {
+        return Ok((base, 0));
+    }
+    for n in stage_samples(j) {
+        let sub = j.with(j.drag, vac.clone(), base);
+        let r = lm(&sub, &sub.start(), n, max_iter.min(25))?;
+        iters += r.iterations;
+        base = sub.full(&r.x);
+    }
+    Ok((base, iters))
+}
+
+/// Covariance, Fisher matrix and residual summary at the end of a run.
+fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> {
+    let n = j.n();
+    let k = run.x.len();
+    let dof = n.saturating_sub(k).max(1);
+    let (fisher, jacobians) = if k == 0 {
+        (DMatrix::zeros(0, 0), 0)
+    } else {
+        let (r, jac) = j.jacobian(&run.x, n)?;
+        (normal(&r, &jac, k).0, 1)
+    };
+    let raw = j.raw_residuals(&run.x)?;
+    let rms_rad = (raw.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
+    let max_abs_rad = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let sigma_hat = j
+        .data
+        .sigma_fitted
+        .then(|| (run.chi2 / dof as f64).sqrt());
+    let scale = sigma_hat.map_or(1.0, |s| s * s);
+    let cov = if k == 0 {
+        Some(DMatrix::zeros(0, 0))
+    } else {
+        fisher.clone().cholesky().map(|c| c.inverse() * scale)
+    };
+    Ok(JointFit {
+        free: j.free.clone(),
+        full: j.full(&run.x),
+        chi2: run.chi2,
+        n,
+        dof,
+        sigma_hat,
+        cov,
+        fisher,
+        evals: run.evals,
+        jacobians: run.jacobians + jacobians,
+        stage_iterations,
+        run,
+        rms_rad,
+        max_abs_rad,
+    })
+}
+
+/// The vacuum-only fit of a joint model (its vacuum parameters over growing spans, then the
+/// whole history).
+pub fn fit_vacuum(j: &Joint<'_>, max_iter: u64) -> Result<JointFit> {
+    let vac: Vec<Param> = j
+        .free
+        .iter()
+        .copied()
+        .filter(|p| !matches!(p, Param::LnKappa | Param::P))
+        .collect();
+    let v = j.with(false, vac, j.base);
+    let (base, it) = vacuum_stages(&v, max_iter)?;
+    let v = v.with(false, v.free.clone(), base);
+    let run = lm(&v, &v.start(), v.n(), max_iter)?;
+    finish(&v, run, it)
+}
+
+/// The joint fit with the drag from each start `(kappa, p)` (the vacuum parameters from
+/// `vacuum_base`, e.g. the vacuum-only fit's), in parallel; every start's fit, in start
+/// order.
+pub fn fit_drag_all(
+    j: &Joint<'_>,
+    vacuum_base: [f64; 5],
+    starts: &[[f64; 2]],
+    max_iter: u64,
+) -> Result<Vec<([f64; 2], JointFit)>> {
+    if starts.is_empty() {
+        return Err(Error::msg("no start for the joint fit"));
+    }
+    starts
+        .par_iter()
+        .map(|&[kappa, p]| {
+            let mut base = vacuum_base;
+            let kb = j.bounds[Param::LnKappa.index()];
+            let pb = j.bounds[Param::P.index()];
+            base[Param::LnKappa.index()] = kappa.ln().clamp(kb[0], kb[1]);
+            base[Param::P.index()] = p.clamp(pb[0], pb[1]);
+            let s = j.with(true, j.free.clone(), base);
+            let r = lm(&s, &s.start(), s.n(), max_iter)?;
+            Ok(([kappa, p], finish(&s, r, 0)?))
+        })
+        .collect()
+}
+
+/// [`fit_drag_all`]'s lowest chi^2 (ties to the first start).
+pub fn fit_drag(
+    j: &Joint<'_>,
+    vacuum_base: [f64; 5],
+    starts: &[[f64; 2]],
+    max_iter: u64,
+) -> Result<JointFit> {
+    let all = fit_drag_all(j, vacuum_base, starts, max_iter)?;
+    let mut best: Option<JointFit> = None;
+    for (_, f) in all {
+        if best.as_ref().is_none_or(|b| f.chi2 < b.chi2) {
+            best = Some(f);
+        }
+    }
+    best.ok_or_else(|| Error::msg("no joint fit ran"))
+}
+
+/// `ln erfc(x)` for `x >= 0` without underflow (Numerical Recipes' Chebyshev fit to
+/// `erfc(x) exp(x^2)`, relative error < 1.2e-7 everywhere).
+pub fn ln_erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398
+                                + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    t.ln() - z * z + poly
+}
+
+/// The Gaussian-equivalent (two-sided) significance of a likelihood ratio `delta_chi2`
+/// for `k` extra parameters by Wilks' chi^2_k tail (k = 1 or 2, in closed form; SPEC 6:
+/// approximate here, kappa sits on its boundary and p is undefined at kappa = 0): the Z
+/// with `erfc(Z / sqrt 2) = P(chi^2_k > delta_chi2)`.
+pub fn significance(delta_chi2: f64, k: usize) -> f64 {
+    if !(delta_chi2 > 0.0) {
+        return 0.0;
+    }
+    if k == 1 {
+        return delta_chi2.sqrt();
+    }
+    // k = 2: the tail is exp(-x/2); k > 2 is treated as 2 (a lower bound on the tail)
+    let ln_p = -0.5 * delta_chi2;
+    let (mut lo, mut hi) = (0.0f64, delta_chi2.sqrt() + 10.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if ln_erfc(mid / std::f64::consts::SQRT_2) > ln_p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// What the noisy-data verdict is decided from.
+#[derive(Clone, Debug, Default)]
+pub struct NoiseVerdictInputs {
+    pub converged: bool,
+    /// Whether sigma is known (given or in the data), so chi^2/dof tests the model.
+    pub sigma_known: bool,
+    pub chi2_dof: f64,
+    pub dof: usize,
+    /// Of the likelihood ratio against the vacuum-only fit.
+    pub significance: f64,
+    /// Why the fitted parameters are unphysical (empty: physical).
+    pub unphysical: Vec<String>,
+}
+
+/// The verdict on noisy data, a pure function:
+/// - the fit did not converge: `not-converged`;
+/// - sigma known and chi^2/dof above `1 + chi2_sigma sqrt(2/dof)`: `out-of-class` (drag and
+///   vacuum together cannot explain the data down to their noise);
+/// - the likelihood ratio below `detect_sigma`: `null`;
+/// - unphysical parameters: `out-of-class`; otherwise `in-class`.
+pub fn decide_noise(v: &NoiseVerdictInputs, a: &AuditSpec) -> (&'static str, Vec<String>) {
+    let limit = 1.0 + a.chi2_sigma * (2.0 / v.dof.max(1) as f64).sqrt();
+    let mut reasons = Vec::new();
+    if !v.converged {
+        reasons.push(
+            "the joint fit stopped before converging: no verdict; raise fit.lm_iters".to_string(),
+        );
+        return ("not-converged", reasons);
+    }
+    if v.sigma_known && v.chi2_dof > limit {
+        reasons.push(format!(
+            "chi^2/dof = {:.4} exceeds {limit:.4} (1 + {} sqrt(2/dof)): drag and vacuum together cannot explain the data down to their noise; the force is out of class, or sigma is underestimated",
+            v.chi2_dof, a.chi2_sigma
+        ));
+        if !v.unphysical.is_empty() {
+            reasons.push(format!("unphysical parameters: {}", v.unphysical.join(", ")));
+        }
+        return ("out-of-class", reasons);
+    }
+    if v.significance < a.detect_sigma {
+        reasons.push(format!(
+            "the drag improves the fit by {:.2} sigma over the vacuum-only fit, below audit.detect_sigma = {}: no significant drag",
+            v.significance, a.detect_sigma
+        ));
+        return ("null", reasons);
+    }
+    if !v.unphysical.is_empty() {
+        reasons.push(format!("unphysical parameters: {}", v.unphysical.join(", ")));
+        return ("out-of-class", reasons);
+    }
+    reasons.push(format!(
+        "a {:.1} sigma drag with physical parameters{}",
+        v.significance,
+        if v.sigma_known {
+            format!(" and chi^2/dof = {:.4} (within {limit:.4})", v.chi2_dof)
+        } else {
+            " (sigma fitted: chi^2/dof is 1 by construction, no goodness-of-fit audit)".to_string()
+        }
+    ));
+    ("in-class", reasons)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two-sided Gaussian tails: 3 sigma is p = 2.6998e-3, 5 sigma 5.7330e-7; for two
+    /// parameters p = exp(-dchi2/2), so dchi2 = -2 ln p gives back Z (to the erfc fit's
+    /// 1.2e-7 relative accuracy, here 1e-5 in Z).
+    #[test]
+    fn significance_inverts_the_gaussian_tail() {
+        for (z, p) in [(3.0, 2.6998e-3), (5.0, 5.7330e-7), (1.0, 0.31731)] {
+            let d = -2.0 * f64::ln(p);
+            let got = significance(d, 2);
+            assert!((got - z).abs() < 2e-4, "{z}: {got}");
+        }
+        assert_eq!(significance(-1.0, 2), 0.0);
+        // far tails stay finite and grow like sqrt(dchi2)
+        let big = significance(1e6, 2);
+        assert!(big.is_finite() && (big / 1e3 - 1.0).abs() < 0.01, "{big}");
+        assert!((significance(9.0, 1) - 3.0).abs() < 1e-12);
+    }
+}

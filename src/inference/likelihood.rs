@@ -1,0 +1,412 @@
+//! The likelihood of a noisy phase history with the vacuum's nuisance parameters (SPEC 6).
+//!
+//! Model: `m(t_i) = Phi(s t_i; eps, theta) + phi0` at the data's own sample times `t_i`
+//! (code units, orbital phase), never by interpolating the data: `Phi` is the forward
+//! model's chain ([`Forward::chain_with`], the vacuum arm with coupling eps, the trial drag
+//! theta = (ln kappa, p)) with dense output inside each window. Five parameters, in the
+//! order of [`Param`]: `ln kappa, p, phi0, ln s, ln eps` (logs keep kappa, s and eps
+//! positive and put their scales into the fit); any subset is free, the rest fixed.
+//!
+//! Dense output: inside window `n` (endpoints `t_n`, `t_{n+1}`, length `h_n`) the phase is the
+//! cubic Hermite in the endpoint phases and the endpoint states' own angular velocities
+//! `L / r^2`: exact to `h^4 |phi''''| / 384` for the quasi-circular inspirals the toy
+//! makes (test `dense_output_follows_the_truth_between_endpoints`: 9e-8 rad over the
+//! steepest 30 orbits of the paper's span, against the model's own 6.7e-4 rad at the
+//! injection). The window start's Kepler arc, the obvious alternative, added 2.4e-4 rad
+//! RMS in quadrature on the paper's injection (the model at the injection: 5.26e-4 rad RMS
+//! with it, 4.67e-4 with the Hermite, the same chain): the osculating ellipse of a
+//! decaying circular orbit carries an eccentricity the orbit does not have. Phases are unwrapped by the mean motion: `Phi_{n+1} = Phi_n + d -
+//! 2 pi k`, `d` the atan2 difference and `k` the turn count that keeps `d - 2 pi k`
+//! closest to `omega_n h_n`, valid while the window's advance departs from the mean
+//! motion's by less than pi.
+//!
+//! Residuals `(m_i - d_i) / sigma_i` are generic over [`Real`]: with dual parameters they
+//! carry the exact Jacobian through the whole chain, the dense output and the time scale
+//! (the sample times `s t_i` are dual too).
+
+use crate::error::{Error, Result};
+use crate::inference::forward::{Entry, Forward};
+use crate::maps::chain::{Chain, WindowRule};
+use crate::physics::real::{c, val, vals, DualSVec64, Real};
+use crate::physics::system::{semi_major, Drag};
+use serde::Serialize;
+use std::f64::consts::PI;
+
+/// The joint model's parameters, in their internal (fit) form.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Param {
+    LnKappa,
+    P,
+    Phi0,
+    LnTimeScale,
+    LnEps,
+}
+
+impl Param {
+    pub const ALL: [Param; 5] = [
+        Param::LnKappa,
+        Param::P,
+        Param::Phi0,
+        Param::LnTimeScale,
+        Param::LnEps,
+    ];
+
+    /// Position in the full parameter vector.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The natural parameter's name (as reported).
+    pub fn name(self) -> &'static str {
+        match self {
+            Param::LnKappa => "kappa",
+            Param::P => "p",
+            Param::Phi0 => "phi0",
+            Param::LnTimeScale => "time_scale",
+            Param::LnEps => "eps",
+        }
+    }
+
+    /// Whether the internal parameter is the log of the natural one.
+    pub fn is_log(self) -> bool {
+        matches!(self, Param::LnKappa | Param::LnTimeScale | Param::LnEps)
+    }
+
+    /// The natural value of an internal one.
+    pub fn natural(self, x: f64) -> f64 {
+        if self.is_log() {
+            x.exp()
+        } else {
+            x
+        }
+    }
+
+    /// The internal value of a natural one.
+    pub fn internal(self, v: f64) -> f64 {
+        if self.is_log() {
+            v.ln()
+        } else {
+            v
+        }
+    }
+}
+
+/// A phase history prepared for the likelihood: code-unit times, orbital phase, weights.
+#[derive(Clone, Debug)]
+pub struct Samples {
+    pub t: Vec<f64>,
+    /// Unwrapped orbital phase; [`Joint::new`] moves it by whole turns onto the model's
+    /// branch.
+    pub phase: Vec<f64>,
+    /// `1 / sigma_i` (all 1 when sigma is fitted).
+    pub inv_sigma: Vec<f64>,
+    /// Whether sigma is fitted (the weights are then 1 and the errors scale with the
+    /// residuals' RMS).
+    pub sigma_fitted: bool,
+}
+
+/// The joint model: a forward model, the data, which parameters are free.
+#[derive(Clone, Debug)]
+pub struct Joint<'a> {
+    pub fwd: &'a Forward,
+    pub data: &'a Samples,
+    /// The data phase moved onto the model's branch (whole turns).
+    pub d: Vec<f64>,
+    /// Whether the trial drag is in the model (otherwise the vacuum-only model).
+    pub drag: bool,
+    /// The free parameters, in fit order.
+    pub free: Vec<Param>,
+    /// Every parameter's value (internal form): the fixed ones' values, the free ones'
+    /// starts.
+    pub base: [f64; 5],
+    /// Internal bounds of every parameter.
+    pub bounds: [[f64; 2]; 5],
+}
+
+impl<'a> Joint<'a> {
+    /// A joint model; `base` and `bounds` in internal form. With phi0 free its start is
+    /// the data's mean offset from the model over the first orbit; the data are moved by
+    /// whole turns so that offset lies in (-pi, pi] (fixed phi0: the residual at the first
+    /// sample does).
+    pub fn new(
+        fwd: &'a Forward,
+        data: &'a Samples,
+        drag: bool,
+        free: Vec<Param>,
+        base: [f64; 5],
+        bounds: [[f64; 2]; 5],
+    ) -> Result<Self> {
+        if data.t.is_empty() {
+            return Err(Error::msg("no data samples"));
+        }
+        if free.iter().any(|p| matches!(p, Param::LnKappa | Param::P)) && !drag {
+            return Err(Error::msg("a vacuum-only model has no rate parameters"));
+        }
+        let mut j = Joint {
+            fwd,
+            data,
+            d: data.phase.clone(),
+            drag,
+            free,
+            base,
+            bounds,
+        };
+        // the model at the starts over (at most) its first orbit
+        let t_orb = 2.0 * PI / val(j.base[Param::LnTimeScale.index()].exp());
+        let n0 = data.t.partition_point(|&t| t <= data.t[0] + t_orb).max(1);
+        let m = j.model::<f64>(&j.base, n0)?;
+        let phi0 = j.base[Param::Phi0.index()];
+        let diff0 = data.phase[0] - m[0] - phi0;
+        let k = (diff0 / (2.0 * PI)).round();
+        for d in &mut j.d {
+            *d -= 2.0 * PI * k;
+        }
+        if j.free.contains(&Param::Phi0) {
+            // continue the offset along the first orbit (it moves far less than pi per sample)
+            let mut prev = diff0 - 2.0 * PI * k;
+            let mut sum = 0.0;
+            for i in 0..n0 {
+                let raw = j.d[i] - m[i] - phi0;
+                let r = raw - 2.0 * PI * ((raw - prev) / (2.0 * PI)).round();
+                sum += r;
+                prev = r;
+            }
+            let [lo, hi] = j.bounds[Param::Phi0.index()];
+            j.base[Param::Phi0.index()] = (phi0 + sum / n0 as f64).clamp(lo, hi);
+        }
+        Ok(j)
+    }
+
+    /// The same data and forward model with another free set, starts and drag switch.
+    pub fn with(&self, drag: bool, free: Vec<Param>, base: [f64; 5]) -> Joint<'a> {
+        Joint {
+            drag,
+            free,
+            base,
+            ..self.clone()
+        }
+    }
+
+    /// Number of samples.
+    pub fn n(&self) -> usize {
+        self.data.t.len()
+    }
+
+    /// Every parameter, with the free ones set to `x` (in fit order).
+    pub fn full<T: Real>(&self, x: &[T]) -> [T; 5] {
+        let mut f: [T; 5] = std::array::from_fn(|i| c(self.base[i]));
+        for (k, p) in self.free.iter().enumerate() {
+            f[p.index()] = x[k];
+        }
+        f
+    }
+
+    /// The free parameters' current values (fit order).
+    pub fn start(&self) -> Vec<f64> {
+        self.free.iter().map(|p| self.base[p.index()]).collect()
+    }
+
+    /// Whether `x` (fit order) lies within the bounds.
+    pub fn inside(&self, x: &[f64]) -> bool {
+        x.len() == self.free.len()
+            && self.free.iter().zip(x).all(|(p, v)| {
+                let [lo, hi] = self.bounds[p.index()];
+                v.is_finite() && *v >= lo && *v <= hi
+            })
+    }
+
+    /// The model phase (orbital, rad) at the first `n` samples, all parameters given.
+    pub fn model<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
+        let n = n.min(self.n());
+        let s = x[Param::LnTimeScale.index()].exp();
+        let eps = x[Param::LnEps.index()].exp();
+        let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
+        let t_last = self.data.t[n - 1];
+        let t_end = val(s) * t_last + window_margin(&self.fwd.rule);
+        let ch = self.fwd.chain_with(
+            self.drag.then_some(&theta[..]),
+            Some(eps),
+            t_end,
+        )?;
+        let tm: Vec<T> = self.data.t[..n].iter().map(|&t| s * t).collect();
+        let phi0 = x[Param::Phi0.index()];
+        Ok(dense_phase(&ch, &tm)?.into_iter().map(|p| p + phi0).collect())
+    }
+
+    /// Weighted residuals `(m_i - d_i) / sigma_i` at the first `n` samples.
+    pub fn residuals<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
+        let m = self.model(x, n)?;
+        Ok(m.into_iter()
+            .enumerate()
+            .map(|(i, mi)| (mi - self.d[i]) * self.data.inv_sigma[i])
+            .collect())
+    }
+
+    /// `chi^2` (weighted sum of squares) at free parameters `x` over the first `n` samples.
+    pub fn chi2(&self, x: &[f64], n: usize) -> Result<f64> {
+        let r = self.residuals::<f64>(&self.full(x), n)?;
+        Ok(r.iter().map(|v| v * v).sum())
+    }
+
+    /// Unweighted residuals (rad of orbital phase) over every sample.
+    pub fn raw_residuals(&self, x: &[f64]) -> Result<Vec<f64>> {
+        let m = self.model::<f64>(&self.full(x), self.n())?;
+        Ok(m.iter().zip(&self.d).map(|(a, b)| a - b).collect())
+    }
+
+    /// Weighted residuals and their exact Jacobian (row i: d r_i / d x_k, fit order) by
+    /// forward-mode AD with one dual direction per free parameter.
+    pub fn jacobian(&self, x: &[f64], n: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
+        match x.len() {
+            1 => self.jac_n::<1>(x, n),
+            2 => self.jac_n::<2>(x, n),
+            3 => self.jac_n::<3>(x, n),
+            4 => self.jac_n::<4>(x, n),
+            5 => self.jac_n::<5>(x, n),
+            k => Err(Error::msg(format!(
+                "the joint model has 1 ..= 5 free parameters, not {k}"
+            ))),
+        }
+    }
+
+    fn jac_n<const N: usize>(&self, x: &[f64], n: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
+        let xd: Vec<DualSVec64<N>> = x
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| DualSVec64::<N>::from(v).derivative(k))
+            .collect();
+        let r = self.residuals(&self.full(&xd), n)?;
+        let mut vals_ = Vec::with_capacity(r.len());
+        let mut jac = Vec::with_capacity(r.len());
+        for ri in &r {
+            vals_.push(ri.re);
+            let d = ri
+                .eps
+                .unwrap_generic(nalgebra::Const::<N>, nalgebra::Const::<1>);
+            jac.push((0..N).map(|k| d[k]).collect());
+        }
+        Ok((vals_, jac))
+    }
+}
+
+/// How far past the last sample the chain must run for its last window to hold it: the
+/// longest window (an orbit window is longest at the start, a <= 1 up to the tiny
+/// eccentric excess, so 2 pi k x 1.01).
+fn window_margin(rule: &WindowRule) -> f64 {
+    match *rule {
+        WindowRule::Fixed(h) => h,
+        WindowRule::Orbits(k) => 2.0 * PI * k * 1.01,
+    }
+}
+
+/// The chain's phase at model times `tm` (ascending, within the chain's span): the cubic
+/// Hermite of each window in its endpoint phases and angular velocities (module doc).
+pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
+    let nw = ch.windows();
+    if nw == 0 {
+        return Err(Error::msg(
+            "the model chain holds no window: the data span is shorter than one window",
+        ));
+    }
+    let ang: Vec<T> = ch.z.iter().map(|z| z[1].atan2(z[0])).collect();
+    // the angular velocity L / r^2 of each endpoint state, and its mean motion (f64)
+    let rate: Vec<T> = ch
+        .z
+        .iter()
+        .map(|z| (z[0] * z[3] - z[1] * z[2]) / (z[0] * z[0] + z[1] * z[1]))
+        .collect();
+    let omega: Vec<f64> = ch
+        .z
+        .iter()
+        .map(|z| semi_major(&vals(z)).powf(-1.5))
+        .collect();
+    // unwrapped endpoint phases
+    let mut phi: Vec<T> = Vec::with_capacity(nw + 1);
+    phi.push(ang[0]);
+    for n in 0..nw {
+        let h = val(ch.t[n + 1] - ch.t[n]);
+        let d = ang[n + 1] - ang[n];
+        let k = ((val(d) - omega[n] * h) / (2.0 * PI)).round();
+        let next = phi[n] + d - 2.0 * PI * k;
+        phi.push(next);
+    }
+    let t_last = val(ch.t[nw]);
+    let mut out = Vec::with_capacity(tm.len());
+    let mut n = 0usize;
+    for &t in tm {
+        let tv = val(t);
+        if !(tv <= t_last * (1.0 + 1e-14)) || !tv.is_finite() {
+            return Err(Error::msg(format!(
+                "a sample's model time {tv:.6} lies past the model chain's end {t_last:.6}"
+            )));
+        }
+        while n + 1 < nw && val(ch.t[n + 1]) <= tv {
+            n += 1;
+        }
+        let h = ch.t[n + 1] - ch.t[n];
+        let s = (t - ch.t[n]) / h;
+        let (s2, s3) = (s * s, s * s * s);
+        let h00 = s3 * 2.0 - s2 * 3.0 + 1.0;
+        let h10 = s3 - s2 * 2.0 + s;
+        let h01 = s2 * 3.0 - s3 * 2.0;
+        let h11 = s3 - s2;
+        out.push(
+            h00 * phi[n] + h10 * h * rate[n] + h01 * phi[n + 1] + h11 * h * rate[n + 1],
+        );
+    }
+    Ok(out)
+}
+
+/// The drag of internal parameters (for building truths at a fit).
+pub fn drag_of(x: &[f64; 5]) -> Drag<f64> {
+    Drag {
+        kappa: x[Param::LnKappa.index()].exp(),
+        p: x[Param::P.index()],
+    }
+}
+
+/// Whether the forward model's entry admits the joint model (exact derivatives).
+pub fn entry_ok(e: &Entry) -> bool {
+    !matches!(e, Entry::Direct { .. })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::inference::forward::law_with;
+    use crate::integrators::truth::Truth;
+    use crate::physics::system::{t_orb, System};
+
+    /// The dense output alone: a chain of exact truth states one orbit apart, interpolated
+    /// at 40 times per window, against the truth's own phase there. The cubic Hermite's
+    /// error is `h^4 |phi''''| / 384` plus the orbit's residual eccentric wobble; measured
+    /// 9e-8 rad at most over the paper's last 30 orbits (the steepest), bound 1e-6 —
+    /// far below the model's own error at the injection (6.7e-4 rad RMS, SPEC 5).
+    #[test]
+    fn dense_output_follows_the_truth_between_endpoints() {
+        let sys = System::paper();
+        let t_end = sys.t_end(0.9);
+        let truth = Truth::solve(&sys, &law_with(&sys, 3e-8, 1.0, 0.0), t_end, 1e-13).unwrap();
+        let mut ch = Chain { t: vec![], z: vec![] };
+        let mut t = t_end - 30.0 * 2.65;
+        while t < t_end {
+            let z = truth.state_at(t).unwrap();
+            ch.t.push(t);
+            ch.z.push(z);
+            t += t_orb(&z).unwrap();
+        }
+        let (t0, t1) = (ch.t[0], *ch.t.last().unwrap());
+        let tm: Vec<f64> = (0..=40 * ch.windows())
+            .map(|i| t0 + (t1 - t0) * i as f64 / (40 * ch.windows()) as f64)
+            .collect();
+        let got = dense_phase(&ch, &tm).unwrap();
+        let p0 = truth.phase_at(t0).unwrap() - got[0];
+        let worst = tm
+            .iter()
+            .zip(&got)
+            .map(|(&t, g)| (truth.phase_at(t).unwrap() - g - p0).abs())
+            .fold(0.0f64, f64::max);
+        assert!(worst < 1e-6, "dense output off the truth by {worst:e} rad");
+        eprintln!("dense output: worst {worst:.2e} rad over {} windows", ch.windows());
+    }
+}

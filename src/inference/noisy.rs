@@ -1,0 +1,418 @@
+//! The instrument on noisy data (SPEC 6): the vacuum-only and the drag fits of the joint
+//! model ([`crate::inference::likelihood`], [`crate::inference::joint`]) with the free
+//! vacuum parameters, their Fisher errors and correlations, chi^2/dof, the likelihood
+//! ratio and its significance, the dephasing that survives the vacuum re-fit, the verdict,
+//! and the physical-unit restatement.
+//!
+//! Units in the report: every top-level number is in code units and orbital phase (SPEC 1),
+//! like the noiseless protocol's; with `system.units = "physical"` the `physical` block
+//! restates them in seconds, hertz, solar masses and the history's phase (`phase`).
+
+use crate::error::{Error, Result};
+use crate::inference::history::PhaseHistory;
+use crate::inference::instrument::{physical_range, Prepared};
+use crate::inference::joint::{self, decide_noise, JointFit, NoiseVerdictInputs};
+use crate::inference::likelihood::{Joint, Param, Samples};
+use crate::inference::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use crate::physics::units::{self, PhaseKind, Physical};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// The likelihood part of a fit report (flattened into the fit JSON).
+#[derive(Clone, Debug, Serialize)]
+pub struct LikelihoodReport {
+    /// The free parameters, in the order of `correlation`.
+    pub param_names: Vec<String>,
+    /// Every parameter's estimate (free or fixed): kappa, p, phi0 (rad, orbital),
+    /// time_scale, eps.
+    pub params: BTreeMap<String, f64>,
+    /// 1-sigma errors of the free parameters (Fisher matrix at the optimum).
+    pub errors: BTreeMap<String, f64>,
+    /// Correlation matrix of the free parameters (`param_names` order).
+    pub correlation: Vec<Vec<f64>>,
+    pub chi2: f64,
+    pub dof: usize,
+    pub chi2_dof: f64,
+    /// `ln L` at the optimum (with its normalisation `-sum ln(sqrt(2 pi) sigma_i)`).
+    pub ln_likelihood: f64,
+    pub samples: usize,
+    /// `known`, `column` or `fitted`.
+    pub sigma_mode: String,
+    /// The per-sample sigma (rad, orbital): the known one, the fitted one, or the column's
+    /// median.
+    pub sigma_rad: f64,
+    /// The fitted sigma's 1-sigma error (`sigma / sqrt(2 dof)`; fitted sigma only).
+    pub sigma_err_rad: Option<f64>,
+    /// chi^2 of the vacuum-only fit minus that of the drag fit (same free vacuum
+    /// parameters; in units of the drag fit's sigma when sigma is fitted).
+    pub delta_chi2_vs_vacuum: f64,
+    /// Its Gaussian-equivalent significance (two-sided), Wilks' chi^2_2 approximation.
+    pub significance_sigma: f64,
+    pub significance_method: String,
+    /// The vacuum-only joint fit on the data: its residual RMS and largest magnitude (rad,
+    /// orbital): the dephasing that survives the vacuum re-fit.
+    pub vacuum_only_rms_rad: f64,
+    pub vacuum_only_max_abs_rad: f64,
+    pub vacuum_only_params: BTreeMap<String, f64>,
+    pub vacuum_only_chi2: f64,
+    /// The data against the vacuum at the system's nominal values, at the last sample
+    /// (rad, orbital): the raw dephasing.
+    pub raw_dephasing_rad: f64,
+    /// Iterations of the joint fit (final run) and of the vacuum-only fit (all stages).
+    pub fit_iterations: u64,
+    pub vacuum_fit_iterations: u64,
+    /// Cost of one likelihood (chi^2) evaluation over every sample, and of one residual
+    /// Jacobian (forward-mode AD, all free parameters), in seconds (median of 3).
+    pub likelihood_eval_s: f64,
+    pub jacobian_eval_s: f64,
+    pub phase: &'static str,
+    /// The same results in physical units (`system.units = "physical"`).
+    pub physical: Option<PhysicalReport>,
+}
+
+/// The likelihood results in physical units and the history's phase.
+#[derive(Clone, Debug, Serialize)]
+pub struct PhysicalReport {
+    /// The history's phase: `gw` (twice the orbital) or `orbital`.
+    pub phase: &'static str,
+    /// The spec's binary (nominal).
+    pub mass_msun: f64,
+    pub nu: f64,
+    pub r0_m: f64,
+    /// The nominal code time unit (s).
+    pub t_unit_s: f64,
+    /// The initial GW frequency `time_scale / (pi T_u)` and its error (Hz).
+    pub f_gw0_hz: f64,
+    pub f_gw0_err_hz: f64,
+    /// The chirp mass `eps^{3/5} T_u / (time_scale T_sun)` and its error (solar masses).
+    pub chirp_mass_msun: f64,
+    pub chirp_mass_err_msun: f64,
+    /// The data span (s).
+    pub span_s: f64,
+    /// phi0 and its error, the residual RMS, the surviving dephasing and sigma in the
+    /// history's phase (rad).
+    pub phi0_rad: f64,
+    pub phi0_err_rad: Option<f64>,
+    pub residual_rms_rad: f64,
+    pub vacuum_only_rms_rad: f64,
+    pub raw_dephasing_rad: f64,
+    pub sigma_rad: f64,
+}
+
+/// Everything the fit report needs from the noisy-data path.
+pub struct NoisyOutcome {
+    pub kappa: f64,
+    pub p: f64,
+    pub theta: Vec<f64>,
+    pub residual_rms_rad: f64,
+    pub converged: bool,
+    pub physical: bool,
+    pub verdict: &'static str,
+    pub reasons: Vec<String>,
+    pub samples: usize,
+    pub evaluations: u64,
+    pub jacobians: u64,
+    pub runs: Vec<StartRun>,
+    pub report: LikelihoodReport,
+}
+
+/// One start of the drag fit.
+pub struct StartRun {
+    pub start: [f64; 2],
+    pub fit: JointFit,
+}
+
+/// The likelihood's samples from a history (code units, orbital phase) and the plan.
+pub fn samples(h: &PhaseHistory, lp: &LikelihoodPlan, t_end: f64) -> Result<Samples> {
+    let n = h.t.partition_point(|&t| t <= t_end * (1.0 + 1e-12));
+    let t = h.t[..n].to_vec();
+    let phase = h.phase[..n].to_vec();
+    let inv_sigma = match lp.sigma {
+        SigmaPlan::Known(s) => vec![1.0 / s; n],
+        SigmaPlan::Fitted => vec![1.0; n],
+        SigmaPlan::Column => match &h.sigma {
+            Some(s) => s[..n].iter().map(|v| 1.0 / v).collect(),
+            None => {
+                return Err(Error::msg(format!(
+                    "{}: noise.sigma = \"column\" but the history has no sigma column (header t,phase,sigma)",
+                    h.source
+                )))
+            }
+        },
+    };
+    Ok(Samples {
+        t,
+        phase,
+        inv_sigma,
+        sigma_fitted: lp.sigma == SigmaPlan::Fitted,
+    })
+}
+
+/// Every parameter's value and bounds (internal form) from the plan.
+fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64; 2]; 5]) {
+    let fit = &plan.spec.fit;
+    let s0 = plan.starts[0];
+    let ln = |b: [f64; 2]| [b[0].ln(), b[1].ln()];
+    (
+        [
+            s0[0].ln(),
+            s0[1],
+            lp.phi0.value,
+            lp.time_scale.value.ln(),
+            lp.eps.value.ln(),
+        ],
+        [
+            ln(fit.kappa_bounds),
+            fit.p_bounds,
+            lp.phi0.bounds,
+            ln(lp.time_scale.bounds),
+            ln(lp.eps.bounds),
+        ],
+    )
+}
+
+/// The free parameters of the drag model (rate first, then the free vacuum ones).
+fn free_params(lp: &LikelihoodPlan) -> Vec<Param> {
+    let mut f = vec![Param::LnKappa, Param::P];
+    for (on, p) in [
+        (lp.phi0.free, Param::Phi0),
+        (lp.time_scale.free, Param::LnTimeScale),
+        (lp.eps.free, Param::LnEps),
+    ] {
+        if on {
+            f.push(p);
+        }
+    }
+    f
+}
+
+fn named(fit: &JointFit, lp_all: bool) -> BTreeMap<String, f64> {
+    let params: &[Param] = if lp_all { &Param::ALL } else { &Param::ALL[2..] };
+    params
+        .iter()
+        .map(|p| (p.name().to_string(), p.natural(fit.full[p.index()])))
+        .collect()
+}
+
+/// Median of three timings of `f`, in seconds.
+fn time3(mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    let mut v = Vec::with_capacity(3);
+    for _ in 0..3 {
+        let t = Instant::now();
+        f()?;
+        v.push(t.elapsed().as_secs_f64());
+    }
+    v.sort_by(f64::total_cmp);
+    Ok(v[1])
+}
+
+/// Fit the drag and the free vacuum parameters to noisy data, with the vacuum-only fit
+/// beside it, and decide.
+pub fn fit(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &LikelihoodPlan,
+    progress: &dyn Fn(&str),
+) -> Result<NoisyOutcome> {
+    let data = samples(&prep.data, lp, plan.t_end)?;
+    let fwd = &prep.forward;
+    let (base, bounds) = base_and_bounds(plan, lp);
+    let free = free_params(lp);
+    let j = Joint::new(fwd, &data, true, free, base, bounds)?;
+    let max_iter = plan.spec.fit.lm_iters;
+    progress("the vacuum-only fit (growing spans)");
+    let vac = joint::fit_vacuum(&j, max_iter)?;
+    // raw dephasing: the vacuum at the nominal values (no free parameter) at the last sample
+    let nominal = j.with(false, Vec::new(), base);
+    let raw_last = -*nominal.raw_residuals(&[])?.last().unwrap_or(&0.0);
+    progress(&format!(
+        "the joint fit (drag + {} vacuum parameters) from {} starts",
+        j.free.len() - 2,
+        plan.starts.len()
+    ));
+    let runs = joint::fit_drag_all(&j, vac.full, &plan.starts, max_iter)?;
+    let best = (0..runs.len())
+        .min_by(|&a, &b| runs[a].1.chi2.total_cmp(&runs[b].1.chi2))
+        .ok_or_else(|| Error::msg("no joint fit ran"))?;
+    let fitj = runs[best].1.clone();
+    let kappa = fitj.full[0].exp();
+    let p = fitj.full[1];
+    // significance: both chi^2 in the units of the drag fit's sigma when sigma is fitted
+    let scale = fitj.sigma_hat.map_or(1.0, |s| 1.0 / (s * s));
+    let dchi2 = (vac.chi2 - fitj.chi2) * scale;
+    let z = joint::significance(dchi2, 2);
+    let chi2_dof = fitj.chi2 * scale / fitj.dof as f64;
+    // the audit's physical range, and parameters pinned at a bound
+    let a = &plan.spec.audit;
+    let [tl, th] = physical_range(a);
+    let mut unphysical = Vec::new();
+    if !(p >= tl && p <= th) {
+        unphysical.push(format!(
+            "p = {p:.3} outside the physical range {:?} (with its tolerance: [{tl}, {th}])",
+            a.p_physical
+        ));
+    }
+    for par in &fitj.free {
+        let [lo, hi] = bounds[par.index()];
+        let x = fitj.full[par.index()];
+        let width = hi - lo;
+        if (x - lo).abs() < 1e-6 * width || (hi - x).abs() < 1e-6 * width {
+            unphysical.push(format!(
+                "{} = {:.6e} at its bound: widen its bounds",
+                par.name(),
+                par.natural(x)
+            ));
+        }
+    }
+    let (verdict, mut reasons) = decide_noise(
+        &NoiseVerdictInputs {
+            converged: fitj.run.converged,
+            sigma_known: !data.sigma_fitted,
+            chi2_dof,
+            dof: fitj.dof,
+            significance: z,
+            unphysical: unphysical.clone(),
+        },
+        a,
+    );
+    if fitj.cov.is_none() {
+        reasons.push(
+            "the Fisher matrix is singular: some free parameter is not constrained by the data (no errors)".into(),
+        );
+    }
+    // cost of one likelihood and one Jacobian at the optimum
+    let jb = j.with(true, fitj.free.clone(), fitj.full);
+    let xb = jb.start();
+    let likelihood_eval_s = time3(|| jb.chi2(&xb, jb.n()).map(|_| ()))?;
+    let jacobian_eval_s = time3(|| jb.jacobian(&xb, jb.n()).map(|_| ()))?;
+    let sigma_rad = match lp.sigma {
+        SigmaPlan::Known(s) => s,
+        SigmaPlan::Fitted => fitj.sigma_hat.unwrap_or(f64::NAN),
+        SigmaPlan::Column => {
+            let mut s: Vec<f64> = data.inv_sigma.iter().map(|w| 1.0 / w).collect();
+            s.sort_by(f64::total_cmp);
+            s[s.len() / 2]
+        }
+    };
+    let ln_norm: f64 = data
+        .inv_sigma
+        .iter()
+        .map(|w| {
+            let sigma = if data.sigma_fitted { sigma_rad } else { 1.0 / w };
+            -(std::f64::consts::TAU.sqrt() * sigma).ln()
+        })
+        .sum();
+    let errors: BTreeMap<String, f64> = match fitj.errors() {
+        Some(e) => fitj
+            .free
+            .iter()
+            .zip(e)
+            .map(|(p, e)| (p.name().to_string(), e))
+            .collect(),
+        None => BTreeMap::new(),
+    };
+    let physical = plan
+        .physical
+        .map(|ph| physical_report(&ph, plan.phase, &fitj, &vac, raw_last, sigma_rad, &data));
+    let report = LikelihoodReport {
+        param_names: fitj.free.iter().map(|p| p.name().to_string()).collect(),
+        params: named(&fitj, true),
+        errors,
+        correlation: fitj.correlation().unwrap_or_default(),
+        chi2: fitj.chi2 * scale,
+        dof: fitj.dof,
+        chi2_dof,
+        ln_likelihood: -0.5 * fitj.chi2 * scale + ln_norm,
+        samples: fitj.n,
+        sigma_mode: match lp.sigma {
+            SigmaPlan::Known(_) => "known",
+            SigmaPlan::Column => "column",
+            SigmaPlan::Fitted => "fitted",
+        }
+        .into(),
+        sigma_rad,
+        sigma_err_rad: fitj
+            .sigma_hat
+            .map(|s| s / (2.0 * fitj.dof as f64).sqrt()),
+        delta_chi2_vs_vacuum: dchi2,
+        significance_sigma: z,
+        significance_method: "Wilks chi^2_2 tail (approximate: kappa sits on its boundary and p is undefined at kappa = 0; SPEC 6; calibrated by examples/noise_draws.rs)".into(),
+        vacuum_only_rms_rad: vac.rms_rad,
+        vacuum_only_max_abs_rad: vac.max_abs_rad,
+        vacuum_only_params: named(&vac, false),
+        vacuum_only_chi2: vac.chi2 * scale,
+        raw_dephasing_rad: raw_last,
+        fit_iterations: fitj.run.iterations,
+        vacuum_fit_iterations: vac.run.iterations + vac.stage_iterations,
+        likelihood_eval_s,
+        jacobian_eval_s,
+        phase: PhaseKind::Orbital.name(),
+        physical,
+    };
+    let evaluations = vac.evals + runs.iter().map(|r| r.1.evals).sum::<u64>();
+    let jacobians = vac.jacobians + runs.iter().map(|r| r.1.jacobians).sum::<u64>();
+    Ok(NoisyOutcome {
+        kappa,
+        p,
+        theta: vec![fitj.full[0], fitj.full[1]],
+        residual_rms_rad: fitj.rms_rad,
+        converged: fitj.run.converged,
+        physical: unphysical.is_empty(),
+        verdict,
+        reasons,
+        samples: fitj.n,
+        evaluations,
+        jacobians,
+        runs: runs
+            .into_iter()
+            .map(|(start, fit)| StartRun { start, fit })
+            .collect(),
+        report,
+    })
+}
+
+fn physical_report(
+    ph: &Physical,
+    phase: PhaseKind,
+    fit: &JointFit,
+    vac: &JointFit,
+    raw_last: f64,
+    sigma_rad: f64,
+    data: &Samples,
+) -> PhysicalReport {
+    let per = phase.per_orbital();
+    let tu = ph.t_unit_s();
+    let s = fit.full[Param::LnTimeScale.index()].exp();
+    let eps = fit.full[Param::LnEps.index()].exp();
+    let f0 = s / (std::f64::consts::PI * tu);
+    let v_s = fit.cov_of(Param::LnTimeScale, Param::LnTimeScale);
+    let v_e = fit.cov_of(Param::LnEps, Param::LnEps);
+    let c_es = fit.cov_of(Param::LnEps, Param::LnTimeScale);
+    // ln M_c = 0.6 ln eps - ln s + const
+    let v_mc = (0.36 * v_e + v_s - 1.2 * c_es).max(0.0);
+    let mc = units::chirp_mass_msun(eps, tu / s);
+    let phi0_err = fit
+        .free
+        .iter()
+        .position(|p| *p == Param::Phi0)
+        .and_then(|k| fit.cov.as_ref().map(|c| c[(k, k)].max(0.0).sqrt() * per));
+    PhysicalReport {
+        phase: phase.name(),
+        mass_msun: ph.mass_msun,
+        nu: ph.nu,
+        r0_m: ph.r0,
+        t_unit_s: tu,
+        f_gw0_hz: f0,
+        f_gw0_err_hz: f0 * v_s.sqrt(),
+        chirp_mass_msun: mc,
+        chirp_mass_err_msun: mc * v_mc.sqrt(),
+        span_s: (data.t.last().unwrap_or(&0.0) - data.t[0]) * tu,
+        phi0_rad: fit.full[Param::Phi0.index()] * per,
+        phi0_err_rad: phi0_err,
+        residual_rms_rad: fit.rms_rad * per,
+        vacuum_only_rms_rad: vac.rms_rad * per,
+        raw_dephasing_rad: raw_last * per,
+        sigma_rad: sigma_rad * per,
+    }
+}
