@@ -215,7 +215,8 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
             .map(|e| format!(" +- {e:.2e}"))
             .unwrap_or_default()
     );
-    for (name, v) in &l.params {
+    for name in ["kappa", "p", "phi0", "time_scale", "eps"] {
+        let Some(v) = l.params.get(name) else { continue };
         let free = l.param_names.iter().any(|n| n == name);
         match (free, l.errors.get(name)) {
             (true, Some(e)) => s.push_str(&format!(
@@ -237,6 +238,19 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
         "    chi^2/dof = {:.5} ({:.1} / {}), ln L = {:.3}\n",
         l.chi2_dof, l.chi2, l.dof, l.ln_likelihood
     ));
+    if !l.prior_pulls.is_empty() {
+        let show = |m: &std::collections::BTreeMap<String, f64>| {
+            m.iter()
+                .map(|(k, u)| format!("{k} {u:+.2}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        s.push_str(&format!(
+            "    vacuum prior pulls (prior sigmas): {}; vacuum-only fit: {}\n",
+            show(&l.prior_pulls),
+            show(&l.vacuum_only_prior_pulls)
+        ));
+    }
     s.push_str(&format!(
         "    vacuum-only fit (same free vacuum parameters): Delta chi^2 = {:.4e}, significance {:.1} sigma ({})\n",
         l.delta_chi2_vs_vacuum,

@@ -177,7 +177,12 @@ pub struct JointFit {
     pub free: Vec<Param>,
     /// Every parameter at the optimum (internal form).
     pub full: [f64; 5],
+    /// chi^2 of the samples and the priors' pulls together (what the fit minimises).
     pub chi2: f64,
+    /// chi^2 of the samples alone.
+    pub chi2_data: f64,
+    /// The prior pulls at the optimum.
+    pub pulls: Vec<(Param, f64)>,
     pub n: usize,
     pub dof: usize,
     /// The fitted sigma (orbital rad; sigma fitted only): `sqrt(chi^2_unweighted / dof)`.
@@ -307,10 +312,13 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
     let raw = j.raw_residuals(&run.x)?;
     let rms_rad = (raw.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
     let max_abs_rad = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let full = j.full(&run.x);
+    let pulls = j.pulls(&full);
+    let chi2_data = run.chi2 - pulls.iter().map(|(_, u)| u * u).sum::<f64>();
     let sigma_hat = j
         .data
         .sigma_fitted
-        .then(|| (run.chi2 / dof as f64).sqrt());
+        .then(|| (chi2_data / dof as f64).sqrt());
     let scale = sigma_hat.map_or(1.0, |s| s * s);
     let cov = if k == 0 {
         Some(DMatrix::zeros(0, 0))
@@ -319,8 +327,10 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
     };
     Ok(JointFit {
         free: j.free.clone(),
-        full: j.full(&run.x),
+        full,
         chi2: run.chi2,
+        chi2_data,
+        pulls,
         n,
         dof,
         sigma_hat,
@@ -448,10 +458,14 @@ pub struct NoiseVerdictInputs {
     pub significance: f64,
     /// Why the fitted parameters are unphysical (empty: physical).
     pub unphysical: Vec<String>,
+    /// The vacuum priors' pulls at the optimum (name, pull in prior sigmas).
+    pub pulls: Vec<(String, f64)>,
 }
 
 /// The verdict on noisy data, a pure function:
 /// - the fit did not converge: `not-converged`;
+/// - a vacuum parameter pulled beyond `prior_pull_max` prior sigmas: `out-of-class` (the
+///   data demand a vacuum the prior excludes);
 /// - sigma known and chi^2/dof above `1 + chi2_sigma sqrt(2/dof)`: `out-of-class` (drag and
 ///   vacuum together cannot explain the data down to their noise);
 /// - the likelihood ratio below `detect_sigma`: `null`;
@@ -464,6 +478,20 @@ pub fn decide_noise(v: &NoiseVerdictInputs, a: &AuditSpec) -> (&'static str, Vec
             "the joint fit stopped before converging: no verdict; raise fit.lm_iters".to_string(),
         );
         return ("not-converged", reasons);
+    }
+    let pulled: Vec<String> = v
+        .pulls
+        .iter()
+        .filter(|(_, u)| !(u.abs() <= a.prior_pull_max))
+        .map(|(n, u)| format!("{n} {u:+.1}"))
+        .collect();
+    if !pulled.is_empty() {
+        reasons.push(format!(
+            "the fit pulls the vacuum beyond its prior ({} prior sigma; limit audit.prior_pull_max = {}): the data demand a vacuum the prior excludes; the force is out of class, or the prior is wrong",
+            pulled.join(", "),
+            a.prior_pull_max
+        ));
+        return ("out-of-class", reasons);
     }
     if v.sigma_known && v.chi2_dof > limit {
         reasons.push(format!(

@@ -121,6 +121,9 @@ pub struct Joint<'a> {
     pub base: [f64; 5],
     /// Internal bounds of every parameter.
     pub bounds: [[f64; 2]; 5],
+    /// Gaussian priors `(mean, sigma)` (internal form) on free parameters: each adds the
+    /// residual row `(x - mean) / sigma` (a pull) after the samples'.
+    pub prior: [Option<[f64; 2]>; 5],
 }
 
 impl<'a> Joint<'a> {
@@ -150,6 +153,7 @@ impl<'a> Joint<'a> {
             free,
             base,
             bounds,
+            prior: [None; 5],
         };
         // the model at the starts over (at most) its first orbit
         let t_orb = 2.0 * PI / val(j.base[Param::LnTimeScale.index()].exp());
@@ -233,13 +237,31 @@ impl<'a> Joint<'a> {
         Ok(dense_phase(&ch, &tm)?.into_iter().map(|p| p + phi0).collect())
     }
 
-    /// Weighted residuals `(m_i - d_i) / sigma_i` at the first `n` samples.
+    /// Weighted residuals `(m_i - d_i) / sigma_i` at the first `n` samples, then the pulls
+    /// of the free parameters' priors.
     pub fn residuals<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
         let m = self.model(x, n)?;
-        Ok(m.into_iter()
+        let mut r: Vec<T> = m
+            .into_iter()
             .enumerate()
             .map(|(i, mi)| (mi - self.d[i]) * self.data.inv_sigma[i])
-            .collect())
+            .collect();
+        for p in &self.free {
+            if let Some([mean, w]) = self.prior[p.index()] {
+                r.push((x[p.index()] - mean) * (1.0 / w));
+            }
+        }
+        Ok(r)
+    }
+
+    /// The prior pulls `(x - mean) / sigma` of the free parameters that have priors.
+    pub fn pulls(&self, full: &[f64; 5]) -> Vec<(Param, f64)> {
+        self.free
+            .iter()
+            .filter_map(|p| {
+                self.prior[p.index()].map(|[m, w]| (*p, (full[p.index()] - m) / w))
+            })
+            .collect()
     }
 
     /// `chi^2` (weighted sum of squares) at free parameters `x` over the first `n` samples.
@@ -248,7 +270,7 @@ impl<'a> Joint<'a> {
         Ok(r.iter().map(|v| v * v).sum())
     }
 
-    /// Unweighted residuals (rad of orbital phase) over every sample.
+    /// Unweighted residuals (rad of orbital phase) over every sample (no prior rows).
     pub fn raw_residuals(&self, x: &[f64]) -> Result<Vec<f64>> {
         let m = self.model::<f64>(&self.full(x), self.n())?;
         Ok(m.iter().zip(&self.d).map(|(a, b)| a - b).collect())

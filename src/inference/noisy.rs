@@ -31,7 +31,12 @@ pub struct LikelihoodReport {
     pub errors: BTreeMap<String, f64>,
     /// Correlation matrix of the free parameters (`param_names` order).
     pub correlation: Vec<Vec<f64>>,
+    /// chi^2 of the samples (the priors' pulls apart).
     pub chi2: f64,
+    /// The vacuum priors' pulls `(x - prior mean) / prior sigma` at the drag fit, and at the
+    /// vacuum-only fit (empty without priors).
+    pub prior_pulls: BTreeMap<String, f64>,
+    pub vacuum_only_prior_pulls: BTreeMap<String, f64>,
     pub dof: usize,
     pub chi2_dof: f64,
     /// `ln L` at the optimum (with its normalisation `-sum ln(sqrt(2 pi) sigma_i)`).
@@ -45,7 +50,8 @@ pub struct LikelihoodReport {
     /// The fitted sigma's 1-sigma error (`sigma / sqrt(2 dof)`; fitted sigma only).
     pub sigma_err_rad: Option<f64>,
     /// chi^2 of the vacuum-only fit minus that of the drag fit (same free vacuum
-    /// parameters; in units of the drag fit's sigma when sigma is fitted).
+    /// parameters, priors' pulls included; in units of the drag fit's sigma when sigma is
+    /// fitted).
     pub delta_chi2_vs_vacuum: f64,
     /// Its Gaussian-equivalent significance (two-sided), Wilks' chi^2_2 approximation.
     pub significance_sigma: f64,
@@ -219,7 +225,16 @@ pub fn fit(
     let fwd = &prep.forward;
     let (base, bounds) = base_and_bounds(plan, lp);
     let free = free_params(lp);
-    let j = Joint::new(fwd, &data, true, free, base, bounds)?;
+    let mut j = Joint::new(fwd, &data, true, free, base, bounds)?;
+    for (vp, p) in [
+        (lp.phi0, Param::Phi0),
+        (lp.time_scale, Param::LnTimeScale),
+        (lp.eps, Param::LnEps),
+    ] {
+        if let Some(w) = vp.prior {
+            j.prior[p.index()] = Some([p.internal(vp.value), w]);
+        }
+    }
     let max_iter = plan.spec.fit.lm_iters;
     progress("the vacuum-only fit (growing spans)");
     let vac = joint::fit_vacuum(&j, max_iter)?;
@@ -242,7 +257,12 @@ pub fn fit(
     let scale = fitj.sigma_hat.map_or(1.0, |s| 1.0 / (s * s));
     let dchi2 = (vac.chi2 - fitj.chi2) * scale;
     let z = joint::significance(dchi2, 2);
-    let chi2_dof = fitj.chi2 * scale / fitj.dof as f64;
+    let chi2_dof = fitj.chi2_data * scale / fitj.dof as f64;
+    let pulls: Vec<(String, f64)> = fitj
+        .pulls
+        .iter()
+        .map(|(p, u)| (p.name().to_string(), *u))
+        .collect();
     // the audit's physical range, and parameters pinned at a bound
     let a = &plan.spec.audit;
     let [tl, th] = physical_range(a);
@@ -273,6 +293,7 @@ pub fn fit(
             dof: fitj.dof,
             significance: z,
             unphysical: unphysical.clone(),
+            pulls: pulls.clone(),
         },
         a,
     );
@@ -320,10 +341,16 @@ pub fn fit(
         params: named(&fitj, true),
         errors,
         correlation: fitj.correlation().unwrap_or_default(),
-        chi2: fitj.chi2 * scale,
+        chi2: fitj.chi2_data * scale,
+        prior_pulls: pulls.into_iter().collect(),
+        vacuum_only_prior_pulls: vac
+            .pulls
+            .iter()
+            .map(|(p, u)| (p.name().to_string(), *u))
+            .collect(),
         dof: fitj.dof,
         chi2_dof,
-        ln_likelihood: -0.5 * fitj.chi2 * scale + ln_norm,
+        ln_likelihood: -0.5 * fitj.chi2_data * scale + ln_norm,
         samples: fitj.n,
         sigma_mode: match lp.sigma {
             SigmaPlan::Known(_) => "known",

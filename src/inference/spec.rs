@@ -263,6 +263,25 @@ pub struct VacuumSpec {
     /// Bounds on eps (default: 0.5 .. 2 x the system's).
     #[serde(default)]
     pub eps_bounds: Option<[f64; 2]>,
+    /// Gaussian priors on the free vacuum parameters, centred on their values above
+    /// (absent: flat within the bounds). Needs a known sigma.
+    #[serde(default)]
+    pub prior: Option<VacuumPrior>,
+}
+
+/// 1-sigma widths of the vacuum priors.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VacuumPrior {
+    /// rad, of the history's phase.
+    #[serde(default)]
+    pub phi0: Option<f64>,
+    /// Relative (of ln time_scale).
+    #[serde(default)]
+    pub time_scale: Option<f64>,
+    /// Relative (of ln eps).
+    #[serde(default)]
+    pub eps: Option<f64>,
 }
 fn d_phi0_bounds() -> [f64; 2] {
     [-2.0 * std::f64::consts::PI, 2.0 * std::f64::consts::PI]
@@ -591,6 +610,10 @@ pub struct AuditSpec {
     /// `sqrt(2 / dof)`, chi^2/dof may lie above 1 before the class is rejected.
     #[serde(default = "d_five")]
     pub chi2_sigma: f64,
+    /// With vacuum priors: the largest pull (prior sigmas) a fitted vacuum parameter may
+    /// take before the class is rejected (the data demand a vacuum the prior excludes).
+    #[serde(default = "d_five")]
+    pub prior_pull_max: f64,
 }
 fn d_five() -> f64 {
     5.0
@@ -620,6 +643,7 @@ impl Default for AuditSpec {
             p_tol: d_p_tol(),
             detect_sigma: d_five(),
             chi2_sigma: d_five(),
+            prior_pull_max: d_five(),
         }
     }
 }
@@ -734,6 +758,9 @@ pub struct VacuumParam {
     pub free: bool,
     pub value: f64,
     pub bounds: [f64; 2],
+    /// The Gaussian prior's 1-sigma width (internal form: rad for phi0, relative for the
+    /// others), centred on `value`.
+    pub prior: Option<f64>,
 }
 
 /// The likelihood mode: the noise model and the vacuum's nuisance parameters.
@@ -1341,6 +1368,15 @@ impl FitSpec {
                 "must be finite and > 0",
             );
         }
+        for (name, v) in [
+            ("audit.detect_sigma", self.audit.detect_sigma),
+            ("audit.chi2_sigma", self.audit.chi2_sigma),
+            ("audit.prior_pull_max", self.audit.prior_pull_max),
+        ] {
+            if !finite_pos(v) {
+                return bad(name, v.to_string(), "must be finite and > 0");
+            }
+        }
         if !(self.audit.p_tol >= 0.0 && self.audit.p_tol < 1.0) {
             return bad(
                 "audit.p_tol",
@@ -1441,6 +1477,7 @@ impl FitSpec {
             time_scale_bounds: d_ts_bounds(),
             eps: None,
             eps_bounds: None,
+            prior: None,
         });
         let is_free = |n: VacuumName| v.free.contains(&n);
         let check = |name: &str, value: f64, b: [f64; 2], positive: bool| -> Result<()> {
@@ -1465,6 +1502,33 @@ impl FitSpec {
         check("phi0", v.phi0, v.phi0_bounds, false)?;
         check("time_scale", v.time_scale, v.time_scale_bounds, true)?;
         check("eps", eps, eps_b, true)?;
+        let pr = v.prior.unwrap_or(VacuumPrior {
+            phi0: None,
+            time_scale: None,
+            eps: None,
+        });
+        for (name, w, free) in [
+            ("phi0", pr.phi0, is_free(VacuumName::Phi0)),
+            ("time_scale", pr.time_scale, is_free(VacuumName::TimeScale)),
+            ("eps", pr.eps, is_free(VacuumName::Eps)),
+        ] {
+            let Some(w) = w else { continue };
+            if !(w.is_finite() && w > 0.0) {
+                return Err(Error::msg(format!(
+                    "field `vacuum.prior.{name}` = {w}: a prior width must be finite and > 0"
+                )));
+            }
+            if !free {
+                return Err(Error::msg(format!(
+                    "field `vacuum.prior.{name}`: a prior on a fixed parameter does nothing: free it in vacuum.free or drop the prior"
+                )));
+            }
+            if sigma == SigmaPlan::Fitted {
+                return Err(Error::msg(format!(
+                    "field `vacuum.prior.{name}`: priors need a known sigma ([noise] sigma = a number or \"column\")"
+                )));
+            }
+        }
         Ok(Some(LikelihoodPlan {
             sigma,
             seed: self.noise.as_ref().map_or(d_noise_seed(), |n| n.seed),
@@ -1473,16 +1537,19 @@ impl FitSpec {
                 free: is_free(VacuumName::Phi0),
                 value: v.phi0 / per,
                 bounds: [v.phi0_bounds[0] / per, v.phi0_bounds[1] / per],
+                prior: pr.phi0.map(|w| w / per),
             },
             time_scale: VacuumParam {
                 free: is_free(VacuumName::TimeScale),
                 value: v.time_scale,
                 bounds: v.time_scale_bounds,
+                prior: pr.time_scale,
             },
             eps: VacuumParam {
                 free: is_free(VacuumName::Eps),
                 value: eps,
                 bounds: eps_b,
+                prior: pr.eps,
             },
         }))
     }
