@@ -216,19 +216,26 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
             .unwrap_or_default()
     );
     for name in ["kappa", "p", "phi0", "time_scale", "eps"] {
-        let Some(v) = l.params.get(name) else { continue };
+        let Some(v) = l.params.get(name) else {
+            continue;
+        };
         let free = l.param_names.iter().any(|n| n == name);
         match (free, l.errors.get(name)) {
             (true, Some(e)) => s.push_str(&format!(
                 "    {name:<10} = {v:>16.9e} +- {e:.3e}  ({:.3e} relative)\n",
                 e / v.abs()
             )),
-            (true, None) => s.push_str(&format!("    {name:<10} = {v:>16.9e} (no error: singular Fisher matrix)\n")),
+            (true, None) => s.push_str(&format!(
+                "    {name:<10} = {v:>16.9e} (no error: singular Fisher matrix)\n"
+            )),
             (false, _) => s.push_str(&format!("    {name:<10} = {v:>16.9e} (fixed)\n")),
         }
     }
     if !l.correlation.is_empty() {
-        s.push_str(&format!("    correlation ({}):\n", l.param_names.join(", ")));
+        s.push_str(&format!(
+            "    correlation ({}):\n",
+            l.param_names.join(", ")
+        ));
         for row in &l.correlation {
             let cells: Vec<String> = row.iter().map(|c| format!("{c:+.3}")).collect();
             s.push_str(&format!("      [{}]\n", cells.join(" ")));

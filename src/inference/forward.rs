@@ -157,15 +157,9 @@ impl Forward {
             None => Ok(*z),
             Some(th) => shift(&rate, th, z, z, h * 0.5, false, T::zero()).map(|s| s.0),
         };
-        chain::run_hooked(
-            arm,
-            &self.rule,
-            &self.sys,
-            z0,
-            t_end,
-            half,
-            |_, w, h| half(w, h),
-        )
+        chain::run_hooked(arm, &self.rule, &self.sys, z0, t_end, half, |_, w, h| {
+            half(w, h)
+        })
     }
 
     /// The direct model's angles on a grid of one initial orbital period (f64 only).

@@ -106,7 +106,12 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
     if let (Some(lp), DataPlan::Truth(_), None) = (&plan.likelihood, &plan.data, data_override) {
         if let SigmaPlan::Known(sig) = lp.sigma {
             let z = crate::inference::noise::standard_normals(lp.seed, data.t.len());
-            let noisy: Vec<f64> = data.phase.iter().zip(&z).map(|(p, n)| p + sig * n).collect();
+            let noisy: Vec<f64> = data
+                .phase
+                .iter()
+                .zip(&z)
+                .map(|(p, n)| p + sig * n)
+                .collect();
             data = PhaseHistory {
                 phase: noisy,
                 source: format!(
@@ -163,7 +168,12 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
 /// system's vacuum phase over the first orbits (where no plausible drag can act yet).
 /// `tol`: the largest phase mismatch tolerated at the start (rad; 0.05 for noiseless data,
 /// widened by 5 sigma for noisy ones).
-pub fn check_data(sys: &System, data: &PhaseHistory, vacuum: &PhaseHistory, tol: f64) -> Result<()> {
+pub fn check_data(
+    sys: &System,
+    data: &PhaseHistory,
+    vacuum: &PhaseHistory,
+    tol: f64,
+) -> Result<()> {
     let src = &data.source;
     let t_first = data.t[0];
     if t_first.abs() > 1e-9 {

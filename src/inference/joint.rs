@@ -7,9 +7,11 @@
 //! `(J^T J + lambda diag(J^T J)) dx = -J^T r` makes the step independent of each
 //! parameter's units (ln kappa against a time scale known to 1e-7), and the converged
 //! normal matrix is the Fisher matrix itself, so the errors cost nothing extra. Steps are
-//! projected onto the bounds. Convergence: a step below 1e-3 of the parameters' 1-sigma
-//! errors (`dx^T F dx < 1e-6`, F the Fisher matrix in units of the fitted sigma), or no step
-//! that lowers chi^2 while the Newton decrement `g^T F^-1 g` is below 1e-6.
+//! projected onto the bounds. Convergence: a step below 1e-2 of the parameters' 1-sigma
+//! errors (`dx^T F dx < 1e-4`, F the Fisher matrix in units of the fitted sigma), or no step
+//! that lowers chi^2 while the Newton decrement `g^T F^-1 g` (the chi^2 a Newton step would
+//! still gain) is below 1e-3: statistically nothing, and on noiseless data (sigma fitted
+//! to the model's own ~5e-4 rad) the last digits of chi^2 are the forward model's rounding.
 //!
 //! A time scale or eps off by 1e-4 dephases the whole span by radians, where chi^2 has
 //! many local minima a turn apart. The fit therefore grows its span: the free vacuum
@@ -129,12 +131,10 @@ pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
                 x = xn;
                 run.chi2 = c2;
                 accepted = true;
-                if metric < 1e-6 {
+                if metric < 1e-4 {
                     run.converged = true;
-                    run.status = format!(
-                        "converged: the last step was {:.1e} sigma",
-                        metric.sqrt()
-                    );
+                    run.status =
+                        format!("converged: the last step was {:.1e} sigma", metric.sqrt());
                 }
                 break;
             }
@@ -153,9 +153,9 @@ pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
                 .clone()
                 .cholesky()
                 .map(|c| (g.transpose() * c.solve(&g))[(0, 0)] / s2);
-            run.converged = dec.is_some_and(|d| d < 1e-6);
+            run.converged = dec.is_some_and(|d| d < 1e-3);
             run.status = match dec {
-                Some(d) if d < 1e-6 => {
+                Some(d) if d < 1e-3 => {
                     format!("converged: no step lowers chi^2 (Newton decrement {d:.1e})")
                 }
                 Some(d) => format!("stalled: no step lowers chi^2, Newton decrement {d:.1e}"),
@@ -315,10 +315,7 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
     let full = j.full(&run.x);
     let pulls = j.pulls(&full);
     let chi2_data = run.chi2 - pulls.iter().map(|(_, u)| u * u).sum::<f64>();
-    let sigma_hat = j
-        .data
-        .sigma_fitted
-        .then(|| (chi2_data / dof as f64).sqrt());
+    let sigma_hat = j.data.sigma_fitted.then(|| (chi2_data / dof as f64).sqrt());
     let scale = sigma_hat.map_or(1.0, |s| s * s);
     let cov = if k == 0 {
         Some(DMatrix::zeros(0, 0))
@@ -499,7 +496,10 @@ pub fn decide_noise(v: &NoiseVerdictInputs, a: &AuditSpec) -> (&'static str, Vec
             v.chi2_dof, a.chi2_sigma
         ));
         if !v.unphysical.is_empty() {
-            reasons.push(format!("unphysical parameters: {}", v.unphysical.join(", ")));
+            reasons.push(format!(
+                "unphysical parameters: {}",
+                v.unphysical.join(", ")
+            ));
         }
         return ("out-of-class", reasons);
     }
@@ -511,7 +511,10 @@ pub fn decide_noise(v: &NoiseVerdictInputs, a: &AuditSpec) -> (&'static str, Vec
         return ("null", reasons);
     }
     if !v.unphysical.is_empty() {
-        reasons.push(format!("unphysical parameters: {}", v.unphysical.join(", ")));
+        reasons.push(format!(
+            "unphysical parameters: {}",
+            v.unphysical.join(", ")
+        ));
         return ("out-of-class", reasons);
     }
     reasons.push(format!(

@@ -227,14 +227,15 @@ impl<'a> Joint<'a> {
         let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
         let t_last = self.data.t[n - 1];
         let t_end = val(s) * t_last + window_margin(&self.fwd.rule);
-        let ch = self.fwd.chain_with(
-            self.drag.then_some(&theta[..]),
-            Some(eps),
-            t_end,
-        )?;
+        let ch = self
+            .fwd
+            .chain_with(self.drag.then_some(&theta[..]), Some(eps), t_end)?;
         let tm: Vec<T> = self.data.t[..n].iter().map(|&t| s * t).collect();
         let phi0 = x[Param::Phi0.index()];
-        Ok(dense_phase(&ch, &tm)?.into_iter().map(|p| p + phi0).collect())
+        Ok(dense_phase(&ch, &tm)?
+            .into_iter()
+            .map(|p| p + phi0)
+            .collect())
     }
 
     /// Weighted residuals `(m_i - d_i) / sigma_i` at the first `n` samples, then the pulls
@@ -258,9 +259,7 @@ impl<'a> Joint<'a> {
     pub fn pulls(&self, full: &[f64; 5]) -> Vec<(Param, f64)> {
         self.free
             .iter()
-            .filter_map(|p| {
-                self.prior[p.index()].map(|[m, w]| (*p, (full[p.index()] - m) / w))
-            })
+            .filter_map(|p| self.prior[p.index()].map(|[m, w]| (*p, (full[p.index()] - m) / w)))
             .collect()
     }
 
@@ -332,16 +331,14 @@ pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
     }
     let ang: Vec<T> = ch.z.iter().map(|z| z[1].atan2(z[0])).collect();
     // the angular velocity L / r^2 of each endpoint state, and its mean motion (f64)
-    let rate: Vec<T> = ch
-        .z
-        .iter()
-        .map(|z| (z[0] * z[3] - z[1] * z[2]) / (z[0] * z[0] + z[1] * z[1]))
-        .collect();
-    let omega: Vec<f64> = ch
-        .z
-        .iter()
-        .map(|z| semi_major(&vals(z)).powf(-1.5))
-        .collect();
+    let rate: Vec<T> =
+        ch.z.iter()
+            .map(|z| (z[0] * z[3] - z[1] * z[2]) / (z[0] * z[0] + z[1] * z[1]))
+            .collect();
+    let omega: Vec<f64> =
+        ch.z.iter()
+            .map(|z| semi_major(&vals(z)).powf(-1.5))
+            .collect();
     // unwrapped endpoint phases
     let mut phi: Vec<T> = Vec::with_capacity(nw + 1);
     phi.push(ang[0]);
@@ -372,9 +369,7 @@ pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
         let h10 = s3 - s2 * 2.0 + s;
         let h01 = s2 * 3.0 - s3 * 2.0;
         let h11 = s3 - s2;
-        out.push(
-            h00 * phi[n] + h10 * h * rate[n] + h01 * phi[n + 1] + h11 * h * rate[n + 1],
-        );
+        out.push(h00 * phi[n] + h10 * h * rate[n] + h01 * phi[n + 1] + h11 * h * rate[n + 1]);
     }
     Ok(out)
 }
@@ -409,7 +404,10 @@ mod tests {
         let sys = System::paper();
         let t_end = sys.t_end(0.9);
         let truth = Truth::solve(&sys, &law_with(&sys, 3e-8, 1.0, 0.0), t_end, 1e-13).unwrap();
-        let mut ch = Chain { t: vec![], z: vec![] };
+        let mut ch = Chain {
+            t: vec![],
+            z: vec![],
+        };
         let mut t = t_end - 30.0 * 2.65;
         while t < t_end {
             let z = truth.state_at(t).unwrap();
@@ -429,6 +427,9 @@ mod tests {
             .map(|(&t, g)| (truth.phase_at(t).unwrap() - g - p0).abs())
             .fold(0.0f64, f64::max);
         assert!(worst < 1e-6, "dense output off the truth by {worst:e} rad");
-        eprintln!("dense output: worst {worst:.2e} rad over {} windows", ch.windows());
+        eprintln!(
+            "dense output: worst {worst:.2e} rad over {} windows",
+            ch.windows()
+        );
     }
 }

@@ -194,7 +194,11 @@ fn free_params(lp: &LikelihoodPlan) -> Vec<Param> {
 }
 
 fn named(fit: &JointFit, lp_all: bool) -> BTreeMap<String, f64> {
-    let params: &[Param] = if lp_all { &Param::ALL } else { &Param::ALL[2..] };
+    let params: &[Param] = if lp_all {
+        &Param::ALL
+    } else {
+        &Param::ALL[2..]
+    };
     params
         .iter()
         .map(|p| (p.name().to_string(), p.natural(fit.full[p.index()])))
@@ -320,7 +324,11 @@ pub fn fit(
         .inv_sigma
         .iter()
         .map(|w| {
-            let sigma = if data.sigma_fitted { sigma_rad } else { 1.0 / w };
+            let sigma = if data.sigma_fitted {
+                sigma_rad
+            } else {
+                1.0 / w
+            };
             -(std::f64::consts::TAU.sqrt() * sigma).ln()
         })
         .sum();

@@ -1001,7 +1001,10 @@ impl FitSpec {
             }
             UnitSystem::Physical => {
                 let Some(m) = s.mass else {
-                    return bad("mass", "units = \"physical\" needs the total mass in solar masses");
+                    return bad(
+                        "mass",
+                        "units = \"physical\" needs the total mass in solar masses",
+                    );
                 };
                 Ok(Some(match (s.r0, s.f_gw0) {
                     (Some(_), Some(_)) => {
@@ -1397,11 +1400,19 @@ impl FitSpec {
         };
         if likelihood.is_some() {
             let why = if rate.is_free() {
-                Some(("model.rate", format!("{:?}", self.model.rate.name()), "the likelihood mode ([noise] or [vacuum] free) fits the power law"))
+                Some((
+                    "model.rate",
+                    format!("{:?}", self.model.rate.name()),
+                    "the likelihood mode ([noise] or [vacuum] free) fits the power law",
+                ))
             } else if direct {
                 Some(("model.entry", entry_name.clone(), "the likelihood mode needs exact derivatives: entry = \"generator\" or \"shift\""))
             } else if self.model.arm.starts_with("j2k-") {
-                Some(("model.arm", format!("{:?}", self.model.arm), "the likelihood mode needs exact derivatives: a j2 or j1 arm"))
+                Some((
+                    "model.arm",
+                    format!("{:?}", self.model.arm),
+                    "the likelihood mode needs exact derivatives: a j2 or j1 arm",
+                ))
             } else {
                 None
             };
@@ -1409,8 +1420,15 @@ impl FitSpec {
                 return bad(f, v, w);
             }
         }
-        if physical.is_none() && self.data.phase == Some(PhaseKind::Gw) && self.data.source == DataSource::Truth {
-            return bad("data.phase", "\"gw\"".into(), "synthesised data in code units hold the orbital phase");
+        if physical.is_none()
+            && self.data.phase == Some(PhaseKind::Gw)
+            && self.data.source == DataSource::Truth
+        {
+            return bad(
+                "data.phase",
+                "\"gw\"".into(),
+                "synthesised data in code units hold the orbital phase",
+            );
         }
         Ok(FitPlan {
             spec: self,
@@ -1465,7 +1483,10 @@ impl FitSpec {
                 SigmaPlan::Known(v / per)
             }
         };
-        if sigma == SigmaPlan::Fitted && self.data.source == DataSource::Truth && self.noise.is_none() {
+        if sigma == SigmaPlan::Fitted
+            && self.data.source == DataSource::Truth
+            && self.noise.is_none()
+        {
             // noiseless synthesised data with free vacuum parameters: sigma is the model's
             // own error, fitted
         }

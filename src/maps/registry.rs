@@ -47,8 +47,7 @@ pub trait FitArm: ArmFamily + Clone + std::fmt::Debug {
     }
     /// [`FitArm::lift`] with the radiation-reaction coupling `eps` replaced (a fitted vacuum
     /// parameter, SPEC 6; `None`: the arm's own).
-    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>)
-        -> Result<Self::Lifted<T>>;
+    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<Self::Lifted<T>>;
 }
 
 /// One row of the registry.
