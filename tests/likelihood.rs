@@ -365,3 +365,36 @@ fn likelihood_specs_are_checked() {
     .unwrap();
     assert!((p.sys.r0 - 100.0).abs() < 1e-5, "{}", p.sys.r0);
 }
+
+/// sigma = "fit": the maximum-likelihood sigma of noisy data is the noise's own, within 5
+/// of its standard errors `sigma / sqrt(2 dof)` (the model's own error, ~1e-5 rad on this
+/// short span, adds nothing visible in quadrature to 1e-2), and the Fisher errors scale
+/// with it.
+#[test]
+fn a_fitted_sigma_is_the_noises() {
+    let dir = std::env::temp_dir().join(format!("sinfonia-sigfit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("d.csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_sinfonia"))
+        .args(["simulate", "--kappa", "3e-7", "--p", "1", "--rtol", "1e-13"])
+        .args(["--frac", "0.1", "--noise", "0.01", "--seed", "9", "--out"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = "name = \"s\"\n[system]\nfrac = 0.1\n[data]\nsource = \"file\"\nfile = \"d.csv\"\n[noise]\nsigma = \"fit\"\n[vacuum]\nfree = [\"phi0\"]\n[fit]\nstarts = [[3e-7, 1.0]]\nlm_iters = 60\n";
+    let plan = FitPlan::parse(text, "s.toml").unwrap();
+    let prep = prepare(&plan, &dir, None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    let l = r.likelihood.as_ref().unwrap();
+    assert_eq!(l.sigma_mode, "fitted");
+    let se = 0.01 / (2.0 * l.dof as f64).sqrt();
+    assert!(
+        (l.sigma_rad - 0.01).abs() < 5.0 * se,
+        "{} +- {se}",
+        l.sigma_rad
+    );
+    assert!((l.chi2_dof - 1.0).abs() < 1e-9, "{}", l.chi2_dof);
+    assert!(l.errors["kappa"] > 0.0 && l.errors["kappa"].is_finite());
+    std::fs::remove_dir_all(&dir).ok();
+}

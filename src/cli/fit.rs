@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 pub struct FitArgs {
     /// Fit spec (TOML), e.g. fits/paper-drag.toml.
     pub spec: PathBuf,
-    /// A phase history `t,phase` (SPEC units, from t = 0 and z0 of the spec's system) that
-    /// replaces the spec's data source.
+    /// A phase history `t,phase[,sigma]` in the spec's units and phase (with the vacuum
+    /// fixed: from t = 0 and z0 of the spec's system) that replaces the spec's data source.
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Write the result JSON here.
@@ -294,6 +294,48 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
     s
 }
 
+/// The likelihood fits' residuals in bins (the mean of each bin of samples, so that the
+/// structure shows through the noise): the vacuum-only fit (the dephasing that survives
+/// the vacuum re-fit) and the drag fit, as `DIR/<name>-likelihood-residuals.png`.
+pub(crate) fn likelihood_plot(dir: &Path, name: &str, r: &FitReport) -> Result<Option<PathBuf>> {
+    let Some(s) = &r.series else { return Ok(None) };
+    let bin = (s.t.len() / 1500).max(1);
+    let binned = |y: &[f64]| -> (Vec<f64>, Vec<f64>) {
+        s.t.chunks(bin)
+            .zip(y.chunks(bin))
+            .map(|(t, v)| {
+                (
+                    t.iter().sum::<f64>() / t.len() as f64,
+                    v.iter().sum::<f64>() / v.len() as f64,
+                )
+            })
+            .unzip()
+    };
+    let (tv, yv) = binned(&s.vacuum);
+    let (td, yd) = binned(&s.drag);
+    let path = dir.join(format!("{name}-likelihood-residuals.png"));
+    plot::lines(
+        &path,
+        &[
+            Series {
+                name: "data - vacuum-only fit (vacuum re-fitted)".into(),
+                x: tv,
+                y: yv,
+            },
+            Series {
+                name: "data - drag + vacuum fit".into(),
+                x: td,
+                y: yd,
+            },
+        ],
+        "t (code units)",
+        &format!("residual, mean of {bin} samples (rad, orbital)"),
+        &format!("{name}: what the vacuum re-fit leaves, and the drag fit"),
+        false,
+    )?;
+    Ok(Some(path))
+}
+
 /// Dephasing against the vacuum truth of the data, the vacuum model and the fitted model,
 /// and the fitted model's residual, as two PNGs in `dir`.
 pub(crate) fn dephasing_plots(
@@ -483,6 +525,9 @@ pub fn run(a: &FitArgs) -> Result<()> {
         ));
         for f in &rate_files {
             wrote.push(format!("  wrote {}", f.display()));
+        }
+        if let Some(p) = likelihood_plot(d, name, &r)? {
+            wrote.push(format!("  wrote {}", p.display()));
         }
     }
     out!("{}", summary(&r))?;

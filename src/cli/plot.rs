@@ -144,6 +144,16 @@ fn edges(c: &[f64], log: bool) -> Vec<f64> {
     e
 }
 
+/// A tick within rounding of zero on an axis of extent `range` is zero (a linear axis from
+/// -0.1 to 0.1 puts its middle tick at -1.4e-17, not at 0).
+fn snap(v: f64, range: f64) -> f64 {
+    if v.abs() <= 1e-9 * range.abs() {
+        0.0
+    } else {
+        v
+    }
+}
+
 fn fmt_tick(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
@@ -502,8 +512,8 @@ fn draw_lines(
                 .configure_mesh()
                 .x_desc(x_label)
                 .y_desc(y_label)
-                .x_label_formatter(&|v| fmt_tick(*v))
-                .y_label_formatter(&|v| fmt_tick(*v))
+                .x_label_formatter(&|v| fmt_tick(snap(*v, x1 - x0)))
+                .y_label_formatter(&|v| fmt_tick(snap(*v, $yhi - $ylo)))
                 .label_style(("sans-serif", 18))
                 .axis_desc_style(("sans-serif", 22))
                 .light_line_style(RGBColor(235, 235, 235))

@@ -297,6 +297,9 @@ pub struct FitReport {
     /// correlation matrix, chi^2/dof, the likelihood ratio against the vacuum-only fit.
     #[serde(flatten)]
     pub likelihood: Option<crate::inference::noisy::LikelihoodReport>,
+    /// The likelihood fits' residuals at every sample (for plots; not in the JSON).
+    #[serde(skip)]
+    pub series: Option<crate::inference::noisy::ResidualSeries>,
 }
 
 /// One row of the recovered-rate table.
@@ -1043,6 +1046,7 @@ fn noisy_report(
         theta: o.theta,
         free_rate: None,
         likelihood: Some(o.report),
+        series: Some(o.series),
     })
 }
 
@@ -1123,6 +1127,7 @@ pub fn fit_and_audit(
         theta,
         free_rate,
         likelihood: None,
+        series: None,
     };
     Ok(report)
 }

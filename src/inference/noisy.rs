@@ -121,6 +121,17 @@ pub struct NoisyOutcome {
     pub jacobians: u64,
     pub runs: Vec<StartRun>,
     pub report: LikelihoodReport,
+    pub series: ResidualSeries,
+}
+
+/// The fits' residuals at every sample (code-unit times, orbital rad), for plots.
+#[derive(Clone, Debug, Default)]
+pub struct ResidualSeries {
+    pub t: Vec<f64>,
+    /// The drag fit's residual (data minus model: noise where the fit is good).
+    pub drag: Vec<f64>,
+    /// The vacuum-only fit's residual: the dephasing that survives the vacuum re-fit.
+    pub vacuum: Vec<f64>,
 }
 
 /// One start of the drag fit.
@@ -309,6 +320,12 @@ pub fn fit(
     // cost of one likelihood and one Jacobian at the optimum
     let jb = j.with(true, fitj.free.clone(), fitj.full);
     let xb = jb.start();
+    let vj = j.with(false, vac.free.clone(), vac.full);
+    let series = ResidualSeries {
+        t: data.t.clone(),
+        drag: jb.raw_residuals(&xb)?.iter().map(|r| -r).collect(),
+        vacuum: vj.raw_residuals(&vj.start())?.iter().map(|r| -r).collect(),
+    };
     let likelihood_eval_s = time3(|| jb.chi2(&xb, jb.n()).map(|_| ()))?;
     let jacobian_eval_s = time3(|| jb.jacobian(&xb, jb.n()).map(|_| ()))?;
     let sigma_rad = match lp.sigma {
@@ -404,6 +421,7 @@ pub fn fit(
             .map(|(start, fit)| StartRun { start, fit })
             .collect(),
         report,
+        series,
     })
 }
 
