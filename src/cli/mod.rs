@@ -6,6 +6,7 @@ use std::io::Write as _;
 
 pub mod bench;
 pub mod fit;
+pub mod forecast;
 pub mod landscape;
 pub mod plot;
 pub mod run;
@@ -34,6 +35,8 @@ pub enum Command {
     Fit(fit::FitArgs),
     /// Render the residual landscape over (kappa, p).
     Landscape(landscape::LandscapeArgs),
+    /// Forecast the minimum detectable drag amplitude against the phase noise.
+    Forecast(forecast::ForecastArgs),
 }
 
 /// Write formatted text to standard output and flush it; a closed or full stdout is an
@@ -95,6 +98,7 @@ pub fn main() -> i32 {
     let new_dir = match &cli.command {
         Command::Run(a) => Some(a.out.clone()),
         Command::Fit(a) => a.out.clone(),
+        Command::Forecast(a) => a.out.clone(),
         _ => None,
     }
     .filter(|d| !d.exists());
@@ -104,6 +108,7 @@ pub fn main() -> i32 {
         Command::Bench(a) => bench::run(&a),
         Command::Fit(a) => fit::run(&a),
         Command::Landscape(a) => landscape::run(&a),
+        Command::Forecast(a) => forecast::run(&a),
     };
     match res {
         Ok(()) => 0,

@@ -150,7 +150,7 @@ pub fn samples(h: &PhaseHistory, lp: &LikelihoodPlan, t_end: f64) -> Result<Samp
 }
 
 /// Every parameter's value and bounds (internal form) from the plan.
-fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64; 2]; 5]) {
+pub fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64; 2]; 5]) {
     let fit = &plan.spec.fit;
     let s0 = plan.starts[0];
     let ln = |b: [f64; 2]| [b[0].ln(), b[1].ln()];
@@ -173,7 +173,7 @@ fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64; 2];
 }
 
 /// The free parameters of the drag model (rate first, then the free vacuum ones).
-fn free_params(lp: &LikelihoodPlan) -> Vec<Param> {
+pub fn free_params(lp: &LikelihoodPlan) -> Vec<Param> {
     let mut f = vec![Param::LnKappa, Param::P];
     for (on, p) in [
         (lp.phi0.free, Param::Phi0),
