@@ -56,7 +56,12 @@ struct Draw {
     wall_s: f64,
 }
 
-fn fit_one(plan: &FitPlan, lp: &LikelihoodPlan, prep: &instrument::Prepared, data: &Samples) -> Draw {
+fn fit_one(
+    plan: &FitPlan,
+    lp: &LikelihoodPlan,
+    prep: &instrument::Prepared,
+    data: &Samples,
+) -> Draw {
     let t0 = Instant::now();
     let (base, bounds) = base_and_bounds(plan, lp);
     let j = Joint::new(&prep.forward, data, true, free_params(lp), base, bounds).expect("joint");
@@ -115,10 +120,7 @@ fn main() {
     let c = fit_one(&plan, &lp, &prep, &clean);
     println!(
         "noiseless fit: chi2 {:.4e} (vacuum-only {:.4e}), converged {}, {:.1} s",
-        c.drag.chi2,
-        c.vac.chi2,
-        c.drag.run.converged,
-        c.wall_s
+        c.drag.chi2, c.vac.chi2, c.drag.run.converged, c.wall_s
     );
     let free = c.drag.free.clone();
     let reference: Vec<f64> = free
@@ -134,7 +136,14 @@ fn main() {
     let t1 = Instant::now();
     let draws: Vec<Draw> = (1..=n_draws as u64)
         .into_par_iter()
-        .map(|seed| fit_one(&plan, &lp, &prep, &noisy(&prep.data, plan.t_end, sigma, Some(seed))))
+        .map(|seed| {
+            fit_one(
+                &plan,
+                &lp,
+                &prep,
+                &noisy(&prep.data, plan.t_end, sigma, Some(seed)),
+            )
+        })
         .collect();
     let wall_draws = t1.elapsed().as_secs_f64();
     let ok: Vec<&Draw> = draws
@@ -192,7 +201,14 @@ fn main() {
         let t2 = Instant::now();
         let null: Vec<Draw> = (1001..=1000 + n_null as u64)
             .into_par_iter()
-            .map(|seed| fit_one(&plan, &lp, &prep, &noisy(&prep.vacuum, plan.t_end, sigma, Some(seed))))
+            .map(|seed| {
+                fit_one(
+                    &plan,
+                    &lp,
+                    &prep,
+                    &noisy(&prep.vacuum, plan.t_end, sigma, Some(seed)),
+                )
+            })
             .collect();
         let wall_null = t2.elapsed().as_secs_f64();
         let mut dchi2: Vec<f64> = null.iter().map(|d| d.vac.chi2 - d.drag.chi2).collect();
@@ -227,7 +243,11 @@ fn main() {
         let ps: Vec<f64> = null.iter().map(|d| d.drag.natural()[1]).collect();
         println!(
             "  all Delta chi^2: {}",
-            dchi2.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(" ")
+            dchi2
+                .iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(" ")
         );
         println!(
             "  null drag fits: kappa median {:.3e} (range {:.3e} .. {:.3e}), p range {:.2} .. {:.2}",

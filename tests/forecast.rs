@@ -9,8 +9,10 @@ use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
 
-/// The paper's system over its first 5% of t_coal, a drag large enough (1e-6) that what
-/// survives the vacuum re-fit dwarfs the forward model's own error over so short a span.
+/// The paper's system over its first 5% of t_coal (4,232 samples) with a drag of 3e-7 (ten
+/// times the paper's): linear enough (measured: Delta chi^2 ratio 103.4 against 10x less;
+/// at 1e-6 it is 112, at 1e-5 240, the drag's own dephasing feeding back on the orbit), and
+/// far above the forward model's own error over so short a span.
 const SHORT: &str = r#"
 name = "forecast-short"
 
@@ -21,7 +23,7 @@ frac = 0.05
 
 [data]
 source = "truth"
-kappa = 1e-6
+kappa = 3e-7
 p = 1.0
 rtol = 1e-13
 dt_isco = 1.0
@@ -42,7 +44,7 @@ entry = "generator"
 
 [fit]
 method = "lm"
-starts = [[2e-7, 0.5]]
+starts = [[1e-7, 0.5]]
 kappa_bounds = [1e-14, 1e-2]
 p_bounds = [-60.0, 60.0]
 lm_iters = 60

@@ -30,7 +30,9 @@ pub struct ForecastArgs {
 /// Check the `--sigma` values: at least one, each finite and > 0.
 pub fn check_sigmas(s: &[f64]) -> Result<()> {
     if s.is_empty() {
-        return Err(Error::msg("--sigma: give at least one value (rad), e.g. --sigma 1e-2"));
+        return Err(Error::msg(
+            "--sigma: give at least one value (rad), e.g. --sigma 1e-2",
+        ));
     }
     if let Some(v) = s.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
         return Err(Error::msg(format!(

@@ -122,6 +122,8 @@ pub struct Forecast {
     /// Asimov fits at kappa_ref and kappa_ref / 10.
     pub asimov_ref: AsimovFit,
     pub asimov_tenth: AsimovFit,
+    /// The Asimov fits' constant weight `1 / sigma` (their chi^2 reported at unit weight).
+    pub asimov_weight: f64,
     /// `Delta chi^2(kappa_ref) / Delta chi^2(kappa_ref / 10)`: 100 in the linear regime.
     pub linearity_ratio: f64,
     /// The significances and their thresholds: the LR's (chi^2_2) and the Fisher route's
@@ -156,7 +158,10 @@ impl UnitForecast {
             sigma_kappa_p_free: self.sigma_kappa_p_free * s,
             sigma_kappa_p_fixed: self.sigma_kappa_p_fixed * s,
             sigma_p: self.sigma_p * s,
-            kappa_min_fisher: ZS.iter().map(|z| z * self.sigma_kappa_p_fixed * s).collect(),
+            kappa_min_fisher: ZS
+                .iter()
+                .map(|z| z * self.sigma_kappa_p_fixed * s)
+                .collect(),
             kappa_min_lr: ZS
                 .iter()
                 .map(|&z| self.kappa_ref * (lr_threshold(z) / dref).sqrt())
@@ -176,24 +181,26 @@ pub fn likelihood_plan(plan: &FitPlan) -> Result<LikelihoodPlan> {
     })
 }
 
-/// Asimov samples (unit weights, sigma known) from a history.
+/// Asimov samples (constant weight `w`, sigma = 1 / w known) from a history.
 fn asimov_samples(
     h: &crate::inference::history::PhaseHistory,
     lp: &LikelihoodPlan,
     t_end: f64,
+    w: f64,
 ) -> Result<Samples> {
     let fitted = LikelihoodPlan {
         sigma: SigmaPlan::Fitted,
         ..*lp
     };
     let mut s = samples(h, &fitted, t_end)?;
-    // weights 1 (sigma = 1 rad) and sigma known: chi^2 is in units of sigma = 1
+    // constant weights and sigma known: chi^2 is in units of sigma = 1 / w
     s.sigma_fitted = false;
-    s.inv_sigma.iter_mut().for_each(|w| *w = 1.0);
+    s.inv_sigma.iter_mut().for_each(|x| *x = w);
     Ok(s)
 }
 
-/// The vacuum-only and the drag fits to Asimov data of amplitude `kappa`.
+/// The vacuum-only and the drag fits to Asimov data of amplitude `kappa`, weighted by `w`;
+/// the chi^2 values are reported at unit weight (divided by `w^2`).
 fn asimov_fit(
     plan: &FitPlan,
     lp: &LikelihoodPlan,
@@ -201,6 +208,7 @@ fn asimov_fit(
     data: &Samples,
     kappa: f64,
     p: f64,
+    w: f64,
 ) -> Result<AsimovFit> {
     let t0 = Instant::now();
     let (base, bounds) = base_and_bounds(plan, lp);
@@ -211,11 +219,12 @@ fn asimov_fit(
     let mut starts = vec![[kappa, p]];
     starts.extend(plan.starts.iter().copied());
     let drag: JointFit = joint::fit_drag(&j, vac.full, &starts, max_iter)?;
+    let u = 1.0 / (w * w);
     Ok(AsimovFit {
         kappa_injected: kappa,
-        chi2_vacuum: vac.chi2,
-        chi2_drag: drag.chi2,
-        delta_chi2: vac.chi2 - drag.chi2,
+        chi2_vacuum: vac.chi2 * u,
+        chi2_drag: drag.chi2 * u,
+        delta_chi2: (vac.chi2 - drag.chi2) * u,
         vacuum_converged: vac.run.converged,
         drag_converged: drag.run.converged,
         vacuum_status: vac.run.status.clone(),
@@ -281,7 +290,7 @@ pub fn forecast(
     });
     progress("truth solves (DOP853)");
     let prep = instrument::prepare(&ap, spec_dir, None)?;
-    let data = asimov_samples(&prep.data, &lp, plan.t_end)?;
+    let data = asimov_samples(&prep.data, &lp, plan.t_end, 1.0)?;
     let fwd = &prep.forward;
 
     // Fisher at the injection, unit weights
@@ -305,16 +314,22 @@ pub fn forecast(
     let sigma_kappa_p_free = kappa_ref * cov[(ik, ik)].max(0.0).sqrt();
     let sigma_p = cov[(ip, ip)].max(0.0).sqrt();
     let keep: Vec<usize> = (0..k).filter(|&i| i != ip).collect();
-    let fixed = DMatrix::<f64>::from_fn(keep.len(), keep.len(), |a, b| {
-        fisher[(keep[a], keep[b])]
-    });
+    let fixed = DMatrix::<f64>::from_fn(keep.len(), keep.len(), |a, b| fisher[(keep[a], keep[b])]);
     let cov_fixed = inverse(&fixed, "p fixed")?;
     let ikf = keep.iter().position(|&i| i == ik).unwrap_or(0);
     let sigma_kappa_p_fixed = kappa_ref * cov_fixed[(ikf, ikf)].max(0.0).sqrt();
 
-    // the likelihood ratio at kappa_ref and kappa_ref / 10
+    // the likelihood ratio at kappa_ref and kappa_ref / 10. The fits' weight: the
+    // Levenberg-Marquardt stop (a step below 1e-3 sigma, `dx^T F dx < 1e-6`) is in units
+    // of the weights' sigma, so unit weights would stop at a chi^2 change of 1e-6 against a
+    // Delta chi^2 that may be far smaller (short spans). The Asimov fits are therefore
+    // weighted so that the Fisher forecast of Delta chi^2 at kappa_ref / 10 is 100 (at least
+    // unit weight), and their chi^2 divided back to unit weight: the same optimum, converged
+    // to 1e-6 of Delta chi^2 at worst.
+    let w = (100.0 * sigma_kappa_p_fixed / kappa_ref).max(1.0);
+    let data_w = asimov_samples(&prep.data, &lp, plan.t_end, w)?;
     progress("the Asimov fits at kappa_ref (vacuum-only and drag)");
-    let asimov_ref = asimov_fit(plan, &lp, fwd, &data, kappa_ref, p)?;
+    let asimov_ref = asimov_fit(plan, &lp, fwd, &data_w, kappa_ref, p, w)?;
     progress("the Asimov fits at kappa_ref / 10 (the linear regime's check)");
     let rtol = plan.spec.data.rtol;
     let dt = plan.spec.data.dt_isco * plan.sys.t_isco;
@@ -325,8 +340,8 @@ pub fn forecast(
         rtol,
     )?;
     let h10 = sample(&truth, plan.t_end, dt, "synthesised truth (kappa_ref / 10)")?;
-    let data10 = asimov_samples(&h10, &lp, plan.t_end)?;
-    let asimov_tenth = asimov_fit(plan, &lp, fwd, &data10, kappa_ref / 10.0, p)?;
+    let data10 = asimov_samples(&h10, &lp, plan.t_end, w)?;
+    let asimov_tenth = asimov_fit(plan, &lp, fwd, &data10, kappa_ref / 10.0, p, w)?;
     let linearity_ratio = asimov_ref.delta_chi2 / asimov_tenth.delta_chi2;
     if !(asimov_ref.delta_chi2 > 0.0) {
         return Err(Error::msg(format!(
@@ -381,6 +396,7 @@ pub fn forecast(
         sigma_p_unit: sigma_p,
         asimov_ref,
         asimov_tenth,
+        asimov_weight: w,
         linearity_ratio,
         z: ZS.to_vec(),
         delta_chi2_threshold_lr: ZS.iter().map(|&z| lr_threshold(z)).collect(),
