@@ -343,7 +343,7 @@ pub fn forecast(
     let data10 = asimov_samples(&h10, &lp, plan.t_end, w)?;
     let asimov_tenth = asimov_fit(plan, &lp, fwd, &data10, kappa_ref / 10.0, p, w)?;
     let linearity_ratio = asimov_ref.delta_chi2 / asimov_tenth.delta_chi2;
-    if !(asimov_ref.delta_chi2 > 0.0) {
+    if asimov_ref.delta_chi2.is_nan() || asimov_ref.delta_chi2 <= 0.0 {
         return Err(Error::msg(format!(
             "{}: the drag does not improve the Asimov fit at kappa_ref = {kappa_ref:e} (Delta chi^2 = {:e}): no forecast; raise data.kappa or system.frac",
             plan.name(),
