@@ -11,4 +11,5 @@ pub mod noise;
 pub mod noisy;
 pub mod optimise;
 pub mod rates;
+pub mod sampling;
 pub mod spec;
