@@ -10,6 +10,7 @@ pub mod forecast;
 pub mod landscape;
 pub mod plot;
 pub mod run;
+pub mod sample;
 pub mod simulate;
 
 #[derive(Parser, Debug)]
@@ -37,6 +38,8 @@ pub enum Command {
     Landscape(landscape::LandscapeArgs),
     /// Forecast the minimum detectable drag amplitude against the phase noise.
     Forecast(forecast::ForecastArgs),
+    /// Sample the posterior (ensemble or nested), with the evidence and the Bayes factor.
+    Sample(sample::SampleArgs),
 }
 
 /// Write formatted text to standard output and flush it; a closed or full stdout is an
@@ -99,6 +102,7 @@ pub fn main() -> i32 {
         Command::Run(a) => Some(a.out.clone()),
         Command::Fit(a) => a.out.clone(),
         Command::Forecast(a) => a.out.clone(),
+        Command::Sample(a) => Some(a.out.clone()),
         _ => None,
     }
     .filter(|d| !d.exists());
@@ -109,6 +113,7 @@ pub fn main() -> i32 {
         Command::Fit(a) => fit::run(&a),
         Command::Landscape(a) => landscape::run(&a),
         Command::Forecast(a) => forecast::run(&a),
+        Command::Sample(a) => sample::run(&a),
     };
     match res {
         Ok(()) => 0,

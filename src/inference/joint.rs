@@ -183,6 +183,8 @@ pub struct JointFit {
     pub chi2_data: f64,
     /// The prior pulls at the optimum.
     pub pulls: Vec<(Param, f64)>,
+    /// The priors' widths (internal form) behind those pulls.
+    pub pull_widths: Vec<(Param, f64)>,
     pub n: usize,
     pub dof: usize,
     /// The fitted sigma (orbital rad; sigma fitted only): `sqrt(chi^2_unweighted / dof)`.
@@ -328,6 +330,11 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
         chi2: run.chi2,
         chi2_data,
         pulls,
+        pull_widths: j
+            .free
+            .iter()
+            .filter_map(|p| j.prior[p.index()].map(|[_, w]| (*p, w)))
+            .collect(),
         n,
         dof,
         sigma_hat,

@@ -122,6 +122,9 @@ pub struct NoisyOutcome {
     pub runs: Vec<StartRun>,
     pub report: LikelihoodReport,
     pub series: ResidualSeries,
+    /// The best drag fit and the vacuum-only fit.
+    pub best: JointFit,
+    pub vacuum: JointFit,
 }
 
 /// The fits' residuals at every sample (code-unit times, orbital rad), for plots.
@@ -237,10 +240,19 @@ pub fn fit(
     progress: &dyn Fn(&str),
 ) -> Result<NoisyOutcome> {
     let data = samples(&prep.data, lp, plan.t_end)?;
-    let fwd = &prep.forward;
+    fit_on(plan, prep, lp, &data, progress)
+}
+
+/// The plan's joint drag model on prepared samples, with the `[vacuum.prior]` pulls.
+pub fn joint_model<'a>(
+    plan: &FitPlan,
+    prep: &'a Prepared,
+    lp: &LikelihoodPlan,
+    data: &'a Samples,
+) -> Result<Joint<'a>> {
     let (base, bounds) = base_and_bounds(plan, lp);
     let free = free_params(lp);
-    let mut j = Joint::new(fwd, &data, true, free, base, bounds)?;
+    let mut j = Joint::new(&prep.forward, data, true, free, base, bounds)?;
     for (vp, p) in [
         (lp.phi0, Param::Phi0),
         (lp.time_scale, Param::LnTimeScale),
@@ -250,6 +262,20 @@ pub fn fit(
             j.prior[p.index()] = Some([p.internal(vp.value), w]);
         }
     }
+    Ok(j)
+}
+
+/// [`fit`] on samples already built by [`samples`].
+pub fn fit_on(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &LikelihoodPlan,
+    data: &Samples,
+    progress: &dyn Fn(&str),
+) -> Result<NoisyOutcome> {
+    let data = data;
+    let (base, bounds) = base_and_bounds(plan, lp);
+    let j = joint_model(plan, prep, lp, data)?;
     let max_iter = plan.spec.fit.lm_iters;
     progress("the vacuum-only fit (growing spans)");
     let vac = joint::fit_vacuum(&j, max_iter)?;
@@ -422,6 +448,8 @@ pub fn fit(
             .collect(),
         report,
         series,
+        best: fitj,
+        vacuum: vac,
     })
 }
 

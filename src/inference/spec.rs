@@ -9,6 +9,7 @@ use crate::inference::forward::Entry;
 use crate::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
 use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
+use crate::inference::priors::Prior;
 use crate::physics::units::{PhaseKind, Physical};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::Path;
@@ -194,6 +195,79 @@ pub struct FitSpec {
     /// The vacuum's nuisance parameters (absent: all fixed at the system's values).
     #[serde(default)]
     pub vacuum: Option<VacuumSpec>,
+    /// Priors of the sampled parameters (`sinfonia sample`), natural units; phi0 in rad of
+    /// the history's phase.
+    #[serde(default)]
+    pub prior: Option<PriorSpec>,
+    /// The samplers' settings.
+    #[serde(default)]
+    pub sampler: SamplerSpec,
+}
+
+/// One prior per sampled parameter (absent: the defaults of [`FitPlan::priors`]).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorSpec {
+    #[serde(default)]
+    pub kappa: Option<Prior>,
+    #[serde(default)]
+    pub p: Option<Prior>,
+    #[serde(default)]
+    pub phi0: Option<Prior>,
+    #[serde(default)]
+    pub time_scale: Option<Prior>,
+    #[serde(default)]
+    pub eps: Option<Prior>,
+}
+
+/// Settings of the ensemble and nested samplers.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerSpec {
+    /// Ensemble walkers (0: four per parameter, at least 8).
+    #[serde(default)]
+    pub walkers: usize,
+    /// Most ensemble steps.
+    #[serde(default = "d_max_steps")]
+    pub max_steps: usize,
+    /// Run until the chain is this many autocorrelation times long.
+    #[serde(default = "d_tau_multiple")]
+    pub tau_multiple: f64,
+    /// The walkers' start: a ball of this many Fisher sigmas about the fit.
+    #[serde(default = "d_ball")]
+    pub ball: f64,
+    /// Nested sampling's live points.
+    #[serde(default = "d_live")]
+    pub live: usize,
+    #[serde(default = "d_sampler_seed")]
+    pub seed: u64,
+}
+fn d_max_steps() -> usize {
+    4000
+}
+fn d_tau_multiple() -> f64 {
+    50.0
+}
+fn d_ball() -> f64 {
+    0.1
+}
+fn d_live() -> usize {
+    200
+}
+fn d_sampler_seed() -> u64 {
+    1
+}
+impl Default for SamplerSpec {
+    fn default() -> Self {
+        SamplerSpec {
+            walkers: 0,
+            max_steps: d_max_steps(),
+            tau_multiple: d_tau_multiple(),
+            ball: d_ball(),
+            live: d_live(),
+            seed: d_sampler_seed(),
+        }
+    }
 }
 
 /// The per-sample phase noise: a known sigma, the CSV's third column, or fitted.
@@ -830,6 +904,93 @@ impl FitPlan {
         self.arm.as_deref().unwrap_or("dop853")
     }
 
+    /// The priors of the sampled parameters, in the joint model's order (kappa, p, phi0,
+    /// time_scale, eps; natural units, phi0 in orbital rad); `None` for a parameter that is
+    /// not sampled (a fixed vacuum parameter, or a prior `dist = "fixed"`, whose value then
+    /// replaces the plan's). Defaults: kappa log-uniform and p uniform over the fit's
+    /// bounds; a free vacuum parameter normal about its value with its `[vacuum.prior]`
+    /// width where given (truncated to its bounds), else uniform over its bounds.
+    pub fn priors(&self) -> Result<[Option<Prior>; 5]> {
+        let Some(lp) = &self.likelihood else {
+            return Err(Error::msg(format!(
+                "{}: sampling needs the likelihood mode: add [noise] with a known sigma (and [vacuum] free = [...])",
+                self.name()
+            )));
+        };
+        if lp.sigma == SigmaPlan::Fitted {
+            return Err(Error::msg(format!(
+                "{}: sampling needs a known sigma: [noise] sigma = a number or \"column\"",
+                self.name()
+            )));
+        }
+        let per = self.phase.per_orbital();
+        let given = self.spec.prior.unwrap_or_default();
+        let fit = &self.spec.fit;
+        let vac = |v: &VacuumParam, rel: bool| -> Option<Prior> {
+            v.free.then(|| match v.prior {
+                Some(w) => Prior::Normal {
+                    mean: v.value,
+                    sigma: if rel { w * v.value } else { w },
+                    min: Some(v.bounds[0]),
+                    max: Some(v.bounds[1]),
+                },
+                None => Prior::Uniform {
+                    min: v.bounds[0],
+                    max: v.bounds[1],
+                },
+            })
+        };
+        let defaults = [
+            Some(Prior::LogUniform {
+                min: fit.kappa_bounds[0],
+                max: fit.kappa_bounds[1],
+            }),
+            Some(Prior::Uniform {
+                min: fit.p_bounds[0],
+                max: fit.p_bounds[1],
+            }),
+            vac(&lp.phi0, false),
+            vac(&lp.time_scale, true),
+            vac(&lp.eps, true),
+        ];
+        let mut out = defaults;
+        let names = ["kappa", "p", "phi0", "time_scale", "eps"];
+        let frees = [true, true, lp.phi0.free, lp.time_scale.free, lp.eps.free];
+        for (k, g) in [
+            given.kappa,
+            given.p,
+            given.phi0,
+            given.time_scale,
+            given.eps,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let Some(mut pr) = g else { continue };
+            pr.check(names[k])?;
+            if !frees[k] {
+                return Err(Error::msg(format!(
+                    "field `prior.{}`: the parameter is fixed: free it in vacuum.free",
+                    names[k]
+                )));
+            }
+            if k == 2 {
+                pr = pr.scaled(1.0 / per);
+            }
+            out[k] = if pr.fixed().is_some() { None } else { Some(pr) };
+        }
+        Ok(out)
+    }
+
+    /// The fixed values that `dist = "fixed"` priors set (name order as [`Self::priors`]).
+    pub fn fixed_by_prior(&self) -> [Option<f64>; 5] {
+        let g = self.spec.prior.unwrap_or_default();
+        let per = self.phase.per_orbital();
+        let mut out = [g.kappa, g.p, g.phi0, g.time_scale, g.eps].map(|p| p.and_then(|p| p.fixed()));
+        out[2] = out[2].map(|v| v / per);
+        out
+    }
+
     /// The start parameters of the plan's rate from a start `[kappa, p]`.
     pub fn start_theta(&self, start: [f64; 2]) -> Vec<f64> {
         let [kappa, p] = start;
@@ -1419,6 +1580,31 @@ impl FitSpec {
             if let Some((f, v, w)) = why {
                 return bad(f, v, w);
             }
+        }
+        if self.prior.is_some() && likelihood.is_none() {
+            return bad(
+                "prior",
+                "(given)".into(),
+                "priors are for sampling the likelihood: add [noise] (and [vacuum] free)",
+            );
+        }
+        let sm = &self.sampler;
+        if !(sm.tau_multiple.is_finite() && sm.tau_multiple > 0.0)
+            || !(sm.ball.is_finite() && sm.ball > 0.0)
+            || sm.max_steps == 0
+            || sm.max_steps > 10_000_000
+            || !(sm.live >= 10 && sm.live <= 100_000)
+            || sm.walkers > 100_000
+            || (sm.walkers != 0 && sm.walkers < 4)
+        {
+            return bad(
+                "sampler",
+                format!(
+                    "walkers {}, max_steps {}, tau_multiple {}, ball {}, live {}",
+                    sm.walkers, sm.max_steps, sm.tau_multiple, sm.ball, sm.live
+                ),
+                "need walkers 0 (auto) or 4 ..= 1e5, max_steps 1 ..= 1e7, tau_multiple > 0, ball > 0, live 10 ..= 1e5",
+            );
         }
         if physical.is_none()
             && self.data.phase == Some(PhaseKind::Gw)

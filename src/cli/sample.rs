@@ -1,0 +1,269 @@
+//! `sinfonia sample`: the posterior of a likelihood-mode spec by the ensemble sampler or
+//! nested sampling, with the Laplace evidence and the Bayes factor of drag against
+//! vacuum; writes `NAME_result.json` (bilby's layout), `NAME-posterior.csv` and
+//! `NAME-corner.png` into the output directory.
+
+use crate::cli::fit::{check_data_file, prepare, spec_dir, spinner, write_json};
+use crate::cli::plot;
+use crate::error::{Error, Result};
+use crate::inference::bilby::{self, ResultMeta};
+use crate::inference::priors::Prior;
+use crate::inference::sample::{sample, SampleRun, SamplerKind};
+use crate::inference::spec::FitPlan;
+use crate::output::{atomic_write, refuse_overwrite_inputs, StagedDir};
+use crate::{out, outln};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct SampleArgs {
+    /// A likelihood-mode fit spec (with [noise] and a known sigma), e.g.
+    /// fits/paper-drag-noise.toml.
+    pub spec: PathBuf,
+    /// A phase history that replaces the spec's data source.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// The sampler.
+    #[arg(long, value_enum, default_value_t = SamplerKind::Ensemble)]
+    pub sampler: SamplerKind,
+    /// Seed of the sampler (default: the spec's [sampler] seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output directory (written whole or not at all).
+    #[arg(long, default_value = "sinfonia-sample")]
+    pub out: PathBuf,
+}
+
+fn to_bilby(p: &Prior) -> bilby::Prior {
+    match *p {
+        Prior::Uniform { min, max } => bilby::Prior::Uniform {
+            minimum: min,
+            maximum: max,
+        },
+        Prior::LogUniform { min, max } => bilby::Prior::LogUniform {
+            minimum: min,
+            maximum: max,
+        },
+        Prior::Normal { mean, sigma, .. } => {
+            let [lo, hi] = p.support();
+            bilby::Prior::TruncatedGaussian {
+                mu: mean,
+                sigma,
+                minimum: lo,
+                maximum: hi,
+            }
+        }
+        Prior::Fixed { value } => bilby::Prior::DeltaFunction { peak: value },
+    }
+}
+
+/// The posterior CSV: one column per parameter, then `log_likelihood,log_prior`.
+fn posterior_csv(r: &SampleRun) -> String {
+    let p = &r.posterior;
+    let mut s = format!("{},log_likelihood,log_prior\n", p.names.join(","));
+    for (i, row) in p.samples.iter().enumerate() {
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:e}")).collect();
+        s.push_str(&format!(
+            "{},{:e},{:e}\n",
+            cells.join(","),
+            p.ln_likelihood[i],
+            p.ln_prior[i]
+        ));
+    }
+    s
+}
+
+fn summary(r: &SampleRun) -> String {
+    let rep = &r.report;
+    let mut s = format!(
+        "{}: {} posterior, {} samples (fit {:.1} s, sampling {:.1} s); joint fit verdict: {}\n",
+        rep.spec,
+        match rep.sampler {
+            SamplerKind::Ensemble => "ensemble",
+            SamplerKind::Nested => "nested",
+        },
+        rep.samples,
+        rep.fit_wall_s,
+        rep.sample_wall_s,
+        rep.fit_verdict
+    );
+    s.push_str(
+        "  param           median        5%            95%         90% half / Fisher   injection\n",
+    );
+    for p in &rep.params {
+        s.push_str(&format!(
+            "  {:<10} {:>14.8e} {:>14.8e} {:>14.8e}   {:>8}   {}\n",
+            p.name,
+            p.median,
+            p.q05,
+            p.q95,
+            p.half90_over_fisher
+                .map(|v| format!("{v:.3}"))
+                .unwrap_or_else(|| "-".into()),
+            p.injection
+                .map(|v| format!("{v:e}"))
+                .unwrap_or_else(|| "-".into())
+        ));
+    }
+    s.push_str("  (a Gaussian posterior matching the Fisher matrix has 90% half / Fisher = 1.645; phi0 in orbital rad)\n");
+    if let Some(e) = &rep.ensemble {
+        let tau: Vec<String> = e.tau.iter().map(|(k, v)| format!("{k} {v:.1}")).collect();
+        let ess: Vec<String> = e.ess.iter().map(|(k, v)| format!("{k} {v:.0}")).collect();
+        s.push_str(&format!(
+            "  ensemble: {} walkers x {} steps (burn-in {}), acceptance {:.3}, {} evaluations\n    tau [steps]: {}\n    chain = {:.1} tau ({}: target {} tau); ESS: {}\n",
+            e.walkers,
+            e.steps,
+            e.burn,
+            e.acceptance,
+            e.evaluations,
+            tau.join(", "),
+            e.chain_in_tau,
+            if e.converged { "converged" } else { "NOT converged" },
+            e.tau_multiple_target,
+            ess.join(", ")
+        ));
+    }
+    if let Some(n) = &rep.nested {
+        s.push_str(&format!(
+            "  nested ({} live): ln Z(drag) = {:.3} +- {:.3} (H = {:.1} nats, {} evaluations{}); ln Z(vacuum) = {:.3} +- {:.3}{}\n  ln Bayes factor (drag vs vacuum, nested) = {:.3} +- {:.3}\n",
+            n.live_points,
+            n.ln_z,
+            n.ln_z_err,
+            n.information,
+            n.evaluations,
+            if n.converged { "" } else { ", NOT converged" },
+            n.vacuum_ln_z,
+            n.vacuum_ln_z_err,
+            if n.vacuum_converged { "" } else { " (NOT converged)" },
+            n.ln_bayes_factor,
+            n.ln_bayes_factor_err
+        ));
+    }
+    match (&rep.laplace, &rep.vacuum_laplace, rep.ln_bayes_factor_laplace) {
+        (Some(a), Some(b), Some(bf)) => s.push_str(&format!(
+            "  Laplace: ln Z(drag) = {:.3}, ln Z(vacuum) = {:.3}, ln Bayes factor = {:.3}\n",
+            a.ln_z, b.ln_z, bf
+        )),
+        _ => s.push_str("  Laplace: not available (singular curvature, or a prior fixes a fitted parameter)\n"),
+    }
+    let dp: Vec<String> = rep
+        .drag_prior
+        .iter()
+        .map(|(k, p)| format!("{k} {p:?}"))
+        .collect();
+    s.push_str(&format!("  drag priors (the Bayes factor's Occam scale): {}\n", dp.join("; ")));
+    s
+}
+
+pub fn run(a: &SampleArgs) -> Result<()> {
+    check_data_file(a.data.as_deref())?;
+    let plan = FitPlan::read(&a.spec)?;
+    // refuse early: sampling needs the likelihood mode and a known sigma
+    plan.priors()?;
+    let name = plan.name().to_string();
+    let files = [
+        format!("{name}_result.json"),
+        format!("{name}-posterior.csv"),
+        format!("{name}-corner.png"),
+        format!("{name}-sample.json"),
+    ];
+    let outputs: Vec<PathBuf> = files.iter().map(|f| a.out.join(f)).collect();
+    let mut inputs = vec![a.spec.clone()];
+    inputs.extend(a.data.iter().cloned());
+    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
+        inputs.push(f);
+    }
+    refuse_overwrite_inputs(
+        &outputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+        &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+    )?;
+    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| {
+            Error::msg(format!("cannot create output directory {}: {e}", parent.display()))
+        })?;
+    }
+    let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
+    let pb = spinner(&format!("{name}: sampling"));
+    let bar = ProgressBar::hidden();
+    let tick = |step: usize, max: usize, tau: f64| {
+        if max > 0 {
+            if bar.is_hidden() {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                bar.set_style(
+                    ProgressStyle::with_template("{bar:40} {pos}/{len} steps {msg}").unwrap(),
+                );
+                bar.set_length(max as u64);
+            }
+            bar.set_position(step as u64);
+            bar.set_message(if tau.is_finite() {
+                format!("tau ~ {tau:.1}, chain ~ {:.1} tau", step as f64 / tau)
+            } else {
+                "tau: not yet".into()
+            });
+        } else {
+            pb.set_message(format!("{name}: nested, iteration {step}, remaining ln Z ~ {tau:.2}"));
+        }
+    };
+    let r = sample(
+        &plan,
+        &prep,
+        a.sampler,
+        a.seed,
+        &|m| pb.set_message(format!("{name}: {m}")),
+        Some(&tick),
+    );
+    pb.finish_and_clear();
+    bar.finish_and_clear();
+    let r = r?;
+    // the files, staged: the directory appears whole or not at all
+    let staged = StagedDir::new(&a.out)?;
+    let mut meta = ResultMeta::new(&name, match a.sampler {
+        SamplerKind::Ensemble => "sinfonia-ensemble",
+        SamplerKind::Nested => "sinfonia-nested",
+    });
+    meta.outdir = a.out.display().to_string();
+    if let Some((z, e)) = r.ln_evidence {
+        meta.log_evidence = Some(z);
+        meta.log_evidence_err = e;
+    }
+    meta.log_bayes_factor = r.ln_bayes_factor;
+    let inj: std::collections::BTreeMap<String, f64> = r
+        .posterior
+        .names
+        .iter()
+        .zip(&r.truths)
+        .filter_map(|(n, t)| t.map(|v| (n.clone(), v)))
+        .collect();
+    if !inj.is_empty() {
+        meta.injection_parameters = Some(inj);
+    }
+    for (n, p) in &r.priors {
+        meta.priors.insert(n.clone(), to_bilby(p));
+    }
+    for (n, v) in &r.fixed {
+        meta.priors
+            .insert(n.clone(), bilby::Prior::DeltaFunction { peak: *v });
+        meta.fixed_parameter_keys.push(n.clone());
+    }
+    meta.sampling_time = Some(r.report.sample_wall_s);
+    meta.meta_data.insert(
+        "sinfonia".into(),
+        serde_json::to_value(&r.report).map_err(|e| Error::msg(e.to_string()))?,
+    );
+    bilby::write_result(&staged.path().join(&files[0]), &meta, &r.posterior)?;
+    atomic_write(&staged.path().join(&files[1]), posterior_csv(&r).as_bytes())?;
+    plot::corner(
+        &staged.path().join(&files[2]),
+        &r.posterior.names,
+        &r.posterior.samples,
+        Some(&r.truths),
+        &format!("{name}: posterior ({} samples)", r.posterior.samples.len()),
+    )?;
+    write_json(&staged.path().join(&files[3]), &r.report)?;
+    staged.commit()?;
+    out!("{}", summary(&r))?;
+    for f in &files {
+        outln!("  wrote {}", a.out.join(f).display())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,252 @@
+//! Priors of the sampled parameters (issue 12): uniform, log-uniform, truncated normal,
+//! fixed. Each is normalised on its support and has an inverse CDF (the prior transform
+//! from the unit cube that nested sampling needs). The truncated normal's CDF uses
+//! [`ln_erfc`](crate::inference::joint::ln_erfc) (relative error < 1.2e-7), inverted by
+//! bisection to 1e-12 of its support.
+
+use crate::error::{Error, Result};
+use crate::inference::joint::ln_erfc;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, SQRT_2};
+
+/// One parameter's prior, in natural units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "dist", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Prior {
+    Uniform { min: f64, max: f64 },
+    LogUniform { min: f64, max: f64 },
+    /// A normal of `mean` and `sigma` truncated to `[min, max]` (default: 10 sigma about the
+    /// mean).
+    Normal {
+        mean: f64,
+        sigma: f64,
+        #[serde(default)]
+        min: Option<f64>,
+        #[serde(default)]
+        max: Option<f64>,
+    },
+    Fixed { value: f64 },
+}
+
+/// Standard normal CDF, `Phi(z) = erfc(-z / sqrt 2) / 2`, accurate in both tails.
+fn phi(z: f64) -> f64 {
+    if z < 0.0 {
+        0.5 * ln_erfc(-z / SQRT_2).exp()
+    } else {
+        1.0 - 0.5 * ln_erfc(z / SQRT_2).exp()
+    }
+}
+
+impl Prior {
+    /// Check the prior (`name` for messages).
+    pub fn check(&self, name: &str) -> Result<()> {
+        let bad = |why: String| Err(Error::msg(format!("field `prior.{name}`: {why}")));
+        let fin = |v: f64| v.is_finite();
+        match *self {
+            Prior::Uniform { min, max } => {
+                if !(fin(min) && fin(max) && min < max) {
+                    return bad(format!("uniform needs finite min < max, got [{min}, {max}]"));
+                }
+            }
+            Prior::LogUniform { min, max } => {
+                if !(fin(min) && fin(max) && min > 0.0 && min < max) {
+                    return bad(format!(
+                        "log-uniform needs finite 0 < min < max, got [{min}, {max}]"
+                    ));
+                }
+            }
+            Prior::Normal { mean, sigma, .. } => {
+                if !(fin(mean) && fin(sigma) && sigma > 0.0) {
+                    return bad(format!(
+                        "normal needs a finite mean and sigma > 0, got mean {mean}, sigma {sigma}"
+                    ));
+                }
+                let [lo, hi] = self.support();
+                if !(fin(lo) && fin(hi) && lo < hi) {
+                    return bad(format!("normal truncation needs finite min < max, got [{lo}, {hi}]"));
+                }
+                if phi((hi - mean) / sigma) - phi((lo - mean) / sigma) < 1e-12 {
+                    return bad(format!(
+                        "the truncation [{lo}, {hi}] holds no mass of normal({mean}, {sigma})"
+                    ));
+                }
+            }
+            Prior::Fixed { value } => {
+                if !fin(value) {
+                    return bad(format!("fixed needs a finite value, got {value}"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the parameter is fixed (not sampled).
+    pub fn fixed(&self) -> Option<f64> {
+        match *self {
+            Prior::Fixed { value } => Some(value),
+            _ => None,
+        }
+    }
+
+    /// The support `[lo, hi]`.
+    pub fn support(&self) -> [f64; 2] {
+        match *self {
+            Prior::Uniform { min, max } | Prior::LogUniform { min, max } => [min, max],
+            Prior::Normal {
+                mean,
+                sigma,
+                min,
+                max,
+            } => [
+                min.unwrap_or(mean - 10.0 * sigma),
+                max.unwrap_or(mean + 10.0 * sigma),
+            ],
+            Prior::Fixed { value } => [value, value],
+        }
+    }
+
+    /// The normalised log density at `x` (`-inf` outside the support).
+    pub fn ln_pdf(&self, x: f64) -> f64 {
+        let [lo, hi] = self.support();
+        if !(x >= lo && x <= hi) {
+            return f64::NEG_INFINITY;
+        }
+        match *self {
+            Prior::Uniform { min, max } => -(max - min).ln(),
+            Prior::LogUniform { min, max } => -x.ln() - (max / min).ln(),
+            Prior::Normal { mean, sigma, .. } => {
+                let z = (x - mean) / sigma;
+                let mass = phi((hi - mean) / sigma) - phi((lo - mean) / sigma);
+                -0.5 * z * z - (sigma * (2.0 * PI).sqrt() * mass).ln()
+            }
+            Prior::Fixed { .. } => 0.0,
+        }
+    }
+
+    /// The inverse CDF at `u` in [0, 1].
+    pub fn from_unit(&self, u: f64) -> f64 {
+        let u = u.clamp(0.0, 1.0);
+        match *self {
+            Prior::Uniform { min, max } => min + u * (max - min),
+            Prior::LogUniform { min, max } => (min.ln() + u * (max / min).ln()).exp(),
+            Prior::Normal { mean, sigma, .. } => {
+                let [lo, hi] = self.support();
+                let (c0, c1) = (phi((lo - mean) / sigma), phi((hi - mean) / sigma));
+                let target = c0 + u * (c1 - c0);
+                let (mut a, mut b) = (lo, hi);
+                while b - a > 1e-12 * (hi - lo) {
+                    let m = 0.5 * (a + b);
+                    if phi((m - mean) / sigma) < target {
+                        a = m;
+                    } else {
+                        b = m;
+                    }
+                }
+                0.5 * (a + b)
+            }
+            Prior::Fixed { value } => value,
+        }
+    }
+
+    /// The same prior for the parameter `factor x` (a unit change).
+    pub fn scaled(&self, f: f64) -> Prior {
+        match *self {
+            Prior::Uniform { min, max } => Prior::Uniform {
+                min: (min * f).min(max * f),
+                max: (min * f).max(max * f),
+            },
+            Prior::LogUniform { min, max } => Prior::LogUniform {
+                min: min * f,
+                max: max * f,
+            },
+            Prior::Normal {
+                mean,
+                sigma,
+                min,
+                max,
+            } => Prior::Normal {
+                mean: mean * f,
+                sigma: sigma * f.abs(),
+                min: min.map(|v| v * f),
+                max: max.map(|v| v * f),
+            },
+            Prior::Fixed { value } => Prior::Fixed { value: value * f },
+        }
+    }
+
+    /// The curvature `-d^2 ln p / dx^2` (a normal's `1/sigma^2`, else 0), for Laplace.
+    pub fn curvature(&self) -> f64 {
+        match *self {
+            Prior::Normal { sigma, .. } => 1.0 / (sigma * sigma),
+            _ => 0.0,
+        }
+    }
+
+    /// bilby's class name and keyword arguments for this prior.
+    pub fn bilby(&self) -> (&'static str, Vec<(&'static str, f64)>) {
+        match *self {
+            Prior::Uniform { min, max } => ("Uniform", vec![("minimum", min), ("maximum", max)]),
+            Prior::LogUniform { min, max } => {
+                ("LogUniform", vec![("minimum", min), ("maximum", max)])
+            }
+            Prior::Normal { mean, sigma, .. } => {
+                let [lo, hi] = self.support();
+                (
+                    "TruncatedGaussian",
+                    vec![("mu", mean), ("sigma", sigma), ("minimum", lo), ("maximum", hi)],
+                )
+            }
+            Prior::Fixed { value } => ("DeltaFunction", vec![("peak", value)]),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each prior integrates to 1 over its support (midpoint rule on 20,000 cells: error
+    /// ~1e-8 for these smooth densities; log-uniform on a log grid), and from_unit inverts
+    /// the CDF (the density's integral up to from_unit(u) is u).
+    #[test]
+    fn priors_are_normalised_and_invert_their_cdf() {
+        let ps = [
+            Prior::Uniform { min: -2.0, max: 6.0 },
+            Prior::LogUniform { min: 1e-10, max: 1e-6 },
+            Prior::Normal { mean: 1.0, sigma: 1e-4, min: None, max: None },
+            Prior::Normal { mean: 0.0, sigma: 1.0, min: Some(0.5), max: Some(3.0) },
+        ];
+        for p in ps {
+            p.check("x").unwrap();
+            let [lo, hi] = p.support();
+            let n = 20_000;
+            let log = matches!(p, Prior::LogUniform { .. });
+            let cell = |i: usize| -> (f64, f64) {
+                let f = |k: f64| {
+                    if log {
+                        (lo.ln() + (hi / lo).ln() * k / n as f64).exp()
+                    } else {
+                        lo + (hi - lo) * k / n as f64
+                    }
+                };
+                let (a, b) = (f(i as f64), f(i as f64 + 1.0));
+                (0.5 * (a + b), b - a)
+            };
+            let mut cdf = vec![0.0];
+            for i in 0..n {
+                let (m, w) = cell(i);
+                cdf.push(cdf[i] + p.ln_pdf(m).exp() * w);
+            }
+            assert!((cdf[n] - 1.0).abs() < 1e-6, "{p:?}: mass {}", cdf[n]);
+            for u in [0.1, 0.5, 0.9] {
+                let x = p.from_unit(u);
+                let k = (0..=n).position(|i| cell(i.min(n - 1)).0 >= x).unwrap_or(n);
+                assert!((cdf[k] - u).abs() < 2e-3, "{p:?}: u {u} -> {x}, cdf {}", cdf[k]);
+            }
+        }
+        assert!(Prior::LogUniform { min: 0.0, max: 1.0 }.check("k").is_err());
+        assert!(Prior::Normal { mean: 0.0, sigma: 1.0, min: Some(40.0), max: Some(50.0) }
+            .check("k")
+            .is_err());
+    }
+}

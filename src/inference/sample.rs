@@ -1,0 +1,356 @@
+//! Posteriors and evidence of a likelihood-mode spec (issue 12): the joint fit first (its
+//! optimum and Fisher matrix start the walkers and give the Laplace evidence), then the
+//! ensemble sampler or nested sampling on the drag + vacuum model, and the evidence of the
+//! vacuum-only model with the same free vacuum parameters for the Bayes factor.
+//!
+//! Bayes factors: `ln B = ln Z(vacuum + drag) - ln Z(vacuum only)`, both with the vacuum
+//! parameters free under the same priors; it depends on the drag's prior volume (kappa
+//! log-uniform over its bounds, p uniform over its bounds by default), which the report
+//! states. Laplace: SPEC 6's formula at each model's fit.
+
+use crate::error::{Error, Result};
+use crate::inference::instrument::Prepared;
+use crate::inference::joint::JointFit;
+use crate::inference::likelihood::Param;
+use crate::inference::noisy::{self, NoisyOutcome};
+use crate::inference::posterior::{laplace, JointTarget, Laplace};
+use crate::inference::priors::Prior;
+use crate::inference::sampling::ensemble::{gaussian_ball, run_ensemble, EnsembleOptions};
+use crate::inference::sampling::nested::{run_nested, NestedOptions};
+use crate::inference::sampling::{Posterior, Target};
+use crate::inference::spec::FitPlan;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// Which sampler.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SamplerKind {
+    /// Goodman & Weare's affine-invariant ensemble (emcee's stretch move).
+    Ensemble,
+    /// Skilling's nested sampling (evidence and posterior).
+    Nested,
+}
+
+/// One parameter's posterior summary (natural units; phi0 in orbital rad).
+#[derive(Clone, Debug, Serialize)]
+pub struct ParamSummary {
+    pub name: String,
+    pub median: f64,
+    pub q05: f64,
+    pub q95: f64,
+    pub mean: f64,
+    pub std: f64,
+    /// The fit's Fisher 1-sigma error, and the 90% interval's half-width over it (1.645 for
+    /// a Gaussian posterior that matches the Fisher matrix).
+    pub fisher_err: Option<f64>,
+    pub half90_over_fisher: Option<f64>,
+    /// The injection (synthesised data only).
+    pub injection: Option<f64>,
+    pub prior: Prior,
+}
+
+/// The ensemble run's diagnostics.
+#[derive(Clone, Debug, Serialize)]
+pub struct EnsembleSummary {
+    pub walkers: usize,
+    pub steps: usize,
+    pub burn: usize,
+    pub tau: BTreeMap<String, f64>,
+    pub chain_in_tau: f64,
+    pub tau_multiple_target: f64,
+    pub converged: bool,
+    pub ess: BTreeMap<String, f64>,
+    pub acceptance: f64,
+    pub evaluations: usize,
+}
+
+/// Nested sampling of both models.
+#[derive(Clone, Debug, Serialize)]
+pub struct NestedSummary {
+    pub live_points: usize,
+    pub ln_z: f64,
+    pub ln_z_err: f64,
+    pub information: f64,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub converged: bool,
+    pub vacuum_ln_z: f64,
+    pub vacuum_ln_z_err: f64,
+    pub vacuum_evaluations: usize,
+    pub vacuum_converged: bool,
+    pub ln_bayes_factor: f64,
+    pub ln_bayes_factor_err: f64,
+}
+
+/// What `sinfonia sample` reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct SampleReport {
+    pub spec: String,
+    pub sampler: SamplerKind,
+    pub seed: u64,
+    pub samples: usize,
+    pub params: Vec<ParamSummary>,
+    pub laplace: Option<Laplace>,
+    pub vacuum_laplace: Option<Laplace>,
+    /// `ln Z(drag) - ln Z(vacuum)` by Laplace.
+    pub ln_bayes_factor_laplace: Option<f64>,
+    pub ensemble: Option<EnsembleSummary>,
+    pub nested: Option<NestedSummary>,
+    /// The prior volume of the drag parameters (kappa, p) in their natural units, and of
+    /// kappa in ln kappa: the Occam factor's scale.
+    pub drag_prior: BTreeMap<String, Prior>,
+    pub fit_wall_s: f64,
+    pub sample_wall_s: f64,
+    /// The joint fit's verdict on the same data.
+    pub fit_verdict: String,
+}
+
+/// A finished sampling run: the report, the equal-weight posterior, and what the bilby
+/// result needs.
+pub struct SampleRun {
+    pub report: SampleReport,
+    pub posterior: Posterior,
+    /// Each column's injection, where the data were synthesised.
+    pub truths: Vec<Option<f64>>,
+    pub priors: Vec<(String, Prior)>,
+    /// The fixed parameters (name, value).
+    pub fixed: Vec<(String, f64)>,
+    /// `ln Z` and its error of the drag model (nested), or the Laplace value (no error).
+    pub ln_evidence: Option<(f64, Option<f64>)>,
+    pub ln_bayes_factor: Option<f64>,
+    pub fit: NoisyOutcome,
+}
+
+/// The natural 1-sigma errors of a fit's free parameters, by name.
+fn fisher_errors(fit: &JointFit) -> BTreeMap<&'static str, f64> {
+    match fit.errors() {
+        Some(e) => fit.free.iter().map(|p| p.name()).zip(e).collect(),
+        None => BTreeMap::new(),
+    }
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let n = sorted.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    let x = q * (n - 1) as f64;
+    let (i, f) = (x.floor() as usize, x - x.floor());
+    if i + 1 < n {
+        sorted[i] * (1.0 - f) + sorted[i + 1] * f
+    } else {
+        sorted[n - 1]
+    }
+}
+
+/// Sample the plan's posterior (and, for nested sampling, both models' evidence).
+pub fn sample(
+    plan: &FitPlan,
+    prep: &Prepared,
+    kind: SamplerKind,
+    seed: Option<u64>,
+    progress: &dyn Fn(&str),
+    tick: Option<&dyn Fn(usize, usize, f64)>,
+) -> Result<SampleRun> {
+    let lp = plan.likelihood.as_ref().ok_or_else(|| {
+        Error::msg(format!(
+            "{}: sampling needs the likelihood mode: add [noise] with a known sigma",
+            plan.name()
+        ))
+    })?;
+    let priors = plan.priors()?;
+    let fixed_by_prior = plan.fixed_by_prior();
+    let sm = plan.spec.sampler;
+    let seed = seed.unwrap_or(sm.seed);
+    let t0 = Instant::now();
+    let data = noisy::samples(&prep.data, lp, plan.t_end)?;
+    progress("the joint fit (its optimum starts the sampler)");
+    let fit = noisy::fit_on(plan, prep, lp, &data, progress)?;
+    let fit_wall_s = t0.elapsed().as_secs_f64();
+    let j = noisy::joint_model(plan, prep, lp, &data)?;
+    // the sampler's model: the fit's optimum as base, prior-fixed values in place
+    let mut base = fit.best.full;
+    for (k, v) in fixed_by_prior.iter().enumerate() {
+        if let Some(v) = v {
+            base[k] = Param::ALL[k].internal(*v);
+        }
+    }
+    let drag = JointTarget::new(&j.with(true, j.free.clone(), base), &priors);
+    let vac_free: Vec<Param> = j
+        .free
+        .iter()
+        .copied()
+        .filter(|p| !matches!(p, Param::LnKappa | Param::P))
+        .collect();
+    let mut vbase = fit.vacuum.full;
+    for (k, v) in fixed_by_prior.iter().enumerate().skip(2) {
+        if let Some(v) = v {
+            vbase[k] = Param::ALL[k].internal(*v);
+        }
+    }
+    let vacuum = JointTarget::new(&j.with(false, vac_free, vbase), &priors);
+    let lap = laplace(&drag, &fit.best);
+    let vlap = laplace(&vacuum, &fit.vacuum);
+    let names = drag.names();
+    let dim = drag.dim();
+    let errs = fisher_errors(&fit.best);
+    let center = drag.natural(&drag.joint.start());
+    let t1 = Instant::now();
+    let mut ensemble = None;
+    let mut nested = None;
+    let posterior = match kind {
+        SamplerKind::Ensemble => {
+            let walkers = if sm.walkers == 0 {
+                (4 * dim).max(8)
+            } else {
+                sm.walkers
+            };
+            let walkers = walkers + walkers % 2;
+            let scales: Vec<f64> = names
+                .iter()
+                .zip(&center)
+                .map(|(n, c)| sm.ball * errs.get(n.as_str()).copied().unwrap_or(1e-6 * c.abs().max(1e-12)))
+                .collect();
+            let start = gaussian_ball(&center, &scales, walkers, seed);
+            progress(&format!(
+                "ensemble: {walkers} walkers, up to {} steps, until {} tau",
+                sm.max_steps, sm.tau_multiple
+            ));
+            let opts = EnsembleOptions {
+                walkers,
+                max_steps: sm.max_steps,
+                min_tau_multiple: sm.tau_multiple,
+                check_every: 100.min(sm.max_steps),
+                seed,
+                a: 2.0,
+            };
+            let r = run_ensemble(&drag, &start, &opts, tick).map_err(|e| Error::msg(e.to_string()))?;
+            ensemble = Some(EnsembleSummary {
+                walkers,
+                steps: r.n_steps,
+                burn: r.burn,
+                tau: names.iter().cloned().zip(r.tau.iter().copied()).collect(),
+                chain_in_tau: r.chain_in_tau,
+                tau_multiple_target: sm.tau_multiple,
+                converged: r.converged,
+                ess: names.iter().cloned().zip(r.ess.iter().copied()).collect(),
+                acceptance: r.acceptance,
+                evaluations: r.evaluations,
+            });
+            r.posterior(r.burn, 1, &names)
+        }
+        SamplerKind::Nested => {
+            let opts = NestedOptions {
+                live_points: sm.live,
+                seed,
+                ..NestedOptions::default()
+            };
+            progress(&format!("nested sampling, vacuum + drag ({} live points)", sm.live));
+            let tick_n = |i: usize, lz: f64, rem: f64| {
+                if let Some(t) = tick {
+                    t(i, 0, rem - lz);
+                }
+            };
+            let r = run_nested(&drag, &opts, Some(&tick_n)).map_err(|e| Error::msg(e.to_string()))?;
+            progress(&format!("nested sampling, vacuum only ({} live points)", sm.live));
+            let v = run_nested(&vacuum, &NestedOptions { seed: seed ^ 0x5eed, ..opts.clone() }, Some(&tick_n))
+                .map_err(|e| Error::msg(e.to_string()))?;
+            nested = Some(NestedSummary {
+                live_points: sm.live,
+                ln_z: r.ln_z,
+                ln_z_err: r.ln_z_err,
+                information: r.information,
+                iterations: r.iterations,
+                evaluations: r.evaluations,
+                converged: r.converged,
+                vacuum_ln_z: v.ln_z,
+                vacuum_ln_z_err: v.ln_z_err,
+                vacuum_evaluations: v.evaluations,
+                vacuum_converged: v.converged,
+                ln_bayes_factor: r.ln_z - v.ln_z,
+                ln_bayes_factor_err: (r.ln_z_err.powi(2) + v.ln_z_err.powi(2)).sqrt(),
+            });
+            r.posterior(&names, seed)
+        }
+    };
+    let sample_wall_s = t1.elapsed().as_secs_f64();
+    let injection: BTreeMap<&str, f64> = match prep.injection {
+        Some(inj) => [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect(),
+        None => BTreeMap::new(),
+    };
+    let truths: Vec<Option<f64>> = names.iter().map(|n| injection.get(n.as_str()).copied()).collect();
+    let params = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            let mut col: Vec<f64> = posterior.samples.iter().map(|r| r[k]).collect();
+            col.sort_by(f64::total_cmp);
+            let m = col.len().max(1) as f64;
+            let mean = col.iter().sum::<f64>() / m;
+            let std = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / m).sqrt();
+            let (q05, q50, q95) = (quantile(&col, 0.05), quantile(&col, 0.5), quantile(&col, 0.95));
+            let fe = errs.get(n.as_str()).copied();
+            ParamSummary {
+                name: n.clone(),
+                median: q50,
+                q05,
+                q95,
+                mean,
+                std,
+                fisher_err: fe,
+                half90_over_fisher: fe.map(|e| 0.5 * (q95 - q05) / e),
+                injection: truths[k],
+                prior: drag.priors[k],
+            }
+        })
+        .collect();
+    let ln_bf_laplace = match (&lap, &vlap) {
+        (Some(a), Some(b)) => Some(a.ln_z - b.ln_z),
+        _ => None,
+    };
+    let ln_evidence = match (&nested, &lap) {
+        (Some(n), _) => Some((n.ln_z, Some(n.ln_z_err))),
+        (None, Some(l)) => Some((l.ln_z, None)),
+        _ => None,
+    };
+    let ln_bayes_factor = nested.as_ref().map(|n| n.ln_bayes_factor).or(ln_bf_laplace);
+    let fixed: Vec<(String, f64)> = Param::ALL
+        .iter()
+        .filter(|p| !drag.joint.free.contains(p))
+        .map(|p| (p.name().to_string(), p.natural(base[p.index()])))
+        .collect();
+    let drag_prior = names
+        .iter()
+        .zip(&drag.priors)
+        .filter(|(n, _)| *n == "kappa" || *n == "p")
+        .map(|(n, p)| (n.clone(), *p))
+        .collect();
+    let report = SampleReport {
+        spec: plan.name().into(),
+        sampler: kind,
+        seed,
+        samples: posterior.samples.len(),
+        params,
+        laplace: lap,
+        vacuum_laplace: vlap,
+        ln_bayes_factor_laplace: ln_bf_laplace,
+        ensemble,
+        nested,
+        drag_prior,
+        fit_wall_s,
+        sample_wall_s,
+        fit_verdict: fit.verdict.to_string(),
+    };
+    Ok(SampleRun {
+        priors: names.iter().cloned().zip(drag.priors.iter().copied()).collect(),
+        report,
+        posterior,
+        truths,
+        fixed,
+        ln_evidence,
+        ln_bayes_factor,
+        fit,
+    })
+}
