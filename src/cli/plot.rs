@@ -601,6 +601,571 @@ fn draw_lines(
     Ok(())
 }
 
+/// Image size (width, height) of a [`corner`] plot of `d` parameters.
+pub fn corner_size(d: usize) -> (u32, u32) {
+    let (cell, l, r, t, b) = corner_layout(d);
+    (l + d as u32 * cell + r, t + d as u32 * cell + b)
+}
+
+/// (cell, left, right, top, bottom) in pixels.
+fn corner_layout(d: usize) -> (u32, u32, u32, u32, u32) {
+    let cell = if d <= 3 {
+        320
+    } else {
+        (1300 / d as u32).max(150)
+    };
+    (cell, 115, 25, 50, 105)
+}
+
+/// How one parameter's axis is labelled: ticks show `(v - offset) / scale`, and the axis
+/// title says so, e.g. `time_scale - 1 [1e-7]` or `kappa [1e-8]`.
+struct AxisFmt {
+    offset: f64,
+    scale: f64,
+    label: String,
+}
+
+impl AxisFmt {
+    fn new(name: &str, lo: f64, hi: f64) -> Self {
+        let span = hi - lo;
+        let c = 0.5 * (lo + hi);
+        let e = span.abs().max(1e-300).log10().floor();
+        let unit = 10f64.powf(e);
+        // an offset when the centre dwarfs the spread (1 +- 1e-7)
+        let offset = if c.abs() > 100.0 * span {
+            let q = 10f64.powf(e + 1.0);
+            (c / q).round() * q
+        } else {
+            0.0
+        };
+        let scaled = offset != 0.0 || !(1e-2..1e4).contains(&span.abs().max(c.abs()));
+        let scale = if scaled { unit } else { 1.0 };
+        let mut label = name.to_string();
+        if offset != 0.0 {
+            let o = format!("{offset}");
+            let o = if o.len() > 10 {
+                format!("{offset:.6e}")
+            } else {
+                o
+            };
+            label = if offset < 0.0 {
+                format!("{label} + {}", o.trim_start_matches('-'))
+            } else {
+                format!("{label} - {o}")
+            };
+        }
+        if scale != 1.0 {
+            label = format!("{label} [{}]", fmt_pow10(e));
+        }
+        AxisFmt {
+            offset,
+            scale,
+            label,
+        }
+    }
+
+    fn tick(&self, v: f64) -> String {
+        let x = (v - self.offset) / self.scale;
+        if self.scale != 1.0 {
+            let s = format!("{x:.2}");
+            let s = s.trim_end_matches('0').trim_end_matches('.');
+            if s == "-0" {
+                "0".into()
+            } else {
+                s.into()
+            }
+        } else {
+            fmt_tick(x)
+        }
+    }
+
+    /// A value in full, for titles: three significant figures after the offset.
+    fn value(&self, v: f64) -> String {
+        if self.scale == 1.0 {
+            fmt_tick(v)
+        } else {
+            let x = (v - self.offset) / self.scale;
+            format!("{x:.2}")
+        }
+    }
+
+    /// A difference of two values (no offset), in the axis's unit.
+    fn delta(&self, dv: f64) -> String {
+        if self.scale == 1.0 {
+            fmt_tick(dv)
+        } else {
+            format!("{:.2}", dv / self.scale)
+        }
+    }
+}
+
+fn fmt_pow10(e: f64) -> String {
+    format!("1e{}", e as i64)
+}
+
+/// Linear-interpolated quantile of sorted `v`.
+fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let x = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let i = x.floor() as usize;
+    let j = (i + 1).min(v.len() - 1);
+    v[i] + (x - i as f64) * (v[j] - v[i])
+}
+
+/// Axis range of one parameter: its 0.1%..99.9% quantiles widened by 10% (and the truth).
+fn corner_range(sorted: &[f64], truth: Option<f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (quantile(sorted, 0.001), quantile(sorted, 0.999));
+    if let Some(t) = truth.filter(|t| t.is_finite()) {
+        lo = lo.min(t);
+        hi = hi.max(t);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    if hi - lo <= 1e-12 * hi.abs().max(lo.abs()).max(1e-300) {
+        return range([lo, hi].into_iter(), false);
+    }
+    let pad = 0.1 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Separable Gaussian smoothing (sigma in bins) of `g[iy][ix]`, zero outside.
+fn smooth(g: &[Vec<f64>], sigma: f64) -> Vec<Vec<f64>> {
+    let r = (3.0 * sigma).ceil() as isize;
+    let k: Vec<f64> = (-r..=r)
+        .map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp())
+        .collect();
+    let ny = g.len() as isize;
+    let nx = g[0].len() as isize;
+    let pass = |src: &Vec<Vec<f64>>, along_x: bool| {
+        let mut out = vec![vec![0.0; nx as usize]; ny as usize];
+        for y in 0..ny {
+            for x in 0..nx {
+                let mut s = 0.0;
+                for (o, w) in (-r..=r).zip(&k) {
+                    let (xx, yy) = if along_x { (x + o, y) } else { (x, y + o) };
+                    if (0..nx).contains(&xx) && (0..ny).contains(&yy) {
+                        s += w * src[yy as usize][xx as usize];
+                    }
+                }
+                out[y as usize][x as usize] = s;
+            }
+        }
+        out
+    };
+    pass(&pass(&g.to_vec(), true), false)
+}
+
+/// Density levels enclosing the masses `masses` of the binned density `g` (corner.py's rule:
+/// the highest-density cells, summed until the mass is reached).
+fn mass_levels(g: &[Vec<f64>], masses: &[f64]) -> Vec<f64> {
+    let mut v: Vec<f64> = g.iter().flatten().copied().collect();
+    v.sort_by(|a, b| b.total_cmp(a));
+    let total: f64 = v.iter().sum();
+    let mut cum = Vec::with_capacity(v.len());
+    let mut s = 0.0;
+    for &x in &v {
+        s += x;
+        cum.push(s / total.max(1e-300));
+    }
+    masses
+        .iter()
+        .map(|&m| {
+            let i = cum.partition_point(|&c| c < m).min(v.len().saturating_sub(1));
+            v.get(i).copied().unwrap_or(0.0)
+        })
+        .collect()
+}
+
+/// Marching squares: segments of the `level` contour of `g[iy][ix]` sampled at `(xs[ix],
+/// ys[iy])`.
+fn contour_segments(
+    g: &[Vec<f64>],
+    xs: &[f64],
+    ys: &[f64],
+    level: f64,
+) -> Vec<[(f64, f64); 2]> {
+    let mut out = vec![];
+    for iy in 0..ys.len().saturating_sub(1) {
+        for ix in 0..xs.len().saturating_sub(1) {
+            // corners counter-clockwise from bottom left
+            let c = [
+                (xs[ix], ys[iy], g[iy][ix]),
+                (xs[ix + 1], ys[iy], g[iy][ix + 1]),
+                (xs[ix + 1], ys[iy + 1], g[iy + 1][ix + 1]),
+                (xs[ix], ys[iy + 1], g[iy + 1][ix]),
+            ];
+            let above: Vec<bool> = c.iter().map(|p| p.2 >= level).collect();
+            let cut = |a: usize, b: usize| {
+                let (pa, pb) = (c[a], c[b]);
+                let t = if pb.2 != pa.2 {
+                    ((level - pa.2) / (pb.2 - pa.2)).clamp(0.0, 1.0)
+                } else {
+                    0.5
+                };
+                (pa.0 + t * (pb.0 - pa.0), pa.1 + t * (pb.1 - pa.1))
+            };
+            // the edges (k, k+1) that the contour crosses
+            let crossed: Vec<usize> = (0..4).filter(|&k| above[k] != above[(k + 1) % 4]).collect();
+            match crossed.len() {
+                2 => out.push([
+                    cut(crossed[0], (crossed[0] + 1) % 4),
+                    cut(crossed[1], (crossed[1] + 1) % 4),
+                ]),
+                4 => {
+                    // saddle: the centre's value decides which corners connect
+                    let centre = c.iter().map(|p| p.2).sum::<f64>() / 4.0;
+                    let e: Vec<(f64, f64)> = (0..4).map(|k| cut(k, (k + 1) % 4)).collect();
+                    if (centre >= level) == above[0] {
+                        // corner 0's region joins corner 2's: cut off corners 1 and 3
+                        out.push([e[0], e[1]]);
+                        out.push([e[2], e[3]]);
+                    } else {
+                        out.push([e[3], e[0]]);
+                        out.push([e[1], e[2]]);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    out
+}
+
+/// Corner plot of posterior `samples` (rows; columns named `names`): a lower-triangle grid
+/// with each parameter's histogram on the diagonal (35 bins; dashed lines at the 5% and 95%
+/// quantiles, solid at the median, its title `median +(q95-q50) -(q50-q5)`) and, below it,
+/// each pair's smoothed 2-D histogram (40 x 40 bins, Gaussian sigma 1 bin) shaded inside its
+/// 2-sigma contour, with the 1-sigma and 2-sigma contours (the levels enclosing 39.3% and
+/// 86.5% of the mass, as corner.py draws them) and the samples outside drawn as points.
+/// `truths` (one per name, `None` for none) are drawn as red lines. Ticks of a parameter with
+/// a tiny spread about a large centre show an offset and a power of ten in the axis title
+/// (`time_scale - 1 [1e-7]`); so do very small or large ones (`kappa [1e-8]`). Non-finite
+/// values are skipped. The image is [`corner_size`]`(names.len())`.
+pub fn corner(
+    path: &Path,
+    names: &[String],
+    samples: &[Vec<f64>],
+    truths: Option<&[Option<f64>]>,
+    title: &str,
+) -> Result<()> {
+    let bad = |why: String| Error::msg(format!("cannot draw {}: {why}", path.display()));
+    let d = names.len();
+    if d == 0 {
+        return Err(bad("no parameters".into()));
+    }
+    if let Some(i) = samples.iter().position(|r| r.len() != d) {
+        return Err(bad(format!(
+            "sample {i} has {} values for {d} names",
+            samples[i].len()
+        )));
+    }
+    if let Some(t) = truths.filter(|t| t.len() != d) {
+        return Err(bad(format!("{} truths for {d} names", t.len())));
+    }
+    if !samples.iter().any(|r| r.iter().all(|x| x.is_finite())) {
+        return Err(bad("no finite samples".into()));
+    }
+    crate::output::check_writable(path)?;
+    crate::output::atomic_write_with(path, ".png", |tmp| {
+        draw_corner(tmp, names, samples, truths, title)
+    })
+}
+
+fn draw_corner(
+    tmp: &Path,
+    names: &[String],
+    samples: &[Vec<f64>],
+    truths: Option<&[Option<f64>]>,
+    title: &str,
+) -> Result<()> {
+    let e = perr(tmp);
+    let d = names.len();
+    let (cell, left, _right, top, bottom) = corner_layout(d);
+    let (w, h) = corner_size(d);
+    let truth = |k: usize| truths.and_then(|t| t[k]).filter(|v| v.is_finite());
+    let rows: Vec<&Vec<f64>> = samples
+        .iter()
+        .filter(|r| r.iter().all(|x| x.is_finite()))
+        .collect();
+    let sorted: Vec<Vec<f64>> = (0..d)
+        .map(|k| {
+            let mut v: Vec<f64> = rows.iter().map(|r| r[k]).collect();
+            v.sort_by(f64::total_cmp);
+            v
+        })
+        .collect();
+    let ranges: Vec<(f64, f64)> = (0..d).map(|k| corner_range(&sorted[k], truth(k))).collect();
+    let fmts: Vec<AxisFmt> = (0..d)
+        .map(|k| AxisFmt::new(&names[k], ranges[k].0, ranges[k].1))
+        .collect();
+    let ink = RGBColor(20, 20, 20);
+    let red = RGBColor(230, 20, 20);
+    let blue = RGBColor(31, 119, 180);
+    let tick_font = ("sans-serif", 15);
+    let desc_font = ("sans-serif", 18);
+    let m = 5u32;
+
+    register_font()?;
+    let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    root.draw(&Text::new(
+        title.to_string(),
+        (left as i32, 14),
+        ("sans-serif", 24).into_font(),
+    ))
+    .map_err(&e)?;
+
+    for i in 0..d {
+        for j in 0..=i {
+            let x0 = left + j as u32 * cell;
+            let y0 = top + i as u32 * cell;
+            let show_x = i == d - 1;
+            let show_y = j == 0 && i > 0;
+            let (ax, aw) = if show_y {
+                (x0 - left, cell + left)
+            } else {
+                (x0, cell)
+            };
+            let ah = if show_x { cell + bottom } else { cell };
+            let area = root.clone().shrink((ax, y0), (aw, ah));
+            let (xlo, xhi) = ranges[j];
+            let fx = &fmts[j];
+            let xf = |v: &f64| fx.tick(*v);
+            let mut b = ChartBuilder::on(&area);
+            b.margin(m);
+            if show_x {
+                b.x_label_area_size(bottom);
+            }
+            if show_y {
+                b.y_label_area_size(left);
+            }
+            if i == j {
+                // 1-D histogram
+                let nb = 35;
+                let bw = (xhi - xlo) / nb as f64;
+                let mut counts = vec![0.0; nb];
+                for &v in &sorted[j] {
+                    let k = ((v - xlo) / bw).floor();
+                    if k >= 0.0 && (k as usize) < nb {
+                        counts[k as usize] += 1.0;
+                    }
+                }
+                let cmax = counts.iter().cloned().fold(0.0, f64::max).max(1.0);
+                let mut chart = b
+                    .build_cartesian_2d(xlo..xhi, 0.0..1.25 * cmax)
+                    .map_err(&e)?;
+                let mut mesh = chart.configure_mesh();
+                mesh.disable_mesh()
+                    .disable_y_axis()
+                    .x_labels(4)
+                    .x_label_formatter(&xf)
+                    .label_style(tick_font)
+                    .axis_desc_style(desc_font);
+                if show_x {
+                    mesh.x_desc(fx.label.clone());
+                } else {
+                    mesh.disable_x_axis();
+                }
+                mesh.draw().map_err(&e)?;
+                let mut steps = vec![(xlo, 0.0)];
+                for (k, &c) in counts.iter().enumerate() {
+                    steps.push((xlo + k as f64 * bw, c));
+                    steps.push((xlo + (k + 1) as f64 * bw, c));
+                }
+                steps.push((xhi, 0.0));
+                chart
+                    .draw_series(LineSeries::new(steps, ink.stroke_width(2)))
+                    .map_err(&e)?;
+                let q: Vec<f64> = [0.05, 0.5, 0.95]
+                    .iter()
+                    .map(|&q| quantile(&sorted[j], q))
+                    .collect();
+                for (k, &v) in q.iter().enumerate() {
+                    if !(xlo..=xhi).contains(&v) {
+                        continue;
+                    }
+                    let pts = vec![(v, 0.0), (v, 1.25 * cmax)];
+                    if k == 1 {
+                        chart
+                            .draw_series(LineSeries::new(pts, blue.stroke_width(2)))
+                            .map_err(&e)?;
+                    } else {
+                        chart
+                            .draw_series(DashedLineSeries::new(
+                                pts,
+                                8,
+                                5,
+                                blue.stroke_width(2),
+                            ))
+                            .map_err(&e)?;
+                    }
+                }
+                if let Some(t) = truth(j).filter(|t| (xlo..=xhi).contains(t)) {
+                    chart
+                        .draw_series(LineSeries::new(
+                            vec![(t, 0.0), (t, 1.25 * cmax)],
+                            red.stroke_width(2),
+                        ))
+                        .map_err(&e)?;
+                }
+                let t = format!(
+                    "{} = {} +{} -{}",
+                    fx.label,
+                    fx.value(q[1]),
+                    fx.delta(q[2] - q[1]),
+                    fx.delta(q[1] - q[0]),
+                );
+                area.draw(&Text::new(
+                    t,
+                    ((x0 - ax + m + 6) as i32, (m + 6) as i32),
+                    ("sans-serif", 15).into_font(),
+                ))
+                .map_err(&e)?;
+                draw_box(&mut chart, (xlo, xhi), (0.0, 1.25 * cmax), &e)?;
+            } else {
+                // 2-D: x is parameter j, y is parameter i
+                let (ylo, yhi) = ranges[i];
+                let fy = &fmts[i];
+                let yf = |v: &f64| fy.tick(*v);
+                let nb = 40usize;
+                let (bx, by) = ((xhi - xlo) / nb as f64, (yhi - ylo) / nb as f64);
+                // one ring of empty bins around, so the contours close
+                let n2 = nb + 2;
+                let mut g = vec![vec![0.0; n2]; n2];
+                for r in &rows {
+                    let kx = ((r[j] - xlo) / bx).floor();
+                    let ky = ((r[i] - ylo) / by).floor();
+                    if kx >= 0.0 && ky >= 0.0 && (kx as usize) < nb && (ky as usize) < nb {
+                        g[ky as usize + 1][kx as usize + 1] += 1.0;
+                    }
+                }
+                let g = smooth(&g, 1.0);
+                let xs: Vec<f64> = (0..n2).map(|k| xlo + (k as f64 - 0.5) * bx).collect();
+                let ys: Vec<f64> = (0..n2).map(|k| ylo + (k as f64 - 0.5) * by).collect();
+                let lv = mass_levels(&g, &[0.393, 0.865]);
+                let gmax = g.iter().flatten().cloned().fold(0.0, f64::max);
+                let mut chart = b.build_cartesian_2d(xlo..xhi, ylo..yhi).map_err(&e)?;
+                let mut mesh = chart.configure_mesh();
+                mesh.disable_mesh()
+                    .x_labels(4)
+                    .y_labels(4)
+                    .x_label_formatter(&xf)
+                    .y_label_formatter(&yf)
+                    .label_style(tick_font)
+                    .axis_desc_style(desc_font);
+                if show_x {
+                    mesh.x_desc(fx.label.clone());
+                } else {
+                    mesh.disable_x_axis();
+                }
+                if show_y {
+                    mesh.y_desc(fy.label.clone());
+                } else {
+                    mesh.disable_y_axis();
+                }
+                mesh.draw().map_err(&e)?;
+                // the samples outside the 2-sigma contour as points
+                let value_at = |x: f64, y: f64| {
+                    let kx = ((x - xlo) / bx).floor() + 1.0;
+                    let ky = ((y - ylo) / by).floor() + 1.0;
+                    if kx >= 0.0 && ky >= 0.0 && (kx as usize) < n2 && (ky as usize) < n2 {
+                        g[ky as usize][kx as usize]
+                    } else {
+                        0.0
+                    }
+                };
+                chart
+                    .draw_series(
+                        rows.iter()
+                            .filter(|r| value_at(r[j], r[i]) < lv[1])
+                            .filter(|r| (xlo..=xhi).contains(&r[j]) && (ylo..=yhi).contains(&r[i]))
+                            .map(|r| Circle::new((r[j], r[i]), 1, ink.mix(0.6).filled())),
+                    )
+                    .map_err(&e)?;
+                // shading inside the 2-sigma contour, white to blue with density
+                let mut cells = vec![];
+                for ky in 1..=nb {
+                    for kx in 1..=nb {
+                        let v = g[ky][kx];
+                        if v < lv[1] {
+                            continue;
+                        }
+                        let u = ((v - lv[1]) / (gmax - lv[1]).max(1e-300)).clamp(0.0, 1.0);
+                        let u = 0.15 + 0.6 * u;
+                        let mix = |a: u8, b: u8| (a as f64 + u * (b as f64 - a as f64)) as u8;
+                        let c = RGBColor(mix(255, blue.0), mix(255, blue.1), mix(255, blue.2));
+                        let (cx, cy) = (xlo + (kx - 1) as f64 * bx, ylo + (ky - 1) as f64 * by);
+                        cells.push(Rectangle::new([(cx, cy), (cx + bx, cy + by)], c.filled()));
+                    }
+                }
+                chart.draw_series(cells).map_err(&e)?;
+                for &l in &lv {
+                    if !(l > 0.0) {
+                        continue;
+                    }
+                    let segs = contour_segments(&g, &xs, &ys, l);
+                    chart
+                        .draw_series(segs.into_iter().map(|s| {
+                            PathElement::new(
+                                s.iter()
+                                    .map(|p| (p.0.clamp(xlo, xhi), p.1.clamp(ylo, yhi)))
+                                    .collect::<Vec<_>>(),
+                                ink.stroke_width(2),
+                            )
+                        }))
+                        .map_err(&e)?;
+                }
+                let (tx, ty) = (truth(j), truth(i));
+                if let Some(t) = tx.filter(|t| (xlo..=xhi).contains(t)) {
+                    chart
+                        .draw_series(LineSeries::new(
+                            vec![(t, ylo), (t, yhi)],
+                            red.stroke_width(2),
+                        ))
+                        .map_err(&e)?;
+                }
+                if let Some(t) = ty.filter(|t| (ylo..=yhi).contains(t)) {
+                    chart
+                        .draw_series(LineSeries::new(
+                            vec![(xlo, t), (xhi, t)],
+                            red.stroke_width(2),
+                        ))
+                        .map_err(&e)?;
+                }
+                if let (Some(a), Some(b)) = (tx, ty) {
+                    if (xlo..=xhi).contains(&a) && (ylo..=yhi).contains(&b) {
+                        chart
+                            .draw_series(std::iter::once(Circle::new((a, b), 5, red.filled())))
+                            .map_err(&e)?;
+                    }
+                }
+                draw_box(&mut chart, (xlo, xhi), (ylo, yhi), &e)?;
+            }
+        }
+    }
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// A black frame around a chart's plotting area.
+fn draw_box<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    e: &impl Fn(DrawingAreaErrorKind<DB::ErrorType>) -> Error,
+) -> Result<()> {
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)],
+            BLACK.stroke_width(1),
+        )))
+        .map_err(e)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

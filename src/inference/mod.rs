@@ -1,6 +1,7 @@
 //! Inference: rate models, phase histories, fit specs, forward models (with their adjoint),
 //! optimisers and the instrument (data checks, floors, audits, verdicts, landscapes).
 
+pub mod bilby;
 pub mod forecast;
 pub mod forward;
 pub mod history;
