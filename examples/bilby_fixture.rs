@@ -47,7 +47,7 @@ fn main() {
     let z = standard_normals(2024, 3 * n);
     let l = cholesky(&CORR);
     let (tg_sigma, tg_lo, tg_hi) = (1e-6, 1.0 - 1e-5, 1.0 + 1e-5);
-    let (lu_lo, lu_hi) = (1e-9, 1e-6);
+    let (lu_lo, lu_hi) = (1e-9f64, 1e-6f64);
     let mut post = Posterior {
         names: NAMES.iter().map(|s| s.to_string()).collect(),
         ..Default::default()
@@ -59,7 +59,7 @@ fn main() {
             .collect();
         // x = mean + sd L z: the Mahalanobis distance is |z|^2
         let ln_l = -0.5 * zi.iter().map(|v| v * v).sum::<f64>();
-        let ln_p = -x[0].ln() - (lu_hi / lu_lo as f64).ln() // LogUniform
+        let ln_p = -x[0].ln() - (lu_hi / lu_lo).ln().ln() // LogUniform
             - (3.0f64).ln() // Uniform(0, 3)
             - 0.5 * ((x[2] - 1.0) / tg_sigma).powi(2)
             - (tg_sigma * (2.0 * std::f64::consts::PI).sqrt()).ln(); // truncation ~ 1 - 1e-23

@@ -614,7 +614,7 @@ fn corner_layout(d: usize) -> (u32, u32, u32, u32, u32) {
     } else {
         (1300 / d as u32).max(150)
     };
-    (cell, 115, 25, 50, 105)
+    (cell, 95, 25, 50, 75)
 }
 
 /// How one parameter's axis is labelled: ticks show `(v - offset) / scale`, and the axis
@@ -979,6 +979,14 @@ fn draw_corner(
                 chart
                     .draw_series(LineSeries::new(steps, ink.stroke_width(2)))
                     .map_err(&e)?;
+                if let Some(t) = truth(j).filter(|t| (xlo..=xhi).contains(t)) {
+                    chart
+                        .draw_series(LineSeries::new(
+                            vec![(t, 0.0), (t, 1.25 * cmax)],
+                            red.stroke_width(2),
+                        ))
+                        .map_err(&e)?;
+                }
                 let q: Vec<f64> = [0.05, 0.5, 0.95]
                     .iter()
                     .map(|&q| quantile(&sorted[j], q))
@@ -990,7 +998,7 @@ fn draw_corner(
                     let pts = vec![(v, 0.0), (v, 1.25 * cmax)];
                     if k == 1 {
                         chart
-                            .draw_series(LineSeries::new(pts, blue.stroke_width(2)))
+                            .draw_series(LineSeries::new(pts, blue.stroke_width(1)))
                             .map_err(&e)?;
                     } else {
                         chart
@@ -1002,14 +1010,6 @@ fn draw_corner(
                             ))
                             .map_err(&e)?;
                     }
-                }
-                if let Some(t) = truth(j).filter(|t| (xlo..=xhi).contains(t)) {
-                    chart
-                        .draw_series(LineSeries::new(
-                            vec![(t, 0.0), (t, 1.25 * cmax)],
-                            red.stroke_width(2),
-                        ))
-                        .map_err(&e)?;
                 }
                 let t = format!(
                     "{} = {} +{} -{}",
