@@ -176,8 +176,15 @@ fn missing_and_non_finite_numbers() {
     let good = gaussian(50, 0.5);
     let p = d.join("t_result.json");
     write_result(&p, &meta(), &good).unwrap();
-    let back: Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
-    assert_eq!(back, result_json(&meta(), &good));
+    // (compared as text: ryu writes the shortest round-tripping digits, but serde_json's
+    // default parser is not correctly rounded, so a parsed Value may differ in the last bit)
+    let text = std::fs::read_to_string(&p).unwrap();
+    assert_eq!(
+        text,
+        serde_json::to_string_pretty(&result_json(&meta(), &good)).unwrap()
+    );
+    let back: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(back["posterior"]["content"]["p"].as_array().unwrap().len(), 50);
     let _ = std::fs::remove_dir_all(&d);
 }
 
