@@ -110,10 +110,14 @@ fn main() {
         ("eps".to_string(), Prior::DeltaFunction { peak: 0.0 }),
     ]);
     meta.fixed_parameter_keys = vec!["eps".into()];
-    meta.meta_data.insert("fixture_mean".into(), serde_json::json!(MEAN));
-    meta.meta_data.insert("fixture_sd".into(), serde_json::json!(SD));
-    meta.meta_data.insert("fixture_corr".into(), serde_json::json!(CORR));
-    meta.meta_data.insert("fixture_seed".into(), serde_json::json!(2024));
+    meta.meta_data
+        .insert("fixture_mean".into(), serde_json::json!(MEAN));
+    meta.meta_data
+        .insert("fixture_sd".into(), serde_json::json!(SD));
+    meta.meta_data
+        .insert("fixture_corr".into(), serde_json::json!(CORR));
+    meta.meta_data
+        .insert("fixture_seed".into(), serde_json::json!(2024));
     if let Err(e) = write_result(Path::new(out), &meta, &post) {
         eprintln!("bilby_fixture: {e}");
         std::process::exit(1);

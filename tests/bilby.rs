@@ -78,7 +78,8 @@ fn result_json_has_bilby_layout() {
     m.log_evidence = Some(-3.5);
     m.log_evidence_err = Some(0.1);
     m.log_noise_evidence = Some(-7.0);
-    m.meta_data.insert("tau".into(), serde_json::json!([12.0, 9.5]));
+    m.meta_data
+        .insert("tau".into(), serde_json::json!([12.0, 9.5]));
     let v = result_json(&m, &post);
     for k in [
         "label",
@@ -106,7 +107,14 @@ fn result_json_has_bilby_layout() {
     let p = &v["posterior"];
     assert_eq!(p["__dataframe__"], true);
     let cols = p["content"].as_object().unwrap();
-    for c in ["kappa", "p", "time_scale", "log_likelihood", "log_prior", "eps"] {
+    for c in [
+        "kappa",
+        "p",
+        "time_scale",
+        "log_likelihood",
+        "log_prior",
+        "eps",
+    ] {
         let col = cols.get(c).unwrap_or_else(|| panic!("column {c} missing"));
         assert_eq!(col.as_array().unwrap().len(), 500, "column {c} length");
     }
@@ -141,7 +149,12 @@ fn missing_and_non_finite_numbers() {
     m.sampling_time = Some(f64::INFINITY);
     let v = result_json(&m, &post);
     // unknown evidences are omitted (bilby then uses its default, nan)
-    for k in ["log_evidence", "log_evidence_err", "log_noise_evidence", "log_bayes_factor"] {
+    for k in [
+        "log_evidence",
+        "log_evidence_err",
+        "log_noise_evidence",
+        "log_bayes_factor",
+    ] {
         assert!(v.get(k).is_none(), "{k} present: {:?}", v.get(k));
     }
     assert!(v["sampling_time"].is_null());
@@ -171,7 +184,10 @@ fn missing_and_non_finite_numbers() {
         },
     );
     assert!(write_result(&d.join("e.json"), &badp, &gaussian(5, 0.0)).is_err());
-    assert!(std::fs::read_dir(&d).unwrap().next().is_none(), "files left");
+    assert!(
+        std::fs::read_dir(&d).unwrap().next().is_none(),
+        "files left"
+    );
     // and writes the good one, which reads back
     let good = gaussian(50, 0.5);
     let p = d.join("t_result.json");
@@ -184,7 +200,10 @@ fn missing_and_non_finite_numbers() {
         serde_json::to_string_pretty(&result_json(&meta(), &good)).unwrap()
     );
     let back: Value = serde_json::from_str(&text).unwrap();
-    assert_eq!(back["posterior"]["content"]["p"].as_array().unwrap().len(), 50);
+    assert_eq!(
+        back["posterior"]["content"]["p"].as_array().unwrap().len(),
+        50
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -208,7 +227,14 @@ fn corner_plot_renders() {
     let post = gaussian(3000, 0.8);
     let p = d.join("corner.png");
     let truths = [Some(3e-8), Some(1.0), None];
-    corner(&p, &post.names, &post.samples, Some(&truths), "correlated 3-D Gaussian").unwrap();
+    corner(
+        &p,
+        &post.names,
+        &post.samples,
+        Some(&truths),
+        "correlated 3-D Gaussian",
+    )
+    .unwrap();
     let (w, h, ch, buf) = read_png(&p);
     assert_eq!((w, h), corner_size(3));
     // the kappa-p panel (row 1, column 0) is shaded blue along the rising diagonal: in its
@@ -231,7 +257,10 @@ fn corner_plot_renders() {
     }
     assert!(n > 2000.0, "only {n} shaded pixels in the kappa-p panel");
     let slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
-    assert!(slope < -0.3, "kappa-p shading slope {slope} (pixels), expected rising");
+    assert!(
+        slope < -0.3,
+        "kappa-p shading slope {slope} (pixels), expected rising"
+    );
     // odd inputs: one parameter, NaN rows, a constant column; errors without panics
     let mut odd = gaussian(200, 0.0);
     odd.samples[3][0] = f64::NAN;
@@ -244,8 +273,22 @@ fn corner_plot_renders() {
     assert_eq!(read_png(&d.join("one.png")).0, corner_size(1).0);
     assert!(corner(&d.join("x.png"), &[], &[], None, "none").is_err());
     assert!(corner(&d.join("x.png"), &post.names, &one, None, "ragged").is_err());
-    assert!(corner(&d.join("x.png"), &post.names, &post.samples, Some(&truths[..2]), "t").is_err());
-    assert!(corner(&d.join("no/such/x.png"), &post.names, &post.samples, None, "t").is_err());
+    assert!(corner(
+        &d.join("x.png"),
+        &post.names,
+        &post.samples,
+        Some(&truths[..2]),
+        "t"
+    )
+    .is_err());
+    assert!(corner(
+        &d.join("no/such/x.png"),
+        &post.names,
+        &post.samples,
+        None,
+        "t"
+    )
+    .is_err());
     assert!(!d.join("x.png").exists());
     let _ = std::fs::remove_dir_all(&d);
 }

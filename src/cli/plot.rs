@@ -773,7 +773,9 @@ fn mass_levels(g: &[Vec<f64>], masses: &[f64]) -> Vec<f64> {
     masses
         .iter()
         .map(|&m| {
-            let i = cum.partition_point(|&c| c < m).min(v.len().saturating_sub(1));
+            let i = cum
+                .partition_point(|&c| c < m)
+                .min(v.len().saturating_sub(1));
             v.get(i).copied().unwrap_or(0.0)
         })
         .collect()
@@ -781,12 +783,7 @@ fn mass_levels(g: &[Vec<f64>], masses: &[f64]) -> Vec<f64> {
 
 /// Marching squares: segments of the `level` contour of `g[iy][ix]` sampled at `(xs[ix],
 /// ys[iy])`.
-fn contour_segments(
-    g: &[Vec<f64>],
-    xs: &[f64],
-    ys: &[f64],
-    level: f64,
-) -> Vec<[(f64, f64); 2]> {
+fn contour_segments(g: &[Vec<f64>], xs: &[f64], ys: &[f64], level: f64) -> Vec<[(f64, f64); 2]> {
     let mut out = vec![];
     for iy in 0..ys.len().saturating_sub(1) {
         for ix in 0..xs.len().saturating_sub(1) {
@@ -1002,12 +999,7 @@ fn draw_corner(
                             .map_err(&e)?;
                     } else {
                         chart
-                            .draw_series(DashedLineSeries::new(
-                                pts,
-                                8,
-                                5,
-                                blue.stroke_width(2),
-                            ))
+                            .draw_series(DashedLineSeries::new(pts, 8, 5, blue.stroke_width(2)))
                             .map_err(&e)?;
                     }
                 }
@@ -1087,9 +1079,8 @@ fn draw_corner(
                     .map_err(&e)?;
                 // shading inside the 2-sigma contour, white to blue with density
                 let mut cells = vec![];
-                for ky in 1..=nb {
-                    for kx in 1..=nb {
-                        let v = g[ky][kx];
+                for (ky, row) in g.iter().enumerate().take(nb + 1).skip(1) {
+                    for (kx, &v) in row.iter().enumerate().take(nb + 1).skip(1) {
                         if v < lv[1] {
                             continue;
                         }
@@ -1103,7 +1094,7 @@ fn draw_corner(
                 }
                 chart.draw_series(cells).map_err(&e)?;
                 for &l in &lv {
-                    if !(l > 0.0) {
+                    if l.is_nan() || l <= 0.0 {
                         continue;
                     }
                     let segs = contour_segments(&g, &xs, &ys, l);
@@ -1152,7 +1143,11 @@ fn draw_corner(
 
 /// A black frame around a chart's plotting area.
 fn draw_box<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     (x0, x1): (f64, f64),
     (y0, y1): (f64, f64),
     e: &impl Fn(DrawingAreaErrorKind<DB::ErrorType>) -> Error,

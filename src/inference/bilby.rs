@@ -65,7 +65,9 @@ impl Prior {
         match *self {
             Prior::Uniform { minimum, maximum } => {
                 if !fin(&[minimum, maximum]) || minimum >= maximum {
-                    return Err(format!("Uniform({minimum}, {maximum}) needs finite min < max"));
+                    return Err(format!(
+                        "Uniform({minimum}, {maximum}) needs finite min < max"
+                    ));
                 }
             }
             Prior::LogUniform { minimum, maximum } => {
@@ -243,7 +245,11 @@ pub fn result_json(meta: &ResultMeta, post: &Posterior) -> Value {
         }
     }
     let col = |v: &[f64]| -> Value {
-        Value::Array((0..n).map(|i| num(v.get(i).copied().unwrap_or(f64::NAN))).collect())
+        Value::Array(
+            (0..n)
+                .map(|i| num(v.get(i).copied().unwrap_or(f64::NAN)))
+                .collect(),
+        )
     };
     cols.insert("log_likelihood".into(), col(&post.ln_likelihood));
     cols.insert("log_prior".into(), col(&post.ln_prior));
@@ -261,7 +267,10 @@ pub fn result_json(meta: &ResultMeta, post: &Posterior) -> Value {
     );
     out.insert("meta_data".into(), Value::Object(meta.meta_data.clone()));
     out.insert("search_parameter_keys".into(), json!(post.names));
-    out.insert("fixed_parameter_keys".into(), json!(meta.fixed_parameter_keys));
+    out.insert(
+        "fixed_parameter_keys".into(),
+        json!(meta.fixed_parameter_keys),
+    );
     out.insert("constraint_parameter_keys".into(), json!([]));
     out.insert(
         "sampling_time".into(),
