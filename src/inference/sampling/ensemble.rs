@@ -1,1 +1,352 @@
-//! (in progress)
+//! Goodman & Weare's affine-invariant ensemble sampler, the stretch move (SPEC 6; emcee's
+//! algorithm, `a = 2`).
+//!
+//! The walkers are split into two halves, `[0, W/2)` and `[W/2, W)`, updated in turn. Walker `j`
+//! of one half proposes `y = x_k + z (x_j - x_k)` with `x_k` a uniformly chosen walker of the
+//! other half (its current position: the second half sees the first half's new positions) and `z`
+//! drawn from `g(z) ∝ 1/sqrt(z)` on `[1/a, a]`; it accepts with probability
+//! `min(1, z^(d-1) p(y) / p(x_j))`, `p = exp(ln L + ln prior)` (the likelihood is not evaluated
+//! where the prior is zero). This is Goodman & Weare's (and emcee's `q = c - z (c - s)`) form:
+//! the stretch is about the partner `x_k`. (The issue's `x_j + z (x_k - x_j)` is the same line
+//! but with `z` replaced by `1 - z`, which is not the move that the `z^(d-1)` factor makes
+//! reversible; we use the published form.)
+//!
+//! Determinism. Walker `w`'s random numbers at step `s` (its partner, `z`, the acceptance
+//! uniform) come from `ChaCha8Rng::seed_from_u64(mix(seed, s, w))`, a SplitMix64 hash of the
+//! three, so the chain is a function of the seed and the start only: the half's proposals are
+//! evaluated in parallel with rayon (`par_iter().map().collect()`, order kept) and the thread
+//! count changes nothing (tested with 1 and 4 threads).
+//!
+//! Stopping. Every `check_every` steps (and at `max_steps`) the autocorrelation time is estimated
+//! ([`super::autocorr`], emcee's ensemble convention, Sokal's window c = 5): first on the whole
+//! chain, giving `tau0 = max_i tau_i`; the burn-in is then `burn = min(ceil(2 tau0), n/2)` steps,
+//! and `tau_i` is re-estimated on steps `[burn, n)`. The run stops, converged, once
+//! `(n - burn) >= min_tau_multiple * max_i tau_i` with every `tau_i` read inside Sokal's window;
+//! otherwise it runs to `max_steps` and reports `converged = false`. ESS per parameter is
+//! `W (n - burn) / tau_i`.
+//!
+//! ## ganesh or our own (measured; examples/sampler_compare.rs)
+//!
+//! See the section at the end of this doc comment, filled in from the measurement.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use super::autocorr::{integrated_time_ensemble, TauEstimate};
+use super::{Posterior, Target};
+
+/// Options of [`run_ensemble`].
+#[derive(Clone, Debug)]
+pub struct EnsembleOptions {
+    /// Number of walkers: even, at least `2 d` (and 4). The start must have this many rows.
+    pub walkers: usize,
+    /// The most steps (each step moves every walker once).
+    pub max_steps: usize,
+    /// Converged once the post-burn-in chain is this many (largest) autocorrelation times long.
+    pub min_tau_multiple: f64,
+    /// Steps between convergence checks (and progress callbacks).
+    pub check_every: usize,
+    /// The seed of every random number of the run.
+    pub seed: u64,
+    /// The stretch scale `a > 1`.
+    pub a: f64,
+}
+
+impl Default for EnsembleOptions {
+    fn default() -> Self {
+        Self {
+            walkers: 32,
+            max_steps: 100_000,
+            min_tau_multiple: 50.0,
+            check_every: 500,
+            seed: 0,
+            a: 2.0,
+        }
+    }
+}
+
+/// Why the ensemble sampler could not start.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EnsembleError {
+    #[error("ensemble: {walkers} walkers for {dim} parameters: need an even number >= max(4, 2 x {dim})")]
+    WalkerCount { walkers: usize, dim: usize },
+    #[error("ensemble: options say {expected} walkers but the start has {got} positions")]
+    StartCount { expected: usize, got: usize },
+    #[error("ensemble: walker {walker}'s start has {len} coordinates, the target {dim}")]
+    StartDimension { walker: usize, len: usize, dim: usize },
+    #[error("ensemble: walker {walker} starts where ln p is not finite (ln L = {ln_likelihood}, ln prior = {ln_prior}) at {position:?}")]
+    NonFiniteStart { walker: usize, ln_likelihood: f64, ln_prior: f64, position: Vec<f64> },
+    #[error("ensemble: bad option: {0}")]
+    BadOption(String),
+}
+
+/// The chain and its diagnostics.
+#[derive(Clone, Debug)]
+pub struct EnsembleResult {
+    /// Steps run (rows of the chain).
+    pub n_steps: usize,
+    pub n_walkers: usize,
+    pub dim: usize,
+    /// Positions, step-major: `chain[(step * n_walkers + walker) * dim + i]`; see [`Self::position`].
+    pub chain: Vec<f64>,
+    /// `ln L` of each sample, `[step * n_walkers + walker]`.
+    pub ln_likelihood: Vec<f64>,
+    /// `ln prior` of each sample, same layout.
+    pub ln_prior: Vec<f64>,
+    /// Accepted proposals over all proposals.
+    pub acceptance: f64,
+    /// Each walker's acceptance fraction.
+    pub acceptance_per_walker: Vec<f64>,
+    /// Integrated autocorrelation time per parameter (steps), on steps `[burn, n_steps)`.
+    pub tau: Vec<f64>,
+    /// Whether each `tau` was read inside Sokal's window (false: chain too short to trust it).
+    pub tau_windowed: Vec<bool>,
+    /// The burn-in (steps) used for the final `tau`: `min(ceil(2 tau0), n_steps / 2)`.
+    pub burn: usize,
+    /// `(n_steps - burn) / max tau`.
+    pub chain_in_tau: f64,
+    /// Effective sample size per parameter, `n_walkers (n_steps - burn) / tau_i`.
+    pub ess: Vec<f64>,
+    /// Likelihood evaluations (the start's included).
+    pub evaluations: usize,
+    /// Whether `chain_in_tau >= min_tau_multiple` (with every tau windowed) was reached.
+    pub converged: bool,
+}
+
+impl EnsembleResult {
+    /// Walker `walker`'s position at step `step`.
+    pub fn position(&self, step: usize, walker: usize) -> &[f64] {
+        let o = (step * self.n_walkers + walker) * self.dim;
+        &self.chain[o..o + self.dim]
+    }
+
+    /// Parameter `i`'s series for each walker over steps `[from, n_steps)`.
+    pub fn series(&self, i: usize, from: usize) -> Vec<Vec<f64>> {
+        (0..self.n_walkers)
+            .map(|w| (from..self.n_steps).map(|s| self.position(s, w)[i]).collect())
+            .collect()
+    }
+
+    /// The chain after `burn` steps, every `thin`-th step (`thin >= 1`), all walkers, flattened
+    /// step-major into equal-weight samples.
+    pub fn posterior<S: AsRef<str>>(&self, burn: usize, thin: usize, names: &[S]) -> Posterior {
+        assert_eq!(names.len(), self.dim, "one name per parameter");
+        let thin = thin.max(1);
+        let mut p = Posterior {
+            names: names.iter().map(|s| s.as_ref().to_string()).collect(),
+            ..Default::default()
+        };
+        for s in (burn.min(self.n_steps)..self.n_steps).step_by(thin) {
+            for w in 0..self.n_walkers {
+                p.samples.push(self.position(s, w).to_vec());
+                p.ln_likelihood.push(self.ln_likelihood[s * self.n_walkers + w]);
+                p.ln_prior.push(self.ln_prior[s * self.n_walkers + w]);
+            }
+        }
+        p
+    }
+}
+
+/// SplitMix64's finaliser.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of the generator of `(seed, step, walker)`.
+pub(crate) fn stream_seed(seed: u64, step: u64, walker: u64) -> u64 {
+    let h = splitmix64(seed);
+    let h = splitmix64(h ^ step.wrapping_mul(0xD6E8_FEB8_6659_FD93));
+    splitmix64(h ^ walker.wrapping_mul(0xA076_1D64_78BD_642F))
+}
+
+/// A standard normal draw (Box-Muller, one of the pair).
+pub(crate) fn standard_normal<R: Rng>(rng: &mut R) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// `walkers` starting positions in a Gaussian ball `center + scales * N(0, 1)` (seeded), for
+/// callers that start around an optimum.
+pub fn gaussian_ball(center: &[f64], scales: &[f64], walkers: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..walkers)
+        .map(|_| {
+            center
+                .iter()
+                .zip(scales)
+                .map(|(c, s)| c + s * standard_normal(&mut rng))
+                .collect()
+        })
+        .collect()
+}
+
+fn ln_posterior<T: Target + ?Sized>(target: &T, x: &[f64]) -> (f64, f64, bool) {
+    let lp = target.ln_prior(x);
+    if !lp.is_finite() {
+        return (f64::NEG_INFINITY, lp, false);
+    }
+    (target.ln_likelihood(x), lp, true)
+}
+
+/// Per-parameter tau with the burn-in procedure of the module doc; returns `(burn, taus)`.
+fn estimate_tau(
+    chain: &[f64],
+    n: usize,
+    walkers: usize,
+    dim: usize,
+) -> (usize, Vec<TauEstimate>) {
+    let taus_from = |from: usize| -> Vec<TauEstimate> {
+        (0..dim)
+            .into_par_iter()
+            .map(|i| {
+                let series: Vec<Vec<f64>> = (0..walkers)
+                    .map(|w| (from..n).map(|s| chain[(s * walkers + w) * dim + i]).collect())
+                    .collect();
+                integrated_time_ensemble(&series)
+            })
+            .collect()
+    };
+    let tau0 = taus_from(0).iter().map(|t| t.tau).fold(1.0, f64::max);
+    let burn = ((2.0 * tau0).ceil() as usize).min(n / 2);
+    (burn, taus_from(burn))
+}
+
+/// Run the stretch-move sampler on `target` from `start` (one position per walker; the caller
+/// places them, e.g. with [`gaussian_ball`] around an optimum). `progress`, if given, is called
+/// every `check_every` steps and at the end with `(step, max_steps, max tau estimate)` (NaN
+/// before the first estimate).
+pub fn run_ensemble<T: Target + ?Sized>(
+    target: &T,
+    start: &[Vec<f64>],
+    opts: &EnsembleOptions,
+    progress: Option<&dyn Fn(usize, usize, f64)>,
+) -> Result<EnsembleResult, EnsembleError> {
+    let d = target.dim();
+    let nw = opts.walkers;
+    if nw % 2 != 0 || nw < 4 || nw < 2 * d {
+        return Err(EnsembleError::WalkerCount { walkers: nw, dim: d });
+    }
+    if start.len() != nw {
+        return Err(EnsembleError::StartCount { expected: nw, got: start.len() });
+    }
+    if !(opts.a > 1.0) || opts.check_every == 0 || !(opts.min_tau_multiple > 0.0) {
+        return Err(EnsembleError::BadOption(format!(
+            "need a > 1, check_every > 0, min_tau_multiple > 0 (a = {}, check_every = {}, min_tau_multiple = {})",
+            opts.a, opts.check_every, opts.min_tau_multiple
+        )));
+    }
+    for (w, x) in start.iter().enumerate() {
+        if x.len() != d {
+            return Err(EnsembleError::StartDimension { walker: w, len: x.len(), dim: d });
+        }
+    }
+    let init: Vec<(f64, f64, bool)> = start.par_iter().map(|x| ln_posterior(target, x)).collect();
+    let mut evaluations = init.iter().filter(|e| e.2).count();
+    for (w, &(ll, lp, _)) in init.iter().enumerate() {
+        if !(ll + lp).is_finite() {
+            return Err(EnsembleError::NonFiniteStart {
+                walker: w,
+                ln_likelihood: ll,
+                ln_prior: lp,
+                position: start[w].clone(),
+            });
+        }
+    }
+
+    let mut pos: Vec<f64> = start.iter().flatten().copied().collect();
+    let mut ll: Vec<f64> = init.iter().map(|e| e.0).collect();
+    let mut lp: Vec<f64> = init.iter().map(|e| e.1).collect();
+    let mut accepted = vec![0usize; nw];
+    let cap = opts.max_steps.min(1 << 20);
+    let mut chain = Vec::with_capacity(cap * nw * d);
+    let mut chain_ll = Vec::with_capacity(cap * nw);
+    let mut chain_lp = Vec::with_capacity(cap * nw);
+    let half = nw / 2;
+    let (a, seed) = (opts.a, opts.seed);
+    let mut n = 0usize;
+    let mut last: Option<(usize, Vec<TauEstimate>)> = None;
+    let mut converged = false;
+
+    while n < opts.max_steps {
+        for h in 0..2 {
+            let (mine, other) = if h == 0 { (0..half, half..nw) } else { (half..nw, 0..half) };
+            let pos_ref = &pos;
+            let (ll_ref, lp_ref) = (&ll, &lp);
+            let other_start = other.start;
+            let moves: Vec<(Option<(Vec<f64>, f64, f64)>, bool)> = mine
+                .clone()
+                .into_par_iter()
+                .map(|j| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(seed, n as u64, j as u64));
+                    let k = other_start + rng.random_range(0..half);
+                    let u: f64 = rng.random();
+                    let z = ((a - 1.0) * u + 1.0).powi(2) / a;
+                    let xj = &pos_ref[j * d..(j + 1) * d];
+                    let xk = &pos_ref[k * d..(k + 1) * d];
+                    let y: Vec<f64> = xj.iter().zip(xk).map(|(xj, xk)| xk + z * (xj - xk)).collect();
+                    let (ly, py, evaluated) = ln_posterior(target, &y);
+                    let ln_q = (d as f64 - 1.0) * z.ln() + (ly + py) - (ll_ref[j] + lp_ref[j]);
+                    let r: f64 = rng.random();
+                    let accept = (ly + py).is_finite() && r.ln() < ln_q;
+                    (accept.then_some((y, ly, py)), evaluated)
+                })
+                .collect();
+            for (j, (m, evaluated)) in mine.zip(moves) {
+                evaluations += evaluated as usize;
+                if let Some((y, ly, py)) = m {
+                    pos[j * d..(j + 1) * d].copy_from_slice(&y);
+                    ll[j] = ly;
+                    lp[j] = py;
+                    accepted[j] += 1;
+                }
+            }
+        }
+        chain.extend_from_slice(&pos);
+        chain_ll.extend_from_slice(&ll);
+        chain_lp.extend_from_slice(&lp);
+        n += 1;
+        if n % opts.check_every == 0 || n == opts.max_steps {
+            let (burn, taus) = estimate_tau(&chain, n, nw, d);
+            let tmax = taus.iter().map(|t| t.tau).fold(f64::NAN, f64::max);
+            let ok = taus.iter().all(|t| t.windowed && t.tau.is_finite())
+                && (n - burn) as f64 >= opts.min_tau_multiple * tmax;
+            if let Some(cb) = progress {
+                cb(n, opts.max_steps, tmax);
+            }
+            last = Some((burn, taus));
+            if ok {
+                converged = true;
+                break;
+            }
+        }
+    }
+    let (burn, taus) = match last {
+        Some(l) => l,
+        None => (0, vec![TauEstimate { tau: f64::NAN, window: 0, windowed: false }; d]),
+    };
+    let tau: Vec<f64> = taus.iter().map(|t| t.tau).collect();
+    let tmax = tau.iter().copied().fold(f64::NAN, f64::max);
+    let kept = n.saturating_sub(burn);
+    Ok(EnsembleResult {
+        n_steps: n,
+        n_walkers: nw,
+        dim: d,
+        chain,
+        ln_likelihood: chain_ll,
+        ln_prior: chain_lp,
+        acceptance: accepted.iter().sum::<usize>() as f64 / (n * nw).max(1) as f64,
+        acceptance_per_walker: accepted.iter().map(|&c| c as f64 / n.max(1) as f64).collect(),
+        tau_windowed: taus.iter().map(|t| t.windowed).collect(),
+        ess: tau.iter().map(|t| (nw * kept) as f64 / t).collect(),
+        tau,
+        burn,
+        chain_in_tau: kept as f64 / tmax,
+        evaluations,
+        converged,
+    })
+}

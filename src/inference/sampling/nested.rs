@@ -1,1 +1,330 @@
-//! (in progress)
+//! Skilling's nested sampling (SPEC 6).
+//!
+//! `n` live points are drawn from the prior (uniform in the unit cube, mapped by
+//! [`Target::from_unit`]). Iteration `i = 1, 2, ...` removes the live point of lowest likelihood
+//! `L_i`, assigns it the prior volume `X_i = exp(-i/n)` and the trapezoid weight
+//! `w_i = (L_{i-1} + L_i)/2 (X_{i-1} - X_i)` (`L_0 = 0`, `X_0 = 1`), and replaces it by a new
+//! point with `L > L_i`, found by a constrained random walk (below). The run stops once the live
+//! points can add at most `dlogz` to `ln Z`: `ln(Z + L_max X_i) - ln Z < dlogz`; the live points
+//! are then added with weight `L_j X_final / n` each. `H = sum_i p_i ln L_i - ln Z` (`p_i =
+//! w_i / Z`) is the information and `sigma(ln Z) = sqrt(H / n)`.
+//!
+//! The constrained walk works in the unit cube: it starts at a uniformly chosen live point (other
+//! than the one removed) and takes `walk_steps` Gaussian steps `u' = u + s C^{1/2} N(0, 1)`, `C`
+//! the live points' covariance in the cube (its Cholesky factor; recomputed every 10
+//! iterations, so correlated posteriors get shaped steps), accepting a step when `u'` stays
+//! inside the cube and `L(u') > L_i`. If none of the steps was accepted the walk goes on (up to
+//! 20 x `walk_steps`). The scale `s` is adapted after every walk, `ln s += (acceptance - 0.5)`,
+//! to keep the acceptance near one half.
+//!
+//! Deterministic: one ChaCha8 stream from the seed; no parallelism.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::ensemble::standard_normal;
+use super::{Posterior, Target};
+
+/// Options of [`run_nested`].
+#[derive(Clone, Debug)]
+pub struct NestedOptions {
+    /// Live points `n`.
+    pub live_points: usize,
+    /// Stop once the live points could add less than this to `ln Z`.
+    pub dlogz: f64,
+    /// Steps of each constrained random walk (at least; more if none is accepted).
+    pub walk_steps: usize,
+    /// Give up after this many iterations (`converged = false`).
+    pub max_iterations: usize,
+    pub seed: u64,
+}
+
+impl Default for NestedOptions {
+    fn default() -> Self {
+        Self { live_points: 400, dlogz: 0.1, walk_steps: 25, max_iterations: 1_000_000, seed: 0 }
+    }
+}
+
+/// Why nested sampling could not run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum NestedError {
+    #[error("nested: bad option: {0}")]
+    BadOption(String),
+    #[error("nested: every one of the {0} initial prior draws has ln L = -inf")]
+    NoSupport(usize),
+}
+
+/// The evidence, its error, and the weighted samples (dead points then the final live points).
+#[derive(Clone, Debug)]
+pub struct NestedResult {
+    /// `ln Z`.
+    pub ln_z: f64,
+    /// `sqrt(H / n)`.
+    pub ln_z_err: f64,
+    /// The information `H` (nats).
+    pub information: f64,
+    /// Iterations (dead points).
+    pub iterations: usize,
+    /// Likelihood evaluations.
+    pub evaluations: usize,
+    /// Whether the `dlogz` criterion was met (else `max_iterations` ran out).
+    pub converged: bool,
+    /// The random walk's overall acceptance fraction.
+    pub walk_acceptance: f64,
+    /// Points: the dead points in order, then the final live points.
+    pub samples: Vec<Vec<f64>>,
+    pub ln_likelihood: Vec<f64>,
+    pub ln_prior: Vec<f64>,
+    /// Normalised log posterior weights `ln(w_i / Z)` of `samples`.
+    pub ln_weight: Vec<f64>,
+}
+
+impl NestedResult {
+    /// Kish's effective sample size of the weights, `1 / sum p_i^2`.
+    pub fn ess(&self) -> f64 {
+        1.0 / self.ln_weight.iter().map(|w| (2.0 * w).exp()).sum::<f64>()
+    }
+
+    /// Equal-weight posterior samples: systematic resampling (seeded) of the weighted points,
+    /// `round(ESS)` of them.
+    pub fn posterior<S: AsRef<str>>(&self, names: &[S], seed: u64) -> Posterior {
+        let m = self.ess().round().max(1.0) as usize;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let off: f64 = rng.random();
+        let mut p = Posterior {
+            names: names.iter().map(|s| s.as_ref().to_string()).collect(),
+            ..Default::default()
+        };
+        let mut cum = 0.0;
+        let mut j = 0usize;
+        for (i, w) in self.ln_weight.iter().enumerate() {
+            cum += w.exp() * m as f64;
+            while j < m && (j as f64 + off) < cum {
+                p.samples.push(self.samples[i].clone());
+                p.ln_likelihood.push(self.ln_likelihood[i]);
+                p.ln_prior.push(self.ln_prior[i]);
+                j += 1;
+            }
+        }
+        p
+    }
+}
+
+fn logaddexp(a: f64, b: f64) -> f64 {
+    if a == f64::NEG_INFINITY {
+        return b;
+    }
+    if b == f64::NEG_INFINITY {
+        return a;
+    }
+    let m = a.max(b);
+    m + ((a - m).exp() + (b - m).exp()).ln()
+}
+
+/// Lower Cholesky factor of the live points' covariance (row-major `d x d`); falls back to the
+/// diagonal where the covariance is not positive definite.
+fn live_cholesky(us: &[Vec<f64>], d: usize) -> Vec<f64> {
+    let n = us.len() as f64;
+    let mut mean = vec![0.0; d];
+    for u in us {
+        for i in 0..d {
+            mean[i] += u[i] / n;
+        }
+    }
+    let mut c = vec![0.0; d * d];
+    for u in us {
+        for i in 0..d {
+            for j in 0..=i {
+                c[i * d + j] += (u[i] - mean[i]) * (u[j] - mean[j]) / (n - 1.0).max(1.0);
+            }
+        }
+    }
+    let mut l = vec![0.0; d * d];
+    let mut ok = true;
+    'outer: for i in 0..d {
+        for j in 0..=i {
+            let mut s = c[i * d + j];
+            for k in 0..j {
+                s -= l[i * d + k] * l[j * d + k];
+            }
+            if i == j {
+                if !(s > 1e-300) {
+                    ok = false;
+                    break 'outer;
+                }
+                l[i * d + i] = s.sqrt();
+            } else {
+                l[i * d + j] = s / l[j * d + j];
+            }
+        }
+    }
+    if !ok {
+        l.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..d {
+            l[i * d + i] = c[i * d + i].max(1e-12).sqrt();
+        }
+    }
+    l
+}
+
+fn eval<T: Target + ?Sized>(target: &T, u: &[f64]) -> (Vec<f64>, f64) {
+    let x = target.from_unit(u);
+    let l = target.ln_likelihood(&x);
+    (x, if l.is_nan() { f64::NEG_INFINITY } else { l })
+}
+
+/// Run nested sampling on `target`. `progress`, if given, is called every 100 iterations with
+/// `(iteration, ln Z so far, the live points' possible remaining contribution to ln Z)`.
+pub fn run_nested<T: Target + ?Sized>(
+    target: &T,
+    opts: &NestedOptions,
+    progress: Option<&dyn Fn(usize, f64, f64)>,
+) -> Result<NestedResult, NestedError> {
+    let d = target.dim();
+    let n = opts.live_points;
+    if n < 2 || d == 0 || !(opts.dlogz > 0.0) || opts.walk_steps == 0 {
+        return Err(NestedError::BadOption(format!(
+            "need live_points >= 2, dim >= 1, dlogz > 0, walk_steps >= 1 (got {n}, {d}, {}, {})",
+            opts.dlogz, opts.walk_steps
+        )));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut live_u: Vec<Vec<f64>> = Vec::with_capacity(n);
+    let mut live_x: Vec<Vec<f64>> = Vec::with_capacity(n);
+    let mut live_l: Vec<f64> = Vec::with_capacity(n);
+    for _ in 0..n {
+        let u: Vec<f64> = (0..d).map(|_| rng.random::<f64>()).collect();
+        let (x, l) = eval(target, &u);
+        live_u.push(u);
+        live_x.push(x);
+        live_l.push(l);
+    }
+    let mut evaluations = n;
+    if live_l.iter().all(|l| *l == f64::NEG_INFINITY) {
+        return Err(NestedError::NoSupport(n));
+    }
+
+    let mut samples = Vec::new();
+    let mut lls = Vec::new();
+    let mut ln_w = Vec::new(); // unnormalised
+    let mut ln_z = f64::NEG_INFINITY;
+    let mut ln_l_prev = f64::NEG_INFINITY;
+    let mut ln_x_prev = 0.0f64;
+    let mut ln_scale = 0.0f64;
+    let mut chol = live_cholesky(&live_u, d);
+    let (mut acc_total, mut tried_total) = (0usize, 0usize);
+    let mut converged = false;
+    let mut it = 0usize;
+    let ln_half = std::f64::consts::LN_2;
+
+    while it < opts.max_iterations {
+        it += 1;
+        let worst = (0..n)
+            .min_by(|&a, &b| live_l[a].total_cmp(&live_l[b]))
+            .expect("n >= 2");
+        let l_star = live_l[worst];
+        let ln_x = -(it as f64) / n as f64;
+        // ln(X_{i-1} - X_i)
+        let ln_dx = ln_x_prev + (-(-1.0 / n as f64).exp_m1()).ln();
+        let ln_wi = logaddexp(ln_l_prev, l_star) - ln_half + ln_dx;
+        ln_z = logaddexp(ln_z, ln_wi);
+        samples.push(live_x[worst].clone());
+        lls.push(l_star);
+        ln_w.push(ln_wi);
+        ln_l_prev = l_star;
+        ln_x_prev = ln_x;
+
+        let l_max = live_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let remain = logaddexp(ln_z, l_max + ln_x) - ln_z;
+        if let Some(cb) = progress {
+            if it % 100 == 0 {
+                cb(it, ln_z, remain);
+            }
+        }
+        if remain < opts.dlogz {
+            converged = true;
+            // The removed point is not replaced: drop it from the live set.
+            live_u.swap_remove(worst);
+            live_x.swap_remove(worst);
+            live_l.swap_remove(worst);
+            break;
+        }
+
+        // Replace the worst by a constrained random walk from another live point.
+        if it % 10 == 0 {
+            chol = live_cholesky(&live_u, d);
+        }
+        let mut start = rng.random_range(0..n - 1);
+        if start >= worst {
+            start += 1;
+        }
+        let mut u = live_u[start].clone();
+        let mut x = live_x[start].clone();
+        let mut l = live_l[start];
+        let (mut acc, mut tried) = (0usize, 0usize);
+        let mut prop = vec![0.0; d];
+        let mut z = vec![0.0; d];
+        while tried < opts.walk_steps || (acc == 0 && tried < 20 * opts.walk_steps) {
+            tried += 1;
+            let s = ln_scale.exp();
+            z.iter_mut().for_each(|v| *v = standard_normal(&mut rng));
+            let mut inside = true;
+            for i in 0..d {
+                let step: f64 = (0..=i).map(|k| chol[i * d + k] * z[k]).sum();
+                prop[i] = u[i] + s * step;
+                inside &= (0.0..=1.0).contains(&prop[i]);
+            }
+            if !inside {
+                continue;
+            }
+            let (px, pl) = eval(target, &prop);
+            evaluations += 1;
+            if pl > l_star {
+                acc += 1;
+                u.copy_from_slice(&prop);
+                x = px;
+                l = pl;
+            }
+        }
+        let rate = acc as f64 / tried as f64;
+        ln_scale = (ln_scale + (rate - 0.5)).min(3.0);
+        acc_total += acc;
+        tried_total += tried;
+        live_u[worst] = u;
+        live_x[worst] = x;
+        live_l[worst] = l;
+    }
+
+    // The live remainder: each of the remaining points with volume X_final / n_remaining.
+    let m = live_l.len() as f64;
+    for (x, l) in live_x.into_iter().zip(live_l) {
+        let w = l + ln_x_prev - m.ln();
+        ln_z = logaddexp(ln_z, w);
+        samples.push(x);
+        lls.push(l);
+        ln_w.push(w);
+    }
+    let ln_weight: Vec<f64> = ln_w.iter().map(|w| w - ln_z).collect();
+    let information = ln_weight
+        .iter()
+        .zip(&lls)
+        .filter(|(w, _)| w.is_finite())
+        .map(|(w, l)| w.exp() * l)
+        .sum::<f64>()
+        - ln_z;
+    let information = information.max(0.0);
+    let ln_prior = samples.iter().map(|x| target.ln_prior(x)).collect();
+    Ok(NestedResult {
+        ln_z,
+        ln_z_err: (information / n as f64).sqrt(),
+        information,
+        iterations: it,
+        evaluations,
+        converged,
+        walk_acceptance: acc_total as f64 / tried_total.max(1) as f64,
+        samples,
+        ln_likelihood: lls,
+        ln_prior,
+        ln_weight,
+    })
+}

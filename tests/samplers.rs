@@ -1,0 +1,296 @@
+//! The samplers of SPEC 6 on problems with known answers: the ensemble sampler on a correlated
+//! 5-D Gaussian (moments within Monte-Carlo errors from its own ESS), nested sampling on
+//! Gaussians and on Feroz & Hobson's two Gaussian shells (ln Z within twice its reported error).
+
+use nalgebra::{DMatrix, DVector};
+use sinfonia::inference::sampling::autocorr::integrated_time_ensemble;
+use sinfonia::inference::sampling::ensemble::{
+    gaussian_ball, run_ensemble, EnsembleError, EnsembleOptions,
+};
+use sinfonia::inference::sampling::nested::{run_nested, NestedOptions};
+use sinfonia::inference::sampling::Target;
+
+/// A normalised multivariate Gaussian likelihood under a uniform prior box `[lo, hi]^d`. The
+/// box is wide (>= 9 sigma from the mean on every side), so the likelihood's mass outside it is
+/// below 1e-18 and `Z = 1 / V` to that accuracy: `ln Z = -d ln(hi - lo)`, exact.
+struct Gaussian {
+    mean: DVector<f64>,
+    cov: DMatrix<f64>,
+    prec: DMatrix<f64>,
+    ln_norm: f64,
+    lo: f64,
+    hi: f64,
+}
+
+impl Gaussian {
+    fn new(mean: Vec<f64>, cov: DMatrix<f64>, lo: f64, hi: f64) -> Self {
+        let d = mean.len();
+        let ln_det = cov.clone().cholesky().unwrap().determinant().ln();
+        let prec = cov.clone().try_inverse().unwrap();
+        let ln_norm = -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + ln_det);
+        Self { mean: DVector::from_vec(mean), cov, prec, ln_norm, lo, hi }
+    }
+    /// Unit-variance-free equicorrelated covariance `s_i s_j (rho + (1 - rho) delta_ij)`.
+    fn equicorrelated(mean: Vec<f64>, scales: &[f64], rho: f64, lo: f64, hi: f64) -> Self {
+        let d = scales.len();
+        let cov = DMatrix::from_fn(d, d, |i, j| {
+            scales[i] * scales[j] * if i == j { 1.0 } else { rho }
+        });
+        Self::new(mean, cov, lo, hi)
+    }
+    fn exact_ln_z(&self) -> f64 {
+        -(self.mean.len() as f64) * (self.hi - self.lo).ln()
+    }
+}
+
+impl Target for Gaussian {
+    fn dim(&self) -> usize {
+        self.mean.len()
+    }
+    fn ln_likelihood(&self, x: &[f64]) -> f64 {
+        let r = DVector::from_column_slice(x) - &self.mean;
+        self.ln_norm - 0.5 * r.dot(&(&self.prec * &r))
+    }
+    fn ln_prior(&self, x: &[f64]) -> f64 {
+        if x.iter().all(|v| (self.lo..=self.hi).contains(v)) {
+            -(x.len() as f64) * (self.hi - self.lo).ln()
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
+    fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+        u.iter().map(|u| self.lo + (self.hi - self.lo) * u).collect()
+    }
+}
+
+/// Feroz & Hobson (2008)'s two Gaussian shells in 2-D: radius r = 2, width w = 0.1, centres
+/// (+-3.5, 0), uniform prior [-6, 6]^2 (V = 144), `L(x) = sum_c N(|x - c|; r, w)` with
+/// `N(rho; r, w) = exp(-(rho - r)^2 / (2 w^2)) / sqrt(2 pi w^2)`.
+///
+/// Evidence. Per shell, in polar coordinates about its centre (ignoring the box for now),
+/// `V Z_c = 2 pi int_0^inf rho N(rho; r, w) d rho = 2 pi [r Phi(r/w) + w phi(r/w)]` (`Phi`,
+/// `phi` the standard normal CDF and density). With r/w = 20, `1 - Phi(20) ~ 3e-89` and
+/// `w phi(20) ~ 1e-88`: `Z_c = 2 pi r / V` to f64 precision. The box cuts each shell only near
+/// its outermost point (3.5 + 2 = 5.5, i.e. 5 w inside the edge x = +-6): the lost mass is below
+/// `Phi(-5) ~ 3e-7` of the shell, below 1e-7 in ln Z. The shells' mutual overlap (at |x| ~ 0 they
+/// are 1.5 = 15 w apart) is likewise negligible. Hence `Z = 2 x 2 pi r / V = 8 pi / 144` and
+/// `ln Z = ln(pi / 18) = -1.7456`.
+struct TwoShells {
+    r: f64,
+    w: f64,
+    centres: [[f64; 2]; 2],
+}
+
+impl TwoShells {
+    fn exact_ln_z(&self) -> f64 {
+        (2.0 * 2.0 * std::f64::consts::PI * self.r / 144.0).ln()
+    }
+}
+
+impl Target for TwoShells {
+    fn dim(&self) -> usize {
+        2
+    }
+    fn ln_likelihood(&self, x: &[f64]) -> f64 {
+        let ln_n = |c: &[f64; 2]| {
+            let rho = ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2)).sqrt();
+            -0.5 * ((rho - self.r) / self.w).powi(2)
+                - 0.5 * (2.0 * std::f64::consts::PI * self.w * self.w).ln()
+        };
+        let (a, b) = (ln_n(&self.centres[0]), ln_n(&self.centres[1]));
+        let m = a.max(b);
+        m + ((a - m).exp() + (b - m).exp()).ln()
+    }
+    fn ln_prior(&self, x: &[f64]) -> f64 {
+        if x.iter().all(|v| (-6.0..=6.0).contains(v)) {
+            -(144.0f64).ln()
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
+    fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+        u.iter().map(|u| -6.0 + 12.0 * u).collect()
+    }
+}
+
+fn target5() -> Gaussian {
+    Gaussian::equicorrelated(
+        vec![1.0, -2.0, 0.5, 3.0, 0.0],
+        &[1.0, 2.0, 0.5, 3.0, 1.0],
+        0.99,
+        -30.0,
+        30.0,
+    )
+}
+
+fn ens_opts() -> EnsembleOptions {
+    EnsembleOptions {
+        walkers: 32,
+        max_steps: 20_000,
+        min_tau_multiple: 50.0,
+        check_every: 250,
+        seed: 42,
+        a: 2.0,
+    }
+}
+
+#[test]
+fn ensemble_correlated_5d_gaussian_moments_within_mc_errors() {
+    let t = target5();
+    let d = 5;
+    let opts = ens_opts();
+    let start = gaussian_ball(t.mean.as_slice(), &[1e-3; 5], opts.walkers, 7);
+    let calls = std::cell::Cell::new(0usize);
+    let cb = |_s: usize, _m: usize, _tau: f64| calls.set(calls.get() + 1);
+    let res = run_ensemble(&t, &start, &opts, Some(&cb)).unwrap();
+    eprintln!(
+        "ensemble 5-D rho 0.99: steps {}, burn {}, tau {:?}, chain/tau {:.1}, ESS {:?}, acc {:.3}, evals {}, converged {}",
+        res.n_steps, res.burn, res.tau, res.chain_in_tau, res.ess, res.acceptance, res.evaluations, res.converged
+    );
+    assert!(res.converged);
+    assert!(calls.get() >= 1);
+    assert!(res.tau.iter().all(|t| t.is_finite() && *t >= 1.0));
+    assert!(res.tau_windowed.iter().all(|w| *w));
+    assert!(res.chain_in_tau >= 50.0);
+    assert!(res.acceptance > 0.2 && res.acceptance < 0.7, "acceptance {}", res.acceptance);
+    assert!(res.acceptance_per_walker.iter().all(|a| *a > 0.1 && *a < 0.8));
+
+    let post = res.posterior(res.burn, 1, &["a", "b", "c", "d", "e"]);
+    assert_eq!(post.samples.len(), (res.n_steps - res.burn) * opts.walkers);
+    assert_eq!(post.ln_likelihood.len(), post.samples.len());
+    let n = post.samples.len() as f64;
+    let mean: Vec<f64> =
+        (0..d).map(|i| post.samples.iter().map(|s| s[i]).sum::<f64>() / n).collect();
+    let ess_min = res.ess.iter().copied().fold(f64::INFINITY, f64::min);
+    // Means: the MC error of parameter i's mean is sqrt(Sigma_ii / ESS_i); tolerance 4 sigma.
+    for i in 0..d {
+        let se = (t.cov[(i, i)] / res.ess[i]).sqrt();
+        assert!(
+            (mean[i] - t.mean[i]).abs() < 4.0 * se,
+            "mean {i}: {} vs {} (se {se})",
+            mean[i],
+            t.mean[i]
+        );
+    }
+    // Covariances: a Gaussian's sample covariance has variance (S_ii S_jj + S_ij^2) / N_eff; the
+    // second moments' tau is not the first moments', so N_eff is taken as ESS_min / 2 (a
+    // conservative guess, stated), tolerance 4 sigma.
+    let mut worst: f64 = 0.0;
+    for i in 0..d {
+        for j in 0..=i {
+            let c = post.samples.iter().map(|s| (s[i] - mean[i]) * (s[j] - mean[j])).sum::<f64>()
+                / (n - 1.0);
+            let ex = t.cov[(i, j)];
+            let se = ((t.cov[(i, i)] * t.cov[(j, j)] + ex * ex) / (ess_min / 2.0)).sqrt();
+            worst = worst.max((c - ex).abs() / se);
+            assert!((c - ex).abs() < 4.0 * se, "cov {i}{j}: {c} vs {ex} (se {se})");
+        }
+    }
+    eprintln!("ensemble: worst covariance deviation {worst:.2} sigma");
+    // The ensemble tau of the flattened chain equals the reported one.
+    let again = integrated_time_ensemble(&res.series(0, res.burn));
+    assert_eq!(again.tau, res.tau[0]);
+}
+
+#[test]
+fn ensemble_is_thread_count_deterministic() {
+    let t = target5();
+    let opts = EnsembleOptions { max_steps: 300, check_every: 100, ..ens_opts() };
+    let start = gaussian_ball(t.mean.as_slice(), &[1e-2; 5], opts.walkers, 3);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| run_ensemble(&t, &start, &opts, None).unwrap())
+    };
+    let (a, b) = (run(1), run(4));
+    assert_eq!(a.n_steps, 300);
+    assert!(!a.converged);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.chain), bits(&b.chain));
+    assert_eq!(bits(&a.ln_likelihood), bits(&b.ln_likelihood));
+    assert_eq!(a.evaluations, b.evaluations);
+    // A different seed gives a different chain.
+    let c = run_ensemble(&t, &start, &EnsembleOptions { seed: 43, ..opts.clone() }, None).unwrap();
+    assert_ne!(bits(&a.chain), bits(&c.chain));
+}
+
+#[test]
+fn ensemble_rejects_bad_starts() {
+    let t = target5();
+    let opts = ens_opts();
+    let mut start = gaussian_ball(t.mean.as_slice(), &[1e-3; 5], opts.walkers, 7);
+    start[5][2] = 100.0; // outside the prior box
+    match run_ensemble(&t, &start, &opts, None) {
+        Err(EnsembleError::NonFiniteStart { walker, .. }) => assert_eq!(walker, 5),
+        other => panic!("expected NonFiniteStart, got {other:?}"),
+    }
+    let err = run_ensemble(&t, &start[..6], &EnsembleOptions { walkers: 6, ..opts }, None);
+    assert!(matches!(err, Err(EnsembleError::WalkerCount { walkers: 6, dim: 5 })));
+}
+
+fn check_nested<T: Target>(name: &str, t: &T, exact: f64, opts: &NestedOptions) -> f64 {
+    let r = run_nested(t, opts, None).unwrap();
+    let dev = r.ln_z - exact;
+    eprintln!(
+        "nested {name}: ln Z = {:.4} +- {:.4} (exact {exact:.4}, deviation {:.2} sigma), H = {:.3}, iterations {}, evaluations {}, walk acceptance {:.3}",
+        r.ln_z,
+        r.ln_z_err,
+        dev / r.ln_z_err,
+        r.information,
+        r.iterations,
+        r.evaluations,
+        r.walk_acceptance
+    );
+    assert!(r.converged);
+    // Pass criterion: within twice the reported error sqrt(H / n).
+    assert!(dev.abs() < 2.0 * r.ln_z_err, "{name}: ln Z {} vs {exact}", r.ln_z);
+    let w: f64 = r.ln_weight.iter().map(|w| w.exp()).sum();
+    assert!((w - 1.0).abs() < 1e-9);
+    r.ln_z
+}
+
+#[test]
+fn nested_correlated_2d_gaussian_evidence() {
+    let t = Gaussian::equicorrelated(vec![0.5, -1.0], &[1.0, 0.5], 0.9, -10.0, 10.0);
+    let opts = NestedOptions { live_points: 400, seed: 1, ..Default::default() };
+    check_nested("2-D Gaussian rho 0.9", &t, t.exact_ln_z(), &opts);
+    // Equal-weight posterior: mean and correlation of the Gaussian (loose: ~ 5 sigma of ESS).
+    let r = run_nested(&t, &opts, None).unwrap();
+    let p = r.posterior(&["x", "y"], 9);
+    let n = p.samples.len() as f64;
+    assert!(n > 300.0, "ESS {n}");
+    let m0 = p.samples.iter().map(|s| s[0]).sum::<f64>() / n;
+    let m1 = p.samples.iter().map(|s| s[1]).sum::<f64>() / n;
+    assert!((m0 - 0.5).abs() < 5.0 / n.sqrt() && (m1 + 1.0).abs() < 2.5 / n.sqrt());
+    let c01 = p.samples.iter().map(|s| (s[0] - m0) * (s[1] - m1)).sum::<f64>() / n;
+    assert!((c01 - 0.45).abs() < 0.1, "cov {c01}");
+}
+
+#[test]
+fn nested_correlated_5d_gaussian_evidence() {
+    let t = Gaussian::equicorrelated(
+        vec![1.0, -1.0, 0.5, 0.0, 2.0],
+        &[1.0, 0.7, 1.3, 0.5, 1.0],
+        0.9,
+        -10.0,
+        10.0,
+    );
+    let opts = NestedOptions { live_points: 400, seed: 2, walk_steps: 40, ..Default::default() };
+    check_nested("5-D Gaussian rho 0.9", &t, t.exact_ln_z(), &opts);
+}
+
+#[test]
+fn nested_two_gaussian_shells_evidence() {
+    let t = TwoShells { r: 2.0, w: 0.1, centres: [[-3.5, 0.0], [3.5, 0.0]] };
+    let opts = NestedOptions { live_points: 400, seed: 3, ..Default::default() };
+    check_nested("two shells 2-D", &t, t.exact_ln_z(), &opts);
+}
+
+#[test]
+fn nested_is_deterministic() {
+    let t = Gaussian::equicorrelated(vec![0.0, 0.0], &[1.0, 1.0], 0.5, -10.0, 10.0);
+    let opts = NestedOptions { live_points: 100, seed: 5, ..Default::default() };
+    let a = run_nested(&t, &opts, None).unwrap();
+    let b = run_nested(&t, &opts, None).unwrap();
+    assert_eq!(a.ln_z.to_bits(), b.ln_z.to_bits());
+    assert_eq!(a.samples, b.samples);
+}
