@@ -28,7 +28,14 @@ impl Gaussian {
         let ln_det = cov.clone().cholesky().unwrap().determinant().ln();
         let prec = cov.clone().try_inverse().unwrap();
         let ln_norm = -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + ln_det);
-        Self { mean: DVector::from_vec(mean), cov, prec, ln_norm, lo, hi }
+        Self {
+            mean: DVector::from_vec(mean),
+            cov,
+            prec,
+            ln_norm,
+            lo,
+            hi,
+        }
     }
     /// Unit-variance-free equicorrelated covariance `s_i s_j (rho + (1 - rho) delta_ij)`.
     fn equicorrelated(mean: Vec<f64>, scales: &[f64], rho: f64, lo: f64, hi: f64) -> Self {
@@ -59,7 +66,9 @@ impl Target for Gaussian {
         }
     }
     fn from_unit(&self, u: &[f64]) -> Vec<f64> {
-        u.iter().map(|u| self.lo + (self.hi - self.lo) * u).collect()
+        u.iter()
+            .map(|u| self.lo + (self.hi - self.lo) * u)
+            .collect()
     }
 }
 
@@ -152,23 +161,30 @@ fn ensemble_correlated_5d_gaussian_moments_within_mc_errors() {
     assert!(res.tau.iter().all(|t| t.is_finite() && *t >= 1.0));
     assert!(res.tau_windowed.iter().all(|w| *w));
     assert!(res.chain_in_tau >= 50.0);
-    assert!(res.acceptance > 0.2 && res.acceptance < 0.7, "acceptance {}", res.acceptance);
-    assert!(res.acceptance_per_walker.iter().all(|a| *a > 0.1 && *a < 0.8));
+    assert!(
+        res.acceptance > 0.2 && res.acceptance < 0.7,
+        "acceptance {}",
+        res.acceptance
+    );
+    assert!(res
+        .acceptance_per_walker
+        .iter()
+        .all(|a| *a > 0.1 && *a < 0.8));
 
     let post = res.posterior(res.burn, 1, &["a", "b", "c", "d", "e"]);
     assert_eq!(post.samples.len(), (res.n_steps - res.burn) * opts.walkers);
     assert_eq!(post.ln_likelihood.len(), post.samples.len());
     let n = post.samples.len() as f64;
-    let mean: Vec<f64> =
-        (0..d).map(|i| post.samples.iter().map(|s| s[i]).sum::<f64>() / n).collect();
+    let mean: Vec<f64> = (0..d)
+        .map(|i| post.samples.iter().map(|s| s[i]).sum::<f64>() / n)
+        .collect();
     let ess_min = res.ess.iter().copied().fold(f64::INFINITY, f64::min);
     // Means: the MC error of parameter i's mean is sqrt(Sigma_ii / ESS_i); tolerance 4 sigma.
-    for i in 0..d {
+    for (i, m) in mean.iter().enumerate() {
         let se = (t.cov[(i, i)] / res.ess[i]).sqrt();
         assert!(
-            (mean[i] - t.mean[i]).abs() < 4.0 * se,
-            "mean {i}: {} vs {} (se {se})",
-            mean[i],
+            (m - t.mean[i]).abs() < 4.0 * se,
+            "mean {i}: {m} vs {} (se {se})",
             t.mean[i]
         );
     }
@@ -178,12 +194,19 @@ fn ensemble_correlated_5d_gaussian_moments_within_mc_errors() {
     let mut worst: f64 = 0.0;
     for i in 0..d {
         for j in 0..=i {
-            let c = post.samples.iter().map(|s| (s[i] - mean[i]) * (s[j] - mean[j])).sum::<f64>()
+            let c = post
+                .samples
+                .iter()
+                .map(|s| (s[i] - mean[i]) * (s[j] - mean[j]))
+                .sum::<f64>()
                 / (n - 1.0);
             let ex = t.cov[(i, j)];
             let se = ((t.cov[(i, i)] * t.cov[(j, j)] + ex * ex) / (ess_min / 2.0)).sqrt();
             worst = worst.max((c - ex).abs() / se);
-            assert!((c - ex).abs() < 4.0 * se, "cov {i}{j}: {c} vs {ex} (se {se})");
+            assert!(
+                (c - ex).abs() < 4.0 * se,
+                "cov {i}{j}: {c} vs {ex} (se {se})"
+            );
         }
     }
     eprintln!("ensemble: worst covariance deviation {worst:.2} sigma");
@@ -195,10 +218,17 @@ fn ensemble_correlated_5d_gaussian_moments_within_mc_errors() {
 #[test]
 fn ensemble_is_thread_count_deterministic() {
     let t = target5();
-    let opts = EnsembleOptions { max_steps: 300, check_every: 100, ..ens_opts() };
+    let opts = EnsembleOptions {
+        max_steps: 300,
+        check_every: 100,
+        ..ens_opts()
+    };
     let start = gaussian_ball(t.mean.as_slice(), &[1e-2; 5], opts.walkers, 3);
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| run_ensemble(&t, &start, &opts, None).unwrap())
     };
     let (a, b) = (run(1), run(4));
@@ -209,7 +239,16 @@ fn ensemble_is_thread_count_deterministic() {
     assert_eq!(bits(&a.ln_likelihood), bits(&b.ln_likelihood));
     assert_eq!(a.evaluations, b.evaluations);
     // A different seed gives a different chain.
-    let c = run_ensemble(&t, &start, &EnsembleOptions { seed: 43, ..opts.clone() }, None).unwrap();
+    let c = run_ensemble(
+        &t,
+        &start,
+        &EnsembleOptions {
+            seed: 43,
+            ..opts.clone()
+        },
+        None,
+    )
+    .unwrap();
     assert_ne!(bits(&a.chain), bits(&c.chain));
 }
 
@@ -223,8 +262,16 @@ fn ensemble_rejects_bad_starts() {
         Err(EnsembleError::NonFiniteStart { walker, .. }) => assert_eq!(walker, 5),
         other => panic!("expected NonFiniteStart, got {other:?}"),
     }
-    let err = run_ensemble(&t, &start[..6], &EnsembleOptions { walkers: 6, ..opts }, None);
-    assert!(matches!(err, Err(EnsembleError::WalkerCount { walkers: 6, dim: 5 })));
+    let err = run_ensemble(
+        &t,
+        &start[..6],
+        &EnsembleOptions { walkers: 6, ..opts },
+        None,
+    );
+    assert!(matches!(
+        err,
+        Err(EnsembleError::WalkerCount { walkers: 6, dim: 5 })
+    ));
 }
 
 fn check_nested<T: Target>(name: &str, t: &T, exact: f64, opts: &NestedOptions) -> f64 {
@@ -242,7 +289,11 @@ fn check_nested<T: Target>(name: &str, t: &T, exact: f64, opts: &NestedOptions) 
     );
     assert!(r.converged);
     // Pass criterion: within twice the reported error sqrt(H / n).
-    assert!(dev.abs() < 2.0 * r.ln_z_err, "{name}: ln Z {} vs {exact}", r.ln_z);
+    assert!(
+        dev.abs() < 2.0 * r.ln_z_err,
+        "{name}: ln Z {} vs {exact}",
+        r.ln_z
+    );
     let w: f64 = r.ln_weight.iter().map(|w| w.exp()).sum();
     assert!((w - 1.0).abs() < 1e-9);
     r.ln_z
@@ -251,7 +302,11 @@ fn check_nested<T: Target>(name: &str, t: &T, exact: f64, opts: &NestedOptions) 
 #[test]
 fn nested_correlated_2d_gaussian_evidence() {
     let t = Gaussian::equicorrelated(vec![0.5, -1.0], &[1.0, 0.5], 0.9, -10.0, 10.0);
-    let opts = NestedOptions { live_points: 400, seed: 1, ..Default::default() };
+    let opts = NestedOptions {
+        live_points: 400,
+        seed: 1,
+        ..Default::default()
+    };
     check_nested("2-D Gaussian rho 0.9", &t, t.exact_ln_z(), &opts);
     // Equal-weight posterior: mean and correlation of the Gaussian (loose: ~ 5 sigma of ESS).
     let r = run_nested(&t, &opts, None).unwrap();
@@ -261,7 +316,12 @@ fn nested_correlated_2d_gaussian_evidence() {
     let m0 = p.samples.iter().map(|s| s[0]).sum::<f64>() / n;
     let m1 = p.samples.iter().map(|s| s[1]).sum::<f64>() / n;
     assert!((m0 - 0.5).abs() < 5.0 / n.sqrt() && (m1 + 1.0).abs() < 2.5 / n.sqrt());
-    let c01 = p.samples.iter().map(|s| (s[0] - m0) * (s[1] - m1)).sum::<f64>() / n;
+    let c01 = p
+        .samples
+        .iter()
+        .map(|s| (s[0] - m0) * (s[1] - m1))
+        .sum::<f64>()
+        / n;
     assert!((c01 - 0.45).abs() < 0.1, "cov {c01}");
 }
 
@@ -274,23 +334,86 @@ fn nested_correlated_5d_gaussian_evidence() {
         -10.0,
         10.0,
     );
-    let opts = NestedOptions { live_points: 400, seed: 2, walk_steps: 40, ..Default::default() };
+    let opts = NestedOptions {
+        live_points: 400,
+        seed: 2,
+        walk_steps: 40,
+        ..Default::default()
+    };
     check_nested("5-D Gaussian rho 0.9", &t, t.exact_ln_z(), &opts);
 }
 
 #[test]
 fn nested_two_gaussian_shells_evidence() {
-    let t = TwoShells { r: 2.0, w: 0.1, centres: [[-3.5, 0.0], [3.5, 0.0]] };
-    let opts = NestedOptions { live_points: 400, seed: 3, ..Default::default() };
+    let t = TwoShells {
+        r: 2.0,
+        w: 0.1,
+        centres: [[-3.5, 0.0], [3.5, 0.0]],
+    };
+    let opts = NestedOptions {
+        live_points: 400,
+        seed: 3,
+        ..Default::default()
+    };
     check_nested("two shells 2-D", &t, t.exact_ln_z(), &opts);
 }
 
 #[test]
 fn nested_is_deterministic() {
     let t = Gaussian::equicorrelated(vec![0.0, 0.0], &[1.0, 1.0], 0.5, -10.0, 10.0);
-    let opts = NestedOptions { live_points: 100, seed: 5, ..Default::default() };
+    let opts = NestedOptions {
+        live_points: 100,
+        seed: 5,
+        ..Default::default()
+    };
     let a = run_nested(&t, &opts, None).unwrap();
     let b = run_nested(&t, &opts, None).unwrap();
     assert_eq!(a.ln_z.to_bits(), b.ln_z.to_bits());
     assert_eq!(a.samples, b.samples);
+}
+
+/// Bias check over seeds (slow; `cargo test --release --test samplers -- --ignored --nocapture`):
+/// the mean of (ln Z - exact) / sigma over 24 seeds should be within ~3 / sqrt(24) of 0, and its
+/// RMS near 1 if sqrt(H / n) is an honest error.
+#[test]
+#[ignore]
+fn nested_bias_over_seeds() {
+    const K: u64 = 24;
+    let g2 = Gaussian::equicorrelated(vec![0.5, -1.0], &[1.0, 0.5], 0.9, -10.0, 10.0);
+    let g5 = Gaussian::equicorrelated(
+        vec![1.0, -1.0, 0.5, 0.0, 2.0],
+        &[1.0, 0.7, 1.3, 0.5, 1.0],
+        0.9,
+        -10.0,
+        10.0,
+    );
+    let sh = TwoShells {
+        r: 2.0,
+        w: 0.1,
+        centres: [[-3.5, 0.0], [3.5, 0.0]],
+    };
+    let probs: [(&str, &dyn Target, f64, usize); 4] = [
+        ("2-D Gaussian", &g2, g2.exact_ln_z(), 25),
+        ("5-D Gaussian", &g5, g5.exact_ln_z(), 40),
+        ("two shells", &sh, sh.exact_ln_z(), 25),
+        ("two shells, walk 50", &sh, sh.exact_ln_z(), 50),
+    ];
+    for (name, t, exact, walk) in probs {
+        let z: Vec<f64> = (0..K)
+            .map(|s| {
+                let o = NestedOptions {
+                    live_points: 400,
+                    seed: 100 + s,
+                    walk_steps: walk,
+                    ..Default::default()
+                };
+                let r = run_nested(t, &o, None).unwrap();
+                (r.ln_z - exact) / r.ln_z_err
+            })
+            .collect();
+        let m = z.iter().sum::<f64>() / K as f64;
+        let rms = (z.iter().map(|v| v * v).sum::<f64>() / K as f64).sqrt();
+        eprintln!("bias {name}: mean deviation {m:.2} sigma, RMS {rms:.2} sigma");
+        assert!(m.abs() < 1.0);
+    }
 }

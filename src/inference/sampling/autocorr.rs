@@ -106,16 +106,28 @@ pub fn autocorr_function(x: &[f64]) -> Vec<f64> {
 /// Integrate a normalised autocorrelation function with Sokal's adaptive window (constant `c`).
 pub fn integrate_with_window(acf: &[f64], c: f64) -> TauEstimate {
     if acf.is_empty() {
-        return TauEstimate { tau: f64::NAN, window: 0, windowed: false };
+        return TauEstimate {
+            tau: f64::NAN,
+            window: 0,
+            windowed: false,
+        };
     }
     let mut tau = 1.0;
     for (m, &r) in acf.iter().enumerate().skip(1) {
         tau += 2.0 * r;
         if m as f64 >= c * tau {
-            return TauEstimate { tau, window: m, windowed: true };
+            return TauEstimate {
+                tau,
+                window: m,
+                windowed: true,
+            };
         }
     }
-    TauEstimate { tau, window: acf.len() - 1, windowed: false }
+    TauEstimate {
+        tau,
+        window: acf.len() - 1,
+        windowed: false,
+    }
 }
 
 /// Integrated autocorrelation time of one series (Sokal's window, `c = 5`).
@@ -128,7 +140,11 @@ pub fn integrated_time(x: &[f64]) -> TauEstimate {
 /// integrated with Sokal's window (`c = 5`), as emcee's `integrated_time`.
 pub fn integrated_time_ensemble<S: AsRef<[f64]>>(walkers: &[S]) -> TauEstimate {
     let Some(first) = walkers.first() else {
-        return TauEstimate { tau: f64::NAN, window: 0, windowed: false };
+        return TauEstimate {
+            tau: f64::NAN,
+            window: 0,
+            windowed: false,
+        };
     };
     let n = first.as_ref().len();
     let mut mean_acf = vec![0.0; n];
@@ -152,9 +168,9 @@ pub fn ess(n_walkers: usize, n_steps: usize, tau: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::Rng;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-    use rand::Rng;
 
     /// A Box-Muller standard normal (rand 0.9 without rand_distr).
     fn normal<R: Rng>(rng: &mut R) -> f64 {
@@ -180,7 +196,11 @@ mod tests {
         let x = ar1(0.5, 300, 7);
         let acf = autocorr_function(&x);
         let m = x.iter().sum::<f64>() / x.len() as f64;
-        let c = |k: usize| (0..x.len() - k).map(|t| (x[t] - m) * (x[t + k] - m)).sum::<f64>();
+        let c = |k: usize| {
+            (0..x.len() - k)
+                .map(|t| (x[t] - m) * (x[t + k] - m))
+                .sum::<f64>()
+        };
         for k in [0, 1, 5, 50, 299] {
             assert!((acf[k] - c(k) / c(0)).abs() < 1e-12, "lag {k}");
         }

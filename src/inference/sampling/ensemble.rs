@@ -25,9 +25,35 @@
 //! otherwise it runs to `max_steps` and reports `converged = false`. ESS per parameter is
 //! `W (n - burn) / tau_i`.
 //!
-//! ## ganesh or our own (measured; examples/sampler_compare.rs)
+//! ## ganesh or our own: our own (measured, `examples/sampler_compare.rs`)
 //!
-//! See the section at the end of this doc comment, filled in from the measurement.
+//! `ganesh` 0.29.1 (crates.io) builds and its AIES runs (kept as a dev-dependency for the
+//! example only). Same correlated 5-D Gaussian (equicorrelated rho = 0.99, scales 0.5..3),
+//! 32 walkers, 4000 steps (128,000 evaluations), both chains' tau measured by our
+//! [`super::autocorr`] after 500 steps of burn-in, on the shared 2-core dev machine (load
+//! average ~7 during the runs, so wall times are noisy and parallel speed-up was not observable):
+//!
+//! | likelihood | sampler | wall | max tau | ESS(min) / evaluation |
+//! |---|---|---|---|---|
+//! | Gaussian (~1 us) | ours | 0.51 s (0.37 s of it: the final two tau estimates) | 59.5 | 1.47e-2 |
+//! | Gaussian (~1 us) | ganesh | 0.12 s (no tau estimate) | 53.8 | 1.63e-2 |
+//! | + 20 us spin | ours | 4.47 s | 59.5 | 1.47e-2 |
+//! | + 20 us spin | ganesh | 3.66 s | 53.8 | 1.63e-2 |
+//!
+//! Per evaluation the two mix alike (tau 54-60 steps; the estimate scatters by ~10% between
+//! seeds). We keep our own because: (1) ganesh proposes every walker from a frozen snapshot of the
+//! whole ensemble (partners from all walkers), not the two-half scheme that SPEC 6 and emcee use,
+//! and for which the simultaneous update provably leaves the ensemble's target invariant; (2) it
+//! evaluates the log-density serially, one walker after another: our likelihood is an ODE solve
+//! (milliseconds), and evaluating each half in parallel is where the wall time goes; (3) its
+//! generator is one `fastrand` stream: seeded runs are reproducible and, being serial,
+//! thread-count independent, but our per-(seed, step, walker) ChaCha8 seeding cannot be plugged in
+//! and it cannot be parallelised without changing its internals; (4) its autocorrelation time
+//! concatenates the walkers into one series (Sokal c = 7 by default), not emcee's walker-averaged
+//! function with c = 5 of SPEC 6, and it has no tau-based stopping; (5) it brings rustfft, tabled,
+//! fastrand and a second rand (0.10) into the tree. Our overhead at cheap likelihoods is the
+//! convergence check (two FFT tau estimates over 5 x 32 series per check), negligible against the
+//! real likelihood.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -74,9 +100,18 @@ pub enum EnsembleError {
     #[error("ensemble: options say {expected} walkers but the start has {got} positions")]
     StartCount { expected: usize, got: usize },
     #[error("ensemble: walker {walker}'s start has {len} coordinates, the target {dim}")]
-    StartDimension { walker: usize, len: usize, dim: usize },
+    StartDimension {
+        walker: usize,
+        len: usize,
+        dim: usize,
+    },
     #[error("ensemble: walker {walker} starts where ln p is not finite (ln L = {ln_likelihood}, ln prior = {ln_prior}) at {position:?}")]
-    NonFiniteStart { walker: usize, ln_likelihood: f64, ln_prior: f64, position: Vec<f64> },
+    NonFiniteStart {
+        walker: usize,
+        ln_likelihood: f64,
+        ln_prior: f64,
+        position: Vec<f64>,
+    },
     #[error("ensemble: bad option: {0}")]
     BadOption(String),
 }
@@ -124,7 +159,11 @@ impl EnsembleResult {
     /// Parameter `i`'s series for each walker over steps `[from, n_steps)`.
     pub fn series(&self, i: usize, from: usize) -> Vec<Vec<f64>> {
         (0..self.n_walkers)
-            .map(|w| (from..self.n_steps).map(|s| self.position(s, w)[i]).collect())
+            .map(|w| {
+                (from..self.n_steps)
+                    .map(|s| self.position(s, w)[i])
+                    .collect()
+            })
             .collect()
     }
 
@@ -140,7 +179,8 @@ impl EnsembleResult {
         for s in (burn.min(self.n_steps)..self.n_steps).step_by(thin) {
             for w in 0..self.n_walkers {
                 p.samples.push(self.position(s, w).to_vec());
-                p.ln_likelihood.push(self.ln_likelihood[s * self.n_walkers + w]);
+                p.ln_likelihood
+                    .push(self.ln_likelihood[s * self.n_walkers + w]);
                 p.ln_prior.push(self.ln_prior[s * self.n_walkers + w]);
             }
         }
@@ -185,6 +225,9 @@ pub fn gaussian_ball(center: &[f64], scales: &[f64], walkers: usize, seed: u64) 
         .collect()
 }
 
+/// An accepted proposal: position, ln L, ln prior.
+type Accepted = (Vec<f64>, f64, f64);
+
 fn ln_posterior<T: Target + ?Sized>(target: &T, x: &[f64]) -> (f64, f64, bool) {
     let lp = target.ln_prior(x);
     if !lp.is_finite() {
@@ -194,18 +237,17 @@ fn ln_posterior<T: Target + ?Sized>(target: &T, x: &[f64]) -> (f64, f64, bool) {
 }
 
 /// Per-parameter tau with the burn-in procedure of the module doc; returns `(burn, taus)`.
-fn estimate_tau(
-    chain: &[f64],
-    n: usize,
-    walkers: usize,
-    dim: usize,
-) -> (usize, Vec<TauEstimate>) {
+fn estimate_tau(chain: &[f64], n: usize, walkers: usize, dim: usize) -> (usize, Vec<TauEstimate>) {
     let taus_from = |from: usize| -> Vec<TauEstimate> {
         (0..dim)
             .into_par_iter()
             .map(|i| {
                 let series: Vec<Vec<f64>> = (0..walkers)
-                    .map(|w| (from..n).map(|s| chain[(s * walkers + w) * dim + i]).collect())
+                    .map(|w| {
+                        (from..n)
+                            .map(|s| chain[(s * walkers + w) * dim + i])
+                            .collect()
+                    })
                     .collect();
                 integrated_time_ensemble(&series)
             })
@@ -228,13 +270,24 @@ pub fn run_ensemble<T: Target + ?Sized>(
 ) -> Result<EnsembleResult, EnsembleError> {
     let d = target.dim();
     let nw = opts.walkers;
-    if nw % 2 != 0 || nw < 4 || nw < 2 * d {
-        return Err(EnsembleError::WalkerCount { walkers: nw, dim: d });
+    if !nw.is_multiple_of(2) || nw < 4 || nw < 2 * d {
+        return Err(EnsembleError::WalkerCount {
+            walkers: nw,
+            dim: d,
+        });
     }
     if start.len() != nw {
-        return Err(EnsembleError::StartCount { expected: nw, got: start.len() });
+        return Err(EnsembleError::StartCount {
+            expected: nw,
+            got: start.len(),
+        });
     }
-    if !(opts.a > 1.0) || opts.check_every == 0 || !(opts.min_tau_multiple > 0.0) {
+    if opts.a.is_nan()
+        || opts.a <= 1.0
+        || opts.check_every == 0
+        || opts.min_tau_multiple.is_nan()
+        || opts.min_tau_multiple <= 0.0
+    {
         return Err(EnsembleError::BadOption(format!(
             "need a > 1, check_every > 0, min_tau_multiple > 0 (a = {}, check_every = {}, min_tau_multiple = {})",
             opts.a, opts.check_every, opts.min_tau_multiple
@@ -242,7 +295,11 @@ pub fn run_ensemble<T: Target + ?Sized>(
     }
     for (w, x) in start.iter().enumerate() {
         if x.len() != d {
-            return Err(EnsembleError::StartDimension { walker: w, len: x.len(), dim: d });
+            return Err(EnsembleError::StartDimension {
+                walker: w,
+                len: x.len(),
+                dim: d,
+            });
         }
     }
     let init: Vec<(f64, f64, bool)> = start.par_iter().map(|x| ln_posterior(target, x)).collect();
@@ -274,11 +331,15 @@ pub fn run_ensemble<T: Target + ?Sized>(
 
     while n < opts.max_steps {
         for h in 0..2 {
-            let (mine, other) = if h == 0 { (0..half, half..nw) } else { (half..nw, 0..half) };
+            let (mine, other) = if h == 0 {
+                (0..half, half..nw)
+            } else {
+                (half..nw, 0..half)
+            };
             let pos_ref = &pos;
             let (ll_ref, lp_ref) = (&ll, &lp);
             let other_start = other.start;
-            let moves: Vec<(Option<(Vec<f64>, f64, f64)>, bool)> = mine
+            let moves: Vec<(Option<Accepted>, bool)> = mine
                 .clone()
                 .into_par_iter()
                 .map(|j| {
@@ -288,7 +349,11 @@ pub fn run_ensemble<T: Target + ?Sized>(
                     let z = ((a - 1.0) * u + 1.0).powi(2) / a;
                     let xj = &pos_ref[j * d..(j + 1) * d];
                     let xk = &pos_ref[k * d..(k + 1) * d];
-                    let y: Vec<f64> = xj.iter().zip(xk).map(|(xj, xk)| xk + z * (xj - xk)).collect();
+                    let y: Vec<f64> = xj
+                        .iter()
+                        .zip(xk)
+                        .map(|(xj, xk)| xk + z * (xj - xk))
+                        .collect();
                     let (ly, py, evaluated) = ln_posterior(target, &y);
                     let ln_q = (d as f64 - 1.0) * z.ln() + (ly + py) - (ll_ref[j] + lp_ref[j]);
                     let r: f64 = rng.random();
@@ -310,7 +375,7 @@ pub fn run_ensemble<T: Target + ?Sized>(
         chain_ll.extend_from_slice(&ll);
         chain_lp.extend_from_slice(&lp);
         n += 1;
-        if n % opts.check_every == 0 || n == opts.max_steps {
+        if n.is_multiple_of(opts.check_every) || n == opts.max_steps {
             let (burn, taus) = estimate_tau(&chain, n, nw, d);
             let tmax = taus.iter().map(|t| t.tau).fold(f64::NAN, f64::max);
             let ok = taus.iter().all(|t| t.windowed && t.tau.is_finite())
@@ -327,7 +392,17 @@ pub fn run_ensemble<T: Target + ?Sized>(
     }
     let (burn, taus) = match last {
         Some(l) => l,
-        None => (0, vec![TauEstimate { tau: f64::NAN, window: 0, windowed: false }; d]),
+        None => (
+            0,
+            vec![
+                TauEstimate {
+                    tau: f64::NAN,
+                    window: 0,
+                    windowed: false
+                };
+                d
+            ],
+        ),
     };
     let tau: Vec<f64> = taus.iter().map(|t| t.tau).collect();
     let tmax = tau.iter().copied().fold(f64::NAN, f64::max);
@@ -340,7 +415,10 @@ pub fn run_ensemble<T: Target + ?Sized>(
         ln_likelihood: chain_ll,
         ln_prior: chain_lp,
         acceptance: accepted.iter().sum::<usize>() as f64 / (n * nw).max(1) as f64,
-        acceptance_per_walker: accepted.iter().map(|&c| c as f64 / n.max(1) as f64).collect(),
+        acceptance_per_walker: accepted
+            .iter()
+            .map(|&c| c as f64 / n.max(1) as f64)
+            .collect(),
         tau_windowed: taus.iter().map(|t| t.windowed).collect(),
         ess: tau.iter().map(|t| (nw * kept) as f64 / t).collect(),
         tau,

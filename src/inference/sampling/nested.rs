@@ -41,7 +41,13 @@ pub struct NestedOptions {
 
 impl Default for NestedOptions {
     fn default() -> Self {
-        Self { live_points: 400, dlogz: 0.1, walk_steps: 25, max_iterations: 1_000_000, seed: 0 }
+        Self {
+            live_points: 400,
+            dlogz: 0.1,
+            walk_steps: 25,
+            max_iterations: 1_000_000,
+            seed: 0,
+        }
     }
 }
 
@@ -148,7 +154,7 @@ fn live_cholesky(us: &[Vec<f64>], d: usize) -> Vec<f64> {
                 s -= l[i * d + k] * l[j * d + k];
             }
             if i == j {
-                if !(s > 1e-300) {
+                if s.is_nan() || s <= 1e-300 {
                     ok = false;
                     break 'outer;
                 }
@@ -182,7 +188,7 @@ pub fn run_nested<T: Target + ?Sized>(
 ) -> Result<NestedResult, NestedError> {
     let d = target.dim();
     let n = opts.live_points;
-    if n < 2 || d == 0 || !(opts.dlogz > 0.0) || opts.walk_steps == 0 {
+    if n < 2 || d == 0 || opts.dlogz.is_nan() || opts.dlogz <= 0.0 || opts.walk_steps == 0 {
         return Err(NestedError::BadOption(format!(
             "need live_points >= 2, dim >= 1, dlogz > 0, walk_steps >= 1 (got {n}, {d}, {}, {})",
             opts.dlogz, opts.walk_steps
@@ -237,7 +243,7 @@ pub fn run_nested<T: Target + ?Sized>(
         let l_max = live_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let remain = logaddexp(ln_z, l_max + ln_x) - ln_z;
         if let Some(cb) = progress {
-            if it % 100 == 0 {
+            if it.is_multiple_of(100) {
                 cb(it, ln_z, remain);
             }
         }
@@ -251,7 +257,7 @@ pub fn run_nested<T: Target + ?Sized>(
         }
 
         // Replace the worst by a constrained random walk from another live point.
-        if it % 10 == 0 {
+        if it.is_multiple_of(10) {
             chol = live_cholesky(&live_u, d);
         }
         let mut start = rng.random_range(0..n - 1);
