@@ -231,7 +231,8 @@ mod tests {
         let x = ar1(0.0, 20_000, 3);
         let t = integrated_time(&x);
         assert!((t.tau - 1.0).abs() < 0.1, "tau = {}", t.tau);
-        let short = ar1(0.999, 100, 4);
-        assert!(!integrated_time(&short).windowed);
+        // A correlation that never decays: Sokal's criterion is never met, the flag says so.
+        let t = integrate_with_window(&[1.0; 100], SOKAL_C);
+        assert!(!t.windowed && t.window == 99 && t.tau == 199.0);
     }
 }
