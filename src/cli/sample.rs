@@ -139,19 +139,28 @@ fn summary(r: &SampleRun) -> String {
             n.ln_bayes_factor_err
         ));
     }
-    match (&rep.laplace, &rep.vacuum_laplace, rep.ln_bayes_factor_laplace) {
+    match (
+        &rep.laplace,
+        &rep.vacuum_laplace,
+        rep.ln_bayes_factor_laplace,
+    ) {
         (Some(a), Some(b), Some(bf)) => s.push_str(&format!(
             "  Laplace: ln Z(drag) = {:.3}, ln Z(vacuum) = {:.3}, ln Bayes factor = {:.3}\n",
             a.ln_z, b.ln_z, bf
         )),
-        _ => s.push_str("  Laplace: not available (singular curvature, or a prior fixes a fitted parameter)\n"),
+        _ => s.push_str(
+            "  Laplace: not available (singular curvature, or a prior fixes a fitted parameter)\n",
+        ),
     }
     let dp: Vec<String> = rep
         .drag_prior
         .iter()
         .map(|(k, p)| format!("{k} {p:?}"))
         .collect();
-    s.push_str(&format!("  drag priors (the Bayes factor's Occam scale): {}\n", dp.join("; ")));
+    s.push_str(&format!(
+        "  drag priors (the Bayes factor's Occam scale): {}\n",
+        dp.join("; ")
+    ));
     s
 }
 
@@ -179,7 +188,10 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     )?;
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| {
-            Error::msg(format!("cannot create output directory {}: {e}", parent.display()))
+            Error::msg(format!(
+                "cannot create output directory {}: {e}",
+                parent.display()
+            ))
         })?;
     }
     let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
@@ -201,7 +213,9 @@ pub fn run(a: &SampleArgs) -> Result<()> {
                 "tau: not yet".into()
             });
         } else {
-            pb.set_message(format!("{name}: nested, iteration {step}, remaining ln Z ~ {tau:.2}"));
+            pb.set_message(format!(
+                "{name}: nested, iteration {step}, remaining ln Z ~ {tau:.2}"
+            ));
         }
     };
     let r = sample(
@@ -217,10 +231,13 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     let r = r?;
     // the files, staged: the directory appears whole or not at all
     let staged = StagedDir::new(&a.out)?;
-    let mut meta = ResultMeta::new(&name, match a.sampler {
-        SamplerKind::Ensemble => "sinfonia-ensemble",
-        SamplerKind::Nested => "sinfonia-nested",
-    });
+    let mut meta = ResultMeta::new(
+        &name,
+        match a.sampler {
+            SamplerKind::Ensemble => "sinfonia-ensemble",
+            SamplerKind::Nested => "sinfonia-nested",
+        },
+    );
     meta.outdir = a.out.display().to_string();
     if let Some((z, e)) = r.ln_evidence {
         meta.log_evidence = Some(z);

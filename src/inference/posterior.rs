@@ -31,11 +31,7 @@ impl<'a> JointTarget<'a> {
             .collect();
         let mut j = joint.with(joint.drag, free, joint.base);
         j.prior = [None; 5];
-        let pr = j
-            .free
-            .iter()
-            .map(|p| priors[p.index()].unwrap())
-            .collect();
+        let pr = j.free.iter().map(|p| priors[p.index()].unwrap()).collect();
         let ln_norm = j
             .data
             .inv_sigma
@@ -51,7 +47,11 @@ impl<'a> JointTarget<'a> {
 
     /// The sampled parameters' names.
     pub fn names(&self) -> Vec<String> {
-        self.joint.free.iter().map(|p| p.name().to_string()).collect()
+        self.joint
+            .free
+            .iter()
+            .map(|p| p.name().to_string())
+            .collect()
     }
 
     /// Natural values to the joint model's internal ones.
@@ -81,7 +81,10 @@ impl Target for JointTarget<'_> {
     }
 
     fn ln_likelihood(&self, x: &[f64]) -> f64 {
-        if x.iter().zip(&self.joint.free).any(|(v, p)| p.is_log() && !(*v > 0.0)) {
+        if x.iter()
+            .zip(&self.joint.free)
+            .any(|(v, p)| p.is_log() && !(*v > 0.0))
+        {
             return f64::NEG_INFINITY;
         }
         match self.joint.chi2(&self.internal(x), self.joint.n()) {
@@ -95,7 +98,11 @@ impl Target for JointTarget<'_> {
     }
 
     fn from_unit(&self, u: &[f64]) -> Vec<f64> {
-        self.priors.iter().zip(u).map(|(p, v)| p.from_unit(*v)).collect()
+        self.priors
+            .iter()
+            .zip(u)
+            .map(|(p, v)| p.from_unit(*v))
+            .collect()
     }
 }
 
@@ -145,13 +152,17 @@ pub fn laplace(t: &JointTarget<'_>, fit: &JointFit) -> Option<Laplace> {
         }
         h[(a, a)] += t.priors[a].curvature();
     }
-    let ln_det = h.cholesky()?.l().diagonal().iter().map(|v| 2.0 * v.ln()).sum::<f64>();
+    let ln_det = h
+        .cholesky()?
+        .l()
+        .diagonal()
+        .iter()
+        .map(|v| 2.0 * v.ln())
+        .sum::<f64>();
     let ln_l_max = t.ln_likelihood(&x_nat);
     let ln_prior_at_max = t.ln_prior(&x_nat);
     Some(Laplace {
-        ln_z: ln_l_max
-            + ln_prior_at_max
-            + 0.5 * k as f64 * (2.0 * std::f64::consts::PI).ln()
+        ln_z: ln_l_max + ln_prior_at_max + 0.5 * k as f64 * (2.0 * std::f64::consts::PI).ln()
             - 0.5 * ln_det,
         ln_l_max,
         ln_prior_at_max,

@@ -13,8 +13,14 @@ use std::f64::consts::{PI, SQRT_2};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "dist", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Prior {
-    Uniform { min: f64, max: f64 },
-    LogUniform { min: f64, max: f64 },
+    Uniform {
+        min: f64,
+        max: f64,
+    },
+    LogUniform {
+        min: f64,
+        max: f64,
+    },
     /// A normal of `mean` and `sigma` truncated to `[min, max]` (default: 10 sigma about the
     /// mean).
     Normal {
@@ -25,7 +31,9 @@ pub enum Prior {
         #[serde(default)]
         max: Option<f64>,
     },
-    Fixed { value: f64 },
+    Fixed {
+        value: f64,
+    },
 }
 
 /// Standard normal CDF, `Phi(z) = erfc(-z / sqrt 2) / 2`, accurate in both tails.
@@ -45,7 +53,9 @@ impl Prior {
         match *self {
             Prior::Uniform { min, max } => {
                 if !(fin(min) && fin(max) && min < max) {
-                    return bad(format!("uniform needs finite min < max, got [{min}, {max}]"));
+                    return bad(format!(
+                        "uniform needs finite min < max, got [{min}, {max}]"
+                    ));
                 }
             }
             Prior::LogUniform { min, max } => {
@@ -63,7 +73,9 @@ impl Prior {
                 }
                 let [lo, hi] = self.support();
                 if !(fin(lo) && fin(hi) && lo < hi) {
-                    return bad(format!("normal truncation needs finite min < max, got [{lo}, {hi}]"));
+                    return bad(format!(
+                        "normal truncation needs finite min < max, got [{lo}, {hi}]"
+                    ));
                 }
                 if phi((hi - mean) / sigma) - phi((lo - mean) / sigma) < 1e-12 {
                     return bad(format!(
@@ -193,7 +205,12 @@ impl Prior {
                 let [lo, hi] = self.support();
                 (
                     "TruncatedGaussian",
-                    vec![("mu", mean), ("sigma", sigma), ("minimum", lo), ("maximum", hi)],
+                    vec![
+                        ("mu", mean),
+                        ("sigma", sigma),
+                        ("minimum", lo),
+                        ("maximum", hi),
+                    ],
                 )
             }
             Prior::Fixed { value } => ("DeltaFunction", vec![("peak", value)]),
@@ -211,10 +228,26 @@ mod tests {
     #[test]
     fn priors_are_normalised_and_invert_their_cdf() {
         let ps = [
-            Prior::Uniform { min: -2.0, max: 6.0 },
-            Prior::LogUniform { min: 1e-10, max: 1e-6 },
-            Prior::Normal { mean: 1.0, sigma: 1e-4, min: None, max: None },
-            Prior::Normal { mean: 0.0, sigma: 1.0, min: Some(0.5), max: Some(3.0) },
+            Prior::Uniform {
+                min: -2.0,
+                max: 6.0,
+            },
+            Prior::LogUniform {
+                min: 1e-10,
+                max: 1e-6,
+            },
+            Prior::Normal {
+                mean: 1.0,
+                sigma: 1e-4,
+                min: None,
+                max: None,
+            },
+            Prior::Normal {
+                mean: 0.0,
+                sigma: 1.0,
+                min: Some(0.5),
+                max: Some(3.0),
+            },
         ];
         for p in ps {
             p.check("x").unwrap();
@@ -241,12 +274,21 @@ mod tests {
             for u in [0.1, 0.5, 0.9] {
                 let x = p.from_unit(u);
                 let k = (0..=n).position(|i| cell(i.min(n - 1)).0 >= x).unwrap_or(n);
-                assert!((cdf[k] - u).abs() < 2e-3, "{p:?}: u {u} -> {x}, cdf {}", cdf[k]);
+                assert!(
+                    (cdf[k] - u).abs() < 2e-3,
+                    "{p:?}: u {u} -> {x}, cdf {}",
+                    cdf[k]
+                );
             }
         }
         assert!(Prior::LogUniform { min: 0.0, max: 1.0 }.check("k").is_err());
-        assert!(Prior::Normal { mean: 0.0, sigma: 1.0, min: Some(40.0), max: Some(50.0) }
-            .check("k")
-            .is_err());
+        assert!(Prior::Normal {
+            mean: 0.0,
+            sigma: 1.0,
+            min: Some(40.0),
+            max: Some(50.0)
+        }
+        .check("k")
+        .is_err());
     }
 }

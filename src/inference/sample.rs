@@ -197,6 +197,15 @@ pub fn sample(
     let dim = drag.dim();
     let errs = fisher_errors(&fit.best);
     let center = drag.natural(&drag.joint.start());
+    for ((n, c), pr) in names.iter().zip(&center).zip(&drag.priors) {
+        if !pr.ln_pdf(*c).is_finite() {
+            return Err(Error::msg(format!(
+                "{}: the joint fit's optimum {n} = {c:.6e} lies outside its prior {pr:?} (fit verdict: {}): widen the prior, or the data do not constrain {n}",
+                plan.name(),
+                fit.verdict
+            )));
+        }
+    }
     let t1 = Instant::now();
     let mut ensemble = None;
     let mut nested = None;
@@ -211,7 +220,13 @@ pub fn sample(
             let scales: Vec<f64> = names
                 .iter()
                 .zip(&center)
-                .map(|(n, c)| sm.ball * errs.get(n.as_str()).copied().unwrap_or(1e-6 * c.abs().max(1e-12)))
+                .map(|(n, c)| {
+                    sm.ball
+                        * errs
+                            .get(n.as_str())
+                            .copied()
+                            .unwrap_or(1e-6 * c.abs().max(1e-12))
+                })
                 .collect();
             let start = gaussian_ball(&center, &scales, walkers, seed);
             progress(&format!(
@@ -226,7 +241,8 @@ pub fn sample(
                 seed,
                 a: 2.0,
             };
-            let r = run_ensemble(&drag, &start, &opts, tick).map_err(|e| Error::msg(e.to_string()))?;
+            let r =
+                run_ensemble(&drag, &start, &opts, tick).map_err(|e| Error::msg(e.to_string()))?;
             ensemble = Some(EnsembleSummary {
                 walkers,
                 steps: r.n_steps,
@@ -247,16 +263,30 @@ pub fn sample(
                 seed,
                 ..NestedOptions::default()
             };
-            progress(&format!("nested sampling, vacuum + drag ({} live points)", sm.live));
+            progress(&format!(
+                "nested sampling, vacuum + drag ({} live points)",
+                sm.live
+            ));
             let tick_n = |i: usize, lz: f64, rem: f64| {
                 if let Some(t) = tick {
                     t(i, 0, rem - lz);
                 }
             };
-            let r = run_nested(&drag, &opts, Some(&tick_n)).map_err(|e| Error::msg(e.to_string()))?;
-            progress(&format!("nested sampling, vacuum only ({} live points)", sm.live));
-            let v = run_nested(&vacuum, &NestedOptions { seed: seed ^ 0x5eed, ..opts.clone() }, Some(&tick_n))
-                .map_err(|e| Error::msg(e.to_string()))?;
+            let r =
+                run_nested(&drag, &opts, Some(&tick_n)).map_err(|e| Error::msg(e.to_string()))?;
+            progress(&format!(
+                "nested sampling, vacuum only ({} live points)",
+                sm.live
+            ));
+            let v = run_nested(
+                &vacuum,
+                &NestedOptions {
+                    seed: seed ^ 0x5eed,
+                    ..opts.clone()
+                },
+                Some(&tick_n),
+            )
+            .map_err(|e| Error::msg(e.to_string()))?;
             nested = Some(NestedSummary {
                 live_points: sm.live,
                 ln_z: r.ln_z,
@@ -280,7 +310,10 @@ pub fn sample(
         Some(inj) => [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect(),
         None => BTreeMap::new(),
     };
-    let truths: Vec<Option<f64>> = names.iter().map(|n| injection.get(n.as_str()).copied()).collect();
+    let truths: Vec<Option<f64>> = names
+        .iter()
+        .map(|n| injection.get(n.as_str()).copied())
+        .collect();
     let params = names
         .iter()
         .enumerate()
@@ -290,7 +323,11 @@ pub fn sample(
             let m = col.len().max(1) as f64;
             let mean = col.iter().sum::<f64>() / m;
             let std = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / m).sqrt();
-            let (q05, q50, q95) = (quantile(&col, 0.05), quantile(&col, 0.5), quantile(&col, 0.95));
+            let (q05, q50, q95) = (
+                quantile(&col, 0.05),
+                quantile(&col, 0.5),
+                quantile(&col, 0.95),
+            );
             let fe = errs.get(n.as_str()).copied();
             ParamSummary {
                 name: n.clone(),
@@ -344,7 +381,11 @@ pub fn sample(
         fit_verdict: fit.verdict.to_string(),
     };
     Ok(SampleRun {
-        priors: names.iter().cloned().zip(drag.priors.iter().copied()).collect(),
+        priors: names
+            .iter()
+            .cloned()
+            .zip(drag.priors.iter().copied())
+            .collect(),
         report,
         posterior,
         truths,

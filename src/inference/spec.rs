@@ -6,10 +6,10 @@
 
 use crate::error::{Error, Result};
 use crate::inference::forward::Entry;
+use crate::inference::priors::Prior;
 use crate::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
 use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
-use crate::inference::priors::Prior;
 use crate::physics::units::{PhaseKind, Physical};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::Path;
@@ -986,7 +986,8 @@ impl FitPlan {
     pub fn fixed_by_prior(&self) -> [Option<f64>; 5] {
         let g = self.spec.prior.unwrap_or_default();
         let per = self.phase.per_orbital();
-        let mut out = [g.kappa, g.p, g.phi0, g.time_scale, g.eps].map(|p| p.and_then(|p| p.fixed()));
+        let mut out =
+            [g.kappa, g.p, g.phi0, g.time_scale, g.eps].map(|p| p.and_then(|p| p.fixed()));
         out[2] = out[2].map(|v| v / per);
         out
     }

@@ -25,10 +25,11 @@
 //! otherwise it runs to `max_steps` and reports `converged = false`. ESS per parameter is
 //! `W (n - burn) / tau_i`.
 //!
-//! ## ganesh or our own: our own (measured, `examples/sampler_compare.rs`)
+//! ## ganesh or our own: our own (measured)
 //!
-//! `ganesh` 0.29.1 (crates.io) builds and its AIES runs (kept as a dev-dependency for the
-//! example only). Same correlated 5-D Gaussian (equicorrelated rho = 0.99, scales 0.5..3),
+//! `ganesh` 0.29.1 (crates.io) builds and its AIES runs. The comparison example (commit
+//! 2c8fd12, `examples/sampler_compare.rs`, removed afterwards with the dev-dependency: it
+//! added rustfft, tabled and a second rand to every test build). Same correlated 5-D Gaussian (equicorrelated rho = 0.99, scales 0.5..3),
 //! 32 walkers, 4000 steps (128,000 evaluations), both chains' tau measured by our
 //! [`super::autocorr`] after 500 steps of burn-in, on the shared 2-core dev machine (load
 //! average ~7 during the runs, so wall times are noisy and parallel speed-up was not observable):
