@@ -125,7 +125,7 @@ impl Prior {
         }
         match *self {
             Prior::Uniform { min, max } => -(max - min).ln(),
-            Prior::LogUniform { min, max } => -x.ln() - (max / min).ln(),
+            Prior::LogUniform { min, max } => -x.ln() - (max / min).ln().ln(),
             Prior::Normal { mean, sigma, .. } => {
                 let z = (x - mean) / sigma;
                 let mass = phi((hi - mean) / sigma) - phi((lo - mean) / sigma);

@@ -307,7 +307,9 @@ pub fn sample(
     };
     let sample_wall_s = t1.elapsed().as_secs_f64();
     let injection: BTreeMap<&str, f64> = match prep.injection {
-        Some(inj) => [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect(),
+        // vacuum data carry no drag to mark (kappa = 0 lies outside a log prior)
+        Some(inj) if inj.kappa > 0.0 => [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect(),
+        Some(_) => BTreeMap::new(),
         None => BTreeMap::new(),
     };
     let truths: Vec<Option<f64>> = names

@@ -1,0 +1,108 @@
+//! `sinfonia sample` end to end on a short span (tests/fixtures/sample-short.toml: 300
+//! ensemble steps, a few seconds), its refusals, and the priors' spec checks.
+
+use sinfonia::inference::spec::FitPlan;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/sample-short.toml")
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sinfonia-sample-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The ensemble posterior of the short injection: the files, bilby's layout, and a
+/// posterior that holds the injection. Tolerances: kappa's median within 4 of its Fisher
+/// errors of 3e-6 (a 300-step chain is short: its median wanders by ~1/sqrt(ESS ~ 50) of a
+/// sigma beyond the data's own scatter, which is 1 sigma), p likewise about 1.
+#[test]
+fn the_ensemble_posterior_holds_the_injection() {
+    let d = tmp("ens");
+    let out = d.join("out");
+    let o = Command::new(BIN)
+        .args(["sample"])
+        .arg(fixture())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "sample-short_result.json",
+        "sample-short-posterior.csv",
+        "sample-short-corner.png",
+        "sample-short-sample.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sample-short_result.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["label"], "sample-short");
+    let post = &j["posterior"]["content"];
+    for k in ["kappa", "p", "phi0", "time_scale", "eps", "log_likelihood", "log_prior"] {
+        assert!(post[k].is_array(), "posterior column {k} missing");
+    }
+    assert_eq!(j["injection_parameters"]["kappa"], 3e-6);
+    assert!(j["log_bayes_factor"].as_f64().unwrap() > 10.0, "{}", j["log_bayes_factor"]);
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sample-short-sample.json")).unwrap())
+            .unwrap();
+    for (k, inj) in [(0, 3e-6), (1, 1.0)] {
+        let p = &rep["params"][k];
+        let (med, fe) = (p["median"].as_f64().unwrap(), p["fisher_err"].as_f64().unwrap());
+        assert!((med - inj).abs() < 4.0 * fe, "{}: median {med} vs {inj} (Fisher {fe})", p["name"]);
+    }
+    let e = &rep["ensemble"];
+    assert_eq!(e["steps"], 300);
+    assert!(e["acceptance"].as_f64().unwrap() > 0.2 && e["acceptance"].as_f64().unwrap() < 0.8);
+    // 300 steps are far from 50 tau: the report says so
+    assert_eq!(e["converged"], false);
+    assert!(stdout.contains("NOT converged"), "{stdout}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn sampling_refuses_what_it_cannot_do() {
+    let d = tmp("refuse");
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/paper-drag.toml");
+    let o = Command::new(BIN)
+        .args(["sample"])
+        .arg(&paper)
+        .arg("--out")
+        .arg(d.join("o"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("[noise]"), "{e}");
+    assert!(!d.join("o").exists(), "a refused run left its directory");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn priors_are_checked() {
+    let base = std::fs::read_to_string(fixture()).unwrap();
+    for (from, to, want) in [
+        ("dist = \"log-uniform\", min = 1e-9", "dist = \"log-uniform\", min = 0.0", "prior.kappa"),
+        ("dist = \"uniform\", min = -2.0, max = 6.0", "dist = \"uniform\", min = 6.0, max = -2.0", "prior.p"),
+        ("dist = \"uniform\"", "dist = \"cauchy\"", "prior.p"),
+        ("sigma = 1e-2", "sigma = \"fit\"", "known sigma"),
+    ] {
+        let text = base.replace(from, to);
+        assert_ne!(text, base, "{from}");
+        let r = FitPlan::parse(&text, "s.toml").and_then(|p| p.priors().map(|_| ()));
+        let e = r.expect_err(to).to_string();
+        assert!(e.contains(want), "{to}: {e}");
+    }
+    let p = FitPlan::parse(&base, "s.toml").unwrap();
+    let pr = p.priors().unwrap();
+    assert!(pr.iter().all(|x| x.is_some()));
+}
