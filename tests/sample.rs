@@ -34,7 +34,11 @@ fn the_ensemble_posterior_holds_the_injection() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{stdout}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     for f in [
         "sample-short_result.json",
         "sample-short-posterior.csv",
@@ -43,23 +47,44 @@ fn the_ensemble_posterior_holds_the_injection() {
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sample-short_result.json")).unwrap())
-            .unwrap();
+    let j: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("sample-short_result.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(j["label"], "sample-short");
     let post = &j["posterior"]["content"];
-    for k in ["kappa", "p", "phi0", "time_scale", "eps", "log_likelihood", "log_prior"] {
+    for k in [
+        "kappa",
+        "p",
+        "phi0",
+        "time_scale",
+        "eps",
+        "log_likelihood",
+        "log_prior",
+    ] {
         assert!(post[k].is_array(), "posterior column {k} missing");
     }
     assert_eq!(j["injection_parameters"]["kappa"], 3e-6);
-    assert!(j["log_bayes_factor"].as_f64().unwrap() > 10.0, "{}", j["log_bayes_factor"]);
-    let rep: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sample-short-sample.json")).unwrap())
-            .unwrap();
+    assert!(
+        j["log_bayes_factor"].as_f64().unwrap() > 10.0,
+        "{}",
+        j["log_bayes_factor"]
+    );
+    let rep: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("sample-short-sample.json")).unwrap(),
+    )
+    .unwrap();
     for (k, inj) in [(0, 3e-6), (1, 1.0)] {
         let p = &rep["params"][k];
-        let (med, fe) = (p["median"].as_f64().unwrap(), p["fisher_err"].as_f64().unwrap());
-        assert!((med - inj).abs() < 4.0 * fe, "{}: median {med} vs {inj} (Fisher {fe})", p["name"]);
+        let (med, fe) = (
+            p["median"].as_f64().unwrap(),
+            p["fisher_err"].as_f64().unwrap(),
+        );
+        assert!(
+            (med - inj).abs() < 4.0 * fe,
+            "{}: median {med} vs {inj} (Fisher {fe})",
+            p["name"]
+        );
     }
     let e = &rep["ensemble"];
     assert_eq!(e["steps"], 300);
@@ -91,8 +116,16 @@ fn sampling_refuses_what_it_cannot_do() {
 fn priors_are_checked() {
     let base = std::fs::read_to_string(fixture()).unwrap();
     for (from, to, want) in [
-        ("dist = \"log-uniform\", min = 1e-9", "dist = \"log-uniform\", min = 0.0", "prior.kappa"),
-        ("dist = \"uniform\", min = -2.0, max = 6.0", "dist = \"uniform\", min = 6.0, max = -2.0", "prior.p"),
+        (
+            "dist = \"log-uniform\", min = 1e-9",
+            "dist = \"log-uniform\", min = 0.0",
+            "prior.kappa",
+        ),
+        (
+            "dist = \"uniform\", min = -2.0, max = 6.0",
+            "dist = \"uniform\", min = 6.0, max = -2.0",
+            "prior.p",
+        ),
         ("dist = \"uniform\"", "dist = \"cauchy\"", "prior.p"),
         ("sigma = 1e-2", "sigma = \"fit\"", "known sigma"),
     ] {

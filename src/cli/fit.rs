@@ -49,6 +49,39 @@ pub(crate) fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> 
     atomic_write(path, s.as_bytes())
 }
 
+/// Refuse, before any work, outputs that would overwrite an input: the spec, a `--data`
+/// file, or the spec's own data file.
+pub(crate) fn guard_outputs(
+    plan: &FitPlan,
+    spec: &Path,
+    data: Option<&Path>,
+    outputs: &[PathBuf],
+) -> Result<()> {
+    let mut inputs = vec![spec.to_path_buf()];
+    inputs.extend(data.map(Path::to_path_buf));
+    if let Some(f) = plan.data_file(&spec_dir(spec)) {
+        inputs.push(f);
+    }
+    refuse_overwrite_inputs(
+        &outputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+        &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+    )
+}
+
+/// A `--json` file and an `--out` directory must be writable now, not after the work (the
+/// directory is created; `name` is the spec's).
+pub(crate) fn writable(json: Option<&Path>, out: Option<&Path>, name: &str) -> Result<()> {
+    if let Some(p) = json {
+        check_writable(p)?;
+    }
+    if let Some(d) = out {
+        std::fs::create_dir_all(d)
+            .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
+        check_writable(&d.join(format!("{name}.json")))?;
+    }
+    Ok(())
+}
+
 /// Prepare a plan's data and forward model under a spinner.
 pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result<Prepared> {
     let pb = spinner(&format!(
@@ -483,24 +516,8 @@ pub fn run(a: &FitArgs) -> Result<()> {
     if let Some(d) = &a.out {
         outputs.push(d.join(format!("{name}.json")));
     }
-    let mut inputs = vec![a.spec.clone()];
-    inputs.extend(a.data.iter().cloned());
-    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
-        inputs.push(f);
-    }
-    refuse_overwrite_inputs(
-        &outputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
-        &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
-    )?;
-    if let Some(p) = &a.json {
-        check_writable(p)?;
-    }
-    if let Some(d) = &a.out {
-        std::fs::create_dir_all(d)
-            .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
-        // an unwritable directory fails now, not after the fit
-        check_writable(&d.join(format!("{name}.json")))?;
-    }
+    guard_outputs(&plan, &a.spec, a.data.as_deref(), &outputs)?;
+    writable(a.json.as_deref(), a.out.as_deref(), name)?;
     let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
     let mut r = fit_with_progress(&plan, &prep)?;
     // the files first: a closed or full stdout must not lose them

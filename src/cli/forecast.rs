@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::inference::forecast::{self, Forecast, ZS};
 use crate::inference::spec::FitPlan;
 use crate::outln;
-use crate::output::{check_writable, refuse_overwrite_inputs};
+use crate::output::refuse_overwrite_inputs;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -133,14 +133,7 @@ pub fn run(a: &ForecastArgs) -> Result<()> {
         &outputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
         &[a.spec.as_path()],
     )?;
-    if let Some(p) = &a.json {
-        check_writable(p)?;
-    }
-    if let Some(d) = &a.out {
-        std::fs::create_dir_all(d)
-            .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
-        check_writable(&d.join(format!("{name}.json")))?;
-    }
+    crate::cli::fit::writable(a.json.as_deref(), a.out.as_deref(), &name)?;
     let pb = spinner(&format!("{}: forecast", plan.name()));
     let r = forecast::forecast(&plan, &spec_dir(&a.spec), &a.sigma, &|m| {
         pb.set_message(format!("{}: {m}", plan.name()))

@@ -3,14 +3,14 @@
 //! vacuum; writes `NAME_result.json` (bilby's layout), `NAME-posterior.csv` and
 //! `NAME-corner.png` into the output directory.
 
-use crate::cli::fit::{check_data_file, prepare, spec_dir, spinner, write_json};
+use crate::cli::fit::{check_data_file, guard_outputs, prepare, spec_dir, spinner, write_json};
 use crate::cli::plot;
 use crate::error::{Error, Result};
 use crate::inference::bilby::{self, ResultMeta};
 use crate::inference::priors::Prior;
 use crate::inference::sample::{sample, SampleRun, SamplerKind};
 use crate::inference::spec::FitPlan;
-use crate::output::{atomic_write, refuse_overwrite_inputs, StagedDir};
+use crate::output::{atomic_write, StagedDir};
 use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -177,15 +177,7 @@ pub fn run(a: &SampleArgs) -> Result<()> {
         format!("{name}-sample.json"),
     ];
     let outputs: Vec<PathBuf> = files.iter().map(|f| a.out.join(f)).collect();
-    let mut inputs = vec![a.spec.clone()];
-    inputs.extend(a.data.iter().cloned());
-    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
-        inputs.push(f);
-    }
-    refuse_overwrite_inputs(
-        &outputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
-        &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
-    )?;
+    guard_outputs(&plan, &a.spec, a.data.as_deref(), &outputs)?;
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| {
             Error::msg(format!(
