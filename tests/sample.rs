@@ -92,6 +92,10 @@ fn the_ensemble_posterior_holds_the_injection() {
     // 300 steps are far from 50 tau: the report says so
     assert_eq!(e["converged"], false);
     assert!(stdout.contains("NOT converged"), "{stdout}");
+    assert!(rep["warnings"][0]
+        .as_str()
+        .unwrap()
+        .contains("autocorrelation times"));
     std::fs::remove_dir_all(&d).ok();
 }
 

@@ -161,6 +161,9 @@ fn summary(r: &SampleRun) -> String {
         "  drag priors (the Bayes factor's Occam scale): {}\n",
         dp.join("; ")
     ));
+    for w in &rep.warnings {
+        s.push_str(&format!("  warning: {w}\n"));
+    }
     s
 }
 

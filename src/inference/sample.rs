@@ -105,6 +105,9 @@ pub struct SampleReport {
     pub sample_wall_s: f64,
     /// The joint fit's verdict on the same data.
     pub fit_verdict: String,
+    /// What the run's own checks doubt: an unconverged chain, nested sampling against
+    /// Laplace where the posterior is near-Gaussian.
+    pub warnings: Vec<String>,
 }
 
 /// A finished sampling run: the report, the equal-weight posterior, and what the bilby
@@ -366,6 +369,39 @@ pub fn sample(
         .filter(|(n, _)| *n == "kappa" || *n == "p")
         .map(|(n, p)| (n.clone(), *p))
         .collect();
+    let mut warnings = Vec::new();
+    if let Some(e) = &ensemble {
+        if !e.converged {
+            warnings.push(format!(
+                "the chain is {:.1} autocorrelation times long, short of the {} asked: raise sampler.max_steps (intervals and ESS are rough)",
+                e.chain_in_tau, e.tau_multiple_target
+            ));
+        }
+    }
+    // nested against Laplace: on a near-Gaussian posterior they agree to a few of nested's
+    // errors plus the Laplace approximation's own ~1 nat; a gap of many nats means the
+    // constrained walk missed the peak
+    if let Some(n) = &nested {
+        for (what, z, e, l) in [
+            ("vacuum + drag", n.ln_z, n.ln_z_err, lap.as_ref()),
+            (
+                "vacuum only",
+                n.vacuum_ln_z,
+                n.vacuum_ln_z_err,
+                vlap.as_ref(),
+            ),
+        ] {
+            if let Some(l) = l {
+                if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
+                    warnings.push(format!(
+                        "nested ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the walk likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
+                        (z - l.ln_z).abs(),
+                        l.ln_z
+                    ));
+                }
+            }
+        }
+    }
     let report = SampleReport {
         spec: plan.name().into(),
         sampler: kind,
@@ -381,6 +417,7 @@ pub fn sample(
         fit_wall_s,
         sample_wall_s,
         fit_verdict: fit.verdict.to_string(),
+        warnings,
     };
     Ok(SampleRun {
         priors: names
