@@ -273,7 +273,6 @@ pub fn fit_on(
     data: &Samples,
     progress: &dyn Fn(&str),
 ) -> Result<NoisyOutcome> {
-    let data = data;
     let (base, bounds) = base_and_bounds(plan, lp);
     let j = joint_model(plan, prep, lp, data)?;
     let max_iter = plan.spec.fit.lm_iters;

@@ -135,7 +135,7 @@ pub fn laplace(t: &JointTarget<'_>, fit: &JointFit) -> Option<Laplace> {
         .map(|p| p.natural(fit.full[p.index()]))
         .collect();
     for (a, p) in fit.free.iter().enumerate() {
-        if let Some([_, w]) = t_prior_pull(fit, *p) {
+        if let Some((_, w)) = fit.pull_widths.iter().find(|(q, _)| q == p) {
             h[(a, a)] -= 1.0 / (w * w);
         }
     }
@@ -168,13 +168,4 @@ pub fn laplace(t: &JointTarget<'_>, fit: &JointFit) -> Option<Laplace> {
         ln_prior_at_max,
         ln_det,
     })
-}
-
-/// The `(mean, width)` of the pull a fit carried for parameter `p`, if any (recovered from
-/// its reported pulls: the fit's joint model is gone, its pulls and values remain).
-fn t_prior_pull(fit: &JointFit, p: Param) -> Option<[f64; 2]> {
-    fit.pull_widths
-        .iter()
-        .find(|(q, _)| *q == p)
-        .map(|(_, w)| [0.0, *w])
 }

@@ -1670,13 +1670,6 @@ impl FitSpec {
                 SigmaPlan::Known(v / per)
             }
         };
-        if sigma == SigmaPlan::Fitted
-            && self.data.source == DataSource::Truth
-            && self.noise.is_none()
-        {
-            // noiseless synthesised data with free vacuum parameters: sigma is the model's
-            // own error, fitted
-        }
         let v = vac.unwrap_or(VacuumSpec {
             free: Vec::new(),
             phi0: 0.0,
