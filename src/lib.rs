@@ -5,7 +5,8 @@
 //! (checked by `tests/layers.rs`). Bottom up:
 //!
 //! 0. `error`, `output` — typed errors; atomic file writes.
-//! 1. [`physics`] — the scalar trait, the system and its forces, Kepler flow, Taylor series, quadrature, projection.
+//! 1. [`physics`] — the scalar trait, the system and its forces, Kepler flow, Taylor series, quadrature, projection;
+//!    [`nn`] — the tanh MLP, Adam and weight files of the learned arms.
 //! 2. [`integrators`] — DOP853 (dense output), RK45, and the truth built on DOP853.
 //! 3. [`maps`] — the `WindowMap` trait and `WindowRule`, chaining, and one file per arm (J2, J1, J2K, RK4, Slim4).
 //! 4. [`bench`] — the arm registry, SPEC 2's scoring, the benchmark table.
@@ -16,6 +17,8 @@ pub mod error;
 pub mod output;
 
 pub mod physics;
+
+pub mod nn;
 
 pub mod integrators;
 

@@ -400,3 +400,88 @@ impl Drop for StagedDir {
         }
     }
 }
+
+/// A keyed binary blob of f64 values: `MAGIC(8) | key length (u64 LE) | key | n (u64 LE) |
+/// n f64 LE | FNV-1a 64 of everything before`. Used by the J2K cache and the learned arms'
+/// weight files; a blob written under another key, truncated or corrupted does not read.
+pub mod blob {
+    use crate::error::{Error, Result};
+    use std::path::Path;
+
+    /// FNV-1a, 64 bit.
+    pub fn fnv1a(bytes: &[u8]) -> u64 {
+        let mut h: u64 = 0xcbf29ce484222325;
+        for &b in bytes {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100000001b3);
+        }
+        h
+    }
+
+    /// The bytes of a blob.
+    pub fn bytes(magic: &[u8; 8], key: &str, data: &[f64]) -> Vec<u8> {
+        let mut b = Vec::with_capacity(32 + key.len() + 8 * data.len());
+        b.extend_from_slice(magic);
+        b.extend_from_slice(&(key.len() as u64).to_le_bytes());
+        b.extend_from_slice(key.as_bytes());
+        b.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        for v in data {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        let ck = fnv1a(&b);
+        b.extend_from_slice(&ck.to_le_bytes());
+        b
+    }
+
+    /// Parse blob bytes into `(key, data)`; `what` names the source in errors.
+    pub fn parse(b: &[u8], magic: &[u8; 8], what: &str) -> Result<(String, Vec<f64>)> {
+        let bad = |why: &str| Error::msg(format!("{what}: {why}"));
+        if b.len() < 32 || &b[..8] != magic {
+            return Err(bad(&format!(
+                "not a {} file (magic differs)",
+                String::from_utf8_lossy(magic)
+            )));
+        }
+        let (body, tail) = b.split_at(b.len() - 8);
+        let ck = u64::from_le_bytes(tail.try_into().map_err(|_| bad("truncated"))?);
+        if fnv1a(body) != ck {
+            return Err(bad("checksum mismatch (truncated or corrupted)"));
+        }
+        let kl = u64::from_le_bytes(body[8..16].try_into().map_err(|_| bad("truncated"))?) as usize;
+        if body.len() < 24 + kl {
+            return Err(bad("truncated key"));
+        }
+        let key =
+            String::from_utf8(body[16..16 + kl].to_vec()).map_err(|_| bad("key is not UTF-8"))?;
+        let n = u64::from_le_bytes(
+            body[16 + kl..24 + kl]
+                .try_into()
+                .map_err(|_| bad("truncated"))?,
+        ) as usize;
+        let rest = &body[24 + kl..];
+        if rest.len() != 8 * n {
+            return Err(bad(&format!(
+                "length {} does not match its count {n}",
+                rest.len() / 8
+            )));
+        }
+        let data = rest
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        Ok((key, data))
+    }
+
+    /// Read the blob at `path` written under `key`.
+    pub fn read(path: &Path, magic: &[u8; 8], key: &str) -> Result<Vec<f64>> {
+        let what = path.display().to_string();
+        let b = std::fs::read(path).map_err(|e| Error::msg(format!("cannot read {what}: {e}")))?;
+        let (k, data) = parse(&b, magic, &what)?;
+        if k != key {
+            return Err(Error::msg(format!(
+                "{what}: written for another configuration (key {k:?}, expected {key:?})"
+            )));
+        }
+        Ok(data)
+    }
+}

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 fn layer(module: &str) -> Option<usize> {
     Some(match module {
         "error" | "output" => 0,
-        "physics" => 1,
+        "physics" | "nn" => 1,
         "integrators" => 2,
         "maps" => 3,
         "bench" => 4,

@@ -39,6 +39,106 @@ pub struct BenchRow {
     pub lost: bool,
     pub wall_s: f64,
     pub score: Score,
+    /// A learned arm's summary over its seeds (the row's figures are then the median
+    /// seed's; see [`seed_summary`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<SeedBand>,
+}
+
+/// A learned arm over seeds: every seed's phase error, the band, and the network-off row.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedBand {
+    pub seeds: Vec<u64>,
+    pub dphi_rad: Vec<f64>,
+    /// Median, smallest and largest `|dphi|` over the seeds; band = largest / smallest.
+    pub median_abs_dphi_rad: f64,
+    pub min_abs_dphi_rad: f64,
+    pub max_abs_dphi_rad: f64,
+    pub band: f64,
+    /// Smallest trk@10% over the seeds.
+    pub trk_min: f64,
+    pub network_off_arm: String,
+    pub network_off_dphi_rad: Option<f64>,
+}
+
+/// The summary row of a learned arm from its per-seed rows (the median seed's row, with
+/// [`SeedBand`] attached; `off` is the network-off row when it ran).
+pub fn seed_summary(
+    arm: &str,
+    seeds: &[u64],
+    rows: &[&BenchRow],
+    off_arm: &str,
+    off: Option<&BenchRow>,
+) -> BenchRow {
+    let mut idx: Vec<usize> = (0..rows.len()).collect();
+    idx.sort_by(|&a, &b| rows[a].dphi_rad.abs().total_cmp(&rows[b].dphi_rad.abs()));
+    let med = rows[idx[idx.len() / 2]];
+    let abs: Vec<f64> = idx.iter().map(|&i| rows[i].dphi_rad.abs()).collect();
+    let (lo, hi) = (abs[0], abs[abs.len() - 1]);
+    let mut us: Vec<f64> = rows.iter().map(|r| r.us_per_window).collect();
+    us.sort_by(f64::total_cmp);
+    let mut out = med.clone();
+    out.arm = arm.to_string();
+    out.us_per_window = us[us.len() / 2];
+    out.lost = rows.iter().any(|r| r.lost);
+    out.trk = rows.iter().map(|r| r.trk).fold(f64::INFINITY, f64::min);
+    out.truth_limited = rows.iter().all(|r| r.truth_limited);
+    out.seeds = Some(SeedBand {
+        seeds: seeds.to_vec(),
+        dphi_rad: rows.iter().map(|r| r.dphi_rad).collect(),
+        median_abs_dphi_rad: abs[abs.len() / 2],
+        min_abs_dphi_rad: lo,
+        max_abs_dphi_rad: hi,
+        band: if lo > 0.0 { hi / lo } else { f64::INFINITY },
+        trk_min: out.trk,
+        network_off_arm: off_arm.to_string(),
+        network_off_dphi_rad: off.map(|r| r.dphi_rad),
+    });
+    out
+}
+
+/// The learned rows' table: median of the seeds, band, network-off figure.
+pub fn seed_table(rows: &[BenchRow]) -> String {
+    let mut s = format!(
+        "{:<40} {:>8} {:>7} {:>11} {:>21} {:>6} {:>11} {:>9} {:>10}\n",
+        "learned arm (median of seeds)",
+        "window",
+        "trk",
+        "|dphi|",
+        "[min .. max]",
+        "band",
+        "net off",
+        "gain",
+        "us/window"
+    );
+    for r in rows {
+        let Some(b) = &r.seeds else { continue };
+        let off = b
+            .network_off_dphi_rad
+            .map(|d| format!("{:.3e}", d.abs()))
+            .unwrap_or("-".into());
+        let gain = b
+            .network_off_dphi_rad
+            .map(|d| format!("{:.1}x", d.abs() / b.median_abs_dphi_rad))
+            .unwrap_or("-".into());
+        let lost = if r.lost { " (track lost)" } else { "" };
+        s.push_str(&format!(
+            "{:<40} {:>8} {:>6.1}% {:>10.3e}{} [{:.2e} .. {:.2e}] {:>5.1}x {:>11} {:>9} {:>10.3}{lost}\n",
+            r.arm,
+            r.window,
+            100.0 * b.trk_min,
+            b.median_abs_dphi_rad,
+            if r.truth_limited { "*" } else { " " },
+            b.min_abs_dphi_rad,
+            b.max_abs_dphi_rad,
+            b.band,
+            off,
+            gain,
+            r.us_per_window,
+        ));
+    }
+    s.push_str("seeds: 1, 2, 3 (shipped weights); band = largest / smallest |dphi|; gain = net off / median; * every seed truth-limited\n");
+    s
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -116,6 +216,7 @@ pub fn run_row(
         lost: sc.lost,
         wall_s,
         score: sc,
+        seeds: None,
     })
 }
 
@@ -125,7 +226,7 @@ pub fn table(rows: &[BenchRow]) -> String {
         "{:<22} {:>12} {:>8} {:>7} {:>13} {:>9} {:>11} {:>12}\n",
         "arm", "window", "windows", "trk", "dphi [rad]", "exponent", "us/window", "nfev"
     );
-    for r in rows {
+    for r in rows.iter().filter(|r| r.seeds.is_none()) {
         let phase = if r.lost {
             format!("({:.3e})", r.dphi_rad)
         } else if r.truth_limited {

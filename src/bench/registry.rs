@@ -75,6 +75,30 @@ pub const DEFAULT_BENCH: &[&str] = &[
     "j2k-d10+proj@isco",
 ];
 
+/// The learned rows of the default bench (each runs seeds 1, 2, 3 beside its network-off
+/// row; SPEC 4's SINFONIA rows, on the paper's bases and on ours).
+pub const LEARNED_BENCH: &[&str] = &[
+    "nn-j2@isco",
+    "nn-j2+proj@isco",
+    "nn-j2-res@isco",
+    "nn-j2-res+lzproj@isco",
+    "nn-j2-res+proj@isco",
+    "nn-j2-res:base=exp1@orbit",
+    "nn-j2-res:base=exp1,secular@orbit",
+    "nn-j2-res:base=omega2-1@orbit",
+    "nn-j2-res:base=omega2-1,secular@orbit",
+    "nn-j2-res:base=exp@orbit",
+    "nn-j2-res:base=exp,secular@orbit",
+    "nn-j2-res:base=omega2@orbit",
+    "nn-j2-res:base=omega2,secular@orbit",
+    "nn-j2-ladder@isco",
+    "nn-j2-ladder@0.25orbit",
+    "nn-j2-ladder@0.5orbit",
+    "nn-j2-ladder@orbit",
+    "nn-j2-ladder@2orbit",
+    "nn-j2-ladder@4orbit",
+];
+
 /// Build the arm of a bench id `arm@window` for the force law `law`. A window map needs its
 /// window (`j2-exp@isco`); for `rk45` and `dop853-floor` the part after `@` is the tolerance,
 /// which may be left out with its `@` (`rk45`: 1e-12, `dop853-floor`: 1e-13). An empty part

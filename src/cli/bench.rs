@@ -1,10 +1,12 @@
 //! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
 
-use crate::bench::registry::{Arm, DEFAULT_BENCH};
-use crate::bench::{run_row, table, BenchRow};
+use crate::bench::registry::{Arm, DEFAULT_BENCH, LEARNED_BENCH};
+use crate::bench::{run_row, seed_summary, seed_table, table, BenchRow};
 use crate::error::{large, Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
+use crate::maps::chain::WindowRule;
+use crate::maps::nn::NnId;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
 use crate::{out, outln};
@@ -41,6 +43,9 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         for id in DEFAULT_BENCH {
             outln!("{id}")?;
         }
+        for id in LEARNED_BENCH {
+            outln!("{id}  (learned: seeds 1, 2, 3 and the network-off row)")?;
+        }
         return Ok(());
     }
     if !(a.frac > 0.0 && a.frac < 1.0) {
@@ -59,10 +64,15 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     let sys = System::paper();
     let law = sys.vacuum();
     let ids: Vec<String> = if a.arms.is_empty() {
-        DEFAULT_BENCH.iter().map(|s| s.to_string()).collect()
+        DEFAULT_BENCH
+            .iter()
+            .chain(LEARNED_BENCH)
+            .map(|s| s.to_string())
+            .collect()
     } else {
         a.arms.clone()
     };
+    let (ids, groups) = expand_learned(&ids, &sys)?;
     let t_end = sys.t_end(a.frac);
     // validate every id before the long work
     for id in &ids {
@@ -118,16 +128,37 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     let truth_err = (loose.phase_at(t_end)? - truth.phase_at(t_end)?).abs();
     pb.inc(1);
     let mut rows: Vec<BenchRow> = Vec::new();
+    let mut by_id: Vec<(String, usize)> = Vec::new();
     let mut failures = Vec::new();
     for id in &ids {
         pb.set_message(id.clone());
         match run_row(id, &sys, &law, &truth, truth_err, a.frac) {
-            Ok(r) => rows.push(r),
+            Ok(r) => {
+                by_id.push((id.clone(), rows.len()));
+                rows.push(r)
+            }
             Err(e) => failures.push(format!("{id}: {e}")),
         }
         pb.inc(1);
     }
     pb.finish_and_clear();
+    let find = |id: &str| by_id.iter().find(|(i, _)| i == id).map(|(_, k)| &rows[*k]);
+    let mut summaries = Vec::new();
+    for g in &groups {
+        let seeded: Vec<&BenchRow> = g.seeded.iter().filter_map(|id| find(id)).collect();
+        if seeded.len() == g.seeded.len() {
+            let arm = g.id.split_once('@').map(|(a, _)| a).unwrap_or(&g.id);
+            let off_arm = g.off.split_once('@').map(|(a, _)| a).unwrap_or(&g.off);
+            summaries.push(seed_summary(
+                arm,
+                &LEARNED_SEEDS,
+                &seeded,
+                off_arm,
+                find(&g.off),
+            ));
+        }
+    }
+    rows.extend(summaries);
     // the file first: a closed stdout must not lose it
     if let Some(p) = &a.json {
         let v = serde_json::to_string_pretty(&rows).map_err(|e| Error::msg(e.to_string()))?;
@@ -150,6 +181,9 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         truth.wall_s
     )?;
     out!("{}", table(&rows))?;
+    if rows.iter().any(|r| r.seeds.is_some()) {
+        out!("{}", seed_table(&rows))?;
+    }
     if !failures.is_empty() {
         return Err(Error::msg(format!(
             "{} bench row(s) failed",
@@ -157,4 +191,51 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// The seeds a learned bench id without `seed=` runs (the shipped weight files).
+pub const LEARNED_SEEDS: [u64; 3] = [1, 2, 3];
+
+/// A learned bench id run over its seeds, with its network-off row.
+struct LearnedGroup {
+    id: String,
+    seeded: Vec<String>,
+    off: String,
+}
+
+/// Expand every learned id without `seed=` into its seeds, adding the network-off id after
+/// them (once); other ids pass unchanged. Duplicates are dropped, order kept.
+fn expand_learned(ids: &[String], sys: &System) -> Result<(Vec<String>, Vec<LearnedGroup>)> {
+    let mut out: Vec<String> = Vec::new();
+    let mut groups = Vec::new();
+    let push = |out: &mut Vec<String>, id: String| {
+        if !out.contains(&id) {
+            out.push(id);
+        }
+    };
+    for id in ids {
+        let learned = id.split_once('@').filter(|(a, _)| a.starts_with("nn-"));
+        match learned {
+            Some((arm, w)) if !arm.contains("seed=") => {
+                let rule = WindowRule::parse(w, sys)?;
+                let nn = NnId::parse(arm, sys, &rule)?;
+                let seeded: Vec<String> = LEARNED_SEEDS
+                    .iter()
+                    .map(|&s| format!("{}@{w}", NnId::with_seed(arm, s)))
+                    .collect();
+                let off = format!("{}@{w}", nn.network_off());
+                for s in &seeded {
+                    push(&mut out, s.clone());
+                }
+                push(&mut out, off.clone());
+                groups.push(LearnedGroup {
+                    id: id.clone(),
+                    seeded,
+                    off,
+                });
+            }
+            _ => push(&mut out, id.clone()),
+        }
+    }
+    Ok((out, groups))
 }

@@ -12,6 +12,7 @@ pub mod plot;
 pub mod run;
 pub mod sample;
 pub mod simulate;
+pub mod train;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -40,6 +41,8 @@ pub enum Command {
     Forecast(forecast::ForecastArgs),
     /// Sample the posterior (ensemble or nested), with the evidence and the Bayes factor.
     Sample(sample::SampleArgs),
+    /// Train a learned arm's network (SINFONIA) and write its weight file.
+    Train(train::TrainArgs),
 }
 
 /// Write formatted text to standard output and flush it; a closed or full stdout is an
@@ -114,6 +117,7 @@ pub fn main() -> i32 {
         Command::Landscape(a) => landscape::run(&a),
         Command::Forecast(a) => forecast::run(&a),
         Command::Sample(a) => sample::run(&a),
+        Command::Train(a) => train::run(&a),
     };
     match res {
         Ok(()) => 0,

@@ -110,6 +110,11 @@ pub struct J2<T: Real = f64> {
     pub nodes: NodeRule,
     /// Tolerance of fixed-point iterations (max norm).
     pub fp_tol: f64,
+    /// A learned field added to the generator, `V = Omega + A rho_theta` (SINFONIA-J2;
+    /// `None`: the network-free map).
+    pub residual: Option<std::sync::Arc<crate::maps::nn::ResidualField>>,
+    /// With a projection: set only the angular momentum (`+lzproj`), not the shell.
+    pub lz_only: bool,
 }
 
 impl J2<f64> {
@@ -121,7 +126,10 @@ impl J2<f64> {
     /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start` (projection arc);
     /// e.g. `j2-exp:rk4=2,nodes=24+proj`.
     pub fn from_id(id: &str, law: ForceLaw<f64>) -> Result<Self> {
-        // `+proj` may stand before or after the options
+        // `+proj` (or `+lzproj`: the angular momentum alone) may stand before or after the
+        // options
+        let lz = id.contains("+lzproj");
+        let id = id.replacen("+lzproj", "+proj", 1);
         let proj_suffix = id.contains("+proj");
         let id = id.replacen("+proj", "", 1);
         let id = id.as_str();
@@ -137,6 +145,7 @@ impl J2<f64> {
             ));
         }
         let mut m = Self::from_base(base, law, proj_suffix)?;
+        m.lz_only = lz;
         for opt in opts.split(',').filter(|s| !s.is_empty()) {
             let bad = || {
                 Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start")
@@ -213,6 +222,8 @@ impl J2<f64> {
             proj,
             nodes: NodeRule::default(),
             fp_tol: 1e-16,
+            residual: None,
+            lz_only: false,
         })
     }
 
@@ -225,6 +236,8 @@ impl J2<f64> {
             proj: self.proj,
             nodes: self.nodes,
             fp_tol: self.fp_tol,
+            residual: self.residual.clone(),
+            lz_only: self.lz_only,
         }
     }
 }
@@ -337,6 +350,15 @@ impl<T: Real> J2<T> {
 
     /// The generator V at w, and the node values A_j(w) it was built from.
     fn v_full(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<([T; 4], Vec<[T; 4]>)> {
+        let (v, a) = self.v_analytic(w, h, rule)?;
+        match &self.residual {
+            None => Ok((v, a)),
+            Some(f) => Ok((add(&v, &f.eval(w, h)?), a)),
+        }
+    }
+
+    /// The network-free part of the generator.
+    fn v_analytic(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<([T; 4], Vec<[T; 4]>)> {
         match self.generator {
             Generator::Zero => Ok(([T::zero(); 4], Vec::new())),
             Generator::Omega1 => {
@@ -352,6 +374,15 @@ impl<T: Real> J2<T> {
         }
     }
 
+    /// The interaction-picture endpoint `exp(V)(z)` of one window (before the Kepler flow
+    /// and any projection): what the learned arms are distilled onto.
+    pub fn ip_endpoint(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
+        let rule = self.rule(z, h);
+        CHI.with(|c| c.borrow_mut().clear());
+        let (vz, _) = self.v_full(z, h, &rule)?;
+        self.exponential(z, &vz, h, &rule)
+    }
+
     /// The generator V at w.
     pub fn generator_at(&self, w: &[T; 4], h: T) -> Result<[T; 4]> {
         let rule = self.rule(w, h);
@@ -364,7 +395,7 @@ impl<T: Real> J2<T> {
 
     /// Time-1 flow of V from z; `vz` = V(z) already computed.
     fn exponential(&self, z: &[T; 4], vz: &[T; 4], h: T, rule: &GaussRule) -> Result<[T; 4]> {
-        if self.generator == Generator::Zero {
+        if self.generator == Generator::Zero && self.residual.is_none() {
             return Ok(*z);
         }
         match self.exp {
@@ -526,6 +557,7 @@ impl<T: Real> WindowMap<T> for J2<T> {
             (Generator::Omega12, _) => "j2-omega2".into(),
         };
         match self.proj {
+            Some(_) if self.lz_only => format!("{base}+lzproj"),
             Some(_) => format!("{base}+proj"),
             None => base,
         }
@@ -534,14 +566,22 @@ impl<T: Real> WindowMap<T> for J2<T> {
     fn step(&self, z: &[T; 4], h: T) -> Result<[T; 4]> {
         let rule = self.rule(z, h);
         CHI.with(|c| c.borrow_mut().clear());
-        let (vz, a) = self.v_full(z, h, &rule)?;
+        let (vz, mut a) = self.v_full(z, h, &rule)?;
         let u = self.exponential(z, &vz, h, &rule)?;
         let (w, _) = flow_chi_from(&u, h, None)?;
         match self.proj {
             None => Ok(w),
             Some(arc) => {
+                if arc == Arc::Own && a.is_empty() {
+                    // a learned generator with no analytic part: the own arc of chi1
+                    a = self.a_nodes(z, h, &rule)?;
+                }
                 let (de, dl) = self.flux_targets(z, &u, &a, h, &rule, arc)?;
-                project_delta(z, de, dl, &w)
+                if self.lz_only {
+                    Ok(crate::physics::projection::project_lz(z, dl, &w))
+                } else {
+                    project_delta(z, de, dl, &w)
+                }
             }
         }
     }
@@ -550,7 +590,7 @@ impl<T: Real> WindowMap<T> for J2<T> {
 impl ArmFamily for J2<f64> {
     const PREFIX: &'static str = "j2-";
     const IDS: &'static str =
-        "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj)";
+        "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj, or +lzproj: L alone)";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         J2::from_id(id, *cx.law)
     }

@@ -46,6 +46,7 @@ pub use chain::WindowRule;
 pub mod j1;
 pub mod j2;
 pub mod j2k;
+pub mod nn;
 pub mod rk4;
 pub mod slim4;
 
@@ -54,6 +55,7 @@ registry::arm_registry! {
         J2(j2::J2<f64>),
         J1(j1::Taylor<f64>),
         J2k(std::sync::Arc<j2k::J2k>),
+        NnJ2(nn::NnJ2),
     }
     bench {
         rk4::Rk4,

@@ -72,6 +72,18 @@ pub fn project_delta<T: Real>(z: &[T; 4], de: T, dl: T, w: &[T; 4]) -> Result<[T
     project_excess(w, excess, ls)
 }
 
+/// Set only the angular momentum of `w` to `L(z) + dl`: tangential speed `L*/r`, position
+/// and radial speed kept (the `+lzproj` of the learned residual arm; the energy is left to
+/// the map).
+pub fn project_lz<T: Real>(z: &[T; 4], dl: T, w: &[T; 4]) -> [T; 4] {
+    let ls = ang_mom(z) + dl;
+    let r = (w[0] * w[0] + w[1] * w[1]).sqrt();
+    let (ux, uy) = (w[0] / r, w[1] / r);
+    let pr = ux * w[2] + uy * w[3];
+    let pt = ls / r;
+    [w[0], w[1], pr * ux - pt * uy, pr * uy + pt * ux]
+}
+
 /// Project `w` onto the shell of angular momentum `l_target` and energy `excess` above its
 /// circular orbit.
 pub fn project_excess<T: Real>(w: &[T; 4], excess: T, l_target: T) -> Result<[T; 4]> {

@@ -3,7 +3,7 @@
 
 use super::train::{J2kConfig, CODE_VERSION, RCOND, TRUTH_ORDER, TRUTH_SUBSTEPS};
 use crate::error::{Error, Result};
-use crate::output::atomic_write;
+use crate::output::{atomic_write, blob};
 use crate::physics::system::{ForceLaw, System};
 use std::path::{Path, PathBuf};
 
@@ -27,55 +27,11 @@ impl J2kConfig {
     }
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x100000001b3);
-    }
-    h
-}
-
 const MAGIC: &[u8; 8] = b"SJ2KCAC1";
-
-fn blob_bytes(key: &str, data: &[f64]) -> Vec<u8> {
-    let mut b = Vec::with_capacity(32 + key.len() + 8 * data.len());
-    b.extend_from_slice(MAGIC);
-    b.extend_from_slice(&(key.len() as u64).to_le_bytes());
-    b.extend_from_slice(key.as_bytes());
-    b.extend_from_slice(&(data.len() as u64).to_le_bytes());
-    for v in data {
-        b.extend_from_slice(&v.to_le_bytes());
-    }
-    let ck = fnv1a(&b);
-    b.extend_from_slice(&ck.to_le_bytes());
-    b
-}
 
 /// Read a cache blob; `None` when absent, corrupt, or written under another key.
 pub(super) fn read_blob(path: &Path, key: &str) -> Option<Vec<f64>> {
-    let b = std::fs::read(path).ok()?;
-    if b.len() < 32 || &b[..8] != MAGIC {
-        return None;
-    }
-    let (body, tail) = b.split_at(b.len() - 8);
-    if fnv1a(body) != u64::from_le_bytes(tail.try_into().ok()?) {
-        return None;
-    }
-    let kl = u64::from_le_bytes(body[8..16].try_into().ok()?) as usize;
-    if body.len() < 24 + kl || &body[16..16 + kl] != key.as_bytes() {
-        return None;
-    }
-    let n = u64::from_le_bytes(body[16 + kl..24 + kl].try_into().ok()?) as usize;
-    let rest = &body[24 + kl..];
-    if rest.len() != 8 * n {
-        return None;
-    }
-    Some(
-        rest.chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-            .collect(),
-    )
+    blob::read(path, MAGIC, key).ok()
 }
 
 /// Write a cache blob. A failure is returned and, the first time in a process, also warned
@@ -83,7 +39,7 @@ pub(super) fn read_blob(path: &Path, key: &str) -> Option<Vec<f64>> {
 pub(super) fn write_blob(dir: &Path, path: &Path, key: &str, data: &[f64]) -> Result<()> {
     let res = std::fs::create_dir_all(dir)
         .map_err(|e| Error::msg(format!("cannot create cache dir {}: {e}", dir.display())))
-        .and_then(|_| atomic_write(path, &blob_bytes(key, data)));
+        .and_then(|_| atomic_write(path, &blob::bytes(MAGIC, key, data)));
     if let Err(e) = &res {
         warn_once(e);
     }
@@ -105,8 +61,8 @@ pub fn cache_paths(sys: &System, law: &ForceLaw<f64>, cfg: &J2kConfig) -> (PathB
     let (dk, fk) = keys(sys, law, cfg);
     let dir = cfg.cache_dir();
     (
-        dir.join(format!("j2k-data-{:016x}.bin", fnv1a(dk.as_bytes()))),
-        dir.join(format!("j2k-fit-{:016x}.bin", fnv1a(fk.as_bytes()))),
+        dir.join(format!("j2k-data-{:016x}.bin", blob::fnv1a(dk.as_bytes()))),
+        dir.join(format!("j2k-fit-{:016x}.bin", blob::fnv1a(fk.as_bytes()))),
     )
 }
 

@@ -48,10 +48,10 @@ impl Default for Annulus {
 }
 
 impl Annulus {
-    pub(super) fn lo(&self) -> [f64; 3] {
+    pub fn lo(&self) -> [f64; 3] {
         [self.r_lo, -self.pr_half, 1.0 - self.pt_half]
     }
-    pub(super) fn hi(&self) -> [f64; 3] {
+    pub fn hi(&self) -> [f64; 3] {
         [self.r_hi, self.pr_half, 1.0 + self.pt_half]
     }
     fn check(&self) -> Result<()> {

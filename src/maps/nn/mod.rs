@@ -1,0 +1,268 @@
+//! SINFONIA-J2, the learned Magnusian arms (paper Secs. 3.3–3.5, 4.3; SPEC 4).
+//!
+//! `PhiK_h(exp(V)(z))` with `V = V_base + A rho_theta` (the residual generator on a
+//! network-free Magnus base: `exp1`, `omega2-1` as in the paper, `exp`, `omega2` converged,
+//! ours) or `V = A rho_theta` (the whole generator learned, the paper's "unconstrained neural
+//! Magnusian"), `rho_theta` a 3x64 tanh network of the rotational invariants ([`field`]).
+//! The paper writes the whole generator as a Helmholtz split `J(grad S + rho)`; with `rho`
+//! unconstrained that is the same function class as one free equivariant field, which is what
+//! is learned here. Optional shell projection (`+proj`, targets on chi1's own arc) or the
+//! angular-momentum projection alone (`+lzproj`).
+//!
+//! Ids: `nn-j2[:opts][+proj]`, `nn-j2-res[:opts][+proj|+lzproj]`, `nn-j2-ladder[:opts]`;
+//! options `base=exp1|omega2-1|exp|omega2`, `secular` (the secular-aware fine-tune),
+//! `seed=N`. The window comes from the bench id (`@isco`, `@orbit`; the ladder network any
+//! window from T_isco to 4 orbits). Weights come from `$SINFONIA_WEIGHTS/NAME` when that
+//! directory is set and holds the file, else from the files shipped in `weights/` (embedded
+//! at build time); every file is checked against the key of the configuration the arm
+//! expects, so a stale or foreign file is refused by name. `sinfonia train` reproduces a
+//! shipped file bit for bit.
+
+pub mod field;
+pub mod secular;
+pub mod train;
+
+use crate::error::{Error, Result};
+use crate::maps::chain::WindowRule;
+use crate::maps::j2::{Arc as TargetArc, J2};
+use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
+use crate::maps::WindowMap;
+use crate::nn::weights::Weights;
+use crate::physics::real::Real;
+use crate::physics::system::{Drag, ForceLaw, System};
+pub use field::ResidualField;
+use std::sync::Arc;
+pub use train::{Base, Kind, TrainConfig, TrainWindow};
+
+mod shipped {
+    include!(concat!(env!("OUT_DIR"), "/shipped_weights.rs"));
+}
+
+/// The names of the shipped weight files.
+pub fn shipped_names() -> Vec<&'static str> {
+    shipped::SHIPPED.iter().map(|(n, _)| *n).collect()
+}
+
+/// Projection after the map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Proj {
+    None,
+    Shell,
+    Lz,
+}
+
+/// A parsed learned-arm id.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NnId {
+    pub cfg: TrainConfig,
+    pub proj: Proj,
+    /// Whether `seed=` was given (a bench id without it runs seeds 1, 2, 3).
+    pub seeded: bool,
+}
+
+impl NnId {
+    /// Parse `id` for a window rule.
+    pub fn parse(id: &str, sys: &System, rule: &WindowRule) -> Result<NnId> {
+        let (body, proj) = if let Some(b) = id.strip_suffix("+lzproj") {
+            (b, Proj::Lz)
+        } else if let Some(b) = id.strip_suffix("+proj") {
+            (b, Proj::Shell)
+        } else {
+            (id, Proj::None)
+        };
+        let (stem, opts) = body.split_once(':').unwrap_or((body, ""));
+        let kind = match stem {
+            "nn-j2" => Kind::Whole,
+            "nn-j2-res" | "nn-j2-ladder" => Kind::Residual,
+            _ => {
+                return Err(Error::domain(
+                    "arm",
+                    id,
+                    &format!("unknown learned arm; known: {}", NnJ2::IDS),
+                ))
+            }
+        };
+        let ladder = stem == "nn-j2-ladder";
+        let mut base = if ladder { Base::Exp1 } else { Base::Exp1 };
+        let mut secular = false;
+        let mut seed = 1;
+        let mut seeded = false;
+        if body.contains(':') && opts.split(',').any(|o| o.is_empty()) {
+            return Err(Error::domain(
+                "arm",
+                format!("{id:?}"),
+                "an empty option after ':' or ',' (e.g. nn-j2-res:base=omega2,secular,seed=2)",
+            ));
+        }
+        for o in opts.split(',').filter(|o| !o.is_empty()) {
+            let bad = |why: &str| Error::domain("arm option", format!("{o:?} in {id:?}"), why);
+            match o.split_once('=') {
+                Some(("base", b)) if kind == Kind::Residual => {
+                    base = Base::parse(b)
+                        .ok_or_else(|| bad("base is one of exp1, omega2-1, exp, omega2"))?
+                }
+                Some(("seed", s)) => {
+                    seed = s
+                        .parse::<u64>()
+                        .ok()
+                        .filter(|&s| s >= 1)
+                        .ok_or_else(|| bad("seed=N with N a positive integer"))?;
+                    seeded = true;
+                }
+                None if o == "secular" && !ladder => secular = true,
+                _ => {
+                    return Err(bad(if kind == Kind::Whole {
+                        "nn-j2 takes seed=N"
+                    } else if ladder {
+                        "nn-j2-ladder takes base=B and seed=N"
+                    } else {
+                        "options are base=B, secular and seed=N"
+                    }))
+                }
+            }
+        }
+        if proj == Proj::Lz && kind == Kind::Whole {
+            return Err(Error::domain("arm", id, "+lzproj is for nn-j2-res"));
+        }
+        if ladder && proj != Proj::None {
+            return Err(Error::domain("arm", id, "nn-j2-ladder takes no projection"));
+        }
+        let window = if ladder {
+            TrainWindow::Ladder
+        } else {
+            match *rule {
+                WindowRule::Fixed(h) if (h - sys.t_isco).abs() <= 1e-12 * sys.t_isco => {
+                    TrainWindow::Isco
+                }
+                WindowRule::Orbits(k) if k == 1.0 => TrainWindow::Orbit,
+                _ => {
+                    return Err(Error::domain(
+                        "window",
+                        format!("{id}@{}", rule.label(sys)),
+                        "learned J2 networks are trained for @isco and @orbit (nn-j2-ladder: any window from T_isco to 4 orbits)",
+                    ))
+                }
+            }
+        };
+        if ladder {
+            let ok = match *rule {
+                WindowRule::Fixed(h) => {
+                    h >= sys.t_isco * (1.0 - 1e-12)
+                        && h <= 4.0 * 2.0 * std::f64::consts::PI * 0.54f64.powf(1.5)
+                }
+                WindowRule::Orbits(k) => k <= 4.0 + 1e-12 && k > 0.0,
+            };
+            if !ok {
+                return Err(Error::domain(
+                    "window",
+                    format!("{id}@{}", rule.label(sys)),
+                    "the ladder network is trained from T_isco to 4 orbits",
+                ));
+            }
+        }
+        let cfg = TrainConfig::new(kind, base, window, secular, seed);
+        Ok(NnId { cfg, proj, seeded })
+    }
+
+    /// The same id with `seed=N` (for a bench row's three seeds).
+    pub fn with_seed(id: &str, seed: u64) -> String {
+        let (body, suffix) = if let Some(b) = id.strip_suffix("+lzproj") {
+            (b, "+lzproj")
+        } else if let Some(b) = id.strip_suffix("+proj") {
+            (b, "+proj")
+        } else {
+            (id, "")
+        };
+        let sep = if body.contains(':') { ',' } else { ':' };
+        format!("{body}{sep}seed={seed}{suffix}")
+    }
+
+    /// The network-off id: the same map without its field.
+    pub fn network_off(&self) -> String {
+        let base = match self.cfg.kind {
+            Kind::Whole => "j2-v0".to_string(),
+            Kind::Residual => self.cfg.base.j2_id(),
+        };
+        match self.proj {
+            Proj::None => base,
+            Proj::Shell => format!("{base}+proj"),
+            Proj::Lz => format!("{base}+lzproj"),
+        }
+    }
+}
+
+/// Load the weights of `cfg`: `$SINFONIA_WEIGHTS/NAME` if present, else the shipped file.
+pub fn load_weights(sys: &System, law: &ForceLaw<f64>, cfg: &TrainConfig) -> Result<Weights> {
+    let name = cfg.file_name();
+    let key = cfg.key(sys, law);
+    if let Some(dir) = std::env::var_os("SINFONIA_WEIGHTS").filter(|d| !d.is_empty()) {
+        let p = std::path::Path::new(&dir).join(&name);
+        if p.exists() {
+            return Weights::load(&p, &key);
+        }
+    }
+    match shipped::SHIPPED.iter().find(|(n, _)| *n == name) {
+        Some((_, bytes)) => Weights::from_bytes_keyed(bytes, &format!("shipped weights/{name}"), &key),
+        None => Err(Error::msg(format!(
+            "no weights for this learned arm: {name} is not shipped (and not in $SINFONIA_WEIGHTS); train it with `sinfonia train` (see README)"
+        ))),
+    }
+}
+
+/// A learned J2 arm: the J2 map with its trained field.
+#[derive(Clone, Debug)]
+pub struct NnJ2 {
+    pub id: String,
+    pub nn: NnId,
+    pub map: J2<f64>,
+}
+
+impl NnJ2 {
+    pub fn from_id(id: &str, sys: &System, law: &ForceLaw<f64>, rule: &WindowRule) -> Result<NnJ2> {
+        let nn = NnId::parse(id, sys, rule)?;
+        let w = load_weights(sys, law, &nn.cfg)?;
+        let field = ResidualField::from_weights(&w)?;
+        let mut map = nn.cfg.base_map(law)?;
+        map.residual = Some(Arc::new(field));
+        match nn.proj {
+            Proj::None => {}
+            Proj::Shell => map.proj = Some(TargetArc::Own),
+            Proj::Lz => {
+                map.proj = Some(TargetArc::Own);
+                map.lz_only = true;
+            }
+        }
+        Ok(NnJ2 {
+            id: id.to_string(),
+            nn,
+            map,
+        })
+    }
+}
+
+impl WindowMap<f64> for NnJ2 {
+    fn id(&self) -> String {
+        self.id.clone()
+    }
+    fn step(&self, z: &[f64; 4], h: f64) -> Result<[f64; 4]> {
+        self.map.step(z, h)
+    }
+}
+
+impl ArmFamily for NnJ2 {
+    const PREFIX: &'static str = "nn-j2";
+    const IDS: &'static str = "nn-j2[:seed=N][+proj], nn-j2-res[:base=exp1|omega2-1|exp|omega2,secular,seed=N][+proj|+lzproj], nn-j2-ladder[:base=B,seed=N] (learned; @isco, @orbit)";
+    fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
+        NnJ2::from_id(id, cx.sys, cx.law, cx.rule)
+    }
+}
+
+impl FitArm for NnJ2 {
+    type Lifted<T: Real> = J2<T>;
+    fn law(&self) -> ForceLaw<f64> {
+        self.map.law
+    }
+    fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<J2<T>> {
+        self.map.lift_with(drag, eps)
+    }
+}

@@ -1,0 +1,276 @@
+//! The learned SINFONIA-J2 arms (issue 13): the teacher against an independent solve, the
+//! network-off limit, equivariance, the secular panel's prediction against a chained run,
+//! the shipped weight files (keys, refusals, bit-for-bit retraining) and derivatives
+//! through a network for fits.
+//! Run with `cargo test --release --test nn -- --nocapture` to see the measured numbers.
+
+use sinfonia::bench::scoring::score;
+use sinfonia::integrators::truth::{one_window, Truth};
+use sinfonia::maps::chain::{self, WindowRule};
+use sinfonia::maps::j2::J2;
+use sinfonia::maps::j2k::{draw_states, Annulus};
+use sinfonia::maps::nn::field::{InputBox, Prior, ResidualField};
+use sinfonia::maps::nn::secular::Panel;
+use sinfonia::maps::nn::train::w_true;
+use sinfonia::maps::nn::{load_weights, shipped_names, NnId, NnJ2};
+use sinfonia::maps::registry::FitArm;
+use sinfonia::maps::WindowMap;
+use sinfonia::nn::Mlp;
+use sinfonia::physics::kepler::flow_f64;
+use sinfonia::physics::real::Dual64;
+use sinfonia::physics::system::{t_orb, Drag, State, System};
+use std::sync::Arc;
+
+fn maxdiff(a: &State, b: &State) -> f64 {
+    (0..4).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max)
+}
+
+/// The Taylor-20 teacher against an independent DOP853 solve at rtol 1e-13 (whose own error
+/// over one orbit is ~1e-13 per unit state): one and four orbits from annulus states.
+#[test]
+fn teacher_matches_dop853_over_one_and_four_orbits() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    for z in draw_states(&Annulus::default(), 4, 99) {
+        for k in [1.0, 4.0] {
+            let h = k * t_orb(&z).unwrap();
+            let a = w_true(&law, &z, h).unwrap();
+            let b = flow_f64(&one_window(&law, &z, h, 1e-13).unwrap(), -h).unwrap();
+            let d = maxdiff(&a, &b);
+            println!("k = {k}: |W_taylor - W_dop853| = {d:.2e}");
+            assert!(d < 5e-12 * k, "{d:e}");
+        }
+    }
+}
+
+fn field(n_in: usize, seed: u64, zero_last: bool) -> ResidualField {
+    let ann = Annulus::default();
+    ResidualField {
+        net: Mlp::glorot(&[n_in, 16, 16, 4], seed, zero_last).unwrap(),
+        input: InputBox {
+            lo: ann.lo(),
+            hi: ann.hi(),
+            lnk: if n_in == 4 { Some((-4.0, 1.4)) } else { None },
+        },
+        prior: Prior {
+            c: [-20.0, -19.0, -21.0, -20.5],
+            s: [1.0, -0.5, 2.0, 0.3],
+            t: [0.0, 0.2, 0.0, 0.1],
+            ln_a: (-0.7, 0.05),
+            ln_k: (-4.0, 1.4),
+        },
+    }
+}
+
+/// A network whose output layer is zero leaves the map exactly the network-free one (the
+/// analytic map is in the family), bit for bit, for every base.
+#[test]
+fn zero_network_is_the_base_map_bitwise() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let z = sys.z0();
+    for id in ["j2-exp1", "j2-exp", "j2-omega2", "j2-exp1+proj"] {
+        let base = J2::from_id(id, law).unwrap();
+        let mut m = base.clone();
+        m.residual = Some(Arc::new(field(3, 5, true)));
+        for h in [sys.t_isco, t_orb(&z).unwrap()] {
+            let a = base.step(&z, h).unwrap();
+            let b = m.step(&z, h).unwrap();
+            assert!(
+                a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{id}"
+            );
+        }
+    }
+}
+
+/// Equivariance: the field at a rotated state is the rotated field, to rounding: the radial
+/// momentum input is `q^.p` (absolute rounding ~1e-16) scaled by 1/pr_half = 1e3 onto the
+/// network's box, so 1e-11 relative is the bound.
+#[test]
+fn learned_field_is_rotation_equivariant() {
+    let f = field(4, 8, false);
+    let z = draw_states(&Annulus::default(), 1, 3)[0];
+    let h = 2.0;
+    let v = f.eval(&z, h).unwrap();
+    let scale = v.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    assert!(scale > 0.0);
+    for ang in [0.3f64, 2.0, -1.1] {
+        let (s, c) = ang.sin_cos();
+        let rot = |w: &State| {
+            [
+                c * w[0] - s * w[1],
+                s * w[0] + c * w[1],
+                c * w[2] - s * w[3],
+                s * w[2] + c * w[3],
+            ]
+        };
+        let vr = f.eval(&rot(&z), h).unwrap();
+        let d = maxdiff(&vr, &rot(&v));
+        assert!(d <= 1e-11 * scale, "{ang}: {d:e} of {scale:e}");
+    }
+}
+
+/// The secular panel's linear-response prediction (no chain, 48 one-window solves) against
+/// the chained phase error of the same network-off map over the paper's span: for
+/// exp(Omega1 + Omega2) per orbit (chained 4.69e-4 rad) the error is all secular and the
+/// prediction holds to 1% (the prediction keeps the quadrupole rate only). For exp(chi1) it
+/// does not (predicted 3.1e-4 / 1.7e-4 on E / L against 1.39e-3 chained): that map's error
+/// has a non-secular part, the periapsis direction chi1 cannot reach (paper Sec. 3.3), and
+/// E and L predictions disagree, which flags it.
+#[test]
+fn panel_predicts_the_chained_error_of_the_network_off_map() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let t_end = sys.t_end(0.9);
+    let truth = Truth::solve(&sys, &law, t_end, 1e-13).unwrap();
+    let panel = Panel::new(&sys, 0.9, 48, |z| t_orb(z), |z, h| w_true(&law, z, h)).unwrap();
+    for (id, secular) in [("j2-omega2", true), ("j2-exp", false)] {
+        let m = J2::from_id(id, law).unwrap();
+        let rule = WindowRule::Orbits(1.0);
+        let ch = chain::run(&m, &rule, &sys, &sys.z0(), t_end, |_, w, _| Ok(*w)).unwrap();
+        let sc = score(&sys, &ch.t, &ch.z, &truth, 0.9).unwrap();
+        let u: Vec<State> = panel
+            .z
+            .iter()
+            .zip(&panel.h)
+            .map(|(z, &h)| m.ip_endpoint(z, h).unwrap())
+            .collect();
+        let (pe, pl) = panel.predicted(&u);
+        println!(
+            "{id}@orbit: chained {:.4e} rad, predicted dphi_E {pe:.4e}, dphi_L {pl:.4e}",
+            sc.dphi_rad
+        );
+        if secular {
+            assert!((pe - sc.dphi_rad).abs() < 0.01 * sc.dphi_rad.abs(), "{id}");
+            assert!((pl - sc.dphi_rad).abs() < 0.01 * sc.dphi_rad.abs(), "{id}");
+        } else {
+            // the flag: E and L disagree by more than 30%, and neither explains the chain
+            assert!((pe - pl).abs() > 0.3 * pe.abs().max(pl.abs()), "{id}");
+            assert!(pe.abs().max(pl.abs()) < 0.5 * sc.dphi_rad.abs(), "{id}");
+        }
+    }
+}
+
+/// Every learned bench row's weights are shipped, load under their key, and give a map that
+/// steps; a file with another key is refused by name.
+#[test]
+fn shipped_weights_load_under_their_keys() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let names = shipped_names();
+    assert!(names.len() >= 33, "{names:?}");
+    for id in sinfonia::bench::registry::LEARNED_BENCH {
+        let (arm, w) = id.split_once('@').unwrap();
+        let rule = WindowRule::parse(w, &sys).unwrap();
+        for s in 1..=3 {
+            let a = NnId::with_seed(arm, s);
+            let m = NnJ2::from_id(&a, &sys, &law, &rule).unwrap();
+            let z = sys.z0();
+            let h = rule.h(&z).unwrap();
+            let w = m.step(&z, h).unwrap();
+            assert!(w.iter().all(|x| x.is_finite()), "{a}");
+        }
+    }
+    // a foreign key: the seed-1 file read as seed 2's
+    let rule = WindowRule::Orbits(1.0);
+    let nn = NnId::parse("nn-j2-res:base=omega2,seed=1", &sys, &rule).unwrap();
+    let dir = std::env::temp_dir().join(format!("sinfonia-nn-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cfg2 = nn.cfg.clone();
+    cfg2.seed = 2;
+    let w1 = load_weights(&sys, &law, &nn.cfg).unwrap();
+    w1.save(&dir.join(cfg2.file_name())).unwrap();
+    std::env::set_var("SINFONIA_WEIGHTS", &dir);
+    let e = load_weights(&sys, &law, &cfg2).unwrap_err().to_string();
+    std::env::remove_var("SINFONIA_WEIGHTS");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        e.contains(&cfg2.file_name()) && e.contains("another configuration"),
+        "{e}"
+    );
+}
+
+/// Derivatives for fits: the chained state's derivative in a trial drag's kappa through a
+/// learned arm (dual numbers through the network) against central differences.
+#[test]
+fn learned_arm_differentiates_through_the_network() {
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let rule = WindowRule::Orbits(1.0);
+    let arm = NnJ2::from_id("nn-j2-res:base=omega2,secular,seed=1", &sys, &law, &rule).unwrap();
+    let kappa = 3e-8;
+    let run = |k: Dual64| -> Dual64 {
+        let m = arm
+            .lift_with(
+                Some(Drag {
+                    kappa: k,
+                    p: Dual64::from(1.0),
+                }),
+                None,
+            )
+            .unwrap();
+        let z0: [Dual64; 4] = sinfonia::physics::real::lift(&sys.z0());
+        let ch = chain::run(&m, &rule, &sys, &z0, 200.0, |_, w, _| Ok(*w)).unwrap();
+        ch.z.last().unwrap()[1]
+    };
+    let d = run(Dual64::new(kappa, 1.0)).eps;
+    let dk = 1e-3 * kappa;
+    let fd = (run(Dual64::from(kappa + dk)).re - run(Dual64::from(kappa - dk)).re) / (2.0 * dk);
+    println!("d y / d kappa after 200 time units: dual {d:.6e}, central difference {fd:.6e}");
+    assert!((d - fd).abs() < 1e-5 * d.abs(), "{d} vs {fd}");
+}
+
+/// `sinfonia train` on one thread reproduces the shipped file (trained on two) bit for bit.
+#[test]
+fn train_reproduces_a_shipped_file_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("sinfonia-train-{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sinfonia"))
+        .args(["train", "nn-j2@isco", "--seed", "2", "--out"])
+        .arg(&dir)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let name = "nn-j2-isco-s2.bin";
+    let fresh = std::fs::read(dir.join(name)).unwrap();
+    let shipped = std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("weights")
+            .join(name),
+    )
+    .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        fresh == shipped,
+        "retrained {name} differs from the shipped file"
+    );
+}
+
+/// Bad ids and windows are refused with the offending part named, and nothing is written.
+#[test]
+fn train_refuses_bad_ids() {
+    let dir = std::env::temp_dir().join(format!("sinfonia-train-bad-{}", std::process::id()));
+    for (id, needle) in [
+        ("nn-j2-res:base=exp2@orbit", "base=exp2"),
+        ("nn-j2-res@2orbit", "trained for @isco and @orbit"),
+        ("nn-j2-res:secular", "names its window"),
+        ("nn-j2-foo@isco", "unknown learned arm"),
+        ("nn-j2-ladder+proj@orbit", "no projection"),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_sinfonia"))
+            .args(["train", id, "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{id}: {err}");
+        assert!(err.contains(needle), "{id}: {err}");
+        assert!(!dir.exists() || std::fs::read_dir(&dir).unwrap().next().is_none());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
