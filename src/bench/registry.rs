@@ -83,6 +83,9 @@ pub const LEARNED_BENCH: &[&str] = &[
     "nn-j2-res@isco",
     "nn-j2-res+lzproj@isco",
     "nn-j2-res+proj@isco",
+    "nn-j2-res:base=exp@isco",
+    "nn-j2-res:base=exp+lzproj@isco",
+    "nn-j2-res:base=exp+proj@isco",
     "nn-j2-res:base=exp1@orbit",
     "nn-j2-res:base=exp1,secular@orbit",
     "nn-j2-res:base=omega2-1@orbit",
@@ -97,6 +100,12 @@ pub const LEARNED_BENCH: &[&str] = &[
     "nn-j2-ladder@orbit",
     "nn-j2-ladder@2orbit",
     "nn-j2-ladder@4orbit",
+    "nn-j2-ladder:base=exp@isco",
+    "nn-j2-ladder:base=exp@0.25orbit",
+    "nn-j2-ladder:base=exp@0.5orbit",
+    "nn-j2-ladder:base=exp@orbit",
+    "nn-j2-ladder:base=exp@2orbit",
+    "nn-j2-ladder:base=exp@4orbit",
 ];
 
 /// Build the arm of a bench id `arm@window` for the force law `law`. A window map needs its

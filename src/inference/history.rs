@@ -17,6 +17,9 @@ use std::path::Path;
 /// Fewest data rows accepted.
 pub const MIN_ROWS: usize = 8;
 
+/// Smallest time step of a history, relative to its span.
+pub const MIN_REL_STEP: f64 = 1e-12;
+
 /// A phase history: `t` strictly increasing, `phase` unwrapped (continuous), as made by
 /// [`PhaseHistory::parse`] or [`PhaseHistory::new`].
 #[derive(Clone, Debug)]
@@ -142,6 +145,22 @@ impl PhaseHistory {
                 last_line.max(1),
                 format!("only {} data rows; at least {MIN_ROWS} are needed", t.len()),
             ));
+        }
+        // A time step far below the span (e.g. a subnormal t after t = 0) leaves the
+        // interpolant's slopes without digits (or infinite): refused, naming the row.
+        let span = t[t.len() - 1] - t[0];
+        for k in 1..t.len() {
+            let dt = t[k] - t[k - 1];
+            if !(dt >= MIN_REL_STEP * span) {
+                return Err(err(
+                    lines_of[k],
+                    format!(
+                        "t = {} is only {dt:e} after the previous row (t = {}): steps below {MIN_REL_STEP:e} of the span {span:e} cannot be interpolated",
+                        t[k],
+                        t[k - 1]
+                    ),
+                ));
+            }
         }
         // Wrapped column: every value within one 2 pi band and at least one jump >= pi.
         let (lo, hi) = raw
@@ -472,6 +491,17 @@ mod tests {
         let (line, why) = file_err("t,phase\ninf,0\n");
         assert_eq!(line, 2);
         assert!(why.contains("non-finite t value `inf`"), "{why}");
+    }
+
+    /// Found by the fuzzer: `t = 5e-324` after `t = 0` made the interpolant's slope
+    /// infinite and the phase at 0 NaN; such a step is refused with its row.
+    #[test]
+    fn subnormal_time_step_is_refused() {
+        let mut rows = good_rows(10);
+        rows[1].0 = rows[0].0 + 5e-324;
+        let (line, why) = file_err(&csv(&rows));
+        assert_eq!(line, 3);
+        assert!(why.contains("cannot be interpolated"), "{why}");
     }
 
     #[test]

@@ -572,8 +572,9 @@ impl<T: Real> WindowMap<T> for J2<T> {
         match self.proj {
             None => Ok(w),
             Some(arc) => {
-                if arc == Arc::Own && a.is_empty() {
-                    // a learned generator with no analytic part: the own arc of chi1
+                if arc == Arc::Own && a.is_empty() && self.residual.is_some() {
+                    // a learned generator with no analytic part: the own arc of chi1 (the
+                    // V = 0 control keeps the Kepler arc from z, SPEC 4)
                     a = self.a_nodes(z, h, &rule)?;
                 }
                 let (de, dl) = self.flux_targets(z, &u, &a, h, &rule, arc)?;

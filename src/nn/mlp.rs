@@ -132,6 +132,21 @@ impl Mlp {
     pub fn forward<T: Real>(&self, x: &[T], out: &mut [T]) {
         assert_eq!(x.len(), self.n_in());
         assert_eq!(out.len(), self.n_out());
+        #[cfg(target_arch = "x86_64")]
+        if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f64>()
+            && self.width_max() <= STACK_WIDTH
+            && std::arch::is_x86_feature_detected!("avx2")
+        {
+            // the same code compiled for AVX2 (no FMA: the same operations in the same
+            // order, so the same bits as the baseline build)
+            // SAFETY: T is f64 (checked above), and AVX2 is present.
+            unsafe {
+                let x = &*(x as *const [T] as *const [f64]);
+                let out = &mut *(out as *mut [T] as *mut [f64]);
+                self.forward_avx2(x, out);
+            }
+            return;
+        }
         if self.width_max() <= STACK_WIDTH {
             let mut a = [T::zero(); STACK_WIDTH];
             let mut z = [T::zero(); STACK_WIDTH];
@@ -144,6 +159,15 @@ impl Mlp {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn forward_avx2(&self, x: &[f64], out: &mut [f64]) {
+        let mut a = [0.0f64; STACK_WIDTH];
+        let mut z = [0.0f64; STACK_WIDTH];
+        self.forward_in(x, out, &mut a, &mut z);
+    }
+
+    #[inline(always)]
     fn forward_in<T: Real>(&self, x: &[T], out: &mut [T], a: &mut [T], z: &mut [T]) {
         a[..x.len()].copy_from_slice(x);
         let nl = self.sizes.len() - 1;

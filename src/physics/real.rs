@@ -7,8 +7,8 @@
 pub use num_dual::{Dual, Dual64, DualNum, DualSVec64, DualStruct, DualVec};
 
 /// A real scalar, `f64` or a (nested) dual number over `f64`.
-pub trait Real: DualNum<Primitive = f64> + Copy + Send + Sync {}
-impl<T: DualNum<Primitive = f64> + Copy + Send + Sync> Real for T {}
+pub trait Real: DualNum<Primitive = f64> + Copy + Send + Sync + 'static {}
+impl<T: DualNum<Primitive = f64> + Copy + Send + Sync + 'static> Real for T {}
 
 /// Constant of type `T`.
 #[inline(always)]
