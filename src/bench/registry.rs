@@ -106,6 +106,18 @@ pub const LEARNED_BENCH: &[&str] = &[
     "nn-j2-ladder:base=exp@orbit",
     "nn-j2-ladder:base=exp@2orbit",
     "nn-j2-ladder:base=exp@4orbit",
+    "nn-j2-ladder:secular@isco",
+    "nn-j2-ladder:secular@0.25orbit",
+    "nn-j2-ladder:secular@0.5orbit",
+    "nn-j2-ladder:secular@orbit",
+    "nn-j2-ladder:secular@2orbit",
+    "nn-j2-ladder:secular@4orbit",
+    "nn-j2-ladder:base=exp,secular@isco",
+    "nn-j2-ladder:base=exp,secular@0.25orbit",
+    "nn-j2-ladder:base=exp,secular@0.5orbit",
+    "nn-j2-ladder:base=exp,secular@orbit",
+    "nn-j2-ladder:base=exp,secular@2orbit",
+    "nn-j2-ladder:base=exp,secular@4orbit",
 ];
 
 /// Build the arm of a bench id `arm@window` for the force law `law`. A window map needs its

@@ -29,6 +29,49 @@ pub const CHUNK: usize = 64;
 /// Widest layer evaluated on the stack by [`Mlp::forward`].
 pub const STACK_WIDTH: usize = 128;
 
+/// `C = A B + beta C` for row/column-strided f64 matrices (A: m x k, B: k x n, C: m x n,
+/// C row-major with row stride n), by `matrixmultiply`, with every slice's extent checked.
+#[allow(clippy::too_many_arguments)]
+fn gemm(
+    (m, k, n): (usize, usize, usize),
+    a: &[f64],
+    (rsa, csa): (usize, usize),
+    b: &[f64],
+    (rsb, csb): (usize, usize),
+    beta: f64,
+    c: &mut [f64],
+) {
+    let extent = |rows: usize, cols: usize, rs: usize, cs: usize| {
+        if rows == 0 || cols == 0 {
+            0
+        } else {
+            (rows - 1) * rs + (cols - 1) * cs + 1
+        }
+    };
+    assert!(a.len() >= extent(m, k, rsa, csa));
+    assert!(b.len() >= extent(k, n, rsb, csb));
+    assert!(c.len() >= extent(m, n, n, 1));
+    // SAFETY: the extents above bound every element the kernel reads or writes.
+    unsafe {
+        matrixmultiply::dgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            rsa as isize,
+            csa as isize,
+            b.as_ptr(),
+            rsb as isize,
+            csb as isize,
+            beta,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
 /// A tanh MLP.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
@@ -224,24 +267,7 @@ impl Mlp {
                 z[r * no..(r + 1) * no].copy_from_slice(b);
             }
             // Z (m x no) += A (m x ni) W^T
-            unsafe {
-                matrixmultiply::dgemm(
-                    m,
-                    ni,
-                    no,
-                    1.0,
-                    acts[l].as_ptr(),
-                    ni as isize,
-                    1,
-                    w.as_ptr(),
-                    1,
-                    ni as isize,
-                    1.0,
-                    z.as_mut_ptr(),
-                    no as isize,
-                    1,
-                );
-            }
+            gemm((m, ni, no), &acts[l], (ni, 1), w, (1, ni), 1.0, &mut z);
             if l + 1 < nl {
                 for v in z.iter_mut() {
                     *v = v.tanh();
@@ -326,24 +352,7 @@ impl Mlp {
             {
                 let (gw, gb) = g[off..off + ni * no + no].split_at_mut(ni * no);
                 // dW (no x ni) += D^T (no x m) A (m x ni)
-                unsafe {
-                    matrixmultiply::dgemm(
-                        no,
-                        m,
-                        ni,
-                        1.0,
-                        d.as_ptr(),
-                        1,
-                        no as isize,
-                        acts[l].as_ptr(),
-                        ni as isize,
-                        1,
-                        1.0,
-                        gw.as_mut_ptr(),
-                        ni as isize,
-                        1,
-                    );
-                }
+                gemm((no, m, ni), &d, (1, no), &acts[l], (ni, 1), 1.0, gw);
                 for r in 0..m {
                     for j in 0..no {
                         gb[j] += d[r * no + j];
@@ -356,24 +365,7 @@ impl Mlp {
             // dA (m x ni) = D (m x no) W (no x ni), then through tanh: (1 - a^2)
             let w = &self.params[off..off + ni * no];
             let mut da = vec![0.0; m * ni];
-            unsafe {
-                matrixmultiply::dgemm(
-                    m,
-                    no,
-                    ni,
-                    1.0,
-                    d.as_ptr(),
-                    no as isize,
-                    1,
-                    w.as_ptr(),
-                    ni as isize,
-                    1,
-                    0.0,
-                    da.as_mut_ptr(),
-                    ni as isize,
-                    1,
-                );
-            }
+            gemm((m, no, ni), &d, (no, 1), w, (ni, 1), 0.0, &mut da);
             let a = &acts[l];
             for k in 0..m * ni {
                 da[k] *= 1.0 - a[k] * a[k];

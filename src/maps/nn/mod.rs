@@ -109,12 +109,12 @@ impl NnId {
                         .ok_or_else(|| bad("seed=N with N a positive integer"))?;
                     seeded = true;
                 }
-                None if o == "secular" && !ladder => secular = true,
+                None if o == "secular" => secular = true,
                 _ => {
                     return Err(bad(if kind == Kind::Whole {
                         "nn-j2 takes seed=N"
                     } else if ladder {
-                        "nn-j2-ladder takes base=B and seed=N"
+                        "nn-j2-ladder takes base=B, secular and seed=N"
                     } else {
                         "options are base=B, secular and seed=N"
                     }))
@@ -251,7 +251,7 @@ impl WindowMap<f64> for NnJ2 {
 
 impl ArmFamily for NnJ2 {
     const PREFIX: &'static str = "nn-j2";
-    const IDS: &'static str = "nn-j2[:seed=N][+proj], nn-j2-res[:base=exp1|omega2-1|exp|omega2,secular,seed=N][+proj|+lzproj], nn-j2-ladder[:base=B,seed=N] (learned; @isco, @orbit)";
+    const IDS: &'static str = "nn-j2[:seed=N][+proj], nn-j2-res[:base=exp1|omega2-1|exp|omega2,secular,seed=N][+proj|+lzproj], nn-j2-ladder[:base=B,secular,seed=N] (learned; @isco, @orbit; the ladder T_isco .. 4 orbits)";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         NnJ2::from_id(id, cx.sys, cx.law, cx.rule)
     }

@@ -267,6 +267,60 @@ impl TrainConfig {
     }
 }
 
+/// Windows of the ladder's secular panels (`None`: T_isco; `Some(k)`: k orbits).
+pub const LADDER_PANELS: [Option<f64>; 6] =
+    [None, Some(0.25), Some(0.5), Some(1.0), Some(2.0), Some(4.0)];
+
+/// A secular panel with the network's inputs on it and the linear map from the network's
+/// outputs to its predicted `(dphi_E, dphi_L)`.
+struct SecPanel {
+    p: Panel,
+    xs: Vec<f64>,
+    ge: Vec<[f64; 4]>,
+    gl: Vec<[f64; 4]>,
+}
+
+impl SecPanel {
+    fn new(p: Panel, field: &ResidualField) -> Result<SecPanel> {
+        let mut xs = Vec::new();
+        let mut amp = Vec::new();
+        for (z, &h) in p.z.iter().zip(&p.h) {
+            xs.extend(field.inputs_f64(z, h)?);
+            amp.push(field.amplitudes_f64(z, h)?);
+        }
+        let np = p.z.len();
+        let mut ge = vec![[0.0f64; 4]; np];
+        let mut gl = vec![[0.0f64; 4]; np];
+        for i in 0..np {
+            let (gre, grl) = Panel::grads(&p.w_true[i]);
+            let (qh, th, ..) = super::field::frame(&p.z[i]);
+            for k in 0..4 {
+                let mut f = [0.0; 4];
+                f[k] = amp[i][k];
+                let v = super::field::from_frame(&qh, &th, &f);
+                let de: f64 = (0..4).map(|j| gre[j] * v[j]).sum();
+                let dl: f64 = (0..4).map(|j| grl[j] * v[j]).sum();
+                ge[i][k] = p.k[i] * de / p.de[i];
+                gl[i][k] = p.k[i] * dl / p.dl[i];
+            }
+        }
+        Ok(SecPanel { p, xs, ge, gl })
+    }
+
+    /// The part of the predicted phase linear in the network's outputs.
+    fn lin(&self, net: &Mlp) -> (f64, f64) {
+        let o = net.forward_batch(&self.xs);
+        let (mut e, mut l) = (0.0, 0.0);
+        for i in 0..self.ge.len() {
+            for k in 0..4 {
+                e += self.ge[i][k] * o[4 * i + k];
+                l += self.gl[i][k] * o[4 * i + k];
+            }
+        }
+        (e, l)
+    }
+}
+
 /// `W_true(z)` of a window h: Taylor-20 of the full force law, then the Kepler flow back.
 pub fn w_true(law: &ForceLaw<f64>, z: &State, h: f64) -> Result<State> {
     let n = ((TRUTH_PER_ORBIT * h / t_orb(z)?).ceil() as usize).max(2);
@@ -532,6 +586,13 @@ pub fn train(
         pos += cfg.batch;
         b
     };
+    // the offsets of the exponential's nonlinearity, from the exact model with `field`
+    let refresh_offsets = |field: &ResidualField| -> Result<(J2<f64>, Vec<[f64; 4]>)> {
+        let m = with_field(&base, Arc::new(field.clone_shallow()));
+        let ex = exact(&m, &tr.z, &tr.h)?;
+        let o = offsets(field, &ex, &tr.u_base, &tr.z, &amp, &xs);
+        Ok((m, o))
+    };
     let per_round = cfg.steps / cfg.rounds;
     let mut last = 0.0;
     let distill_grad = |net: &Mlp, idx: &[usize], offs: &[[f64; 4]]| -> (f64, Vec<f64>) {
@@ -554,9 +615,7 @@ pub fn train(
     };
     for step in 0..cfg.steps {
         if step > 0 && step % per_round == 0 && step / per_round < cfg.rounds {
-            let m = with_field(&base, Arc::new(field.clone_shallow()));
-            let ex = exact(&m, &tr.z, &tr.h)?;
-            offs = offsets(&field, &ex, &tr.u_base, &tr.z, &amp, &xs);
+            offs = refresh_offsets(&field)?.1;
         }
         let idx = next_batch(&mut brng);
         let (l, g) = distill_grad(&field.net, &idx, &offs);
@@ -567,9 +626,8 @@ pub fn train(
         }
     }
     report.train_loss = last;
-    let m = with_field(&base, Arc::new(field.clone_shallow()));
-    let ex = exact(&m, &tr.z, &tr.h)?;
-    offs = offsets(&field, &ex, &tr.u_base, &tr.z, &amp, &xs);
+    let (m, o) = refresh_offsets(&field)?;
+    offs = o;
     report.nonlinearity = offs
         .iter()
         .flat_map(|c| c.iter())
@@ -577,45 +635,31 @@ pub fn train(
     report.secular_plain = panel_pred(&m)?;
 
     if cfg.secular {
-        // panel features and the linear map from outputs to (dphi_E, dphi_L)
-        let (pxs, pamp) = {
-            let mut xs = Vec::new();
-            let mut amp = Vec::new();
-            for (z, &h) in panel.z.iter().zip(&panel.h) {
-                xs.extend(field.inputs_f64(z, h)?);
-                amp.push(field.amplitudes_f64(z, h)?);
-            }
-            (xs, amp)
+        // the panels: the training window's, or for the network trained across windows one
+        // per window of its ladder (a secular-aware objective defined across window lengths)
+        let panels: Vec<Panel> = match cfg.window {
+            TrainWindow::Ladder => LADDER_PANELS
+                .iter()
+                .map(|&k| {
+                    Panel::new(
+                        sys,
+                        PANEL_FRAC,
+                        cfg.sec_panel,
+                        |z| match k {
+                            None => Ok(sys.t_isco),
+                            Some(k) => Ok(k * t_orb(z)?),
+                        },
+                        |z, h| w_true(law, z, h),
+                    )
+                })
+                .collect::<Result<_>>()?,
+            _ => vec![panel.clone()],
         };
-        let np = panel.z.len();
-        let mut ge = vec![[0.0f64; 4]; np];
-        let mut gl = vec![[0.0f64; 4]; np];
-        for i in 0..np {
-            let (gre, grl) = Panel::grads(&panel.w_true[i]);
-            let (qh, th, ..) = super::field::frame(&panel.z[i]);
-            for k in 0..4 {
-                let mut f = [0.0; 4];
-                f[k] = pamp[i][k];
-                let v = super::field::from_frame(&qh, &th, &f);
-                let de: f64 = (0..4).map(|j| gre[j] * v[j]).sum();
-                let dl: f64 = (0..4).map(|j| grl[j] * v[j]).sum();
-                ge[i][k] = panel.k[i] * de / panel.de[i];
-                gl[i][k] = panel.k[i] * dl / panel.dl[i];
-            }
-        }
-        // b = predicted phase of the exact model minus its linear part in the outputs
-        let lin = |net: &Mlp| -> (f64, f64) {
-            let o = net.forward_batch(&pxs);
-            let (mut e, mut l) = (0.0, 0.0);
-            for i in 0..np {
-                for k in 0..4 {
-                    e += ge[i][k] * o[4 * i + k];
-                    l += gl[i][k] * o[4 * i + k];
-                }
-            }
-            (e, l)
-        };
-        let mut b = (0.0, 0.0);
+        let sec: Vec<SecPanel> = panels
+            .into_iter()
+            .map(|p| SecPanel::new(p, &field))
+            .collect::<Result<_>>()?;
+        let mut b = vec![(0.0, 0.0); sec.len()];
         let mut opt = Adam::new(field.net.params().len());
         let sched = Schedule {
             lr0: cfg.sec_lr0,
@@ -628,28 +672,33 @@ pub fn train(
         for step in 0..cfg.sec_steps {
             if step % refresh == 0 {
                 let m = with_field(&base, Arc::new(field.clone_shallow()));
-                let (pe, pl) = panel_pred(&m)?;
-                let (le, ll) = lin(&field.net);
-                b = (pe - le, pl - ll);
+                for (sp, bp) in sec.iter().zip(b.iter_mut()) {
+                    let u = exact(&m, &sp.p.z, &sp.p.h)?;
+                    let (pe, pl) = sp.p.predicted(&u);
+                    let (le, ll) = sp.lin(&field.net);
+                    *bp = (pe - le, pl - ll);
+                }
                 if step > 0 {
-                    let ex = exact(&m, &tr.z, &tr.h)?;
-                    offs = offsets(&field, &ex, &tr.u_base, &tr.z, &amp, &xs);
+                    offs = refresh_offsets(&field)?.1;
                 }
             }
             let idx = next_batch(&mut brng);
             let (l, mut g) = distill_grad(&field.net, &idx, &offs);
-            let (le, ll) = lin(&field.net);
-            let (pe, pl) = (b.0 + le, b.1 + ll);
-            let (_, gs) = field.net.loss_grad(&pxs, |i, _o, d| {
-                for k in 0..4 {
-                    d[k] = 2.0 * (pe * ge[i][k] + pl * gl[i][k]) / s2;
+            let mut total = l;
+            for (sp, bp) in sec.iter().zip(&b) {
+                let (le, ll) = sp.lin(&field.net);
+                let (pe, pl) = (bp.0 + le, bp.1 + ll);
+                let (_, gs) = field.net.loss_grad(&sp.xs, |i, _o, d| {
+                    for k in 0..4 {
+                        d[k] = 2.0 * (pe * sp.ge[i][k] + pl * sp.gl[i][k]) / s2;
+                    }
+                    0.0
+                });
+                for (a, b) in g.iter_mut().zip(&gs) {
+                    *a += b;
                 }
-                0.0
-            });
-            for (a, b) in g.iter_mut().zip(&gs) {
-                *a += b;
+                total += (pe * pe + pl * pl) / s2;
             }
-            let total = l + (pe * pe + pl * pl) / s2;
             last = total;
             opt.step(field.net.params_mut(), &g, sched.lr(step));
             if step % 500 == 0 {
