@@ -4,9 +4,10 @@
 //! `RAYON_NUM_THREADS=1 cargo run --release --example nn_step` (and without it for two
 //! threads).
 //!
-//! Measured on this 2-core machine (2026-12-17, busy: another build running, load ~2):
-//! ours ~see the issue note; candle-core 0.11.1 + candle-nn AdamW 3102 us/step on one
-//! thread (quiet), 4732 us/step on two; burn 0.22.1 did not finish building in 12 minutes.
+//! Measured on this 2-core machine (2026-12-17, busy: other builds running, load 2–4):
+//! ours 1,640–1,980 us per step on one thread, 1,660 on two, one-sample forward 7.3–9.9 us;
+//! candle-core 0.11.1 + candle-nn AdamW 3,102 us per step on one thread (quiet), 4,732 on two;
+//! burn 0.22.1 did not finish building in 12 minutes.
 
 use sinfonia::nn::{Adam, Mlp};
 use std::time::Instant;

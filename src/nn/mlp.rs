@@ -12,11 +12,16 @@
 //! Weights are stored layer by layer, each as its `out x in` matrix (row-major) then its `out`
 //! biases.
 //!
-//! Own implementation against candle, measured (one training step of a 3x64 tanh MLP,
-//! batch 256, f64, forward + backward + Adam, one thread, this 2-core machine): see the
-//! figures in `examples/nn_step.rs`'s doc and the issue note; the decisive reasons are the
-//! generic-scalar forward pass (no tensor crate evaluates its network over num-dual
-//! scalars) and the per-sample cost inside a map (one state per call).
+//! Own implementation against candle, measured on this 2-core machine (one training step of
+//! a 3x64 tanh MLP: batch 256, f64, forward + MSE + backward + Adam; median of 5 x 500 steps
+//! after 50 warm-up; `examples/nn_step.rs` for ours, a scratch crate for candle, both
+//! starting from the same weights and data and giving the same losses to 12 digits over the
+//! first 20 steps): ours 1,640–1,980 us per step on one thread and 1,660 on two (machine
+//! busy, load ~2–4); candle-core 0.11.1 with candle-nn's AdamW 3,102 us on one thread (quiet)
+//! and 4,732 on two (its threading slows this small problem down); burn 0.22.1 did not finish
+//! building in 12 minutes. Decisive beyond the 1.6x: the forward pass over any [`Real`]
+//! scalar (fits differentiate through the network by num-dual, which no tensor crate
+//! evaluates) and the one-sample call inside a map (7–10 us here, no dispatch overhead).
 
 use crate::error::{Error, Result};
 use crate::physics::real::Real;
