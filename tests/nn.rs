@@ -159,13 +159,18 @@ fn shipped_weights_load_under_their_keys() {
     let sys = System::paper();
     let law = sys.vacuum();
     let names = shipped_names();
-    assert!(names.len() >= 45, "{names:?}");
+    assert!(names.len() >= 54, "{names:?}");
     for id in sinfonia::bench::registry::LEARNED_BENCH {
         let (arm, w) = id.split_once('@').unwrap();
         let rule = WindowRule::parse(w, &sys).unwrap();
         for s in 1..=3 {
             let a = NnId::with_seed(arm, s);
-            let m = NnJ2::from_id(&a, &sys, &law, &rule).unwrap();
+            let cx = sinfonia::maps::registry::ArmContext {
+                sys: &sys,
+                law: &law,
+                rule: &rule,
+            };
+            let m = (sinfonia::maps::registry::family(&a).unwrap().build)(&a, &cx).unwrap();
             let z = sys.z0();
             let h = rule.h(&z).unwrap();
             let w = m.step(&z, h).unwrap();
@@ -273,4 +278,42 @@ fn train_refuses_bad_ids() {
         assert!(!dir.exists() || std::fs::read_dir(&dir).unwrap().next().is_none());
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SINFONIA-J2K on held-out states (a fresh draw, exact W_true): the dictionary fitted by
+/// Adam reaches the least-squares fit of the same draw (within 1.5x of its one-window error),
+/// and the MLP encoder stays orders of magnitude above it (the representation, not the
+/// optimiser: Adam on the dictionary does not leave a gap). Measured: see --nocapture.
+#[test]
+fn j2k_by_adam_reaches_least_squares_and_the_encoder_does_not() {
+    use sinfonia::maps::j2k::{from_id as j2k_from_id, w_true as j2k_w_true};
+    use sinfonia::maps::nn::j2k::NnJ2k;
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let rule = WindowRule::Fixed(sys.t_isco);
+    let states = draw_states(&Annulus::default(), 500, 4242);
+    let truth: Vec<State> = states
+        .iter()
+        .map(|z| j2k_w_true(&law, z, sys.t_isco).unwrap())
+        .collect();
+    let err = |pred: &dyn Fn(&State) -> State| -> f64 {
+        let (mut num, mut den) = (0.0, 0.0);
+        for (z, w) in states.iter().zip(&truth) {
+            let p = pred(z);
+            for k in 0..4 {
+                num += (p[k] - w[k]).powi(2);
+                den += (w[k] - z[k]).powi(2);
+            }
+        }
+        (num / den).sqrt()
+    };
+    let ls = j2k_from_id("j2k-d8", &sys, &law, &rule).unwrap();
+    let e_ls = err(&|z| ls.predict_w(z).unwrap());
+    let adam = NnJ2k::from_id("nn-j2k-adam:seed=1", &sys, &law, &rule).unwrap();
+    let e_adam = err(&|z| adam.predict_w(z).unwrap());
+    let mlp = NnJ2k::from_id("nn-j2k-mlp:seed=1", &sys, &law, &rule).unwrap();
+    let e_mlp = err(&|z| mlp.predict_w(z).unwrap());
+    println!("held-out relative one-window error: least squares {e_ls:.3e}, Adam {e_adam:.3e}, MLP encoder {e_mlp:.3e}");
+    assert!(e_adam < 1.5 * e_ls, "{e_adam:e} vs {e_ls:e}");
+    assert!(e_mlp > 100.0 * e_ls, "{e_mlp:e} vs {e_ls:e}");
 }

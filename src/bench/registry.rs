@@ -78,6 +78,12 @@ pub const DEFAULT_BENCH: &[&str] = &[
 /// The learned rows of the default bench (each runs seeds 1, 2, 3 beside its network-off
 /// row; SPEC 4's SINFONIA rows, on the paper's bases and on ours).
 pub const LEARNED_BENCH: &[&str] = &[
+    "nn-j2k-adam@isco",
+    "nn-j2k-adam+proj@isco",
+    "nn-j2k-adam:init=ls@isco",
+    "nn-j2k-adam:init=ls+proj@isco",
+    "nn-j2k-mlp@isco",
+    "nn-j2k-mlp+proj@isco",
     "nn-j2@isco",
     "nn-j2+proj@isco",
     "nn-j2-res@isco",

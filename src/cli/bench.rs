@@ -6,7 +6,7 @@ use crate::error::{large, Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::maps::chain::WindowRule;
-use crate::maps::nn::NnId;
+use crate::maps::nn::{network_off_id, NnId};
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
 use crate::{out, outln};
@@ -218,12 +218,11 @@ fn expand_learned(ids: &[String], sys: &System) -> Result<(Vec<String>, Vec<Lear
         match learned {
             Some((arm, w)) if !arm.contains("seed=") => {
                 let rule = WindowRule::parse(w, sys)?;
-                let nn = NnId::parse(arm, sys, &rule)?;
                 let seeded: Vec<String> = LEARNED_SEEDS
                     .iter()
                     .map(|&s| format!("{}@{w}", NnId::with_seed(arm, s)))
                     .collect();
-                let off = format!("{}@{w}", nn.network_off());
+                let off = format!("{}@{w}", network_off_id(arm, sys, &rule)?);
                 for s in &seeded {
                     push(&mut out, s.clone());
                 }

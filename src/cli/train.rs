@@ -4,7 +4,9 @@
 
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
+use crate::maps::nn::j2k::{self, NnJ2k, NnJ2kId};
 use crate::maps::nn::{train, NnId};
+use crate::maps::registry::ArmFamily;
 use crate::outln;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
@@ -45,7 +47,14 @@ pub fn run(a: &TrainArgs) -> Result<()> {
             "give the seed with --seed, not in the id",
         ));
     }
-    let nn = NnId::parse(arm, &sys, &rule)?;
+    let j2k_id = match arm.starts_with(NnJ2k::PREFIX) {
+        true => Some(NnJ2kId::parse(arm, &sys, &rule)?),
+        false => None,
+    };
+    let nn = match &j2k_id {
+        Some(_) => None,
+        None => Some(NnId::parse(arm, &sys, &rule)?),
+    };
     if a.seed.iter().any(|&s| s == 0) {
         return Err(Error::domain("--seed", "0", "seeds are positive integers"));
     }
@@ -56,6 +65,36 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         std::fs::create_dir_all(&a.out)
             .map_err(|e| Error::msg(format!("cannot create --out {}: {e}", a.out.display())))?;
     }
+    if let Some(j) = j2k_id {
+        let mut reports = Vec::new();
+        for &seed in &a.seed {
+            let mut cfg = j.cfg.clone();
+            cfg.seed = seed;
+            let path = a.out.join(cfg.file_name());
+            check_writable(&path)?;
+            let name = cfg.file_name();
+            let progress = |step: usize, steps: usize, loss: f64| {
+                eprintln!("  {name} seed {seed}: step {step}/{steps}, loss {loss:.3e}");
+            };
+            let (w, rep) = j2k::train(&sys, &law, &cfg, &progress)?;
+            w.save(&path)?;
+            outln!(
+                "{}: {:.1} s; relative training residual {:.3e} (least squares on the same draw: {:.3e})",
+                path.display(),
+                rep.wall_s,
+                rep.residual,
+                rep.residual_ls
+            )?;
+            reports.push(serde_json::to_value(&rep).map_err(|e| Error::msg(e.to_string()))?);
+        }
+        if let Some(p) = &a.json {
+            let v =
+                serde_json::to_string_pretty(&reports).map_err(|e| Error::msg(e.to_string()))?;
+            atomic_write(p, v.as_bytes())?;
+        }
+        return Ok(());
+    }
+    let nn = nn.expect("parsed above");
     let mut reports = Vec::new();
     for &seed in &a.seed {
         let mut cfg = nn.cfg.clone();

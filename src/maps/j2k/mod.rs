@@ -32,8 +32,8 @@ pub mod train;
 
 pub use cache::cache_paths;
 pub use train::{
-    draw_states, state_from_invariants, w_true, Annulus, J2kConfig, CODE_VERSION, DEFAULT_SEED,
-    RCOND, TRUTH_ORDER, TRUTH_SUBSTEPS,
+    draw_states, encode, state_from_invariants, training_data, w_true, Annulus, J2kConfig,
+    CODE_VERSION, DEFAULT_SEED, RCOND, TRUTH_ORDER, TRUTH_SUBSTEPS,
 };
 
 /// Taylor order of the flux-target arc of `+proj`.
@@ -149,6 +149,9 @@ pub struct J2k {
     pub n_train: usize,
     /// Why the cache could not be written, if it could not (training still succeeded).
     pub cache_error: Option<String>,
+    /// A learned encoder in place of the dictionary (SINFONIA-J2K's MLP encoder): the frame
+    /// components are `encoder(u)`, `u` the invariants scaled to [-1, 1] on the annulus.
+    pub encoder: Option<Arc<crate::nn::Mlp>>,
 }
 
 impl J2k {
@@ -172,6 +175,7 @@ impl J2k {
             seed: 0,
             n_train: 0,
             cache_error: None,
+            encoder: None,
         }
     }
 
@@ -190,6 +194,15 @@ impl J2k {
         let (x, qh, th) = invariants(z);
         if !(x[0] > 0.0) {
             return Err(Error::domain("r", x[0], "J2K needs r > 0"));
+        }
+        if let Some(enc) = &self.encoder {
+            let (lo, hi) = (self.annulus.lo(), self.annulus.hi());
+            let u: Vec<f64> = (0..3)
+                .map(|a| 2.0 * (x[a] - lo[a]) / (hi[a] - lo[a]) - 1.0)
+                .collect();
+            let o = enc.eval(&u);
+            let c = [o[0], o[1], o[2], o[3]];
+            return Ok(decode(&self.law, z, &c, self.h, &qh, &th));
         }
         let nf = n_features(d);
         let mut psi = [0.0f64; n_features(MAX_DEGREE)];

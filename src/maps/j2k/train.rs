@@ -108,7 +108,7 @@ impl J2kConfig {
 }
 
 /// Encode `w - z` in z's frame, divided by the prior: the regression target.
-fn encode(law: &ForceLaw<f64>, z: &State, w: &State, h: f64) -> [f64; 4] {
+pub fn encode(law: &ForceLaw<f64>, z: &State, w: &State, h: f64) -> [f64; 4] {
     let (_, qh, th) = invariants(z);
     let (aq, av) = prior(law, z, h);
     let d = [w[0] - z[0], w[1] - z[1], w[2] - z[2], w[3] - z[3]];
@@ -240,7 +240,7 @@ fn least_squares(feats: &[f64], y: &[[f64; 4]], nf: usize) -> Result<(Vec<f64>, 
 
 /// Training data `(states, W_true)`, from the cache or computed (rayon, order-preserving).
 /// Returns `(states, W_true, from_cache, cache write error)`.
-fn training_data(
+pub fn training_data(
     sys: &System,
     law: &ForceLaw<f64>,
     cfg: &J2kConfig,

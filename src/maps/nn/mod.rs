@@ -19,6 +19,7 @@
 //! shipped file bit for bit.
 
 pub mod field;
+pub mod j2k;
 pub mod secular;
 pub mod train;
 
@@ -193,19 +194,34 @@ impl NnId {
 
 /// Load the weights of `cfg`: `$SINFONIA_WEIGHTS/NAME` if present, else the shipped file.
 pub fn load_weights(sys: &System, law: &ForceLaw<f64>, cfg: &TrainConfig) -> Result<Weights> {
-    let name = cfg.file_name();
-    let key = cfg.key(sys, law);
+    load_named(&cfg.file_name(), &cfg.key(sys, law))
+}
+
+/// Load the weight file `name` under `key`: `$SINFONIA_WEIGHTS/NAME` if present, else the
+/// shipped file.
+pub fn load_named(name: &str, key: &str) -> Result<Weights> {
     if let Some(dir) = std::env::var_os("SINFONIA_WEIGHTS").filter(|d| !d.is_empty()) {
-        let p = std::path::Path::new(&dir).join(&name);
+        let p = std::path::Path::new(&dir).join(name);
         if p.exists() {
-            return Weights::load(&p, &key);
+            return Weights::load(&p, key);
         }
     }
     match shipped::SHIPPED.iter().find(|(n, _)| *n == name) {
-        Some((_, bytes)) => Weights::from_bytes_keyed(bytes, &format!("shipped weights/{name}"), &key),
+        Some((_, bytes)) => {
+            Weights::from_bytes_keyed(bytes, &format!("shipped weights/{name}"), key)
+        }
         None => Err(Error::msg(format!(
             "no weights for this learned arm: {name} is not shipped (and not in $SINFONIA_WEIGHTS); train it with `sinfonia train` (see README)"
         ))),
+    }
+}
+
+/// The network-off id of a learned arm id (`nn-j2*` or `nn-j2k*`) on `rule`.
+pub fn network_off_id(arm: &str, sys: &System, rule: &WindowRule) -> Result<String> {
+    if arm.starts_with(j2k::NnJ2k::PREFIX) {
+        Ok(j2k::NnJ2kId::parse(arm, sys, rule)?.network_off())
+    } else {
+        Ok(NnId::parse(arm, sys, rule)?.network_off())
     }
 }
 
