@@ -84,7 +84,7 @@ impl NnId {
             }
         };
         let ladder = stem == "nn-j2-ladder";
-        let mut base = if ladder { Base::Exp1 } else { Base::Exp1 };
+        let mut base = Base::Exp1;
         let mut secular = false;
         let mut seed = 1;
         let mut seeded = false;
@@ -146,10 +146,13 @@ impl NnId {
             }
         };
         if ladder {
+            // trained from T_isco to 4 orbits of any annulus state: a fixed window may not
+            // exceed 4 orbits at the annulus' inner radius
+            let r_lo = crate::maps::j2k::Annulus::default().r_lo;
             let ok = match *rule {
                 WindowRule::Fixed(h) => {
                     h >= sys.t_isco * (1.0 - 1e-12)
-                        && h <= 4.0 * 2.0 * std::f64::consts::PI * 0.54f64.powf(1.5)
+                        && h <= 4.0 * std::f64::consts::TAU * r_lo.powf(1.5)
                 }
                 WindowRule::Orbits(k) => k <= 4.0 + 1e-12 && k > 0.0,
             };
