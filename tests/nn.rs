@@ -159,7 +159,7 @@ fn shipped_weights_load_under_their_keys() {
     let sys = System::paper();
     let law = sys.vacuum();
     let names = shipped_names();
-    assert!(names.len() >= 54, "{names:?}");
+    assert!(names.len() >= 60, "{names:?}");
     for id in sinfonia::bench::registry::LEARNED_BENCH {
         let (arm, w) = id.split_once('@').unwrap();
         let rule = WindowRule::parse(w, &sys).unwrap();
@@ -316,4 +316,62 @@ fn j2k_by_adam_reaches_least_squares_and_the_encoder_does_not() {
     println!("held-out relative one-window error: least squares {e_ls:.3e}, Adam {e_adam:.3e}, MLP encoder {e_mlp:.3e}");
     assert!(e_adam < 1.5 * e_ls, "{e_adam:e} vs {e_ls:e}");
     assert!(e_mlp > 100.0 * e_ls, "{e_mlp:e} vs {e_ls:e}");
+}
+
+/// SINFONIA-J1's features for any weights: exact consistency `Phi(u, 0) = u`, and order
+/// confinement (the learned term is `O(h^6)`: halving h divides the map's departure from
+/// Taylor-5 by 2^6, to the rounding of the difference).
+#[test]
+fn j1_remainder_is_consistent_and_order_confined() {
+    use sinfonia::maps::j1::Taylor;
+    use sinfonia::maps::nn::j1::NnJ1;
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let rule = WindowRule::Fixed(sys.t_isco);
+    let m = NnJ1::from_id("nn-j1-rem:obj=ode,seed=1", &sys, &law, &rule).unwrap();
+    let t5 = Taylor::new(law, 5, false);
+    let z = sys.z0();
+    assert_eq!(m.step(&z, 0.0).unwrap(), z);
+    let dev = |h: f64| maxdiff(&m.step(&z, h).unwrap(), &t5.step(&z, h).unwrap());
+    let (d1, d2) = (dev(sys.t_isco), dev(sys.t_isco / 2.0));
+    println!(
+        "departure from Taylor-5: {d1:.3e} at T_isco, {d2:.3e} at T_isco/2, ratio {:.2}",
+        d1 / d2
+    );
+    assert!(
+        d1 > 0.0 && ((d1 / d2) / 64.0 - 1.0).abs() < 1e-3,
+        "{d1:e} {d2:e}"
+    );
+}
+
+/// The learned J1 remainder as a fit's forward model: the chained state's derivative in a
+/// trial drag's kappa (dual numbers through the Taylor tower and the network) against
+/// central differences.
+#[test]
+fn j1_remainder_differentiates_for_fits() {
+    use sinfonia::maps::nn::j1::NnJ1;
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let rule = WindowRule::Fixed(sys.t_isco);
+    let arm = NnJ1::from_id("nn-j1-rem:obj=ode,seed=1+proj", &sys, &law, &rule).unwrap();
+    let kappa = 3e-8;
+    let run = |k: Dual64| -> Dual64 {
+        let m = arm
+            .lift_with(
+                Some(Drag {
+                    kappa: k,
+                    p: Dual64::from(1.0),
+                }),
+                None,
+            )
+            .unwrap();
+        let z0: [Dual64; 4] = sinfonia::physics::real::lift(&sys.z0());
+        let ch = chain::run(&m, &rule, &sys, &z0, 30.0, |_, w, _| Ok(*w)).unwrap();
+        ch.z.last().unwrap()[1]
+    };
+    let d = run(Dual64::new(kappa, 1.0)).eps;
+    let dk = 1e-3 * kappa;
+    let fd = (run(Dual64::from(kappa + dk)).re - run(Dual64::from(kappa - dk)).re) / (2.0 * dk);
+    println!("J1 remainder: d y / d kappa: dual {d:.6e}, central difference {fd:.6e}");
+    assert!((d - fd).abs() < 1e-5 * d.abs(), "{d} vs {fd}");
 }

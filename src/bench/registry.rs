@@ -78,6 +78,10 @@ pub const DEFAULT_BENCH: &[&str] = &[
 /// The learned rows of the default bench (each runs seeds 1, 2, 3 beside its network-off
 /// row; SPEC 4's SINFONIA rows, on the paper's bases and on ours).
 pub const LEARNED_BENCH: &[&str] = &[
+    "nn-j1-rem:obj=ode@isco",
+    "nn-j1-rem:obj=ode+proj@isco",
+    "nn-j1-rem:obj=distill@isco",
+    "nn-j1-rem:obj=distill+proj@isco",
     "nn-j2k-adam@isco",
     "nn-j2k-adam+proj@isco",
     "nn-j2k-adam:init=ls@isco",

@@ -4,19 +4,22 @@
 
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
-use crate::maps::nn::j2k::{self, NnJ2k, NnJ2kId};
-use crate::maps::nn::{train, NnId};
+use crate::maps::nn::j1::{self, J1NnConfig, NnJ1, NnJ1Id};
+use crate::maps::nn::j2k::{self, J2kNnConfig, NnJ2k, NnJ2kId};
+use crate::maps::nn::{train, NnId, TrainConfig};
 use crate::maps::registry::ArmFamily;
+use crate::nn::weights::Weights;
 use crate::outln;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
-use std::path::PathBuf;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
     /// Learned arm as a bench id, e.g. `nn-j2-res:base=omega2,secular@orbit`,
     /// `nn-j2@isco`, `nn-j2-ladder@orbit` (the ladder trains across windows; its window
-    /// only has to be one it covers).
+    /// only has to be one it covers), `nn-j2k-mlp@isco`, `nn-j1-rem:obj=ode@isco`.
     pub id: String,
     /// Network seed(s), comma-separated (the shipped files are seeds 1, 2, 3).
     #[arg(long, value_delimiter = ',', default_value = "1")]
@@ -47,14 +50,83 @@ pub fn run(a: &TrainArgs) -> Result<()> {
             "give the seed with --seed, not in the id",
         ));
     }
-    let j2k_id = match arm.starts_with(NnJ2k::PREFIX) {
-        true => Some(NnJ2kId::parse(arm, &sys, &rule)?),
-        false => None,
-    };
-    let nn = match &j2k_id {
-        Some(_) => None,
-        None => Some(NnId::parse(arm, &sys, &rule)?),
-    };
+    // parse before anything is created or written
+    if arm.starts_with(NnJ1::PREFIX) {
+        let j = NnJ1Id::parse(arm, &sys, &rule)?;
+        return each_seed(
+            a,
+            |s| J1NnConfig {
+                seed: s,
+                ..j.cfg.clone()
+            },
+            |c| c.file_name(),
+            |c, p| j1::train(&sys, &law, c, &|st, n, l| p("step", st, n, l)),
+            |r: &j1::J1NnReport| {
+                format!(
+                    "{:.1} s; held-out one-window error {:.3e} of the Taylor-5 remainder",
+                    r.wall_s, r.val_rel_error
+                )
+            },
+        );
+    }
+    if arm.starts_with(NnJ2k::PREFIX) {
+        let j = NnJ2kId::parse(arm, &sys, &rule)?;
+        return each_seed(
+            a,
+            |s| J2kNnConfig {
+                seed: s,
+                ..j.cfg.clone()
+            },
+            |c| c.file_name(),
+            |c, p| j2k::train(&sys, &law, c, &|st, n, l| p("step", st, n, l)),
+            |r: &j2k::J2kNnReport| {
+                format!(
+                    "{:.1} s; relative training residual {:.3e} (least squares on the same draw: {:.3e})",
+                    r.wall_s, r.residual, r.residual_ls
+                )
+            },
+        );
+    }
+    let nn = NnId::parse(arm, &sys, &rule)?;
+    each_seed(
+        a,
+        |s| TrainConfig {
+            seed: s,
+            ..nn.cfg.clone()
+        },
+        |c| c.file_name(),
+        |c, p| train::train(&sys, &law, c, p),
+        |r: &train::TrainReport| {
+            format!(
+                "{:.1} s (data {:.1} s); held-out own-exponential loss {:.3e} (network off {:.3e}: fit to {:.2e} of the residual); nonlinearity {:.1e}; predicted secular dphi_E/dphi_L [rad]: off {:+.2e}/{:+.2e}, distilled {:+.2e}/{:+.2e}{}",
+                r.wall_s,
+                r.data_s,
+                r.val_loss,
+                r.val_loss_off,
+                (r.val_loss / r.val_loss_off).sqrt(),
+                r.nonlinearity,
+                r.secular_off.0,
+                r.secular_off.1,
+                r.secular_plain.0,
+                r.secular_plain.1,
+                r.secular_tuned
+                    .map(|(e, l)| format!(", secular-tuned {e:+.2e}/{l:+.2e}"))
+                    .unwrap_or_default()
+            )
+        },
+    )
+}
+
+/// Train every seed of `a` in turn: `cfg(seed)` the configuration, `name` its file name,
+/// `train` the run (with a progress callback `(stage, step, steps, loss)`), `line` the
+/// report's summary; each weight file is written atomically, then its line is printed.
+fn each_seed<C, R: Serialize>(
+    a: &TrainArgs,
+    cfg: impl Fn(u64) -> C,
+    name: impl Fn(&C) -> String,
+    train: impl Fn(&C, &(dyn Fn(&str, usize, usize, f64) + Sync)) -> Result<(Weights, R)>,
+    line: impl Fn(&R) -> String,
+) -> Result<()> {
     if a.seed.iter().any(|&s| s == 0) {
         return Err(Error::domain("--seed", "0", "seeds are positive integers"));
     }
@@ -65,70 +137,21 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         std::fs::create_dir_all(&a.out)
             .map_err(|e| Error::msg(format!("cannot create --out {}: {e}", a.out.display())))?;
     }
-    if let Some(j) = j2k_id {
-        let mut reports = Vec::new();
-        for &seed in &a.seed {
-            let mut cfg = j.cfg.clone();
-            cfg.seed = seed;
-            let path = a.out.join(cfg.file_name());
-            check_writable(&path)?;
-            let name = cfg.file_name();
-            let progress = |step: usize, steps: usize, loss: f64| {
-                eprintln!("  {name} seed {seed}: step {step}/{steps}, loss {loss:.3e}");
-            };
-            let (w, rep) = j2k::train(&sys, &law, &cfg, &progress)?;
-            w.save(&path)?;
-            outln!(
-                "{}: {:.1} s; relative training residual {:.3e} (least squares on the same draw: {:.3e})",
-                path.display(),
-                rep.wall_s,
-                rep.residual,
-                rep.residual_ls
-            )?;
-            reports.push(serde_json::to_value(&rep).map_err(|e| Error::msg(e.to_string()))?);
-        }
-        if let Some(p) = &a.json {
-            let v =
-                serde_json::to_string_pretty(&reports).map_err(|e| Error::msg(e.to_string()))?;
-            atomic_write(p, v.as_bytes())?;
-        }
-        return Ok(());
-    }
-    let nn = nn.expect("parsed above");
     let mut reports = Vec::new();
     for &seed in &a.seed {
-        let mut cfg = nn.cfg.clone();
-        cfg.seed = seed;
-        let path = a.out.join(cfg.file_name());
-        check_writable(&path)?;
+        let c = cfg(seed);
+        let file = name(&c);
+        let path: &Path = &a.out.join(&file);
+        check_writable(path)?;
         let progress = |stage: &str, step: usize, steps: usize, loss: f64| {
             if stage != "data" {
-                eprintln!(
-                    "  {} seed {seed}: {stage} step {step}/{steps}, loss {loss:.3e}",
-                    cfg.file_name()
-                );
+                eprintln!("  {file} seed {seed}: {stage} {step}/{steps}, loss {loss:.3e}");
             }
         };
-        let (w, rep) = train::train(&sys, &law, &cfg, &progress)?;
-        w.save(&path)?;
-        outln!(
-            "{}: {:.1} s (data {:.1} s); held-out own-exponential loss {:.3e} (network off {:.3e}: fit to {:.2e} of the residual); nonlinearity {:.1e}; predicted secular dphi_E/dphi_L [rad]: off {:+.2e}/{:+.2e}, distilled {:+.2e}/{:+.2e}{}",
-            path.display(),
-            rep.wall_s,
-            rep.data_s,
-            rep.val_loss,
-            rep.val_loss_off,
-            (rep.val_loss / rep.val_loss_off).sqrt(),
-            rep.nonlinearity,
-            rep.secular_off.0,
-            rep.secular_off.1,
-            rep.secular_plain.0,
-            rep.secular_plain.1,
-            rep.secular_tuned
-                .map(|(e, l)| format!(", secular-tuned {e:+.2e}/{l:+.2e}"))
-                .unwrap_or_default()
-        )?;
-        reports.push(rep);
+        let (w, rep) = train(&c, &progress)?;
+        w.save(path)?;
+        outln!("{}: {}", path.display(), line(&rep))?;
+        reports.push(serde_json::to_value(&rep).map_err(|e| Error::msg(e.to_string()))?);
     }
     if let Some(p) = &a.json {
         let v = serde_json::to_string_pretty(&reports).map_err(|e| Error::msg(e.to_string()))?;

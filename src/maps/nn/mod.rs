@@ -19,6 +19,7 @@
 //! shipped file bit for bit.
 
 pub mod field;
+pub mod j1;
 pub mod j2k;
 pub mod secular;
 pub mod train;
@@ -223,6 +224,8 @@ pub fn load_named(name: &str, key: &str) -> Result<Weights> {
 pub fn network_off_id(arm: &str, sys: &System, rule: &WindowRule) -> Result<String> {
     if arm.starts_with(j2k::NnJ2k::PREFIX) {
         Ok(j2k::NnJ2kId::parse(arm, sys, rule)?.network_off())
+    } else if arm.starts_with(j1::NnJ1::PREFIX) {
+        Ok(j1::NnJ1Id::parse(arm, sys, rule)?.network_off())
     } else {
         Ok(NnId::parse(arm, sys, rule)?.network_off())
     }
