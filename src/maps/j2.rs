@@ -591,7 +591,7 @@ impl<T: Real> WindowMap<T> for J2<T> {
 impl ArmFamily for J2<f64> {
     const PREFIX: &'static str = "j2-";
     const IDS: &'static str =
-        "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each with optional +proj, or +lzproj: L alone)";
+        "j2-single, j2-exp1, j2-exp, j2-omega2-1, j2-omega2, j2-v0 (each [+proj|+lzproj])";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         J2::from_id(id, *cx.law)
     }

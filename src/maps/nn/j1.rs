@@ -455,8 +455,7 @@ impl NnJ1<f64> {
 
 impl ArmFamily for NnJ1<f64> {
     const PREFIX: &'static str = "nn-j1";
-    const IDS: &'static str =
-        "nn-j1-rem:obj=ode|distill[,seed=N][+proj] (learned Taylor-5 remainder; @isco)";
+    const IDS: &'static str = "nn-j1-rem:obj=ode|distill[+proj]";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         NnJ1::from_id(id, cx.sys, cx.law, cx.rule)
     }

@@ -403,8 +403,7 @@ impl WindowMap<f64> for NnJ2k {
 
 impl ArmFamily for NnJ2k {
     const PREFIX: &'static str = "nn-j2k";
-    const IDS: &'static str =
-        "nn-j2k-adam[:init=ls,seed=N][+proj], nn-j2k-mlp[:seed=N][+proj] (learned J2K; @isco)";
+    const IDS: &'static str = "nn-j2k-adam[:init=ls][+proj], nn-j2k-mlp[+proj]";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         NnJ2k::from_id(id, cx.sys, cx.law, cx.rule)
     }

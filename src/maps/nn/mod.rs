@@ -273,7 +273,7 @@ impl WindowMap<f64> for NnJ2 {
 
 impl ArmFamily for NnJ2 {
     const PREFIX: &'static str = "nn-j2";
-    const IDS: &'static str = "nn-j2[:seed=N][+proj], nn-j2-res[:base=exp1|omega2-1|exp|omega2,secular,seed=N][+proj|+lzproj], nn-j2-ladder[:base=B,secular,seed=N] (learned; @isco, @orbit; the ladder T_isco .. 4 orbits)";
+    const IDS: &'static str = "nn-j2[+proj], nn-j2-res[:base=B,secular][+proj|+lzproj], nn-j2-ladder[:base=B,secular] (learned: seed=N among the options)";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         NnJ2::from_id(id, cx.sys, cx.law, cx.rule)
     }
