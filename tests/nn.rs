@@ -204,6 +204,13 @@ fn learned_arm_differentiates_through_the_network() {
     let law = sys.vacuum();
     let rule = WindowRule::Orbits(1.0);
     let arm = NnJ2::from_id("nn-j2-res:base=omega2,secular,seed=1", &sys, &law, &rule).unwrap();
+    check_kappa_derivative(&arm, &rule, 200.0, "nn-j2-res");
+}
+
+/// d y / d kappa of the chained state after `t_end` through `arm` (dual numbers) against
+/// central differences (step 1e-3 kappa: truncation ~1e-6 relative), to 1e-5.
+fn check_kappa_derivative<A: FitArm>(arm: &A, rule: &WindowRule, t_end: f64, what: &str) {
+    let sys = System::paper();
     let kappa = 3e-8;
     let run = |k: Dual64| -> Dual64 {
         let m = arm
@@ -216,14 +223,16 @@ fn learned_arm_differentiates_through_the_network() {
             )
             .unwrap();
         let z0: [Dual64; 4] = sinfonia::physics::real::lift(&sys.z0());
-        let ch = chain::run(&m, &rule, &sys, &z0, 200.0, |_, w, _| Ok(*w)).unwrap();
+        let ch = chain::run(&m, rule, &sys, &z0, t_end, |_, w, _| Ok(*w)).unwrap();
         ch.z.last().unwrap()[1]
     };
     let d = run(Dual64::new(kappa, 1.0)).eps;
     let dk = 1e-3 * kappa;
     let fd = (run(Dual64::from(kappa + dk)).re - run(Dual64::from(kappa - dk)).re) / (2.0 * dk);
-    println!("d y / d kappa after 200 time units: dual {d:.6e}, central difference {fd:.6e}");
-    assert!((d - fd).abs() < 1e-5 * d.abs(), "{d} vs {fd}");
+    println!(
+        "{what}: d y / d kappa after {t_end} time units: dual {d:.6e}, central difference {fd:.6e}"
+    );
+    assert!((d - fd).abs() < 1e-5 * d.abs(), "{what}: {d} vs {fd}");
 }
 
 /// `sinfonia train` on one thread reproduces the shipped file (trained on two) bit for bit.
@@ -345,8 +354,7 @@ fn j1_remainder_is_consistent_and_order_confined() {
 }
 
 /// The learned J1 remainder as a fit's forward model: the chained state's derivative in a
-/// trial drag's kappa (dual numbers through the Taylor tower and the network) against
-/// central differences.
+/// trial drag's kappa (dual numbers through the Taylor tower and the network).
 #[test]
 fn j1_remainder_differentiates_for_fits() {
     use sinfonia::maps::nn::j1::NnJ1;
@@ -354,24 +362,5 @@ fn j1_remainder_differentiates_for_fits() {
     let law = sys.vacuum();
     let rule = WindowRule::Fixed(sys.t_isco);
     let arm = NnJ1::from_id("nn-j1-rem:obj=ode,seed=1+proj", &sys, &law, &rule).unwrap();
-    let kappa = 3e-8;
-    let run = |k: Dual64| -> Dual64 {
-        let m = arm
-            .lift_with(
-                Some(Drag {
-                    kappa: k,
-                    p: Dual64::from(1.0),
-                }),
-                None,
-            )
-            .unwrap();
-        let z0: [Dual64; 4] = sinfonia::physics::real::lift(&sys.z0());
-        let ch = chain::run(&m, &rule, &sys, &z0, 30.0, |_, w, _| Ok(*w)).unwrap();
-        ch.z.last().unwrap()[1]
-    };
-    let d = run(Dual64::new(kappa, 1.0)).eps;
-    let dk = 1e-3 * kappa;
-    let fd = (run(Dual64::from(kappa + dk)).re - run(Dual64::from(kappa - dk)).re) / (2.0 * dk);
-    println!("J1 remainder: d y / d kappa: dual {d:.6e}, central difference {fd:.6e}");
-    assert!((d - fd).abs() < 1e-5 * d.abs(), "{d} vs {fd}");
+    check_kappa_derivative(&arm, &rule, 30.0, "nn-j1-rem+proj");
 }

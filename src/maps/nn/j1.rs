@@ -372,11 +372,7 @@ pub struct NnJ1Id {
 
 impl NnJ1Id {
     pub fn parse(id: &str, sys: &System, rule: &WindowRule) -> Result<NnJ1Id> {
-        let (body, proj) = match id.strip_suffix("+proj") {
-            Some(b) => (b, true),
-            None => (id, false),
-        };
-        let (stem, opts) = body.split_once(':').unwrap_or((body, ""));
+        let (stem, opts, proj) = super::id_parts(id);
         if stem != "nn-j1-rem" {
             return Err(Error::domain(
                 "arm",
@@ -386,33 +382,23 @@ impl NnJ1Id {
         }
         let mut obj = None;
         let mut seed = 1;
-        for o in opts.split(',').filter(|o| !o.is_empty()) {
-            let bad = |why: &str| Error::domain("arm option", format!("{o:?} in {id:?}"), why);
+        for o in opts {
             match o.split_once('=') {
                 Some(("obj", "ode")) => obj = Some(Objective::Ode),
                 Some(("obj", "distill")) => obj = Some(Objective::Distill),
-                Some(("seed", s)) => {
-                    seed = s
-                        .parse::<u64>()
-                        .ok()
-                        .filter(|&s| s >= 1)
-                        .ok_or_else(|| bad("seed=N with N a positive integer"))?
+                Some(("seed", s)) => seed = super::seed_option(s, o, id)?,
+                _ => {
+                    return Err(Error::domain(
+                        "arm option",
+                        format!("{o:?} in {id:?}"),
+                        "options are obj=ode|distill and seed=N",
+                    ))
                 }
-                _ => return Err(bad("options are obj=ode|distill and seed=N")),
             }
         }
         let obj =
             obj.ok_or_else(|| Error::domain("arm", id, "nn-j1-rem needs obj=ode or obj=distill"))?;
-        match *rule {
-            WindowRule::Fixed(h) if (h - sys.t_isco).abs() <= 1e-12 * sys.t_isco => {}
-            _ => {
-                return Err(Error::domain(
-                    "window",
-                    format!("{id}@{}", rule.label(sys)),
-                    "the learned J1 remainder is trained for @isco",
-                ))
-            }
-        }
+        super::require_isco(id, sys, rule, "the learned J1 remainder")?;
         Ok(NnJ1Id {
             cfg: J1NnConfig::new(obj, seed),
             proj,

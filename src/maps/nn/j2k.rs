@@ -263,13 +263,7 @@ pub struct NnJ2kId {
 
 impl NnJ2kId {
     pub fn parse(id: &str, sys: &System, rule: &WindowRule) -> Result<NnJ2kId> {
-        let (body, proj) = match id.strip_suffix("+proj") {
-            Some(b) => (b, true),
-            None => (id, false),
-        };
-        let (stem, opts) = body.split_once(':').unwrap_or((body, ""));
-        let mut from_ls = false;
-        let mut seed = 1;
+        let (stem, opts, proj) = super::id_parts(id);
         let mlp = match stem {
             "nn-j2k-adam" => false,
             "nn-j2k-mlp" => true,
@@ -281,37 +275,26 @@ impl NnJ2kId {
                 ))
             }
         };
-        for o in opts.split(',') {
-            let bad = |why: &str| Error::domain("arm option", format!("{o:?} in {id:?}"), why);
+        let mut from_ls = false;
+        let mut seed = 1;
+        for o in opts {
             match o.split_once('=') {
-                Some(("seed", s)) => {
-                    seed = s
-                        .parse::<u64>()
-                        .ok()
-                        .filter(|&s| s >= 1)
-                        .ok_or_else(|| bad("seed=N with N a positive integer"))?
-                }
+                Some(("seed", s)) => seed = super::seed_option(s, o, id)?,
                 Some(("init", "ls")) if !mlp => from_ls = true,
-                _ if o.is_empty() && !body.contains(':') => {}
                 _ => {
-                    return Err(bad(if mlp {
-                        "nn-j2k-mlp takes seed=N"
-                    } else {
-                        "nn-j2k-adam takes init=ls and seed=N"
-                    }))
+                    return Err(Error::domain(
+                        "arm option",
+                        format!("{o:?} in {id:?}"),
+                        if mlp {
+                            "nn-j2k-mlp takes seed=N"
+                        } else {
+                            "nn-j2k-adam takes init=ls and seed=N"
+                        },
+                    ))
                 }
             }
         }
-        match *rule {
-            WindowRule::Fixed(h) if (h - sys.t_isco).abs() <= 1e-12 * sys.t_isco => {}
-            _ => {
-                return Err(Error::domain(
-                    "window",
-                    format!("{id}@{}", rule.label(sys)),
-                    "the learned J2K maps are trained for @isco",
-                ))
-            }
-        }
+        super::require_isco(id, sys, rule, "the learned J2K map")?;
         let learner = if mlp {
             Learner::Mlp
         } else {

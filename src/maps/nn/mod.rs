@@ -40,6 +40,43 @@ mod shipped {
     include!(concat!(env!("OUT_DIR"), "/shipped_weights.rs"));
 }
 
+/// An id's parts: `(stem, options, +proj)` for `stem[:o1,o2,..][+proj]`.
+pub(crate) fn id_parts(id: &str) -> (&str, Vec<&str>, bool) {
+    let (body, proj) = match id.strip_suffix("+proj") {
+        Some(b) => (b, true),
+        None => (id, false),
+    };
+    let (stem, opts) = body.split_once(':').unwrap_or((body, ""));
+    (
+        stem,
+        opts.split(',').filter(|o| !o.is_empty()).collect(),
+        proj,
+    )
+}
+
+/// The value of a `seed=N` option (N >= 1).
+pub(crate) fn seed_option(v: &str, opt: &str, id: &str) -> Result<u64> {
+    v.parse::<u64>().ok().filter(|&s| s >= 1).ok_or_else(|| {
+        Error::domain(
+            "arm option",
+            format!("{opt:?} in {id:?}"),
+            "seed=N with N a positive integer",
+        )
+    })
+}
+
+/// Refuse a window other than T_isco for an arm trained there.
+pub(crate) fn require_isco(id: &str, sys: &System, rule: &WindowRule, what: &str) -> Result<()> {
+    match *rule {
+        WindowRule::Fixed(h) if (h - sys.t_isco).abs() <= 1e-12 * sys.t_isco => Ok(()),
+        _ => Err(Error::domain(
+            "window",
+            format!("{id}@{}", rule.label(sys)),
+            &format!("{what} is trained for @isco"),
+        )),
+    }
+}
+
 /// The names of the shipped weight files.
 pub fn shipped_names() -> Vec<&'static str> {
     shipped::SHIPPED.iter().map(|(n, _)| *n).collect()
