@@ -159,7 +159,7 @@ fn shipped_weights_load_under_their_keys() {
     let sys = System::paper();
     let law = sys.vacuum();
     let names = shipped_names();
-    assert!(names.len() >= 60, "{names:?}");
+    assert!(names.len() >= 63, "{names:?}");
     for id in sinfonia::bench::registry::LEARNED_BENCH {
         let (arm, w) = id.split_once('@').unwrap();
         let rule = WindowRule::parse(w, &sys).unwrap();

@@ -90,6 +90,8 @@ pub const LEARNED_BENCH: &[&str] = &[
     "nn-j2k-mlp+proj@isco",
     "nn-j2@isco",
     "nn-j2+proj@isco",
+    "nn-j2:secular@isco",
+    "nn-j2:secular+proj@isco",
     "nn-j2-res@isco",
     "nn-j2-res+lzproj@isco",
     "nn-j2-res+proj@isco",
