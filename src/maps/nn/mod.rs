@@ -17,6 +17,10 @@
 //! at build time); every file is checked against the key of the configuration the arm
 //! expects, so a stale or foreign file is refused by name. `sinfonia train` reproduces a
 //! shipped file bit for bit.
+//!
+//! The other learned families live beside it: [`j2k`] (SINFONIA-J2K: the dictionary by Adam,
+//! an MLP encoder) and [`j1`] (SINFONIA-J1: the learned Taylor-5 remainder); they share the
+//! weight files, the id helpers and `sinfonia train`.
 
 pub mod field;
 pub mod j1;
