@@ -137,7 +137,12 @@ pub fn seed_table(rows: &[BenchRow]) -> String {
             r.us_per_window,
         ));
     }
-    s.push_str("seeds: 1, 2, 3 (shipped weights); band = largest / smallest |dphi|; gain = net off / median; * every seed truth-limited\n");
+    let seeds: Vec<String> = rows
+        .iter()
+        .find_map(|r| r.seeds.as_ref())
+        .map(|b| b.seeds.iter().map(|s| s.to_string()).collect())
+        .unwrap_or_default();
+    s.push_str(&format!("seeds: {} (shipped weights); band = largest / smallest |dphi|; gain = net off / median; * every seed truth-limited\n", seeds.join(", ")));
     s
 }
 

@@ -75,6 +75,9 @@ pub const DEFAULT_BENCH: &[&str] = &[
     "j2k-d10+proj@isco",
 ];
 
+/// The seeds a learned bench id without `seed=` runs (the shipped weight files).
+pub const LEARNED_SEEDS: [u64; 3] = [1, 2, 3];
+
 /// The learned rows of the default bench (each runs seeds 1, 2, 3 beside its network-off
 /// row; SPEC 4's SINFONIA rows, on the paper's bases and on ours).
 pub const LEARNED_BENCH: &[&str] = &[

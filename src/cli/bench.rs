@@ -1,6 +1,6 @@
 //! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
 
-use crate::bench::registry::{Arm, DEFAULT_BENCH, LEARNED_BENCH};
+use crate::bench::registry::{Arm, DEFAULT_BENCH, LEARNED_BENCH, LEARNED_SEEDS};
 use crate::bench::{run_row, seed_summary, seed_table, table, BenchRow};
 use crate::error::{large, Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
@@ -192,9 +192,6 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     }
     Ok(())
 }
-
-/// The seeds a learned bench id without `seed=` runs (the shipped weight files).
-pub const LEARNED_SEEDS: [u64; 3] = [1, 2, 3];
 
 /// A learned bench id run over its seeds, with its network-off row.
 struct LearnedGroup {

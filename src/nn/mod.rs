@@ -11,8 +11,10 @@
 //! training step of a 3x64 tanh MLP is in [`mlp`]'s doc.
 
 pub mod adam;
+pub mod batches;
 pub mod mlp;
 pub mod weights;
 
 pub use adam::{Adam, Schedule};
+pub use batches::Batches;
 pub use mlp::Mlp;

@@ -58,12 +58,23 @@ pub fn invariants(z: &State) -> ([f64; 3], [f64; 2], [f64; 2]) {
     ([r, sr * pr, sr * pt], qh, th)
 }
 
+/// `x` scaled from `[lo, hi]` to `[-1, 1]` (the dictionary's and the encoder's inputs).
+#[inline]
+pub fn to_box(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> [f64; 3] {
+    let mut u = [0.0; 3];
+    for a in 0..3 {
+        u[a] = 2.0 * (x[a] - lo[a]) / (hi[a] - lo[a]) - 1.0;
+    }
+    u
+}
+
 /// Dictionary `psi(x)` of total degree `d` into `out` (length `n_features(d)`), with `x`
 /// scaled to [-1, 1] by `lo`, `hi`. Order: `T_i(u0) T_j(u1) T_k(u2)`, i, then j, then k.
 pub fn dictionary(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3], d: usize, out: &mut [f64]) {
     let mut t = [[0.0f64; MAX_DEGREE + 1]; 3];
+    let ub = to_box(x, lo, hi);
     for a in 0..3 {
-        let u = 2.0 * (x[a] - lo[a]) / (hi[a] - lo[a]) - 1.0;
+        let u = ub[a];
         t[a][0] = 1.0;
         if d >= 1 {
             t[a][1] = u;
@@ -196,10 +207,7 @@ impl J2k {
             return Err(Error::domain("r", x[0], "J2K needs r > 0"));
         }
         if let Some(enc) = &self.encoder {
-            let (lo, hi) = (self.annulus.lo(), self.annulus.hi());
-            let u: Vec<f64> = (0..3)
-                .map(|a| 2.0 * (x[a] - lo[a]) / (hi[a] - lo[a]) - 1.0)
-                .collect();
+            let u = to_box(&x, &self.annulus.lo(), &self.annulus.hi());
             let o = enc.eval(&u);
             let c = [o[0], o[1], o[2], o[3]];
             return Ok(decode(&self.law, z, &c, self.h, &qh, &th));

@@ -24,6 +24,23 @@ pub struct InputBox {
     pub lnk: Option<(f64, f64)>,
 }
 
+impl InputBox {
+    /// The invariants `(r, sqrt(r) pr, sqrt(r) ptheta)` of `z` scaled from `[lo, hi]` to
+    /// `[-1, 1]`, and the frame `(q^, theta^)` of `z`.
+    #[inline]
+    pub fn invariants<T: Real>(&self, z: &[T; 4]) -> ([T; 3], [T; 2], [T; 2]) {
+        let (qh, th, r, pr, pt) = frame(z);
+        let sr = r.sqrt();
+        let x = [r, sr * pr, sr * pt];
+        let mut u = [T::zero(); 3];
+        for a in 0..3 {
+            let (lo, hi) = (self.lo[a], self.hi[a]);
+            u[a] = (x[a] - lo) * (2.0 / (hi - lo)) - 1.0;
+        }
+        (u, qh, th)
+    }
+}
+
 /// Amplitude prior per output component k: `A_k = exp(c_k + s_k ln a + t_k ln k)`, `ln a`
 /// clipped to `ln_a`, `ln k` to `ln_k`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -205,30 +222,35 @@ pub struct ResidualField {
 }
 
 impl ResidualField {
-    /// Scaled network inputs at `z` for window `h`.
+    /// Scaled network inputs at `z` for window `h`, and the frame of `z`.
     #[inline]
-    fn inputs<T: Real>(&self, z: &[T; 4], lk: T) -> ([T; 4], usize) {
-        let (_, _, r, pr, pt) = frame(z);
-        let sr = r.sqrt();
-        let x = [r, sr * pr, sr * pt];
-        let mut u = [T::zero(); 4];
-        for a in 0..3 {
-            let (lo, hi) = (self.input.lo[a], self.input.hi[a]);
-            u[a] = (x[a] - lo) * (2.0 / (hi - lo)) - 1.0;
-        }
+    fn inputs<T: Real>(&self, z: &[T; 4], lk: T) -> ([T; 4], usize, [T; 2], [T; 2]) {
+        let (u3, qh, th) = self.input.invariants(z);
+        let u = [u3[0], u3[1], u3[2], T::zero()];
+        self.with_lnk(u, lk, qh, th)
+    }
+
+    #[inline]
+    fn with_lnk<T: Real>(
+        &self,
+        mut u: [T; 4],
+        lk: T,
+        qh: [T; 2],
+        th: [T; 2],
+    ) -> ([T; 4], usize, [T; 2], [T; 2]) {
         match self.input.lnk {
             Some((lo, hi)) => {
                 u[3] = (lk - lo) * (2.0 / (hi - lo)) - 1.0;
-                (u, 4)
+                (u, 4, qh, th)
             }
-            None => (u, 3),
+            None => (u, 3, qh, th),
         }
     }
 
     /// Network inputs of a state (f64, for training).
     pub fn inputs_f64(&self, z: &[f64; 4], h: f64) -> Result<Vec<f64>> {
         let (_, lk) = ln_a_k(z, h)?;
-        let (u, n) = self.inputs(z, lk);
+        let (u, n, ..) = self.inputs(z, lk);
         Ok(u[..n].to_vec())
     }
 
@@ -241,12 +263,11 @@ impl ResidualField {
     /// `A rho_theta(x(w))` in Cartesian components at `w`.
     pub fn eval<T: Real>(&self, w: &[T; 4], h: T) -> Result<[T; 4]> {
         let (la, lk) = ln_a_k(w, h)?;
-        let (u, n) = self.inputs(w, lk);
+        let (u, n, qh, th) = self.inputs(w, lk);
         let mut o = [T::zero(); 4];
         self.net.forward(&u[..n], &mut o);
         let amp = self.prior.amplitude(la, lk);
         let f = [o[0] * amp[0], o[1] * amp[1], o[2] * amp[2], o[3] * amp[3]];
-        let (qh, th, ..) = frame(w);
         Ok(from_frame(&qh, &th, &f))
     }
 }

@@ -23,10 +23,10 @@ use crate::maps::j1::{coeffs, project_on_arc, taylor_flow, TaylorCoeffs};
 use crate::maps::j2k::{draw_states, Annulus};
 use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::WindowMap;
-use crate::nn::{weights::Weights, Adam, Mlp, Schedule};
+use crate::nn::{weights::Weights, Adam, Batches, Mlp, Schedule};
 use crate::physics::real::{val, Dual64, Real};
 use crate::physics::system::{Drag, ForceLaw, State, System};
-use rand::{seq::SliceRandom, Rng, SeedableRng};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -133,17 +133,6 @@ fn t5_rate<T: Real>(tc: &TaylorCoeffs<T>, h: T) -> [T; 4] {
     out
 }
 
-fn net_inputs<T: Real>(u: &[T; 4], input: &InputBox) -> [T; 3] {
-    let (_, _, r, pr, pt) = frame(u);
-    let sr = r.sqrt();
-    let x = [r, sr * pr, sr * pt];
-    let mut s = [T::zero(); 3];
-    for a in 0..3 {
-        s[a] = (x[a] - input.lo[a]) * (2.0 / (input.hi[a] - input.lo[a])) - 1.0;
-    }
-    s
-}
-
 /// The learned J1 map over scalar `T`.
 #[derive(Clone, Debug)]
 pub struct NnJ1<T: Real = f64> {
@@ -159,7 +148,7 @@ impl<T: Real> NnJ1<T> {
     fn endpoint(&self, u: &[T; 4], h: T) -> Result<([T; 4], TaylorCoeffs<T>)> {
         let tw = tower(&self.law, u)?;
         let mut o = [T::zero(); 4];
-        self.net.forward(&net_inputs(u, &self.input), &mut o);
+        self.net.forward(&self.input.invariants(u).0, &mut o);
         let h2 = h * h;
         let a = h2 * h2 * h2 * tw.z6;
         let f = [o[0] * a, o[1] * a, o[2] * a, o[3] * a];
@@ -233,7 +222,7 @@ pub fn train(
         .collect::<Result<_>>()?;
     let xs: Vec<f64> = states
         .iter()
-        .flat_map(|z| net_inputs(z, &input).to_vec())
+        .flat_map(|z| input.invariants(z).0.to_vec())
         .collect();
     let mut net = Mlp::glorot(&cfg.sizes(), cfg.seed, true)?;
     let mut opt = Adam::new(net.params().len());
@@ -243,17 +232,14 @@ pub fn train(
         steps: cfg.steps,
         warmup: 100.min(cfg.steps / 10),
     };
-    let mut order: Vec<usize> = (0..cfg.n_train).collect();
-    let mut brng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x71);
-    let mut pos = order.len();
+    let mut batches = Batches::new(
+        cfg.n_train,
+        cfg.batch,
+        cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x71,
+    );
     let lawd: ForceLaw<Dual64> = law.lift();
     for step in 0..cfg.steps {
-        if pos + cfg.batch > order.len() {
-            order.shuffle(&mut brng);
-            pos = 0;
-        }
-        let idx = &order[pos..pos + cfg.batch];
-        pos += cfg.batch;
+        let idx = batches.next_batch();
         let bx: Vec<f64> = idx
             .iter()
             .flat_map(|&i| xs[i * 3..i * 3 + 3].to_vec())

@@ -15,15 +15,14 @@
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
 use crate::maps::j2k::{
-    dictionary, encode, invariants, n_features, training_data, J2k, J2kConfig, OnF64, DEFAULT_SEED,
+    dictionary, encode, invariants, n_features, to_box, training_data, J2k, J2kConfig, OnF64,
+    DEFAULT_SEED,
 };
 use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::WindowMap;
-use crate::nn::{weights::Weights, Adam, Mlp, Schedule};
+use crate::nn::{weights::Weights, Adam, Batches, Mlp, Schedule};
 use crate::physics::real::Real;
 use crate::physics::system::{Drag, ForceLaw, State, System};
-use rand::{seq::SliceRandom, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -133,15 +132,6 @@ pub struct J2kNnReport {
     pub residual_ls: f64,
 }
 
-/// The scaled invariants of a state (the encoder's input).
-fn scaled(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> [f64; 3] {
-    let mut u = [0.0; 3];
-    for a in 0..3 {
-        u[a] = 2.0 * (x[a] - lo[a]) / (hi[a] - lo[a]) - 1.0;
-    }
-    u
-}
-
 /// Train one optimiser-side J2K.
 pub fn train(
     sys: &System,
@@ -173,7 +163,7 @@ pub fn train(
         let row = &mut xs[i * ni..(i + 1) * ni];
         match cfg.learner {
             Learner::Adam { .. } => dictionary(&x, &lo, &hi, DEGREE, row),
-            Learner::Mlp => row.copy_from_slice(&scaled(&x, &lo, &hi)),
+            Learner::Mlp => row.copy_from_slice(&to_box(&x, &lo, &hi)),
         }
     }
     let mut net = match cfg.learner {
@@ -199,16 +189,13 @@ pub fn train(
         steps: cfg.steps,
         warmup: 100.min(cfg.steps / 10),
     };
-    let mut order: Vec<usize> = (0..states.len()).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x2545_F491_4F6C_DD1D));
-    let mut pos = order.len();
+    let mut batches = Batches::new(
+        states.len(),
+        cfg.batch,
+        cfg.seed.wrapping_mul(0x2545_F491_4F6C_DD1D),
+    );
     for step in 0..cfg.steps {
-        if pos + cfg.batch > order.len() {
-            order.shuffle(&mut rng);
-            pos = 0;
-        }
-        let idx = &order[pos..pos + cfg.batch];
-        pos += cfg.batch;
+        let idx = batches.next_batch();
         let bx: Vec<f64> = idx
             .iter()
             .flat_map(|&i| xs[i * ni..(i + 1) * ni].to_vec())

@@ -25,10 +25,10 @@ use crate::error::{Error, Result};
 use crate::maps::j1;
 use crate::maps::j2::{Generator, J2};
 use crate::maps::j2k::{draw_states, Annulus};
-use crate::nn::{weights::Weights, Adam, Mlp, Schedule};
+use crate::nn::{weights::Weights, Adam, Batches, Mlp, Schedule};
 use crate::physics::kepler::flow_f64;
 use crate::physics::system::{t_orb, ForceLaw, State, System};
-use rand::{seq::SliceRandom, Rng, SeedableRng};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -574,18 +574,11 @@ pub fn train(
         steps: cfg.steps,
         warmup: 100.min(cfg.steps / 10),
     };
-    let mut order: Vec<usize> = (0..tr.z.len()).collect();
-    let mut brng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let mut pos = order.len();
-    let mut next_batch = |brng: &mut ChaCha8Rng| -> Vec<usize> {
-        if pos + cfg.batch > order.len() {
-            order.shuffle(brng);
-            pos = 0;
-        }
-        let b = order[pos..pos + cfg.batch].to_vec();
-        pos += cfg.batch;
-        b
-    };
+    let mut batches = Batches::new(
+        tr.z.len(),
+        cfg.batch,
+        cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    );
     // the offsets of the exponential's nonlinearity, from the exact model with `field`
     let refresh_offsets = |field: &ResidualField| -> Result<(J2<f64>, Vec<[f64; 4]>)> {
         let m = with_field(&base, Arc::new(field.clone_shallow()));
@@ -617,7 +610,7 @@ pub fn train(
         if step > 0 && step % per_round == 0 && step / per_round < cfg.rounds {
             offs = refresh_offsets(&field)?.1;
         }
-        let idx = next_batch(&mut brng);
+        let idx = batches.next_batch().to_vec();
         let (l, g) = distill_grad(&field.net, &idx, &offs);
         last = l;
         opt.step(field.net.params_mut(), &g, sched.lr(step));
@@ -682,7 +675,7 @@ pub fn train(
                     offs = refresh_offsets(&field)?.1;
                 }
             }
-            let idx = next_batch(&mut brng);
+            let idx = batches.next_batch().to_vec();
             let (l, mut g) = distill_grad(&field.net, &idx, &offs);
             let mut total = l;
             for (sp, bp) in sec.iter().zip(&b) {
