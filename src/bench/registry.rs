@@ -81,6 +81,8 @@ pub const LEARNED_SEEDS: [u64; 3] = [1, 2, 3];
 /// The learned rows of the default bench (each runs seeds 1, 2, 3 beside its network-off
 /// row; SPEC 4's SINFONIA rows, on the paper's bases and on ours).
 pub const LEARNED_BENCH: &[&str] = &[
+    "nn-j0@isco",
+    "nn-j0-ip@isco",
     "nn-j1-rem:obj=ode@isco",
     "nn-j1-rem:obj=ode+proj@isco",
     "nn-j1-rem:obj=distill@isco",

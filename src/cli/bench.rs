@@ -213,7 +213,10 @@ fn expand_learned(ids: &[String], sys: &System) -> Result<(Vec<String>, Vec<Lear
     for id in ids {
         let learned = id.split_once('@').filter(|(a, _)| a.starts_with("nn-"));
         match learned {
-            Some((arm, w)) if !arm.contains("seed=") => {
+            // a network-off id (`nn-j0:off`) runs once, as it is
+            Some((arm, w))
+                if !arm.contains("seed=") && !crate::maps::nn::id_parts(arm).1.contains(&"off") =>
+            {
                 let rule = WindowRule::parse(w, sys)?;
                 let seeded: Vec<String> = LEARNED_SEEDS
                     .iter()

@@ -4,11 +4,12 @@
 
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
+use crate::maps::nn::j0::{self, J0Config, NnJ0, NnJ0Id};
 use crate::maps::nn::j1::{self, J1NnConfig, NnJ1, NnJ1Id};
 use crate::maps::nn::j2k::{self, J2kNnConfig, NnJ2k, NnJ2kId};
 use crate::maps::nn::{train, NnId, TrainConfig};
 use crate::maps::registry::ArmFamily;
-use crate::nn::weights::Weights;
+use crate::nn::weights::Save;
 use crate::outln;
 use crate::output::{atomic_write, check_writable};
 use crate::physics::system::System;
@@ -19,7 +20,7 @@ use std::path::{Path, PathBuf};
 pub struct TrainArgs {
     /// Learned arm as a bench id, e.g. `nn-j2-res:base=omega2,secular@orbit`,
     /// `nn-j2@isco`, `nn-j2-ladder@orbit` (the ladder trains across windows; its window
-    /// only has to be one it covers), `nn-j2k-mlp@isco`, `nn-j1-rem:obj=ode@isco`.
+    /// only has to be one it covers), `nn-j2k-mlp@isco`, `nn-j1-rem:obj=ode@isco`, `nn-j0-ip@isco`.
     pub id: String,
     /// Network seed(s), comma-separated (the shipped files are seeds 1, 2, 3).
     #[arg(long, value_delimiter = ',', default_value = "1")]
@@ -51,6 +52,39 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         ));
     }
     // parse before anything is created or written
+    if arm.starts_with(NnJ0::PREFIX) {
+        let j = NnJ0Id::parse(arm, &sys, &rule)?;
+        if j.off {
+            return Err(Error::domain(
+                "id",
+                &a.id,
+                "a network-off id has nothing to train",
+            ));
+        }
+        return each_seed(
+            a,
+            |s| J0Config {
+                seed: s,
+                ..j.cfg.clone()
+            },
+            |c| c.file_name(),
+            |c, p| j0::train(&sys, &law, c, &|st, n, l| p("step", st, n, l)),
+            |r: &j0::J0Report| {
+                format!(
+                    "{:.1} s; held-out residual {:.3e}; one-window error {} (slope {:.2}); field error {:.2e}",
+                    r.wall_s,
+                    r.val_residual,
+                    r.one_window
+                        .iter()
+                        .map(|(h, e)| format!("{e:.2e}@h={h:.4}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    r.slope,
+                    r.field_error
+                )
+            },
+        );
+    }
     if arm.starts_with(NnJ1::PREFIX) {
         let j = NnJ1Id::parse(arm, &sys, &rule)?;
         return each_seed(
@@ -120,11 +154,11 @@ pub fn run(a: &TrainArgs) -> Result<()> {
 /// Train every seed of `a` in turn: `cfg(seed)` the configuration, `name` its file name,
 /// `train` the run (with a progress callback `(stage, step, steps, loss)`), `line` the
 /// report's summary; each weight file is written atomically, then its line is printed.
-fn each_seed<C, R: Serialize>(
+fn each_seed<C, R: Serialize, W: Save>(
     a: &TrainArgs,
     cfg: impl Fn(u64) -> C,
     name: impl Fn(&C) -> String,
-    train: impl Fn(&C, &(dyn Fn(&str, usize, usize, f64) + Sync)) -> Result<(Weights, R)>,
+    train: impl Fn(&C, &(dyn Fn(&str, usize, usize, f64) + Sync)) -> Result<(W, R)>,
     line: impl Fn(&R) -> String,
 ) -> Result<()> {
     if a.seed.iter().any(|&s| s == 0) {

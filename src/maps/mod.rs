@@ -55,6 +55,7 @@ registry::arm_registry! {
         J2(j2::J2<f64>),
         J1(j1::Taylor<f64>),
         J2k(std::sync::Arc<j2k::J2k>),
+        NnJ0(nn::j0::NnJ0<f64>),
         NnJ1(nn::j1::NnJ1<f64>),
         NnJ2k(nn::j2k::NnJ2k),
         NnJ2(nn::NnJ2),

@@ -13,8 +13,10 @@
 pub mod adam;
 pub mod batches;
 pub mod mlp;
+pub mod sympnet;
 pub mod weights;
 
 pub use adam::{Adam, Schedule};
 pub use batches::Batches;
 pub use mlp::Mlp;
+pub use sympnet::SympNet;

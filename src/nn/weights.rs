@@ -7,11 +7,86 @@
 //! not the key the arm expects, or that is truncated or corrupted, is refused with its name.
 
 use crate::error::{Error, Result};
-use crate::nn::Mlp;
+use crate::nn::{Mlp, SympNet};
 use crate::output::{atomic_write, blob};
 use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"SINFNNW1";
+/// Magic of a symplectic network's file ([`SympWeights`]).
+pub const MAGIC_SYMP: &[u8; 8] = b"SINFSYM1";
+
+/// A trained network file that can be written atomically.
+pub trait Save {
+    fn save(&self, path: &Path) -> Result<()>;
+}
+
+impl Save for Weights {
+    fn save(&self, path: &Path) -> Result<()> {
+        Weights::save(self, path)
+    }
+}
+
+impl Save for SympWeights {
+    fn save(&self, path: &Path) -> Result<()> {
+        atomic_write(path, &self.to_bytes())
+    }
+}
+
+fn check_key(what: &str, got: &str, key: &str) -> Result<()> {
+    if got != key {
+        return Err(Error::msg(format!(
+            "{what}: trained for another configuration:\n  file key: {got}\n  expected: {key}"
+        )));
+    }
+    Ok(())
+}
+
+/// A symplectic network ([`SympNet`]) with its side values and key. Format: a blob with
+/// magic `SINFSYM1` whose values are `[n, width, layers, n_extra, extra.., weights..]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SympWeights {
+    pub key: String,
+    pub net: SympNet,
+    pub extra: Vec<f64>,
+}
+
+impl SympWeights {
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let (n, w, l) = self.net.shape();
+        let mut v = vec![n as f64, w as f64, l as f64, self.extra.len() as f64];
+        v.extend_from_slice(&self.extra);
+        v.extend_from_slice(self.net.params());
+        blob::bytes(MAGIC_SYMP, &self.key, &v)
+    }
+
+    /// Parse a file's bytes and check the key; `what` names it in errors.
+    pub fn from_bytes_keyed(b: &[u8], what: &str, key: &str) -> Result<SympWeights> {
+        let (k, v) = blob::parse(b, MAGIC_SYMP, what)?;
+        let bad = |why: &str| Error::msg(format!("{what}: {why}"));
+        if v.len() < 4 {
+            return Err(bad("truncated header"));
+        }
+        let count = |x: f64| -> Result<usize> {
+            if (0.0..=1e7).contains(&x) && x.fract() == 0.0 {
+                Ok(x as usize)
+            } else {
+                Err(bad(&format!("bad count {x}")))
+            }
+        };
+        let (n, w, l, ne) = (count(v[0])?, count(v[1])?, count(v[2])?, count(v[3])?);
+        if v.len() < 4 + ne {
+            return Err(bad("truncated side values"));
+        }
+        let net =
+            SympNet::from_params(n, w, l, v[4 + ne..].to_vec()).map_err(|e| bad(&e.to_string()))?;
+        check_key(what, &k, key)?;
+        Ok(SympWeights {
+            key: k,
+            net,
+            extra: v[4..4 + ne].to_vec(),
+        })
+    }
+}
 
 /// A network with its side values and the key it was trained under.
 #[derive(Clone, Debug, PartialEq)]
@@ -66,12 +141,7 @@ impl Weights {
     /// Parse and check the key.
     pub fn from_bytes_keyed(b: &[u8], what: &str, key: &str) -> Result<Weights> {
         let w = Self::from_bytes(b, what)?;
-        if w.key != key {
-            return Err(Error::msg(format!(
-                "{what}: trained for another configuration:\n  file key: {}\n  expected: {key}",
-                w.key
-            )));
-        }
+        check_key(what, &w.key, key)?;
         Ok(w)
     }
 
@@ -114,5 +184,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("mem"), "{e}");
+    }
+
+    #[test]
+    fn symplectic_round_trip_and_refusals() {
+        let w = SympWeights {
+            key: "s1".into(),
+            net: SympNet::random(4, 5, 3, 0.1, 2).unwrap(),
+            extra: vec![2.5e-6],
+        };
+        let b = w.to_bytes();
+        assert_eq!(SympWeights::from_bytes_keyed(&b, "mem", "s1").unwrap(), w);
+        let e = SympWeights::from_bytes_keyed(&b, "mem", "s2")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another configuration"), "{e}");
+        // an MLP file is not a symplectic one
+        let m = Weights {
+            key: "s1".into(),
+            net: Mlp::glorot(&[3, 5, 4], 11, false).unwrap(),
+            extra: vec![],
+        };
+        assert!(SympWeights::from_bytes_keyed(&m.to_bytes(), "mem", "s1").is_err());
     }
 }

@@ -238,6 +238,14 @@ pub fn pullback_from<T: Real>(
     Ok((w, split(&back).1, chi))
 }
 
+/// `DPhiK_{-s}(w) v` for `w = PhiK_s(z)` reached by a solve with universal anomaly `chi`:
+/// a tangent vector at the end of a window carried back to its start (no scalar solve).
+#[inline]
+pub fn pull_back_known<T: Real>(w: &[T; 4], v: &[T; 4], s: T, chi: f64) -> [T; 4] {
+    let back = flow_known_chi(&dual_state(w, v), Dual::from_re(-s), -chi);
+    split(&back).1
+}
+
 /// The 4x4 Jacobian `M(h; z) = dPhiK_h(z)/dz` by forward-mode AD, with the endpoint.
 pub fn jacobian(z: &[f64; 4], h: f64) -> Result<([f64; 4], Matrix4<f64>)> {
     use crate::physics::real::DualSVec64;

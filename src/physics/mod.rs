@@ -1,7 +1,8 @@
-//! Physics: the scalar trait, the binary and its forces, the Kepler flow, truncated Taylor
+//! Physics: the scalar trait, the binary and its forces, the Kepler flow, Galley's doubled phase space, truncated Taylor
 //! series, Gauss–Legendre quadrature and the shell projection. Everything here is written
 //! once over [`real::Real`] and depends on nothing above it.
 
+pub mod doubled;
 pub mod kepler;
 pub mod projection;
 pub mod quadrature;

@@ -23,6 +23,7 @@
 //! weight files, the id helpers and `sinfonia train`.
 
 pub mod field;
+pub mod j0;
 pub mod j1;
 pub mod j2k;
 pub mod secular;
@@ -245,25 +246,36 @@ pub fn load_weights(sys: &System, law: &ForceLaw<f64>, cfg: &TrainConfig) -> Res
 /// Load the weight file `name` under `key`: `$SINFONIA_WEIGHTS/NAME` if present, else the
 /// shipped file.
 pub fn load_named(name: &str, key: &str) -> Result<Weights> {
+    let (bytes, what) = named_bytes(name)?;
+    Weights::from_bytes_keyed(&bytes, &what, key)
+}
+
+/// The bytes of weight file `name` (`$SINFONIA_WEIGHTS/NAME` if present, else the shipped
+/// file) and how errors name it.
+pub fn named_bytes(name: &str) -> Result<(std::borrow::Cow<'static, [u8]>, String)> {
     if let Some(dir) = std::env::var_os("SINFONIA_WEIGHTS").filter(|d| !d.is_empty()) {
         let p = std::path::Path::new(&dir).join(name);
         if p.exists() {
-            return Weights::load(&p, key);
+            let what = p.display().to_string();
+            let b =
+                std::fs::read(&p).map_err(|e| Error::msg(format!("cannot read {what}: {e}")))?;
+            return Ok((b.into(), what));
         }
     }
     match shipped::SHIPPED.iter().find(|(n, _)| *n == name) {
-        Some((_, bytes)) => {
-            Weights::from_bytes_keyed(bytes, &format!("shipped weights/{name}"), key)
-        }
+        Some((_, bytes)) => Ok(((*bytes).into(), format!("shipped weights/{name}"))),
         None => Err(Error::msg(format!(
             "no weights for this learned arm: {name} is not shipped (and not in $SINFONIA_WEIGHTS); train it with `sinfonia train` (see README)"
         ))),
     }
 }
 
-/// The network-off id of a learned arm id (`nn-j2*` or `nn-j2k*`) on `rule`.
+/// The network-off id of a learned arm id (`nn-j0*`, `nn-j1*`, `nn-j2*` or `nn-j2k*`) on
+/// `rule`.
 pub fn network_off_id(arm: &str, sys: &System, rule: &WindowRule) -> Result<String> {
-    if arm.starts_with(j2k::NnJ2k::PREFIX) {
+    if arm.starts_with(j0::NnJ0::PREFIX) {
+        Ok(j0::NnJ0Id::parse(arm, sys, rule)?.network_off())
+    } else if arm.starts_with(j2k::NnJ2k::PREFIX) {
         Ok(j2k::NnJ2kId::parse(arm, sys, rule)?.network_off())
     } else if arm.starts_with(j1::NnJ1::PREFIX) {
         Ok(j1::NnJ1Id::parse(arm, sys, rule)?.network_off())
