@@ -154,9 +154,86 @@ fn shipped_free_rate_specs_parse() {
             include_str!("../fits/free-rate-mlp.toml"),
             "free-rate-mlp.toml",
         ),
+        (
+            include_str!("../fits/free-rate-scan.toml"),
+            "free-rate-scan.toml",
+        ),
     ] {
         let s = FitPlan::parse(text, name).unwrap();
         assert!(s.rate.is_free(), "{name}");
         assert_eq!(s.spec.model.entry, EntryKind::Shift);
     }
+}
+
+/// The chunked forward-mode Jacobian (26 MLP parameters: two passes of 13 directions) is the
+/// exact derivative: its `J^T r` is half the adjoint gradient of the sum of squares.
+#[test]
+fn free_rate_jacobian_matches_the_adjoint() {
+    let h = data();
+    let d = data_fn(&h);
+    let mlp = Mlp {
+        hidden: 8,
+        span: SPAN,
+    };
+    let th = mlp.init(2.5e-6, 0.7, 3, 0.2);
+    let fwd = model(Rate::Mlp(mlp), "j2-exp", Entry::SplitShift);
+    let obj = Objective::free(&fwd, &d, th.len(), 100.0, true);
+    let (r, jac) = obj.jacobian(&th).unwrap();
+    let n = r.len() as f64;
+    let jtr: Vec<f64> = (0..th.len())
+        .map(|k| 2.0 * r.iter().zip(&jac).map(|(ri, j)| ri * j[k]).sum::<f64>() / n)
+        .collect();
+    let adj = fwd.adjoint_ms_grad(&th, &d).unwrap();
+    close(&jtr, &adj.grad, 1e-9, "J^T r vs adjoint");
+}
+
+/// Levenberg–Marquardt on free rates (short span, strong drag: the power law is the truth,
+/// so every family's best fit sits at the model's floor, the line's residual): Chebyshev-3
+/// from a flat start at a third of the amplitude converges there, to no more than 200
+/// L-BFGS iterations reach from the same start; the MLP, started exactly as a wrong power
+/// law (p = 0.5, output weights zero), converges to within 5% of it by the rate-change test.
+#[test]
+fn levenberg_marquardt_converges_on_free_rates() {
+    use sinfonia::inference::optimise::{lbfgs, levenberg_marquardt, levenberg_marquardt_tol};
+    let h = data();
+    let d = data_fn(&h);
+    let line = Chebyshev { n: 2, span: SPAN };
+    let lf = model(Rate::Chebyshev(line), "j2-exp", Entry::SplitShift);
+    let lo = Objective::free(&lf, &d, 2, 100.0, false);
+    let l = levenberg_marquardt(&lo, &line.from_power_law(1e-6, -1.0), 30).unwrap();
+    assert!(l.converged, "{}", l.status);
+    let cheb = Chebyshev { n: 3, span: SPAN };
+    let cf = model(Rate::Chebyshev(cheb), "j2-exp", Entry::SplitShift);
+    let co = Objective::free(&cf, &d, 3, 100.0, false);
+    let th0 = cheb.from_power_law(1e-6, -1.0);
+    let a = levenberg_marquardt(&co, &th0, 40).unwrap();
+    let b = lbfgs(&co, &th0, 200).unwrap();
+    println!(
+        "line rms {:.4e} ({} its); chebyshev-3 from flat: LM {:.4e} in {} its ({}), L-BFGS {:.4e} in {} its",
+        l.rms_rad, l.iterations, a.rms_rad, a.iterations, a.status, b.rms_rad, b.iterations
+    );
+    assert!(a.converged && a.rms_rad <= b.rms_rad * (1.0 + 1e-6));
+    assert!(a.rms_rad <= l.rms_rad * (1.0 + 1e-6));
+    let mlp = Mlp {
+        hidden: 4,
+        span: SPAN,
+    };
+    let mf = model(Rate::Mlp(mlp), "j2-exp", Entry::SplitShift);
+    let mut mo = Objective::free(&mf, &d, 14, 100.0, false);
+    mo.rate_tol = Some(1e-5);
+    let th = mlp.init(KAPPA, 0.5, 7, 0.0);
+    let m = levenberg_marquardt_tol(&mo, &th, 60, 1e-12).unwrap();
+    println!(
+        "mlp-4 from p = 0.5: LM {:.4e} in {} its ({})",
+        m.rms_rad, m.iterations, m.status
+    );
+    assert!(m.converged, "{}", m.status);
+    // within 5% of the floor (the over-complete network stops on the flat valley floor, not
+    // necessarily at its lowest point: measured 1.024x)
+    assert!(
+        m.rms_rad <= 1.05 * l.rms_rad,
+        "{} vs {}",
+        m.rms_rad,
+        l.rms_rad
+    );
 }

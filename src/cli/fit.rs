@@ -167,8 +167,43 @@ pub fn summary(r: &FitReport) -> String {
                 "  max |Edot| / ({PAPER_KAPPA:e} a^-2) over the swept span = {:.3e}\n",
                 f.max_rate_over_paper
             ));
+            let b = &f.band;
             s.push_str(&format!(
-                "  gradient: {}, {:.3} s against {:.3} s for one forward model: cost ratio {:.2}{}\n",
+                "  {:.0}% credible band (Laplace, residual scale {:.3e} rad: {}){}; BIC {:.1}\n",
+                100.0 * b.level,
+                b.scale_rad,
+                b.scale_from,
+                b.covers_injection_inner
+                    .map(|c| format!(
+                        "; covers the injected rate at {:.0}% of the central points",
+                        100.0 * c
+                    ))
+                    .unwrap_or_default(),
+                f.bic
+            ));
+            if let Some(mc) = &f.model_choice {
+                s.push_str(&format!(
+                    "  model choice ({}): {}; preferred size {}\n",
+                    mc.criterion,
+                    mc.rows
+                        .iter()
+                        .map(|r| format!(
+                            "{} -> rms {:.3e}, BIC {:.1}{}{}",
+                            r.size,
+                            r.residual_rms_rad,
+                            r.bic,
+                            r.max_abs_ratio_err_inner
+                                .map(|e| format!(", central err {:.3}%", 100.0 * e))
+                                .unwrap_or_default(),
+                            if r.converged { "" } else { " (not converged)" }
+                        ))
+                        .collect::<Vec<_>>()
+                        .join("; "),
+                    mc.preferred
+                ));
+            }
+            s.push_str(&format!(
+                "  gradient: {}, {:.3} s against {:.3} s for one forward model: cost ratio {:.2}{}; full Jacobian ({} directions, LM) {:.3} s: {:.2}\n",
                 f.gradient,
                 f.gradient_wall_s,
                 f.forward_wall_s,
@@ -176,7 +211,10 @@ pub fn summary(r: &FitReport) -> String {
                 f.alt_gradient
                     .as_ref()
                     .map(|(m, x)| format!(" ({m}: {x:.2})"))
-                    .unwrap_or_default()
+                    .unwrap_or_default(),
+                f.n_params,
+                f.jacobian_wall_s,
+                f.jacobian_cost_ratio
             ));
         }
     }
@@ -469,6 +507,28 @@ fn rate_outputs(
         .map(|i| (a0.ln() + (a1.ln() - a0.ln()) * i as f64 / (n - 1) as f64).exp())
         .collect();
     let inj = prep.injection.filter(|i| i.kappa > 0.0);
+    // the credible band at the table's points, in the plot's units
+    let bx: Vec<f64> = f.table.iter().map(|row| row.a).collect();
+    let unit = |a: f64| match inj {
+        Some(j) => -j.kappa * a.powf(-(j.p + 1.0)),
+        None => -1.0,
+    };
+    // Edot < 0: edot_lo / unit is the upper end in units of a negative unit
+    let (blo, bhi): (Vec<f64>, Vec<f64>) = f
+        .table
+        .iter()
+        .map(|row| {
+            let u = unit(row.a);
+            let (x, y) = (row.edot_lo / u, row.edot_hi / u);
+            (x.min(y), x.max(y))
+        })
+        .unzip();
+    let band = crate::cli::plot::Band {
+        name: format!("{:.0}% credible band (Laplace)", 100.0 * f.band.level),
+        x: bx,
+        lo: blo,
+        hi: bhi,
+    };
     let (ys, ylab, log_y, title) = match inj {
         Some(j) => (
             xs.iter()
@@ -491,13 +551,14 @@ fn rate_outputs(
         ),
     };
     let png = dir.join(format!("{name}-rate.png"));
-    plot::lines_with_span(
+    plot::lines_with_bands(
         &png,
         &[Series {
             name: format!("{} rate", f.family),
             x: xs,
             y: ys,
         }],
+        &[band],
         "a [r0]",
         ylab,
         &title,

@@ -51,6 +51,15 @@ pub struct Series {
     pub y: Vec<f64>,
 }
 
+/// A shaded band `lo(x) .. hi(x)` (e.g. a credible band about a curve).
+#[derive(Clone, Debug)]
+pub struct Band {
+    pub name: String,
+    pub x: Vec<f64>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+}
+
 fn perr<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> Error + '_ {
     move |e| Error::msg(format!("cannot draw {}: {e}", path.display()))
 }
@@ -439,6 +448,35 @@ pub fn lines_with_span(
     log_y: bool,
     span: Option<(f64, f64, String)>,
 ) -> Result<()> {
+    lines_with_bands(path, series, &[], x_label, y_label, title, log_y, span)
+}
+
+/// [`lines_with_span`] with shaded bands drawn under the lines (each in the colour of the
+/// series of the same index).
+#[allow(clippy::too_many_arguments)]
+pub fn lines_with_bands(
+    path: &Path,
+    series: &[Series],
+    bands: &[Band],
+    x_label: &str,
+    y_label: &str,
+    title: &str,
+    log_y: bool,
+    span: Option<(f64, f64, String)>,
+) -> Result<()> {
+    if let Some(b) = bands
+        .iter()
+        .find(|b| b.x.len() != b.lo.len() || b.x.len() != b.hi.len())
+    {
+        return Err(Error::msg(format!(
+            "cannot draw {}: band `{}` has {} x but {} / {} bounds",
+            path.display(),
+            b.name,
+            b.x.len(),
+            b.lo.len(),
+            b.hi.len()
+        )));
+    }
     if let Some(s) = series.iter().find(|s| s.x.len() != s.y.len()) {
         return Err(Error::msg(format!(
             "cannot draw {}: series `{}` has {} x but {} y",
@@ -450,7 +488,7 @@ pub fn lines_with_span(
     }
     crate::output::check_writable(path)?;
     crate::output::atomic_write_with(path, ".png", |tmp| {
-        draw_lines(tmp, series, x_label, y_label, title, log_y, span)
+        draw_lines(tmp, series, bands, x_label, y_label, title, log_y, span)
     })
 }
 
@@ -486,6 +524,7 @@ fn segments(s: &Series, log_y: bool) -> Vec<Vec<(f64, f64)>> {
 fn draw_lines(
     tmp: &Path,
     series: &[Series],
+    bands: &[Band],
     x_label: &str,
     y_label: &str,
     title: &str,
@@ -493,7 +532,28 @@ fn draw_lines(
     span: Option<(f64, f64, String)>,
 ) -> Result<()> {
     let e = perr(tmp);
-    let segs: Vec<Vec<Vec<(f64, f64)>>> = series.iter().map(|s| segments(s, log_y)).collect();
+    let mut segs: Vec<Vec<Vec<(f64, f64)>>> = series.iter().map(|s| segments(s, log_y)).collect();
+    // the bands' finite points, as polygons (hi forward, lo back)
+    let polys: Vec<Vec<(f64, f64)>> = bands
+        .iter()
+        .map(|b| {
+            let ok = |x: f64, y: f64| x.is_finite() && y.is_finite() && (!log_y || y > 0.0);
+            let mut p: Vec<(f64, f64)> = Vec::new();
+            for i in 0..b.x.len() {
+                if ok(b.x[i], b.hi[i]) && ok(b.x[i], b.lo[i]) {
+                    p.push((b.x[i], b.hi[i]));
+                }
+            }
+            for i in (0..b.x.len()).rev() {
+                if ok(b.x[i], b.hi[i]) && ok(b.x[i], b.lo[i]) {
+                    p.push((b.x[i], b.lo[i]));
+                }
+            }
+            p
+        })
+        .collect();
+    // the ranges cover the bands too
+    segs.push(polys.clone());
     let all = || segs.iter().flatten().flatten();
     let (x0, x1) = range(all().map(|p| p.0), false);
     let (y0, y1) = range(all().map(|p| p.1), log_y);
@@ -533,6 +593,19 @@ fn draw_lines(
                         Rectangle::new([(x, y - 6), (x + 20, y + 6)], c.filled())
                     });
             }
+            for (i, (b, poly)) in bands.iter().zip(&polys).enumerate() {
+                if poly.len() < 3 {
+                    continue;
+                }
+                let c = PALETTE[i % PALETTE.len()].mix(0.25);
+                $chart
+                    .draw_series(std::iter::once(Polygon::new(poly.clone(), c.filled())))
+                    .map_err(&e)?
+                    .label(b.name.clone())
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 6), (x + 20, y + 6)], c.filled())
+                    });
+            }
             for (i, s) in series.iter().enumerate() {
                 let c = PALETTE[i % PALETTE.len()];
                 let mut first = true;
@@ -566,7 +639,7 @@ fn draw_lines(
                     }
                 }
             }
-            if !series.is_empty() || span.is_some() {
+            if !series.is_empty() || span.is_some() || !bands.is_empty() {
                 $chart
                     .configure_series_labels()
                     .position(SeriesLabelPosition::UpperLeft)

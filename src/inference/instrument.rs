@@ -101,11 +101,22 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
             }
         }
     };
-    // synthesised data in the likelihood mode with a known sigma: seeded white noise
-    let sigma = plan.likelihood.map(|l| l.sigma);
-    if let (Some(lp), DataPlan::Truth(_), None) = (&plan.likelihood, &plan.data, data_override) {
-        if let SigmaPlan::Known(sig) = lp.sigma {
-            let z = crate::inference::noise::standard_normals(lp.seed, data.t.len());
+    // synthesised data with a known sigma (the likelihood mode, or a free rate's weighted
+    // least squares): seeded white noise
+    let sigma = plan
+        .likelihood
+        .map(|l| l.sigma)
+        .or(plan.free_noise.map(|n| SigmaPlan::Known(n.sigma)));
+    let known = plan
+        .likelihood
+        .and_then(|l| match l.sigma {
+            SigmaPlan::Known(s) => Some((s, l.seed)),
+            _ => None,
+        })
+        .or(plan.free_noise.map(|n| (n.sigma, n.seed)));
+    if let (Some((sig, seed)), DataPlan::Truth(_), None) = (known, &plan.data, data_override) {
+        {
+            let z = crate::inference::noise::standard_normals(seed, data.t.len());
             let noisy: Vec<f64> = data
                 .phase
                 .iter()
@@ -114,10 +125,7 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
                 .collect();
             data = PhaseHistory {
                 phase: noisy,
-                source: format!(
-                    "{} + noise (sigma {sig:e} rad, seed {})",
-                    data.source, lp.seed
-                ),
+                source: format!("{} + noise (sigma {sig:e} rad, seed {seed})", data.source),
                 ..data
             }
             .with_sigma(vec![sig; z.len()])?;
@@ -311,6 +319,50 @@ pub struct RateRow {
     pub edot_injected: Option<f64>,
     /// `edot / edot_injected` (None where the injection is unknown or zero).
     pub ratio: Option<f64>,
+    /// The credible band's ends (`edot_lo <= edot <= edot_hi`; see [`Band`]).
+    pub edot_lo: f64,
+    pub edot_hi: f64,
+}
+
+/// The recovered rate's credible band: the Laplace approximation about the fit. The
+/// parameters' covariance is `s^2 (J^T J + W)^-1` (`J` the exact Jacobian of the residuals,
+/// `W` the weight prior's), mapped to `ln(-Edot(a))` by its gradient; the band is
+/// `Edot exp(-+ z sd)`, `z` the normal quantile of `level`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Band {
+    pub level: f64,
+    /// The residual scale `s` (rad) and where it comes from.
+    pub scale_rad: f64,
+    pub scale_from: String,
+    /// Curvature directions below 1e-12 of the largest, left out (unconstrained).
+    pub unconstrained_directions: usize,
+    /// Fraction of the table rows over the central 80% of the swept span whose injected
+    /// rate lies inside the band (where the injection is known).
+    pub covers_injection_inner: Option<f64>,
+}
+
+/// One size of a free rate's model-choice scan.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScanRow {
+    /// Chebyshev coefficients or MLP hidden units.
+    pub size: usize,
+    pub n_params: usize,
+    pub residual_rms_rad: f64,
+    /// Bayesian information criterion (lower is preferred): `RSS / s^2 + k ln n`, `s` the
+    /// residual scale ([`residual_scale`]).
+    pub bic: f64,
+    pub converged: bool,
+    /// Max |recovered / injected - 1| over the central 80% of the swept span (where known).
+    pub max_abs_ratio_err_inner: Option<f64>,
+}
+
+/// The model-choice scan: every size fitted by the spec's method, ranked by the BIC.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModelChoice {
+    pub criterion: String,
+    pub rows: Vec<ScanRow>,
+    /// The size the criterion prefers.
+    pub preferred: usize,
 }
 
 /// The recovered free rate and what it cost.
@@ -339,21 +391,33 @@ pub struct FreeRateReport {
     pub gradient_cost_ratio: f64,
     /// The other mode's cost ratio where both apply (forward-mode AD up to 6 parameters).
     pub alt_gradient: Option<(String, f64)>,
+    /// Median wall time of the full residual Jacobian (LM's forward-mode passes, in
+    /// parallel) and its ratio to one forward model.
+    pub jacobian_wall_s: f64,
+    pub jacobian_cost_ratio: f64,
+    /// The fit's Bayesian information criterion (see [`ScanRow::bic`]).
+    pub bic: f64,
+    pub band: Band,
+    /// The model-choice scan (`model.scan`), if asked for.
+    pub model_choice: Option<ModelChoice>,
     pub table: Vec<RateRow>,
     /// Where the table was written (set by the CLI).
     pub table_path: Option<String>,
 }
 
 impl FreeRateReport {
-    /// CSV `a,edot,edot_injected,ratio` (empty fields where unknown).
+    /// CSV `a,edot,edot_lo,edot_hi,edot_injected,ratio` (empty fields where unknown; the
+    /// band at the level in the JSON report, 90% by default).
     pub fn to_csv(&self) -> String {
-        let mut s = String::from("a,edot,edot_injected,ratio\n");
+        let mut s = String::from("a,edot,edot_lo,edot_hi,edot_injected,ratio\n");
         let o = |x: Option<f64>| x.map(|v| format!("{v:.10e}")).unwrap_or_default();
         for r in &self.table {
             s.push_str(&format!(
-                "{:.10e},{:.10e},{},{}\n",
+                "{:.10e},{:.10e},{:.10e},{:.10e},{},{}\n",
                 r.a,
                 r.edot,
+                r.edot_lo,
+                r.edot_hi,
                 o(r.edot_injected),
                 o(r.ratio)
             ));
@@ -382,6 +446,7 @@ fn free_rate_report(
     obj: &Objective,
     theta: &[f64],
     start: &[f64],
+    floor: f64,
 ) -> Result<FreeRateReport> {
     let fwd = &prep.forward;
     let rate = fwd.rate;
@@ -397,15 +462,36 @@ fn free_rate_report(
     let hi = a_end.iter().copied().fold(0.0, f64::max).min(d1);
     let inj = prep.injection.filter(|i| i.kappa > 0.0);
     let known = prep.injection.is_some();
+    // the Laplace covariance of theta
+    let np = rate.n_params();
+    let (r, jac) = obj.jacobian(theta)?;
+    let rss: f64 = r.iter().map(|x| x * x).sum();
+    let nres = r.len();
+    let (scale, scale_from) = residual_scale(plan, floor);
+    let (cov, dropped) = laplace_covariance(&jac, obj.prior.as_ref().map(|p| &p.w[..]), np, scale);
+    let bic = information_criterion(rss, nres, np, scale);
+    let level = BAND_LEVEL;
+    let z = normal_quantile(0.5 + 0.5 * level);
     let n = 100;
     let mut table = Vec::with_capacity(n);
     let (mut pmin, mut pmax) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut worst: Option<f64> = None;
     let mut worst_inner: Option<f64> = None;
     let mut max_paper: f64 = 0.0;
+    let (mut inside, mut counted) = (0usize, 0usize);
+    let mut grad = vec![0.0; np];
     for i in 0..n {
         let a = (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp();
-        let e = rate.edot(theta, a);
+        let e = rate.edot_grad(theta, a, &mut grad);
+        // sd of ln(-Edot): d ln(-Edot) / d theta = grad / e
+        let mut var = 0.0;
+        for p in 0..np {
+            for q in 0..np {
+                var += grad[p] / e * cov[(p, q)] * grad[q] / e;
+            }
+        }
+        let sd = var.max(0.0).sqrt();
+        let (elo, ehi) = (e * (z * sd).exp(), e * (-z * sd).exp());
         let td: Vec<Dual64> = theta.iter().map(|&x| Dual64::from(x)).collect();
         let ed = rate.edot(&td, Dual64::new(a, 1.0));
         let p_eff = -a * ed.eps / ed.re - 1.0;
@@ -418,10 +504,17 @@ fn free_rate_report(
             _ => None,
         };
         let ratio = inj.map(|_| e / ei.unwrap());
+        let central = (10..n - 10).contains(&i);
         if let Some(r) = ratio {
             worst = Some(worst.unwrap_or(0.0).max((r - 1.0).abs()));
-            if (10..n - 10).contains(&i) {
+            if central {
                 worst_inner = Some(worst_inner.unwrap_or(0.0).max((r - 1.0).abs()));
+            }
+        }
+        if let (Some(x), true, true) = (ei, central, inj.is_some()) {
+            counted += 1;
+            if x >= elo && x <= ehi {
+                inside += 1;
             }
         }
         table.push(RateRow {
@@ -429,8 +522,17 @@ fn free_rate_report(
             edot: e,
             edot_injected: ei,
             ratio,
+            edot_lo: elo,
+            edot_hi: ehi,
         });
     }
+    let band = Band {
+        level,
+        scale_rad: scale,
+        scale_from,
+        unconstrained_directions: dropped,
+        covers_injection_inner: (counted > 0).then(|| inside as f64 / counted as f64),
+    };
     // cost: one forward model against one gradient, at the start
     let reps = 3;
     let fwd_s = median_wall(reps, || {
@@ -439,7 +541,9 @@ fn free_rate_report(
     let grad_s = median_wall(reps, || {
         let _ = obj.ms_and_grad(start);
     });
-    let np = rate.n_params();
+    let jac_s = median_wall(reps, || {
+        let _ = obj.jacobian(start);
+    });
     let mode = if obj.adjoint {
         "adjoint".to_string()
     } else {
@@ -472,9 +576,125 @@ fn free_rate_report(
         gradient_wall_s: grad_s,
         gradient_cost_ratio: grad_s / fwd_s,
         alt_gradient: alt,
+        jacobian_wall_s: jac_s,
+        jacobian_cost_ratio: jac_s / fwd_s,
+        bic,
+        band,
+        model_choice: None,
         table,
         table_path: None,
     })
+}
+
+/// The credible band's level.
+pub const BAND_LEVEL: f64 = 0.9;
+
+/// `s^2 (J^T J + W)^+` (W diagonal, absent: zero): the pseudo-inverse by the symmetric
+/// eigendecomposition, directions whose curvature is below `1e-12` of the largest dropped
+/// (combinations of parameters that neither the data nor a prior constrain, such as a
+/// hidden unit's input weights while its output weight is zero: the rate does not move
+/// along them, so they add nothing to its band). Also returns how many were dropped.
+pub fn laplace_covariance(
+    jac: &[Vec<f64>],
+    w: Option<&[f64]>,
+    np: usize,
+    scale: f64,
+) -> (nalgebra::DMatrix<f64>, usize) {
+    let mut a = nalgebra::DMatrix::<f64>::zeros(np, np);
+    for row in jac {
+        for p in 0..np {
+            for q in p..np {
+                a[(p, q)] += row[p] * row[q];
+            }
+        }
+    }
+    for p in 0..np {
+        for q in 0..p {
+            a[(p, q)] = a[(q, p)];
+        }
+        if let Some(w) = w {
+            a[(p, p)] += w[p];
+        }
+    }
+    let eig = a.symmetric_eigen();
+    let lmax = eig.eigenvalues.iter().fold(0.0f64, |m, &x| m.max(x));
+    let mut cov = nalgebra::DMatrix::<f64>::zeros(np, np);
+    let mut dropped = 0;
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        if !(l > 1e-12 * lmax) {
+            dropped += 1;
+            continue;
+        }
+        let v = eig.eigenvectors.column(i);
+        cov += (v * v.transpose()) * (scale * scale / l);
+    }
+    (cov, dropped)
+}
+
+/// The residual scale of a free-rate fit's band and information criterion, and where it
+/// comes from: the known noise sigma, else the vacuum floor (the forward model's own error
+/// against the vacuum truth: on noiseless data, differences below it are not evidence).
+pub fn residual_scale(plan: &FitPlan, floor: f64) -> (f64, String) {
+    match plan.free_noise {
+        Some(nz) => (nz.sigma, "the known noise sigma".into()),
+        None => (
+            floor.max(1e-300),
+            "the vacuum floor: noiseless data, the model's own error as the noise".into(),
+        ),
+    }
+}
+
+/// The BIC of a least-squares fit at residual scale `s`: `RSS / s^2 + k ln n`.
+pub fn information_criterion(rss: f64, n: usize, k: usize, s: f64) -> f64 {
+    rss / (s * s) + k as f64 * (n.max(1) as f64).ln()
+}
+
+/// The standard normal quantile (Acklam's rational approximation: relative error below
+/// 1.2e-9, far below what a band's level needs).
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let p = p.clamp(1e-300, 1.0 - 1e-16);
+    let pl = 0.02425;
+    if p < pl {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    } else if p <= 1.0 - pl {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        -normal_quantile(1.0 - p)
+    }
 }
 
 /// Effective power law `(kappa, p)` of a rate: least squares of `ln(-Edot)` on `ln a`
@@ -511,7 +731,9 @@ fn objective<'a>(plan: &FitPlan, fwd: &'a Forward, data: &'a DataFn<'a>) -> Obje
     let rate = plan.rate;
     let fit = &plan.spec.fit;
     let mut obj = if rate.is_free() {
-        Objective::free(fwd, data, rate.n_params(), fit.param_bound, plan.adjoint)
+        let mut o = Objective::free(fwd, data, rate.n_params(), fit.param_bound, plan.adjoint);
+        o.rate_tol = Some(fit.rate_tol);
+        o
     } else {
         Objective::new(fwd, data, fit.kappa_bounds, fit.p_bounds)
     };
@@ -651,6 +873,45 @@ fn adapted_starts(plan: &FitPlan, prep: &Prepared, obj: &Objective, signal: f64)
     cands.into_iter().take(ADAPTED_RUNS).map(|c| c.1).collect()
 }
 
+/// For each start, the best power law through the same forward model (a two-coefficient
+/// Chebyshev line by LM), as a start `[kappa, p]` the free rate begins at exactly. A start
+/// whose line fit fails is kept as it was.
+fn line_fits(plan: &FitPlan, obj: &Objective) -> Result<Vec<[f64; 2]>> {
+    use crate::inference::rates::{Chebyshev, LogSpan};
+    let [a_min, a_max] = plan.spec.model.a_span;
+    let line = Rate::Chebyshev(Chebyshev {
+        n: 2,
+        span: LogSpan { a_min, a_max },
+    });
+    let fwd = Forward {
+        rate: line,
+        ..obj.fwd.clone()
+    };
+    let mut lobj = Objective::free(&fwd, obj.data, 2, plan.spec.fit.param_bound, false);
+    lobj.adjoint = false;
+    let mut p2 = plan.clone();
+    p2.rate = line;
+    let runs: Vec<Result<optimise::Run>> = plan
+        .starts
+        .par_iter()
+        .map(|&s| optimise::levenberg_marquardt(&lobj, &p2.start_theta(s), plan.spec.fit.lm_iters))
+        .collect();
+    let mut out = Vec::new();
+    for (run, &s) in runs.into_iter().zip(&plan.starts) {
+        let run = run?;
+        obj.totals.absorb_run(&run);
+        let st = if run.rms_rad < optimise::FAIL_COST {
+            plan.start_of_line(run.theta[0], run.theta[1])
+        } else {
+            s
+        };
+        if !out.contains(&st) {
+            out.push(st);
+        }
+    }
+    Ok(out)
+}
+
 /// The first optimiser from each start, in parallel (results and counts in start order).
 fn descend(
     plan: &FitPlan,
@@ -696,7 +957,15 @@ fn optimise(
         first.name(),
         plan.starts.len()
     ));
-    let mut starts = descend(plan, obj, &plan.starts, false)?;
+    let line_starts;
+    let first_starts: &[[f64; 2]] = if plan.rate.is_free() && fit.line_start {
+        progress("the best power law first (Levenberg–Marquardt on the line in ln a)");
+        line_starts = line_fits(plan, obj)?;
+        &line_starts
+    } else {
+        &plan.starts
+    };
+    let mut starts = descend(plan, obj, first_starts, false)?;
     let best_of = |starts: &[Descent]| {
         (0..starts.len())
             .min_by(|&a, &b| starts[a].run.rms_rad.total_cmp(&starts[b].run.rms_rad))
@@ -1050,6 +1319,102 @@ fn noisy_report(
     })
 }
 
+/// The weight prior of the plan's rate (`model.weight_prior` on the MLP's hidden weights):
+/// `w_k = s^2 / tau^2` against the residual scale `s`, the known noise sigma or else the
+/// vacuum floor (the model's own error, the noise level of noiseless data).
+fn weight_prior(
+    plan: &FitPlan,
+    fwd: &Forward,
+    data: &DataFn<'_>,
+    floor: f64,
+) -> Result<Option<optimise::WeightPrior>> {
+    let tau = plan.spec.model.weight_prior;
+    let mask = fwd.rate.prior_mask();
+    if tau <= 0.0 || !mask.iter().any(|&m| m) {
+        return Ok(None);
+    }
+    let s = plan.free_noise.map_or(floor, |n| n.sigma).max(1e-300);
+    let n_res = fwd.residuals::<f64>(None, data)?.r.len();
+    Ok(Some(optimise::WeightPrior {
+        w: mask
+            .iter()
+            .map(|&m| if m { (s / tau).powi(2) } else { 0.0 })
+            .collect(),
+        n_res,
+    }))
+}
+
+/// Fit every size of `model.scan` (and the spec's own, already fitted as `own`) by the
+/// spec's method and rank them by the BIC.
+fn model_scan(
+    plan: &FitPlan,
+    prep: &Prepared,
+    data: &DataFn<'_>,
+    floors: (f64, f64),
+    own: &FreeRateReport,
+    (own_rms, own_converged): (f64, bool),
+    progress: &dyn Fn(&str),
+) -> Result<ModelChoice> {
+    let mut sizes = plan.spec.model.scan.clone();
+    let own_size = plan.rate.size();
+    sizes.retain(|&k| k != own_size);
+    sizes.sort_unstable();
+    sizes.dedup();
+    let mut rows = vec![ScanRow {
+        size: own_size,
+        n_params: own.n_params,
+        residual_rms_rad: own_rms,
+        bic: own.bic,
+        converged: own_converged,
+        max_abs_ratio_err_inner: own.max_abs_ratio_err_inner,
+    }];
+    for k in sizes {
+        progress(&format!("model choice: size {k}"));
+        let mut p2 = plan.clone();
+        p2.rate = plan.rate.with_size(k);
+        let fwd = Forward {
+            rate: p2.rate,
+            ..prep.forward.clone()
+        };
+        let mut obj = objective(&p2, &fwd, data);
+        obj.prior = weight_prior(&p2, &fwd, data, floors.0)?;
+        let found = optimise(&p2, prep, &obj, floors, &|_| {})?;
+        let run = &found.best().run;
+        let r = fwd.residuals::<f64>(Some(&run.theta), data)?;
+        let rss: f64 = r.r.iter().map(|x| x * x).sum();
+        let np = p2.rate.n_params();
+        let inner = prep.injection.filter(|i| i.kappa > 0.0).map(|j| {
+            let [a0, a1] = own.swept_a;
+            let (l0, l1) = (a0.ln(), a1.ln());
+            (10..90)
+                .map(|i| {
+                    let a = (l0 + (l1 - l0) * i as f64 / 99.0).exp();
+                    let e = p2.rate.edot(&run.theta, a);
+                    (e / (-j.kappa * a.powf(-(j.p + 1.0))) - 1.0).abs()
+                })
+                .fold(0.0, f64::max)
+        });
+        rows.push(ScanRow {
+            size: k,
+            n_params: np,
+            residual_rms_rad: run.rms_rad,
+            bic: information_criterion(rss, r.r.len(), np, residual_scale(&p2, floors.0).0),
+            converged: run.converged,
+            max_abs_ratio_err_inner: inner,
+        });
+    }
+    rows.sort_by_key(|r| r.size);
+    let preferred = rows
+        .iter()
+        .min_by(|a, b| a.bic.total_cmp(&b.bic))
+        .map_or(own_size, |r| r.size);
+    Ok(ModelChoice {
+        criterion: "BIC".into(),
+        rows,
+        preferred,
+    })
+}
+
 /// Fit the plan's rate to the prepared data, and audit it: the floors, the optimisers from
 /// the starts, a free rate's recovered rate, the audits and the report.
 pub fn fit_and_audit(
@@ -1064,15 +1429,29 @@ pub fn fit_and_audit(
     if let Some(lp) = &plan.likelihood {
         return noisy_report(plan, prep, lp, floors, progress, t0);
     }
-    let obj = objective(plan, &prep.forward, &data);
+    let mut obj = objective(plan, &prep.forward, &data);
+    obj.prior = weight_prior(plan, &prep.forward, &data, floors.0)?;
     let found = optimise(plan, prep, &obj, floors, progress)?;
     let best = &found.best().run;
     let theta = best.theta.clone();
     let rate = plan.rate;
     let free_rate = if rate.is_free() {
-        progress("the recovered rate, and the gradient's cost");
+        progress("the recovered rate, its credible band, and the gradient's cost");
         let first_start = plan.start_theta(plan.starts[0]);
-        Some(free_rate_report(plan, prep, &obj, &theta, &first_start)?)
+        let mut f = free_rate_report(plan, prep, &obj, &theta, &first_start, floors.0)?;
+        if !plan.spec.model.scan.is_empty() {
+            let (rms, conv) = (best.rms_rad, best.converged);
+            f.model_choice = Some(model_scan(
+                plan,
+                prep,
+                &data,
+                floors,
+                &f,
+                (rms, conv),
+                progress,
+            )?);
+        }
+        Some(f)
     } else {
         None
     };
@@ -1224,5 +1603,56 @@ pub fn landscape(
         kappa: ks,
         p: ps,
         rms,
+    }
+}
+
+#[cfg(test)]
+mod band_tests {
+    use super::*;
+
+    /// Known quantiles of the standard normal (to 1e-8).
+    #[test]
+    fn normal_quantiles() {
+        for (p, z) in [
+            (0.5, 0.0),
+            (0.95, 1.6448536269514722),
+            (0.975, 1.959963984540054),
+            (0.999, 3.090232306167813),
+            (0.01, -2.3263478740408408),
+        ] {
+            assert!(
+                (normal_quantile(p) - z).abs() < 1e-8,
+                "{p}: {}",
+                normal_quantile(p)
+            );
+        }
+    }
+
+    /// The Laplace covariance of a linear model is its exact least-squares covariance
+    /// `s^2 (X^T X)^-1` (closed form for a line on known abscissae), and a direction the data
+    /// leave unconstrained is dropped, not inverted.
+    #[test]
+    fn laplace_covariance_of_a_line_is_exact() {
+        let xs = [-1.0, -0.3, 0.2, 0.5, 1.0];
+        let jac: Vec<Vec<f64>> = xs.iter().map(|&x| vec![1.0, x, 0.0]).collect();
+        let (cov, dropped) = laplace_covariance(&jac, None, 3, 0.5);
+        let n = xs.len() as f64;
+        let (sx, sxx) = (
+            xs.iter().sum::<f64>(),
+            xs.iter().map(|x| x * x).sum::<f64>(),
+        );
+        let det = n * sxx - sx * sx;
+        let want = [[sxx / det, -sx / det], [-sx / det, n / det]];
+        for p in 0..2 {
+            for q in 0..2 {
+                assert!((cov[(p, q)] - 0.25 * want[p][q]).abs() < 1e-13, "{p}{q}");
+            }
+        }
+        assert_eq!(dropped, 1);
+        assert_eq!(cov[(2, 2)], 0.0);
+        // a prior holds the third direction at variance s^2 / w
+        let (cov, dropped) = laplace_covariance(&jac, Some(&[0.0, 0.0, 0.25]), 3, 0.5);
+        assert_eq!(dropped, 0);
+        assert!((cov[(2, 2)] - 1.0).abs() < 1e-12);
     }
 }

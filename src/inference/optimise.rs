@@ -57,6 +57,11 @@ impl Tally {
         self.evals.load(Ordering::Relaxed) + self.grad_evals.load(Ordering::Relaxed)
     }
 
+    /// Add a run's counts.
+    pub fn absorb_run(&self, run: &Run) {
+        self.absorb(&run.tally);
+    }
+
     /// Add another tally's counts (its last failure, if any, becomes this one's).
     fn absorb(&self, o: &Tally) {
         for (a, b) in [
@@ -72,6 +77,40 @@ impl Tally {
     }
 }
 
+/// Most dual directions in one forward-mode pass of [`Objective::jacobian`].
+pub const MAX_LANES: usize = 16;
+
+/// A residual vector and its Jacobian, `jac[i][k] = d r_i / d theta_k`.
+pub type Jacobian = (Vec<f64>, Vec<Vec<f64>>);
+
+/// A Gaussian weight prior on some parameters, as the penalty `sum_k w_k theta_k^2` added
+/// to the sum of squared residuals (rad^2): `w_k = s^2 / tau_k^2` for a prior
+/// `theta_k ~ N(0, tau_k^2)` under residuals of scale `s` (0 where a parameter is free).
+#[derive(Clone, Debug, PartialEq)]
+pub struct WeightPrior {
+    pub w: Vec<f64>,
+    /// The number of residuals (the penalty enters the mean square as `penalty / n_res`).
+    pub n_res: usize,
+}
+
+impl WeightPrior {
+    pub fn penalty(&self, th: &[f64]) -> f64 {
+        self.w.iter().zip(th).map(|(w, x)| w * x * x).sum()
+    }
+    /// The penalty's share of the mean square, and its gradient.
+    fn ms_part(&self, th: &[f64]) -> (f64, Vec<f64>) {
+        let n = self.n_res.max(1) as f64;
+        (
+            self.penalty(th) / n,
+            self.w
+                .iter()
+                .zip(th)
+                .map(|(w, x)| 2.0 * w * x / n)
+                .collect(),
+        )
+    }
+}
+
 /// The fit objective: RMS phase residual (rad) of the forward model against the data.
 pub struct Objective<'a> {
     pub fwd: &'a Forward,
@@ -80,6 +119,11 @@ pub struct Objective<'a> {
     pub bounds: Vec<[f64; 2]>,
     /// Gradients by the adjoint sweep (otherwise forward-mode AD over the parameters).
     pub adjoint: bool,
+    /// A weight prior (free rates), minimised with the residuals by L-BFGS and LM.
+    pub prior: Option<WeightPrior>,
+    /// Free rates: LM has converged when an accepted step moves the recovered function
+    /// `ln(-Edot)` by less than this anywhere on the rate's span.
+    pub rate_tol: Option<f64>,
     /// Every evaluation: each run's tally is added when it ends, calls made on the objective
     /// itself directly.
     pub totals: Tally,
@@ -97,7 +141,7 @@ impl Probe<'_, '_> {
         self.obj.rms_in(th, &self.tally)
     }
     /// See [`Objective::residuals_and_jacobian`].
-    pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
+    pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<Jacobian> {
         self.obj.jacobian_in(th, &self.tally)
     }
     /// See [`Objective::ms_and_grad`].
@@ -118,6 +162,8 @@ impl<'a> Objective<'a> {
             data,
             bounds: vec![[kappa_bounds[0].ln(), kappa_bounds[1].ln()], p_bounds],
             adjoint: false,
+            prior: None,
+            rate_tol: None,
             totals: Tally::default(),
         }
     }
@@ -136,6 +182,8 @@ impl<'a> Objective<'a> {
             data,
             bounds: vec![[-bound, bound]; n],
             adjoint,
+            prior: None,
+            rate_tol: None,
             totals: Tally::default(),
         }
     }
@@ -185,33 +233,20 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// Residual vector and its exact Jacobian in theta (forward-mode AD); `None` where the
-    /// model fails or theta leaves the bounds.
-    pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
+    /// Residual vector and its exact Jacobian in theta (forward-mode AD, up to
+    /// [`MAX_LANES`] dual directions per pass); `None` where the model fails or theta leaves
+    /// the bounds.
+    pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<Jacobian> {
         self.jacobian_in(th, &self.totals)
     }
 
-    fn jacobian_in(&self, th: &[f64], t: &Tally) -> Option<(Vec<f64>, Vec<[f64; 2]>)> {
+    fn jacobian_in(&self, th: &[f64], t: &Tally) -> Option<Jacobian> {
         t.grad_evals.fetch_add(1, Ordering::Relaxed);
         if !self.inside(th) {
             return None;
         }
-        let td = [
-            DualSVec64::<2>::from(th[0]).derivative(0),
-            DualSVec64::<2>::from(th[1]).derivative(1),
-        ];
-        match self.fwd.residuals(Some(&td[..]), self.data) {
-            Ok(res) => {
-                let (r, j): (Vec<f64>, Vec<[f64; 2]>) = res
-                    .r
-                    .iter()
-                    .map(|r| {
-                        let d = r
-                            .eps
-                            .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
-                        (val(*r), [d[0], d[1]])
-                    })
-                    .unzip();
+        match self.jacobian(th) {
+            Ok((r, j)) => {
                 if !r.is_empty() {
                     let rms = (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
                     t.saw(rms, r.len());
@@ -223,6 +258,72 @@ impl<'a> Objective<'a> {
                 None
             }
         }
+    }
+
+    /// The Jacobian by forward mode, whatever the objective's gradient mode; not counted.
+    pub fn jacobian(&self, th: &[f64]) -> Result<Jacobian> {
+        use rayon::prelude::*;
+        let n = th.len();
+        // ceil(n / 16) passes of equal width (26 parameters: two of 13), in parallel,
+        // assembled in parameter order; the split depends on n alone, and each derivative
+        // lane is computed on its own, so the bits do not depend on the thread count
+        let passes_n = n.div_ceil(MAX_LANES).max(1);
+        let width = n.div_ceil(passes_n);
+        let offs: Vec<usize> = (0..n).step_by(width).collect();
+        macro_rules! pass {
+            ($off:expr, $($l:literal)+) => {
+                match (n - $off).min(width) {
+                    $($l => self.jac_pass::<$l>(th, $off),)+
+                    w => Err(Error::msg(format!("a Jacobian pass of {w} lanes"))),
+                }
+            };
+        }
+        let passes: Vec<(Vec<f64>, Vec<Vec<f64>>)> = offs
+            .par_iter()
+            .map(|&off| pass!(off, 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16))
+            .collect::<Result<_>>()?;
+        let mut it = passes.into_iter();
+        let (r, mut jac) = it
+            .next()
+            .ok_or_else(|| Error::msg("a Jacobian of no parameters"))?;
+        for (_, cols) in it {
+            for (row, c) in jac.iter_mut().zip(cols) {
+                row.extend_from_slice(&c);
+            }
+        }
+        Ok((r, jac))
+    }
+
+    /// One forward-mode pass with `L` dual directions on parameters `off .. off + L`.
+    fn jac_pass<const L: usize>(
+        &self,
+        th: &[f64],
+        off: usize,
+    ) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
+        let td: Vec<DualSVec64<L>> = th
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| {
+                let d = DualSVec64::<L>::from(x);
+                if k >= off && k < off + L {
+                    d.derivative(k - off)
+                } else {
+                    d
+                }
+            })
+            .collect();
+        let res = self.fwd.residuals(Some(&td[..]), self.data)?;
+        let w = L.min(th.len() - off);
+        Ok(res
+            .r
+            .iter()
+            .map(|r| {
+                let d = r
+                    .eps
+                    .unwrap_generic(nalgebra::Const::<L>, nalgebra::Const::<1>);
+                (val(*r), (0..w).map(|k| d[k]).collect::<Vec<f64>>())
+            })
+            .unzip())
     }
 
     /// Mean square residual and its exact gradient in theta: forward-mode AD with one dual
@@ -318,14 +419,20 @@ impl CostFunction for LbfgsProblem<'_, '_, '_> {
     type Output = f64;
     fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
         let r = self.0.rms(p);
-        Ok(r * r / LBFGS_SCALE)
+        let pen = self.0.obj.prior.as_ref().map_or(0.0, |w| w.ms_part(p).0);
+        Ok((r * r + pen) / LBFGS_SCALE)
     }
 }
 impl Gradient for LbfgsProblem<'_, '_, '_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
-        let (_, g) = self.0.ms_and_grad(p);
+        let (_, mut g) = self.0.ms_and_grad(p);
+        if let Some(w) = &self.0.obj.prior {
+            for (a, b) in g.iter_mut().zip(w.ms_part(p).1) {
+                *a += b;
+            }
+        }
         Ok(g.iter().map(|x| x / LBFGS_SCALE).collect())
     }
 }
@@ -384,7 +491,7 @@ pub fn run(obj: &Objective, method: Optimiser, theta0: &[f64], fit: &FitOptions)
         Optimiser::NelderMead => nelder_mead(obj, theta0, fit.nm_iters),
         Optimiser::Lbfgs => lbfgs(obj, theta0, fit.lbfgs_iters),
         Optimiser::GradientDescent => gradient_descent(obj, theta0, fit.gd_iters),
-        Optimiser::Lm => levenberg_marquardt(obj, theta0, fit.lm_iters),
+        Optimiser::Lm => levenberg_marquardt_tol(obj, theta0, fit.lm_iters, fit.lm_ftol),
     }
 }
 
@@ -422,66 +529,110 @@ fn argmin_converged(reason: Option<&argmin::core::TerminationReason>) -> bool {
     matches!(reason, Some(R::SolverConverged | R::TargetCostReached))
 }
 
-/// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (Gauss–Newton
-/// steps `(J^T J + lambda diag(J^T J)) delta = -J^T r`, lambda adapted by the gain), from
-/// theta0. Stops when a step changes theta by less than 1e-9 (in ln kappa and p) or the
-/// mean square by less than 1e-12 relative.
+/// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (any number of
+/// parameters: forward mode in passes of up to 8 directions), minimising `sum r^2` plus the
+/// objective's weight prior (free rates also stop when a step moves the rate by less than
+/// the objective's `rate_tol`, or lowers chi^2 at the current residual scale by less than
+/// 0.01): Gauss–Newton steps `(A + lambda (diag A + f)) delta =
+/// -(J^T r + W theta)`, `A = J^T J + W`, `f` a Levenberg floor of 1e-6 of A's mean diagonal,
+/// lambda adapted by the gain, from theta0. Stops when a step
+/// changes theta by less than 1e-9 or the objective by less than 1e-12 relative.
 pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
-    let theta0: [f64; 2] = theta0
-        .try_into()
-        .map_err(|_| Error::msg("Levenberg–Marquardt takes the power law's two parameters"))?;
+    levenberg_marquardt_tol(obj, theta0, max_iters, 1e-12)
+}
+
+/// [`levenberg_marquardt`] stopping when an accepted step lowers the objective by less than
+/// `ftol` relative (or moves theta by less than 1e-9).
+pub fn levenberg_marquardt_tol(
+    obj: &Objective,
+    theta0: &[f64],
+    max_iters: u64,
+    ftol: f64,
+) -> Result<Run> {
+    use nalgebra::{DMatrix, DVector};
+    let n = theta0.len();
+    let prior_w: Vec<f64> = obj.prior.as_ref().map_or(vec![0.0; n], |p| p.w.clone());
+    let rate_tol = obj.rate_tol;
+    let rate = obj.fwd.rate;
     let obj = obj.probe();
-    let mut th = theta0;
-    let ms = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64;
+    let mut th = theta0.to_vec();
+    let penalty = |th: &[f64]| -> f64 { prior_w.iter().zip(th).map(|(w, x)| w * x * x).sum() };
+    let sq = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
     let (mut r, mut jac) = obj.residuals_and_jacobian(&th).ok_or_else(|| {
         Error::msg(format!(
-            "Levenberg–Marquardt: the forward model fails at the start kappa = {:.3e}, p = {}",
-            th[0].exp(),
-            th[1]
+            "Levenberg–Marquardt: the forward model fails at the start theta = {th:?}"
         ))
     })?;
-    let mut cost = ms(&r);
+    let n_res = r.len().max(1);
+    let mut cost = sq(&r) + penalty(&th);
     let mut lambda = 1e-3;
     let mut iters = 0;
     let mut status = "max iterations".to_string();
     let mut converged = false;
     while iters < max_iters {
         iters += 1;
-        let mut a = nalgebra::Matrix2::<f64>::zeros();
-        let mut g = nalgebra::Vector2::<f64>::zeros();
+        let mut a = DMatrix::<f64>::zeros(n, n);
+        let mut g = DVector::<f64>::zeros(n);
         for (ri, ji) in r.iter().zip(&jac) {
-            for p in 0..2 {
+            for p in 0..n {
                 g[p] += ji[p] * ri;
-                for q in 0..2 {
+                for q in p..n {
                     a[(p, q)] += ji[p] * ji[q];
                 }
             }
         }
+        for p in 0..n {
+            for q in 0..p {
+                a[(p, q)] = a[(q, p)];
+            }
+            a[(p, p)] += prior_w[p];
+            g[p] += prior_w[p] * th[p];
+        }
         let mut accepted = false;
         let mut done = false;
-        for _ in 0..30 {
-            let mut m = a;
-            for p in 0..2 {
-                m[(p, p)] += lambda * a[(p, p)].max(1e-300);
+        // Marquardt's scaling plus a Levenberg floor (1e-6 of the mean curvature), so a
+        // direction without curvature (an MLP unit's input weights while its output weight
+        // is zero) is damped, not left singular or handed to the prior alone
+        let floor = 1e-6 * (0..n).map(|p| a[(p, p)]).sum::<f64>() / n as f64;
+        for _ in 0..40 {
+            let mut m = a.clone();
+            for p in 0..n {
+                m[(p, p)] += lambda * (a[(p, p)] + floor).max(1e-300);
             }
-            let Some(delta) = m.lu().solve(&(-g)) else {
+            let Some(delta) = m.cholesky().map(|c| c.solve(&(-&g))) else {
                 lambda *= 10.0;
                 continue;
             };
-            let trial = [th[0] + delta[0], th[1] + delta[1]];
+            let trial: Vec<f64> = th.iter().zip(delta.iter()).map(|(x, d)| x + d).collect();
             let rms = obj.rms(&trial);
-            let tcost = rms * rms;
-            if tcost < cost {
-                let step = delta.abs().max();
+            let tcost = rms * rms * n_res as f64 + penalty(&trial);
+            if rms < FAIL_COST && tcost < cost {
+                let cost_before = cost;
+                let lambda_used = lambda;
+                let step = delta.amax();
                 let rel = (cost - tcost) / cost;
+                let moved = rate_tol.map(|_| rate.max_log_change(&trial, &th));
                 th = trial;
                 lambda = (lambda / 3.0).max(1e-12);
                 accepted = true;
                 cost = tcost;
-                if step < 1e-9 || rel < 1e-12 {
+                if step < 1e-9 || rel < ftol {
                     status = format!("converged (step {step:.1e}, relative decrease {rel:.1e})");
                     converged = true;
                     done = true;
+                } else if let (Some(m), Some(tol)) = (moved, rate_tol) {
+                    // not the first steps (from an exact power law the first moves little);
+                    // or a step worth less than 0.01 of chi^2 at the current residual scale
+                    // (an over-complete MLP crawling along a valley the data leave flat)
+                    // (a near-Gauss–Newton step, damping below 1e-3, not a damped one)
+                    let dchi2 = (cost_before - tcost) / (cost_before / n_res as f64);
+                    if (m < tol || (dchi2 < 1e-2 && lambda_used <= 1e-3)) && iters > 2 {
+                        status = format!(
+                            "converged (the rate moved by {m:.1e} in ln on its span, tolerance {tol:.0e}; the step lowered chi^2 by {dchi2:.1e} at the residual scale)"
+                        );
+                        converged = true;
+                        done = true;
+                    }
                 }
                 break;
             }
@@ -499,7 +650,7 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
             Some((r2, j2)) => {
                 r = r2;
                 jac = j2;
-                cost = ms(&r);
+                cost = sq(&r) + penalty(&th);
             }
             None => {
                 status = "forward model failed at an accepted point".into();
@@ -507,14 +658,8 @@ pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> R
             }
         }
     }
-    Ok(obj.finish(
-        Optimiser::Lm,
-        &theta0,
-        th.to_vec(),
-        cost.sqrt(),
-        iters,
-        (status, converged),
-    ))
+    let rms = ((cost - penalty(&th)).max(0.0) / n_res as f64).sqrt();
+    Ok(obj.finish(Optimiser::Lm, theta0, th, rms, iters, (status, converged)))
 }
 
 /// L-BFGS with exact gradients (forward-mode AD or the adjoint) from theta0.

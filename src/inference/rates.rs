@@ -154,6 +154,9 @@ impl RateModel for Chebyshev {
     }
 }
 
+/// Scale of the MLP's initial input weights (x spans [-1, 1]).
+pub const INPUT_SCALE: f64 = 2.5;
+
 /// Tanh MLP log-rate with a linear skip: `ln(-Edot) = b2 + s x + sum_j v_j tanh(w_j x + b_j)`,
 /// `x` the scaled `ln a`; `theta = (b2, s, w_1..w_H, b_1..b_H, v_1..v_H)`, `2 + 3H` weights.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -179,9 +182,14 @@ impl Mlp {
         let mut th = vec![0.0; 2 + 3 * h];
         th[0] = g0;
         th[1] = g1;
+        // input weights ~ N(0, 2.5^2) (each tanh bends within x in [-1, 1]) and each unit's
+        // bend at a point c = tanh(N(0, 1) / 1.5) spread over the span (b = -w c), so the
+        // units are not near-collinear lines (which leaves J^T J ill-conditioned)
         for j in 0..h {
-            th[2 + j] = normal();
-            th[2 + h + j] = normal();
+            let w = INPUT_SCALE * normal();
+            let c: f64 = (normal() / 1.5).tanh();
+            th[2 + j] = w;
+            th[2 + h + j] = -w * c;
         }
         for j in 0..h {
             th[2 + 2 * h + j] = init_scale * normal();
@@ -260,6 +268,50 @@ impl Rate {
     /// Whether the rate is a free function of a (not a force law).
     pub fn is_free(&self) -> bool {
         !matches!(self, Rate::PowerLaw)
+    }
+    /// The family's size: Chebyshev coefficients or MLP hidden units (power law: 2).
+    pub fn size(&self) -> usize {
+        match self {
+            Rate::PowerLaw => 2,
+            Rate::Chebyshev(m) => m.n,
+            Rate::Mlp(m) => m.hidden,
+        }
+    }
+    /// The same family at another size (coefficients or hidden units).
+    pub fn with_size(&self, n: usize) -> Rate {
+        match *self {
+            Rate::PowerLaw => Rate::PowerLaw,
+            Rate::Chebyshev(m) => Rate::Chebyshev(Chebyshev { n, ..m }),
+            Rate::Mlp(m) => Rate::Mlp(Mlp { hidden: n, ..m }),
+        }
+    }
+    /// Max `|ln(Edot_a / Edot_b)|` over 64 points of the rate's own span (0 for the power
+    /// law, which is not a free function): how far a step moved the recovered function.
+    pub fn max_log_change(&self, a: &[f64], b: &[f64]) -> f64 {
+        let span = match self {
+            Rate::PowerLaw => return 0.0,
+            Rate::Chebyshev(m) => m.span,
+            Rate::Mlp(m) => m.span,
+        };
+        let (l0, l1) = (span.a_min.ln(), span.a_max.ln());
+        (0..64)
+            .map(|i| {
+                let x = (l0 + (l1 - l0) * i as f64 / 63.0).exp();
+                (self.edot(a, x) / self.edot(b, x)).ln().abs()
+            })
+            .fold(0.0, f64::max)
+    }
+    /// The parameters a weight prior covers: the MLP's hidden weights (`w`, `b`, `v`), not
+    /// its output bias or power-law skip; none of the other families'.
+    pub fn prior_mask(&self) -> Vec<bool> {
+        let n = match self {
+            Rate::PowerLaw => 2,
+            Rate::Chebyshev(m) => m.n,
+            Rate::Mlp(m) => 2 + 3 * m.hidden,
+        };
+        (0..n)
+            .map(|k| matches!(self, Rate::Mlp(_)) && k >= 2)
+            .collect()
     }
 }
 

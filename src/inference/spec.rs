@@ -480,6 +480,16 @@ pub struct ModelSpec {
     /// Scale of the MLP's initial output weights (0: the start is exactly the power law).
     #[serde(default = "d_init_scale")]
     pub init_scale: f64,
+    /// The MLP's weight prior: every hidden weight (`w_j`, `b_j`, `v_j`; not the output bias
+    /// nor the power-law skip) `~ N(0, weight_prior^2)`, minimised with the residuals
+    /// against the residual scale (the noise sigma, else the vacuum floor); 0: none.
+    #[serde(default = "d_weight_prior")]
+    pub weight_prior: f64,
+    /// Model choice for a free rate: the sizes (Chebyshev coefficients or MLP hidden units)
+    /// to fit besides the spec's own, each ranked by the Bayesian information criterion in
+    /// the report (empty: no scan).
+    #[serde(default)]
+    pub scan: Vec<usize>,
     /// Separations `[a_min, a_max]` a free rate is defined on (held constant outside).
     #[serde(default = "d_a_span")]
     pub a_span: [f64; 2],
@@ -519,6 +529,9 @@ fn d_seed() -> u64 {
 fn d_init_scale() -> f64 {
     0.1
 }
+fn d_weight_prior() -> f64 {
+    3.0
+}
 fn d_a_span() -> [f64; 2] {
     [0.55, 1.0]
 }
@@ -543,6 +556,8 @@ impl Default for ModelSpec {
             hidden: d_hidden(),
             seed: d_seed(),
             init_scale: d_init_scale(),
+            weight_prior: d_weight_prior(),
+            scan: Vec::new(),
             a_span: d_a_span(),
             entry: d_entry(),
             shift_a: d_shift_a(),
@@ -558,9 +573,10 @@ pub struct FitOptions {
     /// from the best result so far. `lm` (Levenberg–Marquardt on the residual vector with its
     /// exact AD Jacobian), `lbfgs` (L-BFGS with exact AD gradients), `nelder-mead`
     /// (derivative-free; the only choice for the direct DOP853 model), `gradient-descent`
-    /// (steepest descent with the exact gradients). E.g. `lm`, `nelder-mead+lbfgs`. Free
-    /// rates: `lbfgs`, `gradient-descent`, `nelder-mead`; their starts are the initial rates
-    /// `-kappa a^-(p+1)` of `starts`.
+    /// (steepest descent with the exact gradients). E.g. `lm`, `nelder-mead+lbfgs`,
+    /// `lbfgs+lm` (a first-order descent with a Gauss–Newton finish). Free rates take every
+    /// method (LM's Jacobian by forward mode, 8 parameters per pass); their starts are the
+    /// initial rates `-kappa a^-(p+1)` of `starts`.
     #[serde(default = "d_method")]
     pub method: Method,
     /// Starts `[kappa, p]` (exactly two numbers each).
@@ -579,6 +595,15 @@ pub struct FitOptions {
     /// Levenberg–Marquardt iterations.
     #[serde(default = "d_lm_iters")]
     pub lm_iters: u64,
+    /// Levenberg–Marquardt stops when an accepted step lowers the sum of squares by less
+    /// than this, relative (or moves theta by less than 1e-9).
+    #[serde(default = "d_lm_ftol")]
+    pub lm_ftol: f64,
+    /// Free rates: LM has converged when an accepted step moves the recovered `ln(-Edot)` by
+    /// less than this anywhere on the rate's span (the function converges where an
+    /// over-complete MLP's weights need not).
+    #[serde(default = "d_rate_tol")]
+    pub rate_tol: f64,
     /// Gradient-descent iterations.
     #[serde(default = "d_gd_iters")]
     pub gd_iters: u64,
@@ -589,6 +614,14 @@ pub struct FitOptions {
     /// Free rates: every parameter within `[-param_bound, param_bound]`.
     #[serde(default = "d_param_bound")]
     pub param_bound: f64,
+    /// Free rates: fit the best power law (a line in ln a, by Levenberg–Marquardt) from each
+    /// start first, and start the free rate exactly as that law (the MLP's output weights at
+    /// zero, Chebyshev's higher coefficients at zero).
+    #[serde(default = "d_true")]
+    pub line_start: bool,
+}
+fn d_true() -> bool {
+    true
 }
 /// Starts as written: each exactly `[kappa, p]` (a third value is an error, not dropped).
 fn de_starts<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<Vec<[f64; 2]>, D::Error> {
@@ -612,6 +645,12 @@ fn d_gradient() -> GradientMode {
 }
 fn d_param_bound() -> f64 {
     100.0
+}
+fn d_rate_tol() -> f64 {
+    1e-5
+}
+fn d_lm_ftol() -> f64 {
+    1e-12
 }
 fn d_lm_iters() -> u64 {
     30
@@ -644,9 +683,12 @@ impl Default for FitOptions {
             nm_iters: d_nm_iters(),
             lbfgs_iters: d_lbfgs_iters(),
             lm_iters: d_lm_iters(),
+            lm_ftol: d_lm_ftol(),
+            rate_tol: d_rate_tol(),
             gd_iters: d_gd_iters(),
             gradient: d_gradient(),
             param_bound: d_param_bound(),
+            line_start: true,
         }
     }
 }
@@ -815,6 +857,17 @@ pub struct FitPlan {
     pub phase: PhaseKind,
     /// The likelihood mode (`[noise]` or free vacuum parameters), resolved.
     pub likelihood: Option<LikelihoodPlan>,
+    /// A free rate's known white noise (`[noise]` with a sigma, the vacuum fixed).
+    pub free_noise: Option<FreeNoise>,
+}
+
+/// Known white noise on a free-rate fit's data: seeded draws added to synthesised data; the
+/// residual scale of the weight prior and of the credible band.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FreeNoise {
+    /// Per-sample sigma, rad of orbital phase.
+    pub sigma: f64,
+    pub seed: u64,
 }
 
 /// How the per-sample sigma is known, in rad of orbital phase.
@@ -990,6 +1043,18 @@ impl FitPlan {
             [g.kappa, g.p, g.phi0, g.time_scale, g.eps].map(|p| p.and_then(|p| p.fixed()));
         out[2] = out[2].map(|v| v / per);
         out
+    }
+
+    /// The start `[kappa, p]` whose power law is the line `ln(-Edot) = c0 + c1 x` on the
+    /// rate's span (the inverse of [`LogSpan::line`]).
+    pub fn start_of_line(&self, c0: f64, c1: f64) -> [f64; 2] {
+        let (l0, l1) = (
+            self.spec.model.a_span[0].ln(),
+            self.spec.model.a_span[1].ln(),
+        );
+        let (m, h) = (0.5 * (l0 + l1), 0.5 * (l1 - l0));
+        let p1 = -c1 / h;
+        [(c0 + p1 * m).exp(), p1 - 1.0]
     }
 
     /// The start parameters of the plan's rate from a start `[kappa, p]`.
@@ -1311,6 +1376,41 @@ impl FitSpec {
                 &format!("must lie in [0, {MAX_INIT_SCALE}]"),
             );
         }
+        if !(self.fit.rate_tol >= 0.0 && self.fit.rate_tol.is_finite()) {
+            return bad(
+                "fit.rate_tol",
+                format!("{:e}", self.fit.rate_tol),
+                "must be finite and >= 0",
+            );
+        }
+        if !(self.fit.lm_ftol >= 0.0 && self.fit.lm_ftol < 1.0) {
+            return bad(
+                "fit.lm_ftol",
+                format!("{:e}", self.fit.lm_ftol),
+                "must lie in [0, 1)",
+            );
+        }
+        for &k in &self.model.scan {
+            let ok = match self.model.rate {
+                RateFamily::Chebyshev => (2..=6).contains(&k),
+                RateFamily::Mlp => (1..=64).contains(&k),
+                _ => false,
+            };
+            if !ok || self.model.scan.len() > 16 {
+                return bad(
+                    "model.scan",
+                    format!("{:?}", self.model.scan),
+                    "a free rate's sizes: Chebyshev coefficients in 2 ..= 6 or MLP hidden units in 1 ..= 64, at most 16 of them",
+                );
+            }
+        }
+        if !(self.model.weight_prior >= 0.0 && self.model.weight_prior.is_finite()) {
+            return bad(
+                "model.weight_prior",
+                format!("{:e}", self.model.weight_prior),
+                "must be finite and >= 0 (0: no prior)",
+            );
+        }
         let [a0, a1] = self.model.a_span;
         if !(a0 > 0.0 && a1 > a0 && a1.is_finite()) {
             return bad(
@@ -1411,13 +1511,6 @@ impl FitSpec {
             );
         }
         for &m in method.stages() {
-            if free && m == Optimiser::Lm {
-                return bad(
-                    "fit.method",
-                    method_name,
-                    "lm takes the power law only; free rates: lbfgs, gradient-descent, nelder-mead",
-                );
-            }
             if direct && m != Optimiser::NelderMead {
                 return bad(
                     "fit.method",
@@ -1556,16 +1649,28 @@ impl FitSpec {
             Err(e) => return Err(Error::msg(format!("{src}: {e}"))),
         };
         let phase = self.phase_kind();
-        let likelihood = match self.likelihood_plan(&sys, phase) {
+        let mut likelihood = match self.likelihood_plan(&sys, phase) {
             Ok(l) => l,
             Err(e) => return Err(Error::msg(format!("{src}: {e}"))),
         };
+        // a free rate with a known white noise (vacuum fixed) is a weighted least-squares
+        // fit: the noise is the residual scale of its weight prior and of its credible band
+        let mut free_noise = None;
+        if let (true, Some(lp)) = (rate.is_free(), &likelihood) {
+            if let (SigmaPlan::Known(sig), false) = (lp.sigma, lp.vacuum_free()) {
+                free_noise = Some(FreeNoise {
+                    sigma: sig,
+                    seed: lp.seed,
+                });
+                likelihood = None;
+            }
+        }
         if likelihood.is_some() {
             let why = if rate.is_free() {
                 Some((
                     "model.rate",
                     format!("{:?}", self.model.rate.name()),
-                    "the likelihood mode ([noise] or [vacuum] free) fits the power law",
+                    "a free rate takes a known noise sigma with the vacuum fixed; the likelihood mode with a fitted sigma or free [vacuum] parameters fits the power law",
                 ))
             } else if direct {
                 Some(("model.entry", entry_name.clone(), "the likelihood mode needs exact derivatives: entry = \"generator\" or \"shift\""))
@@ -1632,6 +1737,7 @@ impl FitSpec {
             physical,
             phase,
             likelihood,
+            free_noise,
         })
     }
 
@@ -1841,8 +1947,21 @@ mod tests {
                 "fit.gradient",
             ),
             (
-                "[model]\nrate = \"chebyshev\"\n[fit]\nmethod = \"lm\"\n",
-                "fit.method",
+                "[model]\nrate = \"chebyshev\"\n[fit]\nlm_ftol = 2.0\n",
+                "fit.lm_ftol",
+            ),
+            (
+                "[model]\nrate = \"chebyshev\"\n[fit]\nrate_tol = -1.0\n",
+                "fit.rate_tol",
+            ),
+            (
+                "[model]\nrate = \"chebyshev\"\nscan = [2, 9]\n",
+                "model.scan",
+            ),
+            ("[model]\nrate = \"power-law\"\nscan = [2]\n", "model.scan"),
+            (
+                "[model]\nrate = \"mlp\"\nweight_prior = -3.0\n",
+                "model.weight_prior",
             ),
             ("[model]\na_span = [1.0, 0.5]\n", "model.a_span"),
         ] {
