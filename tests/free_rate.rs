@@ -165,7 +165,7 @@ fn shipped_free_rate_specs_parse() {
     }
 }
 
-/// The chunked forward-mode Jacobian (26 MLP parameters: two passes of 13 directions) is the
+/// The chunked forward-mode Jacobian (26 MLP parameters: four passes of 7 directions) is the
 /// exact derivative: its `J^T r` is half the adjoint gradient of the sum of squares.
 #[test]
 fn free_rate_jacobian_matches_the_adjoint() {

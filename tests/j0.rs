@@ -32,33 +32,16 @@ fn symplectic_defect(m: &NnJ0, c: &doubled::Doubled, h: f64) -> f64 {
     let cd: doubled::Doubled<DualSVec64<8>> =
         std::array::from_fn(|i| DualSVec64::<8>::from(c[i]).derivative(i));
     let out = m8.doubled_step(&cd, DualSVec64::<8>::from(h)).unwrap();
-    let mm: Vec<Vec<f64>> = out
-        .iter()
-        .map(|o| {
-            let d = o
-                .eps
-                .unwrap_generic(nalgebra::Const::<8>, nalgebra::Const::<1>);
-            (0..8).map(|j| d[j]).collect()
-        })
-        .collect();
-    let mut worst: f64 = 0.0;
-    for a in 0..8 {
-        for b in 0..8 {
-            let mut v = 0.0;
-            for i in 0..4 {
-                v += mm[i][a] * mm[i + 4][b] - mm[i + 4][a] * mm[i][b];
-            }
-            let j = if b == a + 4 {
-                1.0
-            } else if a == b + 4 {
-                -1.0
-            } else {
-                0.0
-            };
-            worst = worst.max((v - j).abs());
+    let mut mm = [[0.0; 8]; 8];
+    for (i, o) in out.iter().enumerate() {
+        let d = o
+            .eps
+            .unwrap_generic(nalgebra::Const::<8>, nalgebra::Const::<1>);
+        for j in 0..8 {
+            mm[i][j] = d[j];
         }
     }
-    worst
+    sinfonia::nn::sympnet::symplectic_defect(&mm)
 }
 
 /// Both shipped J0 maps are symplectic on the doubled space at states on and off the PL

@@ -77,8 +77,9 @@ impl Tally {
     }
 }
 
-/// Most dual directions in one forward-mode pass of [`Objective::jacobian`].
-pub const MAX_LANES: usize = 16;
+/// Most dual directions in one forward-mode pass of [`Objective::jacobian`] (wider passes
+/// cost more per direction).
+pub const MAX_LANES: usize = 8;
 
 /// A residual vector and its Jacobian, `jac[i][k] = d r_i / d theta_k`.
 pub type Jacobian = (Vec<f64>, Vec<Vec<f64>>);
@@ -264,7 +265,8 @@ impl<'a> Objective<'a> {
     pub fn jacobian(&self, th: &[f64]) -> Result<Jacobian> {
         use rayon::prelude::*;
         let n = th.len();
-        // ceil(n / 16) passes of equal width (26 parameters: two of 13), in parallel,
+        // ceil(n / 8) passes of equal width (26 parameters: four of 7; measured on the MLP
+        // fit, 1.19 s per Jacobian against 1.60 s for two passes of 13), in parallel,
         // assembled in parameter order; the split depends on n alone, and each derivative
         // lane is computed on its own, so the bits do not depend on the thread count
         let passes_n = n.div_ceil(MAX_LANES).max(1);
@@ -280,7 +282,7 @@ impl<'a> Objective<'a> {
         }
         let passes: Vec<(Vec<f64>, Vec<Vec<f64>>)> = offs
             .par_iter()
-            .map(|&off| pass!(off, 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16))
+            .map(|&off| pass!(off, 1 2 3 4 5 6 7 8))
             .collect::<Result<_>>()?;
         let mut it = passes.into_iter();
         let (r, mut jac) = it
@@ -530,7 +532,7 @@ fn argmin_converged(reason: Option<&argmin::core::TerminationReason>) -> bool {
 }
 
 /// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (any number of
-/// parameters: forward mode in passes of up to 8 directions), minimising `sum r^2` plus the
+/// parameters: forward mode in passes of up to [`MAX_LANES`] directions), minimising `sum r^2` plus the
 /// objective's weight prior (free rates also stop when a step moves the rate by less than
 /// the objective's `rate_tol`, or lowers chi^2 at the current residual scale by less than
 /// 0.01): Gauss–Newton steps `(A + lambda (diag A + f)) delta =

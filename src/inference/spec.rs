@@ -575,7 +575,7 @@ pub struct FitOptions {
     /// (derivative-free; the only choice for the direct DOP853 model), `gradient-descent`
     /// (steepest descent with the exact gradients). E.g. `lm`, `nelder-mead+lbfgs`,
     /// `lbfgs+lm` (a first-order descent with a Gauss–Newton finish). Free rates take every
-    /// method (LM's Jacobian by forward mode, 8 parameters per pass); their starts are the
+    /// method (LM's Jacobian by forward mode, up to 8 parameters per pass); their starts are the
     /// initial rates `-kappa a^-(p+1)` of `starts`.
     #[serde(default = "d_method")]
     pub method: Method,

@@ -77,6 +77,20 @@ fn gemm(
     }
 }
 
+/// The sum of per-chunk `(loss, gradient)` parts in chunk order (the same bits whatever the
+/// thread count that produced them).
+pub(crate) fn sum_in_order(parts: Vec<(f64, Vec<f64>)>, np: usize) -> (f64, Vec<f64>) {
+    let mut grad = vec![0.0; np];
+    let mut total = 0.0;
+    for (l, g) in parts {
+        total += l;
+        for (a, b) in grad.iter_mut().zip(&g) {
+            *a += b;
+        }
+    }
+    (total, grad)
+}
+
 /// A tanh MLP.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
@@ -328,15 +342,7 @@ impl Mlp {
                 (lsum, g)
             })
             .collect();
-        let mut grad = vec![0.0; np];
-        let mut total = 0.0;
-        for (l, g) in parts {
-            total += l;
-            for (a, b) in grad.iter_mut().zip(&g) {
-                *a += b;
-            }
-        }
-        (total, grad)
+        sum_in_order(parts, np)
     }
 
     /// Backpropagate `d` (d loss / d outputs, `m x n_out`) through one chunk, adding the

@@ -326,16 +326,33 @@ impl SympNet {
                 (lsum, g)
             })
             .collect();
-        let mut grad = vec![0.0; np];
-        let mut total = 0.0;
-        for (l, g) in parts {
-            total += l;
-            for (a, b) in grad.iter_mut().zip(&g) {
-                *a += b;
-            }
-        }
-        (total, grad)
+        super::mlp::sum_in_order(parts, np)
     }
+}
+
+/// `max |M^T J M - J|` for an `8 x 8` Jacobian `m` (`m[i][j] = d out_i / d in_j`) of a map on
+/// `R^8` in canonical coordinates `(X, P)`, `J = [[0, I], [-I, 0]]`: zero to rounding for a
+/// symplectic map.
+pub fn symplectic_defect(m: &[[f64; 8]; 8]) -> f64 {
+    let mut worst: f64 = 0.0;
+    for a in 0..8 {
+        for b in 0..8 {
+            // (M^T J M)_ab = sum_i M_ia M_{i+4,b} - M_{i+4,a} M_ib
+            let mut v = 0.0;
+            for i in 0..4 {
+                v += m[i][a] * m[i + 4][b] - m[i + 4][a] * m[i][b];
+            }
+            let j = if b == a + 4 {
+                1.0
+            } else if a == b + 4 {
+                -1.0
+            } else {
+                0.0
+            };
+            worst = worst.max((v - j).abs());
+        }
+    }
+    worst
 }
 
 #[cfg(test)]
@@ -389,24 +406,7 @@ mod tests {
                     mm[i][j] = d[j];
                 }
             }
-            let mut worst: f64 = 0.0;
-            for a in 0..8 {
-                for b in 0..8 {
-                    // (M^T J M)_ab = sum_i M_ia (J M)_ib, (J M)_i = M_{i+4} (i<4), -M_{i-4}
-                    let mut v = 0.0;
-                    for i in 0..4 {
-                        v += mm[i][a] * mm[i + 4][b] - mm[i + 4][a] * mm[i][b];
-                    }
-                    let j = if b == a + 4 {
-                        1.0
-                    } else if a == b + 4 {
-                        -1.0
-                    } else {
-                        0.0
-                    };
-                    worst = worst.max((v - j).abs());
-                }
-            }
+            let worst = symplectic_defect(&mm);
             assert!(worst < 1e-12, "seed {seed}: |M^T J M - J| = {worst:e}");
         }
     }
