@@ -301,17 +301,19 @@ impl Rate {
             })
             .fold(0.0, f64::max)
     }
-    /// The parameters a weight prior covers: the MLP's hidden weights (`w`, `b`, `v`), not
-    /// its output bias or power-law skip; none of the other families'.
+    /// The parameters a weight prior covers: the MLP's output weights `v` (which hold the
+    /// network near its power-law skip), not its input weights and biases (while `v = 0`
+    /// those have no curvature from the data, and a prior alone there collapses every unit
+    /// to zero: measured on a noisy fit, where the network then never left the line); none
+    /// of the other families'.
     pub fn prior_mask(&self) -> Vec<bool> {
-        let n = match self {
-            Rate::PowerLaw => 2,
-            Rate::Chebyshev(m) => m.n,
-            Rate::Mlp(m) => 2 + 3 * m.hidden,
-        };
-        (0..n)
-            .map(|k| matches!(self, Rate::Mlp(_)) && k >= 2)
-            .collect()
+        match self {
+            Rate::PowerLaw => vec![false; 2],
+            Rate::Chebyshev(m) => vec![false; m.n],
+            Rate::Mlp(m) => (0..2 + 3 * m.hidden)
+                .map(|k| k >= 2 + 2 * m.hidden)
+                .collect(),
+        }
     }
 }
 

@@ -480,9 +480,9 @@ pub struct ModelSpec {
     /// Scale of the MLP's initial output weights (0: the start is exactly the power law).
     #[serde(default = "d_init_scale")]
     pub init_scale: f64,
-    /// The MLP's weight prior: every hidden weight (`w_j`, `b_j`, `v_j`; not the output bias
-    /// nor the power-law skip) `~ N(0, weight_prior^2)`, minimised with the residuals
-    /// against the residual scale (the noise sigma, else the vacuum floor); 0: none.
+    /// The MLP's weight prior: every output weight `v_j ~ N(0, weight_prior^2)` (not the
+    /// input weights and biases, nor the output bias and power-law skip), minimised with the
+    /// residuals against the residual scale (the noise sigma, else the vacuum floor); 0: none.
     #[serde(default = "d_weight_prior")]
     pub weight_prior: f64,
     /// Model choice for a free rate: the sizes (Chebyshev coefficients or MLP hidden units)
