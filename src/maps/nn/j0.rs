@@ -296,16 +296,14 @@ pub fn train(
     let mut trng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x7100);
     let nb = cfg.batch as f64;
     let failed = std::sync::Mutex::new(None::<Error>);
-    let batch_loss = |net: &SympNet, idx: &[usize], ts: &[f64], grad: bool| {
+    let batch_loss = |net: &SympNet, idx: &[usize], ts: &[f64]| {
         let flat: Vec<f64> = idx.iter().flat_map(|&i| pts[i].to_vec()).collect();
         net.loss_grad(&flat, ts, amp, |j, out, rate, ob, rb| {
             match residual(cfg, &law8, amp, ts[j], out, rate) {
                 Ok((l, o, r)) => {
-                    if grad {
-                        for i in 0..8 {
-                            ob[i] = o[i] / nb;
-                            rb[i] = r[i] / nb;
-                        }
+                    for i in 0..8 {
+                        ob[i] = o[i] / nb;
+                        rb[i] = r[i] / nb;
                     }
                     l / nb
                 }
@@ -322,7 +320,7 @@ pub fn train(
             .iter()
             .map(|_| h * (1.0 - trng.random::<f64>()))
             .collect();
-        let (l, g) = batch_loss(&net, &idx, &ts, true);
+        let (l, g) = batch_loss(&net, &idx, &ts);
         if !l.is_finite() || g.iter().any(|x| !x.is_finite()) {
             let why = failed
                 .lock()
