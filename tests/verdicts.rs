@@ -3,7 +3,7 @@
 //! span): tests that fail on the single-line mutations the issue found surviving.
 
 use sinfonia::inference::instrument::{
-    decide, fit_and_audit, landscape, physical_range, prepare, VerdictInputs,
+    decide, fit_and_audit, landscape, physical_range, prepare, NoiseFloor, VerdictInputs,
 };
 use sinfonia::inference::spec::{AuditSpec, FitPlan};
 use std::path::Path;
@@ -208,6 +208,7 @@ fn the_verdict_follows_its_table() {
                 } else {
                     vec!["p = 11 outside the physical range".into()]
                 },
+                noise: None,
             },
             &a,
         );
@@ -217,6 +218,32 @@ fn the_verdict_follows_its_table() {
         assert_eq!(d.ratio, r.residual / want_floor, "{}", r.what);
         assert!(!d.reasons.is_empty(), "{}", r.what);
     }
+    // known noise (a free-rate fit with [noise] sigma): a residual at the noise is in
+    // class, the null is a chi^2 test: at 1518 residuals, 3 sigma is chi^2/n <= 1.109
+    let noise = Some(NoiseFloor {
+        sigma: 1e-2,
+        n: 1518,
+    });
+    let noisy = |signal: f64, residual: f64| {
+        decide(
+            &VerdictInputs {
+                signal,
+                floor: 5.4e-4,
+                residual,
+                converged: true,
+                noise,
+                ..Default::default()
+            },
+            &a,
+        )
+    };
+    let d = noisy(3.355, 8.9e-3);
+    assert_eq!(d.verdict, "in-class", "{:?}", d.reasons);
+    assert!((d.audit_floor - (5.4e-4f64).hypot(1e-2)).abs() < 1e-15);
+    assert_eq!(noisy(1.04e-2, 1.0e-2).verdict, "null");
+    // chi^2/n = 1.12 / (1 + 2.9e-3): just beyond 3 sigma
+    assert_ne!(noisy(1.06e-2, 1.0e-2).verdict, "null");
+    assert_eq!(noisy(3.355, 4e-2).verdict, "out-of-class");
     // the reasons say why
     let blind = decide(
         &VerdictInputs {

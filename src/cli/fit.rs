@@ -181,6 +181,20 @@ pub fn summary(r: &FitReport) -> String {
                     .unwrap_or_default(),
                 f.bic
             ));
+            if let Some(e) = &f.evidence {
+                s.push_str(&format!(
+                    "  output-weight prior by the evidence: tau = {:.3e} ({:.2} of {} output weights determined by the data; tau after each re-fit: {}){}\n",
+                    e.tau,
+                    e.gamma,
+                    e.n_output,
+                    e.tau_history
+                        .iter()
+                        .map(|t| format!("{t:.3e}"))
+                        .collect::<Vec<_>>()
+                        .join(" -> "),
+                    if e.converged { "" } else { " (not converged)" }
+                ));
+            }
             if let Some(mc) = &f.model_choice {
                 s.push_str(&format!(
                     "  model choice ({}): {}; preferred size {}\n",

@@ -400,6 +400,9 @@ pub struct FreeRateReport {
     pub band: Band,
     /// The model-choice scan (`model.scan`), if asked for.
     pub model_choice: Option<ModelChoice>,
+    /// The output-weight prior chosen by the evidence (`model.weight_prior = "evidence"`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub evidence: Option<EvidenceReport>,
     pub table: Vec<RateRow>,
     /// Where the table was written (set by the CLI).
     pub table_path: Option<String>,
@@ -581,6 +584,7 @@ fn free_rate_report(
         bic,
         band,
         model_choice: None,
+        evidence: None,
         table,
         table_path: None,
     })
@@ -1079,7 +1083,22 @@ pub struct VerdictInputs {
     pub converged: bool,
     /// Why the fitted parameters are unphysical (empty: physical).
     pub unphysical: Vec<String>,
+    /// Known white phase noise on the data (free-rate fits with `[noise] sigma`): the floor
+    /// becomes `sqrt(floor^2 + sigma^2)`, the RMS a correct model leaves, and the null a
+    /// chi^2 test of the vacuum model ([`NULL_SIGMAS`]).
+    pub noise: Option<NoiseFloor>,
 }
+
+/// White phase noise of `sigma` rad on `n` residuals.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseFloor {
+    pub sigma: f64,
+    pub n: usize,
+}
+
+/// The null with known noise: the vacuum model's `chi^2 = n signal^2 / (floor^2 +
+/// sigma^2)` within this many standard deviations, `sqrt(2 n)`, of its expectation `n`.
+pub const NULL_SIGMAS: f64 = 3.0;
 
 /// The verdict and its grounds.
 #[derive(Clone, Debug, PartialEq)]
@@ -1102,24 +1121,43 @@ pub struct Decision {
 ///   can only lower the residual); an unconverged run that does not: `not-converged`;
 ///   a converged one: `out-of-class`.
 pub fn decide(v: &VerdictInputs, a: &AuditSpec) -> Decision {
-    let (signal, floor, residual) = (v.signal, v.floor, v.residual);
+    let (signal, model_floor, residual) = (v.signal, v.floor, v.residual);
+    // with known noise, the RMS a correct model leaves
+    let floor = v
+        .noise
+        .map_or(model_floor, |nz| model_floor.hypot(nz.sigma));
     let audit_floor = v.floor_at_fit.map_or(floor, |f| f.max(floor));
     let ratio = residual / audit_floor;
     let physical = v.unphysical.is_empty();
     let fits = ratio <= a.ratio_max;
     let mut reasons = Vec::new();
-    let verdict = if signal <= a.null_ratio * floor {
-        if floor <= a.floor_max_rad {
-            reasons.push(format!(
-                "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag",
-                a.null_ratio
-            ));
+    let null = match v.noise {
+        None => signal <= a.null_ratio * floor,
+        Some(nz) => {
+            let n = nz.n.max(1) as f64;
+            n * (signal / floor).powi(2) <= n + NULL_SIGMAS * (2.0 * n).sqrt()
+        }
+    };
+    let verdict = if null {
+        if model_floor <= a.floor_max_rad {
+            reasons.push(match v.noise {
+                None => format!(
+                    "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag",
+                    a.null_ratio
+                ),
+                Some(nz) => format!(
+                    "the vacuum model already fits the data to {signal:.3e} rad: chi^2/n = {:.4} against the noise sigma {:.3e} rad with the floor {model_floor:.3e} rad, within {NULL_SIGMAS} sigma of 1 ({} residuals): no significant drag",
+                    (signal / floor).powi(2),
+                    nz.sigma,
+                    nz.n
+                ),
+            });
             "null"
         } else {
             reasons.push(format!(
-                "the model's own vacuum error {floor:.3e} rad is not well below the signal {signal:.3e} rad (a null needs a floor <= audit.floor_max_rad = {} rad): it cannot tell a drag below ~{:.2e} rad",
+                "the model's own vacuum error {model_floor:.3e} rad is not well below the signal {signal:.3e} rad (a null needs a floor <= audit.floor_max_rad = {} rad): it cannot tell a drag below ~{:.2e} rad",
                 a.floor_max_rad,
-                a.null_ratio * floor
+                a.null_ratio * model_floor
             ));
             "inconclusive"
         }
@@ -1138,7 +1176,8 @@ pub fn decide(v: &VerdictInputs, a: &AuditSpec) -> Decision {
         }
         if !fits {
             reasons.push(format!(
-                "residual {residual:.3e} rad is {ratio:.1} x the forward-model floor {audit_floor:.3e} rad (limit {}): the class cannot explain the data; the data do not match the spec's system, or the force is out of class",
+                "residual {residual:.3e} rad is {ratio:.1} x the {} {audit_floor:.3e} rad (limit {}): the class cannot explain the data; the data do not match the spec's system, or the force is out of class",
+                if v.noise.is_some() { "noise and forward-model floor" } else { "forward-model floor" },
                 a.ratio_max
             ));
         }
@@ -1225,6 +1264,11 @@ fn audit(
             residual: fit.residual,
             converged: fit.converged,
             unphysical,
+            noise: plan.free_noise.and_then(|nz| {
+                let data = data_fn(&prep.data);
+                let n = prep.forward.residuals::<f64>(None, &data).ok()?.r.len();
+                Some(NoiseFloor { sigma: nz.sigma, n })
+            }),
         },
         a,
     );
@@ -1319,28 +1363,194 @@ fn noisy_report(
     })
 }
 
-/// The weight prior of the plan's rate (`model.weight_prior` on the MLP's hidden weights):
-/// `w_k = s^2 / tau^2` against the residual scale `s`, the known noise sigma or else the
-/// vacuum floor (the model's own error, the noise level of noiseless data).
+/// The weight prior of the plan's rate ([`Rate::prior_groups`]): the MLP's output weights
+/// `N(0, tau_v^2)` and its input weights and biases `N(theta_start, model.input_prior^2)`,
+/// as `w_k = s^2 / tau_k^2` against the residual scale `s`, the known noise sigma or else
+/// the vacuum floor (the model's own error, the noise level of noiseless data).
 fn weight_prior(
     plan: &FitPlan,
     fwd: &Forward,
     data: &DataFn<'_>,
     floor: f64,
+    tau_v: f64,
 ) -> Result<Option<optimise::WeightPrior>> {
-    let tau = plan.spec.model.weight_prior;
-    let mask = fwd.rate.prior_mask();
-    if tau <= 0.0 || !mask.iter().any(|&m| m) {
+    use crate::inference::rates::PriorGroup;
+    let tau_in = plan.spec.model.input_prior;
+    let groups = fwd.rate.prior_groups();
+    let s = plan.free_noise.map_or(floor, |n| n.sigma).max(1e-300);
+    let prec = |tau: f64| if tau > 0.0 { (s / tau).powi(2) } else { 0.0 };
+    let w: Vec<f64> = groups
+        .iter()
+        .map(|g| match g {
+            PriorGroup::Free => 0.0,
+            PriorGroup::Input => prec(tau_in),
+            PriorGroup::Output => prec(tau_v),
+        })
+        .collect();
+    if w.iter().all(|&x| x == 0.0) {
+        return Ok(None);
+    }
+    // the anchors: the seeded draw of the first start (the same for every start)
+    let anchor = plan.start_theta(plan.starts[0]);
+    let mean = groups
+        .iter()
+        .zip(&anchor)
+        .map(|(g, &a)| if *g == PriorGroup::Input { a } else { 0.0 })
+        .collect();
+    let n_res = fwd.residuals::<f64>(None, data)?.r.len();
+    Ok(Some(optimise::WeightPrior { w, mean, n_res }))
+}
+
+/// Most re-fits of the evidence's fixed point on the output-weight prior.
+pub const EVIDENCE_REFITS: usize = 6;
+
+/// The output-weight prior chosen by the Laplace evidence (`model.weight_prior =
+/// "evidence"`).
+#[derive(Clone, Debug, Serialize)]
+pub struct EvidenceReport {
+    /// The chosen `tau` of `v_j ~ N(0, tau^2)`.
+    pub tau: f64,
+    /// The number of output weights the data determine, `gamma = sum_j (1 - alpha
+    /// Sigma_jj)` (`alpha = 1 / tau^2`, `Sigma` the posterior covariance).
+    pub gamma: f64,
+    pub n_output: usize,
+    /// `tau` after each re-fit (the first: the spec's start).
+    pub tau_history: Vec<f64>,
+    /// The last update moved `tau` by less than 10%.
+    pub converged: bool,
+}
+
+/// MacKay's fixed point for the output weights' prior precision on the fit's local
+/// linear model `r(theta) ~ r0 + J (theta - theta0)` (exact for a linear model): alternate
+/// the linear model's MAP `theta(alpha)` with `alpha <- gamma / sum v_j^2`, `gamma = sum_j
+/// (1 - alpha Sigma_jj)`, `Sigma = s^2 (J^T J + W)^-1`, to the evidence's stationary point.
+/// Returns `(alpha, gamma)`.
+fn evidence_alpha(
+    (r0, jac): (&[f64], &[Vec<f64>]),
+    prior: &optimise::WeightPrior,
+    groups: &[crate::inference::rates::PriorGroup],
+    theta0: &[f64],
+    s: f64,
+    alpha0: f64,
+) -> (f64, f64) {
+    use crate::inference::rates::PriorGroup;
+    let np = theta0.len();
+    let out: Vec<usize> = (0..np)
+        .filter(|&k| groups[k] == PriorGroup::Output)
+        .collect();
+    // J^T r0
+    let mut jtr = vec![0.0; np];
+    for (row, r) in jac.iter().zip(r0) {
+        for k in 0..np {
+            jtr[k] += row[k] * r;
+        }
+    }
+    let (mut alpha, mut gamma) = (alpha0, out.len() as f64);
+    for _ in 0..500 {
+        let mut w = prior.w.clone();
+        for &k in &out {
+            w[k] = alpha * s * s;
+        }
+        // (J^T J + W)^-1, and the Gauss–Newton MAP of the penalised local model
+        let (cov, _) = laplace_covariance(jac, Some(&w), np, 1.0);
+        let g: Vec<f64> = (0..np)
+            .map(|k| {
+                let m = if groups[k] == PriorGroup::Output {
+                    0.0
+                } else {
+                    prior.mean[k]
+                };
+                jtr[k] + w[k] * (theta0[k] - m)
+            })
+            .collect();
+        let th: Vec<f64> = (0..np)
+            .map(|p| theta0[p] - (0..np).map(|q| cov[(p, q)] * g[q]).sum::<f64>())
+            .collect();
+        let v2: f64 = out.iter().map(|&k| th[k] * th[k]).sum();
+        gamma = out
+            .iter()
+            .map(|&k| 1.0 - alpha * s * s * cov[(k, k)])
+            .sum::<f64>()
+            .max(0.0);
+        // no well-determined output weight: the prior's precision to its ceiling
+        let next = (gamma / v2.max(1e-300)).clamp(1e-6, 1e12);
+        let done = (next / alpha).ln().abs() < 1e-9;
+        alpha = next;
+        if done {
+            break;
+        }
+    }
+    (alpha, gamma)
+}
+
+/// The evidence's re-fits: the output-weight prior's `tau` from [`evidence_alpha`] at the
+/// fit, the plan's last optimiser from there under it, until `tau` moves by less than 10%
+/// (at most [`EVIDENCE_REFITS`]); each re-fit is a polish of `found`, and the last is best.
+fn evidence_refits(
+    plan: &FitPlan,
+    obj: &mut Objective,
+    data: &DataFn<'_>,
+    floor: f64,
+    found: &mut Optimised,
+    progress: &dyn Fn(&str),
+) -> Result<Option<EvidenceReport>> {
+    if plan.spec.model.weight_prior != crate::inference::spec::WeightPriorSpec::Evidence {
+        return Ok(None);
+    }
+    let groups = obj.fwd.rate.prior_groups();
+    let n_output = groups
+        .iter()
+        .filter(|g| **g == crate::inference::rates::PriorGroup::Output)
+        .count();
+    if n_output == 0 {
         return Ok(None);
     }
     let s = plan.free_noise.map_or(floor, |n| n.sigma).max(1e-300);
-    let n_res = fwd.residuals::<f64>(None, data)?.r.len();
-    Ok(Some(optimise::WeightPrior {
-        w: mask
-            .iter()
-            .map(|&m| if m { (s / tau).powi(2) } else { 0.0 })
-            .collect(),
-        n_res,
+    let mut tau = plan.spec.model.weight_prior.tau();
+    let mut history = vec![tau];
+    let stage = *plan
+        .method()
+        .polish()
+        .last()
+        .unwrap_or(&plan.method().first());
+    let mut converged = false;
+    let mut gamma = n_output as f64;
+    for _ in 0..EVIDENCE_REFITS {
+        let b = found.best();
+        let (theta, start, adapted) = (b.run.theta.clone(), b.start, b.adapted);
+        let prior = obj
+            .prior
+            .clone()
+            .ok_or_else(|| Error::msg("the evidence needs a weight prior"))?;
+        let (r, jac) = obj.jacobian(&theta)?;
+        let (alpha, g) = evidence_alpha((&r, &jac), &prior, &groups, &theta, s, 1.0 / (tau * tau));
+        gamma = g;
+        let next = 1.0 / alpha.sqrt();
+        if (next / tau).ln().abs() < 0.1f64.ln_1p() {
+            converged = true;
+            break;
+        }
+        tau = next;
+        history.push(tau);
+        progress(&format!(
+            "the evidence: tau = {tau:.3e} ({g:.2} of {n_output} output weights determined), re-fit"
+        ));
+        obj.prior = weight_prior(plan, obj.fwd, data, floor, tau)?;
+        let run = optimise::run(obj, stage, &theta, &plan.spec.fit)?;
+        obj.record(&run);
+        found.polishes.push(Descent {
+            run,
+            start,
+            adapted,
+        });
+        found.best = Best::Polish(found.polishes.len() - 1);
+    }
+    Ok(Some(EvidenceReport {
+        tau,
+        gamma,
+        n_output,
+        tau_history: history,
+        converged,
     }))
 }
 
@@ -1377,8 +1587,9 @@ fn model_scan(
             ..prep.forward.clone()
         };
         let mut obj = objective(&p2, &fwd, data);
-        obj.prior = weight_prior(&p2, &fwd, data, floors.0)?;
-        let found = optimise(&p2, prep, &obj, floors, &|_| {})?;
+        obj.prior = weight_prior(&p2, &fwd, data, floors.0, p2.spec.model.weight_prior.tau())?;
+        let mut found = optimise(&p2, prep, &obj, floors, &|_| {})?;
+        evidence_refits(&p2, &mut obj, data, floors.0, &mut found, &|_| {})?;
         let run = &found.best().run;
         let r = fwd.residuals::<f64>(Some(&run.theta), data)?;
         let rss: f64 = r.r.iter().map(|x| x * x).sum();
@@ -1430,8 +1641,15 @@ pub fn fit_and_audit(
         return noisy_report(plan, prep, lp, floors, progress, t0);
     }
     let mut obj = objective(plan, &prep.forward, &data);
-    obj.prior = weight_prior(plan, &prep.forward, &data, floors.0)?;
-    let found = optimise(plan, prep, &obj, floors, progress)?;
+    obj.prior = weight_prior(
+        plan,
+        &prep.forward,
+        &data,
+        floors.0,
+        plan.spec.model.weight_prior.tau(),
+    )?;
+    let mut found = optimise(plan, prep, &obj, floors, progress)?;
+    let evidence = evidence_refits(plan, &mut obj, &data, floors.0, &mut found, progress)?;
     let best = &found.best().run;
     let theta = best.theta.clone();
     let rate = plan.rate;
@@ -1439,6 +1657,7 @@ pub fn fit_and_audit(
         progress("the recovered rate, its credible band, and the gradient's cost");
         let first_start = plan.start_theta(plan.starts[0]);
         let mut f = free_rate_report(plan, prep, &obj, &theta, &first_start, floors.0)?;
+        f.evidence = evidence;
         if !plan.spec.model.scan.is_empty() {
             let (rms, conv) = (best.rms_rad, best.converged);
             f.model_choice = Some(model_scan(
@@ -1609,6 +1828,99 @@ pub fn landscape(
 #[cfg(test)]
 mod band_tests {
     use super::*;
+
+    /// MacKay's fixed point, alternated with the MAP solve, on a linear model (where the
+    /// Laplace evidence is exact): it lands on the maximum of the analytic log evidence
+    /// `ln Z(alpha) = (k/2) ln alpha - (1/2) ln det A - E(theta_MAP)`, `A = J^T J / s^2 +
+    /// alpha M`, found independently by golden section (to 1e-5 in ln alpha).
+    #[test]
+    fn evidence_fixed_point_maximises_the_linear_evidence() {
+        use crate::inference::rates::PriorGroup;
+        use nalgebra::{DMatrix, DVector};
+        let (n, s) = (40usize, 0.3);
+        // an intercept (free) and 4 shrunk weights on a polynomial basis, data from a
+        // smooth function plus a fixed pseudo-noise
+        let xs: Vec<f64> = (0..n)
+            .map(|i| -1.0 + 2.0 * i as f64 / (n - 1) as f64)
+            .collect();
+        let jac: Vec<Vec<f64>> = xs
+            .iter()
+            .map(|&x| vec![1.0, x, x * x, x * x * x, (3.0 * x).sin()])
+            .collect();
+        let y: Vec<f64> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| 0.5 + 0.8 * x - 0.3 * x * x + s * ((i as f64 * 2.7).sin()))
+            .collect();
+        let groups = [
+            PriorGroup::Free,
+            PriorGroup::Output,
+            PriorGroup::Output,
+            PriorGroup::Output,
+            PriorGroup::Output,
+        ];
+        let np = 5;
+        let xm = DMatrix::from_fn(n, np, |i, j| jac[i][j]);
+        let yv = DVector::from_vec(y.clone());
+        let mask = DMatrix::from_fn(np, np, |i, j| {
+            if i == j && groups[i] == PriorGroup::Output {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let a_of = |alpha: f64| xm.transpose() * &xm / (s * s) + &mask * alpha;
+        let map = |alpha: f64| -> Vec<f64> {
+            let a = a_of(alpha);
+            let t = a
+                .cholesky()
+                .unwrap()
+                .solve(&(xm.transpose() * &yv / (s * s)));
+            t.iter().copied().collect()
+        };
+        let log_z = |la: f64| {
+            let alpha = la.exp();
+            let th = map(alpha);
+            let r = &xm * DVector::from_vec(th.clone()) - &yv;
+            let e = 0.5 * r.norm_squared() / (s * s)
+                + 0.5 * alpha * (1..np).map(|k| th[k] * th[k]).sum::<f64>();
+            2.0 * alpha.ln() - 0.5 * a_of(alpha).determinant().ln() - e
+        };
+        // golden section on ln alpha
+        let (mut lo, mut hi) = (-12.0f64, 12.0f64);
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        while hi - lo > 1e-6 {
+            let (c, d) = (hi - g * (hi - lo), lo + g * (hi - lo));
+            if log_z(c) > log_z(d) {
+                hi = d;
+            } else {
+                lo = c;
+            }
+        }
+        let best = 0.5 * (lo + hi);
+        // the fixed point on the local linear model, from the MAP at alpha = 1 (the model
+        // is linear: one call reaches the evidence's maximum)
+        let th = map(1.0);
+        let r0: Vec<f64> = (&xm * DVector::from_vec(th.clone()) - &yv)
+            .iter()
+            .copied()
+            .collect();
+        let prior = optimise::WeightPrior {
+            w: groups
+                .iter()
+                .map(|g| if *g == PriorGroup::Output { s * s } else { 0.0 })
+                .collect(),
+            mean: vec![0.0; np],
+            n_res: n,
+        };
+        let (alpha, gamma) = evidence_alpha((&r0, &jac), &prior, &groups, &th, s, 1.0);
+        assert!(gamma > 0.0 && gamma < 4.0, "gamma {gamma}");
+        assert!(
+            (alpha.ln() - best).abs() < 1e-5,
+            "fixed point ln alpha {} against the evidence's maximum {best}",
+            alpha.ln()
+        );
+    }
 
     /// Known quantiles of the standard normal (to 1e-8).
     #[test]

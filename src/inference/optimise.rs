@@ -84,30 +84,42 @@ pub const MAX_LANES: usize = 8;
 /// A residual vector and its Jacobian, `jac[i][k] = d r_i / d theta_k`.
 pub type Jacobian = (Vec<f64>, Vec<Vec<f64>>);
 
-/// A Gaussian weight prior on some parameters, as the penalty `sum_k w_k theta_k^2` added
-/// to the sum of squared residuals (rad^2): `w_k = s^2 / tau_k^2` for a prior
-/// `theta_k ~ N(0, tau_k^2)` under residuals of scale `s` (0 where a parameter is free).
+/// A Gaussian weight prior on some parameters, as the penalty `sum_k w_k (theta_k - m_k)^2`
+/// added to the sum of squared residuals (rad^2): `w_k = s^2 / tau_k^2` for a prior
+/// `theta_k ~ N(m_k, tau_k^2)` under residuals of scale `s` (0 where a parameter is free).
 #[derive(Clone, Debug, PartialEq)]
 pub struct WeightPrior {
     pub w: Vec<f64>,
+    /// The prior means (the anchors; 0 for a shrinkage prior).
+    pub mean: Vec<f64>,
     /// The number of residuals (the penalty enters the mean square as `penalty / n_res`).
     pub n_res: usize,
 }
 
 impl WeightPrior {
     pub fn penalty(&self, th: &[f64]) -> f64 {
-        self.w.iter().zip(th).map(|(w, x)| w * x * x).sum()
+        self.w
+            .iter()
+            .zip(&self.mean)
+            .zip(th)
+            .map(|((w, m), x)| w * (x - m) * (x - m))
+            .sum()
+    }
+    /// The penalty's gradient, `2 w_k (theta_k - m_k)`.
+    pub fn gradient(&self, th: &[f64]) -> Vec<f64> {
+        self.w
+            .iter()
+            .zip(&self.mean)
+            .zip(th)
+            .map(|((w, m), x)| 2.0 * w * (x - m))
+            .collect()
     }
     /// The penalty's share of the mean square, and its gradient.
     fn ms_part(&self, th: &[f64]) -> (f64, Vec<f64>) {
         let n = self.n_res.max(1) as f64;
         (
             self.penalty(th) / n,
-            self.w
-                .iter()
-                .zip(th)
-                .map(|(w, x)| 2.0 * w * x / n)
-                .collect(),
+            self.gradient(th).into_iter().map(|g| g / n).collect(),
         )
     }
 }
@@ -553,12 +565,16 @@ pub fn levenberg_marquardt_tol(
 ) -> Result<Run> {
     use nalgebra::{DMatrix, DVector};
     let n = theta0.len();
-    let prior_w: Vec<f64> = obj.prior.as_ref().map_or(vec![0.0; n], |p| p.w.clone());
+    let prior = obj.prior.clone().unwrap_or(WeightPrior {
+        w: vec![0.0; n],
+        mean: vec![0.0; n],
+        n_res: 1,
+    });
     let rate_tol = obj.rate_tol;
     let rate = obj.fwd.rate;
     let obj = obj.probe();
     let mut th = theta0.to_vec();
-    let penalty = |th: &[f64]| -> f64 { prior_w.iter().zip(th).map(|(w, x)| w * x * x).sum() };
+    let penalty = |th: &[f64]| -> f64 { prior.penalty(th) };
     let sq = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
     let (mut r, mut jac) = obj.residuals_and_jacobian(&th).ok_or_else(|| {
         Error::msg(format!(
@@ -587,8 +603,8 @@ pub fn levenberg_marquardt_tol(
             for q in 0..p {
                 a[(p, q)] = a[(q, p)];
             }
-            a[(p, p)] += prior_w[p];
-            g[p] += prior_w[p] * th[p];
+            a[(p, p)] += prior.w[p];
+            g[p] += prior.w[p] * (th[p] - prior.mean[p]);
         }
         let mut accepted = false;
         let mut done = false;

@@ -301,20 +301,41 @@ impl Rate {
             })
             .fold(0.0, f64::max)
     }
-    /// The parameters a weight prior covers: the MLP's output weights `v` (which hold the
-    /// network near its power-law skip), not its input weights and biases (while `v = 0`
-    /// those have no curvature from the data, and a prior alone there collapses every unit
-    /// to zero: measured on a noisy fit, where the network then never left the line); none
-    /// of the other families'.
-    pub fn prior_mask(&self) -> Vec<bool> {
+    /// The prior group of each parameter. The MLP's output weights `v` are shrunk to 0
+    /// (which holds the network at its power-law skip); its input weights and biases are
+    /// anchored at their seeded draw (a prior centred at 0 there, the only curvature while
+    /// `v = 0`, collapsed every unit: measured on a noisy fit, where the network then never
+    /// left the line; without any, the Laplace band of a unit with small `v` is set by its
+    /// near-flat input directions, whatever `v`). The output bias and skip, and every
+    /// other family's parameters, are free.
+    pub fn prior_groups(&self) -> Vec<PriorGroup> {
         match self {
-            Rate::PowerLaw => vec![false; 2],
-            Rate::Chebyshev(m) => vec![false; m.n],
+            Rate::PowerLaw => vec![PriorGroup::Free; 2],
+            Rate::Chebyshev(m) => vec![PriorGroup::Free; m.n],
             Rate::Mlp(m) => (0..2 + 3 * m.hidden)
-                .map(|k| k >= 2 + 2 * m.hidden)
+                .map(|k| {
+                    if k < 2 {
+                        PriorGroup::Free
+                    } else if k < 2 + 2 * m.hidden {
+                        PriorGroup::Input
+                    } else {
+                        PriorGroup::Output
+                    }
+                })
                 .collect(),
         }
     }
+}
+
+/// What a free rate's weight prior does with a parameter ([`Rate::prior_groups`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PriorGroup {
+    /// No prior (flat).
+    Free,
+    /// `N(theta_start, model.input_prior^2)`: anchored at the seeded draw.
+    Input,
+    /// `N(0, tau^2)`, `tau` the spec's `model.weight_prior` or chosen by the evidence.
+    Output,
 }
 
 impl RateModel for Rate {

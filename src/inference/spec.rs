@@ -480,11 +480,18 @@ pub struct ModelSpec {
     /// Scale of the MLP's initial output weights (0: the start is exactly the power law).
     #[serde(default = "d_init_scale")]
     pub init_scale: f64,
-    /// The MLP's weight prior: every output weight `v_j ~ N(0, weight_prior^2)` (not the
-    /// input weights and biases, nor the output bias and power-law skip), minimised with the
-    /// residuals against the residual scale (the noise sigma, else the vacuum floor); 0: none.
+    /// The MLP's weight prior on its output weights, `v_j ~ N(0, tau^2)` (not the output
+    /// bias and power-law skip), minimised with the residuals against the residual scale
+    /// (the noise sigma, else the vacuum floor): a number is `tau` (0: none); `"evidence"`
+    /// chooses `tau` by the Laplace evidence (MacKay's fixed point `1/tau^2 = gamma /
+    /// sum v_j^2`, `gamma` the number of output weights the data determine, each update
+    /// followed by a re-fit; [`crate::inference::instrument`]).
     #[serde(default = "d_weight_prior")]
-    pub weight_prior: f64,
+    pub weight_prior: WeightPriorSpec,
+    /// The MLP's input weights and biases: `N(theta_start, input_prior^2)`, anchored at the
+    /// seeded draw (0: none; [`crate::inference::rates::PriorGroup`]).
+    #[serde(default = "d_input_prior")]
+    pub input_prior: f64,
     /// Model choice for a free rate: the sizes (Chebyshev coefficients or MLP hidden units)
     /// to fit besides the spec's own, each ranked by the Bayesian information criterion in
     /// the report (empty: no scan).
@@ -529,8 +536,70 @@ fn d_seed() -> u64 {
 fn d_init_scale() -> f64 {
     0.1
 }
-fn d_weight_prior() -> f64 {
-    3.0
+fn d_weight_prior() -> WeightPriorSpec {
+    WeightPriorSpec::Scale(3.0)
+}
+fn d_input_prior() -> f64 {
+    crate::inference::rates::INPUT_SCALE
+}
+
+/// `model.weight_prior`: a fixed prior scale, or one chosen by the evidence.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum WeightPriorSpec {
+    /// `tau` (0: no prior).
+    Scale(f64),
+    /// `tau` by the Laplace evidence, started from 3.
+    Evidence,
+}
+
+impl WeightPriorSpec {
+    /// The starting `tau` (the fixed one, or the evidence's start).
+    pub fn tau(&self) -> f64 {
+        match self {
+            WeightPriorSpec::Scale(t) => *t,
+            WeightPriorSpec::Evidence => 3.0,
+        }
+    }
+}
+
+impl Serialize for WeightPriorSpec {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            WeightPriorSpec::Scale(t) => s.serialize_f64(*t),
+            WeightPriorSpec::Evidence => s.serialize_str("evidence"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for WeightPriorSpec {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = WeightPriorSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a prior scale (a number >= 0) or \"evidence\"")
+            }
+            fn visit_f64<E: serde::de::Error>(self, x: f64) -> std::result::Result<Self::Value, E> {
+                Ok(WeightPriorSpec::Scale(x))
+            }
+            fn visit_i64<E: serde::de::Error>(self, x: i64) -> std::result::Result<Self::Value, E> {
+                Ok(WeightPriorSpec::Scale(x as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, x: u64) -> std::result::Result<Self::Value, E> {
+                Ok(WeightPriorSpec::Scale(x as f64))
+            }
+            fn visit_str<E: serde::de::Error>(
+                self,
+                x: &str,
+            ) -> std::result::Result<Self::Value, E> {
+                match x {
+                    "evidence" => Ok(WeightPriorSpec::Evidence),
+                    other => Err(E::invalid_value(serde::de::Unexpected::Str(other), &self)),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 fn d_a_span() -> [f64; 2] {
     [0.55, 1.0]
@@ -557,6 +626,7 @@ impl Default for ModelSpec {
             seed: d_seed(),
             init_scale: d_init_scale(),
             weight_prior: d_weight_prior(),
+            input_prior: d_input_prior(),
             scan: Vec::new(),
             a_span: d_a_span(),
             entry: d_entry(),
@@ -1404,10 +1474,19 @@ impl FitSpec {
                 );
             }
         }
-        if !(self.model.weight_prior >= 0.0 && self.model.weight_prior.is_finite()) {
+        if let WeightPriorSpec::Scale(t) = self.model.weight_prior {
+            if !(t >= 0.0 && t.is_finite()) {
+                return bad(
+                    "model.weight_prior",
+                    format!("{t:e}"),
+                    "must be finite and >= 0 (0: no prior), or \"evidence\"",
+                );
+            }
+        }
+        if !(self.model.input_prior >= 0.0 && self.model.input_prior.is_finite()) {
             return bad(
-                "model.weight_prior",
-                format!("{:e}", self.model.weight_prior),
+                "model.input_prior",
+                format!("{:e}", self.model.input_prior),
                 "must be finite and >= 0 (0: no prior)",
             );
         }
@@ -1962,6 +2041,14 @@ mod tests {
             (
                 "[model]\nrate = \"mlp\"\nweight_prior = -3.0\n",
                 "model.weight_prior",
+            ),
+            (
+                "[model]\nrate = \"mlp\"\nweight_prior = \"evidance\"\n",
+                "weight_prior",
+            ),
+            (
+                "[model]\nrate = \"mlp\"\ninput_prior = -1.0\n",
+                "model.input_prior",
             ),
             ("[model]\na_span = [1.0, 0.5]\n", "model.a_span"),
         ] {
