@@ -5,6 +5,7 @@
 //! first `min(windows, TIMING_WINDOWS)` windows (release build); adaptive arms report
 //! wall time per accepted step and their force-evaluation count.
 
+pub mod frontier;
 pub mod registry;
 pub mod scoring;
 
@@ -13,7 +14,7 @@ use crate::error::Result;
 use crate::integrators::rk45;
 use crate::integrators::truth::Truth;
 use crate::maps::chain;
-use crate::physics::system::{ForceLaw, System};
+use crate::physics::system::{ForceLaw, State, System};
 use registry::Arm;
 use serde::Serialize;
 use std::time::Instant;
@@ -195,18 +196,64 @@ pub fn run_row(
             (r.t, r.z, Some(r.nfev), median(times))
         }
         Arm::Dop853 { rtol } => {
-            let tr = Truth::solve(sys, law, t_end, *rtol)?;
-            let t: Vec<f64> = tr.step_times().to_vec();
-            let z = t
-                .iter()
-                .map(|&x| tr.state_at(x))
-                .collect::<Result<Vec<_>>>()?;
-            let us = tr.wall_s * 1e6 / tr.steps.max(1) as f64;
-            (t, z, Some(tr.nfev), us)
+            let g = dop853_grid(sys, law, t_end, *rtol)?;
+            let us = g.wall_s * 1e6 / g.steps.max(1) as f64;
+            (g.t, g.z, Some(g.nfev), us)
         }
     };
     let wall_s = t0.elapsed().as_secs_f64();
-    let mut sc = score(sys, &t, &z, truth, frac)?;
+    scored_row(spec, sys, &t, &z, nfev, us, wall_s, truth, truth_err, frac)
+}
+
+/// A DOP853 row's trajectory (see [`dop853_grid`]).
+pub(crate) struct Dop853Grid {
+    pub t: Vec<f64>,
+    pub z: Vec<State>,
+    pub nfev: u64,
+    pub steps: u64,
+    /// Wall time of the dense solve (s).
+    pub wall_s: f64,
+}
+
+/// The DOP853 row's trajectory: the dense solve at `rtol` read at its own accepted-step
+/// times.
+pub(crate) fn dop853_grid(
+    sys: &System,
+    law: &ForceLaw<f64>,
+    t_end: f64,
+    rtol: f64,
+) -> Result<Dop853Grid> {
+    let tr = Truth::solve(sys, law, t_end, rtol)?;
+    let t: Vec<f64> = tr.step_times().to_vec();
+    let z = t
+        .iter()
+        .map(|&x| tr.state_at(x))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Dop853Grid {
+        t,
+        z,
+        nfev: tr.nfev,
+        steps: tr.steps,
+        wall_s: tr.wall_s,
+    })
+}
+
+/// Score an arm's trajectory `(t, z)` (SPEC 2) into its bench row: the one scorer of every
+/// row, the plain bench's and the frontier's.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn scored_row(
+    spec: registry::ArmSpec,
+    sys: &System,
+    t: &[f64],
+    z: &[State],
+    nfev: Option<u64>,
+    us_per_window: f64,
+    wall_s: f64,
+    truth: &Truth,
+    truth_err: f64,
+    frac: f64,
+) -> Result<BenchRow> {
+    let mut sc = score(sys, t, z, truth, frac)?;
     sc.window_label = spec.window.clone();
     Ok(BenchRow {
         arm: spec.arm,
@@ -215,7 +262,7 @@ pub fn run_row(
         dphi_rad: sc.dphi_rad,
         trk: sc.trk,
         exponent: sc.exponent,
-        us_per_window: us,
+        us_per_window,
         nfev,
         truth_limited: sc.abs_dphi_rad <= truth_err,
         lost: sc.lost,
