@@ -4,6 +4,7 @@
 
 use crate::error::{Error, Result};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 const W: u32 = 1000;
@@ -173,6 +174,19 @@ fn fmt_tick(v: f64) -> String {
         let s = format!("{v:.4}");
         let s = s.trim_end_matches('0').trim_end_matches('.');
         s.to_string()
+    }
+}
+
+/// A tick on a log axis: `0.01` .. `1000` written out, other values as `1e-4`, `2e-9`.
+fn fmt_log_tick(v: f64) -> String {
+    let a = v.abs();
+    if (1e-2 * (1.0 - 1e-9)..1e4).contains(&a) {
+        fmt_tick(v)
+    } else if v.is_finite() && v != 0.0 {
+        let s = format!("{v:.1e}");
+        s.replace(".0e", "e")
+    } else {
+        fmt_tick(v)
     }
 }
 
@@ -670,6 +684,302 @@ fn draw_lines(
             .map_err(&e)?;
         body!(chart, y0, y1);
     }
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// One point of [`frontier`].
+#[derive(Clone, Debug)]
+pub struct FrontierMark {
+    /// Text beside the point where it is labelled (the DOP853 line's tolerances, the arms
+    /// on the front).
+    pub label: String,
+    /// `j2`, `j1`, `j2k`, `rk4/slim4`, `rk45`, `nn` (learned), `dop853` (drawn as the
+    /// connected line, in the given order); anything else is drawn grey as `other`.
+    pub family: String,
+    /// Cost: wall time per whole inspiral (ms).
+    pub ms: f64,
+    /// `|dphi|` at the span end (rad).
+    pub abs_dphi: f64,
+    pub pareto: bool,
+    /// Track lost: drawn hollow and grey, never on the front.
+    pub lost: bool,
+}
+
+/// Size of the frontier figure (more room than the others: many labelled points).
+const FW: u32 = 1300;
+const FH: u32 = 900;
+
+/// A marker family of [`frontier`]: name, legend text, colour, polygon (pixel offsets).
+type MarkerFamily = (&'static str, &'static str, RGBColor, Vec<(i32, i32)>);
+
+/// The marker families of [`frontier`].
+fn frontier_families() -> Vec<MarkerFamily> {
+    let ngon = |n: usize, r: f64, phase: f64| -> Vec<(i32, i32)> {
+        (0..n)
+            .map(|k| {
+                let a = phase + 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                ((r * a.cos()).round() as i32, (r * a.sin()).round() as i32)
+            })
+            .collect()
+    };
+    let plus = |a: i32, b: i32| -> Vec<(i32, i32)> {
+        vec![
+            (-b, -a),
+            (b, -a),
+            (b, -b),
+            (a, -b),
+            (a, b),
+            (b, b),
+            (b, a),
+            (-b, a),
+            (-b, b),
+            (-a, b),
+            (-a, -b),
+            (-b, -b),
+        ]
+    };
+    let x: Vec<(i32, i32)> = {
+        // the plus rotated by 45 degrees
+        let c = std::f64::consts::FRAC_1_SQRT_2;
+        plus(8, 2)
+            .into_iter()
+            .map(|(u, v)| {
+                let (u, v) = (u as f64, v as f64);
+                ((c * (u - v)).round() as i32, (c * (u + v)).round() as i32)
+            })
+            .collect()
+    };
+    vec![
+        (
+            "j2",
+            "J2 (Magnusian)",
+            RGBColor(31, 119, 180),
+            ngon(20, 6.5, 0.0),
+        ),
+        (
+            "j1",
+            "J1 (Taylor)",
+            RGBColor(255, 127, 14),
+            vec![(-6, -6), (6, -6), (6, 6), (-6, 6)],
+        ),
+        (
+            "j2k",
+            "J2K (EDMD)",
+            RGBColor(44, 160, 44),
+            ngon(3, 8.0, -std::f64::consts::FRAC_PI_2),
+        ),
+        (
+            "rk4/slim4",
+            "RK4 / Slim4 (fixed step)",
+            RGBColor(214, 39, 40),
+            x,
+        ),
+        (
+            "rk45",
+            "RK45 (adaptive)",
+            RGBColor(148, 103, 189),
+            ngon(4, 8.0, 0.0),
+        ),
+        (
+            "nn",
+            "learned (nn-*)",
+            RGBColor(227, 119, 194),
+            ngon(10, 8.0, -std::f64::consts::FRAC_PI_2)
+                .into_iter()
+                .enumerate()
+                .map(|(k, (u, v))| if k % 2 == 1 { (u / 2, v / 2) } else { (u, v) })
+                .collect(),
+        ),
+        ("other", "other", RGBColor(110, 110, 110), ngon(6, 6.5, 0.0)),
+    ]
+}
+
+/// The accuracy–cost frontier on log–log axes: x the wall time per inspiral (ms), y
+/// `|dphi|` (rad). Arms are markers coloured and shaped by family (a black ring on the
+/// Pareto front, the front's arms labelled), the `dop853` points one connected line
+/// labelled by their tolerances, the front a step line, the truth's own error `floor` a
+/// dashed line (0 or non-finite: none). Non-finite or non-positive points are skipped.
+pub fn frontier(path: &Path, marks: &[FrontierMark], floor: f64, title: &str) -> Result<()> {
+    crate::output::check_writable(path)?;
+    crate::output::atomic_write_with(path, ".png", |tmp| draw_frontier(tmp, marks, floor, title))
+}
+
+fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) -> Result<()> {
+    let e = perr(tmp);
+    let ok = |m: &&FrontierMark| {
+        m.ms.is_finite() && m.ms > 0.0 && m.abs_dphi.is_finite() && m.abs_dphi > 0.0
+    };
+    let pts: Vec<&FrontierMark> = marks.iter().filter(ok).collect();
+    let floor = (floor.is_finite() && floor > 0.0).then_some(floor);
+    let (x0, x1) = range(pts.iter().map(|m| m.ms), true);
+    let (y0, y1) = range(pts.iter().map(|m| m.abs_dphi).chain(floor), true);
+    // room for the markers and the labels: a third of a decade left, a decade right
+    let (x0, x1) = (x0 / 2.0, x1 * 8.0);
+    let (y0, y1) = (y0 / 4.0, y1 * 4.0);
+    register_font()?;
+    let root = BitMapBackend::new(tmp, (FW, FH)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 26))
+        .margin(20)
+        .x_label_area_size(65)
+        .y_label_area_size(105)
+        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("wall time per whole inspiral [ms] (one thread)")
+        .y_desc("|dphi| at the end of the span [rad]")
+        .x_label_formatter(&|v| fmt_log_tick(*v))
+        .y_label_formatter(&|v| fmt_log_tick(*v))
+        .label_style(("sans-serif", 18))
+        .axis_desc_style(("sans-serif", 22))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(&e)?;
+    let small = ("sans-serif", 15).into_font();
+    if let Some(f) = floor {
+        let c = RGBColor(120, 120, 120);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0, f), (x1, f)],
+                10,
+                6,
+                c.stroke_width(2),
+            ))
+            .map_err(&e)?
+            .label(format!("truth's own error ({f:.1e} rad)"))
+            .legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (8, 0)], c.stroke_width(2))
+                    + PathElement::new(vec![(13, 0), (20, 0)], c.stroke_width(2))
+            });
+    }
+    // the front: a step line through its points, cheapest first
+    let mut front: Vec<(f64, f64)> = pts
+        .iter()
+        .filter(|m| m.pareto && !m.lost)
+        .map(|m| (m.ms, m.abs_dphi))
+        .collect();
+    front.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if !front.is_empty() {
+        let mut step = vec![front[0]];
+        for w in front.windows(2) {
+            step.push((w[1].0, w[0].1));
+            step.push(w[1]);
+        }
+        let c = RGBColor(0, 0, 0).mix(0.55);
+        chart
+            .draw_series(LineSeries::new(step, c.stroke_width(3)))
+            .map_err(&e)?
+            .label("Pareto front (ringed)")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+    }
+    // the DOP853 line
+    let line: Vec<&FrontierMark> = pts
+        .iter()
+        .copied()
+        .filter(|m| m.family == "dop853")
+        .collect();
+    if !line.is_empty() {
+        let c = RGBColor(0, 0, 0);
+        chart
+            .draw_series(LineSeries::new(
+                line.iter().map(|m| (m.ms, m.abs_dphi)),
+                c.stroke_width(2),
+            ))
+            .map_err(&e)?
+            .label("DOP853, rtol as labelled")
+            .legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (20, 0)], c.stroke_width(2))
+                    + Circle::new((10, 0), 4, c.filled())
+            });
+        let st = small.clone().color(&BLACK);
+        chart
+            .draw_series(line.iter().map(|m| {
+                EmptyElement::at((m.ms, m.abs_dphi))
+                    + Circle::new((0, 0), 4, c.filled())
+                    + Text::new(
+                        m.label.clone(),
+                        (-8, 8),
+                        st.clone().pos(Pos::new(HPos::Right, VPos::Top)),
+                    )
+            }))
+            .map_err(&e)?;
+    }
+    // the arms, one legend entry per family present
+    let fams = frontier_families();
+    let fam_of = |name: &str| {
+        fams.iter()
+            .find(|f| f.0 == name)
+            .unwrap_or(fams.last().expect("families"))
+    };
+    let mut seen: Vec<&str> = Vec::new();
+    for (name, legend, c, poly) in fams.iter() {
+        let of: Vec<&FrontierMark> = pts
+            .iter()
+            .copied()
+            .filter(|m| m.family != "dop853" && !m.lost && fam_of(&m.family).0 == *name)
+            .collect();
+        if of.is_empty() {
+            continue;
+        }
+        seen.push(name);
+        let (c, poly2) = (*c, poly.clone());
+        chart
+            .draw_series(of.iter().map(|m| {
+                EmptyElement::at((m.ms, m.abs_dphi)) + Polygon::new(poly.clone(), c.filled())
+            }))
+            .map_err(&e)?
+            .label(*legend)
+            .legend(move |(x, y)| {
+                EmptyElement::at((x + 10, y)) + Polygon::new(poly2.clone(), c.filled())
+            });
+    }
+    let lost: Vec<&FrontierMark> = pts.iter().copied().filter(|m| m.lost).collect();
+    if !lost.is_empty() {
+        let c = RGBColor(120, 120, 120);
+        let st = small.clone().color(&c);
+        chart
+            .draw_series(lost.iter().map(|m| {
+                EmptyElement::at((m.ms, m.abs_dphi))
+                    + Circle::new((0, 0), 7, c.stroke_width(2))
+                    + Text::new(format!("{} (lost)", m.label), (10, -4), st.clone())
+            }))
+            .map_err(&e)?
+            .label("track lost (not a result)")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 6, c.stroke_width(2)));
+    }
+    // ring and label the front's arms
+    let st = small.color(&BLACK);
+    chart
+        .draw_series(
+            pts.iter()
+                .filter(|m| m.pareto && !m.lost && m.family != "dop853")
+                .map(|m| {
+                    EmptyElement::at((m.ms, m.abs_dphi))
+                        + Circle::new((0, 0), 11, BLACK.stroke_width(2))
+                        + Text::new(m.label.clone(), (12, 2), st.clone())
+                }),
+        )
+        .map_err(&e)?;
+    chart
+        .draw_series(
+            pts.iter()
+                .filter(|m| m.pareto && m.family == "dop853")
+                .map(|m| Circle::new((m.ms, m.abs_dphi), 9, BLACK.stroke_width(2))),
+        )
+        .map_err(&e)?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerLeft)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 17))
+        .draw()
+        .map_err(&e)?;
     root.present().map_err(&e)?;
     Ok(())
 }
@@ -1515,6 +1825,57 @@ mod tests {
         }];
         assert!(lines(&d.join("bad.png"), &bad, "x", "y", "t", false).is_err());
         assert!(lines(&d.join("no/such/l.png"), &s, "x", "y", "t", false).is_err());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn frontier_renders() {
+        let d = dir("frontier");
+        let m = |label: &str, family: &str, ms: f64, abs_dphi: f64, pareto: bool, lost: bool| {
+            FrontierMark {
+                label: label.into(),
+                family: family.into(),
+                ms,
+                abs_dphi,
+                pareto,
+                lost,
+            }
+        };
+        let marks = vec![
+            m("rk4@isco", "rk4/slim4", 9.0, 113.0, true, false),
+            m("j2-single+proj@isco", "j2", 190.0, 6e-8, true, false),
+            m("j1-taylor7@isco", "j1", 146.0, 6.6e-3, false, false),
+            m("j2k-d8+proj@isco", "j2k", 310.0, 4.3e-9, false, false),
+            m("rk45@rtol 1e-12", "rk45", 170.0, 1.8e-4, false, false),
+            m("nn-j2-res@orbit", "nn", 150.0, 2e-8, false, false),
+            m("mystery@isco", "brand-new", 50.0, 1e-3, false, false),
+            m("j2k-identity@isco", "j2k", 16.0, 2.5e3, false, true),
+            m("1e-8", "dop853", 20.0, 1e-3, true, false),
+            m("1e-10", "dop853", 45.0, 3e-6, true, false),
+            m("1e-13", "dop853", 130.0, 4e-8, false, false),
+            // skipped, never a panic
+            m("nan", "j2", f64::NAN, 1.0, false, false),
+            m("zero", "j2", 1.0, 0.0, true, false),
+            m("neg", "j2", -1.0, 1.0, false, false),
+        ];
+        let p = d.join("frontier.png");
+        frontier(&p, &marks, 4.17e-8, "frontier").unwrap();
+        check_png(&p);
+        let dec = png::Decoder::new(std::fs::File::open(&p).unwrap());
+        let info = dec.read_info().unwrap().info().clone();
+        assert_eq!((info.width, info.height), (FW, FH));
+        // degenerate sets draw too
+        frontier(&d.join("empty.png"), &[], f64::NAN, "empty").unwrap();
+        frontier(&d.join("one.png"), &marks[..1], 0.0, "one").unwrap();
+        frontier(&d.join("lost.png"), &marks[7..8], 1e-8, "lost only").unwrap();
+        // bad paths are errors
+        assert!(frontier(&d.join("no/such/f.png"), &marks, 0.0, "t").is_err());
+        assert!(frontier(&d, &marks, 0.0, "t").is_err());
+        assert_eq!(fmt_log_tick(1e-4), "1e-4");
+        assert_eq!(fmt_log_tick(0.01), "0.01");
+        assert_eq!(fmt_log_tick(100.0), "100");
+        assert_eq!(fmt_log_tick(2e-9), "2e-9");
+        assert_eq!(fmt_log_tick(1e5), "1e5");
         let _ = std::fs::remove_dir_all(&d);
     }
 }
