@@ -1,17 +1,18 @@
 //! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
 
 use crate::bench::registry::{Arm, DEFAULT_BENCH, LEARNED_BENCH, LEARNED_SEEDS};
-use crate::bench::{run_row, seed_summary, seed_table, table, BenchRow};
+use crate::bench::{frontier, run_row, seed_summary, seed_table, table, BenchRow};
+use crate::cli::plot;
 use crate::error::{large, Error, Result};
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::maps::chain::WindowRule;
 use crate::maps::nn::{network_off_id, NnId};
-use crate::output::{atomic_write, check_writable};
-use crate::physics::system::System;
+use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
+use crate::physics::system::{ForceLaw, System};
 use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Most windows a bench row may need (an upper bound: no window shorter than the ISCO orbit).
 const MAX_WINDOWS: f64 = 2e7;
@@ -36,6 +37,14 @@ pub struct BenchArgs {
     /// List the default bench ids and exit.
     #[arg(long)]
     pub list: bool,
+    /// The accuracy–cost frontier instead of the table: |dphi| at the span end against the
+    /// wall time of one whole inspiral (one thread, median of 5 runs) for every default arm
+    /// (or the `--arm` ids) and a DOP853 line at rtol 1e-8 .. 1e-13, with the Pareto front.
+    #[arg(long)]
+    pub frontier: bool,
+    /// With `--frontier`: write the log-log frontier plot here (PNG).
+    #[arg(long, requires = "frontier")]
+    pub png: Option<PathBuf>,
 }
 
 pub fn run(a: &BenchArgs) -> Result<()> {
@@ -58,75 +67,32 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             &format!("the truth tolerance must lie in ({MIN_RTOL:.2e}, 1e-6) (DOP853 in f64)"),
         ));
     }
-    if let Some(p) = &a.json {
+    let outputs: Vec<&Path> = a.json.iter().chain(&a.png).map(|p| p.as_path()).collect();
+    refuse_overwrite_inputs(&outputs, &[])?;
+    for p in &outputs {
         check_writable(p)?;
     }
     let sys = System::paper();
     let law = sys.vacuum();
     let ids: Vec<String> = if a.arms.is_empty() {
+        // the frontier's default points are the paper's table; learned ids join by --arm
+        let learned: &[&str] = if a.frontier { &[] } else { LEARNED_BENCH };
         DEFAULT_BENCH
             .iter()
-            .chain(LEARNED_BENCH)
+            .chain(learned)
             .map(|s| s.to_string())
             .collect()
     } else {
         a.arms.clone()
     };
     let (ids, groups) = expand_learned(&ids, &sys)?;
-    let t_end = sys.t_end(a.frac);
-    // validate every id before the long work
-    for id in &ids {
-        match crate::bench::registry::parse(id, &sys, &law)?.built {
-            Arm::Map { rule, .. } => {
-                let n = t_end / rule.h_min(&sys);
-                if !(n <= MAX_WINDOWS) {
-                    let n = large(n);
-                    return Err(Error::domain(
-                        "window",
-                        id,
-                        &format!("the span 0 .. {} t_coal could take up to {n} windows (limit {MAX_WINDOWS:.0e}); use a longer window or a smaller --frac", a.frac),
-                    ));
-                }
-                // scoring needs at least two windows (a growth exponent, a track fraction)
-                let h0 = rule.h(&sys.z0())?;
-                if !(2.0 * h0 <= t_end) {
-                    let h0 = large(h0);
-                    return Err(Error::domain(
-                        "window",
-                        id,
-                        &format!("one window from z0 is {h0} long, more than half the span 0 .. {t_end:.2}: scoring needs at least two windows; use a shorter window or a larger --frac"),
-                    ));
-                }
-            }
-            Arm::Rk45 { rtol } if rtol <= RK45_MIN_RTOL => {
-                return Err(Error::domain(
-                    "tolerance",
-                    format!("{id} ({rtol:e})"),
-                    &format!("RK45 needs rtol > {RK45_MIN_RTOL:e}"),
-                ))
-            }
-            Arm::Dop853 { rtol } if rtol <= MIN_RTOL => {
-                return Err(Error::domain(
-                    "tolerance",
-                    format!("{id} ({rtol:e})"),
-                    &format!("DOP853 needs rtol > {MIN_RTOL:.2e}"),
-                ))
-            }
-            _ => {}
-        }
+    validate_ids(&ids, &sys, &law, a.frac)?;
+    if a.frontier {
+        return run_frontier(a, &ids, &sys, &law);
     }
-    let pb = ProgressBar::new(ids.len() as u64 + 2);
-    pb.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
-            .unwrap(),
-    );
-    pb.set_message(format!("truth (DOP853, rtol {:e})", a.rtol));
-    let truth = Truth::solve(&sys, &law, t_end, a.rtol)?;
-    pb.inc(1);
-    pb.set_message("truth self-error (rtol 10x looser)");
-    let loose = Truth::solve(&sys, &law, t_end, a.rtol * 10.0)?;
-    let truth_err = (loose.phase_at(t_end)? - truth.phase_at(t_end)?).abs();
-    pb.inc(1);
+    let t_end = sys.t_end(a.frac);
+    let pb = progress(ids.len() as u64 + 2);
+    let (truth, truth_err) = reference(&sys, &law, t_end, a.rtol, &pb)?;
     let mut rows: Vec<BenchRow> = Vec::new();
     let mut by_id: Vec<(String, usize)> = Vec::new();
     let mut failures = Vec::new();
@@ -191,6 +157,185 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// Check every id before the long work: it parses, its window count is bounded, it leaves
+/// at least two windows in the span, its tolerance is one the integrator takes.
+fn validate_ids(ids: &[String], sys: &System, law: &ForceLaw<f64>, frac: f64) -> Result<()> {
+    let t_end = sys.t_end(frac);
+    for id in ids {
+        match crate::bench::registry::parse(id, sys, law)?.built {
+            Arm::Map { rule, .. } => {
+                let n = t_end / rule.h_min(sys);
+                if !(n <= MAX_WINDOWS) {
+                    let n = large(n);
+                    return Err(Error::domain(
+                        "window",
+                        id,
+                        &format!("the span 0 .. {} t_coal could take up to {n} windows (limit {MAX_WINDOWS:.0e}); use a longer window or a smaller --frac", frac),
+                    ));
+                }
+                // scoring needs at least two windows (a growth exponent, a track fraction)
+                let h0 = rule.h(&sys.z0())?;
+                if !(2.0 * h0 <= t_end) {
+                    let h0 = large(h0);
+                    return Err(Error::domain(
+                        "window",
+                        id,
+                        &format!("one window from z0 is {h0} long, more than half the span 0 .. {t_end:.2}: scoring needs at least two windows; use a shorter window or a larger --frac"),
+                    ));
+                }
+            }
+            Arm::Rk45 { rtol } if rtol <= RK45_MIN_RTOL => {
+                return Err(Error::domain(
+                    "tolerance",
+                    format!("{id} ({rtol:e})"),
+                    &format!("RK45 needs rtol > {RK45_MIN_RTOL:e}"),
+                ))
+            }
+            Arm::Dop853 { rtol } if rtol <= MIN_RTOL => {
+                return Err(Error::domain(
+                    "tolerance",
+                    format!("{id} ({rtol:e})"),
+                    &format!("DOP853 needs rtol > {MIN_RTOL:.2e}"),
+                ))
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// A progress bar of `n` steps on stderr.
+fn progress(n: u64) -> ProgressBar {
+    let pb = ProgressBar::new(n);
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
+            .unwrap(),
+    );
+    pb
+}
+
+/// The truth at `rtol` and its own error (the phase difference at `t_end` from the solve at
+/// a 10x looser tolerance); two steps of `pb`.
+fn reference(
+    sys: &System,
+    law: &ForceLaw<f64>,
+    t_end: f64,
+    rtol: f64,
+    pb: &ProgressBar,
+) -> Result<(Truth, f64)> {
+    pb.set_message(format!("truth (DOP853, rtol {rtol:e})"));
+    let truth = Truth::solve(sys, law, t_end, rtol)?;
+    pb.inc(1);
+    pb.set_message("truth self-error (rtol 10x looser)");
+    let loose = Truth::solve(sys, law, t_end, rtol * 10.0)?;
+    let truth_err = (loose.phase_at(t_end)? - truth.phase_at(t_end)?).abs();
+    pb.inc(1);
+    Ok((truth, truth_err))
+}
+
+/// `sinfonia bench --frontier`: every point scored as the plain bench scores it and timed
+/// per whole inspiral on one thread (`bench::frontier`); the files first, then the table.
+fn run_frontier(a: &BenchArgs, ids: &[String], sys: &System, law: &ForceLaw<f64>) -> Result<()> {
+    let t_end = sys.t_end(a.frac);
+    let (arms, line) = frontier::split_ids(ids, sys, law)?;
+    let mut jobs: Vec<(String, Option<&str>)> = arms.into_iter().map(|id| (id, None)).collect();
+    jobs.extend(
+        line.iter()
+            .map(|&r| (frontier::dop853_id(r), Some(frontier::DOP853_ARM))),
+    );
+    let pool = frontier::timing_pool()?;
+    let pb = progress(jobs.len() as u64 + 2);
+    let (truth, truth_err) = reference(sys, law, t_end, a.rtol, &pb)?;
+    let mut points = Vec::with_capacity(jobs.len());
+    let mut failures = Vec::new();
+    for (id, arm) in &jobs {
+        pb.set_message(id.clone());
+        match frontier::run_point(id, *arm, sys, law, &truth, truth_err, a.frac, &pool) {
+            Ok(p) => points.push(p),
+            Err(e) => {
+                let (name, window) = match crate::bench::registry::parse(id, sys, law) {
+                    Ok(s) => (arm.map(str::to_string).unwrap_or(s.arm), s.window),
+                    Err(_) => (id.clone(), String::new()),
+                };
+                failures.push(format!("{id}: {e}"));
+                points.push(frontier::Point::failed(id, &name, &window, e.to_string()));
+            }
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    frontier::mark_front(&mut points, truth_err);
+    // the files first: a closed stdout must not lose them
+    if let Some(p) = &a.json {
+        let v = serde_json::to_string_pretty(&points).map_err(|e| Error::msg(e.to_string()))?;
+        atomic_write(p, v.as_bytes())?;
+    }
+    if let Some(p) = &a.png {
+        plot_frontier(p, &points, truth_err, a.frac)?;
+    }
+    for f in &failures {
+        eprintln!("sinfonia: frontier point failed: {f}");
+    }
+    outln!(
+        "SINFONIA frontier: nu = {}, r0 = {} M, span 0 .. {} t_coal = {:.2}; truth DOP853 rtol {:e}, self-error {:.2e} rad; {} points",
+        sys.nu,
+        sys.r0,
+        a.frac,
+        t_end,
+        a.rtol,
+        truth_err,
+        points.len()
+    )?;
+    out!("{}", frontier::table(&points))?;
+    let mut front: Vec<&frontier::Point> = points.iter().filter(|p| p.pareto).collect();
+    front.sort_by(|x, y| {
+        let k = |p: &frontier::Point| p.ms_per_inspiral.unwrap_or(f64::INFINITY);
+        k(x).total_cmp(&k(y))
+    });
+    let list: Vec<String> = front
+        .iter()
+        .map(|p| format!("{}@{}", p.arm, p.window))
+        .collect();
+    outln!("Pareto front, cheapest first: {}", list.join(", "))?;
+    if !failures.is_empty() {
+        return Err(Error::msg(format!(
+            "{} frontier point(s) failed",
+            failures.len()
+        )));
+    }
+    Ok(())
+}
+
+/// The frontier's figure: every point that ran, the DOP853 line, the front, the truth's
+/// own error.
+fn plot_frontier(path: &Path, points: &[frontier::Point], truth_err: f64, frac: f64) -> Result<()> {
+    let marks: Vec<plot::FrontierMark> = points
+        .iter()
+        .filter_map(|p| {
+            let (d, ms) = (p.dphi_rad?, p.ms_per_inspiral?);
+            let label = if p.family == "dop853" {
+                p.window.trim_start_matches("rtol ").to_string()
+            } else {
+                format!("{}@{}", p.arm, p.window)
+            };
+            Some(plot::FrontierMark {
+                label,
+                family: p.family.to_string(),
+                ms,
+                abs_dphi: d.abs(),
+                pareto: p.pareto,
+                lost: p.lost,
+            })
+        })
+        .collect();
+    plot::frontier(
+        path,
+        &marks,
+        truth_err,
+        &format!("Accuracy vs cost over 0 .. {frac} t_coal (one thread)"),
+    )
 }
 
 /// A learned bench id run over its seeds, with its network-off row.
