@@ -179,14 +179,23 @@ fn fmt_tick(v: f64) -> String {
 
 /// A tick on a log axis: `0.01` .. `1000` written out, other values as `1e-4`, `2e-9`.
 fn fmt_log_tick(v: f64) -> String {
-    let a = v.abs();
-    if (1e-2 * (1.0 - 1e-9)..1e4).contains(&a) {
+    if !(v.is_finite() && v > 0.0) {
+        return fmt_tick(v);
+    }
+    let k = v.log10();
+    let kr = k.round();
+    if (k - kr).abs() < 1e-6 {
+        // a decade
+        return if (-2.0..=3.0).contains(&kr) {
+            fmt_tick(10f64.powf(kr))
+        } else {
+            format!("1e{kr}")
+        };
+    }
+    if (1e-2..1e4).contains(&v) {
         fmt_tick(v)
-    } else if v.is_finite() && v != 0.0 {
-        let s = format!("{v:.1e}");
-        s.replace(".0e", "e")
     } else {
-        fmt_tick(v)
+        format!("{v:.1e}").replace(".0e", "e")
     }
 }
 
@@ -805,6 +814,15 @@ pub fn frontier(path: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
     crate::output::atomic_write_with(path, ".png", |tmp| draw_frontier(tmp, marks, floor, title))
 }
 
+/// A legend entry of [`frontier`], drawn in the side panel.
+enum Glyph {
+    Dashed(RGBColor),
+    Line(RGBAColor, u32),
+    LineDot(RGBColor),
+    Poly(RGBColor, Vec<(i32, i32)>),
+    Ring(RGBColor),
+}
+
 fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) -> Result<()> {
     let e = perr(tmp);
     let ok = |m: &&FrontierMark| {
@@ -814,14 +832,18 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
     let floor = (floor.is_finite() && floor > 0.0).then_some(floor);
     let (x0, x1) = range(pts.iter().map(|m| m.ms), true);
     let (y0, y1) = range(pts.iter().map(|m| m.abs_dphi).chain(floor), true);
-    // room for the markers and the labels: a third of a decade left, a decade right
-    let (x0, x1) = (x0 / 2.0, x1 * 8.0);
+    // room for the markers and their labels
+    let (x0, x1) = (x0 / 2.0, x1 * 3.0);
     let (y0, y1) = (y0 / 4.0, y1 * 4.0);
     register_font()?;
     let root = BitMapBackend::new(tmp, (FW, FH)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 26))
+    let body = root
+        .margin(12, 0, 0, 0)
+        .titled(title, ("sans-serif", 26))
+        .map_err(&e)?;
+    let (main, side) = body.split_horizontally(FW - 300);
+    let mut chart = ChartBuilder::on(&main)
         .margin(20)
         .x_label_area_size(65)
         .y_label_area_size(105)
@@ -838,7 +860,7 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(&e)?;
-    let small = ("sans-serif", 15).into_font();
+    let mut legend: Vec<(Glyph, String)> = Vec::new();
     if let Some(f) = floor {
         let c = RGBColor(120, 120, 120);
         chart
@@ -848,13 +870,8 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
                 6,
                 c.stroke_width(2),
             ))
-            .map_err(&e)?
-            .label(format!("truth's own error ({f:.1e} rad)"))
-            .legend(move |(x, y)| {
-                EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (8, 0)], c.stroke_width(2))
-                    + PathElement::new(vec![(13, 0), (20, 0)], c.stroke_width(2))
-            });
+            .map_err(&e)?;
+        legend.push((Glyph::Dashed(c), format!("truth's own error, {f:.1e} rad")));
     }
     // the front: a step line through its points, cheapest first
     let mut front: Vec<(f64, f64)> = pts
@@ -869,12 +886,11 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
             step.push((w[1].0, w[0].1));
             step.push(w[1]);
         }
-        let c = RGBColor(0, 0, 0).mix(0.55);
+        let c = RGBColor(0, 0, 0).mix(0.45);
         chart
-            .draw_series(LineSeries::new(step, c.stroke_width(3)))
-            .map_err(&e)?
-            .label("Pareto front (ringed)")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+            .draw_series(LineSeries::new(step, c.stroke_width(4)))
+            .map_err(&e)?;
+        legend.push((Glyph::Line(c, 4), "Pareto front (points ringed)".into()));
     }
     // the DOP853 line
     let line: Vec<&FrontierMark> = pts
@@ -889,35 +905,23 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
                 line.iter().map(|m| (m.ms, m.abs_dphi)),
                 c.stroke_width(2),
             ))
-            .map_err(&e)?
-            .label("DOP853, rtol as labelled")
-            .legend(move |(x, y)| {
-                EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (20, 0)], c.stroke_width(2))
-                    + Circle::new((10, 0), 4, c.filled())
-            });
-        let st = small.clone().color(&BLACK);
-        chart
-            .draw_series(line.iter().map(|m| {
-                EmptyElement::at((m.ms, m.abs_dphi))
-                    + Circle::new((0, 0), 4, c.filled())
-                    + Text::new(
-                        m.label.clone(),
-                        (-8, 8),
-                        st.clone().pos(Pos::new(HPos::Right, VPos::Top)),
-                    )
-            }))
             .map_err(&e)?;
+        chart
+            .draw_series(
+                line.iter()
+                    .map(|m| Circle::new((m.ms, m.abs_dphi), 4, c.filled())),
+            )
+            .map_err(&e)?;
+        legend.push((Glyph::LineDot(c), "DOP853, labelled by rtol".into()));
     }
-    // the arms, one legend entry per family present
+    // the arms by family
     let fams = frontier_families();
     let fam_of = |name: &str| {
         fams.iter()
             .find(|f| f.0 == name)
             .unwrap_or(fams.last().expect("families"))
     };
-    let mut seen: Vec<&str> = Vec::new();
-    for (name, legend, c, poly) in fams.iter() {
+    for (name, text, c, poly) in fams.iter() {
         let of: Vec<&FrontierMark> = pts
             .iter()
             .copied()
@@ -926,60 +930,149 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
         if of.is_empty() {
             continue;
         }
-        seen.push(name);
-        let (c, poly2) = (*c, poly.clone());
         chart
             .draw_series(of.iter().map(|m| {
                 EmptyElement::at((m.ms, m.abs_dphi)) + Polygon::new(poly.clone(), c.filled())
             }))
-            .map_err(&e)?
-            .label(*legend)
-            .legend(move |(x, y)| {
-                EmptyElement::at((x + 10, y)) + Polygon::new(poly2.clone(), c.filled())
-            });
+            .map_err(&e)?;
+        legend.push((Glyph::Poly(*c, poly.clone()), text.to_string()));
     }
-    let lost: Vec<&FrontierMark> = pts.iter().copied().filter(|m| m.lost).collect();
-    if !lost.is_empty() {
-        let c = RGBColor(120, 120, 120);
-        let st = small.clone().color(&c);
+    let grey = RGBColor(120, 120, 120);
+    if pts.iter().any(|m| m.lost) {
         chart
-            .draw_series(lost.iter().map(|m| {
-                EmptyElement::at((m.ms, m.abs_dphi))
-                    + Circle::new((0, 0), 7, c.stroke_width(2))
-                    + Text::new(format!("{} (lost)", m.label), (10, -4), st.clone())
-            }))
-            .map_err(&e)?
-            .label("track lost (not a result)")
-            .legend(move |(x, y)| Circle::new((x + 10, y), 6, c.stroke_width(2)));
+            .draw_series(
+                pts.iter()
+                    .filter(|m| m.lost)
+                    .map(|m| Circle::new((m.ms, m.abs_dphi), 7, grey.stroke_width(2))),
+            )
+            .map_err(&e)?;
+        legend.push((Glyph::Ring(grey), "track lost (not a result)".into()));
     }
-    // ring and label the front's arms
-    let st = small.color(&BLACK);
+    // ring the front
     chart
         .draw_series(
             pts.iter()
-                .filter(|m| m.pareto && !m.lost && m.family != "dop853")
-                .map(|m| {
-                    EmptyElement::at((m.ms, m.abs_dphi))
-                        + Circle::new((0, 0), 11, BLACK.stroke_width(2))
-                        + Text::new(m.label.clone(), (12, 2), st.clone())
-                }),
+                .filter(|m| m.pareto && !m.lost)
+                .map(|m| Circle::new((m.ms, m.abs_dphi), 11, BLACK.stroke_width(2))),
         )
         .map_err(&e)?;
+
+    // Labels, placed greedily without overlap (a label that finds no free place beside its
+    // point is left out): the DOP853 tolerances, the front, the lost points, then the
+    // other arms from the most accurate.
+    let font = TextStyle::from(("sans-serif", 14).into_font());
+    let (prx, pry) = chart.plotting_area().get_pixel_range();
+    let mut taken: Vec<[i32; 4]> = pts
+        .iter()
+        .map(|m| {
+            let (x, y) = chart.backend_coord(&(m.ms, m.abs_dphi));
+            [x - 8, y - 8, x + 8, y + 8]
+        })
+        .collect();
+    let overlaps =
+        |a: &[i32; 4], b: &[i32; 4]| a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
+    let rank = |m: &FrontierMark| {
+        if m.family == "dop853" {
+            0
+        } else if m.pareto && !m.lost {
+            1
+        } else if m.lost {
+            2
+        } else {
+            3
+        }
+    };
+    let mut order: Vec<&FrontierMark> = pts.clone();
+    order.sort_by(|a, b| {
+        rank(a)
+            .cmp(&rank(b))
+            .then(a.abs_dphi.total_cmp(&b.abs_dphi))
+    });
+    // (point, pixel offset, text, colour)
+    type Placed = ((f64, f64), (i32, i32), String, RGBColor);
+    let mut texts: Vec<Placed> = Vec::new();
+    for m in order {
+        let text = if m.lost {
+            format!("{} (lost)", m.label)
+        } else {
+            m.label.clone()
+        };
+        let (tw, th) = main.estimate_text_size(&text, &font).map_err(&e)?;
+        let (tw, th) = (tw as i32, th as i32);
+        let (x, y) = chart.backend_coord(&(m.ms, m.abs_dphi));
+        let r = if m.pareto { 15 } else { 13 };
+        let (right, left) = ((r, -th / 2), (-r - tw, -th / 2));
+        // the DOP853 line runs down to the right and the front's steps leave each point to
+        // the right: its labels go left first
+        let (first, second) = if m.family == "dop853" {
+            (left, right)
+        } else {
+            (right, left)
+        };
+        let spots = [
+            first,
+            second,
+            (-tw / 2, -r - th),
+            (-tw / 2, r),
+            (r - 4, -r - th + 4),
+            (r - 4, r - 4),
+            (-r - tw + 4, -r - th + 4),
+            (-r - tw + 4, r - 4),
+        ];
+        for (dx, dy) in spots {
+            let b = [x + dx, y + dy, x + dx + tw, y + dy + th];
+            let inside =
+                b[0] >= prx.start && b[2] <= prx.end && b[1] >= pry.start && b[3] <= pry.end;
+            if inside && !taken.iter().any(|t| overlaps(t, &b)) {
+                taken.push(b);
+                let c = if m.lost { grey } else { BLACK };
+                texts.push(((m.ms, m.abs_dphi), (dx, dy), text, c));
+                break;
+            }
+        }
+    }
     chart
-        .draw_series(
-            pts.iter()
-                .filter(|m| m.pareto && m.family == "dop853")
-                .map(|m| Circle::new((m.ms, m.abs_dphi), 9, BLACK.stroke_width(2))),
-        )
+        .draw_series(texts.iter().map(|(p, off, text, c)| {
+            EmptyElement::at(*p) + Text::new(text.clone(), *off, font.clone().color(c))
+        }))
         .map_err(&e)?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 17))
-        .draw()
+
+    // the legend, beside the axes
+    let lf = TextStyle::from(("sans-serif", 17).into_font());
+    let (x, mut y) = (15, 60);
+    for (g, text) in &legend {
+        let at = EmptyElement::at((x, y));
+        match g {
+            Glyph::Dashed(c) => side
+                .draw(
+                    &(at + PathElement::new(vec![(0, 0), (9, 0)], c.stroke_width(2))
+                        + PathElement::new(vec![(15, 0), (24, 0)], c.stroke_width(2))),
+                )
+                .map_err(&e)?,
+            Glyph::Line(c, w) => side
+                .draw(&(at + PathElement::new(vec![(0, 0), (24, 0)], c.stroke_width(*w))))
+                .map_err(&e)?,
+            Glyph::LineDot(c) => side
+                .draw(
+                    &(at + PathElement::new(vec![(0, 0), (24, 0)], c.stroke_width(2))
+                        + Circle::new((12, 0), 4, c.filled())),
+                )
+                .map_err(&e)?,
+            Glyph::Poly(c, poly) => side
+                .draw(&(EmptyElement::at((x + 12, y)) + Polygon::new(poly.clone(), c.filled())))
+                .map_err(&e)?,
+            Glyph::Ring(c) => side
+                .draw(&Circle::new((x + 12, y), 7, c.stroke_width(2)))
+                .map_err(&e)?,
+        }
+        side.draw(&Text::new(
+            text.clone(),
+            (x + 36, y),
+            lf.clone().pos(Pos::new(HPos::Left, VPos::Center)),
+        ))
         .map_err(&e)?;
+        y += 30;
+    }
     root.present().map_err(&e)?;
     Ok(())
 }
