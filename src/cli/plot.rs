@@ -806,9 +806,11 @@ fn frontier_families() -> Vec<MarkerFamily> {
 
 /// The accuracy–cost frontier on log–log axes: x the wall time per inspiral (ms), y
 /// `|dphi|` (rad). Arms are markers coloured and shaped by family (a black ring on the
-/// Pareto front, the front's arms labelled), the `dop853` points one connected line
-/// labelled by their tolerances, the front a step line, the truth's own error `floor` a
-/// dashed line (0 or non-finite: none). Non-finite or non-positive points are skipped.
+/// Pareto front), the `dop853` points one connected line labelled by their tolerances, the
+/// front a step line, the truth's own error `floor` a dashed line (0 or non-finite: none),
+/// the legend beside the axes. Every point is labelled where its label finds a free place
+/// (the DOP853 tolerances first, then the front, the lost points, the other arms from the
+/// most accurate). Non-finite or non-positive points are skipped.
 pub fn frontier(path: &Path, marks: &[FrontierMark], floor: f64, title: &str) -> Result<()> {
     crate::output::check_writable(path)?;
     crate::output::atomic_write_with(path, ".png", |tmp| draw_frontier(tmp, marks, floor, title))
