@@ -859,7 +859,7 @@ fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) ->
         .y_label_formatter(&|v| fmt_log_tick(*v))
         .label_style(("sans-serif", 18))
         .axis_desc_style(("sans-serif", 22))
-        .light_line_style(RGBColor(235, 235, 235))
+        .light_line_style(TRANSPARENT)
         .draw()
         .map_err(&e)?;
     let mut legend: Vec<(Glyph, String)> = Vec::new();
