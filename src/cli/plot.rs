@@ -4,6 +4,7 @@
 
 use crate::error::{Error, Result};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 const W: u32 = 1000;
@@ -173,6 +174,28 @@ fn fmt_tick(v: f64) -> String {
         let s = format!("{v:.4}");
         let s = s.trim_end_matches('0').trim_end_matches('.');
         s.to_string()
+    }
+}
+
+/// A tick on a log axis: `0.01` .. `1000` written out, other values as `1e-4`, `2e-9`.
+fn fmt_log_tick(v: f64) -> String {
+    if !(v.is_finite() && v > 0.0) {
+        return fmt_tick(v);
+    }
+    let k = v.log10();
+    let kr = k.round();
+    if (k - kr).abs() < 1e-6 {
+        // a decade
+        return if (-2.0..=3.0).contains(&kr) {
+            fmt_tick(10f64.powf(kr))
+        } else {
+            format!("1e{kr}")
+        };
+    }
+    if (1e-2..1e4).contains(&v) {
+        fmt_tick(v)
+    } else {
+        format!("{v:.1e}").replace(".0e", "e")
     }
 }
 
@@ -669,6 +692,388 @@ fn draw_lines(
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(&e)?;
         body!(chart, y0, y1);
+    }
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// One point of [`frontier`].
+#[derive(Clone, Debug)]
+pub struct FrontierMark {
+    /// Text beside the point where it is labelled (the DOP853 line's tolerances, the arms
+    /// on the front).
+    pub label: String,
+    /// `j2`, `j1`, `j2k`, `rk4/slim4`, `rk45`, `nn` (learned), `dop853` (drawn as the
+    /// connected line, in the given order); anything else is drawn grey as `other`.
+    pub family: String,
+    /// Cost: wall time per whole inspiral (ms).
+    pub ms: f64,
+    /// `|dphi|` at the span end (rad).
+    pub abs_dphi: f64,
+    pub pareto: bool,
+    /// Track lost: drawn hollow and grey, never on the front.
+    pub lost: bool,
+}
+
+/// Size of the frontier figure (more room than the others: many labelled points).
+const FW: u32 = 1300;
+const FH: u32 = 900;
+
+/// A marker family of [`frontier`]: name, legend text, colour, polygon (pixel offsets).
+type MarkerFamily = (&'static str, &'static str, RGBColor, Vec<(i32, i32)>);
+
+/// The marker families of [`frontier`].
+fn frontier_families() -> Vec<MarkerFamily> {
+    let ngon = |n: usize, r: f64, phase: f64| -> Vec<(i32, i32)> {
+        (0..n)
+            .map(|k| {
+                let a = phase + 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                ((r * a.cos()).round() as i32, (r * a.sin()).round() as i32)
+            })
+            .collect()
+    };
+    let plus = |a: i32, b: i32| -> Vec<(i32, i32)> {
+        vec![
+            (-b, -a),
+            (b, -a),
+            (b, -b),
+            (a, -b),
+            (a, b),
+            (b, b),
+            (b, a),
+            (-b, a),
+            (-b, b),
+            (-a, b),
+            (-a, -b),
+            (-b, -b),
+        ]
+    };
+    let x: Vec<(i32, i32)> = {
+        // the plus rotated by 45 degrees
+        let c = std::f64::consts::FRAC_1_SQRT_2;
+        plus(8, 2)
+            .into_iter()
+            .map(|(u, v)| {
+                let (u, v) = (u as f64, v as f64);
+                ((c * (u - v)).round() as i32, (c * (u + v)).round() as i32)
+            })
+            .collect()
+    };
+    vec![
+        (
+            "j2",
+            "J2 (Magnusian)",
+            RGBColor(31, 119, 180),
+            ngon(20, 6.5, 0.0),
+        ),
+        (
+            "j1",
+            "J1 (Taylor)",
+            RGBColor(255, 127, 14),
+            vec![(-6, -6), (6, -6), (6, 6), (-6, 6)],
+        ),
+        (
+            "j2k",
+            "J2K (EDMD)",
+            RGBColor(44, 160, 44),
+            ngon(3, 8.0, -std::f64::consts::FRAC_PI_2),
+        ),
+        (
+            "rk4/slim4",
+            "RK4 / Slim4 (fixed step)",
+            RGBColor(214, 39, 40),
+            x,
+        ),
+        (
+            "rk45",
+            "RK45 (adaptive)",
+            RGBColor(148, 103, 189),
+            ngon(4, 8.0, 0.0),
+        ),
+        (
+            "nn",
+            "learned (nn-*)",
+            RGBColor(227, 119, 194),
+            ngon(10, 8.0, -std::f64::consts::FRAC_PI_2)
+                .into_iter()
+                .enumerate()
+                .map(|(k, (u, v))| if k % 2 == 1 { (u / 2, v / 2) } else { (u, v) })
+                .collect(),
+        ),
+        ("other", "other", RGBColor(110, 110, 110), ngon(6, 6.5, 0.0)),
+    ]
+}
+
+/// The accuracy–cost frontier on log–log axes: x the wall time per inspiral (ms), y
+/// `|dphi|` (rad). Arms are markers coloured and shaped by family (a black ring on the
+/// Pareto front), the `dop853` points one connected line labelled by their tolerances, the
+/// front a step line, the truth's own error `floor` a dashed line (0 or non-finite: none),
+/// the legend beside the axes. Every point is labelled where its label finds a free place
+/// (the DOP853 tolerances first, then the front, the lost points, the other arms from the
+/// most accurate). Non-finite or non-positive points are skipped.
+pub fn frontier(path: &Path, marks: &[FrontierMark], floor: f64, title: &str) -> Result<()> {
+    crate::output::check_writable(path)?;
+    crate::output::atomic_write_with(path, ".png", |tmp| draw_frontier(tmp, marks, floor, title))
+}
+
+/// A legend entry of [`frontier`], drawn in the side panel.
+enum Glyph {
+    Dashed(RGBColor),
+    Line(RGBAColor, u32),
+    LineDot(RGBColor),
+    Poly(RGBColor, Vec<(i32, i32)>),
+    Ring(RGBColor),
+}
+
+fn draw_frontier(tmp: &Path, marks: &[FrontierMark], floor: f64, title: &str) -> Result<()> {
+    let e = perr(tmp);
+    let ok = |m: &&FrontierMark| {
+        m.ms.is_finite() && m.ms > 0.0 && m.abs_dphi.is_finite() && m.abs_dphi > 0.0
+    };
+    let pts: Vec<&FrontierMark> = marks.iter().filter(ok).collect();
+    let floor = (floor.is_finite() && floor > 0.0).then_some(floor);
+    let (x0, x1) = range(pts.iter().map(|m| m.ms), true);
+    let (y0, y1) = range(pts.iter().map(|m| m.abs_dphi).chain(floor), true);
+    // room for the markers and their labels
+    let (x0, x1) = (x0 / 2.0, x1 * 3.0);
+    let (y0, y1) = (y0 / 4.0, y1 * 4.0);
+    register_font()?;
+    let root = BitMapBackend::new(tmp, (FW, FH)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let body = root
+        .margin(12, 0, 0, 0)
+        .titled(title, ("sans-serif", 26))
+        .map_err(&e)?;
+    let (main, side) = body.split_horizontally(FW - 300);
+    let mut chart = ChartBuilder::on(&main)
+        .margin(20)
+        .x_label_area_size(65)
+        .y_label_area_size(105)
+        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("wall time per whole inspiral [ms] (one thread)")
+        .y_desc("|dphi| at the end of the span [rad]")
+        .x_label_formatter(&|v| fmt_log_tick(*v))
+        .y_label_formatter(&|v| fmt_log_tick(*v))
+        .label_style(("sans-serif", 18))
+        .axis_desc_style(("sans-serif", 22))
+        .light_line_style(TRANSPARENT)
+        .draw()
+        .map_err(&e)?;
+    let mut legend: Vec<(Glyph, String)> = Vec::new();
+    if let Some(f) = floor {
+        let c = RGBColor(120, 120, 120);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0, f), (x1, f)],
+                10,
+                6,
+                c.stroke_width(2),
+            ))
+            .map_err(&e)?;
+        legend.push((Glyph::Dashed(c), format!("truth's own error, {f:.1e} rad")));
+    }
+    // the front: a step line through its points, cheapest first
+    let mut front: Vec<(f64, f64)> = pts
+        .iter()
+        .filter(|m| m.pareto && !m.lost)
+        .map(|m| (m.ms, m.abs_dphi))
+        .collect();
+    front.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if !front.is_empty() {
+        let mut step = vec![front[0]];
+        for w in front.windows(2) {
+            step.push((w[1].0, w[0].1));
+            step.push(w[1]);
+        }
+        let c = RGBColor(0, 0, 0).mix(0.45);
+        chart
+            .draw_series(LineSeries::new(step, c.stroke_width(4)))
+            .map_err(&e)?;
+        legend.push((Glyph::Line(c, 4), "Pareto front (points ringed)".into()));
+    }
+    // the DOP853 line
+    let line: Vec<&FrontierMark> = pts
+        .iter()
+        .copied()
+        .filter(|m| m.family == "dop853")
+        .collect();
+    if !line.is_empty() {
+        let c = RGBColor(0, 0, 0);
+        chart
+            .draw_series(LineSeries::new(
+                line.iter().map(|m| (m.ms, m.abs_dphi)),
+                c.stroke_width(2),
+            ))
+            .map_err(&e)?;
+        chart
+            .draw_series(
+                line.iter()
+                    .map(|m| Circle::new((m.ms, m.abs_dphi), 4, c.filled())),
+            )
+            .map_err(&e)?;
+        legend.push((Glyph::LineDot(c), "DOP853, labelled by rtol".into()));
+    }
+    // the arms by family
+    let fams = frontier_families();
+    let fam_of = |name: &str| {
+        fams.iter()
+            .find(|f| f.0 == name)
+            .unwrap_or(fams.last().expect("families"))
+    };
+    for (name, text, c, poly) in fams.iter() {
+        let of: Vec<&FrontierMark> = pts
+            .iter()
+            .copied()
+            .filter(|m| m.family != "dop853" && !m.lost && fam_of(&m.family).0 == *name)
+            .collect();
+        if of.is_empty() {
+            continue;
+        }
+        chart
+            .draw_series(of.iter().map(|m| {
+                EmptyElement::at((m.ms, m.abs_dphi)) + Polygon::new(poly.clone(), c.filled())
+            }))
+            .map_err(&e)?;
+        legend.push((Glyph::Poly(*c, poly.clone()), text.to_string()));
+    }
+    let grey = RGBColor(120, 120, 120);
+    if pts.iter().any(|m| m.lost) {
+        chart
+            .draw_series(
+                pts.iter()
+                    .filter(|m| m.lost)
+                    .map(|m| Circle::new((m.ms, m.abs_dphi), 7, grey.stroke_width(2))),
+            )
+            .map_err(&e)?;
+        legend.push((Glyph::Ring(grey), "track lost (not a result)".into()));
+    }
+    // ring the front
+    chart
+        .draw_series(
+            pts.iter()
+                .filter(|m| m.pareto && !m.lost)
+                .map(|m| Circle::new((m.ms, m.abs_dphi), 11, BLACK.stroke_width(2))),
+        )
+        .map_err(&e)?;
+
+    // Labels, placed greedily without overlap (a label that finds no free place beside its
+    // point is left out): the DOP853 tolerances, the front, the lost points, then the
+    // other arms from the most accurate.
+    let font = TextStyle::from(("sans-serif", 14).into_font());
+    let (prx, pry) = chart.plotting_area().get_pixel_range();
+    let mut taken: Vec<[i32; 4]> = pts
+        .iter()
+        .map(|m| {
+            let (x, y) = chart.backend_coord(&(m.ms, m.abs_dphi));
+            [x - 8, y - 8, x + 8, y + 8]
+        })
+        .collect();
+    let overlaps =
+        |a: &[i32; 4], b: &[i32; 4]| a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3];
+    let rank = |m: &FrontierMark| {
+        if m.family == "dop853" {
+            0
+        } else if m.pareto && !m.lost {
+            1
+        } else if m.lost {
+            2
+        } else {
+            3
+        }
+    };
+    let mut order: Vec<&FrontierMark> = pts.clone();
+    order.sort_by(|a, b| {
+        rank(a)
+            .cmp(&rank(b))
+            .then(a.abs_dphi.total_cmp(&b.abs_dphi))
+    });
+    // (point, pixel offset, text, colour)
+    type Placed = ((f64, f64), (i32, i32), String, RGBColor);
+    let mut texts: Vec<Placed> = Vec::new();
+    for m in order {
+        let text = if m.lost {
+            format!("{} (lost)", m.label)
+        } else {
+            m.label.clone()
+        };
+        let (tw, th) = main.estimate_text_size(&text, &font).map_err(&e)?;
+        let (tw, th) = (tw as i32, th as i32);
+        let (x, y) = chart.backend_coord(&(m.ms, m.abs_dphi));
+        let r = if m.pareto { 15 } else { 13 };
+        let (right, left) = ((r, -th / 2), (-r - tw, -th / 2));
+        // the DOP853 line runs down to the right and the front's steps leave each point to
+        // the right: its labels go left first
+        let (first, second) = if m.family == "dop853" {
+            (left, right)
+        } else {
+            (right, left)
+        };
+        let spots = [
+            first,
+            second,
+            (-tw / 2, -r - th),
+            (-tw / 2, r),
+            (r - 4, -r - th + 4),
+            (r - 4, r - 4),
+            (-r - tw + 4, -r - th + 4),
+            (-r - tw + 4, r - 4),
+        ];
+        for (dx, dy) in spots {
+            let b = [x + dx, y + dy, x + dx + tw, y + dy + th];
+            let inside =
+                b[0] >= prx.start && b[2] <= prx.end && b[1] >= pry.start && b[3] <= pry.end;
+            if inside && !taken.iter().any(|t| overlaps(t, &b)) {
+                taken.push(b);
+                let c = if m.lost { grey } else { BLACK };
+                texts.push(((m.ms, m.abs_dphi), (dx, dy), text, c));
+                break;
+            }
+        }
+    }
+    chart
+        .draw_series(texts.iter().map(|(p, off, text, c)| {
+            EmptyElement::at(*p) + Text::new(text.clone(), *off, font.clone().color(c))
+        }))
+        .map_err(&e)?;
+
+    // the legend, beside the axes
+    let lf = TextStyle::from(("sans-serif", 17).into_font());
+    let (x, mut y) = (15, 60);
+    for (g, text) in &legend {
+        let at = EmptyElement::at((x, y));
+        match g {
+            Glyph::Dashed(c) => side
+                .draw(
+                    &(at + PathElement::new(vec![(0, 0), (9, 0)], c.stroke_width(2))
+                        + PathElement::new(vec![(15, 0), (24, 0)], c.stroke_width(2))),
+                )
+                .map_err(&e)?,
+            Glyph::Line(c, w) => side
+                .draw(&(at + PathElement::new(vec![(0, 0), (24, 0)], c.stroke_width(*w))))
+                .map_err(&e)?,
+            Glyph::LineDot(c) => side
+                .draw(
+                    &(at + PathElement::new(vec![(0, 0), (24, 0)], c.stroke_width(2))
+                        + Circle::new((12, 0), 4, c.filled())),
+                )
+                .map_err(&e)?,
+            Glyph::Poly(c, poly) => side
+                .draw(&(EmptyElement::at((x + 12, y)) + Polygon::new(poly.clone(), c.filled())))
+                .map_err(&e)?,
+            Glyph::Ring(c) => side
+                .draw(&Circle::new((x + 12, y), 7, c.stroke_width(2)))
+                .map_err(&e)?,
+        }
+        side.draw(&Text::new(
+            text.clone(),
+            (x + 36, y),
+            lf.clone().pos(Pos::new(HPos::Left, VPos::Center)),
+        ))
+        .map_err(&e)?;
+        y += 30;
     }
     root.present().map_err(&e)?;
     Ok(())
@@ -1515,6 +1920,57 @@ mod tests {
         }];
         assert!(lines(&d.join("bad.png"), &bad, "x", "y", "t", false).is_err());
         assert!(lines(&d.join("no/such/l.png"), &s, "x", "y", "t", false).is_err());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn frontier_renders() {
+        let d = dir("frontier");
+        let m = |label: &str, family: &str, ms: f64, abs_dphi: f64, pareto: bool, lost: bool| {
+            FrontierMark {
+                label: label.into(),
+                family: family.into(),
+                ms,
+                abs_dphi,
+                pareto,
+                lost,
+            }
+        };
+        let marks = vec![
+            m("rk4@isco", "rk4/slim4", 9.0, 113.0, true, false),
+            m("j2-single+proj@isco", "j2", 190.0, 6e-8, true, false),
+            m("j1-taylor7@isco", "j1", 146.0, 6.6e-3, false, false),
+            m("j2k-d8+proj@isco", "j2k", 310.0, 4.3e-9, false, false),
+            m("rk45@rtol 1e-12", "rk45", 170.0, 1.8e-4, false, false),
+            m("nn-j2-res@orbit", "nn", 150.0, 2e-8, false, false),
+            m("mystery@isco", "brand-new", 50.0, 1e-3, false, false),
+            m("j2k-identity@isco", "j2k", 16.0, 2.5e3, false, true),
+            m("1e-8", "dop853", 20.0, 1e-3, true, false),
+            m("1e-10", "dop853", 45.0, 3e-6, true, false),
+            m("1e-13", "dop853", 130.0, 4e-8, false, false),
+            // skipped, never a panic
+            m("nan", "j2", f64::NAN, 1.0, false, false),
+            m("zero", "j2", 1.0, 0.0, true, false),
+            m("neg", "j2", -1.0, 1.0, false, false),
+        ];
+        let p = d.join("frontier.png");
+        frontier(&p, &marks, 4.17e-8, "frontier").unwrap();
+        check_png(&p);
+        let dec = png::Decoder::new(std::fs::File::open(&p).unwrap());
+        let info = dec.read_info().unwrap().info().clone();
+        assert_eq!((info.width, info.height), (FW, FH));
+        // degenerate sets draw too
+        frontier(&d.join("empty.png"), &[], f64::NAN, "empty").unwrap();
+        frontier(&d.join("one.png"), &marks[..1], 0.0, "one").unwrap();
+        frontier(&d.join("lost.png"), &marks[7..8], 1e-8, "lost only").unwrap();
+        // bad paths are errors
+        assert!(frontier(&d.join("no/such/f.png"), &marks, 0.0, "t").is_err());
+        assert!(frontier(&d, &marks, 0.0, "t").is_err());
+        assert_eq!(fmt_log_tick(1e-4), "1e-4");
+        assert_eq!(fmt_log_tick(0.01), "0.01");
+        assert_eq!(fmt_log_tick(100.0), "100");
+        assert_eq!(fmt_log_tick(2e-9), "2e-9");
+        assert_eq!(fmt_log_tick(1e5), "1e5");
         let _ = std::fs::remove_dir_all(&d);
     }
 }
