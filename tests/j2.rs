@@ -424,7 +424,8 @@ fn projection_lands_on_its_targets() {
 fn target_arcs_ordered_in_accuracy() {
     // The flux targets (dE, dL) of j2-exp1+proj on the three arcs against the true change of
     // the window, E(Phi_true(z)) - E(z) (DOP853 at rtol 1e-14; its floor measured against
-    // rtol 1e-13). Start arc (first order) worse than the midpoint arc worse than the own arc.
+    // rtol 1e-13). Start arc (first order) worse than the midpoint arc worse than the own arc
+    // worse than the Picard arc (the own arc after one Picard iteration: issue 16).
     let (sys, law, z) = setup();
     let t = t_orb(&z).unwrap();
     for (label, h) in [
@@ -439,7 +440,7 @@ fn target_arcs_ordered_in_accuracy() {
             .abs()
             .max((ang_mom(&end) - ang_mom(&end13)).abs())
             .max(2.0 * f64::EPSILON);
-        let errs: Vec<f64> = ["start", "mid", "own"]
+        let errs: Vec<f64> = ["start", "mid", "own", "picard"]
             .iter()
             .map(|arc| {
                 let w = arm(&format!("j2-exp1:arc={arc}+proj"), law)
@@ -450,12 +451,12 @@ fn target_arcs_ordered_in_accuracy() {
             })
             .collect();
         eprintln!(
-            "{label}: true dE {te:.6e}, dL {tl:.6e} (truth floor {floor:.1e}); target errors: start {:.2e}, midpoint {:.2e}, own {:.2e}",
-            errs[0], errs[1], errs[2]
+            "{label}: true dE {te:.6e}, dL {tl:.6e} (truth floor {floor:.1e}); target errors: start {:.2e}, midpoint {:.2e}, own {:.2e}, picard {:.2e}",
+            errs[0], errs[1], errs[2], errs[3]
         );
         if h == sys.t_isco {
             // the midpoint and own arcs are both at the truth's floor; the start arc is not
-            assert!(errs[1] <= 2.0 * floor && errs[2] <= 2.0 * floor);
+            assert!(errs[1] <= 2.0 * floor && errs[2] <= 2.0 * floor && errs[3] <= 2.0 * floor);
             assert!(errs[0] > 1e3 * floor);
         } else {
             assert!(
@@ -463,6 +464,10 @@ fn target_arcs_ordered_in_accuracy() {
                 "{label}: {errs:?}"
             );
             assert!(errs[2] > 10.0 * floor);
+            // measured: own / picard = 86 at 1/4 orbit (picard at the truth's floor), 2600
+            // at one orbit
+            let gain = if h == t { 500.0 } else { 20.0 };
+            assert!(errs[2] > gain * errs[3], "{label}: {errs:?}");
         }
     }
 }

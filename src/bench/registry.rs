@@ -56,6 +56,16 @@ pub const DEFAULT_BENCH: &[&str] = &[
     "j2-omega2@orbit",
     "j2-omega2@2orbit",
     "j2-omega2@4orbit",
+    // the shell projection on orbit-long windows: the own arc's flux targets (off by 2e-6
+    // relative per orbit) against the Picard arc's (issue 16, examples/projection_study.rs)
+    "j2-exp+proj@orbit",
+    "j2-omega2+proj@orbit",
+    "j2-exp:arc=picard+proj@orbit",
+    "j2-omega2:arc=picard+proj@orbit",
+    "j2-omega2:arc=picard,per-orbit=8+proj@orbit",
+    "j2-omega2:arc=picard+proj@0.5orbit",
+    "j2-omega2:arc=picard,per-orbit=8+proj@0.5orbit",
+    "j2-omega2:arc=picard,per-orbit=8+proj@0.25orbit",
     "j1-taylor5@isco",
     "j1-taylor5+proj@isco",
     "j1-taylor7@isco",

@@ -67,6 +67,13 @@ pub enum Arc {
     Midpoint,
     /// The Kepler arc from z alone `s -> PhiK_s(z)` (first order).
     Start,
+    /// The own arc improved by one Picard iteration in the interaction picture: `s ->
+    /// PhiK_s(z + int_0^s A(z + chi1(z, sigma), sigma) dsigma)`, the field pulled back at the
+    /// own arc's nodes and integrated by the rule's collocation matrix (`arc=picard`). The
+    /// own arc misses the perturbation's second order: over one orbit its targets are off by
+    /// 2e-6 relative, growing as h^5 (examples/projection_study.rs), which is what fails
+    /// the per-orbit projection.
+    Picard,
 }
 
 /// Number of Gauss nodes for a window: `max(min, ceil(per_orbit * h / T_orb))`, or fixed.
@@ -123,7 +130,7 @@ impl J2<f64> {
     ///
     /// Options for convergence studies follow a colon, comma-separated: `mid=K` (K midpoint
     /// sub-steps), `rk4=K` (K RK4 sub-steps), `rk4-per-orbit=X`, `tol=X` (converged to X), `nodes=N` (fixed
-    /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start` (projection arc);
+    /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start|picard` (projection arc);
     /// e.g. `j2-exp:rk4=2,nodes=24+proj`.
     pub fn from_id(id: &str, law: ForceLaw<f64>) -> Result<Self> {
         // `+proj` (or `+lzproj`: the angular momentum alone) may stand before or after the
@@ -148,7 +155,7 @@ impl J2<f64> {
         m.lz_only = lz;
         for opt in opts.split(',').filter(|s| !s.is_empty()) {
             let bad = || {
-                Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start")
+                Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start|picard")
             };
             let (k, v) = opt.split_once('=').ok_or_else(bad)?;
             let count = || {
@@ -184,6 +191,7 @@ impl J2<f64> {
                         "own" => Arc::Own,
                         "mid" => Arc::Midpoint,
                         "start" => Arc::Start,
+                        "picard" => Arc::Picard,
                         _ => return Err(bad()),
                     };
                     if m.proj.is_none() {
@@ -522,17 +530,32 @@ impl<T: Real> J2<T> {
             (z[2] + u[2]) * 0.5,
             (z[3] + u[3]) * 0.5,
         ];
+        let own = |k: usize, a: &[[T; 4]]| {
+            let mut p = *z;
+            for (j, aj) in a.iter().enumerate() {
+                p = axpy(&p, h * rule.s(k, j), aj);
+            }
+            p
+        };
+        // the Picard arc: the field pulled back at the own arc's nodes
+        let a2: Vec<[T; 4]> = if arc == Arc::Picard {
+            let law = &self.law;
+            (0..rule.n())
+                .map(|k| {
+                    let g = CHI.with(|c| c.borrow().get(k).copied());
+                    pullback_from(&own(k, a), h * rule.nodes[k], g, |q| law.field(q))
+                        .map(|(_, v, _)| v)
+                })
+                .collect::<Result<_>>()?
+        } else {
+            Vec::new()
+        };
         for k in 0..rule.n() {
             let base = match arc {
                 Arc::Start => *z,
                 Arc::Midpoint => mid,
-                Arc::Own => {
-                    let mut p = *z;
-                    for (j, aj) in a.iter().enumerate() {
-                        p = axpy(&p, h * rule.s(k, j), aj);
-                    }
-                    p
-                }
+                Arc::Own => own(k, a),
+                Arc::Picard => own(k, &a2),
             };
             let g = CHI.with(|c| c.borrow().get(k).copied());
             let (q, _) = flow_chi_from(&base, h * rule.nodes[k], g)?;
@@ -572,7 +595,8 @@ impl<T: Real> WindowMap<T> for J2<T> {
         match self.proj {
             None => Ok(w),
             Some(arc) => {
-                if arc == Arc::Own && a.is_empty() && self.residual.is_some() {
+                if matches!(arc, Arc::Own | Arc::Picard) && a.is_empty() && self.residual.is_some()
+                {
                     // a learned generator with no analytic part: the own arc of chi1 (the
                     // V = 0 control keeps the Kepler arc from z, SPEC 4)
                     a = self.a_nodes(z, h, &rule)?;
