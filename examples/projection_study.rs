@@ -7,7 +7,8 @@
 //! error of each chain against the truth, and the median relative error of the map's own
 //! targets against the true ones, separate the targets from the projection's geometry.
 //!
-//! `cargo run --release --example projection_study [-- ARM]` (default `j2-exp`).
+//! `cargo run --release --example projection_study [-- ARM [PICARD]]` (default `j2-exp`,
+//! `picard`; `picard2` for two iterations).
 use sinfonia::bench::registry::{self, Arm};
 use sinfonia::error::Result;
 use sinfonia::integrators::truth::{one_window, Truth};
@@ -22,6 +23,8 @@ fn wrap(x: f64) -> f64 {
 
 fn main() -> Result<()> {
     let arm = std::env::args().nth(1).unwrap_or_else(|| "j2-exp".into());
+    // the Picard column's arc: picard (one iteration, default), picard2, picard3
+    let pic = std::env::args().nth(2).unwrap_or_else(|| "picard".into());
     let sys = System::paper();
     let law = sys.vacuum();
     let t_end = sys.t_end(0.9);
@@ -35,7 +38,7 @@ fn main() -> Result<()> {
         let (Arm::Map { map: plain, .. }, Arm::Map { map: proj, .. }, Arm::Map { map: picard, .. }) = (
             spec(&arm)?.built,
             spec(&format!("{arm}+proj"))?.built,
-            spec(&format!("{arm}:arc=picard+proj"))?.built,
+            spec(&format!("{arm}:arc={pic}+proj"))?.built,
         ) else {
             unreachable!("window maps")
         };

@@ -237,3 +237,32 @@ fn levenberg_marquardt_converges_on_free_rates() {
         l.rms_rad
     );
 }
+
+/// The MLP's output-weight prior by the evidence, end to end on a shorter span (0.6 t_coal)
+/// with known noise (sigma 1e-2 rad, seed 2): the evidence shrinks tau from its start of 3
+/// (measured on the full span: 6.7e-3, 0.78 of 8 output weights determined), the fit is in
+/// class against the noise, and the 90% band covers most of the injected rate (measured
+/// over 20 draws on the full span: 84.9% of the central points).
+#[test]
+fn mlp_evidence_shrinks_the_output_prior_and_bands_the_rate() {
+    use sinfonia::inference::instrument::{fit_and_audit, prepare};
+    let text = std::fs::read_to_string("fits/free-rate-mlp.toml")
+        .unwrap()
+        .replace("frac = 0.9", "frac = 0.6");
+    let text = format!("{text}\n[noise]\nsigma = 1e-2\nseed = 2\n");
+    let plan = FitPlan::parse(&text, "free-rate-mlp.toml").unwrap();
+    let prep = prepare(&plan, std::path::Path::new("."), None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    let f = r.free_rate.as_ref().unwrap();
+    let e = f.evidence.as_ref().expect("weight_prior = \"evidence\"");
+    eprintln!(
+        "tau {:?}, gamma {:.3}, verdict {}, central err {:?}, covers {:?}",
+        e.tau_history, e.gamma, r.verdict, f.max_abs_ratio_err_inner, f.band.covers_injection_inner
+    );
+    assert_eq!(e.tau_history[0], 3.0);
+    assert!(e.tau < 0.3, "tau {}", e.tau);
+    assert!(e.gamma < e.n_output as f64, "gamma {}", e.gamma);
+    assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
+    assert!(f.max_abs_ratio_err_inner.unwrap() < 0.05);
+    assert!(f.band.covers_injection_inner.unwrap() >= 0.5);
+}

@@ -2,45 +2,13 @@
 //! in release): the JSON's schema, the DOP853 line, the Pareto flags recomputed from the
 //! JSON, the table, the PNG; and its bad inputs, refused before any work.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::Tmp;
+use std::path::Path;
 use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
-
-/// A fresh directory, removed on drop.
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(tag: &str) -> Tmp {
-        let d = std::env::temp_dir().join(format!(
-            "sinfonia-frontier-{tag}-{}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.subsec_nanos())
-                .unwrap_or(0)
-        ));
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-    fn p(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-    fn names(&self) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(&self.0)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        v.sort();
-        v
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// Run the binary in `dir`: (exit code, stdout, stderr); a panic or a signal fails the test.
 fn run(dir: &Path, args: &[&str]) -> (i32, String, String) {

@@ -1472,7 +1472,11 @@ fn evidence_alpha(
             .map(|&k| 1.0 - alpha * s * s * cov[(k, k)])
             .sum::<f64>()
             .max(0.0);
-        // no well-determined output weight: the prior's precision to its ceiling
+        if gamma <= 1e-9 * out.len() as f64 {
+            // the data see no output weight at all (a null: the rate is ~0, and so are its
+            // derivatives): the evidence is flat in alpha, which stays where it is
+            break;
+        }
         let next = (gamma / v2.max(1e-300)).clamp(1e-6, 1e12);
         let done = (next / alpha).ln().abs() < 1e-9;
         alpha = next;

@@ -72,8 +72,9 @@ pub enum Arc {
     /// own arc's nodes and integrated by the rule's collocation matrix (`arc=picard`). The
     /// own arc misses the perturbation's second order: over one orbit its targets are off by
     /// 2e-6 relative, growing as h^5 (examples/projection_study.rs), which is what fails
-    /// the per-orbit projection.
-    Picard,
+    /// the per-orbit projection. `Picard(k)`: `k` iterations (`arc=picard`, `arc=picard2`,
+    /// `arc=picard3`).
+    Picard(u8),
 }
 
 /// Number of Gauss nodes for a window: `max(min, ceil(per_orbit * h / T_orb))`, or fixed.
@@ -130,7 +131,7 @@ impl J2<f64> {
     ///
     /// Options for convergence studies follow a colon, comma-separated: `mid=K` (K midpoint
     /// sub-steps), `rk4=K` (K RK4 sub-steps), `rk4-per-orbit=X`, `tol=X` (converged to X), `nodes=N` (fixed
-    /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start|picard` (projection arc);
+    /// node count), `per-orbit=X` (nodes per orbit), `arc=own|mid|start|picard[2|3]` (projection arc);
     /// e.g. `j2-exp:rk4=2,nodes=24+proj`.
     pub fn from_id(id: &str, law: ForceLaw<f64>) -> Result<Self> {
         // `+proj` (or `+lzproj`: the angular momentum alone) may stand before or after the
@@ -155,7 +156,7 @@ impl J2<f64> {
         m.lz_only = lz;
         for opt in opts.split(',').filter(|s| !s.is_empty()) {
             let bad = || {
-                Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start|picard")
+                Error::domain("arm option", opt, "expected mid=K, rk4=K, rk4-per-orbit=X, tol=X, nodes=N, per-orbit=X or arc=own|mid|start|picard[2|3]")
             };
             let (k, v) = opt.split_once('=').ok_or_else(bad)?;
             let count = || {
@@ -191,7 +192,9 @@ impl J2<f64> {
                         "own" => Arc::Own,
                         "mid" => Arc::Midpoint,
                         "start" => Arc::Start,
-                        "picard" => Arc::Picard,
+                        "picard" => Arc::Picard(1),
+                        "picard2" => Arc::Picard(2),
+                        "picard3" => Arc::Picard(3),
                         _ => return Err(bad()),
                     };
                     if m.proj.is_none() {
@@ -537,25 +540,28 @@ impl<T: Real> J2<T> {
             }
             p
         };
-        // the Picard arc: the field pulled back at the own arc's nodes
-        let a2: Vec<[T; 4]> = if arc == Arc::Picard {
+        // the Picard arc: the field pulled back at the previous arc's nodes, k times
+        let mut a2: Vec<[T; 4]> = Vec::new();
+        if let Arc::Picard(iters) = arc {
             let law = &self.law;
-            (0..rule.n())
-                .map(|k| {
-                    let g = CHI.with(|c| c.borrow().get(k).copied());
-                    pullback_from(&own(k, a), h * rule.nodes[k], g, |q| law.field(q))
-                        .map(|(_, v, _)| v)
-                })
-                .collect::<Result<_>>()?
-        } else {
-            Vec::new()
-        };
+            for _ in 0..iters {
+                let prev: &[[T; 4]] = if a2.is_empty() { a } else { &a2 };
+                let next = (0..rule.n())
+                    .map(|k| {
+                        let g = CHI.with(|c| c.borrow().get(k).copied());
+                        pullback_from(&own(k, prev), h * rule.nodes[k], g, |q| law.field(q))
+                            .map(|(_, v, _)| v)
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                a2 = next;
+            }
+        }
         for k in 0..rule.n() {
             let base = match arc {
                 Arc::Start => *z,
                 Arc::Midpoint => mid,
                 Arc::Own => own(k, a),
-                Arc::Picard => own(k, &a2),
+                Arc::Picard(_) => own(k, &a2),
             };
             let g = CHI.with(|c| c.borrow().get(k).copied());
             let (q, _) = flow_chi_from(&base, h * rule.nodes[k], g)?;
@@ -595,7 +601,9 @@ impl<T: Real> WindowMap<T> for J2<T> {
         match self.proj {
             None => Ok(w),
             Some(arc) => {
-                if matches!(arc, Arc::Own | Arc::Picard) && a.is_empty() && self.residual.is_some()
+                if matches!(arc, Arc::Own | Arc::Picard(_))
+                    && a.is_empty()
+                    && self.residual.is_some()
                 {
                     // a learned generator with no analytic part: the own arc of chi1 (the
                     // V = 0 control keeps the Kepler arc from z, SPEC 4)

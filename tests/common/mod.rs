@@ -20,3 +20,41 @@ pub fn w_true(law: &ForceLaw<f64>, z: &State, h: f64) -> (State, State) {
     let end = one_window(law, z, h, 1e-14).unwrap();
     (flow_f64(&end, -h).unwrap(), end)
 }
+
+/// A fresh directory under the system temp dir, removed on drop.
+pub struct Tmp(pub std::path::PathBuf);
+
+static TMP_COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+impl Tmp {
+    pub fn new(tag: &str) -> Tmp {
+        let n = TMP_COUNTER.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let d = std::env::temp_dir().join(format!(
+            "sinfonia-test-{tag}-{}-{n}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.subsec_nanos())
+                .unwrap_or(0)
+        ));
+        std::fs::create_dir_all(&d).unwrap();
+        Tmp(d)
+    }
+    pub fn p(&self, name: &str) -> std::path::PathBuf {
+        self.0.join(name)
+    }
+    pub fn names(&self) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(&self.0)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
