@@ -5,44 +5,19 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
 const SENTINEL: &str = "precious content, must survive\n";
 
-static COUNTER: AtomicUsize = AtomicUsize::new(0);
+mod common;
 
-/// A fresh directory under the system temp dir, removed on drop.
-struct Tmp(PathBuf);
+use common::Tmp;
 
+/// The CLI tests' own checks of a test directory.
 impl Tmp {
-    fn new(tag: &str) -> Tmp {
-        let n = COUNTER.fetch_add(1, Ordering::SeqCst);
-        let d = std::env::temp_dir().join(format!(
-            "sinfonia-cli-{tag}-{}-{n}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.subsec_nanos())
-                .unwrap_or(0)
-        ));
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-    fn p(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-    fn write(&self, name: &str, text: &str) -> PathBuf {
-        let p = self.p(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
     /// A file with known content that a failing run must leave alone.
     fn keep(&self, name: &str) -> PathBuf {
         self.write(name, SENTINEL)
-    }
-    fn read(&self, name: &str) -> String {
-        std::fs::read_to_string(self.p(name)).unwrap()
     }
     /// Names in the directory (recursively, relative), sorted.
     fn entries(&self) -> Vec<String> {
@@ -75,12 +50,6 @@ impl Tmp {
                 self.entries()
             );
         }
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 

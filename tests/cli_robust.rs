@@ -3,49 +3,22 @@
 //! ids, usage errors, plunge messages, the default `--dt`, the J2K cache warning.
 
 use sinfonia::output::{refuse_overwrite_inputs, remove_stale_temporaries, StagedDir};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
 
-static COUNTER: AtomicUsize = AtomicUsize::new(0);
+mod common;
 
-/// A fresh directory, removed on drop.
-struct Tmp(PathBuf);
+use common::Tmp;
 
 impl Tmp {
-    fn new(tag: &str) -> Tmp {
-        let n = COUNTER.fetch_add(1, Ordering::SeqCst);
-        let d =
-            std::env::temp_dir().join(format!("sinfonia-robust-{tag}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-    fn p(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-    fn names(&self) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(&self.0)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        v.sort();
-        v
-    }
     fn temporaries(&self) -> Vec<String> {
         self.names()
             .into_iter()
             .filter(|n| n.contains(".tmp"))
             .collect()
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 

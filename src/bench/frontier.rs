@@ -26,7 +26,7 @@
 //! it is paid once, not per inspiral.
 
 use crate::bench::registry::{self, Arm};
-use crate::bench::{dop853_grid, scored_row, BenchRow};
+use crate::bench::{dop853_grid, median, scored_row, BenchRow};
 use crate::error::{Error, Result};
 use crate::integrators::dop853::{self, Options};
 use crate::integrators::rk45;
@@ -203,11 +203,6 @@ pub fn split_ids(
 /// The bench id of the DOP853 line's point at `rtol`.
 pub fn dop853_id(rtol: f64) -> String {
     format!("dop853-floor@{rtol:e}")
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Run `f` [`TIMING_RUNS`] times (or [`SLOW_RUNS`] when the first run is slow) inside

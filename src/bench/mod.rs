@@ -147,7 +147,8 @@ pub fn seed_table(rows: &[BenchRow]) -> String {
     s
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median of timing runs (the upper one of an even count).
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }

@@ -604,6 +604,11 @@ pub fn laplace_covariance(
     np: usize,
     scale: f64,
 ) -> (nalgebra::DMatrix<f64>, usize) {
+    covariance_of_normal(&normal_matrix(jac, np), w, scale)
+}
+
+/// `J^T J` of a Jacobian with `np` columns.
+pub fn normal_matrix(jac: &[Vec<f64>], np: usize) -> nalgebra::DMatrix<f64> {
     let mut a = nalgebra::DMatrix::<f64>::zeros(np, np);
     for row in jac {
         for p in 0..np {
@@ -616,7 +621,20 @@ pub fn laplace_covariance(
         for q in 0..p {
             a[(p, q)] = a[(q, p)];
         }
-        if let Some(w) = w {
+    }
+    a
+}
+
+/// [`laplace_covariance`] from the normal matrix `J^T J`.
+pub fn covariance_of_normal(
+    jtj: &nalgebra::DMatrix<f64>,
+    w: Option<&[f64]>,
+    scale: f64,
+) -> (nalgebra::DMatrix<f64>, usize) {
+    let np = jtj.nrows();
+    let mut a = jtj.clone();
+    if let Some(w) = w {
+        for p in 0..np {
             a[(p, p)] += w[p];
         }
     }
@@ -1057,6 +1075,8 @@ struct Fitted<'t> {
     p: f64,
     residual: f64,
     converged: bool,
+    /// The number of residuals of the fit.
+    residuals: usize,
 }
 
 /// The audits' outcome.
@@ -1264,10 +1284,9 @@ fn audit(
             residual: fit.residual,
             converged: fit.converged,
             unphysical,
-            noise: plan.free_noise.and_then(|nz| {
-                let data = data_fn(&prep.data);
-                let n = prep.forward.residuals::<f64>(None, &data).ok()?.r.len();
-                Some(NoiseFloor { sigma: nz.sigma, n })
+            noise: plan.free_noise.map(|nz| NoiseFloor {
+                sigma: nz.sigma,
+                n: fit.residuals,
             }),
         },
         a,
@@ -1445,6 +1464,7 @@ fn evidence_alpha(
             jtr[k] += row[k] * r;
         }
     }
+    let jtj = normal_matrix(jac, np);
     let (mut alpha, mut gamma) = (alpha0, out.len() as f64);
     for _ in 0..500 {
         let mut w = prior.w.clone();
@@ -1452,7 +1472,7 @@ fn evidence_alpha(
             w[k] = alpha * s * s;
         }
         // (J^T J + W)^-1, and the Gauss–Newton MAP of the penalised local model
-        let (cov, _) = laplace_covariance(jac, Some(&w), np, 1.0);
+        let (cov, _) = covariance_of_normal(&jtj, Some(&w), 1.0);
         let g: Vec<f64> = (0..np)
             .map(|k| {
                 let m = if groups[k] == PriorGroup::Output {
@@ -1493,7 +1513,6 @@ fn evidence_alpha(
 fn evidence_refits(
     plan: &FitPlan,
     obj: &mut Objective,
-    data: &DataFn<'_>,
     floor: f64,
     found: &mut Optimised,
     progress: &dyn Fn(&str),
@@ -1539,7 +1558,14 @@ fn evidence_refits(
         progress(&format!(
             "the evidence: tau = {tau:.3e} ({g:.2} of {n_output} output weights determined), re-fit"
         ));
-        obj.prior = weight_prior(plan, obj.fwd, data, floor, tau)?;
+        // the output weights' prior at the new tau (the rest of the prior is unchanged)
+        let mut prior = prior;
+        for (w, g) in prior.w.iter_mut().zip(&groups) {
+            if *g == crate::inference::rates::PriorGroup::Output {
+                *w = (s / tau).powi(2);
+            }
+        }
+        obj.prior = Some(prior);
         let run = optimise::run(obj, stage, &theta, &plan.spec.fit)?;
         obj.record(&run);
         found.polishes.push(Descent {
@@ -1593,7 +1619,7 @@ fn model_scan(
         let mut obj = objective(&p2, &fwd, data);
         obj.prior = weight_prior(&p2, &fwd, data, floors.0, p2.spec.model.weight_prior.tau())?;
         let mut found = optimise(&p2, prep, &obj, floors, &|_| {})?;
-        evidence_refits(&p2, &mut obj, data, floors.0, &mut found, &|_| {})?;
+        evidence_refits(&p2, &mut obj, floors.0, &mut found, &|_| {})?;
         let run = &found.best().run;
         let r = fwd.residuals::<f64>(Some(&run.theta), data)?;
         let rss: f64 = r.r.iter().map(|x| x * x).sum();
@@ -1653,7 +1679,7 @@ pub fn fit_and_audit(
         plan.spec.model.weight_prior.tau(),
     )?;
     let mut found = optimise(plan, prep, &obj, floors, progress)?;
-    let evidence = evidence_refits(plan, &mut obj, &data, floors.0, &mut found, progress)?;
+    let evidence = evidence_refits(plan, &mut obj, floors.0, &mut found, progress)?;
     let best = &found.best().run;
     let theta = best.theta.clone();
     let rate = plan.rate;
@@ -1688,6 +1714,7 @@ pub fn fit_and_audit(
         p,
         residual: best.rms_rad,
         converged: best.converged,
+        residuals: best.residuals,
     };
     let audit = audit(plan, prep, &fitted, free_rate.as_ref(), floors, progress);
     let (kerr, perr) = match prep.injection {

@@ -43,6 +43,15 @@ impl Tmp {
     pub fn p(&self, name: &str) -> std::path::PathBuf {
         self.0.join(name)
     }
+    pub fn write(&self, name: &str, text: &str) -> std::path::PathBuf {
+        let p = self.p(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+    pub fn read(&self, name: &str) -> String {
+        std::fs::read_to_string(self.p(name)).unwrap()
+    }
+    /// Names in the directory (not recursive), sorted.
     pub fn names(&self) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(&self.0)
             .unwrap()
