@@ -166,7 +166,9 @@ fn shipped_free_rate_specs_parse() {
 }
 
 /// The chunked forward-mode Jacobian (26 MLP parameters: four passes of 7 directions) is the
-/// exact derivative: its `J^T r` is half the adjoint gradient of the sum of squares.
+/// exact derivative: its `J^T r` is half the adjoint gradient of the sum of squares; and the
+/// Jacobian carried through the window linearisations (what LM uses in adjoint mode) is the
+/// same matrix (1e-9: two summation orders of 1,518-window sums).
 #[test]
 fn free_rate_jacobian_matches_the_adjoint() {
     let h = data();
@@ -178,13 +180,24 @@ fn free_rate_jacobian_matches_the_adjoint() {
     let th = mlp.init(2.5e-6, 0.7, 3, 0.2);
     let fwd = model(Rate::Mlp(mlp), "j2-exp", Entry::SplitShift);
     let obj = Objective::free(&fwd, &d, th.len(), 100.0, true);
-    let (r, jac) = obj.jacobian(&th).unwrap();
+    let (r, jac) = obj.forward_jacobian(&th).unwrap();
     let n = r.len() as f64;
     let jtr: Vec<f64> = (0..th.len())
         .map(|k| 2.0 * r.iter().zip(&jac).map(|(ri, j)| ri * j[k]).sum::<f64>() / n)
         .collect();
     let adj = fwd.adjoint_ms_grad(&th, &d).unwrap();
     close(&jtr, &adj.grad, 1e-9, "J^T r vs adjoint");
+    let (rl, jl) = obj.jacobian(&th).unwrap();
+    assert_eq!(rl.len(), r.len());
+    let scale = jac.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    for (a, b) in jac.iter().zip(&jl) {
+        for (x, y) in a.iter().zip(b) {
+            assert!(
+                (x - y).abs() <= 1e-9 * scale,
+                "linearised {y:e} vs lanes {x:e}"
+            );
+        }
+    }
 }
 
 /// Levenberg–Marquardt on free rates (short span, strong drag: the power law is the truth,

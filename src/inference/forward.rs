@@ -20,7 +20,7 @@ use crate::inference::rates::{Rate, RateModel};
 use crate::maps::chain::{self, Chain, WindowRule};
 use crate::maps::vacuum::{Lifted, VacuumArm};
 use crate::physics::projection::project_delta;
-use crate::physics::real::{c, lift, val, vals, DualSVec64, Real};
+use crate::physics::real::{c, lift, val, vals, Lanes, Real};
 use crate::physics::system::{semi_major, Drag, ForceLaw, State, System};
 use std::f64::consts::PI;
 
@@ -253,15 +253,20 @@ struct WindowLin {
     parts: [(f64, f64); 2],
 }
 
+/// The chain linearised about theta: its endpoints, residuals and each window's Jacobian.
+struct Linearisation {
+    ts: Vec<f64>,
+    zs: Vec<State>,
+    res: Residuals<f64>,
+    lin: Vec<WindowLin>,
+}
+
 impl Forward {
-    /// Mean square residual against `data` and its exact gradient in theta by one forward
-    /// sweep that stores each window's Jacobian (forward-mode AD in the 4 state components
-    /// and the shifts' energy inputs: `DualSVec64<6>`, independent of the number of rate
-    /// parameters) and one reverse sweep `lambda_n = dJ/dz_n`. The parameters enter only
-    /// through `dE = Edot(a; theta) h` of each shift, so `dJ/dtheta = sum_n sum_k
-    /// (lambda_{n+1} . dz_{n+1}/du_k) h_k dEdot/dtheta(a_k)`. Shift entries only.
-    pub fn adjoint_ms_grad(&self, theta: &[f64], data: &DataFn<'_>) -> Result<AdjointGrad> {
-        type D6 = DualSVec64<6>;
+    /// One forward sweep that stores each window's Jacobian (forward-mode AD in the 4 state
+    /// components and the shifts' energy inputs: `Lanes<6>`, independent of the number of
+    /// rate parameters). Shift entries only.
+    fn linearise(&self, theta: &[f64], data: &DataFn<'_>) -> Result<Linearisation> {
+        type D6 = Lanes<6>;
         let (split, average_a) = match self.entry {
             Entry::Shift { average_a } => (false, average_a),
             Entry::SplitShift => (true, false),
@@ -277,23 +282,18 @@ impl Forward {
         }
         let arm = self.arm.lift::<D6>(None)?;
         let th6: Vec<D6> = theta.iter().map(|&x| D6::from(x)).collect();
-        let d = |x: &D6| {
-            x.eps
-                .unwrap_generic(nalgebra::Const::<6>, nalgebra::Const::<1>)
-        };
+        let d = |x: &D6| x.eps;
         // each window starts from a freshly seeded state (derivatives in its 4 components)
-        let seed = |z: &State| -> [D6; 4] { std::array::from_fn(|i| D6::from(z[i]).derivative(i)) };
-        let u1 = || D6::from(0.0).derivative(4);
-        let u2 = || D6::from(0.0).derivative(5);
+        let seed =
+            |z: &State| -> [D6; 4] { std::array::from_fn(|i| D6::constant(z[i]).derivative(i)) };
+        let u1 = || D6::constant(0.0).derivative(4);
+        let u2 = || D6::constant(0.0).derivative(5);
         let mut lin: Vec<WindowLin> = Vec::new();
         // store the window's Jacobian and return its endpoint, reseeded
         let mut record = |w: &[D6; 4], hd: D6, parts: [(f64, f64); 2]| {
             let mut jz = [[0.0; 6]; 4];
             for i in 0..4 {
-                let di = d(&w[i]);
-                for j in 0..6 {
-                    jz[i][j] = di[j];
-                }
+                jz[i] = d(&w[i]);
             }
             let dh = d(&hd);
             lin.push(WindowLin {
@@ -333,6 +333,15 @@ impl Forward {
         let (ts, zs) = ch.values();
         let ang: Vec<f64> = zs.iter().map(|z| z[1].atan2(z[0])).collect();
         let res = continued_residuals(&ts, &ang, data)?;
+        Ok(Linearisation { ts, zs, res, lin })
+    }
+
+    /// Mean square residual against `data` and its exact gradient in theta by the sweep of
+    /// [`Forward::linearise`] and one reverse sweep `lambda_n = dJ/dz_n`. The parameters
+    /// enter only through `dE = Edot(a; theta) h` of each shift, so `dJ/dtheta = sum_n
+    /// sum_k (lambda_{n+1} . dz_{n+1}/du_k) h_k dEdot/dtheta(a_k)`. Shift entries only.
+    pub fn adjoint_ms_grad(&self, theta: &[f64], data: &DataFn<'_>) -> Result<AdjointGrad> {
+        let Linearisation { ts, zs, res, lin } = self.linearise(theta, data)?;
         let n = res.r.len();
         let nf = n as f64;
         let ms = res.r.iter().map(|r| r * r).sum::<f64>() / nf;
@@ -371,6 +380,64 @@ impl Forward {
             lz = prev;
         }
         Ok(AdjointGrad { ms, grad, n })
+    }
+
+    /// The residual vector and its exact Jacobian in theta from the same linearisation, by
+    /// carrying the state's sensitivity `S_n = dz_n/dtheta` (4 x P) and the time's `T_n`
+    /// forward through the stored window Jacobians: `S_{n+1} = Jz S_n + sum_k Ju_k h_k
+    /// dEdot/dtheta(a_k)`, `T_{n+1} = T_n + dh/dz . S_n`. Its cost is the one 6-lane sweep
+    /// plus ~24 P flops a window, whatever P (the MLP's 26 weights: one sweep, against four
+    /// passes of 7 lanes through the whole chain). Shift entries only.
+    pub fn linearised_jacobian(
+        &self,
+        theta: &[f64],
+        data: &DataFn<'_>,
+    ) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
+        let Linearisation { ts, zs, res, lin } = self.linearise(theta, data)?;
+        let p = theta.len();
+        let n = res.r.len();
+        let mut s = vec![[0.0; 4]; p]; // s[q][i] = dz_i / dtheta_q
+        let mut tq = vec![0.0; p];
+        let mut dedot = vec![0.0; p];
+        let mut gk = [vec![0.0; p], vec![0.0; p]];
+        let mut jac = Vec::with_capacity(n);
+        for i in 1..=n {
+            let wl = &lin[i - 1];
+            for (col, &(hk, ak)) in wl.parts.iter().enumerate() {
+                if hk == 0.0 {
+                    gk[col].iter_mut().for_each(|g| *g = 0.0);
+                    continue;
+                }
+                self.rate.edot_grad(theta, ak, &mut dedot);
+                for q in 0..p {
+                    gk[col][q] = hk * dedot[q];
+                }
+            }
+            for q in 0..p {
+                let sq = s[q];
+                tq[q] += (0..4).map(|j| wl.jh[j] * sq[j]).sum::<f64>();
+                let mut next = [0.0; 4];
+                for (k, nk) in next.iter_mut().enumerate() {
+                    let row = &wl.jz[k];
+                    *nk = row[0] * sq[0]
+                        + row[1] * sq[1]
+                        + row[2] * sq[2]
+                        + row[3] * sq[3]
+                        + row[4] * gk[0][q]
+                        + row[5] * gk[1][q];
+                }
+                s[q] = next;
+            }
+            let zi = &zs[i];
+            let (_, dd) = data(ts[i]).unwrap_or((0.0, 0.0));
+            let r2 = zi[0] * zi[0] + zi[1] * zi[1];
+            jac.push(
+                (0..p)
+                    .map(|q| (zi[0] * s[q][1] - zi[1] * s[q][0]) / r2 - dd * tq[q])
+                    .collect(),
+            );
+        }
+        Ok((res.r, jac))
     }
 }
 
@@ -475,6 +542,94 @@ mod tests {
                     assert!(
                         (fd - d).abs() < 1e-6 * (1.0 + d.abs()) + 1e-9,
                         "{arm} {entry:?} k={k} i={i}: fd {fd:e} ad {d:e}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The lean dual (`Lanes`, physics/lanes.rs) and num-dual's `DualSVec64` give the same
+    /// residuals and the same derivatives through the whole chained map, to round-off: the
+    /// rules are the same, only the order of a few products differs (1e-12 relative on
+    /// derivatives that are sums over ~10 windows of ~1e2 terms each).
+    #[test]
+    fn lanes_agree_with_num_dual_through_the_chain() {
+        for (entry, arm) in [
+            (Entry::Shift { average_a: false }, "j2-exp"),
+            (Entry::Generator, "j2-exp1"),
+            (Entry::Shift { average_a: true }, "j2-omega2+proj"),
+            (Entry::SplitShift, "j2-exp1"),
+        ] {
+            let fwd = model(entry, arm);
+            let th = [(3e-6f64).ln(), 1.0];
+            let data = |t: f64| Some((t * 1.0 + 0.01 * t * t, 1.0 + 0.02 * t));
+            let nd = [
+                DualSVec64::<2>::from(th[0]).derivative(0),
+                DualSVec64::<2>::from(th[1]).derivative(1),
+            ];
+            let ld = [
+                Lanes::<2>::constant(th[0]).derivative(0),
+                Lanes::<2>::constant(th[1]).derivative(1),
+            ];
+            let a = fwd.residuals(Some(&nd[..]), &data).unwrap();
+            let b = fwd.residuals(Some(&ld[..]), &data).unwrap();
+            assert_eq!(a.r.len(), b.r.len());
+            for (x, y) in a.r.iter().zip(&b.r) {
+                assert!(
+                    (val(*x) - y.re).abs() <= 1e-13 * (1.0 + y.re.abs()),
+                    "{arm}: value"
+                );
+                let dx = x
+                    .eps
+                    .unwrap_generic(nalgebra::Const::<2>, nalgebra::Const::<1>);
+                for k in 0..2 {
+                    assert!(
+                        (dx[k] - y.eps[k]).abs() <= 1e-12 * (1.0 + dx[k].abs()),
+                        "{arm} {entry:?} lane {k}: {:e} vs {:e}",
+                        dx[k],
+                        y.eps[k]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The Jacobian carried through the stored window linearisations equals the one from
+    /// dual lanes over the parameters: the same derivative, two summation orders (1e-10
+    /// relative: sums over ~10 windows of products of O(1e2) entries), and its residuals
+    /// are the f64 model's to round-off (the lifted arm rounds a few operations apart: 1e-12
+    /// absolute on phases of ~1e2 rad).
+    #[test]
+    fn linearised_jacobian_matches_forward_mode() {
+        for (entry, arm) in [
+            (Entry::Shift { average_a: false }, "j2-exp"),
+            (Entry::Shift { average_a: true }, "j2-omega2+proj"),
+            (Entry::SplitShift, "j2-exp1"),
+        ] {
+            let fwd = model(entry, arm);
+            let th = [(3e-6f64).ln(), 1.3];
+            let data = |t: f64| Some((t * 1.0 + 0.01 * t * t, 1.0 + 0.02 * t));
+            let ld = [
+                Lanes::<2>::constant(th[0]).derivative(0),
+                Lanes::<2>::constant(th[1]).derivative(1),
+            ];
+            let want = fwd.residuals(Some(&ld[..]), &data).unwrap();
+            let plain = fwd.residuals::<f64>(Some(&th), &data).unwrap();
+            let (r, jac) = fwd.linearised_jacobian(&th, &data).unwrap();
+            assert_eq!(r.len(), want.r.len());
+            for i in 0..r.len() {
+                assert!(
+                    (r[i] - plain.r[i]).abs() <= 1e-12,
+                    "{arm}: residual {i}: {} vs {}",
+                    r[i],
+                    plain.r[i]
+                );
+                for k in 0..2 {
+                    let w = want.r[i].eps[k];
+                    assert!(
+                        (jac[i][k] - w).abs() <= 1e-10 * (1.0 + w.abs()),
+                        "{arm} {entry:?} i={i} k={k}: {:e} vs {w:e}",
+                        jac[i][k]
                     );
                 }
             }

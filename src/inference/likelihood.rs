@@ -27,7 +27,7 @@
 use crate::error::{Error, Result};
 use crate::inference::forward::{Entry, Forward};
 use crate::maps::chain::{Chain, WindowRule};
-use crate::physics::real::{c, val, vals, DualSVec64, Real};
+use crate::physics::real::{c, val, vals, Lanes, Real};
 use crate::physics::system::{semi_major, Drag};
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -291,20 +291,17 @@ impl<'a> Joint<'a> {
     }
 
     fn jac_n<const N: usize>(&self, x: &[f64], n: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
-        let xd: Vec<DualSVec64<N>> = x
+        let xd: Vec<Lanes<N>> = x
             .iter()
             .enumerate()
-            .map(|(k, &v)| DualSVec64::<N>::from(v).derivative(k))
+            .map(|(k, &v)| Lanes::<N>::constant(v).derivative(k))
             .collect();
         let r = self.residuals(&self.full(&xd), n)?;
         let mut vals_ = Vec::with_capacity(r.len());
         let mut jac = Vec::with_capacity(r.len());
         for ri in &r {
             vals_.push(ri.re);
-            let d = ri
-                .eps
-                .unwrap_generic(nalgebra::Const::<N>, nalgebra::Const::<1>);
-            jac.push((0..N).map(|k| d[k]).collect());
+            jac.push(ri.eps.to_vec());
         }
         Ok((vals_, jac))
     }

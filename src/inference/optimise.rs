@@ -14,7 +14,7 @@
 use crate::error::{Error, Result};
 use crate::inference::forward::Forward;
 use crate::inference::spec::{FitOptions, Optimiser, MAX_FORWARD_PARAMS};
-use crate::physics::real::{val, DualSVec64};
+use crate::physics::real::Lanes;
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::gradientdescent::SteepestDescent;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -273,8 +273,21 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// The Jacobian by forward mode, whatever the objective's gradient mode; not counted.
+    /// The residuals' Jacobian; not counted. In adjoint mode (many parameters), from the
+    /// chain's linearisation ([`Forward::linearised_jacobian`]: one 6-lane sweep whatever
+    /// the number of parameters); otherwise by forward mode over the parameters
+    /// ([`Objective::forward_jacobian`]).
     pub fn jacobian(&self, th: &[f64]) -> Result<Jacobian> {
+        if self.adjoint {
+            self.fwd.linearised_jacobian(th, self.data)
+        } else {
+            self.forward_jacobian(th)
+        }
+    }
+
+    /// The Jacobian by forward mode over the parameters, whatever the objective's gradient
+    /// mode; not counted.
+    pub fn forward_jacobian(&self, th: &[f64]) -> Result<Jacobian> {
         use rayon::prelude::*;
         let n = th.len();
         // ceil(n / 8) passes of equal width (26 parameters: four of 7; measured on the MLP
@@ -314,11 +327,11 @@ impl<'a> Objective<'a> {
         th: &[f64],
         off: usize,
     ) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
-        let td: Vec<DualSVec64<L>> = th
+        let td: Vec<Lanes<L>> = th
             .iter()
             .enumerate()
             .map(|(k, &x)| {
-                let d = DualSVec64::<L>::from(x);
+                let d = Lanes::<L>::constant(x);
                 if k >= off && k < off + L {
                     d.derivative(k - off)
                 } else {
@@ -328,16 +341,7 @@ impl<'a> Objective<'a> {
             .collect();
         let res = self.fwd.residuals(Some(&td[..]), self.data)?;
         let w = L.min(th.len() - off);
-        Ok(res
-            .r
-            .iter()
-            .map(|r| {
-                let d = r
-                    .eps
-                    .unwrap_generic(nalgebra::Const::<L>, nalgebra::Const::<1>);
-                (val(*r), (0..w).map(|k| d[k]).collect::<Vec<f64>>())
-            })
-            .unzip())
+        Ok(res.r.iter().map(|r| (r.re, r.eps[..w].to_vec())).unzip())
     }
 
     /// Mean square residual and its exact gradient in theta: forward-mode AD with one dual
@@ -391,20 +395,18 @@ impl<'a> Objective<'a> {
                 th.len()
             )));
         }
-        let td: Vec<DualSVec64<N>> = th
+        let td: Vec<Lanes<N>> = th
             .iter()
             .enumerate()
-            .map(|(k, &x)| DualSVec64::<N>::from(x).derivative(k))
+            .map(|(k, &x)| Lanes::<N>::constant(x).derivative(k))
             .collect();
         let res = self.fwd.residuals(Some(&td[..]), self.data)?;
         let n = res.r.len() as f64;
         let mut ms = 0.0;
         let mut g = vec![0.0; N];
         for r in &res.r {
-            let rv = val(*r);
-            let d = r
-                .eps
-                .unwrap_generic(nalgebra::Const::<N>, nalgebra::Const::<1>);
+            let rv = r.re;
+            let d = r.eps;
             ms += rv * rv / n;
             for k in 0..N {
                 g[k] += 2.0 * rv * d[k] / n;

@@ -4,6 +4,7 @@
 
 pub mod doubled;
 pub mod kepler;
+pub mod lanes;
 pub mod projection;
 pub mod quadrature;
 pub mod real;
