@@ -162,22 +162,65 @@ impl Forward {
         })
     }
 
-    /// The direct model's angles on a grid of one initial orbital period (f64 only).
+    /// The direct model's angles on a grid of one initial orbital period (f64: the truth's
+    /// own solve, [`Truth`](crate::integrators::truth::Truth)).
     pub fn direct_angles(&self, theta: Option<&[f64]>, rtol: f64) -> Result<(Vec<f64>, Vec<f64>)> {
         let mut law = self.arm.law();
         if let Some(th) = theta {
             law.drag = Some(Self::drag(th));
         }
         let truth = crate::integrators::truth::Truth::solve(&self.sys, &law, self.t_end, rtol)?;
+        let t = self.direct_grid()?;
+        let ang = t
+            .iter()
+            .map(|&ti| truth.angle_at(ti))
+            .collect::<Result<_>>()?;
+        Ok((t, ang))
+    }
+
+    /// The direct model's grid: one initial orbital period apart, to `t_end`.
+    fn direct_grid(&self) -> Result<Vec<f64>> {
         let step = crate::physics::system::t_orb(&self.sys.z0())?;
         let n = (self.t_end / step).floor() as usize;
-        let mut t = Vec::with_capacity(n + 1);
-        let mut ang = Vec::with_capacity(n + 1);
-        for i in 0..=n {
-            let ti = (i as f64 * step).min(self.t_end);
-            t.push(ti);
-            ang.push(truth.angle_at(ti)?);
+        Ok((0..=n).map(|i| (i as f64 * step).min(self.t_end)).collect())
+    }
+
+    /// The direct model's angles in any scalar: the same DOP853 solve as the truth's (same
+    /// tolerances, same checks on the real parts) over dual numbers. Its step control reads
+    /// real parts only, and the real parts are the f64 solve's bits (the drag is `kappa
+    /// exp(-p ln r)` in both), so it takes the f64 solve's accepted steps and the lanes are
+    /// the exact derivative of that discrete model, its dense output included.
+    pub fn direct_angles_in<T: Real>(
+        &self,
+        theta: Option<&[T]>,
+        rtol: f64,
+    ) -> Result<(Vec<f64>, Vec<T>)> {
+        use crate::integrators::dop853::{self, Options};
+        use crate::physics::system::{check_state, PhaseTrack};
+        let mut law: ForceLaw<T> = self.arm.law().lift();
+        if let Some(th) = theta {
+            law.drag = Some(Self::drag(th));
         }
+        let z0 = self.sys.z0();
+        check_state(&self.sys, &z0, 0.0)?;
+        let opt = Options::new(rtol, 1e-3 * rtol).dense(true);
+        let mut track = PhaseTrack::new(&z0, 0.0);
+        let sol = dop853::solve(
+            |_t, z: &[T; 4]| law.rhs(z),
+            0.0,
+            &lift(&z0),
+            self.t_end,
+            &opt,
+            |t, z| track.check(&self.sys, &vals(z), t),
+        )?;
+        let dense = sol
+            .dense
+            .ok_or_else(|| Error::msg("DOP853 kept no dense output"))?;
+        let t = self.direct_grid()?;
+        let ang = t
+            .iter()
+            .map(|&ti| dense.eval(ti).map(|z| z[1].atan2(z[0])))
+            .collect::<Result<_>>()?;
         Ok((t, ang))
     }
 
@@ -188,12 +231,11 @@ impl Forward {
         data: &DataFn<'_>,
     ) -> Result<Residuals<T>> {
         let (t, ang): (Vec<T>, Vec<T>) = match self.entry {
+            Entry::Direct { rtol } if T::NDERIV > 0 => {
+                let (t, a) = self.direct_angles_in(theta, rtol)?;
+                (t.into_iter().map(c).collect(), a)
+            }
             Entry::Direct { rtol } => {
-                if T::NDERIV > 0 {
-                    return Err(Error::msg(
-                        "the direct (DOP853) model has no AD derivatives: use nelder-mead",
-                    ));
-                }
                 let th: Option<Vec<f64>> = theta.map(|v| v.iter().map(|x| val(*x)).collect());
                 let (t, a) = self.direct_angles(th.as_deref(), rtol)?;
                 (
@@ -632,6 +674,52 @@ mod tests {
                         jac[i][k]
                     );
                 }
+            }
+        }
+    }
+    /// The direct DOP853 model over dual numbers: its real parts are the f64 model's bits
+    /// (the same accepted steps), and its lanes the derivative of the residuals in (ln
+    /// kappa, p), against central differences of the f64 model (h = 1e-4; truncation
+    /// ~h^2 |r'''| < 1e-9). The difference quotient is taken between two solves with their
+    /// own step sequences, which the AD holds fixed; that jitters it by (solution change
+    /// between step sequences, ~1e-12) / 2h: tolerance 5e-8 rad absolute (measured worst
+    /// 1.2e-8), against derivatives of 1.5e-3 (p) and 0.40 (ln kappa): a wrong derivative
+    /// would be off by its own size.
+    #[test]
+    fn direct_model_derivatives_are_exact() {
+        let mut fwd = model(Entry::Direct { rtol: 1e-12 }, "j2-exp");
+        fwd.t_end = 300.0;
+        let th = [(3e-6f64).ln(), 1.0];
+        let data = |t: f64| Some((t * 0.9, 0.9));
+        let ld = [
+            Lanes::<2>::constant(th[0]).derivative(0),
+            Lanes::<2>::constant(th[1]).derivative(1),
+        ];
+        let ad = fwd.residuals(Some(&ld[..]), &data).unwrap();
+        let plain = fwd.residuals::<f64>(Some(&th), &data).unwrap();
+        assert_eq!(ad.r.len(), plain.r.len());
+        assert!(ad.r.len() > 40);
+        for (a, p) in ad.r.iter().zip(&plain.r) {
+            assert_eq!(a.re, *p, "the dual solve's real parts are the f64 solve's");
+        }
+        let vac = fwd.residuals::<f64>(None, &data).unwrap();
+        let signal = (plain.r.last().unwrap() - vac.r.last().unwrap()).abs();
+        assert!(signal > 1e-3, "the drag must move the phase: {signal:e}");
+        for k in 0..2 {
+            let h = 1e-4;
+            let (mut tp, mut tm) = (th, th);
+            tp[k] += h;
+            tm[k] -= h;
+            let rp = fwd.residuals::<f64>(Some(&tp), &data).unwrap();
+            let rm = fwd.residuals::<f64>(Some(&tm), &data).unwrap();
+            let scale = ad.r.iter().fold(0.0f64, |m, r| m.max(r.eps[k].abs()));
+            for i in 0..ad.r.len() {
+                let fd = (rp.r[i] - rm.r[i]) / (2.0 * h);
+                assert!(
+                    (fd - ad.r[i].eps[k]).abs() <= 5e-8 + 1e-9 * scale,
+                    "k={k} i={i}: fd {fd:e} ad {:e}",
+                    ad.r[i].eps[k]
+                );
             }
         }
     }

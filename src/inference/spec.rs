@@ -642,7 +642,7 @@ pub struct FitOptions {
     /// Optimisers joined by `+`: the first runs from every start (in parallel), each later one
     /// from the best result so far. `lm` (Levenberg–Marquardt on the residual vector with its
     /// exact AD Jacobian), `lbfgs` (L-BFGS with exact AD gradients), `nelder-mead`
-    /// (derivative-free; the only choice for the direct DOP853 model), `gradient-descent`
+    /// (derivative-free), `gradient-descent`
     /// (steepest descent with the exact gradients). E.g. `lm`, `nelder-mead+lbfgs`,
     /// `lbfgs+lm` (a first-order descent with a Gauss–Newton finish). Free rates take every
     /// method (LM's Jacobian by forward mode, up to 8 parameters per pass); their starts are the
@@ -1588,15 +1588,6 @@ impl FitSpec {
                 format!("{:?}", self.model.window),
                 &format!("the span could take up to {} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window", count(n)),
             );
-        }
-        for &m in method.stages() {
-            if direct && m != Optimiser::NelderMead {
-                return bad(
-                    "fit.method",
-                    method_name,
-                    "the direct DOP853 model has no AD derivatives: use \"nelder-mead\"",
-                );
-            }
         }
         let [k0, k1] = self.fit.kappa_bounds;
         if !(k0 > 0.0 && k1 > k0 && k1.is_finite()) {

@@ -7,7 +7,7 @@
 #![allow(clippy::excessive_precision)] // coefficients as published
 
 use crate::error::{Error, Result};
-use crate::physics::system::State;
+use crate::physics::real::{val, vals, Real};
 
 // Nodes.
 const C2: f64 = 0.526001519587677318785587544488e-01;
@@ -186,9 +186,10 @@ pub const MIN_RTOL: f64 = 10.0 * UROUND;
 /// `y + h * sum(a_j k_j)` componentwise.
 macro_rules! comb {
     ($y:expr, $h:expr; $a0:expr => $k0:expr $(, $a:expr => $k:expr)*) => {{
-        let mut o = [0.0f64; 4];
+        // (k a + ...) h: the f64 products commute, so these are the bits of h (a k + ...)
+        let mut o = $y;
         for i in 0..4 {
-            o[i] = $y[i] + $h * ($a0 * $k0[i] $(+ $a * $k[i])*);
+            o[i] = $y[i] + ($k0[i] * $a0 $(+ $k[i] * $a)*) * $h;
         }
         o
     }};
@@ -238,16 +239,16 @@ impl Options {
 /// Dense output: the `contd8` coefficients of every accepted step. The solution is a
 /// degree-7 polynomial on each step, continuous across steps.
 #[derive(Clone, Debug)]
-pub struct Dense {
+pub struct Dense<T: Real = f64> {
     /// Step boundaries `t_0 < t_1 < ... < t_n` (`n` steps).
     t: Vec<f64>,
     /// Coefficients `rcont1..rcont8` of step `i`.
-    c: Vec<[State; 8]>,
+    c: Vec<[[T; 4]; 8]>,
     /// The state at `t_n`.
-    last: State,
+    last: [T; 4],
 }
 
-impl Dense {
+impl<T: Real> Dense<T> {
     /// Step boundaries, start and end included.
     pub fn times(&self) -> &[f64] {
         &self.t
@@ -266,7 +267,7 @@ impl Dense {
         self.c.is_empty()
     }
     /// State at the start of step `i` (exact step value, no interpolation).
-    pub fn node(&self, i: usize) -> State {
+    pub fn node(&self, i: usize) -> [T; 4] {
         if i < self.c.len() {
             self.c[i][0]
         } else {
@@ -293,21 +294,21 @@ impl Dense {
 
     /// Evaluate step `i`'s polynomial at `t` (Hairer's `contd8`).
     #[inline]
-    pub fn eval_in(&self, i: usize, t: f64) -> State {
+    pub fn eval_in(&self, i: usize, t: f64) -> [T; 4] {
         let h = self.t[i + 1] - self.t[i];
         let s = (t - self.t[i]) / h;
         let s1 = 1.0 - s;
         let r = &self.c[i];
-        let mut o = [0.0; 4];
+        let mut o = r[0];
         for k in 0..4 {
-            let conpar = r[4][k] + s * (r[5][k] + s1 * (r[6][k] + s * r[7][k]));
-            o[k] = r[0][k] + s * (r[1][k] + s1 * (r[2][k] + s * (r[3][k] + s1 * conpar)));
+            let conpar = r[4][k] + (r[5][k] + (r[6][k] + r[7][k] * s) * s1) * s;
+            o[k] = r[0][k] + (r[1][k] + (r[2][k] + (r[3][k] + conpar * s1) * s) * s1) * s;
         }
         o
     }
 
     /// The solution at any `t` in `[t0, t_end]`; an error outside (never extrapolated).
-    pub fn eval(&self, t: f64) -> Result<State> {
+    pub fn eval(&self, t: f64) -> Result<[T; 4]> {
         let (i, t) = self.locate(t)?;
         Ok(self.eval_in(i, t))
     }
@@ -315,12 +316,12 @@ impl Dense {
 
 /// The result of a solve.
 #[derive(Clone, Debug)]
-pub struct Solution {
+pub struct Solution<T: Real = f64> {
     pub t0: f64,
     /// Final time (= the requested `t_end`).
     pub t: f64,
     /// Final state.
-    pub z: State,
+    pub z: [T; 4],
     /// Right-hand-side evaluations.
     pub nfev: u64,
     /// Accepted steps.
@@ -328,28 +329,29 @@ pub struct Solution {
     /// Rejected step attempts.
     pub rejected: u64,
     /// Dense output when requested.
-    pub dense: Option<Dense>,
+    pub dense: Option<Dense<T>>,
 }
 
 /// Hairer's initial step guess for a method of order `iord`.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn initial_step<F: FnMut(f64, &State) -> State>(
+pub(crate) fn initial_step<T: Real, F: FnMut(f64, &[T; 4]) -> [T; 4]>(
     f: &mut F,
     t0: f64,
-    y0: &State,
-    f0: &State,
+    y0: &[T; 4],
+    f0: &[T; 4],
     iord: i32,
     rtol: f64,
     atol: f64,
     h_max: f64,
     nfev: &mut u64,
 ) -> f64 {
+    let (y0v, f0v) = (vals(y0), vals(f0));
     let mut dnf = 0.0;
     let mut dny = 0.0;
     for i in 0..4 {
-        let sk = atol + rtol * y0[i].abs();
-        dnf += (f0[i] / sk).powi(2);
-        dny += (y0[i] / sk).powi(2);
+        let sk = atol + rtol * y0v[i].abs();
+        dnf += (f0v[i] / sk).powi(2);
+        dny += (y0v[i] / sk).powi(2);
     }
     let mut h = if dnf <= 1e-10 || dny <= 1e-10 {
         1e-6
@@ -357,13 +359,13 @@ pub(crate) fn initial_step<F: FnMut(f64, &State) -> State>(
         (dny / dnf).sqrt() * 0.01
     };
     h = h.min(h_max);
-    let y1 = comb!(y0, h; 1.0 => f0);
-    let f1 = f(t0 + h, &y1);
+    let y1 = comb!(*y0, h; 1.0 => f0);
+    let f1 = vals(&f(t0 + h, &y1));
     *nfev += 1;
     let mut der2 = 0.0;
     for i in 0..4 {
-        let sk = atol + rtol * y0[i].abs();
-        der2 += ((f1[i] - f0[i]) / sk).powi(2);
+        let sk = atol + rtol * y0v[i].abs();
+        der2 += ((f1[i] - f0v[i]) / sk).powi(2);
     }
     let der2 = der2.sqrt() / h;
     let der12 = der2.abs().max(dnf.sqrt());
@@ -384,17 +386,24 @@ pub(crate) fn initial_step<F: FnMut(f64, &State) -> State>(
 ///
 /// `check(t, z)` runs on every accepted step end; an error from it stops the solve and is
 /// returned as is (use it for plunge / escape detection). Non-finite states are errors.
-pub fn solve<F, C>(
+///
+/// Generic over the scalar: with dual numbers (`T = Lanes<N>`) the step-size control reads
+/// the real parts only, so the solve takes the f64 solve's own accepted step sequence (the
+/// real parts are its bits) and the lanes carry the exact derivative of that discrete map,
+/// dense output included: forward-mode AD through the integrator, with the step sizes held
+/// as the primal chose them (their own derivative is the controller's, not the solution's).
+pub fn solve<T, F, C>(
     mut f: F,
     t0: f64,
-    z0: &State,
+    z0: &[T; 4],
     t_end: f64,
     opt: &Options,
     mut check: C,
-) -> Result<Solution>
+) -> Result<Solution<T>>
 where
-    F: FnMut(f64, &State) -> State,
-    C: FnMut(f64, &State) -> Result<()>,
+    T: Real,
+    F: FnMut(f64, &[T; 4]) -> [T; 4],
+    C: FnMut(f64, &[T; 4]) -> Result<()>,
 {
     if !(opt.rtol.is_finite() && opt.rtol > MIN_RTOL && opt.rtol < 1.0) {
         return Err(Error::domain(
@@ -411,10 +420,10 @@ where
             "DOP853 integrates forward only: t0 = {t0}, t_end = {t_end}"
         )));
     }
-    if z0.iter().any(|v| !v.is_finite()) {
+    if z0.iter().any(|v| !val(*v).is_finite()) {
         return Err(Error::NonFinite {
             t: Some(t0),
-            what: format!("initial state {z0:?}"),
+            what: format!("initial state {:?}", vals(z0)),
         });
     }
     let (rtol, atol) = (opt.rtol, opt.atol);
@@ -510,31 +519,32 @@ where
             &comb!(y, h; A121 => k1, A124 => k4, A125 => k5, A126 => k6, A127 => k7, A128 => k8, A129 => k9, A1210 => k10, A1211 => k11),
         );
         nfev += 11;
-        let mut bsum = [0.0; 4];
-        let mut ynew = [0.0; 4];
+        let mut ynew = y;
         let mut err = 0.0;
         let mut err2 = 0.0;
         for i in 0..4 {
-            bsum[i] = B1 * k1[i]
-                + B6 * k6[i]
-                + B7 * k7[i]
-                + B8 * k8[i]
-                + B9 * k9[i]
-                + B10 * k10[i]
-                + B11 * k11[i]
-                + B12 * k12[i];
-            ynew[i] = y[i] + h * bsum[i];
-            let sk = atol + rtol * y[i].abs().max(ynew[i].abs());
-            let e3 = bsum[i] - BHH1 * k1[i] - BHH2 * k9[i] - BHH3 * k12[i];
+            let bsum = k1[i] * B1
+                + k6[i] * B6
+                + k7[i] * B7
+                + k8[i] * B8
+                + k9[i] * B9
+                + k10[i] * B10
+                + k11[i] * B11
+                + k12[i] * B12;
+            ynew[i] = y[i] + bsum * h;
+            // the error estimate and the step control on the real parts alone
+            let (b, k1v, k9v, k12v) = (val(bsum), val(k1[i]), val(k9[i]), val(k12[i]));
+            let sk = atol + rtol * val(y[i]).abs().max(val(ynew[i]).abs());
+            let e3 = b - BHH1 * k1v - BHH2 * k9v - BHH3 * k12v;
             err2 += (e3 / sk).powi(2);
-            let e5 = ER1 * k1[i]
-                + ER6 * k6[i]
-                + ER7 * k7[i]
-                + ER8 * k8[i]
-                + ER9 * k9[i]
-                + ER10 * k10[i]
-                + ER11 * k11[i]
-                + ER12 * k12[i];
+            let e5 = ER1 * k1v
+                + ER6 * val(k6[i])
+                + ER7 * val(k7[i])
+                + ER8 * val(k8[i])
+                + ER9 * k9v
+                + ER10 * val(k10[i])
+                + ER11 * val(k11[i])
+                + ER12 * k12v;
             err += (e5 / sk).powi(2);
         }
         let mut deno = err + 0.01 * err2;
@@ -556,46 +566,46 @@ where
             let k13 = f(xph, &ynew);
             nfev += 1;
             if let Some(d) = dense.as_mut() {
-                let mut r = [[0.0; 4]; 8];
+                let mut r = [[T::zero(); 4]; 8];
                 for i in 0..4 {
                     r[0][i] = y[i];
                     let ydiff = ynew[i] - y[i];
                     r[1][i] = ydiff;
-                    let bspl = h * k1[i] - ydiff;
+                    let bspl = k1[i] * h - ydiff;
                     r[2][i] = bspl;
-                    r[3][i] = ydiff - h * k13[i] - bspl;
-                    r[4][i] = D41 * k1[i]
-                        + D46 * k6[i]
-                        + D47 * k7[i]
-                        + D48 * k8[i]
-                        + D49 * k9[i]
-                        + D410 * k10[i]
-                        + D411 * k11[i]
-                        + D412 * k12[i];
-                    r[5][i] = D51 * k1[i]
-                        + D56 * k6[i]
-                        + D57 * k7[i]
-                        + D58 * k8[i]
-                        + D59 * k9[i]
-                        + D510 * k10[i]
-                        + D511 * k11[i]
-                        + D512 * k12[i];
-                    r[6][i] = D61 * k1[i]
-                        + D66 * k6[i]
-                        + D67 * k7[i]
-                        + D68 * k8[i]
-                        + D69 * k9[i]
-                        + D610 * k10[i]
-                        + D611 * k11[i]
-                        + D612 * k12[i];
-                    r[7][i] = D71 * k1[i]
-                        + D76 * k6[i]
-                        + D77 * k7[i]
-                        + D78 * k8[i]
-                        + D79 * k9[i]
-                        + D710 * k10[i]
-                        + D711 * k11[i]
-                        + D712 * k12[i];
+                    r[3][i] = ydiff - k13[i] * h - bspl;
+                    r[4][i] = k1[i] * D41
+                        + k6[i] * D46
+                        + k7[i] * D47
+                        + k8[i] * D48
+                        + k9[i] * D49
+                        + k10[i] * D410
+                        + k11[i] * D411
+                        + k12[i] * D412;
+                    r[5][i] = k1[i] * D51
+                        + k6[i] * D56
+                        + k7[i] * D57
+                        + k8[i] * D58
+                        + k9[i] * D59
+                        + k10[i] * D510
+                        + k11[i] * D511
+                        + k12[i] * D512;
+                    r[6][i] = k1[i] * D61
+                        + k6[i] * D66
+                        + k7[i] * D67
+                        + k8[i] * D68
+                        + k9[i] * D69
+                        + k10[i] * D610
+                        + k11[i] * D611
+                        + k12[i] * D612;
+                    r[7][i] = k1[i] * D71
+                        + k6[i] * D76
+                        + k7[i] * D77
+                        + k8[i] * D78
+                        + k9[i] * D79
+                        + k10[i] * D710
+                        + k11[i] * D711
+                        + k12[i] * D712;
                 }
                 let k14 = f(
                     x + C14 * h,
@@ -611,24 +621,28 @@ where
                 );
                 nfev += 3;
                 for i in 0..4 {
-                    r[4][i] = h
-                        * (r[4][i] + D413 * k13[i] + D414 * k14[i] + D415 * k15[i] + D416 * k16[i]);
-                    r[5][i] = h
-                        * (r[5][i] + D513 * k13[i] + D514 * k14[i] + D515 * k15[i] + D516 * k16[i]);
-                    r[6][i] = h
-                        * (r[6][i] + D613 * k13[i] + D614 * k14[i] + D615 * k15[i] + D616 * k16[i]);
-                    r[7][i] = h
-                        * (r[7][i] + D713 * k13[i] + D714 * k14[i] + D715 * k15[i] + D716 * k16[i]);
+                    r[4][i] =
+                        (r[4][i] + k13[i] * D413 + k14[i] * D414 + k15[i] * D415 + k16[i] * D416)
+                            * h;
+                    r[5][i] =
+                        (r[5][i] + k13[i] * D513 + k14[i] * D514 + k15[i] * D515 + k16[i] * D516)
+                            * h;
+                    r[6][i] =
+                        (r[6][i] + k13[i] * D613 + k14[i] * D614 + k15[i] * D615 + k16[i] * D616)
+                            * h;
+                    r[7][i] =
+                        (r[7][i] + k13[i] * D713 + k14[i] * D714 + k15[i] * D715 + k16[i] * D716)
+                            * h;
                 }
                 d.c.push(r);
                 d.t.push(if last { t_end } else { xph });
                 d.last = ynew;
             }
             let xn = if last { t_end } else { xph };
-            if ynew.iter().any(|v| !v.is_finite()) {
+            if ynew.iter().any(|v| !val(*v).is_finite()) {
                 return Err(Error::NonFinite {
                     t: Some(xn),
-                    what: format!("DOP853 state {ynew:?}"),
+                    what: format!("DOP853 state {:?}", vals(&ynew)),
                 });
             }
             sol.steps += 1;
