@@ -3,7 +3,9 @@
 use crate::cli::fit::{check_data_file, prepare, spec_dir};
 use crate::cli::plot::{self, Mark, MarkStyle};
 use crate::error::{Error, Result};
+use crate::inference::campaign::{shard_arg, Shard};
 use crate::inference::instrument::{self, FitReport, Landscape, Prepared};
+use crate::inference::spec::{DataPlan, Injection};
 use crate::inference::spec::{grid_ok, FitPlan, GRID_SIZES};
 use crate::outln;
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
@@ -26,6 +28,17 @@ pub struct LandscapeArgs {
     /// CSV path (default: <name>-landscape.csv beside the PNG).
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Compute only shard i of n (0 <= i < n: the cells c = ip * n_kappa + ik with
+    /// c mod n = i) and write its rows to --parts DIR; `--merge DIR` then renders the whole.
+    #[arg(long, value_parser = shard_arg, requires = "parts", conflicts_with = "merge")]
+    pub shard: Option<Shard>,
+    /// The directory of the shards' partial rows (`<name>-landscape-part-I-of-N.csv`).
+    #[arg(long, requires = "shard")]
+    pub parts: Option<PathBuf>,
+    /// Merge the partial rows in this directory into the CSV and PNG (identical to a
+    /// one-process landscape); no forward model is run.
+    #[arg(long)]
+    pub merge: Option<PathBuf>,
 }
 
 /// A grid `NxM` (each within the spec's grid sizes).
@@ -82,9 +95,23 @@ pub(crate) fn render(
         &tick,
     );
     pb.finish_and_clear();
+    draw(plan, prep.injection.as_ref(), prep.forward.entry.name(), l, png, csv, fitted)
+}
+
+/// Write a landscape's CSV and heatmap (the injection, the starts and a fitted minimum
+/// marked).
+pub(crate) fn draw(
+    plan: &FitPlan,
+    injection: Option<&Injection>,
+    entry: &str,
+    l: Landscape,
+    png: &Path,
+    csv: &Path,
+    fitted: Option<&FitReport>,
+) -> Result<Landscape> {
     atomic_write(csv, l.to_csv().as_bytes())?;
     let mut marks = Vec::new();
-    if let Some(inj) = &prep.injection {
+    if let Some(inj) = injection {
         if inj.kappa > 0.0 {
             marks.push(Mark {
                 x: inj.kappa,
@@ -122,7 +149,7 @@ pub(crate) fn render(
             plan.name(),
             plan.spec.model.arm,
             plan.spec.model.window,
-            prep.forward.entry.name()
+            entry
         ),
         "RMS [rad]",
         true,
@@ -131,12 +158,195 @@ pub(crate) fn render(
     Ok(l)
 }
 
+/// The header line of a shard's partial rows.
+fn part_header(name: &str, shard: Shard, grid: [usize; 2], kappa: [f64; 2], p: [f64; 2]) -> String {
+    format!(
+        "# sinfonia-landscape-part name={name} shard={shard} grid={}x{} kappa={:e},{:e} p={:e},{:e}",
+        grid[0], grid[1], kappa[0], kappa[1], p[0], p[1]
+    )
+}
+
+fn part_name(name: &str, shard: Shard) -> String {
+    format!(
+        "{name}-landscape-part-{}-of-{}.csv",
+        shard.index, shard.count
+    )
+}
+
+/// Shard `shard` of the landscape: its cells' rows into `DIR/<name>-landscape-part-I-of-N.csv`.
+fn run_part(plan: &FitPlan, prep: &Prepared, grid: [usize; 2], shard: Shard, dir: &Path) -> Result<PathBuf> {
+    let spec = &plan.spec;
+    let (ks, ps) = instrument::landscape_axes(spec.landscape.kappa, spec.landscape.p, grid);
+    let cells: Vec<usize> = shard.indices(grid[0] * grid[1]).collect();
+    let pb = ProgressBar::new(cells.len() as u64);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] landscape shard {bar:30} {pos}/{len} eta {eta}",
+        )
+        .unwrap(),
+    );
+    let tick = || pb.inc(1);
+    let vals = instrument::landscape_cells(&prep.forward, &prep.data, &ks, &ps, &cells, &tick);
+    pb.finish_and_clear();
+    let mut text = part_header(plan.name(), shard, grid, spec.landscape.kappa, spec.landscape.p);
+    text.push_str("\ncell,rms_rad\n");
+    for (c, v) in cells.iter().zip(&vals) {
+        if v.is_finite() {
+            text.push_str(&format!("{c},{v:e}\n"));
+        } else {
+            text.push_str(&format!("{c},\n"));
+        }
+    }
+    let path = dir.join(part_name(plan.name(), shard));
+    atomic_write(&path, text.as_bytes())?;
+    Ok(path)
+}
+
+/// The landscape from its shards' partial rows in `dir` (every shard 0..n of one count,
+/// every cell exactly once, the grid and ranges of the spec).
+fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscape, usize)> {
+    if !dir.is_dir() {
+        return Err(Error::msg(format!(
+            "landscape parts directory {} does not exist",
+            dir.display()
+        )));
+    }
+    let spec = &plan.spec;
+    let prefix = format!("{}-landscape-part-", plan.name());
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::msg(format!("cannot read {}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(".csv"))
+        })
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(Error::msg(format!(
+            "{} holds no partial landscape rows of {} ({prefix}I-of-N.csv): run `sinfonia landscape SPEC --shard i/n --parts DIR` first",
+            dir.display(),
+            plan.name()
+        )));
+    }
+    let n_cells = grid[0] * grid[1];
+    let mut vals: Vec<Option<f64>> = vec![None; n_cells];
+    let mut count: Option<usize> = None;
+    let mut seen_shards = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f)
+            .map_err(|e| Error::msg(format!("cannot read {}: {e}", f.display())))?;
+        let bad = |line: usize, why: String| Error::File {
+            file: f.display().to_string(),
+            line,
+            why,
+        };
+        let mut lines = text.lines();
+        let head = lines.next().unwrap_or("");
+        let shard_s = head
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("shard="))
+            .ok_or_else(|| bad(1, "not a landscape part (no `# sinfonia-landscape-part ... shard=i/n` header)".into()))?;
+        let shard = Shard::parse(shard_s).map_err(|e| bad(1, e.to_string()))?;
+        let want = part_header(plan.name(), shard, grid, spec.landscape.kappa, spec.landscape.p);
+        if head != want {
+            return Err(bad(
+                1,
+                format!("computed for another landscape: `{head}`, not `{want}` (the spec's grid and ranges, or --grid)"),
+            ));
+        }
+        match count {
+            None => count = Some(shard.count),
+            Some(c) if c != shard.count => {
+                return Err(bad(1, format!("a part of {} shards among parts of {c}", shard.count)))
+            }
+            _ => {}
+        }
+        seen_shards.push(shard.index);
+        if lines.next() != Some("cell,rms_rad") {
+            return Err(bad(2, "expected the header `cell,rms_rad`".into()));
+        }
+        for (i, l) in lines.enumerate() {
+            let ln = i + 3;
+            let (c, v) = l
+                .split_once(',')
+                .ok_or_else(|| bad(ln, format!("expected `cell,rms_rad`, got `{l}`")))?;
+            let c: usize = c
+                .parse()
+                .map_err(|_| bad(ln, format!("cell `{c}` is not an index")))?;
+            if c >= n_cells || !shard.contains(c) {
+                return Err(bad(ln, format!("cell {c} does not belong to shard {shard} of {n_cells} cells")));
+            }
+            let v: f64 = if v.is_empty() {
+                f64::NAN
+            } else {
+                v.parse()
+                    .map_err(|_| bad(ln, format!("rms `{v}` is not a number")))?
+            };
+            if vals[c].is_some() {
+                return Err(bad(ln, format!("cell {c} appears twice")));
+            }
+            vals[c] = Some(v);
+        }
+    }
+    let n = count.unwrap_or(1);
+    seen_shards.sort();
+    let missing: Vec<String> = (0..n)
+        .filter(|i| seen_shards.binary_search(i).is_err())
+        .map(|i| format!("{i}/{n}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(Error::msg(format!(
+            "{}: missing landscape shard(s) {}",
+            dir.display(),
+            missing.join(", ")
+        )));
+    }
+    if let Some(c) = vals.iter().position(|v| v.is_none()) {
+        return Err(Error::msg(format!(
+            "{}: cell {c} has no row (an incomplete part file?)",
+            dir.display()
+        )));
+    }
+    let (ks, ps) = instrument::landscape_axes(spec.landscape.kappa, spec.landscape.p, grid);
+    let nk = grid[0];
+    let rms = (0..grid[1])
+        .map(|ip| (0..nk).map(|ik| vals[ip * nk + ik].unwrap()).collect())
+        .collect();
+    Ok((
+        Landscape {
+            kappa: ks,
+            p: ps,
+            rms,
+        },
+        n,
+    ))
+}
+
 /// `sinfonia landscape`.
 pub fn run(a: &LandscapeArgs) -> Result<()> {
     let plan = FitPlan::read(&a.spec)?;
     let spec = &plan.spec;
     check_data_file(a.data.as_deref())?;
     let grid = a.grid.unwrap_or(spec.landscape.grid);
+    if let (Some(shard), Some(dir)) = (a.shard, &a.parts) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::msg(format!("cannot create {}: {e}", dir.display())))?;
+        check_writable(&dir.join(part_name(plan.name(), shard)))?;
+        let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
+        let path = run_part(&plan, &prep, grid, shard, dir)?;
+        outln!(
+            "{}: landscape {}x{} shard {shard}: {} of {} cells",
+            spec.name,
+            grid[0],
+            grid[1],
+            shard.indices(grid[0] * grid[1]).count(),
+            grid[0] * grid[1]
+        )?;
+        outln!("  wrote {}", path.display())?;
+        return Ok(());
+    }
     let png = a
         .png
         .clone()
@@ -153,8 +363,22 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
     )?;
     check_writable(&png)?;
     check_writable(&csv)?;
-    let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
-    let l = render(&plan, &prep, grid, &png, &csv, None)?;
+    let l = match &a.merge {
+        Some(dir) => {
+            let (l, n) = merge_parts(&plan, grid, dir)?;
+            // the injection prepare() would mark: synthesised data only
+            let inj = match (&plan.data, &a.data) {
+                (DataPlan::Truth(i), None) => Some(*i),
+                _ => None,
+            };
+            outln!("{}: merged {n} landscape shard(s) from {}", spec.name, dir.display())?;
+            draw(&plan, inj.as_ref(), plan.entry.name(), l, &png, &csv, None)?
+        }
+        None => {
+            let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
+            render(&plan, &prep, grid, &png, &csv, None)?
+        }
+    };
     let (k, p, rms) = l.minimum();
     outln!(
         "{}: landscape {}x{} over kappa [{:e}, {:e}] x p [{}, {}]",

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use std::io::Write as _;
 
 pub mod bench;
+pub mod campaign;
 pub mod fit;
 pub mod forecast;
 pub mod landscape;
@@ -43,6 +44,8 @@ pub enum Command {
     Sample(sample::SampleArgs),
     /// Train a learned arm's network (SINFONIA) and write its weight file.
     Train(train::TrainArgs),
+    /// Injection–recovery campaigns: run (a shard of) one, merge it (PP plot, KS), or write Slurm scripts.
+    Campaign(campaign::CampaignArgs),
 }
 
 /// Write formatted text to standard output and flush it; a closed or full stdout is an
@@ -118,6 +121,7 @@ pub fn main() -> i32 {
         Command::Forecast(a) => forecast::run(&a),
         Command::Sample(a) => sample::run(&a),
         Command::Train(a) => train::run(&a),
+        Command::Campaign(a) => campaign::run(&a),
     };
     match res {
         Ok(()) => 0,

@@ -1801,17 +1801,9 @@ impl Landscape {
     }
 }
 
-/// Evaluate the residual landscape in parallel (rows of p in order: deterministic).
-pub fn landscape(
-    fwd: &Forward,
-    data: &PhaseHistory,
-    kappa: [f64; 2],
-    p: [f64; 2],
-    grid: [usize; 2],
-    tick: &(dyn Fn() + Sync),
-) -> Landscape {
+/// The landscape's axes: log-spaced kappa and linear p, each ending exactly on its bounds.
+pub fn landscape_axes(kappa: [f64; 2], p: [f64; 2], grid: [usize; 2]) -> (Vec<f64>, Vec<f64>) {
     let [nk, np] = grid;
-    // log-spaced kappa and linear p, each ending exactly on its bounds
     let ks: Vec<f64> = (0..nk)
         .map(|i| match i {
             0 => kappa[0],
@@ -1828,16 +1820,29 @@ pub fn landscape(
             i => p[0] + (p[1] - p[0]) * i as f64 / (np - 1) as f64,
         })
         .collect();
+    (ks, ps)
+}
+
+/// The RMS residual at the landscape's cells `c = ip * n_kappa + ik` (NaN where the model
+/// lost the orbit), in parallel, in the order given: each cell's value depends on the cell
+/// alone, so a landscape computed in shards of cells is the one computed whole.
+pub fn landscape_cells(
+    fwd: &Forward,
+    data: &PhaseHistory,
+    ks: &[f64],
+    ps: &[f64],
+    cells: &[usize],
+    tick: &(dyn Fn() + Sync),
+) -> Vec<f64> {
+    let nk = ks.len();
     let mut pl = fwd.clone();
     pl.rate = Rate::PowerLaw;
     let fwd = &pl;
     let d = data_fn(data);
-    let cells: Vec<(usize, usize)> = (0..np)
-        .flat_map(|ip| (0..nk).map(move |ik| (ip, ik)))
-        .collect();
-    let vals: Vec<f64> = cells
+    cells
         .par_iter()
-        .map(|&(ip, ik)| {
+        .map(|&c| {
+            let (ip, ik) = (c / nk, c % nk);
             let r = fwd
                 .residuals::<f64>(Some(&PowerLaw::theta(ks[ik], ps[ip])), &d)
                 .map(|r| r.rms())
@@ -1845,7 +1850,22 @@ pub fn landscape(
             tick();
             r
         })
-        .collect();
+        .collect()
+}
+
+/// Evaluate the residual landscape in parallel (rows of p in order: deterministic).
+pub fn landscape(
+    fwd: &Forward,
+    data: &PhaseHistory,
+    kappa: [f64; 2],
+    p: [f64; 2],
+    grid: [usize; 2],
+    tick: &(dyn Fn() + Sync),
+) -> Landscape {
+    let [nk, np] = grid;
+    let (ks, ps) = landscape_axes(kappa, p, grid);
+    let cells: Vec<usize> = (0..nk * np).collect();
+    let vals = landscape_cells(fwd, data, &ks, &ps, &cells, tick);
     let rms = (0..np)
         .map(|ip| vals[ip * nk..(ip + 1) * nk].to_vec())
         .collect();

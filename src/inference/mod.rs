@@ -2,6 +2,7 @@
 //! optimisers and the instrument (data checks, floors, audits, verdicts, landscapes).
 
 pub mod bilby;
+pub mod campaign;
 pub mod forecast;
 pub mod forward;
 pub mod history;

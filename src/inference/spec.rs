@@ -202,6 +202,9 @@ pub struct FitSpec {
     /// The samplers' settings.
     #[serde(default)]
     pub sampler: SamplerSpec,
+    /// Injection–recovery campaigns (`sinfonia campaign`): the recovery mode.
+    #[serde(default)]
+    pub campaign: Option<crate::inference::campaign::CampaignSpec>,
 }
 
 /// One prior per sampled parameter (absent: the defaults of [`FitPlan::priors`]).
