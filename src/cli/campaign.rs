@@ -14,8 +14,8 @@ use crate::inference::campaign::{
 };
 use crate::inference::instrument;
 use crate::inference::spec::{FitPlan, SigmaPlan};
-use crate::output::{atomic_write, blob::fnv1a, check_writable};
 use crate::outln;
+use crate::output::{atomic_write, blob::fnv1a, check_writable};
 use clap::Subcommand;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -194,7 +194,11 @@ fn manifest_diff(a: &Manifest, b: &Manifest) -> Vec<String> {
     };
     f("spec", a.spec.clone(), b.spec.clone());
     f("spec hash", a.spec_hash.clone(), b.spec_hash.clone());
-    f("injections", a.injections.to_string(), b.injections.to_string());
+    f(
+        "injections",
+        a.injections.to_string(),
+        b.injections.to_string(),
+    );
     f("seed", a.seed.to_string(), b.seed.to_string());
     f("mode", a.mode.name().into(), b.mode.name().into());
     f("format", a.format.clone(), b.format.clone());
@@ -471,13 +475,7 @@ fn merge(a: &MergeArgs) -> Result<()> {
     check_writable(&png)?;
     let merged = camp::merge(&m, &results)?;
     let levels: Vec<Vec<f64>> = (0..m.params.len())
-        .map(|k| {
-            merged
-                .credible_levels
-                .iter()
-                .map(|(_, l)| l[k])
-                .collect()
-        })
+        .map(|k| merged.credible_levels.iter().map(|(_, l)| l[k]).collect())
         .collect();
     write_json(&json, &merged)?;
     pp_plot(&png, &merged, &levels)?;
@@ -538,13 +536,17 @@ fn absolute(p: &Path) -> Result<PathBuf> {
             .canonicalize()
             .map_err(|e| Error::msg(format!("cannot resolve {}: {e}", p.display())));
     }
-    let cwd = std::env::current_dir().map_err(|e| Error::msg(format!("no current directory: {e}")))?;
+    let cwd =
+        std::env::current_dir().map_err(|e| Error::msg(format!("no current directory: {e}")))?;
     Ok(cwd.join(p))
 }
 
 /// A Slurm value that goes into a `#SBATCH` line: no newline, no space.
 fn slurm_word(name: &str, v: &str) -> Result<()> {
-    if v.is_empty() || v.chars().any(|c| c.is_whitespace() || c == '\'' || c == '"') {
+    if v.is_empty()
+        || v.chars()
+            .any(|c| c.is_whitespace() || c == '\'' || c == '"')
+    {
         return Err(Error::domain(
             name,
             format!("{v:?}"),
@@ -563,7 +565,11 @@ fn sbatch(a: &SbatchArgs) -> Result<()> {
         ));
     }
     if a.cpus_per_task == 0 || a.cpus_per_task > 1024 {
-        return Err(Error::domain("cpus-per-task", a.cpus_per_task, "1 ..= 1024"));
+        return Err(Error::domain(
+            "cpus-per-task",
+            a.cpus_per_task,
+            "1 ..= 1024",
+        ));
     }
     slurm_word("time", &a.time)?;
     slurm_word("mem", &a.mem)?;
@@ -578,9 +584,8 @@ fn sbatch(a: &SbatchArgs) -> Result<()> {
         None => std::env::current_exe()
             .map_err(|e| Error::msg(format!("cannot find this binary: {e}")))?,
     };
-    std::fs::create_dir_all(a.out.join("slurm")).map_err(|e| {
-        Error::msg(format!("cannot create {}: {e}", a.out.display()))
-    })?;
+    std::fs::create_dir_all(a.out.join("slurm"))
+        .map_err(|e| Error::msg(format!("cannot create {}: {e}", a.out.display())))?;
     let dir = absolute(&a.out)?;
     let q = |p: &Path| sh_quote(&p.display().to_string());
     let name = format!("sinfonia-{}", m.spec);

@@ -5,8 +5,8 @@ use crate::cli::plot::{self, Mark, MarkStyle};
 use crate::error::{Error, Result};
 use crate::inference::campaign::{shard_arg, Shard};
 use crate::inference::instrument::{self, FitReport, Landscape, Prepared};
-use crate::inference::spec::{DataPlan, Injection};
 use crate::inference::spec::{grid_ok, FitPlan, GRID_SIZES};
+use crate::inference::spec::{DataPlan, Injection};
 use crate::outln;
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -95,7 +95,15 @@ pub(crate) fn render(
         &tick,
     );
     pb.finish_and_clear();
-    draw(plan, prep.injection.as_ref(), prep.forward.entry.name(), l, png, csv, fitted)
+    draw(
+        plan,
+        prep.injection.as_ref(),
+        prep.forward.entry.name(),
+        l,
+        png,
+        csv,
+        fitted,
+    )
 }
 
 /// Write a landscape's CSV and heatmap (the injection, the starts and a fitted minimum
@@ -174,7 +182,13 @@ fn part_name(name: &str, shard: Shard) -> String {
 }
 
 /// Shard `shard` of the landscape: its cells' rows into `DIR/<name>-landscape-part-I-of-N.csv`.
-fn run_part(plan: &FitPlan, prep: &Prepared, grid: [usize; 2], shard: Shard, dir: &Path) -> Result<PathBuf> {
+fn run_part(
+    plan: &FitPlan,
+    prep: &Prepared,
+    grid: [usize; 2],
+    shard: Shard,
+    dir: &Path,
+) -> Result<PathBuf> {
     let spec = &plan.spec;
     let (ks, ps) = instrument::landscape_axes(spec.landscape.kappa, spec.landscape.p, grid);
     let cells: Vec<usize> = shard.indices(grid[0] * grid[1]).collect();
@@ -188,7 +202,13 @@ fn run_part(plan: &FitPlan, prep: &Prepared, grid: [usize; 2], shard: Shard, dir
     let tick = || pb.inc(1);
     let vals = instrument::landscape_cells(&prep.forward, &prep.data, &ks, &ps, &cells, &tick);
     pb.finish_and_clear();
-    let mut text = part_header(plan.name(), shard, grid, spec.landscape.kappa, spec.landscape.p);
+    let mut text = part_header(
+        plan.name(),
+        shard,
+        grid,
+        spec.landscape.kappa,
+        spec.landscape.p,
+    );
     text.push_str("\ncell,rms_rad\n");
     for (c, v) in cells.iter().zip(&vals) {
         if v.is_finite() {
@@ -247,9 +267,21 @@ fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscap
         let shard_s = head
             .split_whitespace()
             .find_map(|w| w.strip_prefix("shard="))
-            .ok_or_else(|| bad(1, "not a landscape part (no `# sinfonia-landscape-part ... shard=i/n` header)".into()))?;
+            .ok_or_else(|| {
+                bad(
+                    1,
+                    "not a landscape part (no `# sinfonia-landscape-part ... shard=i/n` header)"
+                        .into(),
+                )
+            })?;
         let shard = Shard::parse(shard_s).map_err(|e| bad(1, e.to_string()))?;
-        let want = part_header(plan.name(), shard, grid, spec.landscape.kappa, spec.landscape.p);
+        let want = part_header(
+            plan.name(),
+            shard,
+            grid,
+            spec.landscape.kappa,
+            spec.landscape.p,
+        );
         if head != want {
             return Err(bad(
                 1,
@@ -259,7 +291,10 @@ fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscap
         match count {
             None => count = Some(shard.count),
             Some(c) if c != shard.count => {
-                return Err(bad(1, format!("a part of {} shards among parts of {c}", shard.count)))
+                return Err(bad(
+                    1,
+                    format!("a part of {} shards among parts of {c}", shard.count),
+                ))
             }
             _ => {}
         }
@@ -276,7 +311,10 @@ fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscap
                 .parse()
                 .map_err(|_| bad(ln, format!("cell `{c}` is not an index")))?;
             if c >= n_cells || !shard.contains(c) {
-                return Err(bad(ln, format!("cell {c} does not belong to shard {shard} of {n_cells} cells")));
+                return Err(bad(
+                    ln,
+                    format!("cell {c} does not belong to shard {shard} of {n_cells} cells"),
+                ));
             }
             let v: f64 = if v.is_empty() {
                 f64::NAN
@@ -371,7 +409,11 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
                 (DataPlan::Truth(i), None) => Some(*i),
                 _ => None,
             };
-            outln!("{}: merged {n} landscape shard(s) from {}", spec.name, dir.display())?;
+            outln!(
+                "{}: merged {n} landscape shard(s) from {}",
+                spec.name,
+                dir.display()
+            )?;
             draw(&plan, inj.as_ref(), plan.entry.name(), l, &png, &csv, None)?
         }
         None => {

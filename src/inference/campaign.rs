@@ -122,9 +122,9 @@ impl Shard {
     /// Parse `i/n` (0 <= i < n <= [`MAX_SHARDS`]).
     pub fn parse(s: &str) -> Result<Shard> {
         let bad = |why: &str| Error::domain("shard", s, why);
-        let (a, b) = s
-            .split_once('/')
-            .ok_or_else(|| bad("expected i/n with 0 <= i < n, e.g. 0/4 (Slurm's array index / the array size)"))?;
+        let (a, b) = s.split_once('/').ok_or_else(|| {
+            bad("expected i/n with 0 <= i < n, e.g. 0/4 (Slurm's array index / the array size)")
+        })?;
         let index: usize = a
             .trim()
             .parse()
@@ -134,7 +134,9 @@ impl Shard {
             .parse()
             .map_err(|_| bad("the shard count n of i/n is not a positive integer"))?;
         if count == 0 || count > MAX_SHARDS {
-            return Err(bad(&format!("the shard count n must lie in 1 ..= {MAX_SHARDS}")));
+            return Err(bad(&format!(
+                "the shard count n must lie in 1 ..= {MAX_SHARDS}"
+            )));
         }
         if index >= count {
             return Err(bad(&format!(
@@ -220,7 +222,10 @@ pub fn truncated_bivariate_levels(
         let j = 1 - k;
         let alone = truncated_normal_cdf(t[k], m[k], sd[k], lo[k], hi[k]);
         let sc = sd[k] * (1.0 - rho * rho).sqrt();
-        let (a, b) = (lo[j].max(m[j] - 12.0 * sd[j]), hi[j].min(m[j] + 12.0 * sd[j]));
+        let (a, b) = (
+            lo[j].max(m[j] - 12.0 * sd[j]),
+            hi[j].min(m[j] + 12.0 * sd[j]),
+        );
         if !(sc > 0.0 && sc.is_finite() && a < b) {
             out[k] = alone;
             continue;
@@ -486,7 +491,10 @@ pub fn fisher_combined(ps: &[f64]) -> f64 {
     if ps.is_empty() {
         return f64::NAN;
     }
-    let x: f64 = ps.iter().map(|p| -2.0 * p.max(f64::MIN_POSITIVE).ln()).sum();
+    let x: f64 = ps
+        .iter()
+        .map(|p| -2.0 * p.max(f64::MIN_POSITIVE).ln())
+        .sum();
     let h = 0.5 * x;
     let mut term = 1.0;
     let mut s = 1.0;
@@ -677,7 +685,8 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             .iter()
             .map(|r| (internal(k, r.estimate[k]) - internal(k, r.truth[k])) / r.sd_internal[k])
             .collect();
-        let inside = |w: f64| lv.iter().filter(|&&l| (l - 0.5).abs() < 0.5 * w).count() as f64 / n as f64;
+        let inside =
+            |w: f64| lv.iter().filter(|&&l| (l - 0.5).abs() < 0.5 * w).count() as f64 / n as f64;
         params.push(ParamStats {
             name: manifest.params[k].clone(),
             ks_statistic: d,
@@ -697,7 +706,11 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
         manifest: manifest.clone(),
         recovered: n,
         failed,
-        unconverged: ok.iter().filter(|r| !r.converged).map(|r| r.index).collect(),
+        unconverged: ok
+            .iter()
+            .filter(|r| !r.converged)
+            .map(|r| r.index)
+            .collect(),
         params,
         combined_pvalue,
         pp: PpData {
@@ -707,7 +720,10 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             band_hi,
             curves,
         },
-        credible_levels: ok.iter().map(|r| (r.index, r.credible_level.clone())).collect(),
+        credible_levels: ok
+            .iter()
+            .map(|r| (r.index, r.credible_level.clone()))
+            .collect(),
     })
 }
 
@@ -919,7 +935,10 @@ mod tests {
         }
         assert_eq!(injection_seed(7, 3), injection_seed(7, 3));
         let pr = [
-            Prior::LogUniform { min: 1e-6, max: 1e-5 },
+            Prior::LogUniform {
+                min: 1e-6,
+                max: 1e-5,
+            },
             Prior::Uniform { min: 0.5, max: 1.5 },
         ];
         let a = draw(&pr, injection_seed(7, 3));
@@ -962,14 +981,20 @@ mod tests {
     fn shard_syntax() {
         assert_eq!(Shard::parse("0/4").unwrap(), Shard { index: 0, count: 4 });
         assert_eq!(Shard::parse("3/4").unwrap(), Shard { index: 3, count: 4 });
-        for bad in ["3/2", "2/2", "0/0", "1", "a/4", "-1/4", "1/-4", "", "1/2/3", "0/100001"] {
+        for bad in [
+            "3/2", "2/2", "0/0", "1", "a/4", "-1/4", "1/-4", "", "1/2/3", "0/100001",
+        ] {
             let e = Shard::parse(bad).unwrap_err().to_string();
             assert!(e.contains("shard"), "{bad}: {e}");
         }
-        assert!(Shard::parse("3/2").unwrap_err().to_string().contains("below the shard count"));
+        assert!(Shard::parse("3/2")
+            .unwrap_err()
+            .to_string()
+            .contains("below the shard count"));
     }
 
-    /// Q_KS against values of Kolmogorov's distribution (scipy.special.kolmogorov, to 1e-9):
+    /// Q_KS against values of Kolmogorov's distribution (both series summed to convergence
+    /// independently in Python, to 1e-9):
     /// Q(0.5) = 0.96394524, Q(1.0) = 0.26999967, Q(1.36) = 0.049486, Q(1.63) = 0.009846,
     /// continuous where the two series meet.
     #[test]
@@ -1004,14 +1029,17 @@ mod tests {
         let shifted: Vec<f64> = grid.iter().map(|x| x * 0.8).collect();
         assert!((ks_statistic(&shifted) - (1.0 - 0.8 * 0.995)).abs() < 1e-12);
         assert!(ks_pvalue(ks_statistic(&shifted), n) < 1e-3);
-        // exact p-values (Marsaglia, Tsang & Wang's algorithm run independently in Python;
-        // scipy.stats.kstwo.sf(0.1, 100) = 0.25269)
+        // the exact p-value of D = 0.1 on n = 100: 0.252693 (Marsaglia, Tsang & Wang's
+        // algorithm written independently in Python)
         assert!((ks_pvalue(0.1, 100) - 0.2526927570063894).abs() < 1e-9);
         // the limit with Stephens' correction where n is large: Q((sqrt n + 0.12 + 0.11 /
         // sqrt n) D)
         let n = 5000;
         let sn = (n as f64).sqrt();
-        assert_eq!(ks_pvalue(0.02, n), kolmogorov_q((sn + 0.12 + 0.11 / sn) * 0.02));
+        assert_eq!(
+            ks_pvalue(0.02, n),
+            kolmogorov_q((sn + 0.12 + 0.11 / sn) * 0.02)
+        );
         // the exact finite-n value and Stephens' form agree to 2% at n = 100
         assert!((ks_pvalue(0.1, 100) - 0.25622118507010405).abs() < 0.02 * 0.2527);
         // n = 1: P(D >= d) = 2 (1 - d) for d >= 1/2
@@ -1019,7 +1047,7 @@ mod tests {
     }
 
     /// Binomial quantiles against direct sums, and the band's known values:
-    /// Binomial(100, 0.5): 5% quantile 42, 95% quantile 58 (scipy.stats.binom.ppf).
+    /// Binomial(100, 0.5): 5% quantile 42, 95% quantile 58 (exact integer sums in Python).
     #[test]
     fn binomial_band_known_values() {
         assert_eq!(binomial_quantile(100, 0.5, 0.05), 42);
@@ -1033,7 +1061,7 @@ mod tests {
         assert_eq!(binomial_quantile(5000, 0.5, 0.5), 2500);
         // against a direct product sum on n = 20
         let n = 20;
-        for &x in &[0.05, 0.3, 0.77] {
+        for &x in &[0.05f64, 0.3, 0.77] {
             for &q in &[0.05, 0.5, 0.95] {
                 let mut cdf = 0.0;
                 let mut k_want = n;
@@ -1056,7 +1084,8 @@ mod tests {
         assert_eq!(hi, vec![0.0, 0.58, 1.0]);
     }
 
-    /// The truncated bivariate levels: without truncation the plain normal CDF; without
+    /// The truncated bivariate levels (to 1e-6: the normal CDF through `ln_erfc` is good to
+    /// ~1e-7): without truncation the plain normal CDF; without
     /// correlation each truncated marginal alone; with correlation, a truncation of one
     /// coordinate moves the other's level the way the conditional mean moves; symmetric
     /// cases give 1/2.
@@ -1065,14 +1094,17 @@ mod tests {
         let big = ([-1e3, -1e3], [1e3, 1e3]);
         let c = [[1.0, 0.6], [0.6, 4.0]];
         let l = truncated_bivariate_levels([0.0, 1.0], c, big.0, big.1, [1.0, 1.0 + 2.0]);
-        assert!((l[0] - normal_cdf(1.0)).abs() < 1e-9, "{l:?}");
-        assert!((l[1] - normal_cdf(1.0)).abs() < 1e-9, "{l:?}");
+        assert!((l[0] - normal_cdf(1.0)).abs() < 1e-6, "{l:?}");
+        assert!((l[1] - normal_cdf(1.0)).abs() < 1e-6, "{l:?}");
         let c0 = [[1.0, 0.0], [0.0, 1.0]];
         let l = truncated_bivariate_levels([0.0, 0.0], c0, [-1.0, -0.5], [2.0, 0.5], [0.3, 0.1]);
-        assert!((l[0] - truncated_normal_cdf(0.3, 0.0, 1.0, -1.0, 2.0)).abs() < 1e-9);
-        assert!((l[1] - truncated_normal_cdf(0.1, 0.0, 1.0, -0.5, 0.5)).abs() < 1e-9);
+        assert!((l[0] - truncated_normal_cdf(0.3, 0.0, 1.0, -1.0, 2.0)).abs() < 1e-6);
+        assert!((l[1] - truncated_normal_cdf(0.1, 0.0, 1.0, -0.5, 0.5)).abs() < 1e-6);
         let l = truncated_bivariate_levels([0.0, 0.0], c, [-1.0, -1.0], [1.0, 1.0], [0.0, 0.0]);
-        assert!((l[0] - 0.5).abs() < 1e-9 && (l[1] - 0.5).abs() < 1e-9, "{l:?}");
+        assert!(
+            (l[0] - 0.5).abs() < 1e-6 && (l[1] - 0.5).abs() < 1e-6,
+            "{l:?}"
+        );
         // positive correlation, x1 cut to [0, inf): x0's posterior moves up, so the level of
         // x0 = 0 falls below 1/2; E[x0 | x1 >= 0] = rho sqrt(2/pi) for unit variances
         let cr = [[1.0, 0.8], [0.8, 1.0]];
@@ -1090,11 +1122,17 @@ mod tests {
         // one p-value combines to itself; two p-values of 0.5: x = 2.7726, sf = 0.5966
         assert!((fisher_combined(&[0.3]) - 0.3).abs() < 1e-12);
         let c = fisher_combined(&[0.5, 0.5]);
-        assert!((c - (0.5f64 * 0.5) * (1.0 - (0.25f64).ln())).abs() < 1e-12, "{c}");
+        assert!(
+            (c - (0.5f64 * 0.5) * (1.0 - (0.25f64).ln())).abs() < 1e-12,
+            "{c}"
+        );
         assert!((normal_cdf(1.0) - 0.841344746).abs() < 1e-7);
-        assert!((truncated_normal_cdf(0.0, 0.0, 1.0, -1.0, 1.0) - 0.5).abs() < 1e-9);
+        assert!((truncated_normal_cdf(0.0, 0.0, 1.0, -1.0, 1.0) - 0.5).abs() < 1e-6);
         assert_eq!(truncated_normal_cdf(2.0, 0.0, 1.0, -1.0, 1.0), 1.0);
         assert_eq!(rank_level(&[1.0, 2.0, 3.0, 4.0], 2.0), 0.375);
-        assert_eq!(pp_curve(&[0.1, 0.5, 0.9], &[0.0, 0.5, 1.0]), vec![0.0, 1.0 / 3.0, 1.0]);
+        assert_eq!(
+            pp_curve(&[0.1, 0.5, 0.9], &[0.0, 0.5, 1.0]),
+            vec![0.0, 1.0 / 3.0, 1.0]
+        );
     }
 }
