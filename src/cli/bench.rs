@@ -57,16 +57,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         }
         return Ok(());
     }
-    if !(a.frac > 0.0 && a.frac < 1.0) {
-        return Err(Error::domain("frac", a.frac, "must lie in (0, 1)"));
-    }
-    if !(a.rtol > MIN_RTOL && a.rtol < 1e-6) {
-        return Err(Error::domain(
-            "rtol",
-            format!("{:e}", a.rtol),
-            &format!("the truth tolerance must lie in ({MIN_RTOL:.2e}, 1e-6) (DOP853 in f64)"),
-        ));
-    }
+    check_span(a.frac, a.rtol)?;
     let outputs: Vec<&Path> = a.json.iter().chain(&a.png).map(|p| p.as_path()).collect();
     refuse_overwrite_inputs(&outputs, &[])?;
     for p in &outputs {
@@ -157,6 +148,41 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// The span fraction and the truth tolerance a bench takes.
+fn check_span(frac: f64, rtol: f64) -> Result<()> {
+    if !(frac > 0.0 && frac < 1.0) {
+        return Err(Error::domain("frac", frac, "must lie in (0, 1)"));
+    }
+    if !(rtol > MIN_RTOL && rtol < 1e-6) {
+        return Err(Error::domain(
+            "rtol",
+            format!("{:e}", rtol),
+            &format!("the truth tolerance must lie in ({MIN_RTOL:.2e}, 1e-6) (DOP853 in f64)"),
+        ));
+    }
+    Ok(())
+}
+
+/// One bench id's row as `sinfonia bench --arm ID --rtol R --frac F` scores it (the same
+/// checks, truth and self-error), without the terminal: for library callers (the Python
+/// package, `python/`). A learned id needs its `seed=`.
+pub fn one_row(id: &str, rtol: f64, frac: f64) -> Result<BenchRow> {
+    check_span(frac, rtol)?;
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let (ids, groups) = expand_learned(&[id.to_string()], &sys)?;
+    if !groups.is_empty() || ids.len() != 1 {
+        return Err(Error::domain(
+            "arm",
+            id,
+            "a learned id runs several seeds: give one with seed=N (e.g. nn-j2:seed=1@isco)",
+        ));
+    }
+    validate_ids(&ids, &sys, &law, frac)?;
+    let (truth, truth_err) = reference(&sys, &law, sys.t_end(frac), rtol, &ProgressBar::hidden())?;
+    run_row(&ids[0], &sys, &law, &truth, truth_err, frac)
 }
 
 /// Check every id before the long work: it parses, its window count is bounded, it leaves

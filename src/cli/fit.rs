@@ -38,7 +38,7 @@ pub(crate) fn spinner(msg: &str) -> ProgressBar {
     pb
 }
 
-pub(crate) fn spec_dir(p: &Path) -> PathBuf {
+pub fn spec_dir(p: &Path) -> PathBuf {
     p.parent()
         .map(|d| d.to_path_buf())
         .unwrap_or_else(|| PathBuf::from("."))
@@ -99,7 +99,13 @@ pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result
             eprintln!("sinfonia: warning: {w}");
         }
     }
-    r.map_err(|e| match e {
+    r.map_err(|e| truth_failure(plan, e))
+}
+
+/// A preparation's error as `sinfonia fit` states it (a truth solve that lost the orbit
+/// names the span and what to lower).
+fn truth_failure(plan: &FitPlan, e: Error) -> Error {
+    match e {
         Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. } => {
             Error::msg(format!(
                 "{}: a truth solve did not reach the span end (system.frac = {} t_coal): {e}; lower system.frac or the injected data.kappa / data.beta",
@@ -107,7 +113,38 @@ pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result
             ))
         }
         e => e,
-    })
+    }
+}
+
+/// [`prepare`] without the terminal, for library callers (the Python package, `python/`):
+/// checks a `data` file as `--data` is checked, and returns the warnings (the plan's, then
+/// the preparation's) instead of printing them. The errors are `sinfonia fit`'s.
+pub fn prepare_quiet(
+    plan: &FitPlan,
+    spec_dir: &Path,
+    data: Option<&Path>,
+) -> Result<(Prepared, Vec<String>)> {
+    check_data_file(data)?;
+    let prep = instrument::prepare(plan, spec_dir, data).map_err(|e| truth_failure(plan, e))?;
+    let warnings = plan
+        .warnings
+        .iter()
+        .chain(&prep.warnings)
+        .cloned()
+        .collect();
+    Ok((prep, warnings))
+}
+
+/// `sinfonia fit` without the terminal or files: [`prepare_quiet`], then the fit and its
+/// audit. The report is what `--json` writes.
+pub fn fit_quiet(
+    plan: &FitPlan,
+    spec_dir: &Path,
+    data: Option<&Path>,
+) -> Result<(FitReport, Vec<String>)> {
+    let (prep, warnings) = prepare_quiet(plan, spec_dir, data)?;
+    let r = instrument::fit_and_audit(plan, &prep, &|_| {})?;
+    Ok((r, warnings))
 }
 
 pub(crate) fn check_data_file(d: Option<&Path>) -> Result<()> {

@@ -458,9 +458,9 @@ fn comment(p: &Plan) -> String {
     format!("# sinfonia simulate: {units}, {phase}{noise}\n")
 }
 
-/// The CSV `t,phase` (or `t,phase,sigma` with noise): every `dt` (code units) from 0, then
-/// the end point (shortest round-trip floats), in the plan's units and phase.
-fn csv(p: &Plan, truth: &Truth, dt: f64) -> Result<(String, usize)> {
+/// The rows `t, phase[, sigma]`: every `dt` (code units) from 0, then the end point, in the
+/// plan's units and phase (the noise added where asked).
+fn rows(p: &Plan, truth: &Truth, dt: f64) -> Result<Rows> {
     let t_end = truth.t_end();
     let below = |k: u64| (k as f64 * dt) < t_end * (1.0 - 1e-12);
     // the rows: every k with k dt below the end, then the end point
@@ -471,27 +471,127 @@ fn csv(p: &Plan, truth: &Truth, dt: f64) -> Result<(String, usize)> {
     let rows = n as usize + 1;
     let draws = p.noise.map(|(_, seed)| standard_normals(seed, rows));
     let (ts, ps) = (p.t_scale(), p.phase.per_orbital());
-    let mut s = String::with_capacity(rows * if p.noise.is_some() { 60 } else { 40 } + 200);
-    s.push_str(&comment(p));
-    s.push_str(if p.noise.is_some() {
-        "t,phase,sigma\n"
-    } else {
-        "t,phase\n"
-    });
+    let mut out = Rows {
+        t: Vec::with_capacity(rows),
+        phase: Vec::with_capacity(rows),
+        sigma: p.noise.map(|_| Vec::with_capacity(rows)),
+    };
     for i in 0..rows {
         let t = if i + 1 < rows { i as f64 * dt } else { t_end };
         let phase = truth.phase_at(t)? * ps;
-        let t_out = if p.phys.is_some() { t * ts } else { t };
-        match (p.noise, &draws) {
-            (Some((sigma, _)), Some(z)) => {
-                let _ = writeln!(s, "{},{},{}", t_out, phase + sigma * z[i], sigma);
+        out.t.push(if p.phys.is_some() { t * ts } else { t });
+        match (p.noise, &draws, out.sigma.as_mut()) {
+            (Some((sigma, _)), Some(z), Some(sv)) => {
+                out.phase.push(phase + sigma * z[i]);
+                sv.push(sigma);
             }
-            _ => {
-                let _ = writeln!(s, "{},{}", t_out, phase);
+            _ => out.phase.push(phase),
+        }
+    }
+    Ok(out)
+}
+
+struct Rows {
+    t: Vec<f64>,
+    phase: Vec<f64>,
+    sigma: Option<Vec<f64>>,
+}
+
+/// The CSV `t,phase` (or `t,phase,sigma` with noise) of a simulation (shortest round-trip
+/// floats), with its comment line.
+pub fn csv_text(s: &Simulation) -> String {
+    let mut out = String::with_capacity(s.t.len() * if s.sigma.is_some() { 60 } else { 40 } + 200);
+    out.push_str(&s.comment);
+    match &s.sigma {
+        Some(sig) => {
+            out.push_str("t,phase,sigma\n");
+            for ((t, ph), sg) in s.t.iter().zip(&s.phase).zip(sig) {
+                let _ = writeln!(out, "{t},{ph},{sg}");
+            }
+        }
+        None => {
+            out.push_str("t,phase\n");
+            for (t, ph) in s.t.iter().zip(&s.phase) {
+                let _ = writeln!(out, "{t},{ph}");
             }
         }
     }
-    Ok((s, rows))
+    out
+}
+
+/// A solved simulation: the rows `simulate` writes (times in the chosen units, the chosen
+/// phase, the noise added) and the report `--json` prints.
+pub struct Simulation {
+    pub t: Vec<f64>,
+    pub phase: Vec<f64>,
+    /// The per-row sigma (with `--noise`).
+    pub sigma: Option<Vec<f64>>,
+    /// The CSV's `#` comment line (empty for plain code units, orbital phase, no noise).
+    pub comment: String,
+    /// What `--json` prints.
+    pub report: serde_json::Value,
+}
+
+/// `sinfonia simulate` without writing anything: validate the arguments, solve the truth,
+/// sample it; the errors are the command's (`a.out` and `a.json` are only recorded). For
+/// library callers (the Python package, `python/`).
+pub fn simulate(a: &SimulateArgs) -> Result<Simulation> {
+    let p = plan(a)?;
+    solve(&p, a)
+}
+
+fn solve(p: &Plan, a: &SimulateArgs) -> Result<Simulation> {
+    let (truth, rtol) = solve_clamped(p)?;
+    let clamped = rtol != p.rtol;
+    let dt = p.dt.unwrap_or_else(|| default_dt(&p.sys, &truth));
+    check_rows(p.t_end, p.t_end / p.sys.t_coal, dt)?;
+    let r = rows(p, &truth, dt)?;
+    let t_end = truth.t_end();
+    let r_end = truth.r_at(t_end)?;
+    let drag = p.law.drag;
+    let mut j = serde_json::json!({
+        "phase_end": truth.phase_at(t_end)?,
+        "r_end": r_end,
+        "t_end": t_end,
+        "frac": t_end / p.sys.t_coal,
+        "nfev": truth.nfev,
+        "steps": truth.steps,
+        "rejected": truth.rejected,
+        "wall_s": truth.wall_s,
+        "rtol": rtol,
+        "rtol_requested": p.rtol,
+        "rtol_clamped": clamped,
+        "atol": truth.atol,
+        "dt": dt,
+        "rows": r.t.len(),
+        "out": a.out.as_ref().map(|o| o.display().to_string()),
+        "system": p.sys,
+        "law": {
+            "eps": p.law.eps,
+            "kappa": drag.map(|d| d.kappa),
+            "p": drag.map(|d| d.p),
+            "beta": p.law.radial,
+        },
+        "units": a.units.name(),
+        "phase": p.phase.name(),
+        "t_unit_s": p.phys.map(|b| b.t_unit_s()),
+        "mass_msun": p.phys.map(|b| b.mass_msun),
+        "noise_sigma": p.noise.map(|n| n.0),
+        "seed": p.noise.map(|n| n.1),
+    });
+    if let Some(b) = p.phys {
+        // f_GW of the circular orbit at the start (r = r0) and at the end radius
+        j["f_gw_start_hz"] = serde_json::json!(b.f_gw0_hz());
+        j["f_gw_end_hz"] = serde_json::json!(b.f_gw_hz(r_end));
+        j["span_s"] = serde_json::json!(t_end * b.t_unit_s());
+    }
+    Ok(Simulation {
+        t: r.t,
+        phase: r.phase,
+        sigma: r.sigma,
+        comment: comment(p),
+        report: j,
+    })
 }
 
 pub fn run(a: &SimulateArgs) -> Result<()> {
@@ -499,64 +599,23 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     if let Some(path) = &a.out {
         check_writable(path)?;
     }
-    let (truth, rtol) = solve_clamped(&p)?;
-    let clamped = rtol != p.rtol;
-    if clamped {
+    let s = solve(&p, a)?;
+    if s.report["rtol_clamped"] == serde_json::Value::Bool(true) {
         eprintln!(
             "sinfonia: note: rtol {:e} is not reachable in f64 by DOP853; used {:e}",
-            p.rtol, rtol
+            p.rtol,
+            s.report["rtol"].as_f64().unwrap_or(f64::NAN)
         );
     }
-    let dt = p.dt.unwrap_or_else(|| default_dt(&p.sys, &truth));
-    check_rows(p.t_end, p.t_end / p.sys.t_coal, dt)?;
-    let (text, rows) = csv(&p, &truth, dt)?;
+    let text = csv_text(&s);
     // the file first: a closed stdout must not lose it
     if let Some(path) = &a.out {
         atomic_write(path, text.as_bytes())?;
     }
     if a.json {
-        let t_end = truth.t_end();
-        let r_end = truth.r_at(t_end)?;
-        let drag = p.law.drag;
-        let mut j = serde_json::json!({
-            "phase_end": truth.phase_at(t_end)?,
-            "r_end": r_end,
-            "t_end": t_end,
-            "frac": t_end / p.sys.t_coal,
-            "nfev": truth.nfev,
-            "steps": truth.steps,
-            "rejected": truth.rejected,
-            "wall_s": truth.wall_s,
-            "rtol": rtol,
-            "rtol_requested": p.rtol,
-            "rtol_clamped": clamped,
-            "atol": truth.atol,
-            "dt": dt,
-            "rows": rows,
-            "out": a.out.as_ref().map(|o| o.display().to_string()),
-            "system": p.sys,
-            "law": {
-                "eps": p.law.eps,
-                "kappa": drag.map(|d| d.kappa),
-                "p": drag.map(|d| d.p),
-                "beta": p.law.radial,
-            },
-            "units": a.units.name(),
-            "phase": p.phase.name(),
-            "t_unit_s": p.phys.map(|b| b.t_unit_s()),
-            "mass_msun": p.phys.map(|b| b.mass_msun),
-            "noise_sigma": p.noise.map(|n| n.0),
-            "seed": p.noise.map(|n| n.1),
-        });
-        if let Some(b) = p.phys {
-            // f_GW of the circular orbit at the start (r = r0) and at the end radius
-            j["f_gw_start_hz"] = serde_json::json!(b.f_gw0_hz());
-            j["f_gw_end_hz"] = serde_json::json!(b.f_gw_hz(r_end));
-            j["span_s"] = serde_json::json!(t_end * b.t_unit_s());
-        }
         outln!(
             "{}",
-            serde_json::to_string_pretty(&j).map_err(|e| Error::msg(e.to_string()))?
+            serde_json::to_string_pretty(&s.report).map_err(|e| Error::msg(e.to_string()))?
         )?;
     } else if a.out.is_none() {
         write_stdout_bytes(text.as_bytes())?;
