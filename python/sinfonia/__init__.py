@@ -4,8 +4,8 @@ The functions and classes are the Rust library's own entry points (PyO3), so the
 are the command line's to the last bit and the errors carry its messages:
 
 - :func:`simulate` -- the truth (DOP853) of the full force law, as ``sinfonia simulate``
-  writes it: a dict of the ``--json`` report plus numpy arrays ``t``, ``phase`` and
-  ``sigma`` (None without noise).
+  writes it: a dict of numpy arrays ``t``, ``phase`` and ``sigma`` (None without noise),
+  the CSV's ``comment`` line and the ``report`` that ``--json`` prints.
 - :func:`fit` -- ``sinfonia fit SPEC [--data FILE]``: the report that ``--json`` writes,
   as a dict (the same keys, the same floats).
 - :func:`bench` -- one row of ``sinfonia bench --arm ID --json``.

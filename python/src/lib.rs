@@ -123,7 +123,8 @@ fn read_vec(x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     x.extract::<Vec<f64>>()
 }
 
-/// The truth (DOP853) of the full force law, as `sinfonia simulate` writes it.
+/// The truth (DOP853) of the full force law, as `sinfonia simulate` writes it: `t`, `phase`,
+/// `sigma` (arrays), `comment` (the CSV's `#` line) and `report` (what `--json` prints).
 #[pyfunction]
 #[pyo3(signature = (*, nu=0.25, r0=None, kappa=None, p=None, beta=None, frac=0.9, rtol=1e-14,
     dt=None, units="code", mass=None, f_gw0=None, phase=None, noise=None, seed=None))]
@@ -192,7 +193,8 @@ fn simulate<'py>(
         let report = to_json(&s.report)?;
         Ok((s, report))
     })?;
-    let d: Bound<'py, PyDict> = json_to_py(py, &report)?.downcast_into()?;
+    let d = PyDict::new(py);
+    d.set_item("report", json_to_py(py, &report)?)?;
     d.set_item("t", s.t.into_pyarray(py))?;
     d.set_item("phase", s.phase.into_pyarray(py))?;
     match s.sigma {
@@ -474,6 +476,7 @@ struct Likelihood {
     priors: Vec<(String, String, Vec<(String, f64)>)>,
     injection: Option<String>,
     spec_name: String,
+    system: String,
 }
 
 impl Likelihood {
@@ -569,6 +572,12 @@ impl Likelihood {
         }
     }
 
+    /// The spec's system (nu, r0, eps, t_coal, t_isco, r_isco; code units).
+    #[getter]
+    fn system<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_to_py(py, &self.system)
+    }
+
     /// Number of data samples.
     #[getter]
     fn n_samples(&self) -> usize {
@@ -598,6 +607,7 @@ fn build_likelihood(
     dir: &Path,
     data: Option<&Path>,
 ) -> Result<(Likelihood, Vec<String>), Error> {
+    // `sinfonia sample`'s check first (its message)
     let priors = plan.priors()?;
     let lp = plan
         .likelihood
@@ -642,6 +652,7 @@ fn build_likelihood(
             priors: pr,
             injection,
             spec_name: plan.name().to_string(),
+            system: to_json(&plan.sys)?,
             cell,
         },
         warnings,
