@@ -10,7 +10,8 @@
 //! - `Generator`: the trial force inside the generator chi1 (force-law families only),
 //!   which removes the cross term `exp(chi_vac + chi_drag) != Pi[exp(chi_vac); dE, dL]`;
 //! - `Direct`: the trial force inside the full force law, integrated by DOP853: the exact
-//!   model, and the floor of what any map-based fit can recover.
+//!   model, and the floor of what any map-based fit can recover (with dual parameters, the
+//!   solve runs over duals at the f64 solve's own accepted steps: exact derivatives).
 //! Residuals are `wrap(angle_model(t_n) - phase_data(t_n))` continued along the model's own
 //! window endpoints; endpoints past the data's end are masked. Generic over [`Real`]: with
 //! dual parameters the residuals carry exact derivatives through the whole chain.

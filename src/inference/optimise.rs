@@ -6,7 +6,8 @@
 //! exact gradients
 //! (forward-mode AD through the chained map with one dual direction per parameter, or the
 //! adjoint sweep of [`Forward::adjoint_ms_grad`] for many parameters; no finite
-//! differences), and Levenberg–Marquardt (power law). Power-law parameters are
+//! differences), and Levenberg–Marquardt (any rate; for many parameters on the Jacobian
+//! carried through the adjoint's stored window linearisations). Power-law parameters are
 //! `theta = (ln kappa, p)`: kappa's scale is handled by the log. Bounds act as a wall (a
 //! large cost outside), so every start inside the bounds stays there. A forward model that
 //! loses the orbit gives a large cost and a counted warning, never a crash.
@@ -246,9 +247,9 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// Residual vector and its exact Jacobian in theta (forward-mode AD, up to
-    /// [`MAX_LANES`] dual directions per pass); `None` where the model fails or theta leaves
-    /// the bounds.
+    /// Residual vector and its exact Jacobian in theta (see [`Objective::jacobian`]: forward
+    /// mode up to [`MAX_LANES`] dual directions per pass, or in adjoint mode the window
+    /// linearisations); `None` where the model fails or theta leaves the bounds.
     pub fn residuals_and_jacobian(&self, th: &[f64]) -> Option<Jacobian> {
         self.jacobian_in(th, &self.totals)
     }
