@@ -9,31 +9,14 @@ use std::process::Command;
 const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
 
 mod common;
-use common::Tmp;
+use common::{run_bin, Out, Tmp};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/campaign-short.toml")
 }
 
-struct Out {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
-
 fn run(args: &[&str]) -> Out {
-    let o = Command::new(BIN).args(args).output().unwrap();
-    let out = Out {
-        code: o.status.code(),
-        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
-    };
-    assert!(
-        !out.stderr.contains("panicked"),
-        "{args:?} panicked: {}",
-        out.stderr
-    );
-    out
+    run_bin(Command::new(BIN).args(args), &format!("{args:?}"))
 }
 
 fn ok(args: &[&str]) -> Out {

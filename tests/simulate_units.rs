@@ -5,76 +5,24 @@
 
 use sinfonia::inference::history::PhaseHistory;
 use sinfonia::physics::units::{Physical, T_SUN_S};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sinfonia");
 
-static COUNTER: AtomicUsize = AtomicUsize::new(0);
-
-/// A fresh directory under the system temp dir, removed on drop.
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(tag: &str) -> Tmp {
-        let n = COUNTER.fetch_add(1, Ordering::SeqCst);
-        let d = std::env::temp_dir().join(format!(
-            "sinfonia-simunits-{tag}-{}-{n}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-    fn p(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-    fn read(&self, name: &str) -> String {
-        std::fs::read_to_string(self.p(name)).unwrap()
-    }
-    fn entries(&self) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(&self.0)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
-            .collect();
-        v.sort();
-        v
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-struct Out {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
+mod common;
+use common::{run_bin, Out, Tmp};
 
 /// Run `sinfonia simulate --frac 0.01 ARGS` in `dir`.
 fn simulate(dir: &Path, args: &[&str]) -> Out {
-    let o = Command::new(BIN)
-        .arg("simulate")
-        .args(["--frac", "0.01"])
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run sinfonia");
-    let out = Out {
-        code: o.status.code(),
-        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
-    };
-    assert!(
-        !out.stderr.contains("panicked"),
-        "`simulate {args:?}` panicked:\n{}",
-        out.stderr
-    );
-    out
+    run_bin(
+        Command::new(BIN)
+            .arg("simulate")
+            .args(["--frac", "0.01"])
+            .args(args)
+            .current_dir(dir),
+        &format!("simulate {args:?}"),
+    )
 }
 
 fn ok(dir: &Path, args: &[&str]) -> Out {
@@ -286,11 +234,11 @@ fn bad_inputs_name_the_flag_and_value_and_write_nothing() {
         for n in *needles {
             assert!(o.stderr.contains(n), "{args:?}: no `{n}` in\n{}", o.stderr);
         }
-        assert!(t.entries().is_empty(), "{args:?} wrote {:?}", t.entries());
+        assert!(t.names().is_empty(), "{args:?} wrote {:?}", t.names());
     }
     // an unknown enum value is a usage error naming it
     let o = simulate(&t.0, &["--units", "si", "--out", "o.csv"]);
     assert_eq!(o.code, Some(2));
     assert!(o.stderr.contains("si") && o.stderr.contains("--units"));
-    assert!(t.entries().is_empty());
+    assert!(t.names().is_empty());
 }

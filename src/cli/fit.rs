@@ -272,7 +272,7 @@ pub fn summary(r: &FitReport) -> String {
     if let Some(inj) = &r.injection {
         if inj.kappa > 0.0 {
             s.push_str(&format!(
-                "  injection kappa = {:e}, p = {}{}: kappa {:+.4}%, p {:+.4}%\n",
+                "  injection kappa = {:e}, p = {}{}: kappa {}, p {}\n",
                 inj.kappa,
                 inj.p,
                 if inj.beta > 0.0 {
@@ -280,8 +280,8 @@ pub fn summary(r: &FitReport) -> String {
                 } else {
                     String::new()
                 },
-                100.0 * r.kappa_rel_err.unwrap_or(f64::NAN),
-                100.0 * r.p_rel_err.unwrap_or(f64::NAN)
+                percent(r.kappa_rel_err.unwrap_or(f64::NAN)),
+                percent(r.p_rel_err.unwrap_or(f64::NAN))
             ));
         } else if inj.beta > 0.0 {
             s.push_str(&format!(
@@ -664,4 +664,15 @@ pub fn run(a: &FitArgs) -> Result<()> {
         outln!("{w}")?;
     }
     Ok(())
+}
+
+/// A relative error in percent: 4 decimals, or 3 significant digits where those would all
+/// be zero (the exact-model and learned-model fits recover the injection to ~1e-8).
+fn percent(rel: f64) -> String {
+    let x = 100.0 * rel;
+    if x != 0.0 && x.abs() < 5e-5 {
+        format!("{x:+.2e}%")
+    } else {
+        format!("{x:+.4}%")
+    }
 }

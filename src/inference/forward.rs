@@ -163,22 +163,6 @@ impl Forward {
         })
     }
 
-    /// The direct model's angles on a grid of one initial orbital period (f64: the truth's
-    /// own solve, [`Truth`](crate::integrators::truth::Truth)).
-    pub fn direct_angles(&self, theta: Option<&[f64]>, rtol: f64) -> Result<(Vec<f64>, Vec<f64>)> {
-        let mut law = self.arm.law();
-        if let Some(th) = theta {
-            law.drag = Some(Self::drag(th));
-        }
-        let truth = crate::integrators::truth::Truth::solve(&self.sys, &law, self.t_end, rtol)?;
-        let t = self.direct_grid()?;
-        let ang = t
-            .iter()
-            .map(|&ti| truth.angle_at(ti))
-            .collect::<Result<_>>()?;
-        Ok((t, ang))
-    }
-
     /// The direct model's grid: one initial orbital period apart, to `t_end`.
     fn direct_grid(&self) -> Result<Vec<f64>> {
         let step = crate::physics::system::t_orb(&self.sys.z0())?;
@@ -186,12 +170,13 @@ impl Forward {
         Ok((0..=n).map(|i| (i as f64 * step).min(self.t_end)).collect())
     }
 
-    /// The direct model's angles in any scalar: the same DOP853 solve as the truth's (same
-    /// tolerances, same checks on the real parts) over dual numbers. Its step control reads
+    /// The direct model's angles on a grid of one initial orbital period, in any scalar: the
+    /// truth's DOP853 solve (same tolerances, same checks on the real parts; over f64 the
+    /// truth's own bits), over dual numbers for derivatives. Its step control reads
     /// real parts only, and the real parts are the f64 solve's bits (the drag is `kappa
     /// exp(-p ln r)` in both), so it takes the f64 solve's accepted steps and the lanes are
     /// the exact derivative of that discrete model, its dense output included.
-    pub fn direct_angles_in<T: Real>(
+    pub fn direct_angles<T: Real>(
         &self,
         theta: Option<&[T]>,
         rtol: f64,
@@ -232,17 +217,9 @@ impl Forward {
         data: &DataFn<'_>,
     ) -> Result<Residuals<T>> {
         let (t, ang): (Vec<T>, Vec<T>) = match self.entry {
-            Entry::Direct { rtol } if T::NDERIV > 0 => {
-                let (t, a) = self.direct_angles_in(theta, rtol)?;
-                (t.into_iter().map(c).collect(), a)
-            }
             Entry::Direct { rtol } => {
-                let th: Option<Vec<f64>> = theta.map(|v| v.iter().map(|x| val(*x)).collect());
-                let (t, a) = self.direct_angles(th.as_deref(), rtol)?;
-                (
-                    t.into_iter().map(c).collect(),
-                    a.into_iter().map(c).collect(),
-                )
+                let (t, a) = self.direct_angles(theta, rtol)?;
+                (t.into_iter().map(c).collect(), a)
             }
             _ => {
                 let ch = self.chain(theta)?;
@@ -679,7 +656,7 @@ mod tests {
         }
     }
     /// The direct DOP853 model over dual numbers: its real parts are the f64 model's bits
-    /// (the same accepted steps), and its lanes the derivative of the residuals in (ln
+    /// (the same accepted steps), the f64 model is the truth's solve bit for bit, and its lanes the derivative of the residuals in (ln
     /// kappa, p), against central differences of the f64 model (h = 1e-4; truncation
     /// ~h^2 |r'''| < 1e-9). The difference quotient is taken between two solves with their
     /// own step sequences, which the AD holds fixed; that jitters it by (solution change
@@ -702,6 +679,15 @@ mod tests {
         assert!(ad.r.len() > 40);
         for (a, p) in ad.r.iter().zip(&plain.r) {
             assert_eq!(a.re, *p, "the dual solve's real parts are the f64 solve's");
+        }
+        // and the f64 solve is the truth's own (the data's integrator), bit for bit
+        let mut law = fwd.arm.law();
+        law.drag = Some(Forward::drag(&th));
+        let truth =
+            crate::integrators::truth::Truth::solve(&fwd.sys, &law, fwd.t_end, 1e-12).unwrap();
+        let (ts, ang) = fwd.direct_angles::<f64>(Some(&th), 1e-12).unwrap();
+        for (t, a) in ts.iter().zip(&ang) {
+            assert_eq!(*a, truth.angle_at(*t).unwrap(), "t = {t}");
         }
         let vac = fwd.residuals::<f64>(None, &data).unwrap();
         let signal = (plain.r.last().unwrap() - vac.r.last().unwrap()).abs();

@@ -67,3 +67,26 @@ impl Drop for Tmp {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// One finished run of the built binary: its exit code (`None`: killed by a signal) and text.
+pub struct Out {
+    pub code: Option<i32>,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Run `cmd` to completion; a panic in it fails the test (`what` names the command line).
+pub fn run_bin(cmd: &mut std::process::Command, what: &str) -> Out {
+    let o = cmd.output().expect("run sinfonia");
+    let out = Out {
+        code: o.status.code(),
+        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+    };
+    assert!(
+        !out.stderr.contains("panicked"),
+        "`{what}` panicked:\n{}",
+        out.stderr
+    );
+    out
+}
