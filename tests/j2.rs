@@ -56,6 +56,15 @@ fn rk4_flow(v: &dyn Fn(&State) -> State, z: &State, k: usize) -> State {
 }
 
 /// The generator field `w -> V(w)` of an arm for window h.
+/// An arm with its node count pinned to its rule's count for a window h from z (the map
+/// takes the rule at z for every stage; `generator_at` takes it at each state, and a state a
+/// generator away can tip the count by one).
+fn pinned(id: &str, law: ForceLaw<f64>, z: &State, h: f64) -> J2 {
+    let mut m = arm(id, law);
+    m.nodes.fixed = Some(m.nodes.count(h, t_orb(z).unwrap()));
+    m
+}
+
 fn field(m: &J2, h: f64) -> impl Fn(&State) -> State + '_ {
     move |w: &State| m.generator_at(w, h).unwrap()
 }
@@ -94,9 +103,64 @@ fn chi1_converges_with_node_count() {
     // measured: 2.4e-13 (8 vs 16), 2.6e-18 (16 vs 32), 3.4e-19 (32 vs 48) on |chi1| = 9.5e-4
     assert!(d[1] < 1e-17, "16 vs 32 nodes at one orbit: {:e}", d[1]);
     assert!(d[0] > d[1], "not converging with the node count");
-    // the default rule (16 per orbit, at least 8) is the 16-node value at one orbit
+    // the default rules at one orbit: 8 nodes for the chi1-only maps (the full-window
+    // weights), 16 where partial integrals enter (Omega2, the projection's own arc)
     let def = arm("j2-exp", law).generator_at(&z, t).unwrap();
-    assert!(maxdiff(&def, &b[1]) < 1e-20);
+    assert!(maxdiff(&def, &b[0]) < 1e-20);
+    for id in ["j2-omega2", "j2-exp+proj"] {
+        let m = arm(id, law);
+        assert_eq!(m.nodes.count(t, t), 16, "{id}");
+    }
+    assert_eq!(arm("j2-exp", law).nodes.count(t, t), 8);
+    // an eccentric window (e = 0.3 here, above LONG_E_MAX) takes the 16-per-orbit rule
+    let ze: State = [1.0, 0.0, 0.0, 1.14];
+    let te = t_orb(&ze).unwrap();
+    let g = |id: &str| arm(id, law).generator_at(&ze, te).unwrap();
+    assert_eq!(g("j2-exp"), g("j2-exp:nodes=16"));
+    assert_ne!(g("j2-exp"), g("j2-exp:nodes=8"));
+}
+
+/// The chained end phase of the shipped fit's model (j2-exp@orbit, drag in the generator,
+/// 0.9 t_coal) against its nodes per orbit: the default 8 is within 1e-8 rad of 16 (measured
+/// 2.8e-10; the truth's own error is 4.2e-8), 16 and 32 agree to rounding (measured 1.4e-13),
+/// and 6 is measurably off (5.8e-8), so the comparison can fail.
+#[test]
+fn chained_phase_converges_with_nodes_per_orbit() {
+    let sys = System::paper();
+    let mut law = sys.vacuum();
+    law.drag = Some(sinfonia::physics::system::Drag {
+        kappa: 3e-8,
+        p: 1.0,
+    });
+    let t_end = sys.t_end(0.9);
+    let end = |id: &str| {
+        let m = arm(id, law);
+        let ch = chain::run(
+            &m,
+            &WindowRule::Orbits(1.0),
+            &sys,
+            &sys.z0(),
+            t_end,
+            |_, w, _| Ok(*w),
+        )
+        .unwrap();
+        let z = ch.z[ch.windows()];
+        (ch.windows(), z[1].atan2(z[0]))
+    };
+    let (n, def) = end("j2-exp");
+    let (_, p6) = end("j2-exp:per-orbit=6");
+    let (_, p16) = end("j2-exp:per-orbit=16");
+    let (_, p32) = end("j2-exp:per-orbit=32");
+    let d = |a: f64, b: f64| sinfonia::physics::system::wrap(a - b).abs();
+    eprintln!(
+        "j2-exp@orbit chained end phase ({n} windows): |8 - 16| = {:.2e}, |16 - 32| = {:.2e}, |6 - 16| = {:.2e} rad",
+        d(def, p16),
+        d(p16, p32),
+        d(p6, p16)
+    );
+    assert!(d(def, p16) < 1e-8, "{:e}", d(def, p16));
+    assert!(d(p16, p32) < 1e-11, "{:e}", d(p16, p32));
+    assert!(d(p6, p16) > 1e-8, "{:e}", d(p6, p16));
 }
 
 #[test]
@@ -281,14 +345,14 @@ fn exponentials_against_an_independent_time1_flow() {
         ("1 orbit", t),
         ("2 orbits", 2.0 * t),
     ] {
-        let m = arm("j2-exp", law);
+        let m = pinned("j2-exp", law, &z, h);
         let v = field(&m, h);
         let (_, refw) = endpoint(&v, &z, h, 64);
         let (_, ref2) = endpoint(&v, &z, h, 128);
         let self_err = maxdiff(&refw, &ref2);
         let conv = m.step(&z, h).unwrap();
-        let tolm = arm("j2-exp:tol=1e-15", law).step(&z, h).unwrap();
-        let e1 = arm("j2-exp1", law).step(&z, h).unwrap();
+        let tolm = pinned("j2-exp:tol=1e-15", law, &z, h).step(&z, h).unwrap();
+        let e1 = pinned("j2-exp1", law, &z, h).step(&z, h).unwrap();
         let de = |w: &State| energy(w) - energy(&refw);
         eprintln!(
             "{label}: ref self {self_err:.1e}; |w - ref|: exp {:.2e}, tol=1e-15 {:.2e}, exp1 {:.2e}; energy: exp {:.1e}, exp1 {:.2e}",
@@ -349,12 +413,16 @@ fn rk4_one_substep_per_orbit_is_converged() {
     let (_, law, z) = setup();
     let h = t_orb(&z).unwrap();
     for id in ["j2-exp", "j2-omega2"] {
-        let m = arm(id, law);
+        let m = pinned(id, law, &z, h);
         let v = field(&m, h);
         let (u1, u8) = (rk4_flow(&v, &z, 1), rk4_flow(&v, &z, 8));
         let base = id.split(':').next().unwrap();
-        let w1 = arm(&format!("{base}:rk4=1"), law).step(&z, h).unwrap();
-        let w8 = arm(&format!("{base}:rk4=8"), law).step(&z, h).unwrap();
+        let w1 = pinned(&format!("{base}:rk4=1"), law, &z, h)
+            .step(&z, h)
+            .unwrap();
+        let w8 = pinned(&format!("{base}:rk4=8"), law, &z, h)
+            .step(&z, h)
+            .unwrap();
         let (du, dw) = (maxdiff(&u1, &u8), maxdiff(&w1, &w8));
         let de = (energy(&w1) - energy(&w8)).abs();
         eprintln!(

@@ -60,6 +60,9 @@ fn normal(r: &[f64], jac: &[Vec<f64>], k: usize) -> (DMatrix<f64>, DVector<f64>)
     (a, g)
 }
 
+/// Largest Newton decrement at which a fit that no step improves counts as converged.
+pub const STALL_DECREMENT: f64 = 0.1;
+
 /// Bounded Levenberg–Marquardt over the first `n` samples from `x0` (fit order).
 pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
     let k = x0.len();
@@ -148,14 +151,19 @@ pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
             break;
         }
         if !accepted {
-            // no step lowers chi^2: a minimum if the Newton decrement is negligible
+            // no step lowers chi^2: a minimum if the Newton decrement (twice the chi^2 the
+            // quadratic model still promises, in units of the metric) is negligible against
+            // every statistic read from the fit: below 0.1, the optimum lies within 0.3 sigma
+            // on the Fisher metric and promises less than 0.05 of chi^2 (Delta chi^2 at 5
+            // sigma is about 28). On the vacuum-null-noise spec the 8-node j2-exp model stalls
+            // at 3.6e-2 where the 16-node one converges by its last step (issue 16).
             let dec = a
                 .clone()
                 .cholesky()
                 .map(|c| (g.transpose() * c.solve(&g))[(0, 0)] / s2);
-            run.converged = dec.is_some_and(|d| d < 1e-3);
+            run.converged = dec.is_some_and(|d| d < STALL_DECREMENT);
             run.status = match dec {
-                Some(d) if d < 1e-3 => {
+                Some(d) if d < STALL_DECREMENT => {
                     format!("converged: no step lowers chi^2 (Newton decrement {d:.1e})")
                 }
                 Some(d) => format!("stalled: no step lowers chi^2, Newton decrement {d:.1e}"),

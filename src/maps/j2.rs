@@ -19,11 +19,13 @@
 use crate::error::{Error, Result};
 use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::WindowMap;
-use crate::physics::kepler::{flow_chi_from, pullback, pullback_from};
+use crate::physics::kepler::{
+    flow_chi_from, flow_warm, pullback, pullback_warm, pullback_with, Elements, Warm,
+};
 use crate::physics::projection::project_delta;
 use crate::physics::quadrature::{gauss, GaussRule};
-use crate::physics::real::{c, val, Dual, Real};
-use crate::physics::system::{energy, period_of_energy, Drag, ForceLaw};
+use crate::physics::real::{c, val, vals, Dual, Real};
+use crate::physics::system::{eccentricity, energy, period_of_energy, Drag, ForceLaw};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 
@@ -77,12 +79,15 @@ pub enum Arc {
     Picard(u8),
 }
 
-/// Number of Gauss nodes for a window: `max(min, ceil(per_orbit * h / T_orb))`, or fixed.
+/// Number of Gauss nodes for a window: `max(min, ceil(per_orbit * h / T_orb))`, or fixed;
+/// with `long`, windows that reach [`LONG_FROM`] nodes take only `max(LONG_FROM, ceil(long *
+/// h / T_orb))`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NodeRule {
     pub min: usize,
     pub per_orbit: f64,
     pub fixed: Option<usize>,
+    pub long: Option<f64>,
 }
 
 impl Default for NodeRule {
@@ -91,16 +96,47 @@ impl Default for NodeRule {
             min: 4,
             per_orbit: 16.0,
             fixed: None,
+            long: None,
         }
     }
 }
+
+/// The rule of a map that needs only the full-window integral chi1 (Omega1, no projection):
+/// Gauss–Legendre is exact to degree 2n - 1 there, so a window of half an orbit or more needs
+/// only 8 nodes per orbit, and at least [`LONG_FROM`] nodes (spectral convergence is in the
+/// node count: 4 and 5 nodes on half an orbit give endpoints 1e-9 apart, 8 and 16 on one orbit
+/// chi1 values 2.4e-13 apart on |chi1| = 9.5e-4). The partial integrals behind Omega2 and the projection's own-arc targets (the
+/// integration matrix, exact to degree n - 1) keep 16 per orbit. Chained end phase of
+/// j2-exp@orbit over 0.9 t_coal against 16 per orbit: 7 per orbit 4.4e-9 rad, 8 2.8e-10, 32 at
+/// rounding (6e-14); the truth's own error is 4.2e-8 (tests/j2.rs,
+/// `chained_phase_converges_with_nodes_per_orbit`).
+pub const CHI1_NODES: NodeRule = NodeRule {
+    min: 4,
+    per_orbit: 16.0,
+    fixed: None,
+    long: Some(8.0),
+};
+
+/// The node count from which [`NodeRule::long`] applies.
+pub const LONG_FROM: usize = 8;
+
+/// Largest eccentricity of a window's start at which [`NodeRule::long`] applies: the
+/// pulled-back field's harmonics fall as e^k, and the convergence above is for the paper's
+/// quasi-circular inspiral (e ~ 3e-5); a more eccentric window takes the 16-per-orbit rule.
+pub const LONG_E_MAX: f64 = 0.01;
 
 impl NodeRule {
     pub fn count(&self, h: f64, t_orb: f64) -> usize {
         if let Some(n) = self.fixed {
             return n;
         }
-        let n = (self.per_orbit * h.abs() / t_orb).ceil() as usize;
+        // h and T_orb are the same period by two roundings (2 pi a^1.5 and the energy's):
+        // without the 1e-9, a one-orbit window got 17 nodes where it had 16 now and then
+        let x = h.abs() / t_orb;
+        let mut n = (self.per_orbit * x - 1e-9).ceil() as usize;
+        if let Some(long) = self.long {
+            n = n.min(((long * x - 1e-9).ceil() as usize).max(LONG_FROM));
+        }
         n.clamp(self.min, 256)
     }
 }
@@ -185,7 +221,8 @@ impl J2<f64> {
                 "nodes" => m.nodes.fixed = Some(count()?),
                 "per-orbit" => {
                     m.nodes.per_orbit =
-                        v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?
+                        v.parse::<f64>().ok().filter(|x| *x > 0.0).ok_or_else(bad)?;
+                    m.nodes.long = None;
                 }
                 "arc" => {
                     let arc = match v {
@@ -226,12 +263,17 @@ impl J2<f64> {
             "j2-v0" => (Generator::Zero, Exponential::Single),
             _ => return Err(Error::domain("arm", id, "unknown J2 arm")),
         };
+        let nodes = if generator == Generator::Omega1 && proj.is_none() {
+            CHI1_NODES
+        } else {
+            NodeRule::default()
+        };
         Ok(J2 {
             law,
             generator,
             exp,
             proj,
-            nodes: NodeRule::default(),
+            nodes,
             fp_tol: 1e-16,
             residual: None,
             lz_only: false,
@@ -255,8 +297,8 @@ impl J2<f64> {
 
 thread_local! {
     /// Per-thread warm starts of the node solves within one window: the universal anomaly of
-    /// each node's last Kepler solve (cleared at every window start).
-    static CHI: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+    /// each node's last Kepler solve and its Stumpff trig (cleared at every window start).
+    static CHI: RefCell<Vec<Option<Warm>>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Default tolerance of the converged exponential (max norm on the state, ~ 5 ulp at r ~ 1).
@@ -286,7 +328,11 @@ impl<T: Real> J2<T> {
     fn rule(&self, z: &[T; 4], h: T) -> std::sync::Arc<GaussRule> {
         let e = val(energy(z));
         let t_orb = period_of_energy(e).unwrap_or(val(h).abs());
-        gauss(self.nodes.count(val(h), t_orb))
+        let mut nodes = self.nodes;
+        if nodes.long.is_some() && !(eccentricity(&vals(z)) <= LONG_E_MAX) {
+            nodes.long = None;
+        }
+        gauss(nodes.count(val(h), t_orb))
     }
 
     /// `A(s_j)(w)` at the rule's nodes `s_j = h x_j`. The scalar Kepler solves start from
@@ -295,16 +341,15 @@ impl<T: Real> J2<T> {
         let law = &self.law;
         CHI.with(|c| {
             let mut chis = c.borrow_mut();
-            let warm = chis.len() == rule.n();
-            if !warm {
+            if chis.len() != rule.n() {
                 chis.clear();
-                chis.resize(rule.n(), f64::NAN);
+                chis.resize(rule.n(), None);
             }
+            let el = Elements::of(w);
             let mut out = Vec::with_capacity(rule.n());
             for (k, &x) in rule.nodes.iter().enumerate() {
-                let g = if warm { Some(chis[k]) } else { None };
-                let (_, v, chi) = pullback_from(w, h * x, g, |q| law.field(q))?;
-                chis[k] = chi;
+                let (_, v, warm) = pullback_with(w, &el, h * x, chis[k], |q| law.field(q))?;
+                chis[k] = Some(warm);
                 out.push(v);
             }
             Ok(out)
@@ -394,9 +439,10 @@ impl<T: Real> J2<T> {
         self.exponential(z, &vz, h, &rule)
     }
 
-    /// The generator V at w.
+    /// The generator V at w (the node solves start cold: a function of w and h alone).
     pub fn generator_at(&self, w: &[T; 4], h: T) -> Result<[T; 4]> {
         let rule = self.rule(w, h);
+        CHI.with(|c| c.borrow_mut().clear());
         Ok(self.v_full(w, h, &rule)?.0)
     }
 
@@ -548,8 +594,8 @@ impl<T: Real> J2<T> {
                 let prev: &[[T; 4]] = if a2.is_empty() { a } else { &a2 };
                 let next = (0..rule.n())
                     .map(|k| {
-                        let g = CHI.with(|c| c.borrow().get(k).copied());
-                        pullback_from(&own(k, prev), h * rule.nodes[k], g, |q| law.field(q))
+                        let g = CHI.with(|c| c.borrow().get(k).copied().flatten());
+                        pullback_warm(&own(k, prev), h * rule.nodes[k], g, |q| law.field(q))
                             .map(|(_, v, _)| v)
                     })
                     .collect::<Result<Vec<_>>>()?;
@@ -563,8 +609,8 @@ impl<T: Real> J2<T> {
                 Arc::Own => own(k, a),
                 Arc::Picard(_) => own(k, &a2),
             };
-            let g = CHI.with(|c| c.borrow().get(k).copied());
-            let (q, _) = flow_chi_from(&base, h * rule.nodes[k], g)?;
+            let g = CHI.with(|c| c.borrow().get(k).copied().flatten());
+            let (q, _) = flow_warm(&base, h * rule.nodes[k], g)?;
             let (e, l) = self.law.fluxes(&q);
             let wk: T = c(rule.weights[k]);
             de += wk * e;

@@ -5,6 +5,16 @@
 //! scalar type `T`, so that dual numbers carry the exact derivative of the flow (implicit
 //! function theorem). Valid for any `h` (several orbits, negative h) and any bound or unbound
 //! state. Conserves E and L to rounding; the Jacobian is symplectic.
+//!
+//! Cost (issue 16): a map spends most of its time here, a few dozen solves per window. Three
+//! things keep a solve cheap. (1) Newton's step is completed to fourth order by the inverse
+//! series (the universal variable gives F'' and F''' for free), so a warm or near-circular
+//! start converges in one step. (2) The Stumpff functions' `sin`/`cos` are carried along the
+//! iteration and from a warm start by the angle-addition series ([`Trig`]) instead of a libm
+//! `sin_cos` per evaluation. (3) The pull-back's backward flow is not a second (dual-number)
+//! flow: [`tangent_back`] differentiates the backward arc in closed form from the forward
+//! flow's values. On j2-exp@orbit these took a chained inspiral from 48 to 31 ms (one core,
+//! same machine), the end phase equal to 8e-13 rad.
 
 use crate::error::{Error, Result};
 use crate::physics::real::{lift, val, Dual, Real};
@@ -19,16 +29,16 @@ pub fn stumpff<T: Real>(z: T) -> (T, T) {
         // matters: |z|^k/(2k+2)! < 1e-18
         let az = zr.abs();
         let mut kmax = 1;
-        let mut term = 1.0 / fact(4);
-        while kmax < 10 && term * az.powi(kmax as i32) > 1e-18 {
+        let mut zk = az;
+        while kmax < 10 && INV_FACT[2 * kmax + 2] * zk > 1e-18 {
             kmax += 1;
-            term = 1.0 / fact(2 * kmax + 2);
+            zk *= az;
         }
         let mut c2 = T::zero();
         let mut c3 = T::zero();
         for k in (0..=kmax).rev() {
-            c2 = c2 * (-z) + 1.0 / fact(2 * k + 2);
-            c3 = c3 * (-z) + 1.0 / fact(2 * k + 3);
+            c2 = c2 * (-z) + INV_FACT[2 * k + 2];
+            c3 = c3 * (-z) + INV_FACT[2 * k + 3];
         }
         (c2, c3)
     } else if zr > 0.0 {
@@ -53,32 +63,159 @@ const fn fact_table() -> [f64; 24] {
     t
 }
 const FACT: [f64; 24] = fact_table();
-#[inline(always)]
-fn fact(n: usize) -> f64 {
-    FACT[n]
-}
+/// `1 / n!`, each the correctly rounded quotient a run-time division would give.
+const INV_FACT: [f64; 24] = {
+    let mut t = [1.0; 24];
+    let mut i = 0;
+    while i < 24 {
+        t[i] = 1.0 / FACT[i];
+        i += 1;
+    }
+    t
+};
 
 /// Universal Kepler function `F(chi)` and its derivative `F'(chi) = r(chi)`.
 #[inline]
 fn kepler_fn<T: Real>(chi: T, r0: T, sigma0: T, alpha: T, h: T) -> (T, T) {
-    let chi2 = chi * chi;
-    let z = alpha * chi2;
+    let z = alpha * (chi * chi);
     let (c2, c3) = stumpff(z);
+    kepler_at(chi, z, c2, c3, r0, sigma0, alpha, h)
+}
+
+/// `(F(chi), F'(chi))` from the Stumpff functions at `z = alpha chi^2`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn kepler_at<T: Real>(chi: T, z: T, c2: T, c3: T, r0: T, sigma0: T, alpha: T, h: T) -> (T, T) {
+    let chi2 = chi * chi;
     let f = sigma0 * chi2 * c2 + (-(alpha * r0) + 1.0) * chi2 * chi * c3 + r0 * chi - h;
     let fp = sigma0 * chi * (-(z * c3) + 1.0) + (-(alpha * r0) + 1.0) * chi2 * c2 + r0;
     (f, fp)
 }
 
-/// Solve the universal Kepler equation for `chi` in `f64`.
-fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<f64>) -> Result<f64> {
+/// `sin` and `cos` of the Stumpff angle `sqrt(z)` (elliptic branch, `z >= 0.5`) at the
+/// last point of a Newton iteration, carried to the next point by the angle-addition series
+/// instead of a fresh `sin_cos`: Newton's steps are small (from a warm start, 1e-5 of chi and
+/// below), and a libm `sin_cos` was a quarter of a map's time.
+#[derive(Clone, Copy, Debug)]
+pub struct Trig {
+    /// The angle `sqrt(alpha chi^2)`.
+    pub s: f64,
+    pub sn: f64,
+    pub cs: f64,
+    /// Rotations since the last fresh `sin_cos` (each adds about an ulp of rounding).
+    hops: u8,
+}
+
+/// Largest angle step taken by the series; beyond it, a fresh `sin_cos`. The first omitted
+/// terms are `d^9 / 9!` and `d^10 / 10!`: below 3e-24 here, far below an ulp of `sin`.
+const ROTATE_MAX: f64 = 1e-2;
+/// Most rotations before a fresh `sin_cos`: each adds about an ulp, so the carried values stay
+/// within a few ulp of libm's.
+const MAX_HOPS: u8 = 6;
+
+impl Trig {
+    #[inline]
+    fn at(s: f64) -> Trig {
+        let (sn, cs) = s.sin_cos();
+        Trig { s, sn, cs, hops: 0 }
+    }
+
+    /// `(c2(z), c3(z))` for `z = s^2`, in one division: `1 / (z s) = s / z^2`.
+    #[inline]
+    fn stumpff<T: Real>(&self, z: T) -> (T, T) {
+        let s = T::from(self.s);
+        let iz = z.recip();
+        (
+            (-T::from(self.cs) + 1.0) * iz,
+            (s - T::from(self.sn)) * (s * iz * iz),
+        )
+    }
+
+    /// The same at angle `s`: rotated by `s - self.s` when that is small, else afresh.
+    #[inline]
+    fn moved(self, s: f64) -> Trig {
+        let d = s - self.s;
+        if d == 0.0 {
+            return self;
+        }
+        if d.abs() >= ROTATE_MAX || self.hops >= MAX_HOPS {
+            return Trig::at(s);
+        }
+        let d2 = d * d;
+        // sin d and 1 - cos d by their Taylor series through d^7 and d^8
+        let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+        let cm = d2 * 0.5 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+        Trig {
+            s,
+            sn: self.sn - self.sn * cm + self.cs * sd,
+            cs: self.cs - self.cs * cm - self.sn * sd,
+            hops: self.hops + 1,
+        }
+    }
+}
+
+/// [`stumpff`] in `f64`, its trigonometric branch through a carried [`Trig`] (updated in
+/// place; `None` off that branch).
+#[inline]
+fn stumpff_carried(z: f64, trig: &mut Option<Trig>) -> (f64, f64) {
+    if z < 0.5 {
+        *trig = None;
+        return stumpff(z);
+    }
+    let s = z.sqrt();
+    let t = match *trig {
+        Some(t) => t.moved(s),
+        None => Trig::at(s),
+    };
+    *trig = Some(t);
+    t.stumpff(z)
+}
+
+/// [`kepler_fn`] in `f64` with the Stumpff angle's trig carried; also returns `(z, c2, c3)`.
+#[inline]
+fn kepler_fn_carried(
+    chi: f64,
+    r0: f64,
+    sigma0: f64,
+    alpha: f64,
+    h: f64,
+    trig: &mut Option<Trig>,
+) -> (f64, f64, [f64; 3]) {
+    let z = alpha * (chi * chi);
+    let (c2, c3) = stumpff_carried(z, trig);
+    let (f, fp) = kepler_at(chi, z, c2, c3, r0, sigma0, alpha, h);
+    (f, fp, [z, c2, c3])
+}
+
+/// A warm start for the scalar solve: a nearby solve's chi, and the trig of its Stumpff
+/// angle when it had one.
+#[derive(Clone, Copy, Debug)]
+pub struct Warm {
+    pub chi: f64,
+    pub trig: Option<Trig>,
+}
+
+impl Warm {
+    /// A warm start from a chi alone.
+    pub fn chi(chi: f64) -> Warm {
+        Warm { chi, trig: None }
+    }
+}
+
+/// Solve the universal Kepler equation for `chi` in `f64` from an optional warm start; also returns the trig of the Stumpff angle at the
+/// solution (when on the trigonometric branch), for the flow's evaluation and the next warm
+/// start.
+fn solve_chi_warm(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<Warm>) -> Result<Warm> {
     if h == 0.0 {
-        return Ok(0.0);
+        return Ok(Warm::chi(0.0));
     }
     // initial guess: a nearby solve's chi if given, else mean motion for ellipses, else the
     // near-parabolic guess
     let mut chi = if alpha > 0.0 { h * alpha } else { h / r0 };
-    if let Some(g) = guess.filter(|g| g.is_finite() && g.signum() == h.signum()) {
-        chi = g;
+    let mut trig = None;
+    if let Some(g) = guess.filter(|g| g.chi.is_finite() && g.chi.signum() == h.signum()) {
+        chi = g.chi;
+        trig = g.trig;
     } else if alpha > 0.0 {
         // reduce whole periods: chi advances by 2 pi / sqrt(alpha) per period
         let period = 2.0 * std::f64::consts::PI / (alpha * alpha.sqrt());
@@ -86,14 +223,35 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<f64>) -> Re
         chi = n * 2.0 * std::f64::consts::PI / alpha.sqrt() + (h - n * period) * alpha;
     }
     let mut prev = f64::INFINITY;
+    let beta = 1.0 - alpha * r0;
     for it in 0..80 {
-        let (f, fp) = kepler_fn(chi, r0, sigma0, alpha, h);
+        let (f, fp, [z, c2, c3]) = kepler_fn_carried(chi, r0, sigma0, alpha, h, &mut trig);
+        let mut fourth = false;
         let step = if it < 30 {
-            f / fp
+            // Newton's step d0 = f / F', completed to fourth order by the inverse series
+            // d = d0 (1 + a d0 + (2 a^2 - b) d0^2), a = F''/2F', b = F'''/6F', with
+            // F'' = sigma(chi) and F''' = 1 - alpha F' (the universal variable's identities).
+            // Where every scaled size q of the step (|d0/chi|, |a d0|, sqrt|b| |d0|, sqrt
+            // |alpha| |d0|) is below 3e-5, the neglected terms are of order 10 q^4 |chi| <
+            // 1e-17 |chi|: a warm or near-circular solve is done in one step.
+            let inv = fp.recip();
+            let d0 = f * inv;
+            let fpp = sigma0 * (1.0 - z * c2) + beta * chi * (1.0 - z * c3);
+            let a = 0.5 * fpp * inv;
+            let b = (1.0 - alpha * fp) * inv * (1.0 / 6.0);
+            let d2 = d0 * d0;
+            const Q2: f64 = 9e-10;
+            fourth = d2 <= Q2 * chi * chi
+                && a * a * d2 <= Q2
+                && (b * d2).abs() <= Q2
+                && (alpha * d2).abs() <= Q2;
+            if fourth {
+                d0 * (1.0 + a * d0 + (2.0 * a * a - b) * d2)
+            } else {
+                d0
+            }
         } else {
             // Laguerre–Conway step (n = 5), globally convergent for ellipses
-            let z = alpha * chi * chi;
-            let (c2, c3) = stumpff(z);
             let fpp = sigma0 * (1.0 - z * c2) + (1.0 - alpha * r0) * chi * (1.0 - z * c3);
             let n = 5.0;
             let disc = ((n - 1.0) * (n - 1.0) * fp * fp - n * (n - 1.0) * f * fpp)
@@ -107,12 +265,19 @@ fn solve_chi(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<f64>) -> Re
         }
         // Newton converges quadratically: once the step is below 1e-9 |chi| the next one
         // would be below rounding; also stop if it stalls at rounding level
-        let rel = step.abs() / chi.abs().max(1e-300);
-        if (it < 30 && rel <= 1e-9)
-            || rel <= 4.0 * f64::EPSILON
-            || (step.abs() >= prev && rel <= 1e-12)
+        let (st, ac) = (step.abs(), chi.abs().max(1e-300));
+        if fourth
+            || (it < 30 && st <= 1e-9 * ac)
+            || st <= 4.0 * f64::EPSILON * ac
+            || (st >= prev && st <= 1e-12 * ac)
         {
-            return Ok(chi);
+            // the trig at the solution (the angle exactly as the flow's evaluation forms it)
+            let z = alpha * (chi * chi);
+            let trig = match trig {
+                Some(t) if z >= 0.5 => Some(t.moved(z.sqrt())),
+                _ => None,
+            };
+            return Ok(Warm { chi, trig });
         }
         prev = step.abs();
     }
@@ -137,9 +302,15 @@ pub fn flow_chi<T: Real>(z: &[T; 4], h: T) -> Result<([T; 4], f64)> {
 
 /// [`flow_chi`] with Newton started from `guess` (the chi of a nearby solve), if given.
 pub fn flow_chi_from<T: Real>(z: &[T; 4], h: T, guess: Option<f64>) -> Result<([T; 4], f64)> {
-    let (r0, sigma0, alpha) = elements(z);
-    let chi = solve_chi(val(r0), val(sigma0), val(alpha), val(h), guess)?;
-    Ok((eval_flow(z, h, chi, r0, sigma0, alpha), chi))
+    let (w, warm) = flow_warm(z, h, guess.map(Warm::chi))?;
+    Ok((w, warm.chi))
+}
+
+/// [`flow_chi_from`] from a [`Warm`] start; returns the solve's own, for the next.
+pub fn flow_warm<T: Real>(z: &[T; 4], h: T, guess: Option<Warm>) -> Result<([T; 4], Warm)> {
+    let el = Elements::of(z);
+    let warm = solve_chi_warm(val(el.r0), val(el.sigma0), val(el.alpha), val(h), guess)?;
+    Ok((eval_flow_parts(z, h, warm.chi, warm.trig, &el).w, warm))
 }
 
 /// Kepler flow when the universal anomaly is already known in `f64` (e.g. `-chi` of the
@@ -152,14 +323,75 @@ pub fn flow_known_chi<T: Real>(z: &[T; 4], h: T, chi: f64) -> [T; 4] {
 
 #[inline]
 fn elements<T: Real>(z: &[T; 4]) -> (T, T, T) {
-    let r0 = (z[0] * z[0] + z[1] * z[1]).sqrt();
-    let sigma0 = z[0] * z[2] + z[1] * z[3]; // r0 vr0 / sqrt(mu)
-    let v2 = z[2] * z[2] + z[3] * z[3];
-    (r0, sigma0, r0.recip() * 2.0 - v2)
+    let e = Elements::of(z);
+    (e.r0, e.sigma0, e.alpha)
+}
+
+/// A start state's universal-variable elements `r0`, `sigma0 = x.v`, `alpha = 2/r0 - v^2`
+/// (and `1/r0`), shared by every flow from that state (the nodes of a window).
+#[derive(Clone, Copy, Debug)]
+pub struct Elements<T> {
+    r0: T,
+    inv_r0: T,
+    sigma0: T,
+    alpha: T,
+}
+
+impl<T: Real> Elements<T> {
+    #[inline]
+    pub fn of(z: &[T; 4]) -> Self {
+        let r0 = (z[0] * z[0] + z[1] * z[1]).sqrt();
+        let inv_r0 = r0.recip();
+        let sigma0 = z[0] * z[2] + z[1] * z[3]; // r0 vr0 / sqrt(mu)
+        let v2 = z[2] * z[2] + z[3] * z[3];
+        Elements {
+            r0,
+            inv_r0,
+            sigma0,
+            alpha: inv_r0 * 2.0 - v2,
+        }
+    }
+}
+
+/// One flow's endpoint with the values its tangent needs: the polished anomaly, the Stumpff
+/// argument and functions, and the end radius.
+struct Flowed<T> {
+    w: [T; 4],
+    chi: T,
+    zz: T,
+    c2: T,
+    c3: T,
+    r: T,
+    inv_r: T,
 }
 
 #[inline]
 fn eval_flow<T: Real>(z: &[T; 4], h: T, chi_f: f64, r0: T, sigma0: T, alpha: T) -> [T; 4] {
+    let el = Elements {
+        r0,
+        inv_r0: r0.recip(),
+        sigma0,
+        alpha,
+    };
+    eval_flow_parts(z, h, chi_f, None, &el).w
+}
+
+/// The flow from the solved anomaly. In `f64` on the trigonometric branch, the Stumpff
+/// functions come from the solve's carried trig at this very angle (no second `sin_cos`).
+#[inline]
+fn eval_flow_parts<T: Real>(
+    z: &[T; 4],
+    h: T,
+    chi_f: f64,
+    trig: Option<Trig>,
+    el: &Elements<T>,
+) -> Flowed<T> {
+    let Elements {
+        r0,
+        inv_r0,
+        sigma0,
+        alpha,
+    } = *el;
     let mut chi = T::from(chi_f);
     // Newton polish in T: exact derivatives of chi by the implicit function theorem
     for _ in 0..T::NDERIV {
@@ -168,15 +400,108 @@ fn eval_flow<T: Real>(z: &[T; 4], h: T, chi_f: f64, r0: T, sigma0: T, alpha: T) 
     }
     let chi2 = chi * chi;
     let zz = alpha * chi2;
-    let (c2, c3) = stumpff(zz);
-    let f = -(chi2 * c2 / r0) + 1.0;
+    let (c2, c3) = match trig {
+        Some(t) if T::NDERIV == 0 && val(zz) >= 0.5 && val(zz).sqrt() == t.s => t.stumpff(zz),
+        _ => stumpff(zz),
+    };
+    let f = -(chi2 * c2 * inv_r0) + 1.0;
     let g = h - chi2 * chi * c3;
     let nx = f * z[0] + g * z[2];
     let ny = f * z[1] + g * z[3];
     let r = (nx * nx + ny * ny).sqrt();
-    let fdot = chi * (zz * c3 - 1.0) / (r * r0);
-    let gdot = -(chi2 * c2 / r) + 1.0;
-    [nx, ny, fdot * z[0] + gdot * z[2], fdot * z[1] + gdot * z[3]]
+    let inv_r = r.recip();
+    let fdot = chi * (zz * c3 - 1.0) * (inv_r * inv_r0);
+    let gdot = -(chi2 * c2 * inv_r) + 1.0;
+    Flowed {
+        w: [nx, ny, fdot * z[0] + gdot * z[2], fdot * z[1] + gdot * z[3]],
+        chi,
+        zz,
+        c2,
+        c3,
+        r,
+        inv_r,
+    }
+}
+
+/// Derivatives `(c2'(z), c3'(z))` of the Stumpff functions, from their values: the
+/// identities `c2' = (1 - z c3 - 2 c2) / 2z`, `c3' = (c2 - 3 c3) / 2z`, and the series
+/// `c2' = -sum (j+1) (-z)^j / (2j+4)!`, `c3' = -sum (j+1) (-z)^j / (2j+5)!` below |z| = 0.5
+/// (where the identities cancel; 10 terms leave below 1e-24).
+#[inline]
+fn stumpff_prime<T: Real>(z: T, c2: T, c3: T) -> (T, T) {
+    if val(z).abs() < 0.5 {
+        let mut d2 = T::zero();
+        let mut d3 = T::zero();
+        for j in (0..=9usize).rev() {
+            d2 = d2 * (-z) - (j + 1) as f64 * INV_FACT[2 * j + 4];
+            d3 = d3 * (-z) - (j + 1) as f64 * INV_FACT[2 * j + 5];
+        }
+        (d2, d3)
+    } else {
+        let i2z = (z * 2.0).recip();
+        ((-(z * c3) - c2 * 2.0 + 1.0) * i2z, (c2 - c3 * 3.0) * i2z)
+    }
+}
+
+/// The pull-back `DPhiK_{-s}(w) d` of a tangent vector `d` at `w = PhiK_s(z)` to `z`, in closed
+/// form from the forward flow's values (the backward arc has anomaly `-chi`, the same
+/// Stumpff argument, and ends at `z`): the chain rule through the elements, the anomaly (by
+/// the implicit function theorem, `dchi = -dF / r`), the Stumpff functions and the
+/// Lagrange coefficients. Replaces a dual-number backward flow (its second scalar solve's
+/// polish and two Stumpff evaluations); equal to it to rounding (tested).
+#[inline]
+fn tangent_back<T: Real>(z: &[T; 4], fl: &Flowed<T>, s: T, el: &Elements<T>, d: &[T; 4]) -> [T; 4] {
+    let w = &fl.w;
+    let (x0, y0, vx0, vy0) = (w[0], w[1], w[2], w[3]);
+    let (p0, p1, q0, q1) = (d[0], d[1], d[2], d[3]);
+    // the backward arc starts at radius |w| and ends at z, radius r0
+    let (rb, irb) = (fl.r, fl.inv_r);
+    let ire = el.inv_r0;
+    let alpha = el.alpha;
+    let sigb = x0 * vx0 + y0 * vy0;
+    let beta = -(alpha * rb) + 1.0;
+    let chi = -fl.chi;
+    let chi2 = chi * chi;
+    let chi3 = chi2 * chi;
+    let (zz, c2, c3) = (fl.zz, fl.c2, fl.c3);
+    let (c2p, c3p) = stumpff_prime(zz, c2, c3);
+    // the elements' variations
+    let drb = (x0 * p0 + y0 * p1) * irb;
+    let dsig = p0 * vx0 + p1 * vy0 + x0 * q0 + y0 * q1;
+    let dalpha = -(drb * irb * irb) * 2.0 - (vx0 * q0 + vy0 * q1) * 2.0;
+    let dbeta = -(dalpha * rb + alpha * drb);
+    // the anomaly's: F(chi) = sig chi^2 c2 + beta chi^3 c3 + r chi - tau at fixed tau, and
+    // F'(chi) is the end radius
+    let dz_a = dalpha * chi2;
+    let df = dsig * chi2 * c2
+        + sigb * chi2 * c2p * dz_a
+        + dbeta * chi3 * c3
+        + beta * chi3 * c3p * dz_a
+        + drb * chi;
+    let dchi = -(df * ire);
+    let dz = dz_a + alpha * chi * dchi * 2.0;
+    let dc2 = c2p * dz;
+    let dc3 = c3p * dz;
+    // Lagrange coefficients of the backward arc and their variations
+    let f = -(chi2 * c2 * irb) + 1.0;
+    let g = -s - chi3 * c3;
+    let dfl = -((chi * dchi * c2 * 2.0 + chi2 * dc2) * irb) + chi2 * c2 * drb * irb * irb;
+    let dg = -(chi2 * dchi * c3 * 3.0 + chi3 * dc3);
+    let dx = dfl * x0 + f * p0 + dg * vx0 + g * q0;
+    let dy = dfl * y0 + f * p1 + dg * vy0 + g * q1;
+    // the end point is z itself
+    let dr = (z[0] * dx + z[1] * dy) * ire;
+    let fdot = chi * (zz * c3 - 1.0) * (ire * irb);
+    let gdot = -(chi2 * c2 * ire) + 1.0;
+    let dfdot = (dchi * (zz * c3 - 1.0) + chi * (dz * c3 + zz * dc3)) * (ire * irb)
+        - fdot * (dr * ire + drb * irb);
+    let dgdot = -((chi * dchi * c2 * 2.0 + chi2 * dc2) * ire) + chi2 * c2 * dr * ire * ire;
+    [
+        dx,
+        dy,
+        dfdot * x0 + fdot * p0 + dgdot * vx0 + gdot * q0,
+        dfdot * y0 + fdot * p1 + dgdot * vy0 + gdot * q1,
+    ]
 }
 
 /// Kepler flow of an `f64` state.
@@ -232,10 +557,37 @@ pub fn pullback_from<T: Real>(
     guess: Option<f64>,
     field: impl Fn(&[T; 4]) -> [T; 4],
 ) -> Result<([T; 4], [T; 4], f64)> {
-    let (w, chi) = flow_chi_from(z, s, guess)?;
-    let fw = field(&w);
-    let back = flow_known_chi(&dual_state(&w, &fw), Dual::from_re(-s), -chi);
-    Ok((w, split(&back).1, chi))
+    let (w, v, warm) = pullback_warm(z, s, guess.map(Warm::chi), field)?;
+    Ok((w, v, warm.chi))
+}
+
+/// [`pullback`] from a [`Warm`] start; returns the solve's own. One scalar solve: the
+/// backward tangent is [`tangent_back`], in closed form from the forward flow.
+#[inline]
+pub fn pullback_warm<T: Real>(
+    z: &[T; 4],
+    s: T,
+    guess: Option<Warm>,
+    field: impl Fn(&[T; 4]) -> [T; 4],
+) -> Result<([T; 4], [T; 4], Warm)> {
+    pullback_with(z, &Elements::of(z), s, guess, field)
+}
+
+/// [`pullback_warm`] with the start's elements given (computed once for all the nodes of a
+/// window).
+#[inline]
+pub fn pullback_with<T: Real>(
+    z: &[T; 4],
+    el: &Elements<T>,
+    s: T,
+    guess: Option<Warm>,
+    field: impl Fn(&[T; 4]) -> [T; 4],
+) -> Result<([T; 4], [T; 4], Warm)> {
+    let warm = solve_chi_warm(val(el.r0), val(el.sigma0), val(el.alpha), val(s), guess)?;
+    let fl = eval_flow_parts(z, s, warm.chi, warm.trig, el);
+    let fw = field(&fl.w);
+    let v = tangent_back(z, &fl, s, el, &fw);
+    Ok((fl.w, v, warm))
 }
 
 /// `DPhiK_{-s}(w) v` for `w = PhiK_s(z)` reached by a solve with universal anomaly `chi`:
@@ -369,6 +721,81 @@ mod tests {
 #[cfg(test)]
 mod pullback_tests {
     use super::*;
+    use crate::physics::real::{Dual64, DualNum};
+
+    /// The pull-back by a dual-number backward flow (the closed form's reference).
+    fn pullback_by_duals<T: Real>(
+        z: &[T; 4],
+        s: T,
+        field: impl Fn(&[T; 4]) -> [T; 4],
+    ) -> ([T; 4], [T; 4]) {
+        let (w, chi) = flow_chi(z, s).unwrap();
+        let fw = field(&w);
+        let back = flow_known_chi(&dual_state(&w, &fw), Dual::from_re(-s), -chi);
+        (w, split(&back).1)
+    }
+
+    /// The closed-form tangent equals the dual backward flow to rounding, on near-circular,
+    /// eccentric and hyperbolic states, short (series branch of the Stumpff derivatives) and
+    /// multi-orbit arcs, forward and backward, with a field that has a position part too;
+    /// and the derivative of the pull-back in a dual direction (what Omega2 takes) agrees.
+    #[test]
+    fn closed_form_tangent_matches_the_dual_backward_flow() {
+        let states = [
+            [1.0, 0.0, -3.2e-5, 1.0],
+            [0.9, 0.2, -0.1, 1.05],
+            [0.7, 0.4, 0.3, 0.9],
+            [1.0, 0.0, 0.2, 1.5],
+            [100.0, 0.0, -3.2e-5, 0.1],
+        ];
+        let field = |w: &[f64; 4]| [2e-5 * w[1], -1e-5, 1e-3 * w[2] + 2e-4, -3e-4 * w[0]];
+        let mut worst: f64 = 0.0;
+        for z in states {
+            // arcs in units of the orbit's period (of r^1.5 for the hyperbolic state)
+            let e = crate::physics::system::energy(&z);
+            let unit =
+                2.0 * std::f64::consts::PI * if e < 0.0 { (-0.5 / e).powf(1.5) } else { 1.0 };
+            for k in [1e-4, 1e-2, 0.1, 0.5, 1.0, -1.3, 3.0] {
+                let s = k * unit;
+                let (w0, v0) = pullback_by_duals(&z, s, field);
+                let (w1, v1) = pullback(&z, s, field).unwrap();
+                let scale = 1.0 + v0.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                for i in 0..4 {
+                    let e = (v1[i] - v0[i]).abs() / scale;
+                    worst = worst.max(e);
+                    // rounding of two computations whose condition grows with the arc (about
+                    // 6 pi per orbit): 4e-15 worst measured, 1e-12 allowed
+                    assert!(e < 1e-12, "z={z:?} s={s}: {v1:?} vs {v0:?}");
+                    assert!((w1[i] - w0[i]).abs() < 1e-12 * (1.0 + w0[i].abs()));
+                }
+            }
+        }
+        // nested duals: the directional derivative of A in w, both ways
+        let z = [0.9, 0.2, -0.1, 1.05];
+        let u = [1e-3, -2e-3, 5e-4, 1e-3];
+        let zd: [Dual64; 4] = std::array::from_fn(|i| Dual64::new(z[i], u[i]));
+        let fd = |w: &[Dual64; 4]| {
+            let r = (w[0] * w[0] + w[1] * w[1]).sqrt();
+            [
+                Dual64::from(0.0),
+                Dual64::from(0.0),
+                w[2] * r.recip() * 1e-3,
+                -w[3] * 2e-4,
+            ]
+        };
+        for s in [0.3, 5.0] {
+            let (_, a) = pullback_by_duals(&zd, Dual64::from(s), fd);
+            let (_, b) = pullback(&zd, Dual64::from(s), fd).unwrap();
+            for i in 0..4 {
+                assert!((a[i].re - b[i].re).abs() < 1e-13, "{a:?} vs {b:?}");
+                assert!(
+                    (a[i].eps - b[i].eps).abs() < 1e-11 * (1.0 + a[i].eps.abs()),
+                    "{a:?} vs {b:?}"
+                );
+            }
+        }
+        eprintln!("closed-form tangent against the dual backward flow: worst {worst:.2e}");
+    }
     #[test]
     fn pullback_equals_inverse_jacobian_times_field() {
         let z = [0.9, 0.2, -0.1, 1.05];

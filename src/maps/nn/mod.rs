@@ -299,13 +299,11 @@ impl NnJ2 {
         let field = ResidualField::from_weights(&w)?;
         let mut map = nn.cfg.base_map(law)?;
         map.residual = Some(Arc::new(field));
-        match nn.proj {
-            Proj::None => {}
-            Proj::Shell => map.proj = Some(TargetArc::Own),
-            Proj::Lz => {
-                map.proj = Some(TargetArc::Own);
-                map.lz_only = true;
-            }
+        if nn.proj != Proj::None {
+            // the projection's own-arc targets need the partial integrals' node rule
+            map.nodes = crate::maps::j2::NodeRule::default();
+            map.proj = Some(TargetArc::Own);
+            map.lz_only = nn.proj == Proj::Lz;
         }
         Ok(NnJ2 {
             id: id.to_string(),
