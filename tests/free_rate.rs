@@ -279,3 +279,37 @@ fn mlp_evidence_shrinks_the_output_prior_and_bands_the_rate() {
     assert!(f.max_abs_ratio_err_inner.unwrap() < 0.05);
     assert!(f.band.covers_injection_inner.unwrap() >= 0.5);
 }
+
+/// Levenberg–Marquardt's failure at its start names the cause: the bounds the start lies
+/// outside, or the forward model's own error (a drag of kappa = 1 plunges the orbit within
+/// the first windows).
+#[test]
+fn levenberg_marquardt_names_why_its_start_fails() {
+    use sinfonia::inference::optimise::levenberg_marquardt;
+    let h = data();
+    let d = data_fn(&h);
+    let fwd = model(Rate::PowerLaw, "j2-exp", Entry::Generator);
+    let obj = Objective::new(&fwd, &d, [1e-14, 1e-4], [-60.0, 60.0]);
+    let e = levenberg_marquardt(&obj, &PowerLaw::theta(1e-2, 1.0), 3)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("fails at the start") && e.contains("outside the bounds"),
+        "{e}"
+    );
+    let wide = Objective::new(&fwd, &d, [1e-14, 10.0], [-60.0, 60.0]);
+    let e = levenberg_marquardt(&wide, &PowerLaw::theta(1.0, 1.0), 3)
+        .unwrap_err()
+        .to_string();
+    let model_error = fwd
+        .residuals::<f64>(Some(&PowerLaw::theta(1.0, 1.0)), &d)
+        .unwrap_err()
+        .to_string();
+    // the Jacobian's dual-number run fails where the f64 run does, its residual's last bits
+    // aside: compare the error's kind, before its figures
+    let kind = model_error.split('(').next().unwrap().trim();
+    assert!(
+        e.contains("fails at the start") && e.contains(kind) && !e.contains("bounds"),
+        "{e}\nmodel: {model_error}"
+    );
+}

@@ -281,7 +281,7 @@ impl PhaseHistory {
         if n < 2 || !(t >= self.t[0] && t <= self.t[n - 1]) {
             return None;
         }
-        Some((self.t[..n].partition_point(|&x| x <= t)).clamp(1, n - 1) - 1)
+        Some(count_at_most(&self.t[..n], t).clamp(1, n - 1) - 1)
     }
 
     /// [`Self::phase_at`] for many times; linear-time for sorted `ts`.
@@ -314,8 +314,29 @@ impl PhaseHistory {
         self.segment(t).map(|k| self.hermite(k, t))
     }
 
+    /// The node slopes the Hermite cubics use (each from the 5 nearest nodes), all at once.
+    pub fn node_slopes(&self) -> Vec<f64> {
+        let n = self.len();
+        let (ta, tb) = (&self.t[..n], &self.phase[..n]);
+        (0..n).map(|i| node_slope(ta, tb, i)).collect()
+    }
+
+    /// [`Self::phase_and_rate_at`] with the node slopes precomputed by
+    /// [`Self::node_slopes`] (the same bits; many queries, e.g. a model's every window).
+    pub fn phase_and_rate_with(&self, slopes: &[f64], t: f64) -> Option<(f64, f64)> {
+        self.segment(t)
+            .map(|k| self.hermite_from(k, t, slopes[k], slopes[k + 1]))
+    }
+
     /// The cubic Hermite of interval `k` at `t`: value and time derivative.
     fn hermite(&self, k: usize, t: f64) -> (f64, f64) {
+        let n = self.len();
+        let (ta, tb) = (&self.t[..n], &self.phase[..n]);
+        self.hermite_from(k, t, node_slope(ta, tb, k), node_slope(ta, tb, k + 1))
+    }
+
+    /// The same from the interval's end slopes `ma`, `mb`.
+    fn hermite_from(&self, k: usize, t: f64, ma: f64, mb: f64) -> (f64, f64) {
         let (xa, xb) = (self.t[k], self.t[k + 1]);
         let h = xb - xa;
         let s = (t - xa) / h;
@@ -324,9 +345,6 @@ impl PhaseHistory {
         let h10 = s3 - 2.0 * s2 + s;
         let h01 = -2.0 * s3 + 3.0 * s2;
         let h11 = s3 - s2;
-        let n = self.len();
-        let (ta, tb) = (&self.t[..n], &self.phase[..n]);
-        let (ma, mb) = (node_slope(ta, tb, k), node_slope(ta, tb, k + 1));
         let (pa, pb) = (self.phase[k], self.phase[k + 1]);
         let value = h00 * pa + h10 * h * ma + h01 * pb + h11 * h * mb;
         let rate = ((6.0 * s2 - 6.0 * s) * pa + (-6.0 * s2 + 6.0 * s) * pb) / h
@@ -334,6 +352,55 @@ impl PhaseHistory {
             + (3.0 * s2 - 2.0 * s) * mb;
         (value, rate)
     }
+}
+
+/// The number of nodes `x <= t` of an increasing `ts` (`partition_point`, the same answer):
+/// searched outward from where `t` would fall on evenly spaced nodes, then by bisection
+/// within the bracket found. A model asks at every window end, and a truth history holds
+/// 10^5 and more nearly even samples: a plain bisection over them was 4% of a landscape cell,
+/// in cache misses.
+fn count_at_most(ts: &[f64], t: f64) -> usize {
+    let n = ts.len();
+    if n < 2 || !(t >= ts[0] && t <= ts[n - 1]) {
+        return ts.partition_point(|&x| x <= t);
+    }
+    let g = (((t - ts[0]) / (ts[n - 1] - ts[0])) * (n - 1) as f64) as usize;
+    let g = g.min(n - 1);
+    // [lo, hi): every node before lo is <= t, and ts[hi] > t (or hi = n)
+    let (mut lo, mut hi);
+    let mut step = 1;
+    if ts[g] <= t {
+        lo = g + 1;
+        loop {
+            hi = lo + step;
+            if hi >= n {
+                hi = n;
+                break;
+            }
+            if ts[hi] > t {
+                break;
+            }
+            lo = hi + 1;
+            step *= 2;
+        }
+    } else {
+        hi = g;
+        loop {
+            let c = hi.saturating_sub(step);
+            if ts[c] <= t {
+                lo = c + 1;
+                break;
+            }
+            hi = c;
+            if c == 0 {
+                lo = 0;
+                break;
+            }
+            step *= 2;
+        }
+    }
+    let hi = hi.max(lo);
+    lo + ts[lo..hi].partition_point(|&x| x <= t)
 }
 
 /// Derivative at node `i` of the polynomial through the (up to) 5 nearest nodes: O(h^4).
@@ -852,5 +919,63 @@ mod rate_tests {
             assert!((r - (1.3 + 0.04 * x)).abs() < 1e-6);
         }
         assert!(h.phase_and_rate_at(100.0).is_none());
+    }
+
+    /// The guided search counts as `partition_point` does: uneven, clustered and even nodes,
+    /// queries on nodes, between them, at the ends and outside.
+    #[test]
+    fn guided_search_counts_like_partition_point() {
+        let sets: Vec<Vec<f64>> = vec![
+            (0..1000).map(|i| i as f64 * 0.25).collect(),
+            (0..500).map(|i| (i as f64 * 0.01).powi(3)).collect(),
+            (0..300)
+                .map(|i| (i as f64).exp2().min(1e12) + i as f64)
+                .collect(),
+            vec![0.0, 1.0],
+            vec![-3.0, -2.9, 5.0, 5.1, 5.2, 100.0],
+        ];
+        for ts in &sets {
+            let (a, b) = (ts[0], ts[ts.len() - 1]);
+            let mut qs: Vec<f64> = (0..=4001)
+                .map(|i| a + (b - a) * i as f64 / 4001.0)
+                .collect();
+            qs.extend(ts.iter().copied());
+            qs.extend(ts.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+            qs.extend([a - 1.0, b + 1.0, f64::NAN]);
+            for q in qs {
+                assert_eq!(
+                    count_at_most(ts, q),
+                    ts.partition_point(|&x| x <= q),
+                    "t = {q} on {} nodes",
+                    ts.len()
+                );
+            }
+        }
+    }
+
+    /// The precomputed slopes give the per-query interpolant's bits, ends and nodes included.
+    #[test]
+    fn precomputed_slopes_give_the_same_bits() {
+        let t: Vec<f64> = (0..60)
+            .map(|i| i as f64 * 0.3 + 0.01 * (i as f64).cos())
+            .collect();
+        let phase: Vec<f64> = t.iter().map(|x| x.sin() + 0.7 * x).collect();
+        let h = PhaseHistory::new(&t, &phase, "mem").unwrap();
+        let slopes = h.node_slopes();
+        let (t0, t1) = (t[0], t[t.len() - 1]);
+        let mut qs: Vec<f64> = (0..=997)
+            .map(|i| t0 + (t1 - t0) * i as f64 / 997.0)
+            .collect();
+        qs.extend_from_slice(&t);
+        qs.extend_from_slice(&[t0 - 1e-9, t1 + 1e-9]);
+        for q in qs {
+            let a = h.phase_and_rate_at(q);
+            let b = h.phase_and_rate_with(&slopes, q);
+            assert_eq!(
+                a.map(|(v, r)| (v.to_bits(), r.to_bits())),
+                b.map(|(v, r)| (v.to_bits(), r.to_bits())),
+                "t = {q}"
+            );
+        }
     }
 }

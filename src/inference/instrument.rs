@@ -227,7 +227,9 @@ pub fn check_data(
 
 /// The data as a [`DataFn`].
 pub fn data_fn(h: &PhaseHistory) -> impl Fn(f64) -> Option<(f64, f64)> + Sync + '_ {
-    move |t| h.phase_and_rate_at(t)
+    // the node slopes once, not two per query (a model asks at every window end)
+    let slopes = h.node_slopes();
+    move |t| h.phase_and_rate_with(&slopes, t)
 }
 
 /// One optimiser run as reported: its start and result as `(kappa, p)` (a free rate: its

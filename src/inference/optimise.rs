@@ -580,8 +580,21 @@ pub fn levenberg_marquardt_tol(
     let penalty = |th: &[f64]| -> f64 { prior.penalty(th) };
     let sq = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
     let (mut r, mut jac) = obj.residuals_and_jacobian(&th).ok_or_else(|| {
+        // the model's own error, or the bounds the start lies outside
+        let why = obj
+            .tally
+            .last_failure
+            .lock()
+            .unwrap()
+            .clone()
+            .unwrap_or_else(|| {
+                format!(
+                    "the start lies outside the bounds {:?} (ln kappa and p for the power law)",
+                    obj.obj.bounds
+                )
+            });
         Error::msg(format!(
-            "Levenberg–Marquardt: the forward model fails at the start theta = {th:?}"
+            "Levenberg–Marquardt: the forward model fails at the start theta = {th:?}: {why}"
         ))
     })?;
     let n_res = r.len().max(1);

@@ -537,28 +537,16 @@ fn split<T: Real>(out: &[Dual<T>; 4]) -> ([T; 4], [T; 4]) {
 
 /// Pull-back of a vector field to `z` along the Kepler flow:
 /// `M(s; z)^-1 F(PhiK_s(z)) = DPhiK_{-s}(w) F(w)` with `w = PhiK_s(z)`.
-/// One scalar solve: the backward flow reuses `-chi` of the forward one.
-/// Returns `(w, pulled-back vector)`.
+/// One scalar solve: the backward tangent is [`tangent_back`], in closed form from the
+/// forward flow's values. Returns `(w, pulled-back vector)`.
 #[inline]
 pub fn pullback<T: Real>(
     z: &[T; 4],
     s: T,
     field: impl Fn(&[T; 4]) -> [T; 4],
 ) -> Result<([T; 4], [T; 4])> {
-    let (w, v, _) = pullback_from(z, s, None, field)?;
+    let (w, v, _) = pullback_warm(z, s, None, field)?;
     Ok((w, v))
-}
-
-/// [`pullback`] with the scalar solve started from `guess`; also returns the solve's chi.
-#[inline]
-pub fn pullback_from<T: Real>(
-    z: &[T; 4],
-    s: T,
-    guess: Option<f64>,
-    field: impl Fn(&[T; 4]) -> [T; 4],
-) -> Result<([T; 4], [T; 4], f64)> {
-    let (w, v, warm) = pullback_warm(z, s, guess.map(Warm::chi), field)?;
-    Ok((w, v, warm.chi))
 }
 
 /// [`pullback`] from a [`Warm`] start; returns the solve's own. One scalar solve: the
@@ -647,7 +635,7 @@ mod tests {
     #[test]
     fn conserves_energy_and_angular_momentum_and_reverses() {
         for z in states() {
-            for h in [0.09, 1.0, -2.5, 6.283, 25.0, 80.0] {
+            for h in [0.09, 1.0, -2.5, std::f64::consts::TAU, 25.0, 80.0] {
                 let w = flow_f64(&z, h).unwrap();
                 let de = (energy(&w) - energy(&z)).abs();
                 let dl = (ang_mom(&w) - ang_mom(&z)).abs();

@@ -14,8 +14,12 @@ use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Version of the training code; part of every cache key.
-pub const CODE_VERSION: &str = "j2k-v1";
+/// Version of the training code; part of every cache key (and of the learned J2K files'
+/// keys). v2: the Kepler kernel of issue 16, whose backward flows (the data's `W_true`) differ
+/// from v1's in the last bits. Under v1 a cache written by the earlier kernel made a
+/// retrain depend on the machine's cache (measured: of the shipped nn-j2k files, seed 1
+/// retrained to its bits here and seeds 2 and 3 did not).
+pub const CODE_VERSION: &str = "j2k-v2";
 /// Relative singular-value cutoff of the least squares (`sigma < RCOND sigma_max` dropped).
 pub const RCOND: f64 = 1e-13;
 /// Default seed of the data draw.
