@@ -281,8 +281,8 @@ fn mlp_evidence_shrinks_the_output_prior_and_bands_the_rate() {
 }
 
 /// Levenberg–Marquardt's failure at its start names the cause: the bounds the start lies
-/// outside, or the forward model's own error (a drag of kappa = 1 plunges the orbit within
-/// the first windows).
+/// outside, or the forward model's own error (a drag of kappa = 1 throws the chain off any
+/// orbit within its first windows).
 #[test]
 fn levenberg_marquardt_names_why_its_start_fails() {
     use sinfonia::inference::optimise::levenberg_marquardt;
