@@ -101,8 +101,9 @@ impl Default for NodeRule {
     }
 }
 
-/// The rule of a map that needs only the full-window integral chi1 (Omega1, no projection):
-/// Gauss–Legendre is exact to degree 2n - 1 there, so a window of half an orbit or more needs
+/// The default rule of every J2 arm. Its `long` part applies only where a map needs the
+/// full-window integral chi1 alone (Omega1, no projection; decided per window by
+/// `J2::rule`): Gauss–Legendre is exact to degree 2n - 1 there, so a window of half an orbit or more needs
 /// only 8 nodes per orbit, and at least [`LONG_FROM`] nodes (spectral convergence is in the
 /// node count: 4 and 5 nodes on half an orbit give endpoints 1e-9 apart, 8 and 16 on one orbit
 /// chi1 values 2.4e-13 apart on |chi1| = 9.5e-4). The partial integrals behind Omega2 and the projection's own-arc targets (the
@@ -263,17 +264,12 @@ impl J2<f64> {
             "j2-v0" => (Generator::Zero, Exponential::Single),
             _ => return Err(Error::domain("arm", id, "unknown J2 arm")),
         };
-        let nodes = if generator == Generator::Omega1 && proj.is_none() {
-            CHI1_NODES
-        } else {
-            NodeRule::default()
-        };
         Ok(J2 {
             law,
             generator,
             exp,
             proj,
-            nodes,
+            nodes: CHI1_NODES,
             fp_tol: 1e-16,
             residual: None,
             lz_only: false,
@@ -329,7 +325,9 @@ impl<T: Real> J2<T> {
         let e = val(energy(z));
         let t_orb = period_of_energy(e).unwrap_or(val(h).abs());
         let mut nodes = self.nodes;
-        if nodes.long.is_some() && !(eccentricity(&vals(z)) <= LONG_E_MAX) {
+        // the long-window rule holds for chi1 alone, on a quasi-circular window
+        let chi1_only = self.generator == Generator::Omega1 && self.proj.is_none();
+        if nodes.long.is_some() && !(chi1_only && eccentricity(&vals(z)) <= LONG_E_MAX) {
             nodes.long = None;
         }
         gauss(nodes.count(val(h), t_orb))

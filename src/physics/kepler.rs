@@ -317,14 +317,7 @@ pub fn flow_warm<T: Real>(z: &[T; 4], h: T, guess: Option<Warm>) -> Result<([T; 
 /// forward solve for the backward flow): no scalar solve, only the polish in `T`.
 #[inline]
 pub fn flow_known_chi<T: Real>(z: &[T; 4], h: T, chi: f64) -> [T; 4] {
-    let (r0, sigma0, alpha) = elements(z);
-    eval_flow(z, h, chi, r0, sigma0, alpha)
-}
-
-#[inline]
-fn elements<T: Real>(z: &[T; 4]) -> (T, T, T) {
-    let e = Elements::of(z);
-    (e.r0, e.sigma0, e.alpha)
+    eval_flow_parts(z, h, chi, None, &Elements::of(z)).w
 }
 
 /// A start state's universal-variable elements `r0`, `sigma0 = x.v`, `alpha = 2/r0 - v^2`
@@ -363,17 +356,6 @@ struct Flowed<T> {
     c3: T,
     r: T,
     inv_r: T,
-}
-
-#[inline]
-fn eval_flow<T: Real>(z: &[T; 4], h: T, chi_f: f64, r0: T, sigma0: T, alpha: T) -> [T; 4] {
-    let el = Elements {
-        r0,
-        inv_r0: r0.recip(),
-        sigma0,
-        alpha,
-    };
-    eval_flow_parts(z, h, chi_f, None, &el).w
 }
 
 /// The flow from the solved anomaly. In `f64` on the trigonometric branch, the Stumpff

@@ -300,8 +300,6 @@ impl NnJ2 {
         let mut map = nn.cfg.base_map(law)?;
         map.residual = Some(Arc::new(field));
         if nn.proj != Proj::None {
-            // the projection's own-arc targets need the partial integrals' node rule
-            map.nodes = crate::maps::j2::NodeRule::default();
             map.proj = Some(TargetArc::Own);
             map.lz_only = nn.proj == Proj::Lz;
         }
