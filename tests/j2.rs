@@ -107,11 +107,16 @@ fn chi1_converges_with_node_count() {
     // weights), 16 where partial integrals enter (Omega2, the projection's own arc)
     let def = arm("j2-exp", law).generator_at(&z, t).unwrap();
     assert!(maxdiff(&def, &b[0]) < 1e-20);
-    for id in ["j2-omega2", "j2-exp+proj"] {
-        let m = arm(id, law);
-        assert_eq!(m.nodes.count(t, t), 16, "{id}");
+    // (what the maps evaluate, not their stored rule: the long-window part is applied per
+    // window by the map, for chi1-only maps)
+    for (id, sixteen) in [
+        ("j2-omega2", "j2-omega2:nodes=16"),
+        ("j2-exp+proj", "j2-exp:nodes=16+proj"),
+    ] {
+        let g = |id: &str| arm(id, law).generator_at(&z, t).unwrap();
+        assert_eq!(g(id), g(sixteen), "{id}");
     }
-    assert_eq!(arm("j2-exp", law).nodes.count(t, t), 8);
+    assert_eq!(def, b[0]);
     // an eccentric window (e = 0.3 here, above LONG_E_MAX) takes the 16-per-orbit rule
     let ze: State = [1.0, 0.0, 0.0, 1.14];
     let te = t_orb(&ze).unwrap();
