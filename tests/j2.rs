@@ -61,7 +61,7 @@ fn rk4_flow(v: &dyn Fn(&State) -> State, z: &State, k: usize) -> State {
 /// generator away can tip the count by one).
 fn pinned(id: &str, law: ForceLaw<f64>, z: &State, h: f64) -> J2 {
     let mut m = arm(id, law);
-    m.nodes.fixed = Some(m.nodes.count(h, t_orb(z).unwrap()));
+    m.nodes.fixed = Some(m.node_count(z, h));
     m
 }
 
@@ -107,15 +107,17 @@ fn chi1_converges_with_node_count() {
     // weights), 16 where partial integrals enter (Omega2, the projection's own arc)
     let def = arm("j2-exp", law).generator_at(&z, t).unwrap();
     assert!(maxdiff(&def, &b[0]) < 1e-20);
-    // (what the maps evaluate, not their stored rule: the long-window part is applied per
-    // window by the map, for chi1-only maps)
+    // (what the maps evaluate: the long-window part is applied per window, for chi1-only
+    // maps)
     for (id, sixteen) in [
         ("j2-omega2", "j2-omega2:nodes=16"),
         ("j2-exp+proj", "j2-exp:nodes=16+proj"),
     ] {
+        assert_eq!(arm(id, law).node_count(&z, t), 16, "{id}");
         let g = |id: &str| arm(id, law).generator_at(&z, t).unwrap();
         assert_eq!(g(id), g(sixteen), "{id}");
     }
+    assert_eq!(arm("j2-exp", law).node_count(&z, t), 8);
     assert_eq!(def, b[0]);
     // an eccentric window (e = 0.3 here, above LONG_E_MAX) takes the 16-per-orbit rule
     let ze: State = [1.0, 0.0, 0.0, 1.14];

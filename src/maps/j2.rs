@@ -321,6 +321,11 @@ fn dist<T: Real>(a: &[T; 4], b: &[T; 4]) -> f64 {
 }
 
 impl<T: Real> J2<T> {
+    /// The number of Gauss nodes the map takes for a window of length h from z.
+    pub fn node_count(&self, z: &[T; 4], h: T) -> usize {
+        self.rule(z, h).n()
+    }
+
     fn rule(&self, z: &[T; 4], h: T) -> std::sync::Arc<GaussRule> {
         let e = val(energy(z));
         let t_orb = period_of_energy(e).unwrap_or(val(h).abs());
