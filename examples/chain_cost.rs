@@ -3,7 +3,8 @@
 //! shipped fit's model, drag in the generator at the paper's kappa = 3e-8, p = 1) over 0.9
 //! t_coal on one thread, and prints the median of `runs` timings, the per-window cost and
 //! the end phase (so that a faster kernel can be checked against the old one to the bit).
-//! `cargo run --release --example chain_cost [-- ARM@WINDOW [RUNS]]`.
+//! `cargo run --release --example chain_cost [-- ARM@WINDOW [RUNS [KAPPA P]]]` (the drag of
+//! one landscape cell; default the paper's).
 
 use sinfonia::inference::forward::{Entry, Forward};
 use sinfonia::inference::rates::{PowerLaw, Rate};
@@ -28,7 +29,9 @@ fn main() {
         rate: Rate::PowerLaw,
         t_end: sys.t_end(0.9),
     };
-    let theta = PowerLaw::theta(3e-8, 1.0);
+    let kappa: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(3e-8);
+    let p: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1.0);
+    let theta = PowerLaw::theta(kappa, p);
     let mut times = Vec::new();
     let mut last = None;
     for _ in 0..runs {

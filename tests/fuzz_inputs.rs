@@ -10,9 +10,13 @@
 //! few kB), so every call is quick; the arm ids that train a J2K model on first use
 //! (`j2k-d<d>...`) are filtered out, and an arm that parses is stepped once under a time limit.
 //!
-//! Case counts (proptest `cases`, fixed seeds are not needed: failures are shrunk and
-//! persisted by proptest): CSV 3 x 600, spec 3 x 300, arm ids 3 x 150 (each accepted arm with
-//! a window up to 2 T_isco is also stepped one window). Whole file: a few seconds in release mode.
+//! Case counts: CSV 3 x 600, spec 3 x 300, arm ids 3 x 150 (each accepted arm with a window
+//! up to 2 T_isco is also stepped one window), drawn from a fixed seed (`common::prop_config`:
+//! every run draws the same cases; `PROPTEST_CASES=N PROPTEST_RNG_SEED=S` searches further,
+//! and a failure found so is shrunk and saved in `fuzz_inputs.proptest-regressions`, replayed
+//! by every later run). Whole file: a few seconds in release mode.
+
+mod common;
 
 use proptest::prelude::*;
 use sinfonia::bench::registry::{self, Arm, DEFAULT_BENCH};
@@ -276,7 +280,7 @@ fn number_text() -> impl Strategy<Value = String> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 600, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(600))]
 
     /// Arbitrary bytes (lossily UTF-8) with and without a header in front.
     #[test]
@@ -373,7 +377,7 @@ fn check_spec(text: &str) -> Result<(), TestCaseError> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(300))]
 
     /// Arbitrary printable text and arbitrary bytes.
     #[test]
@@ -511,7 +515,7 @@ fn check_arm(id: &str) -> Result<(), TestCaseError> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 150, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(150))]
 
     /// Arbitrary short ids from the id alphabet and from any printable character.
     #[test]

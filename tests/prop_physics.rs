@@ -15,7 +15,9 @@
 //! over 4000 random inputs (`cargo test --release --test prop_physics -- --ignored
 //! --nocapture` prints the measured maxima of each normalised error; the asserts need it
 //! below 1). Case counts: flow 400, Jacobian 200, projection 1000, energy balance 60 (x 4
-//! arms). Whole file: under a second of tests in release mode.
+//! arms), from a fixed seed (`common::prop_config`). Whole file: under a second of tests in release mode.
+
+mod common;
 
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
@@ -97,7 +99,7 @@ fn flow_roundtrip_ratio(a: f64, e: f64, f: f64, om: f64, ccw: bool, n: f64) -> (
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(400))]
 
     #[test]
     fn kepler_flow_reversible((a, e, f, om, ccw, n) in orbit()) {
@@ -148,7 +150,7 @@ fn jacobian_fd_ratio(a: f64, e: f64, f: f64, om: f64, ccw: bool, n: f64) -> (f64
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(200))]
 
     #[test]
     fn kepler_jacobian_matches_fd((a, e, f, om, ccw, n) in orbit()) {
@@ -205,7 +207,7 @@ fn projection_ratio(r: f64, e0: f64, f: f64, ew: f64, n: f64, u: f64, v: f64) ->
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 1000, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(1000))]
 
     #[test]
     fn projection_hits_targets((r, e0, f, ew, n, u, v) in shell()) {
@@ -276,7 +278,7 @@ fn energy_balance(r: f64, kappa: f64, p: f64, n: f64, th: f64) -> ([f64; 4], f64
 const ARM_C: [f64; 4] = [135.0, 2.6, 0.051, 1.6];
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 60, ..ProptestConfig::default() })]
+    #![proptest_config(common::prop_config(60))]
 
     #[test]
     fn j2_energy_balance((r, kappa, p, n, th) in window()) {

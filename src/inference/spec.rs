@@ -1767,6 +1767,21 @@ impl FitSpec {
                 "priors are for sampling the likelihood: add [noise] (and [vacuum] free)",
             );
         }
+        if let Some(g) = &self.prior {
+            // each given prior's own values (finite, ordered, with mass), before any work
+            for (name, pr) in [
+                ("kappa", g.kappa),
+                ("p", g.p),
+                ("phi0", g.phi0),
+                ("time_scale", g.time_scale),
+                ("eps", g.eps),
+            ] {
+                if let Some(pr) = pr {
+                    pr.check(name)
+                        .map_err(|e| Error::msg(format!("{src}: {e}")))?;
+                }
+            }
+        }
         let sm = &self.sampler;
         if !(sm.tau_multiple.is_finite() && sm.tau_multiple > 0.0)
             || !(sm.ball.is_finite() && sm.ball > 0.0)
@@ -2045,6 +2060,15 @@ mod tests {
                 "model.input_prior",
             ),
             ("[model]\na_span = [1.0, 0.5]\n", "model.a_span"),
+            // a prior's values are checked with the spec, not first when a campaign draws
+            (
+                "[noise]\nsigma = 1e-2\n[prior]\nkappa = { dist = \"log-uniform\", min = nan, max = 6e-6 }\n",
+                "prior.kappa",
+            ),
+            (
+                "[noise]\nsigma = 1e-2\n[prior]\np = { dist = \"uniform\", min = 2.0, max = 1.0 }\n",
+                "prior.p",
+            ),
         ] {
             let e = FitPlan::parse(&format!("{MIN}{extra}"), "t.toml")
                 .unwrap_err()

@@ -90,3 +90,28 @@ pub fn run_bin(cmd: &mut std::process::Command, what: &str) -> Out {
     );
     out
 }
+
+/// The proptest configuration of the property and fuzz tests: `cases` cases from a fixed
+/// seed, so that `cargo test` (and CI) draws the same inputs on every run and a red run is
+/// a change in the code, never a new draw. Deeper or other searches are one variable away:
+/// `PROPTEST_CASES=N` runs N cases per test, `PROPTEST_RNG_SEED=S` draws from seed S (a
+/// failure found so is shrunk and saved in the test's `.proptest-regressions` file, which
+/// every later run replays first).
+pub fn prop_config(cases: u32) -> proptest::test_runner::Config {
+    use proptest::test_runner::{Config, RngSeed};
+    let env = Config::default(); // reads the PROPTEST_* variables
+    let given = |k: &str| std::env::var_os(k).is_some();
+    Config {
+        cases: if given("PROPTEST_CASES") {
+            env.cases
+        } else {
+            cases
+        },
+        rng_seed: if given("PROPTEST_RNG_SEED") {
+            env.rng_seed
+        } else {
+            RngSeed::Fixed(0x5f1f_0a1a)
+        },
+        ..env
+    }
+}
