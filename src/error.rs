@@ -30,9 +30,11 @@ pub enum Error {
     /// DOP853's step size underflowed at `t`: the tolerance is not reachable there.
     #[error("DOP853: step size too small: h = {h:.3e} at t = {t:.6}")]
     Stall { h: f64, t: f64 },
-    /// The universal Kepler equation did not converge.
-    #[error("Kepler solve did not converge (h = {h:.6e}, r0 = {r0:.6e}, alpha = {alpha:.6e}, residual {residual:.3e})")]
+    /// The universal Kepler equation did not converge (`t` as for [`Error::Escape`]: the
+    /// window's start, filled in by the chain).
+    #[error("Kepler solve did not converge {} (h = {h:.6e}, r0 = {r0:.6e}, alpha = 2/r - v^2 = {alpha:.6e}, residual {residual:.3e}){}", at(*.t), kepler_hint(*.alpha))]
     Kepler {
+        t: Option<f64>,
         h: f64,
         r0: f64,
         alpha: f64,
@@ -71,6 +73,15 @@ pub enum Error {
 }
 
 /// `at t = ...`, or `at an unknown time`.
+/// What an unconverged Kepler solve says about its state.
+fn kepler_hint(alpha: f64) -> &'static str {
+    if alpha < 0.0 {
+        ": the state solved from is unbound (alpha < 0), e.g. a map's intermediate state thrown off the orbit by a far too strong trial rate"
+    } else {
+        ""
+    }
+}
+
 fn at(t: Option<f64>) -> String {
     match t {
         Some(t) => format!("at t = {t:.6}"),

@@ -308,6 +308,12 @@ fn levenberg_marquardt_names_why_its_start_fails() {
     // the Jacobian's dual-number run fails where the f64 run does, its residual's last bits
     // aside: compare the error's kind, before its figures
     let kind = model_error.split('(').next().unwrap().trim();
+    // the model's error says where (the window's start) and why (the state it solved from
+    // is unbound), not only that a Kepler solve failed
+    assert!(
+        model_error.contains("at t = ") && model_error.contains("unbound"),
+        "{model_error}"
+    );
     assert!(
         e.contains("fails at the start") && e.contains(kind) && !e.contains("bounds"),
         "{e}\nmodel: {model_error}"

@@ -205,6 +205,19 @@ fn at_time(e: Error, t: f64) -> Error {
             energy,
         },
         Error::NonFinite { t: None, what } => Error::NonFinite { t: Some(t), what },
+        Error::Kepler {
+            t: None,
+            h,
+            r0,
+            alpha,
+            residual,
+        } => Error::Kepler {
+            t: Some(t),
+            h,
+            r0,
+            alpha,
+            residual,
+        },
         Error::Msg(m) => Error::Msg(format!("at t = {t:.6}: {m}")),
         other => other,
     }

@@ -283,6 +283,7 @@ fn solve_chi_warm(r0: f64, sigma0: f64, alpha: f64, h: f64, guess: Option<Warm>)
     }
     let (f, _) = kepler_fn(chi, r0, sigma0, alpha, h);
     Err(Error::Kepler {
+        t: None,
         h,
         r0,
         alpha,

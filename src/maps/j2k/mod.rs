@@ -68,9 +68,8 @@ pub fn to_box(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3]) -> [f64; 3] {
     u
 }
 
-/// Dictionary `psi(x)` of total degree `d` into `out` (length `n_features(d)`), with `x`
-/// scaled to [-1, 1] by `lo`, `hi`. Order: `T_i(u0) T_j(u1) T_k(u2)`, i, then j, then k.
-pub fn dictionary(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3], d: usize, out: &mut [f64]) {
+/// The Chebyshev values `T_n(u_a)`, n = 0..=d, of the box-scaled invariants.
+fn chebyshev(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3], d: usize) -> [[f64; MAX_DEGREE + 1]; 3] {
     let mut t = [[0.0f64; MAX_DEGREE + 1]; 3];
     let ub = to_box(x, lo, hi);
     for a in 0..3 {
@@ -83,16 +82,53 @@ pub fn dictionary(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3], d: usize, out: &mu
             t[a][n] = 2.0 * u * t[a][n - 1] - t[a][n - 2];
         }
     }
+    t
+}
+
+/// Visit the dictionary's features `T_i(u0) T_j(u1) T_k(u2)` of total degree `d` in their
+/// order (i, then j, then k), with their index.
+#[inline(always)]
+fn features(t: &[[f64; MAX_DEGREE + 1]; 3], d: usize, mut f: impl FnMut(usize, f64)) {
     let mut m = 0;
     for i in 0..=d {
         for j in 0..=d - i {
             let tij = t[0][i] * t[1][j];
             for k in 0..=d - i - j {
-                out[m] = tij * t[2][k];
+                f(m, tij * t[2][k]);
                 m += 1;
             }
         }
     }
+}
+
+/// Dictionary `psi(x)` of total degree `d` into `out` (length `n_features(d)`), with `x`
+/// scaled to [-1, 1] by `lo`, `hi`. Order: `T_i(u0) T_j(u1) T_k(u2)`, i, then j, then k.
+pub fn dictionary(x: &[f64; 3], lo: &[f64; 3], hi: &[f64; 3], d: usize, out: &mut [f64]) {
+    let t = chebyshev(x, lo, hi, d);
+    features(&t, d, |m, v| out[m] = v);
+}
+
+/// `psi(x)^T C` for coefficients `coef[f * 4 + c]` (feature f, output c), summed in feature
+/// order as `dictionary` and a dot product would, to the same bits, without the dictionary
+/// stored (the map's hot path: a degree-8 dictionary is 165 features, its buffer at the
+/// highest degree 1,771).
+pub fn dictionary_dot(
+    x: &[f64; 3],
+    lo: &[f64; 3],
+    hi: &[f64; 3],
+    d: usize,
+    coef: &[f64],
+) -> [f64; 4] {
+    let t = chebyshev(x, lo, hi, d);
+    let coef = &coef[..n_features(d) * 4];
+    let mut c = [0.0f64; 4];
+    features(&t, d, |m, p| {
+        let row = &coef[m * 4..m * 4 + 4];
+        for k in 0..4 {
+            c[k] += p * row[k];
+        }
+    });
+    c
 }
 
 /// Amplitude prior `(A_q, A_v) = |a_pert(z)| (h^2/2, h)` (1 where the force vanishes).
@@ -212,22 +248,7 @@ impl J2k {
             let c = [o[0], o[1], o[2], o[3]];
             return Ok(decode(&self.law, z, &c, self.h, &qh, &th));
         }
-        let nf = n_features(d);
-        let mut psi = [0.0f64; n_features(MAX_DEGREE)];
-        dictionary(
-            &x,
-            &self.annulus.lo(),
-            &self.annulus.hi(),
-            d,
-            &mut psi[..nf],
-        );
-        let mut c = [0.0f64; 4];
-        for (f, p) in psi[..nf].iter().enumerate() {
-            let row = &self.coef[f * 4..f * 4 + 4];
-            for k in 0..4 {
-                c[k] += p * row[k];
-            }
-        }
+        let c = dictionary_dot(&x, &self.annulus.lo(), &self.annulus.hi(), d, &self.coef);
         Ok(decode(&self.law, z, &c, self.h, &qh, &th))
     }
 }
@@ -383,5 +404,48 @@ impl FitArm for Arc<J2k> {
             ));
         }
         Ok(OnF64(self.clone(), PhantomData))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fused prediction sums the same products in the same order as the stored
+    /// dictionary and its dot product: equal bits at every degree, at points inside and
+    /// outside the box.
+    #[test]
+    fn dictionary_dot_is_the_dictionary_times_the_coefficients() {
+        let (lo, hi) = ([0.05, -0.3, 0.8], [1.2, 0.3, 1.1]);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for d in [0, 1, 2, 5, 8, 13, MAX_DEGREE] {
+            let nf = n_features(d);
+            let coef: Vec<f64> = (0..nf * 4).map(|_| next() * 2.0 - 1.0).collect();
+            for _ in 0..50 {
+                let x = [
+                    lo[0] + (hi[0] - lo[0]) * (1.4 * next() - 0.2),
+                    lo[1] + (hi[1] - lo[1]) * (1.4 * next() - 0.2),
+                    lo[2] + (hi[2] - lo[2]) * (1.4 * next() - 0.2),
+                ];
+                let mut psi = vec![0.0; nf];
+                dictionary(&x, &lo, &hi, d, &mut psi);
+                let mut want = [0.0f64; 4];
+                for (f, p) in psi.iter().enumerate() {
+                    for k in 0..4 {
+                        want[k] += p * coef[f * 4 + k];
+                    }
+                }
+                let got = dictionary_dot(&x, &lo, &hi, d, &coef);
+                for k in 0..4 {
+                    assert_eq!(got[k].to_bits(), want[k].to_bits(), "d {d}, x {x:?}");
+                }
+            }
+        }
     }
 }
