@@ -9,7 +9,7 @@ mod common;
 use common::maxdiff;
 use nalgebra::{Matrix4, Vector4};
 use sinfonia::integrators::dop853::{self, Options};
-use sinfonia::physics::kepler::{flow, flow_f64, jacobian, pullback, symplectic_j};
+use sinfonia::physics::kepler::{flow, flow_dir, flow_f64, jacobian, pullback, symplectic_j};
 use sinfonia::physics::real::{Dual, Dual64};
 use sinfonia::physics::system::{ang_mom, energy, ForceLaw, State, System};
 use std::f64::consts::PI;
@@ -111,6 +111,32 @@ fn composition_and_zero_window() {
             let tol = 64.0 * EPS * (1.0 + m.abs().max()) * maxabs(&z).max(maxabs(&one));
             let d = maxdiff(&one, &two);
             assert!(d < tol, "{name} {a}+{b}: {d:e} (tol {tol:e})");
+        }
+    }
+}
+
+/// `flow_dir` (one dual direction) is the Jacobian's product with the direction: the same
+/// derivative by another route (one dual lane against four), so equal to a few ulp of
+/// `|M| |v|`; and its primal is the f64 flow's, bit for bit.
+#[test]
+fn directional_derivative_is_the_jacobian_times_the_direction() {
+    let v = [0.3, -0.7, 0.2, 0.5];
+    for (name, z, t) in states() {
+        for k in WINDOWS {
+            let (w, m) = jacobian(&z, k * t).unwrap();
+            let (wd, d) = flow_dir(&z, &v, k * t).unwrap();
+            let want = m * Vector4::from(v);
+            let scale = EPS * 64.0 * m.abs().max();
+            for i in 0..4 {
+                assert_eq!(wd[i].to_bits(), w[i].to_bits(), "{name}: primal {i}");
+                assert!(
+                    (d[i] - want[i]).abs() <= scale,
+                    "{name} h={}: DPhi v [{i}] {} vs M v {}",
+                    k * t,
+                    d[i],
+                    want[i]
+                );
+            }
         }
     }
 }
