@@ -72,7 +72,6 @@ pub enum Error {
     Msg(String),
 }
 
-/// `at t = ...`, or `at an unknown time`.
 /// What an unconverged Kepler solve says about its state.
 fn kepler_hint(alpha: f64) -> &'static str {
     if alpha < 0.0 {
@@ -82,6 +81,7 @@ fn kepler_hint(alpha: f64) -> &'static str {
     }
 }
 
+/// `at t = ...`, or `at an unknown time`.
 fn at(t: Option<f64>) -> String {
     match t {
         Some(t) => format!("at t = {t:.6}"),

@@ -142,9 +142,21 @@ impl Trig {
             return Trig::at(s);
         }
         let d2 = d * d;
-        // sin d and 1 - cos d by their Taylor series through d^7 and d^8
-        let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
-        let cm = d2 * 0.5 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+        // sin d and 1 - cos d by their Taylor series through d^7 and d^8, the divisions by the
+        // factorial ratios as products with their reciprocals (a division's latency is about
+        // four products'). The terms are below 2e-5 of the leading 1 (|d| < ROTATE_MAX), so
+        // the reciprocal's rounding moves them by < 4e-21, under 2e-5 of an ulp of the sums
+        // they enter: a last bit of a sum can flip with that chance at the largest step, 1e-10
+        // at a warm solve's typical 1e-5. The chained end states of seven J2 arms (j2-exp,
+        // j2-exp1 at T_isco and one orbit, j2-omega2, picard2+proj, exp+proj) are bit-equal.
+        const I6: f64 = 1.0 / 6.0;
+        const I20: f64 = 1.0 / 20.0;
+        const I42: f64 = 1.0 / 42.0;
+        const I12: f64 = 1.0 / 12.0;
+        const I30: f64 = 1.0 / 30.0;
+        const I56: f64 = 1.0 / 56.0;
+        let sd = d * (1.0 - d2 * I6 * (1.0 - d2 * I20 * (1.0 - d2 * I42)));
+        let cm = d2 * 0.5 * (1.0 - d2 * I12 * (1.0 - d2 * I30 * (1.0 - d2 * I56)));
         Trig {
             s,
             sn: self.sn - self.sn * cm + self.cs * sd,
