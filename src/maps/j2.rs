@@ -293,7 +293,8 @@ impl J2<f64> {
 
 thread_local! {
     /// Per-thread warm starts of the node solves within one window: the universal anomaly of
-    /// each node's last Kepler solve and its Stumpff trig (cleared at every window start).
+    /// each node's last Kepler solve, its Stumpff trig and its mean-motion part (the next
+    /// solve moves that part to its own state: [`Warm`]; cleared at every window start).
     static CHI: RefCell<Vec<Option<Warm>>> = const { RefCell::new(Vec::new()) };
 }
 
@@ -339,7 +340,8 @@ impl<T: Real> J2<T> {
     }
 
     /// `A(s_j)(w)` at the rule's nodes `s_j = h x_j`. The scalar Kepler solves start from
-    /// the node's chi of the previous call in this window (states a generator apart).
+    /// the node's chi of the previous call in this window (states a generator apart), its
+    /// mean-motion part moved to this state's.
     fn a_nodes(&self, w: &[T; 4], h: T, rule: &GaussRule) -> Result<Vec<[T; 4]>> {
         let law = &self.law;
         CHI.with(|c| {
