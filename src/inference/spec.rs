@@ -223,6 +223,16 @@ pub struct PriorSpec {
     pub eps: Option<Prior>,
 }
 
+impl PriorSpec {
+    /// The parameters' names, in the joint model's order.
+    pub const NAMES: [&'static str; 5] = ["kappa", "p", "phi0", "time_scale", "eps"];
+
+    /// The given priors in the joint model's order (as [`Self::NAMES`]).
+    pub fn in_order(&self) -> [Option<Prior>; 5] {
+        [self.kappa, self.p, self.phi0, self.time_scale, self.eps]
+    }
+}
+
 /// Settings of the ensemble and nested samplers.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -1080,24 +1090,14 @@ impl FitPlan {
             vac(&lp.eps, true),
         ];
         let mut out = defaults;
-        let names = ["kappa", "p", "phi0", "time_scale", "eps"];
         let frees = [true, true, lp.phi0.free, lp.time_scale.free, lp.eps.free];
-        for (k, g) in [
-            given.kappa,
-            given.p,
-            given.phi0,
-            given.time_scale,
-            given.eps,
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        // each prior's own values were checked with the spec ([`FitSpec::plan`])
+        for (k, g) in given.in_order().into_iter().enumerate() {
             let Some(mut pr) = g else { continue };
-            pr.check(names[k])?;
             if !frees[k] {
                 return Err(Error::msg(format!(
                     "field `prior.{}`: the parameter is fixed: free it in vacuum.free",
-                    names[k]
+                    PriorSpec::NAMES[k]
                 )));
             }
             if k == 2 {
@@ -1112,8 +1112,7 @@ impl FitPlan {
     pub fn fixed_by_prior(&self) -> [Option<f64>; 5] {
         let g = self.spec.prior.unwrap_or_default();
         let per = self.phase.per_orbital();
-        let mut out =
-            [g.kappa, g.p, g.phi0, g.time_scale, g.eps].map(|p| p.and_then(|p| p.fixed()));
+        let mut out = g.in_order().map(|p| p.and_then(|p| p.fixed()));
         out[2] = out[2].map(|v| v / per);
         out
     }
@@ -1769,13 +1768,7 @@ impl FitSpec {
         }
         if let Some(g) = &self.prior {
             // each given prior's own values (finite, ordered, with mass), before any work
-            for (name, pr) in [
-                ("kappa", g.kappa),
-                ("p", g.p),
-                ("phi0", g.phi0),
-                ("time_scale", g.time_scale),
-                ("eps", g.eps),
-            ] {
+            for (name, pr) in PriorSpec::NAMES.iter().zip(g.in_order()) {
                 if let Some(pr) = pr {
                     pr.check(name)
                         .map_err(|e| Error::msg(format!("{src}: {e}")))?;

@@ -647,9 +647,10 @@ mod tests {
 
     /// Warm starts as a J2 window takes them: each node's solve (offsets over one orbit)
     /// from the previous stage's, the states a generator apart (|dz| ~ 1e-3, as the RK4
-    /// stages of one orbit's chi1, which moves the energy and keeps the shape). With the mean-motion part moved, every warm solve is one
-    /// Newton step; from the bare chi most take two; and either start gives the cold solve's
-    /// chi to rounding. On an eccentric orbit the moved start is no worse than the bare one.
+    /// stages of one orbit's chi1, which moves the energy and keeps the shape). With the
+    /// mean-motion part moved, every warm solve is one Newton step; from the bare chi most
+    /// take two; and either start gives the cold solve's chi to rounding. On an eccentric
+    /// orbit the moved start is no worse than the bare one.
     #[test]
     fn moved_warm_starts_take_one_newton_step() {
         for (z, e) in [
