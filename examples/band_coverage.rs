@@ -5,8 +5,9 @@
 //!
 //! `cargo run --release --example band_coverage -- [SPEC] [N] [SIGMA]` (defaults:
 //! fits/free-rate.toml, 20, 1e-2).
-use sinfonia::inference::instrument::{fit_and_audit, prepare};
-use sinfonia::inference::spec::FitPlan;
+use sinfonia::inference::analysis::instrument::fit_and_audit;
+use sinfonia::inference::analysis::prepare::prepare;
+use sinfonia::inference::config::spec::FitPlan;
 
 fn main() -> sinfonia::error::Result<()> {
     let args: Vec<String> = std::env::args().collect();

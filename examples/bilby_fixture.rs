@@ -1,5 +1,5 @@
 //! A bilby result file from a synthetic posterior, for CI's check that bilby reads what
-//! `sinfonia::inference::bilby` writes (tests/python/check_bilby.py).
+//! `sinfonia::inference::report::bilby` writes (tests/python/check_bilby.py).
 //!
 //! `cargo run --release --example bilby_fixture -- OUT.json [CORNER.png]`
 //!
@@ -10,9 +10,9 @@
 //! deviations and correlations are in `meta_data` (`fixture_mean`, `fixture_sd`,
 //! `fixture_corr`) for the check. With a second argument, also our own corner plot.
 
-use sinfonia::inference::bilby::{write_result, Prior, ResultMeta};
-use sinfonia::inference::noise::standard_normals;
+use sinfonia::inference::report::bilby::{write_result, Prior, ResultMeta};
 use sinfonia::inference::sampling::Posterior;
+use sinfonia::inference::stats::rng::standard_normals;
 use std::collections::BTreeMap;
 use std::path::Path;
 

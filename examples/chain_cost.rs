@@ -6,8 +6,8 @@
 //! `cargo run --release --example chain_cost [-- ARM@WINDOW [RUNS [KAPPA P]]]` (the drag of
 //! one landscape cell; default the paper's).
 
-use sinfonia::inference::forward::{Entry, Forward};
-use sinfonia::inference::rates::{PowerLaw, Rate};
+use sinfonia::inference::model::forward::{Entry, Forward};
+use sinfonia::inference::model::rates::{PowerLaw, Rate};
 use sinfonia::maps::chain::WindowRule;
 use sinfonia::maps::VacuumArm;
 use sinfonia::physics::system::System;

@@ -4,10 +4,10 @@
 //! then drag + vacuum from one start), on noiseless truth data (medians of 5 timings; one
 //! start, so the fit runs on one thread). `cargo run --release --example likelihood_cost`.
 
-use sinfonia::inference::forward::{law_with, Entry, Forward};
-use sinfonia::inference::joint::{fit_drag, fit_vacuum};
-use sinfonia::inference::likelihood::{Joint, Param, Samples};
-use sinfonia::inference::rates::Rate;
+use sinfonia::inference::model::forward::{law_with, Entry, Forward};
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
+use sinfonia::inference::model::rates::Rate;
+use sinfonia::inference::solve::joint::{fit_drag, fit_vacuum};
 use sinfonia::integrators::truth::Truth;
 use sinfonia::maps::chain::WindowRule;
 use sinfonia::maps::j2::J2;

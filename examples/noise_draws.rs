@@ -14,13 +14,12 @@
 //! hold (kappa on its boundary, p undefined at kappa = 0).
 
 use rayon::prelude::*;
-use sinfonia::inference::history::PhaseHistory;
-use sinfonia::inference::instrument;
-use sinfonia::inference::joint::{self, JointFit};
-use sinfonia::inference::likelihood::{Joint, Param, Samples};
-use sinfonia::inference::noise::standard_normals;
-use sinfonia::inference::noisy::{base_and_bounds, free_params};
-use sinfonia::inference::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use sinfonia::inference::analysis::noisy::{base_and_bounds, free_params};
+use sinfonia::inference::config::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use sinfonia::inference::data::history::PhaseHistory;
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
+use sinfonia::inference::solve::joint::{self, JointFit};
+use sinfonia::inference::stats::rng::standard_normals;
 use std::path::Path;
 use std::time::Instant;
 
@@ -59,7 +58,7 @@ struct Draw {
 fn fit_one(
     plan: &FitPlan,
     lp: &LikelihoodPlan,
-    prep: &instrument::Prepared,
+    prep: &sinfonia::inference::analysis::prepare::Prepared,
     data: &Samples,
 ) -> Draw {
     let t0 = Instant::now();
@@ -101,7 +100,9 @@ fn main() {
         ..lp
     });
     let t0 = Instant::now();
-    let prep = instrument::prepare(&clean_plan, Path::new("fits"), None).expect("prepare");
+    let prep =
+        sinfonia::inference::analysis::prepare::prepare(&clean_plan, Path::new("fits"), None)
+            .expect("prepare");
     let inj = prep.injection.expect("a synthesised injection");
     println!(
         "noise_draws: {} ({} samples, sigma {sigma:e} rad orbital, injection kappa {:e}, p {}), free: {:?}; start {:?}; truth solves {:.1} s; {} threads",
@@ -184,7 +185,7 @@ fn main() {
     );
     let z: Vec<f64> = ok
         .iter()
-        .map(|d| joint::significance(d.vac.chi2 - d.drag.chi2, 2))
+        .map(|d| sinfonia::inference::stats::special::significance(d.vac.chi2 - d.drag.chi2, 2))
         .collect();
     let chi2dof: Vec<f64> = ok.iter().map(|d| d.drag.chi2 / d.drag.dof as f64).collect();
     println!(

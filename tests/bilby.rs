@@ -3,9 +3,9 @@
 
 use serde_json::Value;
 use sinfonia::cli::plot::{corner, corner_size};
-use sinfonia::inference::bilby::{result_json, write_result, Prior, ResultMeta};
-use sinfonia::inference::noise::standard_normals;
+use sinfonia::inference::report::bilby::{result_json, write_result, Prior, ResultMeta};
 use sinfonia::inference::sampling::Posterior;
+use sinfonia::inference::stats::rng::standard_normals;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

@@ -2,8 +2,8 @@
 //! span: its scaling with sigma, the agreement of its two routes, the linear regime, and the
 //! command line's refusals. Runs in seconds in release.
 
-use sinfonia::inference::forecast::{forecast, lr_threshold, ZS};
-use sinfonia::inference::spec::FitPlan;
+use sinfonia::inference::analysis::forecast::{forecast, lr_threshold, ZS};
+use sinfonia::inference::config::spec::FitPlan;
 use std::path::Path;
 use std::process::Command;
 

@@ -2,12 +2,12 @@
 //! parameter — the adjoint sweep against forward-mode AD and against central differences —
 //! on a short span, and the shipped free-rate specs.
 
-use sinfonia::inference::forward::{law_with, Entry, Forward};
-use sinfonia::inference::history::PhaseHistory;
-use sinfonia::inference::instrument::{data_fn, sample};
-use sinfonia::inference::optimise::Objective;
-use sinfonia::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate};
-use sinfonia::inference::spec::{EntryKind, FitPlan};
+use sinfonia::inference::analysis::prepare::{data_fn, sample};
+use sinfonia::inference::config::spec::{EntryKind, FitPlan};
+use sinfonia::inference::data::history::PhaseHistory;
+use sinfonia::inference::model::forward::{law_with, Entry, Forward};
+use sinfonia::inference::model::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate};
+use sinfonia::inference::solve::optimise::Objective;
 use sinfonia::integrators::truth::Truth;
 use sinfonia::maps::chain::WindowRule;
 use sinfonia::maps::j2::J2;
@@ -42,7 +42,7 @@ const SPAN: LogSpan = LogSpan {
 };
 
 /// Mean square by f64 residuals.
-fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::inference::forward::DataFn<'_>) -> f64 {
+fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::inference::model::forward::DataFn<'_>) -> f64 {
     let r = fwd.residuals::<f64>(Some(th), d).unwrap();
     r.r.iter().map(|x| x * x).sum::<f64>() / r.r.len() as f64
 }
@@ -50,7 +50,7 @@ fn ms(fwd: &Forward, th: &[f64], d: &sinfonia::inference::forward::DataFn<'_>) -
 fn central_difference(
     fwd: &Forward,
     th: &[f64],
-    d: &sinfonia::inference::forward::DataFn<'_>,
+    d: &sinfonia::inference::model::forward::DataFn<'_>,
     step: f64,
 ) -> Vec<f64> {
     (0..th.len())
@@ -207,7 +207,9 @@ fn free_rate_jacobian_matches_the_adjoint() {
 /// law (p = 0.5, output weights zero), converges to within 5% of it by the rate-change test.
 #[test]
 fn levenberg_marquardt_converges_on_free_rates() {
-    use sinfonia::inference::optimise::{lbfgs, levenberg_marquardt, levenberg_marquardt_tol};
+    use sinfonia::inference::solve::optimise::{
+        lbfgs, levenberg_marquardt, levenberg_marquardt_tol,
+    };
     let h = data();
     let d = data_fn(&h);
     let line = Chebyshev { n: 2, span: SPAN };
@@ -258,7 +260,8 @@ fn levenberg_marquardt_converges_on_free_rates() {
 /// over 20 draws on the full span: 84.9% of the central points).
 #[test]
 fn mlp_evidence_shrinks_the_output_prior_and_bands_the_rate() {
-    use sinfonia::inference::instrument::{fit_and_audit, prepare};
+    use sinfonia::inference::analysis::instrument::fit_and_audit;
+    use sinfonia::inference::analysis::prepare::prepare;
     let text = std::fs::read_to_string("fits/free-rate-mlp.toml")
         .unwrap()
         .replace("frac = 0.9", "frac = 0.6");
@@ -285,7 +288,7 @@ fn mlp_evidence_shrinks_the_output_prior_and_bands_the_rate() {
 /// orbit within its first windows).
 #[test]
 fn levenberg_marquardt_names_why_its_start_fails() {
-    use sinfonia::inference::optimise::levenberg_marquardt;
+    use sinfonia::inference::solve::optimise::levenberg_marquardt;
     let h = data();
     let d = data_fn(&h);
     let fwd = model(Rate::PowerLaw, "j2-exp", Entry::Generator);

@@ -20,8 +20,8 @@ mod common;
 
 use proptest::prelude::*;
 use sinfonia::bench::registry::{self, Arm, DEFAULT_BENCH};
-use sinfonia::inference::history::{to_csv_string, PhaseHistory};
-use sinfonia::inference::spec::FitPlan;
+use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::data::history::{to_csv_string, PhaseHistory};
 use sinfonia::physics::system::System;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::mpsc;
@@ -245,7 +245,7 @@ fn check_csv(text: &str) -> Result<(), TestCaseError> {
     })?;
     match r {
         Ok(h) => {
-            prop_assert!(h.t.len() >= sinfonia::inference::history::MIN_ROWS);
+            prop_assert!(h.t.len() >= sinfonia::inference::data::history::MIN_ROWS);
             prop_assert_eq!(h.t.len(), h.phase.len());
             prop_assert!(h.t.iter().chain(&h.phase).all(|v| v.is_finite()));
             prop_assert!(h.t.windows(2).all(|w| w[1] > w[0]), "t not increasing");

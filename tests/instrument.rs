@@ -2,9 +2,10 @@
 //! Tolerances: the targets (kappa within 0.1% and p within 2% for the default
 //! forward model; the paper's vacuum null kappa / 3e-8 <= 2e-10) and the verdicts.
 
-use sinfonia::inference::instrument::{fit_and_audit, prepare, FitReport};
-use sinfonia::inference::rates::PAPER_KAPPA;
-use sinfonia::inference::spec::FitPlan;
+use sinfonia::inference::analysis::instrument::{fit_and_audit, FitReport};
+use sinfonia::inference::analysis::prepare::prepare;
+use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::model::rates::PAPER_KAPPA;
 use std::path::Path;
 
 fn fit(spec: &str) -> FitReport {
@@ -86,7 +87,7 @@ fn results_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            let l = sinfonia::inference::instrument::landscape(
+            let l = sinfonia::inference::analysis::instrument::landscape(
                 &prep.forward,
                 &prep.data,
                 [2e-8, 4e-8],

@@ -3,12 +3,14 @@
 //! recovered, the noisy verdicts on the shipped specs, code and physical units giving the
 //! same kappa, and the spec's new checks.
 
-use sinfonia::inference::forward::{law_with, Entry, Forward};
-use sinfonia::inference::instrument::{fit_and_audit, prepare, FitReport};
-use sinfonia::inference::joint::{self, decide_noise, NoiseVerdictInputs};
-use sinfonia::inference::likelihood::{Joint, Param, Samples};
-use sinfonia::inference::rates::Rate;
-use sinfonia::inference::spec::{AuditSpec, FitPlan};
+use sinfonia::inference::analysis::instrument::{fit_and_audit, FitReport};
+use sinfonia::inference::analysis::prepare::prepare;
+use sinfonia::inference::analysis::verdict::{decide_noise, NoiseVerdictInputs};
+use sinfonia::inference::config::spec::{AuditSpec, FitPlan};
+use sinfonia::inference::model::forward::{law_with, Entry, Forward};
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
+use sinfonia::inference::model::rates::Rate;
+use sinfonia::inference::solve::joint::{self};
 use sinfonia::integrators::truth::Truth;
 use sinfonia::maps::chain::WindowRule;
 use sinfonia::maps::j2::J2;

@@ -2,9 +2,9 @@
 //! only by accident (issue 10, item 20): each asserts the figure it is about.
 //! Run with `cargo test --release --test mutations -- --nocapture` to see the measured numbers.
 
-use sinfonia::inference::forward::shift;
-use sinfonia::inference::history::PhaseHistory;
-use sinfonia::inference::rates::{PowerLaw, Rate, RateModel};
+use sinfonia::inference::data::history::PhaseHistory;
+use sinfonia::inference::model::forward::shift;
+use sinfonia::inference::model::rates::{PowerLaw, Rate, RateModel};
 use sinfonia::maps::chain::{self, WindowRule};
 use sinfonia::maps::j2::J2;
 use sinfonia::physics::kepler::stumpff;

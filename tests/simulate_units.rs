@@ -3,7 +3,7 @@
 //! (0.01 t_coal of the paper's system, about 78 code time units) so each test takes well
 //! under a second in release.
 
-use sinfonia::inference::history::PhaseHistory;
+use sinfonia::inference::data::history::PhaseHistory;
 use sinfonia::physics::units::{Physical, T_SUN_S};
 use std::path::Path;
 use std::process::Command;

@@ -2,10 +2,10 @@
 //! spec's bounds, and the secular-shift entry end to end on the paper's injection (full
 //! span): tests that fail on the single-line mutations the issue found surviving.
 
-use sinfonia::inference::instrument::{
-    decide, fit_and_audit, landscape, physical_range, prepare, NoiseFloor, VerdictInputs,
-};
-use sinfonia::inference::spec::{AuditSpec, FitPlan};
+use sinfonia::inference::analysis::instrument::{fit_and_audit, landscape};
+use sinfonia::inference::analysis::prepare::prepare;
+use sinfonia::inference::analysis::verdict::{decide, physical_range, NoiseFloor, VerdictInputs};
+use sinfonia::inference::config::spec::{AuditSpec, FitPlan};
 use std::path::Path;
 
 fn spec_text(name: &str) -> String {

@@ -22,13 +22,14 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use sinfonia::cli::simulate::{PhaseArg, SimulateArgs, Units};
 use sinfonia::error::Error;
-use sinfonia::inference::forward::Forward;
-use sinfonia::inference::instrument::{self, Prepared};
-use sinfonia::inference::likelihood::{Joint, Param, Samples};
-use sinfonia::inference::noisy;
-use sinfonia::inference::posterior::JointTarget;
+use sinfonia::inference::model::forward::Forward;
+use sinfonia::inference::analysis::instrument::{self};
+use sinfonia::inference::analysis::prepare::Prepared;
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
+use sinfonia::inference::analysis::noisy;
+use sinfonia::inference::sampling::posterior::JointTarget;
 use sinfonia::inference::sampling::Target;
-use sinfonia::inference::spec::FitPlan;
+use sinfonia::inference::config::spec::FitPlan;
 use std::ffi::CString;
 use std::path::{Path, PathBuf};
 
@@ -256,7 +257,7 @@ struct ForwardModel {
 impl ForwardModel {
     fn from_plan(plan: &FitPlan) -> Result<ForwardModel, Error> {
         Ok(ForwardModel {
-            fwd: instrument::forward_model(plan, plan.t_end)?,
+            fwd: sinfonia::inference::analysis::prepare::forward_model(plan, plan.t_end)?,
             label: format!(
                 "{}@{} (trial rate: {})",
                 plan.arm_label(),

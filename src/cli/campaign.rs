@@ -3,17 +3,16 @@
 //! skipping those already done; `campaign merge DIR` writes the PP plot, the KS p-values and
 //! the bias table; `campaign sbatch SPEC` writes a Slurm job array (one task per shard) and
 //! a merge job that depends on it. The statistics live in
-//! [`crate::inference::campaign`].
+//! [`crate::inference::analysis::campaign`].
 
 use crate::cli::fit::{spec_dir, write_json};
 use crate::cli::plot::{self, Band, Series};
 use crate::error::{Error, Result};
-use crate::inference::campaign::{
+use crate::inference::analysis::campaign::{
     self as camp, draw, injection_plan, injection_seed, shard_arg, sub_seed, InjectionResult,
-    Manifest, Merged, Mode, Shard, FORMAT, PARAMS, STREAM_NOISE, STREAM_SAMPLER,
+    Manifest, Merged, Shard, FORMAT, PARAMS, STREAM_NOISE, STREAM_SAMPLER,
 };
-use crate::inference::instrument;
-use crate::inference::spec::{FitPlan, SigmaPlan};
+use crate::inference::config::spec::{FitPlan, Mode, SigmaPlan};
 use crate::outln;
 use crate::output::{atomic_write, blob::fnv1a, check_writable};
 use clap::Subcommand;
@@ -136,7 +135,11 @@ fn manifest_of(
     injections: usize,
     seed: u64,
     mode: Option<Mode>,
-) -> Result<(FitPlan, Vec<crate::inference::priors::Prior>, Manifest)> {
+) -> Result<(
+    FitPlan,
+    Vec<crate::inference::model::priors::Prior>,
+    Manifest,
+)> {
     let plan = FitPlan::read(spec)?;
     let priors = camp::campaign_priors(&plan)?;
     let mode = mode
@@ -312,7 +315,7 @@ fn run_shard(a: &RunArgs) -> Result<()> {
 /// without a Fisher matrix) is a result of status `failed`, which the merge reports.
 fn one_injection(
     base: &FitPlan,
-    priors: &[crate::inference::priors::Prior],
+    priors: &[crate::inference::model::priors::Prior],
     sdir: &Path,
     mode: Mode,
     k: usize,
@@ -321,10 +324,15 @@ fn one_injection(
     let truth = draw(priors, seed);
     let noise_seed = sub_seed(seed, STREAM_NOISE);
     let plan = injection_plan(base, &truth, noise_seed);
-    let rec = instrument::prepare(&plan, sdir, None).and_then(|prep| match mode {
-        Mode::Fast => camp::recover_fast(&plan, &prep, priors, &truth),
-        Mode::Full => camp::recover_full(&plan, &prep, &truth, sub_seed(seed, STREAM_SAMPLER)),
-    });
+    let rec =
+        crate::inference::analysis::prepare::prepare(&plan, sdir, None).and_then(
+            |prep| match mode {
+                Mode::Fast => camp::recover_fast(&plan, &prep, priors, &truth),
+                Mode::Full => {
+                    camp::recover_full(&plan, &prep, &truth, sub_seed(seed, STREAM_SAMPLER))
+                }
+            },
+        );
     let mut r = InjectionResult {
         format: FORMAT.into(),
         index: k,
@@ -427,7 +435,7 @@ pub fn read_campaign(dir: &Path) -> Result<(Manifest, Vec<InjectionResult>)> {
 /// 90% binomial band (on a 1001-point grid).
 fn pp_plot(path: &Path, m: &Merged, levels: &[Vec<f64>]) -> Result<()> {
     let xs: Vec<f64> = (0..=1000).map(|i| i as f64 / 1000.0).collect();
-    let (lo, hi) = camp::binomial_band(m.recovered, &xs, m.pp.band_level);
+    let (lo, hi) = crate::inference::stats::pp::binomial_band(m.recovered, &xs, m.pp.band_level);
     let mut series = vec![Series {
         name: "diagonal (calibrated)".into(),
         x: vec![0.0, 1.0],
@@ -437,7 +445,7 @@ fn pp_plot(path: &Path, m: &Merged, levels: &[Vec<f64>]) -> Result<()> {
         series.push(Series {
             name: format!("{} (KS p = {:.3})", p.name, p.ks_pvalue),
             x: xs.clone(),
-            y: camp::pp_curve(&levels[k], &xs),
+            y: crate::inference::stats::pp::pp_curve(&levels[k], &xs),
         });
     }
     plot::lines_with_bands(

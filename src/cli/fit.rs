@@ -3,11 +3,12 @@
 
 use crate::cli::plot::{self, Series};
 use crate::error::{Error, Result};
-use crate::inference::forward::continued_residuals;
-use crate::inference::instrument::{self, data_fn, FitReport, Prepared};
-use crate::inference::noisy::LikelihoodReport;
-use crate::inference::rates::{RateModel, PAPER_KAPPA};
-use crate::inference::spec::FitPlan;
+use crate::inference::analysis::instrument::{self, FitReport};
+use crate::inference::analysis::noisy::LikelihoodReport;
+use crate::inference::analysis::prepare::{data_fn, Prepared};
+use crate::inference::config::spec::FitPlan;
+use crate::inference::model::forward::continued_residuals;
+use crate::inference::model::rates::{RateModel, PAPER_KAPPA};
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use crate::physics::real::val;
 use crate::{out, outln};
@@ -92,7 +93,7 @@ pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result
     for w in &plan.warnings {
         pb.suspend(|| eprintln!("sinfonia: warning: {w}"));
     }
-    let r = instrument::prepare(plan, dir, data);
+    let r = crate::inference::analysis::prepare::prepare(plan, dir, data);
     pb.finish_and_clear();
     if let Ok(p) = &r {
         for w in &p.warnings {
@@ -125,7 +126,8 @@ pub fn prepare_quiet(
     data: Option<&Path>,
 ) -> Result<(Prepared, Vec<String>)> {
     check_data_file(data)?;
-    let prep = instrument::prepare(plan, spec_dir, data).map_err(|e| truth_failure(plan, e))?;
+    let prep = crate::inference::analysis::prepare::prepare(plan, spec_dir, data)
+        .map_err(|e| truth_failure(plan, e))?;
     let warnings = plan
         .warnings
         .iter()

@@ -1,12 +1,12 @@
 //! `sinfonia forecast`: the minimum detectable drag amplitude against the per-sample phase
 //! noise, by the Fisher matrix and by the Asimov likelihood ratio
-//! ([`crate::inference::forecast`]).
+//! ([`crate::inference::analysis::forecast`]).
 
 use crate::cli::fit::{spec_dir, spinner, write_json};
 use crate::cli::plot::{self, Series};
 use crate::error::{Error, Result};
-use crate::inference::forecast::{self, Forecast, ZS};
-use crate::inference::spec::FitPlan;
+use crate::inference::analysis::forecast::{self, Forecast, ZS};
+use crate::inference::config::spec::FitPlan;
 use crate::outln;
 use crate::output::refuse_overwrite_inputs;
 use std::path::{Path, PathBuf};

@@ -3,10 +3,11 @@
 use crate::cli::fit::{check_data_file, prepare, spec_dir};
 use crate::cli::plot::{self, Mark, MarkStyle};
 use crate::error::{Error, Result};
-use crate::inference::campaign::{shard_arg, Shard};
-use crate::inference::instrument::{self, FitReport, Landscape, Prepared};
-use crate::inference::spec::{grid_ok, FitPlan, GRID_SIZES};
-use crate::inference::spec::{DataPlan, Injection};
+use crate::inference::analysis::campaign::{shard_arg, Shard};
+use crate::inference::analysis::instrument::{self, FitReport, Landscape};
+use crate::inference::analysis::prepare::Prepared;
+use crate::inference::config::spec::{grid_ok, FitPlan, GRID_SIZES};
+use crate::inference::config::spec::{DataPlan, Injection};
 use crate::outln;
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use indicatif::{ProgressBar, ProgressStyle};

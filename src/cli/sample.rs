@@ -6,10 +6,10 @@
 use crate::cli::fit::{check_data_file, guard_outputs, prepare, spec_dir, spinner, write_json};
 use crate::cli::plot;
 use crate::error::{Error, Result};
-use crate::inference::bilby::{self, ResultMeta};
-use crate::inference::priors::Prior;
-use crate::inference::sample::{sample, SampleRun, SamplerKind};
-use crate::inference::spec::FitPlan;
+use crate::inference::analysis::sample::{sample, SampleRun, SamplerKind};
+use crate::inference::config::spec::FitPlan;
+use crate::inference::model::priors::Prior;
+use crate::inference::report::bilby::{self, ResultMeta};
 use crate::output::{atomic_write, StagedDir};
 use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};

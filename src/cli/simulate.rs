@@ -17,7 +17,7 @@
 
 use crate::cli::write_stdout_bytes;
 use crate::error::{Error, Result};
-use crate::inference::noise::standard_normals;
+use crate::inference::stats::rng::standard_normals;
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::outln;

@@ -157,7 +157,7 @@ pub struct J2<T: Real = f64> {
     pub fp_tol: f64,
     /// A learned field added to the generator, `V = Omega + A rho_theta` (SINFONIA-J2;
     /// `None`: the network-free map).
-    pub residual: Option<std::sync::Arc<crate::maps::nn::ResidualField>>,
+    pub residual: Option<std::sync::Arc<crate::maps::nn::field::ResidualField>>,
     /// With a projection: set only the angular momentum (`+lzproj`), not the shell.
     pub lz_only: bool,
 }

@@ -4,7 +4,6 @@
 //! `f64` for production runs, `num_dual` dual numbers for exact forward-mode derivatives
 //! (Kepler Jacobians, pull-backs of vector fields, fit gradients through a whole chain).
 
-pub use super::lanes::Lanes;
 pub use num_dual::{Dual, Dual64, DualNum, DualSVec64, DualStruct, DualVec};
 
 /// A real scalar, `f64` or a (nested) dual number over `f64`.

@@ -62,6 +62,7 @@ use rayon::prelude::*;
 
 use super::autocorr::{integrated_time_ensemble, TauEstimate};
 use super::{Posterior, Target};
+use crate::inference::stats::rng::{splitmix64, standard_normal};
 
 /// Options of [`run_ensemble`].
 #[derive(Clone, Debug)]
@@ -189,26 +190,11 @@ impl EnsembleResult {
     }
 }
 
-/// SplitMix64's finaliser.
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// The seed of the generator of `(seed, step, walker)`.
 pub(crate) fn stream_seed(seed: u64, step: u64, walker: u64) -> u64 {
     let h = splitmix64(seed);
     let h = splitmix64(h ^ step.wrapping_mul(0xD6E8_FEB8_6659_FD93));
     splitmix64(h ^ walker.wrapping_mul(0xA076_1D64_78BD_642F))
-}
-
-/// A standard normal draw (Box-Muller, one of the pair).
-pub(crate) fn standard_normal<R: Rng>(rng: &mut R) -> f64 {
-    let u1: f64 = 1.0 - rng.random::<f64>();
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 /// `walkers` starting positions in a Gaussian ball `center + scales * N(0, 1)` (seeded), for

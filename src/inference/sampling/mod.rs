@@ -5,6 +5,7 @@
 pub mod autocorr;
 pub mod ensemble;
 pub mod nested;
+pub mod posterior;
 
 /// A posterior target over `R^d`.
 pub trait Target: Sync {

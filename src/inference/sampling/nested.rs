@@ -22,8 +22,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::ensemble::standard_normal;
 use super::{Posterior, Target};
+use crate::inference::stats::rng::standard_normal;
 
 /// Options of [`run_nested`].
 #[derive(Clone, Debug)]

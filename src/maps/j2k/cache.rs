@@ -1,31 +1,10 @@
-//! The J2K disk cache: training data and fits stored under a key of all their inputs; a
-//! corrupt or mismatched file (magic, key, length, checksum) reads as absent.
+//! The J2K disk cache: blobs stored under a key of all their inputs (the key and the paths
+//! are built by the trainer, `cache_paths` in the training module); a corrupt or mismatched file
+//! (magic, key, length, checksum) reads as absent.
 
-use super::train::{J2kConfig, CODE_VERSION, RCOND, TRUTH_ORDER, TRUTH_SUBSTEPS};
 use crate::error::{Error, Result};
 use crate::output::{atomic_write, blob};
-use crate::physics::system::{ForceLaw, System};
-use std::path::{Path, PathBuf};
-
-impl J2kConfig {
-    /// The cache directory: the `cache_dir` field, else the default described there.
-    pub(super) fn cache_dir(&self) -> PathBuf {
-        match &self.cache_dir {
-            Some(d) => d.clone(),
-            None => {
-                let env = |k: &str| {
-                    std::env::var_os(k)
-                        .filter(|v| !v.is_empty())
-                        .map(PathBuf::from)
-                };
-                env("SINFONIA_CACHE")
-                    .or_else(|| env("XDG_CACHE_HOME").map(|d| d.join("sinfonia")))
-                    .or_else(|| env("HOME").map(|d| d.join(".cache").join("sinfonia")))
-                    .unwrap_or_else(|| std::env::temp_dir().join("sinfonia-cache"))
-            }
-        }
-    }
-}
+use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"SJ2KCAC1";
 
@@ -54,32 +33,4 @@ fn warn_once(e: &Error) {
             "sinfonia: warning: the J2K cache is not usable ({e}); J2K trains without it (set SINFONIA_CACHE to a writable directory)"
         );
     }
-}
-
-/// Cache file paths `(data, fit)` of a training configuration.
-pub fn cache_paths(sys: &System, law: &ForceLaw<f64>, cfg: &J2kConfig) -> (PathBuf, PathBuf) {
-    let (dk, fk) = keys(sys, law, cfg);
-    let dir = cfg.cache_dir();
-    (
-        dir.join(format!("j2k-data-{:016x}.bin", blob::fnv1a(dk.as_bytes()))),
-        dir.join(format!("j2k-fit-{:016x}.bin", blob::fnv1a(fk.as_bytes()))),
-    )
-}
-
-pub(super) fn keys(sys: &System, law: &ForceLaw<f64>, cfg: &J2kConfig) -> (String, String) {
-    let a = &cfg.annulus;
-    let data = format!(
-        "{CODE_VERSION};truth=taylor{TRUTH_ORDER}x{TRUTH_SUBSTEPS};sys={:?};law={:?};n={};seed={};h={:016x};ann={:016x},{:016x},{:016x},{:016x}",
-        sys,
-        law,
-        cfg.n_train,
-        cfg.seed,
-        cfg.h.to_bits(),
-        a.r_lo.to_bits(),
-        a.r_hi.to_bits(),
-        a.pr_half.to_bits(),
-        a.pt_half.to_bits()
-    );
-    let fit = format!("{data};degree={};rcond={:e}", cfg.degree, RCOND);
-    (data, fit)
 }

@@ -30,7 +30,7 @@ use std::sync::Arc;
 pub mod cache;
 pub mod train;
 
-pub use cache::cache_paths;
+pub use train::cache_paths;
 pub use train::{
     draw_states, encode, state_from_invariants, training_data, w_true, Annulus, J2kConfig,
     CODE_VERSION, DEFAULT_SEED, RCOND, TRUTH_ORDER, TRUTH_SUBSTEPS,

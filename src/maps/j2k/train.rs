@@ -1,10 +1,11 @@
 //! J2K training: the seeded states of the annulus, `W_true` on them, and the least squares
 //! of the dictionary coefficients (both cached on disk by [`super::cache`]).
 
-use super::cache::{cache_paths, keys, read_blob, write_blob};
+use super::cache::{read_blob, write_blob};
 use super::{dictionary, invariants, n_features, prior, J2k, MAX_DEGREE};
 use crate::error::{Error, Result};
 use crate::maps::j1;
+use crate::output::blob;
 use crate::physics::kepler::flow_f64;
 use crate::physics::system::{ForceLaw, State, System};
 use nalgebra::DMatrix;
@@ -107,6 +108,23 @@ impl J2kConfig {
             proj: false,
             cache_dir: None,
             annulus: Annulus::default(),
+        }
+    }
+    /// The cache directory: the `cache_dir` field, else the default described there.
+    pub(super) fn cache_dir(&self) -> PathBuf {
+        match &self.cache_dir {
+            Some(d) => d.clone(),
+            None => {
+                let env = |k: &str| {
+                    std::env::var_os(k)
+                        .filter(|v| !v.is_empty())
+                        .map(PathBuf::from)
+                };
+                env("SINFONIA_CACHE")
+                    .or_else(|| env("XDG_CACHE_HOME").map(|d| d.join("sinfonia")))
+                    .or_else(|| env("HOME").map(|d| d.join(".cache").join("sinfonia")))
+                    .unwrap_or_else(|| std::env::temp_dir().join("sinfonia-cache"))
+            }
         }
     }
 }
@@ -352,4 +370,32 @@ impl J2k {
         map.train_seconds = t0.elapsed().as_secs_f64();
         Ok(map)
     }
+}
+
+/// Cache file paths `(data, fit)` of a training configuration.
+pub fn cache_paths(sys: &System, law: &ForceLaw<f64>, cfg: &J2kConfig) -> (PathBuf, PathBuf) {
+    let (dk, fk) = keys(sys, law, cfg);
+    let dir = cfg.cache_dir();
+    (
+        dir.join(format!("j2k-data-{:016x}.bin", blob::fnv1a(dk.as_bytes()))),
+        dir.join(format!("j2k-fit-{:016x}.bin", blob::fnv1a(fk.as_bytes()))),
+    )
+}
+
+fn keys(sys: &System, law: &ForceLaw<f64>, cfg: &J2kConfig) -> (String, String) {
+    let a = &cfg.annulus;
+    let data = format!(
+        "{CODE_VERSION};truth=taylor{TRUTH_ORDER}x{TRUTH_SUBSTEPS};sys={:?};law={:?};n={};seed={};h={:016x};ann={:016x},{:016x},{:016x},{:016x}",
+        sys,
+        law,
+        cfg.n_train,
+        cfg.seed,
+        cfg.h.to_bits(),
+        a.r_lo.to_bits(),
+        a.r_hi.to_bits(),
+        a.pr_half.to_bits(),
+        a.pt_half.to_bits()
+    );
+    let fit = format!("{data};degree={};rcond={:e}", cfg.degree, RCOND);
+    (data, fit)
 }

@@ -15,7 +15,7 @@
 //!   linear regime `Delta chi^2(kappa, sigma) = Delta chi^2(kappa_ref, 1) (kappa /
 //!   kappa_ref)^2 / sigma^2`, checked by a second pair of fits at kappa_ref / 10 (their ratio
 //!   should be 100). The Z-sigma threshold for two extra parameters by Wilks' chi^2_2 tail
-//!   (as [`joint::significance`]): `Delta chi^2_Z = -2 ln erfc(Z / sqrt 2)`, so
+//!   (as [`crate::inference::stats::special::significance`]): `Delta chi^2_Z = -2 ln erfc(Z / sqrt 2)`, so
 //!   `kappa_min^LR(Z, sigma) = kappa_ref sqrt(Delta chi^2_Z / Delta chi^2(kappa_ref, sigma))`.
 //!
 //! In the linear regime, with the vacuum re-fitted in both, `Delta chi^2 = (kappa /
@@ -27,13 +27,14 @@
 //! converted to orbital phase here; kappa is in code units.
 
 use crate::error::{Error, Result};
-use crate::inference::forward::law_with;
-use crate::inference::instrument::{self, sample};
-use crate::inference::joint::{self, ln_erfc, JointFit};
-use crate::inference::likelihood::{Joint, Param, Samples};
-use crate::inference::noisy::{base_and_bounds, free_params, samples};
-use crate::inference::rates::PAPER_KAPPA;
-use crate::inference::spec::{DataPlan, FitPlan, Injection, LikelihoodPlan, SigmaPlan};
+use crate::inference::analysis::noisy::{base_and_bounds, free_params, samples};
+use crate::inference::analysis::prepare::{self, sample};
+use crate::inference::config::spec::{DataPlan, FitPlan, Injection, LikelihoodPlan, SigmaPlan};
+use crate::inference::model::forward::law_with;
+use crate::inference::model::likelihood::{Joint, Param, Samples};
+use crate::inference::model::rates::PAPER_KAPPA;
+use crate::inference::solve::joint::{self, JointFit};
+use crate::inference::stats::special::ln_erfc;
 use crate::integrators::truth::Truth;
 use nalgebra::DMatrix;
 use serde::Serialize;
@@ -183,7 +184,7 @@ pub fn likelihood_plan(plan: &FitPlan) -> Result<LikelihoodPlan> {
 
 /// Asimov samples (constant weight `w`, sigma = 1 / w known) from a history.
 fn asimov_samples(
-    h: &crate::inference::history::PhaseHistory,
+    h: &crate::inference::data::history::PhaseHistory,
     lp: &LikelihoodPlan,
     t_end: f64,
     w: f64,
@@ -204,7 +205,7 @@ fn asimov_samples(
 fn asimov_fit(
     plan: &FitPlan,
     lp: &LikelihoodPlan,
-    fwd: &crate::inference::forward::Forward,
+    fwd: &crate::inference::model::forward::Forward,
     data: &Samples,
     kappa: f64,
     p: f64,
@@ -289,7 +290,7 @@ pub fn forecast(
         ..lp
     });
     progress("truth solves (DOP853)");
-    let prep = instrument::prepare(&ap, spec_dir, None)?;
+    let prep = prepare::prepare(&ap, spec_dir, None)?;
     let data = asimov_samples(&prep.data, &lp, plan.t_end, 1.0)?;
     let fwd = &prep.forward;
 

@@ -1,12 +1,12 @@
 //! The posterior of the joint model (issue 12, SPEC 6): the likelihood of
-//! [`Joint`](crate::inference::likelihood::Joint) with the sampled parameters in natural
+//! [`Joint`](crate::inference::model::likelihood::Joint) with the sampled parameters in natural
 //! units (kappa, p, phi0, time_scale, eps) and their priors, as a sampling [`Target`]; and
 //! the Laplace approximation of its evidence at a fit.
 
-use crate::inference::joint::JointFit;
-use crate::inference::likelihood::{Joint, Param};
-use crate::inference::priors::Prior;
+use crate::inference::model::likelihood::{Joint, Param};
+use crate::inference::model::priors::Prior;
 use crate::inference::sampling::Target;
+use crate::inference::solve::joint::JointFit;
 
 /// The joint model's posterior over its sampled parameters.
 pub struct JointTarget<'a> {

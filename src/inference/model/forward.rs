@@ -17,13 +17,17 @@
 //! dual parameters the residuals carry exact derivatives through the whole chain.
 
 use crate::error::{Error, Result};
-use crate::inference::rates::{Rate, RateModel};
+use crate::inference::model::rates::{Rate, RateModel};
 use crate::maps::chain::{self, Chain, WindowRule};
 use crate::maps::vacuum::{Lifted, VacuumArm};
+use crate::physics::lanes::Lanes;
 use crate::physics::projection::project_delta;
-use crate::physics::real::{c, lift, val, vals, Lanes, Real};
+use crate::physics::real::{c, lift, val, vals, Real};
 use crate::physics::system::{semi_major, Drag, ForceLaw, State, System};
 use std::f64::consts::PI;
+
+/// Most parameters forward-mode AD takes (one dual direction each).
+pub const MAX_FORWARD_PARAMS: usize = 6;
 
 /// How the trial rate enters the model.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -5,33 +5,16 @@
 //! no string is matched after parsing.
 
 use crate::error::{Error, Result};
-use crate::inference::forward::Entry;
-use crate::inference::priors::Prior;
-use crate::inference::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
+use crate::inference::model::forward::{Entry, MAX_FORWARD_PARAMS};
+use crate::inference::model::priors::Prior;
+use crate::inference::model::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
+use crate::inference::solve::optimise::Optimiser;
 use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
 use crate::physics::units::{PhaseKind, Physical};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::Path;
 use std::str::FromStr;
-
-/// Spec choices with a fixed set of values: deserialised from (and named by) their
-/// kebab-case spec names.
-macro_rules! choice {
-    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $s:literal),+ $(,)? }) => {
-        $(#[$m])*
-        #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
-        pub enum $name {
-            $($(#[$vm])* #[serde(rename = $s)] $v),+
-        }
-        impl $name {
-            /// The spec name.
-            pub fn name(self) -> &'static str {
-                match self { $($name::$v => $s),+ }
-            }
-        }
-    };
-}
 
 choice!(
     /// Where the phase history comes from.
@@ -101,19 +84,6 @@ choice!(
         Eps = "eps",
     }
 );
-
-choice!(
-    /// One optimiser.
-    Optimiser {
-        Lm = "lm",
-        Lbfgs = "lbfgs",
-        NelderMead = "nelder-mead",
-        GradientDescent = "gradient-descent",
-    }
-);
-
-/// Most parameters forward-mode AD takes (one dual direction each).
-pub const MAX_FORWARD_PARAMS: usize = 6;
 
 /// Optimisers joined by `+` (at least one): the first from every start, each later one from
 /// the best result so far.
@@ -204,7 +174,7 @@ pub struct FitSpec {
     pub sampler: SamplerSpec,
     /// Injection–recovery campaigns (`sinfonia campaign`): the recovery mode.
     #[serde(default)]
-    pub campaign: Option<crate::inference::campaign::CampaignSpec>,
+    pub campaign: Option<CampaignSpec>,
 }
 
 /// One prior per sampled parameter (absent: the defaults of [`FitPlan::priors`]).
@@ -498,11 +468,11 @@ pub struct ModelSpec {
     /// (the noise sigma, else the vacuum floor): a number is `tau` (0: none); `"evidence"`
     /// chooses `tau` by the Laplace evidence (MacKay's fixed point `1/tau^2 = gamma /
     /// sum v_j^2`, `gamma` the number of output weights the data determine, each update
-    /// followed by a re-fit; [`crate::inference::instrument`]).
+    /// followed by a re-fit; the instrument).
     #[serde(default = "d_weight_prior")]
     pub weight_prior: WeightPriorSpec,
     /// The MLP's input weights and biases: `N(theta_start, input_prior^2)`, anchored at the
-    /// seeded draw (0: none; [`crate::inference::rates::PriorGroup`]).
+    /// seeded draw (0: none; [`crate::inference::model::rates::PriorGroup`]).
     #[serde(default = "d_input_prior")]
     pub input_prior: f64,
     /// Model choice for a free rate: the sizes (Chebyshev coefficients or MLP hidden units)
@@ -553,7 +523,7 @@ fn d_weight_prior() -> WeightPriorSpec {
     WeightPriorSpec::Scale(3.0)
 }
 fn d_input_prior() -> f64 {
-    crate::inference::rates::INPUT_SCALE
+    crate::inference::model::rates::INPUT_SCALE
 }
 
 /// `model.weight_prior`: a fixed prior scale, or one chosen by the evidence.
@@ -1941,6 +1911,34 @@ impl FitSpec {
             },
         }))
     }
+}
+
+/// How each injection is recovered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The joint fit and its Fisher (Laplace) covariance: a Gaussian posterior.
+    Fast,
+    /// The ensemble sampler (`sinfonia sample`'s): the truth's rank among the samples.
+    Full,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Fast => "fast",
+            Mode::Full => "full",
+        }
+    }
+}
+
+/// The optional `[campaign]` table of a fit spec.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignSpec {
+    /// `fast` (default) or `full`.
+    #[serde(default)]
+    pub mode: Option<Mode>,
 }
 
 #[cfg(test)]

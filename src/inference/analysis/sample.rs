@@ -9,16 +9,17 @@
 //! states. Laplace: SPEC 6's formula at each model's fit.
 
 use crate::error::{Error, Result};
-use crate::inference::instrument::Prepared;
-use crate::inference::joint::JointFit;
-use crate::inference::likelihood::Param;
-use crate::inference::noisy::{self, NoisyOutcome};
-use crate::inference::posterior::{laplace, JointTarget, Laplace};
-use crate::inference::priors::Prior;
+use crate::inference::analysis::noisy::{self, NoisyOutcome};
+use crate::inference::analysis::prepare::Prepared;
+use crate::inference::config::spec::FitPlan;
+use crate::inference::model::likelihood::Param;
+use crate::inference::model::priors::Prior;
 use crate::inference::sampling::ensemble::{gaussian_ball, run_ensemble, EnsembleOptions};
 use crate::inference::sampling::nested::{run_nested, NestedOptions};
+use crate::inference::sampling::posterior::{laplace, JointTarget, Laplace};
 use crate::inference::sampling::{Posterior, Target};
-use crate::inference::spec::FitPlan;
+use crate::inference::solve::joint::JointFit;
+use crate::inference::stats::pp::quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -131,20 +132,6 @@ fn fisher_errors(fit: &JointFit) -> BTreeMap<&'static str, f64> {
     match fit.errors() {
         Some(e) => fit.free.iter().map(|p| p.name()).zip(e).collect(),
         None => BTreeMap::new(),
-    }
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    let n = sorted.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    let x = q * (n - 1) as f64;
-    let (i, f) = (x.floor() as usize, x - x.floor());
-    if i + 1 < n {
-        sorted[i] * (1.0 - f) + sorted[i + 1] * f
-    } else {
-        sorted[n - 1]
     }
 }
 

@@ -4,233 +4,23 @@
 //! span against the injection, its local exponent audited, and its gradient's cost timed.
 
 use crate::error::{Error, Result};
-use crate::inference::forward::{law_with, DataFn, Entry, Forward};
-use crate::inference::history::PhaseHistory;
-use crate::inference::optimise::{self, Objective, Run};
-use crate::inference::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
-pub use crate::inference::spec::Injection;
-use crate::inference::spec::{AuditSpec, DataPlan, FitPlan, SigmaPlan, MAX_FORWARD_PARAMS};
+use crate::inference::analysis::prepare::{data_fn, sample, Prepared};
+use crate::inference::analysis::verdict::{decide, physical_range, NoiseFloor, VerdictInputs};
+use crate::inference::config::spec::{FitOptions, FitPlan, Injection};
+use crate::inference::data::history::PhaseHistory;
+use crate::inference::model::forward::MAX_FORWARD_PARAMS;
+use crate::inference::model::forward::{law_with, DataFn, Entry, Forward};
+use crate::inference::model::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
+use crate::inference::solve::optimise::Optimiser;
+use crate::inference::solve::optimise::{self, Objective, Run};
+use crate::inference::stats::linalg::{covariance_of_normal, laplace_covariance, normal_matrix};
+use crate::inference::stats::special::normal_quantile;
 use crate::integrators::truth::Truth;
-use crate::maps::j2::J2;
-use crate::maps::vacuum::VacuumArm;
 use crate::physics::real::Dual64;
-use crate::physics::system::{t_orb, System};
 use rayon::prelude::*;
 use serde::Serialize;
-use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Instant;
-
-/// Everything a fit needs besides the optimiser.
-pub struct Prepared {
-    pub sys: System,
-    pub t_end: f64,
-    pub data: PhaseHistory,
-    pub injection: Option<Injection>,
-    /// The vacuum truth (for the floor), as a phase history on the same sampling.
-    pub vacuum: PhaseHistory,
-    pub forward: Forward,
-    pub wall_truth_s: f64,
-    /// What the preparation dropped (e.g. data rows past the span): for stderr.
-    pub warnings: Vec<String>,
-}
-
-/// Sample a truth's unwrapped phase every `dt` (plus the end point) as a phase history.
-pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseHistory> {
-    let n = (t_end / dt).floor() as usize;
-    let mut t: Vec<f64> = (0..=n).map(|i| i as f64 * dt).collect();
-    if t_end - t[n] > 1e-9 * dt {
-        t.push(t_end);
-    }
-    let phase = t
-        .iter()
-        .map(|&x| truth.phase_at(x))
-        .collect::<Result<Vec<_>>>()?;
-    PhaseHistory::new(&t, &phase, source)
-}
-
-/// The forward model a plan asks for, over `0 .. t_end`.
-pub fn forward_model(plan: &FitPlan, t_end: f64) -> Result<Forward> {
-    let sys = &plan.sys;
-    let arm = match &plan.arm {
-        Some(id) => VacuumArm::from_id(id, sys, sys.vacuum(), &plan.rule)?,
-        // the direct model integrates the force law and never calls its arm
-        None => VacuumArm::J2(J2::from_id("j2-exp", sys.vacuum())?),
-    };
-    Ok(Forward {
-        sys: *sys,
-        arm,
-        rule: plan.rule,
-        entry: plan.entry,
-        rate: plan.rate,
-        t_end,
-    })
-}
-
-/// Build the data (synthesised or read), the vacuum truth and the forward model; check that
-/// the data fit the plan's system.
-pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) -> Result<Prepared> {
-    let sys = plan.sys;
-    let t_end = plan.t_end;
-    let (rtol, dt) = (plan.spec.data.rtol, plan.spec.data.dt_isco * sys.t_isco);
-    let t0 = Instant::now();
-    let vac_truth = Truth::solve(&sys, &sys.vacuum(), t_end, rtol)?;
-    let vacuum = sample(&vac_truth, t_end, dt, "vacuum truth")?;
-    // a file's history in the spec's units and phase, converted to code units and orbital
-    // phase (SPEC 6)
-    let t_unit = plan.physical.map_or(1.0, |p| p.t_unit_s());
-    let per = plan.phase.per_orbital();
-    let read = |p: &Path| -> Result<PhaseHistory> {
-        let h = PhaseHistory::read(p)?;
-        Ok(if t_unit != 1.0 || per != 1.0 {
-            h.rescaled(t_unit, per)
-        } else {
-            h
-        })
-    };
-    let (mut data, injection) = match (data_override, &plan.data) {
-        (Some(p), _) => (read(p)?, None),
-        (None, DataPlan::File(f)) => (read(&spec_dir.join(f))?, None),
-        (None, &DataPlan::Truth(inj)) => {
-            if inj.kappa == 0.0 && inj.beta == 0.0 {
-                (vacuum.clone(), Some(inj))
-            } else {
-                let law = law_with(&sys, inj.kappa, inj.p, inj.beta);
-                let truth = Truth::solve(&sys, &law, t_end, rtol)?;
-                (sample(&truth, t_end, dt, "synthesised truth")?, Some(inj))
-            }
-        }
-    };
-    // synthesised data with a known sigma (the likelihood mode, or a free rate's weighted
-    // least squares): seeded white noise
-    let sigma = plan
-        .likelihood
-        .map(|l| l.sigma)
-        .or(plan.free_noise.map(|n| SigmaPlan::Known(n.sigma)));
-    let known = plan
-        .likelihood
-        .and_then(|l| match l.sigma {
-            SigmaPlan::Known(s) => Some((s, l.seed)),
-            _ => None,
-        })
-        .or(plan.free_noise.map(|n| (n.sigma, n.seed)));
-    if let (Some((sig, seed)), DataPlan::Truth(_), None) = (known, &plan.data, data_override) {
-        {
-            let z = crate::inference::noise::standard_normals(seed, data.t.len());
-            let noisy: Vec<f64> = data
-                .phase
-                .iter()
-                .zip(&z)
-                .map(|(p, n)| p + sig * n)
-                .collect();
-            data = PhaseHistory {
-                phase: noisy,
-                source: format!("{} + noise (sigma {sig:e} rad, seed {seed})", data.source),
-                ..data
-            }
-            .with_sigma(vec![sig; z.len()])?;
-        }
-    }
-    // the noise the start checks must tolerate
-    let noise_sigma = match sigma {
-        Some(SigmaPlan::Known(s)) => s,
-        Some(SigmaPlan::Column) => data
-            .sigma
-            .as_ref()
-            .map_or(0.0, |v| v.iter().fold(0.0f64, |m, x| m.max(*x))),
-        _ => 0.0,
-    };
-    let wall_truth_s = t0.elapsed().as_secs_f64();
-    // the start checks hold where the vacuum is fixed; free vacuum parameters absorb them
-    if !plan.likelihood.is_some_and(|l| l.vacuum_free()) {
-        check_data(&sys, &data, &vacuum, 0.05 + 5.0 * noise_sigma)?;
-    }
-    let mut warnings = Vec::new();
-    let past = data
-        .t
-        .iter()
-        .filter(|&&t| t > t_end * (1.0 + 1e-12))
-        .count();
-    if past > 0 {
-        warnings.push(format!(
-            "{}: {past} of {} rows lie past the spec's span (t > {t_end:.6} = system.frac {} t_coal) and are not fitted; raise system.frac to use them",
-            data.source,
-            data.t.len(),
-            plan.spec.system.frac
-        ));
-    }
-    let forward = forward_model(plan, t_end.min(*data.t.last().unwrap()))?;
-    Ok(Prepared {
-        sys,
-        t_end,
-        data,
-        injection,
-        vacuum,
-        forward,
-        wall_truth_s,
-        warnings,
-    })
-}
-
-/// A user's history must start at t = 0 from z0, cover a few orbits, and match the
-/// system's vacuum phase over the first orbits (where no plausible drag can act yet).
-/// `tol`: the largest phase mismatch tolerated at the start (rad; 0.05 for noiseless data,
-/// widened by 5 sigma for noisy ones).
-pub fn check_data(
-    sys: &System,
-    data: &PhaseHistory,
-    vacuum: &PhaseHistory,
-    tol: f64,
-) -> Result<()> {
-    let src = &data.source;
-    let t_first = data.t[0];
-    if t_first.abs() > 1e-9 {
-        return Err(Error::msg(format!(
-            "{src}: the history starts at t = {t_first}, not at t = 0 (z0 of the spec's system)"
-        )));
-    }
-    let t_orb0 = t_orb(&sys.z0())?;
-    let t_last = *data.t.last().unwrap();
-    if t_last < 5.0 * t_orb0 {
-        return Err(Error::msg(format!(
-            "{src}: the history covers t = 0 .. {t_last:.4} ({:.2} orbits); at least 5 orbits are needed",
-            t_last / t_orb0
-        )));
-    }
-    let phi0 = data.phase[0];
-    if phi0.abs() > tol {
-        return Err(Error::msg(format!(
-            "{src}: the phase at t = 0 is {phi0:.4} rad; the spec's z0 starts at phase 0"
-        )));
-    }
-    // over the first 3 orbits any in-class drag shifts the phase by << 0.01 rad
-    let t_check = 3.0 * t_orb0;
-    let mut worst: f64 = 0.0;
-    let mut t_worst = 0.0;
-    for i in 0..=60 {
-        let t = t_check * i as f64 / 60.0;
-        if let (Some(a), Some(b)) = (data.phase_at(t), vacuum.phase_at(t)) {
-            if (a - b).abs() > worst.abs() {
-                worst = a - b;
-                t_worst = t;
-            }
-        }
-    }
-    if worst.abs() > tol {
-        return Err(Error::msg(format!(
-            "{src}: the data do not match the spec's system (nu = {}, r0 = {}): over the first 3 orbits the phase differs from its vacuum inspiral by {worst:.4} rad (at t = {t_worst:.3}); check the system and the units (SPEC 1: lengths in r0, times in sqrt(r0^3/M))",
-            sys.nu, sys.r0
-        )));
-    }
-    Ok(())
-}
-
-/// The data as a [`DataFn`].
-pub fn data_fn(h: &PhaseHistory) -> impl Fn(f64) -> Option<(f64, f64)> + Sync + '_ {
-    // the node slopes once, not two per query (a model asks at every window end)
-    let slopes = h.node_slopes();
-    move |t| h.phase_and_rate_with(&slopes, t)
-}
 
 /// One optimiser run as reported: its start and result as `(kappa, p)` (a free rate: its
 /// start's initial power law, and its effective power law over the rate's domain), and the
@@ -306,10 +96,10 @@ pub struct FitReport {
     /// The likelihood mode (noise, free vacuum parameters): estimates with errors, the
     /// correlation matrix, chi^2/dof, the likelihood ratio against the vacuum-only fit.
     #[serde(flatten)]
-    pub likelihood: Option<crate::inference::noisy::LikelihoodReport>,
+    pub likelihood: Option<crate::inference::analysis::noisy::LikelihoodReport>,
     /// The likelihood fits' residuals at every sample (for plots; not in the JSON).
     #[serde(skip)]
-    pub series: Option<crate::inference::noisy::ResidualSeries>,
+    pub series: Option<crate::inference::analysis::noisy::ResidualSeries>,
 }
 
 /// One row of the recovered-rate table.
@@ -595,66 +385,6 @@ fn free_rate_report(
 /// The credible band's level.
 pub const BAND_LEVEL: f64 = 0.9;
 
-/// `s^2 (J^T J + W)^+` (W diagonal, absent: zero): the pseudo-inverse by the symmetric
-/// eigendecomposition, directions whose curvature is below `1e-12` of the largest dropped
-/// (combinations of parameters that neither the data nor a prior constrain, such as a
-/// hidden unit's input weights while its output weight is zero: the rate does not move
-/// along them, so they add nothing to its band). Also returns how many were dropped.
-pub fn laplace_covariance(
-    jac: &[Vec<f64>],
-    w: Option<&[f64]>,
-    np: usize,
-    scale: f64,
-) -> (nalgebra::DMatrix<f64>, usize) {
-    covariance_of_normal(&normal_matrix(jac, np), w, scale)
-}
-
-/// `J^T J` of a Jacobian with `np` columns.
-pub fn normal_matrix(jac: &[Vec<f64>], np: usize) -> nalgebra::DMatrix<f64> {
-    let mut a = nalgebra::DMatrix::<f64>::zeros(np, np);
-    for row in jac {
-        for p in 0..np {
-            for q in p..np {
-                a[(p, q)] += row[p] * row[q];
-            }
-        }
-    }
-    for p in 0..np {
-        for q in 0..p {
-            a[(p, q)] = a[(q, p)];
-        }
-    }
-    a
-}
-
-/// [`laplace_covariance`] from the normal matrix `J^T J`.
-pub fn covariance_of_normal(
-    jtj: &nalgebra::DMatrix<f64>,
-    w: Option<&[f64]>,
-    scale: f64,
-) -> (nalgebra::DMatrix<f64>, usize) {
-    let np = jtj.nrows();
-    let mut a = jtj.clone();
-    if let Some(w) = w {
-        for p in 0..np {
-            a[(p, p)] += w[p];
-        }
-    }
-    let eig = a.symmetric_eigen();
-    let lmax = eig.eigenvalues.iter().fold(0.0f64, |m, &x| m.max(x));
-    let mut cov = nalgebra::DMatrix::<f64>::zeros(np, np);
-    let mut dropped = 0;
-    for (i, &l) in eig.eigenvalues.iter().enumerate() {
-        if !(l > 1e-12 * lmax) {
-            dropped += 1;
-            continue;
-        }
-        let v = eig.eigenvectors.column(i);
-        cov += (v * v.transpose()) * (scale * scale / l);
-    }
-    (cov, dropped)
-}
-
 /// The residual scale of a free-rate fit's band and information criterion, and where it
 /// comes from: the known noise sigma, else the vacuum floor (the forward model's own error
 /// against the vacuum truth: on noiseless data, differences below it are not evidence).
@@ -671,54 +401,6 @@ pub fn residual_scale(plan: &FitPlan, floor: f64) -> (f64, String) {
 /// The BIC of a least-squares fit at residual scale `s`: `RSS / s^2 + k ln n`.
 pub fn information_criterion(rss: f64, n: usize, k: usize, s: f64) -> f64 {
     rss / (s * s) + k as f64 * (n.max(1) as f64).ln()
-}
-
-/// The standard normal quantile (Acklam's rational approximation: relative error below
-/// 1.2e-9, far below what a band's level needs).
-pub fn normal_quantile(p: f64) -> f64 {
-    const A: [f64; 6] = [
-        -3.969683028665376e1,
-        2.209460984245205e2,
-        -2.759285104469687e2,
-        1.383577518672690e2,
-        -3.066479806614716e1,
-        2.506628277459239,
-    ];
-    const B: [f64; 5] = [
-        -5.447609879822406e1,
-        1.615858368580409e2,
-        -1.556989798598866e2,
-        6.680131188771972e1,
-        -1.328068155288572e1,
-    ];
-    const C: [f64; 6] = [
-        -7.784894002430293e-3,
-        -3.223964580411365e-1,
-        -2.400758277161838,
-        -2.549732539343734,
-        4.374664141464968,
-        2.938163982698783,
-    ];
-    const D: [f64; 4] = [
-        7.784695709041462e-3,
-        3.224671290700398e-1,
-        2.445134137142996,
-        3.754408661907416,
-    ];
-    let p = p.clamp(1e-300, 1.0 - 1e-16);
-    let pl = 0.02425;
-    if p < pl {
-        let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    } else if p <= 1.0 - pl {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
-    } else {
-        -normal_quantile(1.0 - p)
-    }
 }
 
 /// Effective power law `(kappa, p)` of a rate: least squares of `ln(-Edot)` on `ln a`
@@ -901,7 +583,7 @@ fn adapted_starts(plan: &FitPlan, prep: &Prepared, obj: &Objective, signal: f64)
 /// Chebyshev line by LM), as a start `[kappa, p]` the free rate begins at exactly. A start
 /// whose line fit fails is kept as it was.
 fn line_fits(plan: &FitPlan, obj: &Objective) -> Result<Vec<[f64; 2]>> {
-    use crate::inference::rates::{Chebyshev, LogSpan};
+    use crate::inference::model::rates::{Chebyshev, LogSpan};
     let [a_min, a_max] = plan.spec.model.a_span;
     let line = Rate::Chebyshev(Chebyshev {
         n: 2,
@@ -947,7 +629,7 @@ fn descend(
     let fit = &plan.spec.fit;
     let runs: Vec<Result<Run>> = starts
         .par_iter()
-        .map(|&s| optimise::run(obj, first, &plan.start_theta(s), fit))
+        .map(|&s| run_optimiser(obj, first, &plan.start_theta(s), fit))
         .collect();
     let mut out = Vec::with_capacity(runs.len());
     for (run, &start) in runs.into_iter().zip(starts) {
@@ -1019,7 +701,7 @@ fn optimise(
         progress(&format!("{} from the best start", stage.name()));
         let b = out.best();
         let (start, best_rms, adapted) = (b.start, b.run.rms_rad, b.adapted);
-        let run = optimise::run(obj, stage, &b.run.theta, fit)?;
+        let run = run_optimiser(obj, stage, &b.run.theta, fit)?;
         obj.record(&run);
         if run.rms_rad <= best_rms {
             out.best = Best::Polish(out.polishes.len());
@@ -1088,151 +770,6 @@ struct Audit {
     ratio: f64,
     verdict: &'static str,
     reasons: Vec<String>,
-}
-
-/// What the verdict is decided from (all RMS in rad).
-#[derive(Clone, Debug, Default)]
-pub struct VerdictInputs {
-    /// The vacuum model against the data.
-    pub signal: f64,
-    /// The vacuum model against the vacuum truth.
-    pub floor: f64,
-    /// The model at the fitted point against the truth of the fitted force, where known.
-    pub floor_at_fit: Option<f64>,
-    /// The fitted model against the data.
-    pub residual: f64,
-    /// Whether the best run converged.
-    pub converged: bool,
-    /// Why the fitted parameters are unphysical (empty: physical).
-    pub unphysical: Vec<String>,
-    /// Known white phase noise on the data (free-rate fits with `[noise] sigma`): the floor
-    /// becomes `sqrt(floor^2 + sigma^2)`, the RMS a correct model leaves, and the null a
-    /// chi^2 test of the vacuum model ([`NULL_SIGMAS`]).
-    pub noise: Option<NoiseFloor>,
-}
-
-/// White phase noise of `sigma` rad on `n` residuals.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NoiseFloor {
-    pub sigma: f64,
-    pub n: usize,
-}
-
-/// The null with known noise: the vacuum model's `chi^2 = n signal^2 / (floor^2 +
-/// sigma^2)` within this many standard deviations, `sqrt(2 n)`, of its expectation `n`.
-pub const NULL_SIGMAS: f64 = 3.0;
-
-/// The verdict and its grounds.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Decision {
-    /// `null`, `inconclusive`, `not-converged`, `out-of-class` or `in-class`.
-    pub verdict: &'static str,
-    /// The floor the residual is audited against: the vacuum floor, or the floor at the
-    /// fit where larger.
-    pub audit_floor: f64,
-    /// Residual / audit floor.
-    pub ratio: f64,
-    pub reasons: Vec<String>,
-}
-
-/// The verdict, a pure function of the floors, the signal, the fit and the audit settings:
-/// - the vacuum model explains the data (signal <= `null_ratio` x floor): `null` if the
-///   model resolves drags (floor <= `floor_max_rad`), else `inconclusive`;
-/// - otherwise the fit decides: `in-class` if physical with a residual within `ratio_max` x
-///   the audit floor (an unconverged run that already meets this keeps it: a longer run
-///   can only lower the residual); an unconverged run that does not: `not-converged`;
-///   a converged one: `out-of-class`.
-pub fn decide(v: &VerdictInputs, a: &AuditSpec) -> Decision {
-    let (signal, model_floor, residual) = (v.signal, v.floor, v.residual);
-    // with known noise, the RMS a correct model leaves
-    let floor = v
-        .noise
-        .map_or(model_floor, |nz| model_floor.hypot(nz.sigma));
-    let audit_floor = v.floor_at_fit.map_or(floor, |f| f.max(floor));
-    let ratio = residual / audit_floor;
-    let physical = v.unphysical.is_empty();
-    let fits = ratio <= a.ratio_max;
-    let mut reasons = Vec::new();
-    let null = match v.noise {
-        None => signal <= a.null_ratio * floor,
-        Some(nz) => {
-            let n = nz.n.max(1) as f64;
-            n * (signal / floor).powi(2) <= n + NULL_SIGMAS * (2.0 * n).sqrt()
-        }
-    };
-    let verdict = if null {
-        if model_floor <= a.floor_max_rad {
-            reasons.push(match v.noise {
-                None => format!(
-                    "the vacuum model already fits the data to {signal:.3e} rad, within {} x its own floor {floor:.3e} rad: no significant drag",
-                    a.null_ratio
-                ),
-                Some(nz) => format!(
-                    "the vacuum model already fits the data to {signal:.3e} rad: chi^2/n = {:.4} against the noise sigma {:.3e} rad with the floor {model_floor:.3e} rad, within {NULL_SIGMAS} sigma of 1 ({} residuals): no significant drag",
-                    (signal / floor).powi(2),
-                    nz.sigma,
-                    nz.n
-                ),
-            });
-            "null"
-        } else {
-            reasons.push(format!(
-                "the model's own vacuum error {model_floor:.3e} rad is not well below the signal {signal:.3e} rad (a null needs a floor <= audit.floor_max_rad = {} rad): it cannot tell a drag below ~{:.2e} rad",
-                a.floor_max_rad,
-                a.null_ratio * model_floor
-            ));
-            "inconclusive"
-        }
-    } else if !v.converged && !(fits && physical) {
-        reasons.push(format!(
-            "the best run stopped at its iteration limit with a residual {residual:.3e} rad ({ratio:.1} x the floor {audit_floor:.3e} rad){}: no verdict from an unconverged fit; raise the fit's iteration limits",
-            if physical { String::new() } else { format!(" and {}", v.unphysical.join(", ")) }
-        ));
-        "not-converged"
-    } else {
-        if !physical {
-            reasons.push(format!(
-                "unphysical parameters: {}",
-                v.unphysical.join(", ")
-            ));
-        }
-        if !fits {
-            reasons.push(format!(
-                "residual {residual:.3e} rad is {ratio:.1} x the {} {audit_floor:.3e} rad (limit {}): the class cannot explain the data; the data do not match the spec's system, or the force is out of class",
-                if v.noise.is_some() { "noise and forward-model floor" } else { "forward-model floor" },
-                a.ratio_max
-            ));
-        }
-        if reasons.is_empty() {
-            reasons.push(format!(
-                "physical parameters and a residual {ratio:.2} x the floor{}",
-                if v.converged {
-                    ""
-                } else {
-                    " (the best run stopped at its iteration limit, already within the floor)"
-                }
-            ));
-            "in-class"
-        } else {
-            "out-of-class"
-        }
-    };
-    Decision {
-        verdict,
-        audit_floor,
-        ratio,
-        reasons,
-    }
-}
-
-/// The physical range `[lo, hi]` widened by the audit's tolerance (`p_tol` relative to each
-/// end's magnitude, at least 1).
-pub fn physical_range(a: &AuditSpec) -> [f64; 2] {
-    let [pl, ph] = a.p_physical;
-    [
-        pl - a.p_tol * pl.abs().max(1.0),
-        ph + a.p_tol * ph.abs().max(1.0),
-    ]
 }
 
 /// Physical parameters, the residual against the floor (the vacuum floor, or the model's own
@@ -1318,21 +855,21 @@ fn floor_at(plan: &FitPlan, prep: &Prepared, fit: &Fitted) -> Result<f64> {
     Ok(prep.forward.residuals::<f64>(Some(fit.theta), &d)?.rms())
 }
 
-/// The likelihood mode's fit ([`crate::inference::noisy`]) as a fit report.
+/// The likelihood mode's fit ([`crate::inference::analysis::noisy`]) as a fit report.
 fn noisy_report(
     plan: &FitPlan,
     prep: &Prepared,
-    lp: &crate::inference::spec::LikelihoodPlan,
+    lp: &crate::inference::config::spec::LikelihoodPlan,
     floors: (f64, f64),
     progress: &dyn Fn(&str),
     t0: Instant,
 ) -> Result<FitReport> {
-    let o = crate::inference::noisy::fit(plan, prep, lp, progress)?;
+    let o = crate::inference::analysis::noisy::fit(plan, prep, lp, progress)?;
     let (kerr, perr) = match prep.injection {
         Some(inj) if inj.kappa > 0.0 => (Some(o.kappa / inj.kappa - 1.0), Some(o.p / inj.p - 1.0)),
         _ => (None, None),
     };
-    let run_of = |r: &crate::inference::noisy::StartRun| RunReport {
+    let run_of = |r: &crate::inference::analysis::noisy::StartRun| RunReport {
         method: "lm (joint)".into(),
         start_kappa: r.start[0],
         start_p: r.start[1],
@@ -1395,7 +932,7 @@ fn weight_prior(
     floor: f64,
     tau_v: f64,
 ) -> Result<Option<optimise::WeightPrior>> {
-    use crate::inference::rates::PriorGroup;
+    use crate::inference::model::rates::PriorGroup;
     let tau_in = plan.spec.model.input_prior;
     let groups = fwd.rate.prior_groups();
     let s = plan.free_noise.map_or(floor, |n| n.sigma).max(1e-300);
@@ -1449,12 +986,12 @@ pub struct EvidenceReport {
 fn evidence_alpha(
     (r0, jac): (&[f64], &[Vec<f64>]),
     prior: &optimise::WeightPrior,
-    groups: &[crate::inference::rates::PriorGroup],
+    groups: &[crate::inference::model::rates::PriorGroup],
     theta0: &[f64],
     s: f64,
     alpha0: f64,
 ) -> (f64, f64) {
-    use crate::inference::rates::PriorGroup;
+    use crate::inference::model::rates::PriorGroup;
     let np = theta0.len();
     let out: Vec<usize> = (0..np)
         .filter(|&k| groups[k] == PriorGroup::Output)
@@ -1519,13 +1056,13 @@ fn evidence_refits(
     found: &mut Optimised,
     progress: &dyn Fn(&str),
 ) -> Result<Option<EvidenceReport>> {
-    if plan.spec.model.weight_prior != crate::inference::spec::WeightPriorSpec::Evidence {
+    if plan.spec.model.weight_prior != crate::inference::config::spec::WeightPriorSpec::Evidence {
         return Ok(None);
     }
     let groups = obj.fwd.rate.prior_groups();
     let n_output = groups
         .iter()
-        .filter(|g| **g == crate::inference::rates::PriorGroup::Output)
+        .filter(|g| **g == crate::inference::model::rates::PriorGroup::Output)
         .count();
     if n_output == 0 {
         return Ok(None);
@@ -1563,12 +1100,12 @@ fn evidence_refits(
         // the output weights' prior at the new tau (the rest of the prior is unchanged)
         let mut prior = prior;
         for (w, g) in prior.w.iter_mut().zip(&groups) {
-            if *g == crate::inference::rates::PriorGroup::Output {
+            if *g == crate::inference::model::rates::PriorGroup::Output {
                 *w = (s / tau).powi(2);
             }
         }
         obj.prior = Some(prior);
-        let run = optimise::run(obj, stage, &theta, &plan.spec.fit)?;
+        let run = run_optimiser(obj, stage, &theta, &plan.spec.fit)?;
         obj.record(&run);
         found.polishes.push(Descent {
             run,
@@ -1878,6 +1415,21 @@ pub fn landscape(
     }
 }
 
+/// Run one optimiser from theta0 with the spec's iteration limit for it.
+fn run_optimiser(
+    obj: &Objective,
+    method: Optimiser,
+    theta0: &[f64],
+    fit: &FitOptions,
+) -> Result<Run> {
+    match method {
+        Optimiser::NelderMead => optimise::nelder_mead(obj, theta0, fit.nm_iters),
+        Optimiser::Lbfgs => optimise::lbfgs(obj, theta0, fit.lbfgs_iters),
+        Optimiser::GradientDescent => optimise::gradient_descent(obj, theta0, fit.gd_iters),
+        Optimiser::Lm => optimise::levenberg_marquardt_tol(obj, theta0, fit.lm_iters, fit.lm_ftol),
+    }
+}
+
 #[cfg(test)]
 mod band_tests {
     use super::*;
@@ -1888,7 +1440,7 @@ mod band_tests {
     /// alpha M`, found independently by golden section (to 1e-5 in ln alpha).
     #[test]
     fn evidence_fixed_point_maximises_the_linear_evidence() {
-        use crate::inference::rates::PriorGroup;
+        use crate::inference::model::rates::PriorGroup;
         use nalgebra::{DMatrix, DVector};
         let (n, s) = (40usize, 0.3);
         // an intercept (free) and 4 shrunk weights on a polynomial basis, data from a
@@ -1973,51 +1525,5 @@ mod band_tests {
             "fixed point ln alpha {} against the evidence's maximum {best}",
             alpha.ln()
         );
-    }
-
-    /// Known quantiles of the standard normal (to 1e-8).
-    #[test]
-    fn normal_quantiles() {
-        for (p, z) in [
-            (0.5, 0.0),
-            (0.95, 1.6448536269514722),
-            (0.975, 1.959963984540054),
-            (0.999, 3.090232306167813),
-            (0.01, -2.3263478740408408),
-        ] {
-            assert!(
-                (normal_quantile(p) - z).abs() < 1e-8,
-                "{p}: {}",
-                normal_quantile(p)
-            );
-        }
-    }
-
-    /// The Laplace covariance of a linear model is its exact least-squares covariance
-    /// `s^2 (X^T X)^-1` (closed form for a line on known abscissae), and a direction the data
-    /// leave unconstrained is dropped, not inverted.
-    #[test]
-    fn laplace_covariance_of_a_line_is_exact() {
-        let xs = [-1.0, -0.3, 0.2, 0.5, 1.0];
-        let jac: Vec<Vec<f64>> = xs.iter().map(|&x| vec![1.0, x, 0.0]).collect();
-        let (cov, dropped) = laplace_covariance(&jac, None, 3, 0.5);
-        let n = xs.len() as f64;
-        let (sx, sxx) = (
-            xs.iter().sum::<f64>(),
-            xs.iter().map(|x| x * x).sum::<f64>(),
-        );
-        let det = n * sxx - sx * sx;
-        let want = [[sxx / det, -sx / det], [-sx / det, n / det]];
-        for p in 0..2 {
-            for q in 0..2 {
-                assert!((cov[(p, q)] - 0.25 * want[p][q]).abs() < 1e-13, "{p}{q}");
-            }
-        }
-        assert_eq!(dropped, 1);
-        assert_eq!(cov[(2, 2)], 0.0);
-        // a prior holds the third direction at variance s^2 / w
-        let (cov, dropped) = laplace_covariance(&jac, Some(&[0.0, 0.0, 0.25]), 3, 0.5);
-        assert_eq!(dropped, 0);
-        assert!((cov[(2, 2)] - 1.0).abs() < 1e-12);
     }
 }

@@ -1,5 +1,5 @@
 //! The instrument on noisy data (SPEC 6): the vacuum-only and the drag fits of the joint
-//! model ([`crate::inference::likelihood`], [`crate::inference::joint`]) with the free
+//! model ([`crate::inference::model::likelihood`], [`crate::inference::solve::joint`]) with the free
 //! vacuum parameters, their Fisher errors and correlations, chi^2/dof, the likelihood
 //! ratio and its significance, the dephasing that survives the vacuum re-fit, the verdict,
 //! and the physical-unit restatement.
@@ -9,11 +9,13 @@
 //! restates them in seconds, hertz, solar masses and the history's phase (`phase`).
 
 use crate::error::{Error, Result};
-use crate::inference::history::PhaseHistory;
-use crate::inference::instrument::{physical_range, Prepared};
-use crate::inference::joint::{self, decide_noise, JointFit, NoiseVerdictInputs};
-use crate::inference::likelihood::{Joint, Param, Samples};
-use crate::inference::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use crate::inference::analysis::prepare::Prepared;
+use crate::inference::analysis::verdict::{decide_noise, physical_range, NoiseVerdictInputs};
+use crate::inference::config::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use crate::inference::data::history::PhaseHistory;
+use crate::inference::model::likelihood::{Joint, Param, Samples};
+use crate::inference::solve::joint::{self, JointFit};
+use crate::inference::stats::special::significance;
 use crate::physics::units::{self, PhaseKind, Physical};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -296,7 +298,7 @@ pub fn fit_on(
     // significance: both chi^2 in the units of the drag fit's sigma when sigma is fitted
     let scale = fitj.sigma_hat.map_or(1.0, |s| 1.0 / (s * s));
     let dchi2 = (vac.chi2 - fitj.chi2) * scale;
-    let z = joint::significance(dchi2, 2);
+    let z = significance(dchi2, 2);
     let chi2_dof = fitj.chi2_data * scale / fitj.dof as f64;
     let pulls: Vec<(String, f64)> = fitj
         .pulls

@@ -13,9 +13,9 @@
 //! loses the orbit gives a large cost and a counted warning, never a crash.
 
 use crate::error::{Error, Result};
-use crate::inference::forward::Forward;
-use crate::inference::spec::{FitOptions, Optimiser, MAX_FORWARD_PARAMS};
-use crate::physics::real::Lanes;
+use crate::inference::model::forward::Forward;
+use crate::inference::model::forward::MAX_FORWARD_PARAMS;
+use crate::physics::lanes::Lanes;
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::gradientdescent::SteepestDescent;
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -23,6 +23,16 @@ use argmin::solver::neldermead::NelderMead;
 use argmin::solver::quasinewton::LBFGS;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
+
+choice!(
+    /// One optimiser.
+    Optimiser {
+        Lm = "lm",
+        Lbfgs = "lbfgs",
+        NelderMead = "nelder-mead",
+        GradientDescent = "gradient-descent",
+    }
+);
 
 /// Cost returned where the forward model fails (plunge, escape, no convergence) or the
 /// parameters leave the bounds: far above any RMS a model that tracks the data can reach.
@@ -128,7 +138,7 @@ impl WeightPrior {
 /// The fit objective: RMS phase residual (rad) of the forward model against the data.
 pub struct Objective<'a> {
     pub fwd: &'a Forward,
-    pub data: &'a crate::inference::forward::DataFn<'a>,
+    pub data: &'a crate::inference::model::forward::DataFn<'a>,
     /// Bounds on each parameter (power law: theta = (ln kappa, p)).
     pub bounds: Vec<[f64; 2]>,
     /// Gradients by the adjoint sweep (otherwise forward-mode AD over the parameters).
@@ -167,7 +177,7 @@ impl Probe<'_, '_> {
 impl<'a> Objective<'a> {
     pub fn new(
         fwd: &'a Forward,
-        data: &'a crate::inference::forward::DataFn<'a>,
+        data: &'a crate::inference::model::forward::DataFn<'a>,
         kappa_bounds: [f64; 2],
         p_bounds: [f64; 2],
     ) -> Self {
@@ -186,7 +196,7 @@ impl<'a> Objective<'a> {
     /// `adjoint`: gradients by the adjoint sweep.
     pub fn free(
         fwd: &'a Forward,
-        data: &'a crate::inference::forward::DataFn<'a>,
+        data: &'a crate::inference::model::forward::DataFn<'a>,
         n: usize,
         bound: f64,
         adjoint: bool,
@@ -499,16 +509,6 @@ impl Probe<'_, '_> {
             converged,
             tally: self.tally,
         }
-    }
-}
-
-/// Run one optimiser from theta0 with the spec's iteration limit for it.
-pub fn run(obj: &Objective, method: Optimiser, theta0: &[f64], fit: &FitOptions) -> Result<Run> {
-    match method {
-        Optimiser::NelderMead => nelder_mead(obj, theta0, fit.nm_iters),
-        Optimiser::Lbfgs => lbfgs(obj, theta0, fit.lbfgs_iters),
-        Optimiser::GradientDescent => gradient_descent(obj, theta0, fit.gd_iters),
-        Optimiser::Lm => levenberg_marquardt_tol(obj, theta0, fit.lm_iters, fit.lm_ftol),
     }
 }
 

@@ -25,9 +25,10 @@
 //! (the sample times `s t_i` are dual too).
 
 use crate::error::{Error, Result};
-use crate::inference::forward::{Entry, Forward};
+use crate::inference::model::forward::{Entry, Forward};
 use crate::maps::chain::{Chain, WindowRule};
-use crate::physics::real::{c, val, vals, Lanes, Real};
+use crate::physics::lanes::Lanes;
+use crate::physics::real::{c, val, vals, Real};
 use crate::physics::system::{semi_major, Drag};
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -387,7 +388,7 @@ pub fn entry_ok(e: &Entry) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::inference::forward::law_with;
+    use crate::inference::model::forward::law_with;
     use crate::integrators::truth::Truth;
     use crate::physics::system::{t_orb, System};
 

@@ -1,11 +1,11 @@
 //! Priors of the sampled parameters (issue 12): uniform, log-uniform, truncated normal,
 //! fixed. Each is normalised on its support and has an inverse CDF (the prior transform
 //! from the unit cube that nested sampling needs). The truncated normal's CDF uses
-//! [`ln_erfc`](crate::inference::joint::ln_erfc) (relative error < 1.2e-7), inverted by
+//! [`ln_erfc`](crate::inference::stats::special::ln_erfc) (relative error < 1.2e-7), inverted by
 //! bisection to 1e-12 of its support.
 
 use crate::error::{Error, Result};
-use crate::inference::joint::ln_erfc;
+use crate::inference::stats::special::ln_erfc;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, SQRT_2};
 

@@ -24,8 +24,8 @@
 //! injection value becomes `null` (pandas reads a `null` in a float column as `NaN`).
 //! [`write_result`] refuses inputs with non-finite samples or prior bounds instead.
 
-use super::sampling::Posterior;
 use crate::error::{Error, Result};
+use crate::inference::sampling::Posterior;
 use serde_json::{json, Map, Value};
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -1,0 +1,3 @@
+//! Data: phase histories ([`history`]: CSV files, units, checks).
+
+pub mod history;

@@ -1,0 +1,8 @@
+//! Models: rate models ([`rates`]), forward models with their exact derivatives
+//! ([`forward`]), the joint likelihood model of a noisy history and its parameter table
+//! ([`likelihood`]), and priors ([`priors`]).
+
+pub mod forward;
+pub mod likelihood;
+pub mod priors;
+pub mod rates;

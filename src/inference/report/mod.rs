@@ -1,0 +1,3 @@
+//! Reports other tools read: bilby's result files ([`bilby`]).
+
+pub mod bilby;

@@ -1,0 +1,5 @@
+//! Solvers: the argmin problems and optimisers of the endpoint objective ([`optimise`]) and
+//! the joint fits of the likelihood model ([`joint`]).
+
+pub mod joint;
+pub mod optimise;

@@ -1,0 +1,95 @@
+//! Least-squares linear algebra: the normal matrix `J^T J` and the (pseudo-)inverse
+//! covariance of a Laplace approximation.
+
+/// `s^2 (J^T J + W)^+` (W diagonal, absent: zero): the pseudo-inverse by the symmetric
+/// eigendecomposition, directions whose curvature is below `1e-12` of the largest dropped
+/// (combinations of parameters that neither the data nor a prior constrain, such as a
+/// hidden unit's input weights while its output weight is zero: the rate does not move
+/// along them, so they add nothing to its band). Also returns how many were dropped.
+pub fn laplace_covariance(
+    jac: &[Vec<f64>],
+    w: Option<&[f64]>,
+    np: usize,
+    scale: f64,
+) -> (nalgebra::DMatrix<f64>, usize) {
+    covariance_of_normal(&normal_matrix(jac, np), w, scale)
+}
+
+/// `J^T J` of a Jacobian with `np` columns.
+pub fn normal_matrix(jac: &[Vec<f64>], np: usize) -> nalgebra::DMatrix<f64> {
+    let mut a = nalgebra::DMatrix::<f64>::zeros(np, np);
+    for row in jac {
+        for p in 0..np {
+            for q in p..np {
+                a[(p, q)] += row[p] * row[q];
+            }
+        }
+    }
+    for p in 0..np {
+        for q in 0..p {
+            a[(p, q)] = a[(q, p)];
+        }
+    }
+    a
+}
+
+/// [`laplace_covariance`] from the normal matrix `J^T J`.
+pub fn covariance_of_normal(
+    jtj: &nalgebra::DMatrix<f64>,
+    w: Option<&[f64]>,
+    scale: f64,
+) -> (nalgebra::DMatrix<f64>, usize) {
+    let np = jtj.nrows();
+    let mut a = jtj.clone();
+    if let Some(w) = w {
+        for p in 0..np {
+            a[(p, p)] += w[p];
+        }
+    }
+    let eig = a.symmetric_eigen();
+    let lmax = eig.eigenvalues.iter().fold(0.0f64, |m, &x| m.max(x));
+    let mut cov = nalgebra::DMatrix::<f64>::zeros(np, np);
+    let mut dropped = 0;
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        if !(l > 1e-12 * lmax) {
+            dropped += 1;
+            continue;
+        }
+        let v = eig.eigenvectors.column(i);
+        cov += (v * v.transpose()) * (scale * scale / l);
+    }
+    (cov, dropped)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Laplace covariance of a linear model is its exact least-squares covariance
+    /// `s^2 (X^T X)^-1` (closed form for a line on known abscissae), and a direction the data
+    /// leave unconstrained is dropped, not inverted.
+    #[test]
+    fn laplace_covariance_of_a_line_is_exact() {
+        let xs = [-1.0, -0.3, 0.2, 0.5, 1.0];
+        let jac: Vec<Vec<f64>> = xs.iter().map(|&x| vec![1.0, x, 0.0]).collect();
+        let (cov, dropped) = laplace_covariance(&jac, None, 3, 0.5);
+        let n = xs.len() as f64;
+        let (sx, sxx) = (
+            xs.iter().sum::<f64>(),
+            xs.iter().map(|x| x * x).sum::<f64>(),
+        );
+        let det = n * sxx - sx * sx;
+        let want = [[sxx / det, -sx / det], [-sx / det, n / det]];
+        for p in 0..2 {
+            for q in 0..2 {
+                assert!((cov[(p, q)] - 0.25 * want[p][q]).abs() < 1e-13, "{p}{q}");
+            }
+        }
+        assert_eq!(dropped, 1);
+        assert_eq!(cov[(2, 2)], 0.0);
+        // a prior holds the third direction at variance s^2 / w
+        let (cov, dropped) = laplace_covariance(&jac, Some(&[0.0, 0.0, 0.25]), 3, 0.5);
+        assert_eq!(dropped, 0);
+        assert!((cov[(2, 2)] - 1.0).abs() < 1e-12);
+    }
+}

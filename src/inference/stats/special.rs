@@ -1,0 +1,163 @@
+//! Special functions: `ln erfc` without underflow, the normal CDF (both tails) and quantile,
+//! the truncated normal CDF, and the Gaussian-equivalent significance of a likelihood ratio.
+
+use std::f64::consts::SQRT_2;
+
+/// `ln erfc(x)` for `x >= 0` without underflow (Numerical Recipes' Chebyshev fit to
+/// `erfc(x) exp(x^2)`, relative error < 1.2e-7 everywhere).
+pub fn ln_erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398
+                                + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    t.ln() - z * z + poly
+}
+
+/// The Gaussian-equivalent (two-sided) significance of a likelihood ratio `delta_chi2`
+/// for `k` extra parameters by Wilks' chi^2_k tail (k = 1 or 2, in closed form; SPEC 6:
+/// approximate here, kappa sits on its boundary and p is undefined at kappa = 0): the Z
+/// with `erfc(Z / sqrt 2) = P(chi^2_k > delta_chi2)`.
+pub fn significance(delta_chi2: f64, k: usize) -> f64 {
+    if !(delta_chi2 > 0.0) {
+        return 0.0;
+    }
+    if k == 1 {
+        return delta_chi2.sqrt();
+    }
+    // k = 2: the tail is exp(-x/2); k > 2 is treated as 2 (a lower bound on the tail)
+    let ln_p = -0.5 * delta_chi2;
+    let (mut lo, mut hi) = (0.0f64, delta_chi2.sqrt() + 10.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if ln_erfc(mid / std::f64::consts::SQRT_2) > ln_p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Standard normal CDF, accurate in both tails (`erfc` through [`ln_erfc`]).
+pub fn normal_cdf(z: f64) -> f64 {
+    if z < 0.0 {
+        0.5 * ln_erfc(-z / SQRT_2).exp()
+    } else {
+        1.0 - 0.5 * ln_erfc(z / SQRT_2).exp()
+    }
+}
+
+/// The CDF at `x` of a normal of `mean` and `sd` truncated to `[lo, hi]` (0 below, 1 above).
+pub fn truncated_normal_cdf(x: f64, mean: f64, sd: f64, lo: f64, hi: f64) -> f64 {
+    if x <= lo {
+        return 0.0;
+    }
+    if x >= hi {
+        return 1.0;
+    }
+    let (a, b, z) = (
+        normal_cdf((lo - mean) / sd),
+        normal_cdf((hi - mean) / sd),
+        normal_cdf((x - mean) / sd),
+    );
+    if b - a <= 0.0 {
+        // the whole Gaussian lies beyond one end of the support: the truncated law is the
+        // mass at that end; the level is where x sits between the ends
+        return if mean <= lo { 0.0 } else { 1.0 };
+    }
+    ((z - a) / (b - a)).clamp(0.0, 1.0)
+}
+
+/// The standard normal quantile (Acklam's rational approximation: relative error below
+/// 1.2e-9, far below what a band's level needs).
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let p = p.clamp(1e-300, 1.0 - 1e-16);
+    let pl = 0.02425;
+    if p < pl {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    } else if p <= 1.0 - pl {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        -normal_quantile(1.0 - p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Known quantiles of the standard normal (to 1e-8).
+    #[test]
+    fn normal_quantiles() {
+        for (p, z) in [
+            (0.5, 0.0),
+            (0.95, 1.6448536269514722),
+            (0.975, 1.959963984540054),
+            (0.999, 3.090232306167813),
+            (0.01, -2.3263478740408408),
+        ] {
+            assert!(
+                (normal_quantile(p) - z).abs() < 1e-8,
+                "{p}: {}",
+                normal_quantile(p)
+            );
+        }
+    }
+
+    /// Two-sided Gaussian tails: 3 sigma is p = 2.6998e-3, 5 sigma 5.7330e-7; for two
+    /// parameters p = exp(-dchi2/2), so dchi2 = -2 ln p gives back Z (to the erfc fit's
+    /// 1.2e-7 relative accuracy, here 1e-5 in Z).
+    #[test]
+    fn significance_inverts_the_gaussian_tail() {
+        for (z, p) in [(3.0, 2.6998e-3), (5.0, 5.7330e-7), (1.0, 0.31731)] {
+            let d = -2.0 * f64::ln(p);
+            let got = significance(d, 2);
+            assert!((got - z).abs() < 2e-4, "{z}: {got}");
+        }
+        assert_eq!(significance(-1.0, 2), 0.0);
+        // far tails stay finite and grow like sqrt(dchi2)
+        let big = significance(1e6, 2);
+        assert!(big.is_finite() && (big / 1e3 - 1.0).abs() < 0.01, "{big}");
+        assert!((significance(9.0, 1) - 3.0).abs() < 1e-12);
+    }
+}
