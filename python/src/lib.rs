@@ -22,14 +22,13 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use sinfonia::cli::simulate::{PhaseArg, SimulateArgs, Units};
 use sinfonia::error::Error;
-use sinfonia::inference::model::forward::Forward;
-use sinfonia::inference::analysis::instrument::{self};
-use sinfonia::inference::analysis::prepare::Prepared;
-use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::analysis::noisy;
+use sinfonia::inference::analysis::prepare::Prepared;
+use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::model::forward::Forward;
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::sampling::posterior::JointTarget;
 use sinfonia::inference::sampling::Target;
-use sinfonia::inference::config::spec::FitPlan;
 use std::ffi::CString;
 use std::path::{Path, PathBuf};
 
@@ -294,10 +293,7 @@ impl ForwardModel {
                 "must be >= 0 (t = 0 at z0)",
             ));
         }
-        for (k, name) in ["kappa", "p", "phi0", "time_scale", "eps"]
-            .iter()
-            .enumerate()
-        {
+        for (k, name) in Param::NAMES.iter().enumerate() {
             if !x[k].is_finite() {
                 return Err(Error::domain(name, x[k], "must be finite"));
             }
@@ -305,9 +301,10 @@ impl ForwardModel {
         if x[0] < 0.0 {
             return Err(Error::domain("kappa", x[0], "a drag strength must be >= 0"));
         }
-        for (k, name) in [(3, "time_scale"), (4, "eps")] {
+        for p in [Param::LnTimeScale, Param::LnEps] {
+            let k = p.index();
             if !(x[k] > 0.0) {
-                return Err(Error::domain(name, x[k], "must be > 0"));
+                return Err(Error::domain(p.name(), x[k], "must be > 0"));
             }
         }
         let drag = x[0] > 0.0;

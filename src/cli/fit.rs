@@ -8,6 +8,7 @@ use crate::inference::analysis::noisy::LikelihoodReport;
 use crate::inference::analysis::prepare::{data_fn, Prepared};
 use crate::inference::config::spec::FitPlan;
 use crate::inference::model::forward::continued_residuals;
+use crate::inference::model::likelihood::Param;
 use crate::inference::model::rates::{RateModel, PAPER_KAPPA};
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use crate::physics::real::val;
@@ -339,7 +340,7 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
             .map(|e| format!(" +- {e:.2e}"))
             .unwrap_or_default()
     );
-    for name in ["kappa", "p", "phi0", "time_scale", "eps"] {
+    for name in Param::NAMES {
         let Some(v) = l.params.get(name) else {
             continue;
         };

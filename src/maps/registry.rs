@@ -30,15 +30,32 @@ pub trait ArmFamily: Sized {
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self>;
 }
 
+/// What a fit family takes, known from its id before the arm is built (a spec is checked
+/// before J2K trains its dictionary).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FitCapabilities {
+    /// Chains with dual numbers: exact derivatives (LM, L-BFGS, gradient descent, the
+    /// likelihood mode).
+    pub differentiable: bool,
+    /// Takes the trial rate inside its force law (`entry = "generator"`); otherwise only by
+    /// the shift.
+    pub generator_entry: bool,
+}
+
 /// A family that forward models can chain: its known vacuum law and its lift to scalar `T`.
 pub trait FitArm: ArmFamily + Clone + std::fmt::Debug {
     /// The map over `T`.
     type Lifted<T: Real>: WindowMap<T>;
+    /// What the family takes in a fit (default: exact derivatives and either entry).
+    const CAPABILITIES: FitCapabilities = FitCapabilities {
+        differentiable: true,
+        generator_entry: true,
+    };
     /// The known vacuum force law of the arm.
     fn law(&self) -> ForceLaw<f64>;
     /// Whether it chains with dual numbers (exact derivatives for the fit).
     fn differentiable(&self) -> bool {
-        true
+        Self::CAPABILITIES.differentiable
     }
     /// The map over `T`, with an optional trial drag inside its force law (the generator
     /// entry).
@@ -54,8 +71,8 @@ pub trait FitArm: ArmFamily + Clone + std::fmt::Debug {
 pub struct Family {
     pub prefix: &'static str,
     pub ids: &'static str,
-    /// Usable as a forward model's arm (a [`FitArm`]).
-    pub fit: bool,
+    /// Usable as a forward model's arm (a [`FitArm`]): what it takes there.
+    pub fit: Option<FitCapabilities>,
     /// Build a bench row's map.
     pub build: fn(&str, &ArmContext<'_>) -> Result<Box<dyn WindowMap<f64>>>,
 }
@@ -72,7 +89,13 @@ pub fn family(id: &str) -> Option<&'static Family> {
 /// Whether `id` names a family that forward models can use (parsing it may still fail).
 /// An id with `@` is none (see [`check_arm_id`]).
 pub fn is_fit_id(id: &str) -> bool {
-    family(id).is_some_and(|f| f.fit)
+    family(id).is_some_and(|f| f.fit.is_some())
+}
+
+/// What the fit family claiming `id` takes, if a fit family claims it (parsing the id may
+/// still fail): the spec's checks of entry, optimiser and likelihood mode read this.
+pub fn fit_capabilities(id: &str) -> Option<FitCapabilities> {
+    family(id).and_then(|f| f.fit)
 }
 
 /// The first check of an arm id as a field `name` holds it: no `@` (a bench id's window;
@@ -101,7 +124,7 @@ pub fn check_arm_id(name: &str, id: &str) -> Result<()> {
 pub fn known_ids(fit_only: bool) -> String {
     FAMILIES
         .iter()
-        .filter(|f| f.fit || !fit_only)
+        .filter(|f| f.fit.is_some() || !fit_only)
         .map(|f| f.ids)
         .collect::<Vec<_>>()
         .join(", ")
@@ -126,7 +149,7 @@ macro_rules! arm_registry {
             $($crate::maps::registry::Family {
                 prefix: <$ty as $crate::maps::registry::ArmFamily>::PREFIX,
                 ids: <$ty as $crate::maps::registry::ArmFamily>::IDS,
-                fit: true,
+                fit: Some(<$ty as $crate::maps::registry::FitArm>::CAPABILITIES),
                 build: |id, cx| {
                     Ok(Box::new(<$ty as $crate::maps::registry::ArmFamily>::parse_id(id, cx)?))
                 },
@@ -134,7 +157,7 @@ macro_rules! arm_registry {
             $($crate::maps::registry::Family {
                 prefix: <$bty as $crate::maps::registry::ArmFamily>::PREFIX,
                 ids: <$bty as $crate::maps::registry::ArmFamily>::IDS,
-                fit: false,
+                fit: None,
                 build: |id, cx| {
                     Ok(Box::new(<$bty as $crate::maps::registry::ArmFamily>::parse_id(id, cx)?))
                 },

@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 pub const FORMAT: &str = "sinfonia-campaign-1";
 
 /// The parameters a campaign draws and calibrates, in the joint model's order.
-pub const PARAMS: [&str; 2] = ["kappa", "p"];
+pub const PARAMS: [&str; 2] = [Param::DRAG[0].name(), Param::DRAG[1].name()];
 
 // ---------------------------------------------------------------------------------------
 // seeds

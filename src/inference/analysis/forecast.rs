@@ -27,13 +27,14 @@
 //! converted to orbital phase here; kappa is in code units.
 
 use crate::error::{Error, Result};
-use crate::inference::analysis::noisy::{base_and_bounds, free_params, samples};
-use crate::inference::analysis::prepare::{self, sample};
+use crate::inference::analysis::noisy::{joint_model, samples};
+use crate::inference::analysis::prepare::{self, sample, Prepared};
 use crate::inference::config::spec::{DataPlan, FitPlan, Injection, LikelihoodPlan, SigmaPlan};
 use crate::inference::model::forward::law_with;
-use crate::inference::model::likelihood::{Joint, Param, Samples};
+use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::model::rates::PAPER_KAPPA;
 use crate::inference::solve::joint::{self, JointFit};
+use crate::inference::stats::linalg::normal_matrix;
 use crate::inference::stats::special::ln_erfc;
 use crate::integrators::truth::Truth;
 use nalgebra::DMatrix;
@@ -201,19 +202,23 @@ fn asimov_samples(
 }
 
 /// The vacuum-only and the drag fits to Asimov data of amplitude `kappa`, weighted by `w`;
-/// the chi^2 values are reported at unit weight (divided by `w^2`).
+/// the chi^2 values are reported at unit weight (divided by `w^2`). The joint model is the
+/// fit's own ([`joint_model`]: the same free parameters, bounds and `[vacuum.prior]` pulls),
+/// its prior widths divided by `w` so that the pulls are weighted as the samples are.
 fn asimov_fit(
     plan: &FitPlan,
     lp: &LikelihoodPlan,
-    fwd: &crate::inference::model::forward::Forward,
+    prep: &Prepared,
     data: &Samples,
     kappa: f64,
     p: f64,
     w: f64,
 ) -> Result<AsimovFit> {
     let t0 = Instant::now();
-    let (base, bounds) = base_and_bounds(plan, lp);
-    let j = Joint::new(fwd, data, true, free_params(lp), base, bounds)?;
+    let mut j = joint_model(plan, prep, lp, data)?;
+    for pr in j.prior.iter_mut().flatten() {
+        pr[1] /= w;
+    }
     let max_iter = plan.spec.fit.lm_iters;
     let vac = joint::fit_vacuum(&j, max_iter)?;
     // the injection first, then the spec's starts (lowest chi^2 kept)
@@ -292,23 +297,22 @@ pub fn forecast(
     progress("truth solves (DOP853)");
     let prep = prepare::prepare(&ap, spec_dir, None)?;
     let data = asimov_samples(&prep.data, &lp, plan.t_end, 1.0)?;
-    let fwd = &prep.forward;
 
     // Fisher at the injection, unit weights
     progress("the Fisher matrix at the injection");
-    let (base, bounds) = base_and_bounds(plan, &lp);
-    let free = free_params(&lp);
-    let mut inj = base;
+    let j0 = joint_model(plan, &prep, &lp, &data)?;
+    let free = j0.free.clone();
+    let mut inj = j0.base;
     inj[Param::LnKappa.index()] = kappa_ref.ln();
     inj[Param::P.index()] = p;
     inj[Param::Phi0.index()] = lp.phi0.value;
     inj[Param::LnTimeScale.index()] = lp.time_scale.value.ln();
     inj[Param::LnEps.index()] = lp.eps.value.ln();
-    let j0 = Joint::new(fwd, &data, true, free.clone(), inj, bounds)?;
     let j = j0.with(true, free.clone(), inj);
     let (_, jac) = j.jacobian(&j.start(), j.n())?;
     let k = free.len();
-    let fisher = DMatrix::<f64>::from_fn(k, k, |a, b| jac.iter().map(|r| r[a] * r[b]).sum());
+    // the samples' rows and the [vacuum.prior] pulls' rows
+    let fisher = normal_matrix(&jac, k);
     let cov = inverse(&fisher, "p free")?;
     let ik = free.iter().position(|q| *q == Param::LnKappa).unwrap_or(0);
     let ip = free.iter().position(|q| *q == Param::P).unwrap_or(1);
@@ -330,7 +334,7 @@ pub fn forecast(
     let w = (100.0 * sigma_kappa_p_fixed / kappa_ref).max(1.0);
     let data_w = asimov_samples(&prep.data, &lp, plan.t_end, w)?;
     progress("the Asimov fits at kappa_ref (vacuum-only and drag)");
-    let asimov_ref = asimov_fit(plan, &lp, fwd, &data_w, kappa_ref, p, w)?;
+    let asimov_ref = asimov_fit(plan, &lp, &prep, &data_w, kappa_ref, p, w)?;
     progress("the Asimov fits at kappa_ref / 10 (the linear regime's check)");
     let rtol = plan.spec.data.rtol;
     let dt = plan.spec.data.dt_isco * plan.sys.t_isco;
@@ -342,7 +346,7 @@ pub fn forecast(
     )?;
     let h10 = sample(&truth, plan.t_end, dt, "synthesised truth (kappa_ref / 10)")?;
     let data10 = asimov_samples(&h10, &lp, plan.t_end, w)?;
-    let asimov_tenth = asimov_fit(plan, &lp, fwd, &data10, kappa_ref / 10.0, p, w)?;
+    let asimov_tenth = asimov_fit(plan, &lp, &prep, &data10, kappa_ref / 10.0, p, w)?;
     let linearity_ratio = asimov_ref.delta_chi2 / asimov_tenth.delta_chi2;
     if asimov_ref.delta_chi2.is_nan() || asimov_ref.delta_chi2 <= 0.0 {
         return Err(Error::msg(format!(

@@ -168,12 +168,7 @@ pub fn sample(
         }
     }
     let drag = JointTarget::new(&j.with(true, j.free.clone(), base), &priors);
-    let vac_free: Vec<Param> = j
-        .free
-        .iter()
-        .copied()
-        .filter(|p| !matches!(p, Param::LnKappa | Param::P))
-        .collect();
+    let vac_free: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
     let mut vbase = fit.vacuum.full;
     for (k, v) in fixed_by_prior.iter().enumerate().skip(2) {
         if let Some(v) = v {

@@ -6,6 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::inference::model::forward::{Entry, MAX_FORWARD_PARAMS};
+use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::model::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate, RateModel};
 use crate::inference::solve::optimise::Optimiser;
@@ -195,7 +196,7 @@ pub struct PriorSpec {
 
 impl PriorSpec {
     /// The parameters' names, in the joint model's order.
-    pub const NAMES: [&'static str; 5] = ["kappa", "p", "phi0", "time_scale", "eps"];
+    pub const NAMES: [&'static str; 5] = Param::NAMES;
 
     /// The given priors in the joint model's order (as [`Self::NAMES`]).
     pub fn in_order(&self) -> [Option<Prior>; 5] {
@@ -1203,11 +1204,22 @@ impl FitSpec {
     /// The entry of a spec without an `entry` line: `generator` for the power law, `shift`
     /// for free rates and J2K arms (the only entry they admit).
     pub fn default_entry(&self) -> EntryKind {
-        if self.model.rate != RateFamily::PowerLaw || self.model.arm.starts_with("j2k-") {
+        if self.model.rate != RateFamily::PowerLaw || !self.arm_capabilities().generator_entry {
             EntryKind::Shift
         } else {
             EntryKind::Generator
         }
+    }
+
+    /// What the spec's arm takes in a fit, from the arm registry (an id no fit family claims
+    /// is refused by the check of `model.arm`; until then it counts as differentiable).
+    fn arm_capabilities(&self) -> crate::maps::registry::FitCapabilities {
+        crate::maps::registry::fit_capabilities(&self.model.arm).unwrap_or(
+            crate::maps::registry::FitCapabilities {
+                differentiable: true,
+                generator_entry: true,
+            },
+        )
     }
 
     /// The entry.
@@ -1511,14 +1523,15 @@ impl FitSpec {
                 ),
             );
         }
-        if arm.starts_with("j2k-") && entry_kind == EntryKind::Generator {
-            return bad("model.entry", "\"generator\"".into(), "J2K's dictionary is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")");
+        let caps = self.arm_capabilities();
+        if !caps.generator_entry && entry_kind == EntryKind::Generator {
+            return bad("model.entry", "\"generator\"".into(), &format!("{arm}'s map is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")"));
         }
-        if arm.starts_with("j2k-") && method.stages().iter().any(|m| *m != Optimiser::NelderMead) {
+        if !caps.differentiable && method.stages().iter().any(|m| *m != Optimiser::NelderMead) {
             return bad(
                 "fit.method",
                 method_name,
-                "J2K has no AD derivatives: use \"nelder-mead\"",
+                &format!("{arm} has no AD derivatives: use \"nelder-mead\""),
             );
         }
         if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
@@ -1716,11 +1729,11 @@ impl FitSpec {
                 ))
             } else if direct {
                 Some(("model.entry", entry_name.clone(), "the likelihood mode needs exact derivatives: entry = \"generator\" or \"shift\""))
-            } else if self.model.arm.starts_with("j2k-") {
+            } else if !self.arm_capabilities().differentiable {
                 Some((
                     "model.arm",
                     format!("{:?}", self.model.arm),
-                    "the likelihood mode needs exact derivatives: a j2 or j1 arm",
+                    "the likelihood mode needs exact derivatives: an arm that chains with dual numbers (j2, j1, the learned j2/j1/j0 arms)",
                 ))
             } else {
                 None

@@ -33,7 +33,10 @@ use crate::physics::system::{semi_major, Drag};
 use serde::Serialize;
 use std::f64::consts::PI;
 
-/// The joint model's parameters, in their internal (fit) form.
+/// The joint model's parameters, in their internal (fit) form: the one parameter table (the
+/// order, the reported names, which are the drag's and which the vacuum's, the internal log
+/// scaling) that the spec, the fits, the samplers, the campaign, the reports and the Python
+/// package read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub enum Param {
     LnKappa,
@@ -52,13 +55,37 @@ impl Param {
         Param::LnEps,
     ];
 
+    /// The reported names, in [`Param::ALL`]'s order.
+    pub const NAMES: [&'static str; 5] = {
+        let mut n = [""; 5];
+        let mut i = 0;
+        while i < 5 {
+            n[i] = Param::ALL[i].name();
+            i += 1;
+        }
+        n
+    };
+
+    /// The drag's parameters (the rest are the vacuum's nuisance parameters).
+    pub const DRAG: [Param; 2] = [Param::LnKappa, Param::P];
+
+    /// The parameter of a reported name.
+    pub fn from_name(name: &str) -> Option<Param> {
+        Param::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// Whether it is a parameter of the drag (kappa, p), not of the vacuum.
+    pub const fn is_drag(self) -> bool {
+        matches!(self, Param::LnKappa | Param::P)
+    }
+
     /// Position in the full parameter vector.
     pub fn index(self) -> usize {
         self as usize
     }
 
     /// The natural parameter's name (as reported).
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Param::LnKappa => "kappa",
             Param::P => "p",
@@ -69,7 +96,7 @@ impl Param {
     }
 
     /// Whether the internal parameter is the log of the natural one.
-    pub fn is_log(self) -> bool {
+    pub const fn is_log(self) -> bool {
         matches!(self, Param::LnKappa | Param::LnTimeScale | Param::LnEps)
     }
 
@@ -143,7 +170,7 @@ impl<'a> Joint<'a> {
         if data.t.is_empty() {
             return Err(Error::msg("no data samples"));
         }
-        if free.iter().any(|p| matches!(p, Param::LnKappa | Param::P)) && !drag {
+        if free.iter().any(|p| p.is_drag()) && !drag {
             return Err(Error::msg("a vacuum-only model has no rate parameters"));
         }
         let mut j = Joint {

@@ -287,12 +287,7 @@ fn stage_samples(j: &Joint<'_>) -> Vec<usize> {
 /// Fit the vacuum parameters of `j` (those free) over growing spans; returns every
 /// parameter afterwards and the iterations spent.
 fn vacuum_stages(j: &Joint<'_>, max_iter: u64) -> Result<([f64; 5], u64)> {
-    let vac: Vec<Param> = j
-        .free
-        .iter()
-        .copied()
-        .filter(|p| !matches!(p, Param::LnKappa | Param::P))
-        .collect();
+    let vac: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
     let mut base = j.base;
     let mut iters = 0;
     if vac.is_empty() {
@@ -359,12 +354,7 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
 /// The vacuum-only fit of a joint model (its vacuum parameters over growing spans, then the
 /// whole history).
 pub fn fit_vacuum(j: &Joint<'_>, max_iter: u64) -> Result<JointFit> {
-    let vac: Vec<Param> = j
-        .free
-        .iter()
-        .copied()
-        .filter(|p| !matches!(p, Param::LnKappa | Param::P))
-        .collect();
+    let vac: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
     let v = j.with(false, vac, j.base);
     let (base, it) = vacuum_stages(&v, max_iter)?;
     let v = v.with(false, v.free.clone(), base);

@@ -19,7 +19,7 @@
 
 use crate::error::{Error, Result};
 use crate::maps::j1;
-use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
+use crate::maps::registry::{ArmContext, ArmFamily, FitArm, FitCapabilities};
 use crate::maps::{WindowMap, WindowRule};
 use crate::physics::kepler::flow_f64;
 use crate::physics::real::{lift, val, vals, Real};
@@ -383,11 +383,13 @@ impl<T: Real> WindowMap<T> for OnF64<T> {
 /// Trained on the vacuum; `f64` only (no AD), shift entries only.
 impl FitArm for Arc<J2k> {
     type Lifted<T: Real> = OnF64<T>;
+    /// f64 only, the trial rate by the shift.
+    const CAPABILITIES: FitCapabilities = FitCapabilities {
+        differentiable: false,
+        generator_entry: false,
+    };
     fn law(&self) -> ForceLaw<f64> {
         self.law
-    }
-    fn differentiable(&self) -> bool {
-        false
     }
     fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<OnF64<T>> {
         if eps.is_some_and(|e| val(e) != self.law.eps) {

@@ -18,7 +18,7 @@ use crate::maps::j2k::{
     dictionary, encode, invariants, n_features, to_box, training_data, J2k, J2kConfig, OnF64,
     DEFAULT_SEED,
 };
-use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
+use crate::maps::registry::{ArmContext, ArmFamily, FitArm, FitCapabilities};
 use crate::maps::WindowMap;
 use crate::nn::{weights::Weights, Adam, Batches, Mlp, Schedule};
 use crate::physics::real::Real;
@@ -382,11 +382,13 @@ impl ArmFamily for NnJ2k {
 /// As the landed J2K: f64 only, the trial rate by the shift.
 impl FitArm for NnJ2k {
     type Lifted<T: Real> = OnF64<T>;
+    /// f64 only, the trial rate by the shift.
+    const CAPABILITIES: FitCapabilities = FitCapabilities {
+        differentiable: false,
+        generator_entry: false,
+    };
     fn law(&self) -> ForceLaw<f64> {
         self.map.law
-    }
-    fn differentiable(&self) -> bool {
-        false
     }
     fn lift_with<T: Real>(&self, drag: Option<Drag<T>>, eps: Option<T>) -> Result<OnF64<T>> {
         FitArm::lift_with(&self.map, drag, eps)
