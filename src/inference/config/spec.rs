@@ -1308,15 +1308,60 @@ impl FitSpec {
 
     /// Check the values together and resolve them into a plan; `src` names the spec.
     pub fn plan(self, src: &str) -> Result<FitPlan> {
-        let bad = |field: &str, value: String, why: &str| {
-            Err(Error::msg(format!(
-                "{src}: field `{field}` = {value}: {why}"
-            )))
-        };
+        let b = Bad(src);
+        let sys = self.checked_system(&b)?;
+        let data = self.data_plan(&b)?;
+        self.check_model(&b)?;
+        let (rate, adjoint) = self.rate_plan(&b)?;
+        self.check_arm(&b)?;
+        let (t_end, rule) = self.span_plan(&b, &sys)?;
+        let (starts, warnings) = self.starts_plan(&b)?;
+        self.check_landscape(&b)?;
+        self.check_audit(&b)?;
+        let direct = self.entry_kind() == EntryKind::Direct;
+        let entry = self.entry();
+        let arm = (!direct).then(|| self.model.arm.clone());
+        let physical = self.physical().map_err(|e| b.wrap(e))?;
+        let phase = self.phase_kind();
+        let (likelihood, free_noise) = self.noise_plan(&b, &sys, phase, &rate)?;
+        self.check_prior(&b, likelihood.is_some())?;
+        self.check_sampler(&b)?;
+        if physical.is_none()
+            && self.data.phase == Some(PhaseKind::Gw)
+            && self.data.source == DataSource::Truth
+        {
+            return b.at(
+                "data.phase",
+                "\"gw\"".into(),
+                "synthesised data in code units hold the orbital phase",
+            );
+        }
+        Ok(FitPlan {
+            spec: self,
+            sys,
+            t_end,
+            data,
+            rule,
+            entry,
+            arm,
+            rate,
+            adjoint,
+            starts,
+            warnings,
+            physical,
+            phase,
+            likelihood,
+            free_noise,
+        })
+    }
+
+    /// The system, the spec's name (a plain file stem: it names files inside `--out`) and
+    /// `system.frac`.
+    fn checked_system(&self, b: &Bad) -> Result<System> {
         let sys = match self.system() {
             Ok(s) => s,
             Err(e) => {
-                return bad(
+                return b.at(
                     "system",
                     format!("nu {}, r0 {:?}", self.system.nu, self.system.r0),
                     &e.to_string(),
@@ -1332,7 +1377,7 @@ impl FitSpec {
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
         {
-            return bad(
+            return b.at(
                 "name",
                 format!("{n:?}"),
                 "must be a plain file stem: 1-100 of A-Z a-z 0-9 - _ . , not starting with '.'",
@@ -1340,11 +1385,16 @@ impl FitSpec {
         }
         let f = self.system.frac;
         if !(f > 0.0 && f < 1.0) {
-            return bad("system.frac", f.to_string(), "must lie in (0, 1)");
+            return b.at("system.frac", f.to_string(), "must lie in (0, 1)");
         }
+        Ok(sys)
+    }
+
+    /// The `[data]` section: the source, the injection, the truth's tolerances, the sampling.
+    fn data_plan(&self, b: &Bad) -> Result<DataPlan> {
         let data = match (self.data.source, &self.data.file) {
             (DataSource::Truth, Some(f)) => {
-                return bad(
+                return b.at(
                     "data.file",
                     format!("{f:?}"),
                     "source = \"truth\" synthesises the data and would ignore the file: set source = \"file\" or remove file",
@@ -1357,7 +1407,7 @@ impl FitSpec {
             }),
             (DataSource::File, Some(f)) => DataPlan::File(f.clone()),
             (DataSource::File, None) => {
-                return bad(
+                return b.at(
                     "data.file",
                     "(missing)".into(),
                     "source = \"file\" needs a file",
@@ -1369,11 +1419,11 @@ impl FitSpec {
             ("data.beta", self.data.beta),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(name, v.to_string(), "must be finite and >= 0");
+                return b.at(name, v.to_string(), "must be finite and >= 0");
             }
         }
         if !self.data.p.is_finite() {
-            return bad("data.p", self.data.p.to_string(), "must be finite");
+            return b.at("data.p", self.data.p.to_string(), "must be finite");
         }
         let min_rtol = crate::integrators::dop853::MIN_RTOL;
         for (name, v) in [
@@ -1381,7 +1431,7 @@ impl FitSpec {
             ("model.direct_rtol", self.model.direct_rtol),
         ] {
             if !(v > min_rtol && v < 1e-3) {
-                return bad(
+                return b.at(
                     name,
                     format!("{v:e}"),
                     &format!("must lie in ({min_rtol:.2e}, 1e-3) (DOP853 in f64)"),
@@ -1389,33 +1439,37 @@ impl FitSpec {
             }
         }
         if !(self.data.dt_isco > 0.0 && self.data.dt_isco <= 4.0) {
-            return bad(
+            return b.at(
                 "data.dt_isco",
                 self.data.dt_isco.to_string(),
                 "must lie in (0, 4] (the phase must advance by less than pi per row)",
             );
         }
+        Ok(data)
+    }
+
+    /// The `[model]` section's rate family and sizes, and the free rates' `[fit]` tolerances.
+    fn check_model(&self, b: &Bad) -> Result<()> {
         let entry_kind = self.entry_kind();
         let entry_name = format!("{:?}", entry_kind.name());
         let free = self.model.rate != RateFamily::PowerLaw;
         let shift = entry_kind == EntryKind::Shift;
-        let direct = entry_kind == EntryKind::Direct;
         if free && !shift {
-            return bad(
+            return b.at(
                 "model.entry",
                 entry_name,
                 "a free rate is no force law: it enters by the secular shift (entry = \"shift\")",
             );
         }
         if !(2..=6).contains(&self.model.coefficients) {
-            return bad(
+            return b.at(
                 "model.coefficients",
                 self.model.coefficients.to_string(),
                 "must lie in 2 ..= 6",
             );
         }
         if !(1..=64).contains(&self.model.hidden) {
-            return bad(
+            return b.at(
                 "model.hidden",
                 self.model.hidden.to_string(),
                 "must lie in 1 ..= 64",
@@ -1424,21 +1478,21 @@ impl FitSpec {
         // the hidden layer's weights are drawn with this scale: past ~10 every tanh unit
         // saturates for every a in the span, and beyond f64's range the rate is not a number
         if !(self.model.init_scale >= 0.0 && self.model.init_scale <= MAX_INIT_SCALE) {
-            return bad(
+            return b.at(
                 "model.init_scale",
                 format!("{:e}", self.model.init_scale),
                 &format!("must lie in [0, {MAX_INIT_SCALE}]"),
             );
         }
         if !(self.fit.rate_tol >= 0.0 && self.fit.rate_tol.is_finite()) {
-            return bad(
+            return b.at(
                 "fit.rate_tol",
                 format!("{:e}", self.fit.rate_tol),
                 "must be finite and >= 0",
             );
         }
         if !(self.fit.lm_ftol >= 0.0 && self.fit.lm_ftol < 1.0) {
-            return bad(
+            return b.at(
                 "fit.lm_ftol",
                 format!("{:e}", self.fit.lm_ftol),
                 "must lie in [0, 1)",
@@ -1451,7 +1505,7 @@ impl FitSpec {
                 _ => false,
             };
             if !ok || self.model.scan.len() > 16 {
-                return bad(
+                return b.at(
                     "model.scan",
                     format!("{:?}", self.model.scan),
                     "a free rate's sizes: Chebyshev coefficients in 2 ..= 6 or MLP hidden units in 1 ..= 64, at most 16 of them",
@@ -1460,7 +1514,7 @@ impl FitSpec {
         }
         if let WeightPriorSpec::Scale(t) = self.model.weight_prior {
             if !(t >= 0.0 && t.is_finite()) {
-                return bad(
+                return b.at(
                     "model.weight_prior",
                     format!("{t:e}"),
                     "must be finite and >= 0 (0: no prior), or \"evidence\"",
@@ -1468,7 +1522,7 @@ impl FitSpec {
             }
         }
         if !(self.model.input_prior >= 0.0 && self.model.input_prior.is_finite()) {
-            return bad(
+            return b.at(
                 "model.input_prior",
                 format!("{:e}", self.model.input_prior),
                 "must be finite and >= 0 (0: no prior)",
@@ -1476,23 +1530,28 @@ impl FitSpec {
         }
         let [a0, a1] = self.model.a_span;
         if !(a0 > 0.0 && a1 > a0 && a1.is_finite()) {
-            return bad(
+            return b.at(
                 "model.a_span",
                 format!("[{a0}, {a1}]"),
                 "need 0 < a_min < a_max",
             );
         }
         if self.fit.gradient == GradientMode::Adjoint && !shift {
-            return bad(
+            return b.at(
                 "fit.gradient",
                 "\"adjoint\"".into(),
                 "the adjoint sweep needs entry = \"shift\"",
             );
         }
+        Ok(())
+    }
+
+    /// The rate model and its gradient: whether the adjoint sweep computes it.
+    fn rate_plan(&self, b: &Bad) -> Result<(Rate, bool)> {
         let rate = self.rate_model();
         let n_params = rate.n_params();
         if self.fit.gradient == GradientMode::Forward && n_params > MAX_FORWARD_PARAMS {
-            return bad(
+            return b.at(
                 "fit.gradient",
                 "\"forward\"".into(),
                 &format!("forward-mode AD takes at most {MAX_FORWARD_PARAMS} parameters; this rate has {n_params}: use \"adjoint\" or \"auto\""),
@@ -1504,17 +1563,24 @@ impl FitSpec {
             GradientMode::Auto => n_params > MAX_FORWARD_PARAMS,
         };
         if !(self.fit.param_bound > 0.0 && self.fit.param_bound.is_finite()) {
-            return bad(
+            return b.at(
                 "fit.param_bound",
                 self.fit.param_bound.to_string(),
                 "must be finite and > 0",
             );
         }
+        Ok((rate, adjoint))
+    }
+
+    /// The arm: a fit family of the registry, with what it takes (entry, optimisers).
+    fn check_arm(&self, b: &Bad) -> Result<()> {
+        let entry_kind = self.entry_kind();
+        let direct = entry_kind == EntryKind::Direct;
         let arm = self.model.arm.as_str();
         let method = &self.fit.method;
         let method_name = format!("{:?}", method.to_string());
         if !direct && !crate::maps::registry::is_fit_id(arm) {
-            return bad(
+            return b.at(
                 "model.arm",
                 format!("{:?}", self.model.arm),
                 &format!(
@@ -1525,17 +1591,23 @@ impl FitSpec {
         }
         let caps = self.arm_capabilities();
         if !caps.generator_entry && entry_kind == EntryKind::Generator {
-            return bad("model.entry", "\"generator\"".into(), &format!("{arm}'s map is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")"));
+            return b.at("model.entry", "\"generator\"".into(), &format!("{arm}'s map is trained on the vacuum: the trial rate enters by the shift (entry = \"shift\")"));
         }
         if !caps.differentiable && method.stages().iter().any(|m| *m != Optimiser::NelderMead) {
-            return bad(
+            return b.at(
                 "fit.method",
                 method_name,
                 &format!("{arm} has no AD derivatives: use \"nelder-mead\""),
             );
         }
+        Ok(())
+    }
+
+    /// The span and the window rule, with the bounds on rows and windows per evaluation.
+    fn span_plan(&self, b: &Bad, sys: &System) -> Result<(f64, WindowRule)> {
+        let f = self.system.frac;
         if !(sys.t_coal.is_finite() && sys.t_isco > 0.0) {
-            return bad(
+            return b.at(
                 "system.r0",
                 format!("{:e}", sys.r0),
                 "too large: the coalescence time or the ISCO period is not representable in f64",
@@ -1545,15 +1617,15 @@ impl FitSpec {
         let count = crate::error::large;
         let rows = t_end / (self.data.dt_isco * sys.t_isco);
         if !(rows <= MAX_ROWS) {
-            return bad(
+            return b.at(
                 "data.dt_isco",
                 format!("{:e}", self.data.dt_isco),
                 &format!("the span 0 .. {t_end:e} would be sampled at {} rows (limit {MAX_ROWS:.0e}); raise data.dt_isco or lower system.frac", count(rows)),
             );
         }
-        let rule = match WindowRule::parse(&self.model.window, &sys) {
+        let rule = match WindowRule::parse(&self.model.window, sys) {
             Err(e) => {
-                return bad(
+                return b.at(
                     "model.window",
                     format!("{:?}", self.model.window),
                     &e.to_string(),
@@ -1568,15 +1640,21 @@ impl FitSpec {
         };
         let n = t_end / h_min;
         if !(n <= MAX_WINDOWS) {
-            return bad(
+            return b.at(
                 "model.window",
                 format!("{:?}", self.model.window),
                 &format!("the span could take up to {} windows per model evaluation (limit {MAX_WINDOWS:.0e}); use a longer window", count(n)),
             );
         }
+        Ok((t_end, rule))
+    }
+
+    /// The fit's bounds and starts (those outside the bounds dropped, with a warning).
+    fn starts_plan(&self, b: &Bad) -> Result<(Vec<[f64; 2]>, Vec<String>)> {
+        let src = b.0;
         let [k0, k1] = self.fit.kappa_bounds;
         if !(k0 > 0.0 && k1 > k0 && k1.is_finite()) {
-            return bad(
+            return b.at(
                 "fit.kappa_bounds",
                 format!("[{k0}, {k1}]"),
                 "need 0 < lower < upper",
@@ -1584,7 +1662,7 @@ impl FitSpec {
         }
         let [p0, p1] = self.fit.p_bounds;
         if !(p1 > p0 && p0.is_finite() && p1.is_finite()) {
-            return bad(
+            return b.at(
                 "fit.p_bounds",
                 format!("[{p0}, {p1}]"),
                 "need lower < upper, finite",
@@ -1596,13 +1674,13 @@ impl FitSpec {
             .iter()
             .find(|s| !s.iter().all(|v| v.is_finite()))
         {
-            return bad("fit.starts", format!("{s:?}"), "every start must be finite");
+            return b.at("fit.starts", format!("{s:?}"), "every start must be finite");
         }
         if self.fit.starts.is_empty() {
-            return bad("fit.starts", "[]".into(), "need at least one start");
+            return b.at("fit.starts", "[]".into(), "need at least one start");
         }
         if self.fit.starts.len() > MAX_STARTS {
-            return bad(
+            return b.at(
                 "fit.starts",
                 format!("{} starts", self.fit.starts.len()),
                 &format!("at most {MAX_STARTS}: each start runs a whole optimiser"),
@@ -1610,7 +1688,7 @@ impl FitSpec {
         }
         let starts = self.starts_in_bounds();
         if starts.is_empty() {
-            return bad(
+            return b.at(
                 "fit.starts",
                 format!("{:?}", self.fit.starts),
                 "the bounds exclude every start",
@@ -1631,9 +1709,14 @@ impl FitSpec {
                 starts.len()
             ));
         }
+        Ok((starts, warnings))
+    }
+
+    /// The `[landscape]` section.
+    fn check_landscape(&self, b: &Bad) -> Result<()> {
         let [lk0, lk1] = self.landscape.kappa;
         if !(lk0 > 0.0 && lk1 > lk0 && lk1.is_finite()) {
-            return bad(
+            return b.at(
                 "landscape.kappa",
                 format!("[{lk0}, {lk1}]"),
                 "need 0 < lower < upper",
@@ -1641,7 +1724,7 @@ impl FitSpec {
         }
         let [lp0, lp1] = self.landscape.p;
         if !(lp1 > lp0 && lp0.is_finite() && lp1.is_finite()) {
-            return bad(
+            return b.at(
                 "landscape.p",
                 format!("[{lp0}, {lp1}]"),
                 "need lower < upper, finite",
@@ -1649,15 +1732,20 @@ impl FitSpec {
         }
         let [g0, g1] = self.landscape.grid;
         if !grid_ok(self.landscape.grid) {
-            return bad(
+            return b.at(
                 "landscape.grid",
                 format!("[{g0}, {g1}]"),
                 &format!("each size in {GRID_SIZES:?}"),
             );
         }
+        Ok(())
+    }
+
+    /// The `[audit]` section.
+    fn check_audit(&self, b: &Bad) -> Result<()> {
         let [pp0, pp1] = self.audit.p_physical;
         if !(pp0 < pp1 && pp0.is_finite() && pp1.is_finite()) {
-            return bad(
+            return b.at(
                 "audit.p_physical",
                 format!("[{pp0}, {pp1}]"),
                 "need lower < upper, finite",
@@ -1665,7 +1753,7 @@ impl FitSpec {
         }
         let finite_pos = |v: f64| v > 0.0 && v.is_finite();
         if !finite_pos(self.audit.ratio_max) || !finite_pos(self.audit.null_ratio) {
-            return bad(
+            return b.at(
                 "audit",
                 format!(
                     "ratio_max {}, null_ratio {}",
@@ -1675,7 +1763,7 @@ impl FitSpec {
             );
         }
         if !finite_pos(self.audit.floor_max_rad) {
-            return bad(
+            return b.at(
                 "audit.floor_max_rad",
                 self.audit.floor_max_rad.to_string(),
                 "must be finite and > 0",
@@ -1687,26 +1775,34 @@ impl FitSpec {
             ("audit.prior_pull_max", self.audit.prior_pull_max),
         ] {
             if !finite_pos(v) {
-                return bad(name, v.to_string(), "must be finite and > 0");
+                return b.at(name, v.to_string(), "must be finite and > 0");
             }
         }
         if !(self.audit.p_tol >= 0.0 && self.audit.p_tol < 1.0) {
-            return bad(
+            return b.at(
                 "audit.p_tol",
                 self.audit.p_tol.to_string(),
                 "must lie in [0, 1)",
             );
         }
-        let entry = self.entry();
-        let arm = (!direct).then(|| self.model.arm.clone());
-        let physical = match self.physical() {
-            Ok(p) => p,
-            Err(e) => return Err(Error::msg(format!("{src}: {e}"))),
-        };
-        let phase = self.phase_kind();
-        let mut likelihood = match self.likelihood_plan(&sys, phase) {
+        Ok(())
+    }
+
+    /// The noise: the likelihood plan (`[noise]`, free `[vacuum]` parameters), or a free
+    /// rate's known white noise; the likelihood mode's requirements of the rate and the arm.
+    fn noise_plan(
+        &self,
+        b: &Bad,
+        sys: &System,
+        phase: PhaseKind,
+        rate: &Rate,
+    ) -> Result<(Option<LikelihoodPlan>, Option<FreeNoise>)> {
+        let entry_kind = self.entry_kind();
+        let entry_name = format!("{:?}", entry_kind.name());
+        let direct = entry_kind == EntryKind::Direct;
+        let mut likelihood = match self.likelihood_plan(sys, phase) {
             Ok(l) => l,
-            Err(e) => return Err(Error::msg(format!("{src}: {e}"))),
+            Err(e) => return Err(b.wrap(e)),
         };
         // a free rate with a known white noise (vacuum fixed) is a weighted least-squares
         // fit: the noise is the residual scale of its weight prior and of its credible band
@@ -1739,11 +1835,16 @@ impl FitSpec {
                 None
             };
             if let Some((f, v, w)) = why {
-                return bad(f, v, w);
+                return b.at(f, v, w);
             }
         }
-        if self.prior.is_some() && likelihood.is_none() {
-            return bad(
+        Ok((likelihood, free_noise))
+    }
+
+    /// The `[prior]` section: only with the likelihood, each given prior's own values.
+    fn check_prior(&self, b: &Bad, likelihood: bool) -> Result<()> {
+        if self.prior.is_some() && !likelihood {
+            return b.at(
                 "prior",
                 "(given)".into(),
                 "priors are for sampling the likelihood: add [noise] (and [vacuum] free)",
@@ -1753,11 +1854,15 @@ impl FitSpec {
             // each given prior's own values (finite, ordered, with mass), before any work
             for (name, pr) in PriorSpec::NAMES.iter().zip(g.in_order()) {
                 if let Some(pr) = pr {
-                    pr.check(name)
-                        .map_err(|e| Error::msg(format!("{src}: {e}")))?;
+                    pr.check(name).map_err(|e| b.wrap(e))?;
                 }
             }
         }
+        Ok(())
+    }
+
+    /// The `[sampler]` section.
+    fn check_sampler(&self, b: &Bad) -> Result<()> {
         let sm = &self.sampler;
         if !(sm.tau_multiple.is_finite() && sm.tau_multiple > 0.0)
             || !(sm.ball.is_finite() && sm.ball > 0.0)
@@ -1767,7 +1872,7 @@ impl FitSpec {
             || sm.walkers > 100_000
             || (sm.walkers != 0 && sm.walkers < 4)
         {
-            return bad(
+            return b.at(
                 "sampler",
                 format!(
                     "walkers {}, max_steps {}, tau_multiple {}, ball {}, live {}",
@@ -1776,33 +1881,7 @@ impl FitSpec {
                 "need walkers 0 (auto) or 4 ..= 1e5, max_steps 1 ..= 1e7, tau_multiple > 0, ball > 0, live 10 ..= 1e5",
             );
         }
-        if physical.is_none()
-            && self.data.phase == Some(PhaseKind::Gw)
-            && self.data.source == DataSource::Truth
-        {
-            return bad(
-                "data.phase",
-                "\"gw\"".into(),
-                "synthesised data in code units hold the orbital phase",
-            );
-        }
-        Ok(FitPlan {
-            spec: self,
-            sys,
-            t_end,
-            data,
-            rule,
-            entry,
-            arm,
-            rate,
-            adjoint,
-            starts,
-            warnings,
-            physical,
-            phase,
-            likelihood,
-            free_noise,
-        })
+        Ok(())
     }
 
     /// The likelihood plan (`None`: no `[noise]` and no free vacuum parameter), converted to
@@ -1952,6 +2031,23 @@ pub struct CampaignSpec {
     /// `fast` (default) or `full`.
     #[serde(default)]
     pub mode: Option<Mode>,
+}
+
+/// The spec file's name in error messages: `FILE: field `F` = V: why`.
+struct Bad<'a>(&'a str);
+
+impl Bad<'_> {
+    /// The error of field `field` holding `value`.
+    fn at<T>(&self, field: &str, value: String, why: &str) -> Result<T> {
+        Err(Error::msg(format!(
+            "{}: field `{field}` = {value}: {why}",
+            self.0
+        )))
+    }
+    /// An error found by a helper, prefixed with the file.
+    fn wrap(&self, e: impl std::fmt::Display) -> Error {
+        Error::msg(format!("{}: {e}", self.0))
+    }
 }
 
 #[cfg(test)]
