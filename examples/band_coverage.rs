@@ -7,7 +7,7 @@
 //! fits/free-rate.toml, 20, 1e-2).
 use sinfonia::inference::analysis::instrument::fit_and_audit;
 use sinfonia::inference::analysis::prepare::prepare;
-use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::config::plan::FitPlan;
 
 fn main() -> sinfonia::error::Result<()> {
     let args: Vec<String> = std::env::args().collect();

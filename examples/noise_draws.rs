@@ -15,7 +15,7 @@
 
 use rayon::prelude::*;
 use sinfonia::inference::analysis::noisy::{base_and_bounds, free_params};
-use sinfonia::inference::config::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use sinfonia::inference::config::plan::{FitPlan, LikelihoodPlan, SigmaPlan};
 use sinfonia::inference::data::history::PhaseHistory;
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::solve::joint::{self, JointFit};

@@ -3,7 +3,7 @@
 //! command line's refusals. Runs in seconds in release.
 
 use sinfonia::inference::analysis::forecast::{forecast, lr_threshold, ZS};
-use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::config::plan::FitPlan;
 use std::path::Path;
 use std::process::Command;
 

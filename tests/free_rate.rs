@@ -3,7 +3,8 @@
 //! on a short span, and the shipped free-rate specs.
 
 use sinfonia::inference::analysis::prepare::{data_fn, sample};
-use sinfonia::inference::config::spec::{EntryKind, FitPlan};
+use sinfonia::inference::config::plan::FitPlan;
+use sinfonia::inference::config::schema::EntryKind;
 use sinfonia::inference::data::history::PhaseHistory;
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
 use sinfonia::inference::model::rates::{Chebyshev, LogSpan, Mlp, PowerLaw, Rate};

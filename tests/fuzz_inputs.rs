@@ -20,7 +20,7 @@ mod common;
 
 use proptest::prelude::*;
 use sinfonia::bench::registry::{self, Arm, DEFAULT_BENCH};
-use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::data::history::{to_csv_string, PhaseHistory};
 use sinfonia::physics::system::System;
 use std::panic::{catch_unwind, AssertUnwindSafe};

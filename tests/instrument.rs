@@ -4,7 +4,7 @@
 
 use sinfonia::inference::analysis::instrument::{fit_and_audit, FitReport};
 use sinfonia::inference::analysis::prepare::prepare;
-use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::model::rates::PAPER_KAPPA;
 use std::path::Path;
 

@@ -6,7 +6,8 @@
 use sinfonia::inference::analysis::instrument::{fit_and_audit, FitReport};
 use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::analysis::verdict::{decide_noise, NoiseVerdictInputs};
-use sinfonia::inference::config::spec::{AuditSpec, FitPlan};
+use sinfonia::inference::config::plan::FitPlan;
+use sinfonia::inference::config::schema::AuditSpec;
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::model::rates::Rate;

@@ -1,7 +1,7 @@
 //! `sinfonia sample` end to end on a short span (tests/fixtures/sample-short.toml: 300
 //! ensemble steps, a few seconds), its refusals, and the priors' spec checks.
 
-use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::config::plan::FitPlan;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -5,7 +5,8 @@
 use sinfonia::inference::analysis::instrument::{fit_and_audit, landscape};
 use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::analysis::verdict::{decide, physical_range, NoiseFloor, VerdictInputs};
-use sinfonia::inference::config::spec::{AuditSpec, FitPlan};
+use sinfonia::inference::config::plan::FitPlan;
+use sinfonia::inference::config::schema::AuditSpec;
 use std::path::Path;
 
 fn spec_text(name: &str) -> String {

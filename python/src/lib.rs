@@ -24,7 +24,7 @@ use sinfonia::cli::simulate::{PhaseArg, SimulateArgs, Units};
 use sinfonia::error::Error;
 use sinfonia::inference::analysis::noisy;
 use sinfonia::inference::analysis::prepare::Prepared;
-use sinfonia::inference::config::spec::FitPlan;
+use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::model::forward::Forward;
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::sampling::posterior::JointTarget;

@@ -12,7 +12,8 @@ use crate::inference::analysis::campaign::{
     self as camp, draw, injection_plan, injection_seed, shard_arg, sub_seed, InjectionResult,
     Manifest, Merged, Shard, FORMAT, PARAMS, STREAM_NOISE, STREAM_SAMPLER,
 };
-use crate::inference::config::spec::{FitPlan, Mode, SigmaPlan};
+use crate::inference::config::plan::{FitPlan, SigmaPlan};
+use crate::inference::config::schema::Mode;
 use crate::outln;
 use crate::output::{atomic_write, blob::fnv1a, check_writable};
 use clap::Subcommand;

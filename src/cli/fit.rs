@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use crate::inference::analysis::instrument::{self, FitReport};
 use crate::inference::analysis::noisy::LikelihoodReport;
 use crate::inference::analysis::prepare::{data_fn, Prepared};
-use crate::inference::config::spec::FitPlan;
+use crate::inference::config::plan::FitPlan;
 use crate::inference::model::forward::continued_residuals;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::rates::{RateModel, PAPER_KAPPA};

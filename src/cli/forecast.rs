@@ -6,7 +6,7 @@ use crate::cli::fit::{spec_dir, spinner, write_json};
 use crate::cli::plot::{self, Series};
 use crate::error::{Error, Result};
 use crate::inference::analysis::forecast::{self, Forecast, ZS};
-use crate::inference::config::spec::FitPlan;
+use crate::inference::config::plan::FitPlan;
 use crate::outln;
 use crate::output::refuse_overwrite_inputs;
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 use crate::cli::fit::{dephasing_plots, fit_with_progress, prepare, summary, write_json};
 use crate::cli::landscape::{self, grid_arg};
 use crate::error::{Error, Result};
-use crate::inference::config::spec::FitPlan;
+use crate::inference::config::plan::FitPlan;
 use crate::output::StagedDir;
 use crate::{out, outln};
 use std::path::{Path, PathBuf};

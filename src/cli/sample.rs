@@ -7,7 +7,7 @@ use crate::cli::fit::{check_data_file, guard_outputs, prepare, spec_dir, spinner
 use crate::cli::plot;
 use crate::error::{Error, Result};
 use crate::inference::analysis::sample::{sample, SampleRun, SamplerKind};
-use crate::inference::config::spec::FitPlan;
+use crate::inference::config::plan::FitPlan;
 use crate::inference::model::priors::Prior;
 use crate::inference::report::bilby::{self, ResultMeta};
 use crate::output::{atomic_write, StagedDir};

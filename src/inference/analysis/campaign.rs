@@ -20,7 +20,8 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::noisy;
 use crate::inference::analysis::prepare::Prepared;
-use crate::inference::config::spec::{DataPlan, FitPlan, Injection, Mode, SigmaPlan};
+use crate::inference::config::plan::{DataPlan, FitPlan, Injection, SigmaPlan};
+use crate::inference::config::schema::Mode;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::solve::joint;

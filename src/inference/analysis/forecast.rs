@@ -29,7 +29,7 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::noisy::{joint_model, samples};
 use crate::inference::analysis::prepare::{self, sample, Prepared};
-use crate::inference::config::spec::{DataPlan, FitPlan, Injection, LikelihoodPlan, SigmaPlan};
+use crate::inference::config::plan::{DataPlan, FitPlan, Injection, LikelihoodPlan, SigmaPlan};
 use crate::inference::model::forward::law_with;
 use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::model::rates::PAPER_KAPPA;

@@ -6,7 +6,8 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::prepare::{data_fn, sample, Prepared};
 use crate::inference::analysis::verdict::{decide, physical_range, NoiseFloor, VerdictInputs};
-use crate::inference::config::spec::{FitOptions, FitPlan, Injection};
+use crate::inference::config::plan::{FitPlan, Injection};
+use crate::inference::config::schema::FitOptions;
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::forward::MAX_FORWARD_PARAMS;
 use crate::inference::model::forward::{law_with, DataFn, Entry, Forward};
@@ -859,7 +860,7 @@ fn floor_at(plan: &FitPlan, prep: &Prepared, fit: &Fitted) -> Result<f64> {
 fn noisy_report(
     plan: &FitPlan,
     prep: &Prepared,
-    lp: &crate::inference::config::spec::LikelihoodPlan,
+    lp: &crate::inference::config::plan::LikelihoodPlan,
     floors: (f64, f64),
     progress: &dyn Fn(&str),
     t0: Instant,
@@ -1056,7 +1057,7 @@ fn evidence_refits(
     found: &mut Optimised,
     progress: &dyn Fn(&str),
 ) -> Result<Option<EvidenceReport>> {
-    if plan.spec.model.weight_prior != crate::inference::config::spec::WeightPriorSpec::Evidence {
+    if plan.spec.model.weight_prior != crate::inference::config::schema::WeightPriorSpec::Evidence {
         return Ok(None);
     }
     let groups = obj.fwd.rate.prior_groups();

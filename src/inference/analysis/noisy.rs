@@ -11,7 +11,7 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::analysis::verdict::{decide_noise, physical_range, NoiseVerdictInputs};
-use crate::inference::config::spec::{FitPlan, LikelihoodPlan, SigmaPlan};
+use crate::inference::config::plan::{FitPlan, LikelihoodPlan, SigmaPlan};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::likelihood::{Joint, Param, Samples};
 use crate::inference::solve::joint::{self, JointFit};

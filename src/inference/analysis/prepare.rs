@@ -3,7 +3,7 @@
 //! model, and the data checks against the spec's system.
 
 use crate::error::{Error, Result};
-use crate::inference::config::spec::{DataPlan, FitPlan, Injection, SigmaPlan};
+use crate::inference::config::plan::{DataPlan, FitPlan, Injection, SigmaPlan};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::forward::{law_with, Forward};
 use crate::integrators::truth::Truth;

@@ -11,7 +11,7 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::noisy::{self, NoisyOutcome};
 use crate::inference::analysis::prepare::Prepared;
-use crate::inference::config::spec::FitPlan;
+use crate::inference::config::plan::FitPlan;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::ensemble::{gaussian_ball, run_ensemble, EnsembleOptions};

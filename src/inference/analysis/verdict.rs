@@ -3,7 +3,7 @@
 //! fits ([`decide_noise`]: convergence, the likelihood ratio's significance, chi^2/dof, the
 //! physical range), with the physical range ([`physical_range`]) shared by both.
 
-use crate::inference::config::spec::AuditSpec;
+use crate::inference::config::schema::AuditSpec;
 
 /// What the verdict is decided from (all RMS in rad).
 #[derive(Clone, Debug, Default)]

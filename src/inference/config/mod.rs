@@ -1,4 +1,7 @@
-//! Configuration: the fit spec (TOML), parsed once into typed values and resolved into the
-//! plan the workflows run ([`spec`]).
+//! Configuration: the fit spec (TOML) parsed once into typed values ([`schema`]), read and
+//! checked section by section with errors that name the file, line and key ([`spec`]), and
+//! resolved into the plan the workflows run ([`plan`]).
 
+pub mod plan;
+pub mod schema;
 pub mod spec;

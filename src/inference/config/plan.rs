@@ -1,0 +1,266 @@
+//! The resolved plan of a fit spec: every choice typed, every value checked, in code units
+//! ([`FitPlan`]); what the workflows run. No string is matched after parsing.
+
+use crate::error::{Error, Result};
+use crate::inference::config::schema::*;
+use crate::inference::model::forward::Entry;
+use crate::inference::model::priors::Prior;
+use crate::inference::model::rates::{PowerLaw, Rate};
+use crate::maps::chain::WindowRule;
+use crate::physics::system::System;
+use crate::physics::units::{PhaseKind, Physical};
+use serde::Serialize;
+use std::path::Path;
+
+/// Largest fit-spec file read.
+const MAX_SPEC_BYTES: u64 = 1 << 20;
+/// Sizes a landscape grid may take along each axis.
+pub const GRID_SIZES: std::ops::RangeInclusive<usize> = 2..=400;
+
+/// Whether a landscape grid `[n_kappa, n_p]` is within [`GRID_SIZES`].
+pub fn grid_ok(grid: [usize; 2]) -> bool {
+    grid.iter().all(|n| GRID_SIZES.contains(n))
+}
+
+/// The injected force of synthesised data.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Injection {
+    pub kappa: f64,
+    pub p: f64,
+    pub beta: f64,
+}
+
+/// Where the phase history comes from, resolved.
+#[derive(Clone, Debug)]
+pub enum DataPlan {
+    /// Synthesised by the DOP853 truth with this force.
+    Truth(Injection),
+    /// A CSV file, relative to the spec's directory.
+    File(String),
+}
+
+/// A validated spec with every choice resolved into the type that runs it.
+#[derive(Clone, Debug)]
+pub struct FitPlan {
+    /// The spec as written (its numbers: tolerances, iterations, bounds, audit, landscape).
+    pub spec: FitSpec,
+    pub sys: System,
+    /// End of the span (`system.frac` t_coal).
+    pub t_end: f64,
+    pub data: DataPlan,
+    pub rule: WindowRule,
+    pub entry: Entry,
+    /// The vacuum arm's id (`None`: the direct DOP853 model, which has no map).
+    pub arm: Option<String>,
+    pub rate: Rate,
+    /// Gradients by the adjoint sweep (otherwise forward-mode AD).
+    pub adjoint: bool,
+    /// The starts `[kappa, p]` within the bounds (at least one).
+    pub starts: Vec<[f64; 2]>,
+    /// What the plan dropped or will ignore (e.g. starts outside the bounds): for stderr.
+    pub warnings: Vec<String>,
+    /// The binary in physical units (`system.units = "physical"`).
+    pub physical: Option<Physical>,
+    /// The history's phase (orbital or GW).
+    pub phase: PhaseKind,
+    /// The likelihood mode (`[noise]` or free vacuum parameters), resolved.
+    pub likelihood: Option<LikelihoodPlan>,
+    /// A free rate's known white noise (`[noise]` with a sigma, the vacuum fixed).
+    pub free_noise: Option<FreeNoise>,
+}
+
+/// Known white noise on a free-rate fit's data: seeded draws added to synthesised data; the
+/// residual scale of the weight prior and of the credible band.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FreeNoise {
+    /// Per-sample sigma, rad of orbital phase.
+    pub sigma: f64,
+    pub seed: u64,
+}
+
+/// How the per-sample sigma is known, in rad of orbital phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SigmaPlan {
+    Known(f64),
+    Column,
+    Fitted,
+}
+
+/// One vacuum parameter of the likelihood fit: its value (fixed) or start (free) and bounds,
+/// in code units and orbital phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VacuumParam {
+    pub free: bool,
+    pub value: f64,
+    pub bounds: [f64; 2],
+    /// The Gaussian prior's 1-sigma width (internal form: rad for phi0, relative for the
+    /// others), centred on `value`.
+    pub prior: Option<f64>,
+}
+
+/// The likelihood mode: the noise model and the vacuum's nuisance parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LikelihoodPlan {
+    pub sigma: SigmaPlan,
+    /// Seed of the noise added to synthesised data.
+    pub seed: u64,
+    /// Whether the spec has a `[noise]` table (otherwise sigma is fitted).
+    pub noisy: bool,
+    pub phi0: VacuumParam,
+    pub time_scale: VacuumParam,
+    pub eps: VacuumParam,
+}
+
+impl LikelihoodPlan {
+    /// Whether any vacuum parameter is free.
+    pub fn vacuum_free(&self) -> bool {
+        self.phi0.free || self.time_scale.free || self.eps.free
+    }
+}
+
+impl FitPlan {
+    /// Read, validate and resolve a spec file.
+    pub fn read(path: &Path) -> Result<Self> {
+        // a spec is a page of TOML: refuse a huge file before parsing it
+        if let Ok(m) = std::fs::metadata(path) {
+            if m.len() > MAX_SPEC_BYTES {
+                return Err(Error::msg(format!(
+                    "{}: a fit spec of {} bytes (limit {MAX_SPEC_BYTES}): not a fit spec?",
+                    path.display(),
+                    m.len()
+                )));
+            }
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parse, validate and resolve spec text; `source` names it in messages.
+    pub fn parse(text: &str, source: &str) -> Result<Self> {
+        FitSpec::parse(text, source)?.plan(source)
+    }
+
+    /// The data file the plan reads, resolved against the spec's directory (none for
+    /// synthesised data).
+    pub fn data_file(&self, spec_dir: &Path) -> Option<std::path::PathBuf> {
+        match &self.data {
+            DataPlan::File(f) => Some(spec_dir.join(f)),
+            DataPlan::Truth(_) => None,
+        }
+    }
+
+    /// The spec's name (used for output files).
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    /// The optimisers.
+    pub fn method(&self) -> &Method {
+        &self.spec.fit.method
+    }
+
+    /// The forward model's name in reports: the arm id, or `dop853` for the direct model.
+    pub fn arm_label(&self) -> &str {
+        self.arm.as_deref().unwrap_or("dop853")
+    }
+
+    /// The priors of the sampled parameters, in the joint model's order (kappa, p, phi0,
+    /// time_scale, eps; natural units, phi0 in orbital rad); `None` for a parameter that is
+    /// not sampled (a fixed vacuum parameter, or a prior `dist = "fixed"`, whose value then
+    /// replaces the plan's). Defaults: kappa log-uniform and p uniform over the fit's
+    /// bounds; a free vacuum parameter normal about its value with its `[vacuum.prior]`
+    /// width where given (truncated to its bounds), else uniform over its bounds.
+    pub fn priors(&self) -> Result<[Option<Prior>; 5]> {
+        let Some(lp) = &self.likelihood else {
+            return Err(Error::msg(format!(
+                "{}: sampling needs the likelihood mode: add [noise] with a known sigma (and [vacuum] free = [...])",
+                self.name()
+            )));
+        };
+        if lp.sigma == SigmaPlan::Fitted {
+            return Err(Error::msg(format!(
+                "{}: sampling needs a known sigma: [noise] sigma = a number or \"column\"",
+                self.name()
+            )));
+        }
+        let per = self.phase.per_orbital();
+        let given = self.spec.prior.unwrap_or_default();
+        let fit = &self.spec.fit;
+        let vac = |v: &VacuumParam, rel: bool| -> Option<Prior> {
+            v.free.then(|| match v.prior {
+                Some(w) => Prior::Normal {
+                    mean: v.value,
+                    sigma: if rel { w * v.value } else { w },
+                    min: Some(v.bounds[0]),
+                    max: Some(v.bounds[1]),
+                },
+                None => Prior::Uniform {
+                    min: v.bounds[0],
+                    max: v.bounds[1],
+                },
+            })
+        };
+        let defaults = [
+            Some(Prior::LogUniform {
+                min: fit.kappa_bounds[0],
+                max: fit.kappa_bounds[1],
+            }),
+            Some(Prior::Uniform {
+                min: fit.p_bounds[0],
+                max: fit.p_bounds[1],
+            }),
+            vac(&lp.phi0, false),
+            vac(&lp.time_scale, true),
+            vac(&lp.eps, true),
+        ];
+        let mut out = defaults;
+        let frees = [true, true, lp.phi0.free, lp.time_scale.free, lp.eps.free];
+        // each prior's own values were checked with the spec ([`FitSpec::plan`])
+        for (k, g) in given.in_order().into_iter().enumerate() {
+            let Some(mut pr) = g else { continue };
+            if !frees[k] {
+                return Err(Error::msg(format!(
+                    "field `prior.{}`: the parameter is fixed: free it in vacuum.free",
+                    PriorSpec::NAMES[k]
+                )));
+            }
+            if k == 2 {
+                pr = pr.scaled(1.0 / per);
+            }
+            out[k] = if pr.fixed().is_some() { None } else { Some(pr) };
+        }
+        Ok(out)
+    }
+
+    /// The fixed values that `dist = "fixed"` priors set (name order as [`Self::priors`]).
+    pub fn fixed_by_prior(&self) -> [Option<f64>; 5] {
+        let g = self.spec.prior.unwrap_or_default();
+        let per = self.phase.per_orbital();
+        let mut out = g.in_order().map(|p| p.and_then(|p| p.fixed()));
+        out[2] = out[2].map(|v| v / per);
+        out
+    }
+
+    /// The start `[kappa, p]` whose power law is the line `ln(-Edot) = c0 + c1 x` on the
+    /// rate's span (the inverse of [`LogSpan::line`]).
+    pub fn start_of_line(&self, c0: f64, c1: f64) -> [f64; 2] {
+        let (l0, l1) = (
+            self.spec.model.a_span[0].ln(),
+            self.spec.model.a_span[1].ln(),
+        );
+        let (m, h) = (0.5 * (l0 + l1), 0.5 * (l1 - l0));
+        let p1 = -c1 / h;
+        [(c0 + p1 * m).exp(), p1 - 1.0]
+    }
+
+    /// The start parameters of the plan's rate from a start `[kappa, p]`.
+    pub fn start_theta(&self, start: [f64; 2]) -> Vec<f64> {
+        let [kappa, p] = start;
+        match self.rate {
+            Rate::PowerLaw => PowerLaw::theta(kappa, p).to_vec(),
+            Rate::Chebyshev(m) => m.from_power_law(kappa, p),
+            Rate::Mlp(m) => m.init(kappa, p, self.spec.model.seed, self.spec.model.init_scale),
+        }
+    }
+}
