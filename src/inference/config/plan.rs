@@ -12,8 +12,6 @@ use crate::physics::units::{PhaseKind, Physical};
 use serde::Serialize;
 use std::path::Path;
 
-/// Largest fit-spec file read.
-const MAX_SPEC_BYTES: u64 = 1 << 20;
 /// Sizes a landscape grid may take along each axis.
 pub const GRID_SIZES: std::ops::RangeInclusive<usize> = 2..=400;
 
@@ -119,28 +117,6 @@ impl LikelihoodPlan {
 }
 
 impl FitPlan {
-    /// Read, validate and resolve a spec file.
-    pub fn read(path: &Path) -> Result<Self> {
-        // a spec is a page of TOML: refuse a huge file before parsing it
-        if let Ok(m) = std::fs::metadata(path) {
-            if m.len() > MAX_SPEC_BYTES {
-                return Err(Error::msg(format!(
-                    "{}: a fit spec of {} bytes (limit {MAX_SPEC_BYTES}): not a fit spec?",
-                    path.display(),
-                    m.len()
-                )));
-            }
-        }
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
-        Self::parse(&text, &path.display().to_string())
-    }
-
-    /// Parse, validate and resolve spec text; `source` names it in messages.
-    pub fn parse(text: &str, source: &str) -> Result<Self> {
-        FitSpec::parse(text, source)?.plan(source)
-    }
-
     /// The data file the plan reads, resolved against the spec's directory (none for
     /// synthesised data).
     pub fn data_file(&self, spec_dir: &Path) -> Option<std::path::PathBuf> {

@@ -1,7 +1,7 @@
 //! The fit spec's schema (TOML): one typed section per table, unknown keys rejected, every
 //! choice deserialised into its enum, and the domain defaults of every key. Values are
-//! checked together, and resolved into a [`FitPlan`](crate::inference::config::plan::FitPlan),
-//! by [`FitSpec::plan`](crate::inference::config::spec).
+//! checked together, and resolved into the plan the workflows run, by `FitSpec::plan` in the
+//! `spec` module beside this one.
 
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;

@@ -11,7 +11,10 @@ use crate::inference::solve::optimise::Optimiser;
 use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
 use crate::physics::units::{PhaseKind, Physical};
+use std::path::Path;
 
+/// Largest fit-spec file read.
+const MAX_SPEC_BYTES: u64 = 1 << 20;
 /// Most samples of a synthesised history.
 const MAX_ROWS: f64 = 5e7;
 /// Largest MLP initial weight scale (see the check in [`FitSpec::plan`]).
@@ -912,6 +915,31 @@ impl FitSpec {
                 prior: pr.eps,
             },
         }))
+    }
+}
+
+/// Reading a spec file (the entry points: parse, validate, resolve).
+impl FitPlan {
+    /// Read, validate and resolve a spec file.
+    pub fn read(path: &Path) -> Result<Self> {
+        // a spec is a page of TOML: refuse a huge file before parsing it
+        if let Ok(m) = std::fs::metadata(path) {
+            if m.len() > MAX_SPEC_BYTES {
+                return Err(Error::msg(format!(
+                    "{}: a fit spec of {} bytes (limit {MAX_SPEC_BYTES}): not a fit spec?",
+                    path.display(),
+                    m.len()
+                )));
+            }
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", path.display())))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parse, validate and resolve spec text; `source` names it in messages.
+    pub fn parse(text: &str, source: &str) -> Result<Self> {
+        FitSpec::parse(text, source)?.plan(source)
     }
 }
 
