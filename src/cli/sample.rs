@@ -6,10 +6,11 @@
 use crate::cli::fit::{check_data_file, guard_outputs, prepare, spec_dir, spinner, write_json};
 use crate::cli::plot;
 use crate::error::{Error, Result};
-use crate::inference::analysis::sample::{sample, SampleRun, SamplerKind};
+use crate::inference::analysis::sample::{sample, SampleRun};
 use crate::inference::config::plan::FitPlan;
 use crate::inference::model::priors::Prior;
 use crate::inference::report::bilby::{self, ResultMeta};
+use crate::inference::sampling::SamplerKind;
 use crate::output::{atomic_write, StagedDir};
 use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -78,10 +79,7 @@ fn summary(r: &SampleRun) -> String {
     let mut s = format!(
         "{}: {} posterior, {} samples (fit {:.1} s, sampling {:.1} s); joint fit verdict: {}\n",
         rep.spec,
-        match rep.sampler {
-            SamplerKind::Ensemble => "ensemble",
-            SamplerKind::Nested => "nested",
-        },
+        rep.sampler.name(),
         rep.samples,
         rep.fit_wall_s,
         rep.sample_wall_s,
@@ -106,39 +104,7 @@ fn summary(r: &SampleRun) -> String {
         ));
     }
     s.push_str("  (a Gaussian posterior matching the Fisher matrix has 90% half / Fisher = 1.645; phi0 in orbital rad)\n");
-    if let Some(e) = &rep.ensemble {
-        let tau: Vec<String> = e.tau.iter().map(|(k, v)| format!("{k} {v:.1}")).collect();
-        let ess: Vec<String> = e.ess.iter().map(|(k, v)| format!("{k} {v:.0}")).collect();
-        s.push_str(&format!(
-            "  ensemble: {} walkers x {} steps (burn-in {}), acceptance {:.3}, {} evaluations\n    tau [steps]: {}\n    chain = {:.1} tau ({}: target {} tau); ESS: {}\n",
-            e.walkers,
-            e.steps,
-            e.burn,
-            e.acceptance,
-            e.evaluations,
-            tau.join(", "),
-            e.chain_in_tau,
-            if e.converged { "converged" } else { "NOT converged" },
-            e.tau_multiple_target,
-            ess.join(", ")
-        ));
-    }
-    if let Some(n) = &rep.nested {
-        s.push_str(&format!(
-            "  nested ({} live): ln Z(drag) = {:.3} +- {:.3} (H = {:.1} nats, {} evaluations{}); ln Z(vacuum) = {:.3} +- {:.3}{}\n  ln Bayes factor (drag vs vacuum, nested) = {:.3} +- {:.3}\n",
-            n.live_points,
-            n.ln_z,
-            n.ln_z_err,
-            n.information,
-            n.evaluations,
-            if n.converged { "" } else { ", NOT converged" },
-            n.vacuum_ln_z,
-            n.vacuum_ln_z_err,
-            if n.vacuum_converged { "" } else { " (NOT converged)" },
-            n.ln_bayes_factor,
-            n.ln_bayes_factor_err
-        ));
-    }
+    s.push_str(&rep.diagnostics.to_string());
     match (
         &rep.laplace,
         &rep.vacuum_laplace,
@@ -226,13 +192,7 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     let r = r?;
     // the files, staged: the directory appears whole or not at all
     let staged = StagedDir::new(&a.out)?;
-    let mut meta = ResultMeta::new(
-        &name,
-        match a.sampler {
-            SamplerKind::Ensemble => "sinfonia-ensemble",
-            SamplerKind::Nested => "sinfonia-nested",
-        },
-    );
+    let mut meta = ResultMeta::new(&name, a.sampler.bilby_name());
     meta.outdir = a.out.display().to_string();
     if let Some((z, e)) = r.ln_evidence {
         meta.log_evidence = Some(z);

@@ -24,6 +24,7 @@ use crate::inference::config::plan::{DataPlan, FitPlan, Injection, SigmaPlan};
 use crate::inference::config::schema::Mode;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
+use crate::inference::sampling::SamplerKind;
 use crate::inference::solve::joint;
 use crate::inference::stats::pp::{
     binomial_band, fisher_combined, ks_pvalue, ks_statistic, pp_curve, pp_grid, rank_level,
@@ -493,23 +494,22 @@ pub fn recover_fast(
     })
 }
 
-/// Full mode: the ensemble sampler of `sinfonia sample` (seeded by the injection's sampler
-/// stream); the level the truth's rank among the equal-weight samples.
+/// Full mode: a sampler of `sinfonia sample` (`[campaign] sampler`, default the ensemble;
+/// seeded by the injection's sampler stream); the level the truth's rank among the
+/// equal-weight samples.
 pub fn recover_full(
     plan: &FitPlan,
     prep: &Prepared,
     truth: &[f64],
     sampler_seed: u64,
 ) -> Result<Recovery> {
-    use crate::inference::analysis::sample::{sample, SamplerKind};
-    let r = sample(
-        plan,
-        prep,
-        SamplerKind::Ensemble,
-        Some(sampler_seed),
-        &|_| {},
-        None,
-    )?;
+    use crate::inference::analysis::sample::sample;
+    let kind = plan
+        .spec
+        .campaign
+        .and_then(|c| c.sampler)
+        .unwrap_or(SamplerKind::Ensemble);
+    let r = sample(plan, prep, kind, Some(sampler_seed), &|_| {}, None)?;
     let post = &r.posterior;
     let mut estimate = Vec::new();
     let mut sd = Vec::new();
@@ -528,7 +528,7 @@ pub fn recover_full(
         sd.push(std_dev(&ic));
         level.push(rank_level(&col, truth[k]));
     }
-    let converged = r.report.ensemble.as_ref().is_none_or(|e| e.converged);
+    let converged = r.report.converged;
     Ok(Recovery {
         estimate,
         sd_internal: sd,

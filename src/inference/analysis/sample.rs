@@ -14,25 +14,13 @@ use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::FitPlan;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
-use crate::inference::sampling::ensemble::{gaussian_ball, run_ensemble, EnsembleOptions};
-use crate::inference::sampling::nested::{run_nested, NestedOptions};
 use crate::inference::sampling::posterior::{laplace, JointTarget, Laplace};
-use crate::inference::sampling::{Posterior, Target};
+use crate::inference::sampling::{self, Diagnostics, Posterior, Problem, SamplerKind, Settings};
 use crate::inference::solve::joint::JointFit;
 use crate::inference::stats::pp::quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
-
-/// Which sampler.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SamplerKind {
-    /// Goodman & Weare's affine-invariant ensemble (emcee's stretch move).
-    Ensemble,
-    /// Skilling's nested sampling (evidence and posterior).
-    Nested,
-}
 
 /// One parameter's posterior summary (natural units; phi0 in orbital rad).
 #[derive(Clone, Debug, Serialize)]
@@ -52,39 +40,6 @@ pub struct ParamSummary {
     pub prior: Prior,
 }
 
-/// The ensemble run's diagnostics.
-#[derive(Clone, Debug, Serialize)]
-pub struct EnsembleSummary {
-    pub walkers: usize,
-    pub steps: usize,
-    pub burn: usize,
-    pub tau: BTreeMap<String, f64>,
-    pub chain_in_tau: f64,
-    pub tau_multiple_target: f64,
-    pub converged: bool,
-    pub ess: BTreeMap<String, f64>,
-    pub acceptance: f64,
-    pub evaluations: usize,
-}
-
-/// Nested sampling of both models.
-#[derive(Clone, Debug, Serialize)]
-pub struct NestedSummary {
-    pub live_points: usize,
-    pub ln_z: f64,
-    pub ln_z_err: f64,
-    pub information: f64,
-    pub iterations: usize,
-    pub evaluations: usize,
-    pub converged: bool,
-    pub vacuum_ln_z: f64,
-    pub vacuum_ln_z_err: f64,
-    pub vacuum_evaluations: usize,
-    pub vacuum_converged: bool,
-    pub ln_bayes_factor: f64,
-    pub ln_bayes_factor_err: f64,
-}
-
 /// What `sinfonia sample` reports.
 #[derive(Clone, Debug, Serialize)]
 pub struct SampleReport {
@@ -97,8 +52,11 @@ pub struct SampleReport {
     pub vacuum_laplace: Option<Laplace>,
     /// `ln Z(drag) - ln Z(vacuum)` by Laplace.
     pub ln_bayes_factor_laplace: Option<f64>,
-    pub ensemble: Option<EnsembleSummary>,
-    pub nested: Option<NestedSummary>,
+    /// Whether the sampler's diagnostics passed.
+    pub converged: bool,
+    /// The sampler's diagnostics, under its name (`"ensemble": {...}`).
+    #[serde(flatten)]
+    pub diagnostics: Diagnostics,
     /// The prior volume of the drag parameters (kappa, p) in their natural units, and of
     /// kappa in ln kappa: the Occam factor's scale.
     pub drag_prior: BTreeMap<String, Prior>,
@@ -179,7 +137,6 @@ pub fn sample(
     let lap = laplace(&drag, &fit.best);
     let vlap = laplace(&vacuum, &fit.vacuum);
     let names = drag.names();
-    let dim = drag.dim();
     let errs = fisher_errors(&fit.best);
     let center = drag.natural(&drag.joint.start());
     for ((n, c), pr) in names.iter().zip(&center).zip(&drag.priors) {
@@ -192,104 +149,27 @@ pub fn sample(
         }
     }
     let t1 = Instant::now();
-    let mut ensemble = None;
-    let mut nested = None;
-    let posterior = match kind {
-        SamplerKind::Ensemble => {
-            let walkers = if sm.walkers == 0 {
-                (4 * dim).max(8)
-            } else {
-                sm.walkers
-            };
-            let walkers = walkers + walkers % 2;
-            let scales: Vec<f64> = names
-                .iter()
-                .zip(&center)
-                .map(|(n, c)| {
-                    sm.ball
-                        * errs
-                            .get(n.as_str())
-                            .copied()
-                            .unwrap_or(1e-6 * c.abs().max(1e-12))
-                })
-                .collect();
-            let start = gaussian_ball(&center, &scales, walkers, seed);
-            progress(&format!(
-                "ensemble: {walkers} walkers, up to {} steps, until {} tau",
-                sm.max_steps, sm.tau_multiple
-            ));
-            let opts = EnsembleOptions {
-                walkers,
-                max_steps: sm.max_steps,
-                min_tau_multiple: sm.tau_multiple,
-                check_every: 100.min(sm.max_steps),
-                seed,
-                a: 2.0,
-            };
-            let r =
-                run_ensemble(&drag, &start, &opts, tick).map_err(|e| Error::msg(e.to_string()))?;
-            ensemble = Some(EnsembleSummary {
-                walkers,
-                steps: r.n_steps,
-                burn: r.burn,
-                tau: names.iter().cloned().zip(r.tau.iter().copied()).collect(),
-                chain_in_tau: r.chain_in_tau,
-                tau_multiple_target: sm.tau_multiple,
-                converged: r.converged,
-                ess: names.iter().cloned().zip(r.ess.iter().copied()).collect(),
-                acceptance: r.acceptance,
-                evaluations: r.evaluations,
-            });
-            r.posterior(r.burn, 1, &names)
-        }
-        SamplerKind::Nested => {
-            let opts = NestedOptions {
-                live_points: sm.live,
-                seed,
-                ..NestedOptions::default()
-            };
-            progress(&format!(
-                "nested sampling, vacuum + drag ({} live points)",
-                sm.live
-            ));
-            let tick_n = |i: usize, lz: f64, rem: f64| {
-                if let Some(t) = tick {
-                    t(i, 0, rem - lz);
-                }
-            };
-            let r =
-                run_nested(&drag, &opts, Some(&tick_n)).map_err(|e| Error::msg(e.to_string()))?;
-            progress(&format!(
-                "nested sampling, vacuum only ({} live points)",
-                sm.live
-            ));
-            let v = run_nested(
-                &vacuum,
-                &NestedOptions {
-                    seed: seed ^ 0x5eed,
-                    ..opts.clone()
-                },
-                Some(&tick_n),
-            )
-            .map_err(|e| Error::msg(e.to_string()))?;
-            nested = Some(NestedSummary {
-                live_points: sm.live,
-                ln_z: r.ln_z,
-                ln_z_err: r.ln_z_err,
-                information: r.information,
-                iterations: r.iterations,
-                evaluations: r.evaluations,
-                converged: r.converged,
-                vacuum_ln_z: v.ln_z,
-                vacuum_ln_z_err: v.ln_z_err,
-                vacuum_evaluations: v.evaluations,
-                vacuum_converged: v.converged,
-                ln_bayes_factor: r.ln_z - v.ln_z,
-                ln_bayes_factor_err: (r.ln_z_err.powi(2) + v.ln_z_err.powi(2)).sqrt(),
-            });
-            r.posterior(&names, seed)
-        }
+    let errors: Vec<Option<f64>> = names
+        .iter()
+        .map(|n| errs.get(n.as_str()).copied())
+        .collect();
+    let problem = Problem {
+        drag: &drag,
+        vacuum: &vacuum,
+        names: &names,
+        center: &center,
+        errors: &errors,
     };
+    let settings = Settings {
+        walkers: sm.walkers,
+        max_steps: sm.max_steps,
+        tau_multiple: sm.tau_multiple,
+        ball: sm.ball,
+        live: sm.live,
+        seed,
+    };
+    let run = sampling::run(kind, &problem, &settings, progress, tick).map_err(Error::msg)?;
+    let posterior = run.posterior;
     let sample_wall_s = t1.elapsed().as_secs_f64();
     let injection: BTreeMap<&str, f64> = match prep.injection {
         // vacuum data carry no drag to mark (kappa = 0 lies outside a log prior)
@@ -334,12 +214,15 @@ pub fn sample(
         (Some(a), Some(b)) => Some(a.ln_z - b.ln_z),
         _ => None,
     };
-    let ln_evidence = match (&nested, &lap) {
-        (Some(n), _) => Some((n.ln_z, Some(n.ln_z_err))),
+    let ln_evidence = match (&run.evidence, &lap) {
+        (Some(e), _) => Some((e.ln_z, Some(e.ln_z_err))),
         (None, Some(l)) => Some((l.ln_z, None)),
         _ => None,
     };
-    let ln_bayes_factor = nested.as_ref().map(|n| n.ln_bayes_factor).or(ln_bf_laplace);
+    let ln_bayes_factor = run
+        .evidence
+        .map(|e| e.ln_bayes_factor().0)
+        .or(ln_bf_laplace);
     let fixed: Vec<(String, f64)> = Param::ALL
         .iter()
         .filter(|p| !drag.joint.free.contains(p))
@@ -351,19 +234,11 @@ pub fn sample(
         .filter(|(n, _)| *n == "kappa" || *n == "p")
         .map(|(n, p)| (n.clone(), *p))
         .collect();
-    let mut warnings = Vec::new();
-    if let Some(e) = &ensemble {
-        if !e.converged {
-            warnings.push(format!(
-                "the chain is {:.1} autocorrelation times long, short of the {} asked: raise sampler.max_steps (intervals and ESS are rough)",
-                e.chain_in_tau, e.tau_multiple_target
-            ));
-        }
-    }
-    // nested against Laplace: on a near-Gaussian posterior they agree to a few of nested's
-    // errors plus the Laplace approximation's own ~1 nat; a gap of many nats means the
-    // constrained walk missed the peak
-    if let Some(n) = &nested {
+    let mut warnings = run.warnings;
+    // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
+    // of the sampler's errors plus the Laplace approximation's own ~1 nat; a gap of many nats
+    // means the sampler missed the peak
+    if let Some(n) = &run.evidence {
         for (what, z, e, l) in [
             ("vacuum + drag", n.ln_z, n.ln_z_err, lap.as_ref()),
             (
@@ -376,7 +251,8 @@ pub fn sample(
             if let Some(l) = l {
                 if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
                     warnings.push(format!(
-                        "nested ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the walk likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
+                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
+                        kind.name(),
                         (z - l.ln_z).abs(),
                         l.ln_z
                     ));
@@ -393,8 +269,8 @@ pub fn sample(
         laplace: lap,
         vacuum_laplace: vlap,
         ln_bayes_factor_laplace: ln_bf_laplace,
-        ensemble,
-        nested,
+        converged: run.converged,
+        diagnostics: run.diagnostics,
         drag_prior,
         fit_wall_s,
         sample_wall_s,

@@ -5,6 +5,7 @@
 
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
+use crate::inference::sampling::SamplerKind;
 use crate::inference::solve::optimise::Optimiser;
 use crate::physics::units::PhaseKind;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -849,7 +850,8 @@ impl Default for LandscapeSpec {
 pub enum Mode {
     /// The joint fit and its Fisher (Laplace) covariance: a Gaussian posterior.
     Fast,
-    /// The ensemble sampler (`sinfonia sample`'s): the truth's rank among the samples.
+    /// A sampler of `sinfonia sample` (`[campaign] sampler`, default the ensemble): the
+    /// truth's rank among the samples.
     Full,
 }
 
@@ -869,4 +871,7 @@ pub struct CampaignSpec {
     /// `fast` (default) or `full`.
     #[serde(default)]
     pub mode: Option<Mode>,
+    /// Full mode's sampler (any of the registry's; default `ensemble`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampler: Option<SamplerKind>,
 }

@@ -61,8 +61,117 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::autocorr::{integrated_time_ensemble, TauEstimate};
-use super::{Posterior, Target};
+use super::{Posterior, Problem, Run, Sampler, Settings, Target, Tick};
 use crate::inference::stats::rng::{splitmix64, standard_normal};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// The ensemble as a registry [`Sampler`]: walkers in a Gaussian ball around the joint
+/// fit's optimum (`ball` Fisher errors wide), run until the chain is `tau_multiple`
+/// autocorrelation times long or `max_steps`; the posterior is the chain after burn-in.
+pub struct Ensemble;
+
+impl Sampler for Ensemble {
+    type Diagnostics = EnsembleSummary;
+    fn run(
+        pb: &Problem<'_>,
+        sm: &Settings,
+        progress: &dyn Fn(&str),
+        tick: Tick<'_>,
+    ) -> Result<Run<EnsembleSummary>, String> {
+        let dim = pb.drag.dim();
+        let walkers = if sm.walkers == 0 {
+            (4 * dim).max(8)
+        } else {
+            sm.walkers
+        };
+        let walkers = walkers + walkers % 2;
+        let scales: Vec<f64> = pb
+            .errors
+            .iter()
+            .zip(pb.center)
+            .map(|(e, c)| sm.ball * e.unwrap_or(1e-6 * c.abs().max(1e-12)))
+            .collect();
+        let start = gaussian_ball(pb.center, &scales, walkers, sm.seed);
+        progress(&format!(
+            "ensemble: {walkers} walkers, up to {} steps, until {} tau",
+            sm.max_steps, sm.tau_multiple
+        ));
+        let opts = EnsembleOptions {
+            walkers,
+            max_steps: sm.max_steps,
+            min_tau_multiple: sm.tau_multiple,
+            check_every: 100.min(sm.max_steps),
+            seed: sm.seed,
+            a: 2.0,
+        };
+        let r = run_ensemble(&pb.drag, &start, &opts, tick).map_err(|e| e.to_string())?;
+        let names = pb.names;
+        let d = EnsembleSummary {
+            walkers,
+            steps: r.n_steps,
+            burn: r.burn,
+            tau: names.iter().cloned().zip(r.tau.iter().copied()).collect(),
+            chain_in_tau: r.chain_in_tau,
+            tau_multiple_target: sm.tau_multiple,
+            converged: r.converged,
+            ess: names.iter().cloned().zip(r.ess.iter().copied()).collect(),
+            acceptance: r.acceptance,
+            evaluations: r.evaluations,
+        };
+        let mut warnings = Vec::new();
+        if !d.converged {
+            warnings.push(format!(
+                "the chain is {:.1} autocorrelation times long, short of the {} asked: raise sampler.max_steps (intervals and ESS are rough)",
+                d.chain_in_tau, d.tau_multiple_target
+            ));
+        }
+        Ok(Run {
+            posterior: r.posterior(r.burn, 1, names),
+            converged: d.converged,
+            diagnostics: d,
+            evidence: None,
+            warnings,
+        })
+    }
+}
+
+/// The ensemble run's diagnostics.
+#[derive(Clone, Debug, Serialize)]
+pub struct EnsembleSummary {
+    pub walkers: usize,
+    pub steps: usize,
+    pub burn: usize,
+    pub tau: BTreeMap<String, f64>,
+    pub chain_in_tau: f64,
+    pub tau_multiple_target: f64,
+    pub converged: bool,
+    pub ess: BTreeMap<String, f64>,
+    pub acceptance: f64,
+    pub evaluations: usize,
+}
+
+impl std::fmt::Display for EnsembleSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let e = self;
+        let tau: Vec<String> = e.tau.iter().map(|(k, v)| format!("{k} {v:.1}")).collect();
+        let ess: Vec<String> = e.ess.iter().map(|(k, v)| format!("{k} {v:.0}")).collect();
+        writeln!(
+            f,
+            "  ensemble: {} walkers x {} steps (burn-in {}), acceptance {:.3}, {} evaluations\n    tau [steps]: {}\n    chain = {:.1} tau ({}: target {} tau); ESS: {}",
+            e.walkers,
+            e.steps,
+            e.burn,
+            e.acceptance,
+            e.evaluations,
+            tau.join(", "),
+            e.chain_in_tau,
+            if e.converged { "converged" } else { "NOT converged" },
+            e.tau_multiple_target,
+            ess.join(", ")
+        )
+    }
+}
 
 /// Options of [`run_ensemble`].
 #[derive(Clone, Debug)]

@@ -1,11 +1,20 @@
-//! Posterior sampling and evidence (SPEC 6): the target trait the samplers run on, and the
-//! posterior they return. The samplers know nothing of orbits: a [`Target`] is a
-//! log-likelihood, a normalised log-prior and the prior's transform from the unit cube.
+//! Posterior sampling and evidence (SPEC 6): the target trait the samplers run on, the
+//! posterior they return, and the [`Sampler`] trait with its registry. The samplers know
+//! nothing of orbits: a [`Target`] is a log-likelihood, a normalised log-prior and the
+//! prior's transform from the unit cube.
+//!
+//! **To add a sampler**: its file here (the algorithm, its typed options, its diagnostics
+//! type with `Display` and `Serialize`, and `impl Sampler`), its `pub mod` line and one line
+//! in the [`sampler_registry!`] table below. `sinfonia sample --sampler`, the spec's
+//! `[campaign] sampler`, the report's diagnostics and bilby's `sampler` field all read the
+//! table.
 
 pub mod autocorr;
 pub mod ensemble;
 pub mod nested;
 pub mod posterior;
+
+use serde::Serialize;
 
 /// A posterior target over `R^d`.
 pub trait Target: Sync {
@@ -29,4 +38,164 @@ pub struct Posterior {
     pub samples: Vec<Vec<f64>>,
     pub ln_likelihood: Vec<f64>,
     pub ln_prior: Vec<f64>,
+}
+
+impl<T: Target + ?Sized> Target for &T {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn ln_likelihood(&self, x: &[f64]) -> f64 {
+        (**self).ln_likelihood(x)
+    }
+    fn ln_prior(&self, x: &[f64]) -> f64 {
+        (**self).ln_prior(x)
+    }
+    fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+        (**self).from_unit(u)
+    }
+}
+
+/// The `[sampler]` settings (the spec's table, checked there) each sampler reads its own
+/// from, and the run's seed.
+#[derive(Clone, Copy, Debug)]
+pub struct Settings {
+    /// Ensemble walkers (0: `max(4 d, 8)`; made even).
+    pub walkers: usize,
+    /// The most ensemble steps.
+    pub max_steps: usize,
+    /// The chain length asked, in autocorrelation times.
+    pub tau_multiple: f64,
+    /// The start ball's radius in Fisher errors.
+    pub ball: f64,
+    /// Nested sampling's live points.
+    pub live: usize,
+    pub seed: u64,
+}
+
+/// A sampling problem: the posterior of the model with the drag, that of the vacuum-only
+/// model (with the same vacuum priors; for samplers that compute evidences), and where the
+/// joint fit put the peak.
+pub struct Problem<'a> {
+    pub drag: &'a dyn Target,
+    pub vacuum: &'a dyn Target,
+    /// The drag model's parameter names, in column order.
+    pub names: &'a [String],
+    /// The joint fit's optimum (natural units) and its Fisher errors (`None`: singular).
+    pub center: &'a [f64],
+    pub errors: &'a [Option<f64>],
+}
+
+/// Progress of a run: `(step, of, figure)` (an MCMC's step of its most, its running tau; a
+/// nested run's iteration with `of = 0`, its remaining `ln Z`).
+pub type Tick<'a> = Option<&'a dyn Fn(usize, usize, f64)>;
+
+/// The evidences a sampler computed, with their errors.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Evidence {
+    pub ln_z: f64,
+    pub ln_z_err: f64,
+    pub vacuum_ln_z: f64,
+    pub vacuum_ln_z_err: f64,
+}
+
+impl Evidence {
+    /// `ln Z(drag) - ln Z(vacuum)` and its error (independent runs).
+    pub fn ln_bayes_factor(&self) -> (f64, f64) {
+        (
+            self.ln_z - self.vacuum_ln_z,
+            self.ln_z_err.hypot(self.vacuum_ln_z_err),
+        )
+    }
+}
+
+/// One sampler's finished run.
+pub struct Run<D> {
+    /// Equal-weight posterior samples of the drag model.
+    pub posterior: Posterior,
+    /// Its diagnostics (autocorrelation times, ESS, evidence errors, ...).
+    pub diagnostics: D,
+    /// Whether the diagnostics passed (a chain long enough, a run that stopped by its rule).
+    pub converged: bool,
+    /// The evidences, where the sampler computes them.
+    pub evidence: Option<Evidence>,
+    /// What the diagnostics doubt, for the report.
+    pub warnings: Vec<String>,
+}
+
+/// A posterior sampler.
+pub trait Sampler {
+    /// Its diagnostics: printed (`Display`) and written to the report (`Serialize`).
+    type Diagnostics: Serialize + std::fmt::Display + Clone + std::fmt::Debug;
+    /// Sample `problem` with `settings`; `progress` gets one-line stages, `tick` the steps.
+    fn run(
+        problem: &Problem<'_>,
+        settings: &Settings,
+        progress: &dyn Fn(&str),
+        tick: Tick<'_>,
+    ) -> Result<Run<Self::Diagnostics>, String>;
+}
+
+/// The registry table: `Variant("name", "bilby name") => Type,` one line per sampler. It
+/// makes [`SamplerKind`] (the `--sampler` / `[campaign] sampler` values), [`Diagnostics`]
+/// (one variant per sampler, serialised under the sampler's name) and [`run`].
+macro_rules! sampler_registry {
+    ($($(#[$m:meta])* $v:ident($name:literal, $bilby:literal) => $ty:ty,)*) => {
+        /// Which sampler.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, serde::Deserialize)]
+        pub enum SamplerKind {
+            $($(#[$m])* #[value(name = $name)] #[serde(rename = $name)] $v,)*
+        }
+
+        impl SamplerKind {
+            /// The registry name.
+            pub fn name(self) -> &'static str {
+                match self { $(SamplerKind::$v => $name,)* }
+            }
+            /// The name bilby's result files carry in their `sampler` field.
+            pub fn bilby_name(self) -> &'static str {
+                match self { $(SamplerKind::$v => $bilby,)* }
+            }
+        }
+
+        /// A run's diagnostics, under its sampler's name in the report.
+        #[derive(Clone, Debug, Serialize)]
+        pub enum Diagnostics {
+            $(#[serde(rename = $name)] $v(<$ty as Sampler>::Diagnostics),)*
+        }
+
+        impl std::fmt::Display for Diagnostics {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                match self { $(Diagnostics::$v(d) => d.fmt(f),)* }
+            }
+        }
+
+        /// Run the sampler `kind` on `problem`.
+        pub fn run(
+            kind: SamplerKind,
+            problem: &Problem<'_>,
+            settings: &Settings,
+            progress: &dyn Fn(&str),
+            tick: Tick<'_>,
+        ) -> Result<Run<Diagnostics>, String> {
+            match kind {
+                $(SamplerKind::$v => {
+                    let r = <$ty as Sampler>::run(problem, settings, progress, tick)?;
+                    Ok(Run {
+                        posterior: r.posterior,
+                        diagnostics: Diagnostics::$v(r.diagnostics),
+                        converged: r.converged,
+                        evidence: r.evidence,
+                        warnings: r.warnings,
+                    })
+                })*
+            }
+        }
+    };
+}
+
+sampler_registry! {
+    /// Goodman & Weare's affine-invariant ensemble (emcee's stretch move).
+    Ensemble("ensemble", "sinfonia-ensemble") => ensemble::Ensemble,
+    /// Skilling's nested sampling (evidence and posterior).
+    Nested("nested", "sinfonia-nested") => nested::Nested,
 }

@@ -22,8 +22,120 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{Posterior, Target};
+use super::{Evidence, Posterior, Problem, Run, Sampler, Settings, Target, Tick};
 use crate::inference::stats::rng::standard_normal;
+use serde::Serialize;
+
+/// Nested sampling as a registry [`Sampler`]: both models (the drag's and the vacuum-only)
+/// with `live` live points, for their evidences and the Bayes factor; the posterior is the
+/// drag run's dead points resampled by weight.
+pub struct Nested;
+
+impl Sampler for Nested {
+    type Diagnostics = NestedSummary;
+    fn run(
+        pb: &Problem<'_>,
+        sm: &Settings,
+        progress: &dyn Fn(&str),
+        tick: Tick<'_>,
+    ) -> Result<Run<NestedSummary>, String> {
+        let seed = sm.seed;
+        let opts = NestedOptions {
+            live_points: sm.live,
+            seed,
+            ..NestedOptions::default()
+        };
+        progress(&format!(
+            "nested sampling, vacuum + drag ({} live points)",
+            sm.live
+        ));
+        let tick_n = |i: usize, lz: f64, rem: f64| {
+            if let Some(t) = tick {
+                t(i, 0, rem - lz);
+            }
+        };
+        let r = run_nested(&pb.drag, &opts, Some(&tick_n)).map_err(|e| e.to_string())?;
+        progress(&format!(
+            "nested sampling, vacuum only ({} live points)",
+            sm.live
+        ));
+        let v = run_nested(
+            &pb.vacuum,
+            &NestedOptions {
+                seed: seed ^ 0x5eed,
+                ..opts.clone()
+            },
+            Some(&tick_n),
+        )
+        .map_err(|e| e.to_string())?;
+        let d = NestedSummary {
+            live_points: sm.live,
+            ln_z: r.ln_z,
+            ln_z_err: r.ln_z_err,
+            information: r.information,
+            iterations: r.iterations,
+            evaluations: r.evaluations,
+            converged: r.converged,
+            vacuum_ln_z: v.ln_z,
+            vacuum_ln_z_err: v.ln_z_err,
+            vacuum_evaluations: v.evaluations,
+            vacuum_converged: v.converged,
+            ln_bayes_factor: r.ln_z - v.ln_z,
+            ln_bayes_factor_err: (r.ln_z_err.powi(2) + v.ln_z_err.powi(2)).sqrt(),
+        };
+        Ok(Run {
+            posterior: r.posterior(pb.names, seed),
+            converged: d.converged && d.vacuum_converged,
+            evidence: Some(Evidence {
+                ln_z: d.ln_z,
+                ln_z_err: d.ln_z_err,
+                vacuum_ln_z: d.vacuum_ln_z,
+                vacuum_ln_z_err: d.vacuum_ln_z_err,
+            }),
+            diagnostics: d,
+            warnings: Vec::new(),
+        })
+    }
+}
+
+/// Nested sampling of both models.
+#[derive(Clone, Debug, Serialize)]
+pub struct NestedSummary {
+    pub live_points: usize,
+    pub ln_z: f64,
+    pub ln_z_err: f64,
+    pub information: f64,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub converged: bool,
+    pub vacuum_ln_z: f64,
+    pub vacuum_ln_z_err: f64,
+    pub vacuum_evaluations: usize,
+    pub vacuum_converged: bool,
+    pub ln_bayes_factor: f64,
+    pub ln_bayes_factor_err: f64,
+}
+
+impl std::fmt::Display for NestedSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self;
+        writeln!(
+            f,
+            "  nested ({} live): ln Z(drag) = {:.3} +- {:.3} (H = {:.1} nats, {} evaluations{}); ln Z(vacuum) = {:.3} +- {:.3}{}\n  ln Bayes factor (drag vs vacuum, nested) = {:.3} +- {:.3}",
+            n.live_points,
+            n.ln_z,
+            n.ln_z_err,
+            n.information,
+            n.evaluations,
+            if n.converged { "" } else { ", NOT converged" },
+            n.vacuum_ln_z,
+            n.vacuum_ln_z_err,
+            if n.vacuum_converged { "" } else { " (NOT converged)" },
+            n.ln_bayes_factor,
+            n.ln_bayes_factor_err
+        )
+    }
+}
 
 /// Options of [`run_nested`].
 #[derive(Clone, Debug)]
