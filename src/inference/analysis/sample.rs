@@ -15,7 +15,9 @@ use crate::inference::config::plan::FitPlan;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::posterior::{laplace, JointTarget, Laplace};
-use crate::inference::sampling::{self, Diagnostics, Posterior, Problem, SamplerKind, Settings};
+use crate::inference::sampling::{
+    self, Diagnostics, Evidence, Posterior, Problem, SamplerKind, Settings,
+};
 use crate::inference::solve::joint::JointFit;
 use crate::inference::stats::pp::quantile;
 use serde::Serialize;
@@ -91,6 +93,77 @@ fn fisher_errors(fit: &JointFit) -> BTreeMap<&'static str, f64> {
         Some(e) => fit.free.iter().map(|p| p.name()).zip(e).collect(),
         None => BTreeMap::new(),
     }
+}
+
+/// Each column's posterior summary: median, 5% and 95% quantiles, mean and standard
+/// deviation, against the fit's Fisher error and the injection.
+fn param_summaries(
+    names: &[String],
+    posterior: &Posterior,
+    errs: &BTreeMap<&'static str, f64>,
+    truths: &[Option<f64>],
+    priors: &[Prior],
+) -> Vec<ParamSummary> {
+    names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            let mut col: Vec<f64> = posterior.samples.iter().map(|r| r[k]).collect();
+            col.sort_by(f64::total_cmp);
+            let m = col.len().max(1) as f64;
+            let mean = col.iter().sum::<f64>() / m;
+            let std = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / m).sqrt();
+            let (q05, q50, q95) = (
+                quantile(&col, 0.05),
+                quantile(&col, 0.5),
+                quantile(&col, 0.95),
+            );
+            let fe = errs.get(n.as_str()).copied();
+            ParamSummary {
+                name: n.clone(),
+                median: q50,
+                q05,
+                q95,
+                mean,
+                std,
+                fisher_err: fe,
+                half90_over_fisher: fe.map(|e| 0.5 * (q95 - q05) / e),
+                injection: truths[k],
+                prior: priors[k],
+            }
+        })
+        .collect()
+}
+
+/// A sampler's evidences against Laplace's, where both exist.
+fn evidence_warnings(
+    kind: SamplerKind,
+    evidence: Option<&Evidence>,
+    lap: Option<&Laplace>,
+    vlap: Option<&Laplace>,
+) -> Vec<String> {
+    let mut warnings = Vec::new();
+    // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
+    // of the sampler's errors plus the Laplace approximation's own ~1 nat; a gap of many nats
+    // means the sampler missed the peak
+    if let Some(n) = evidence {
+        for (what, z, e, l) in [
+            ("vacuum + drag", n.ln_z, n.ln_z_err, lap),
+            ("vacuum only", n.vacuum_ln_z, n.vacuum_ln_z_err, vlap),
+        ] {
+            if let Some(l) = l {
+                if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
+                    warnings.push(format!(
+                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
+                        kind.name(),
+                        (z - l.ln_z).abs(),
+                        l.ln_z
+                    ));
+                }
+            }
+        }
+    }
+    warnings
 }
 
 /// Sample the plan's posterior (and, for nested sampling, both models' evidence).
@@ -181,35 +254,7 @@ pub fn sample(
         .iter()
         .map(|n| injection.get(n.as_str()).copied())
         .collect();
-    let params = names
-        .iter()
-        .enumerate()
-        .map(|(k, n)| {
-            let mut col: Vec<f64> = posterior.samples.iter().map(|r| r[k]).collect();
-            col.sort_by(f64::total_cmp);
-            let m = col.len().max(1) as f64;
-            let mean = col.iter().sum::<f64>() / m;
-            let std = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / m).sqrt();
-            let (q05, q50, q95) = (
-                quantile(&col, 0.05),
-                quantile(&col, 0.5),
-                quantile(&col, 0.95),
-            );
-            let fe = errs.get(n.as_str()).copied();
-            ParamSummary {
-                name: n.clone(),
-                median: q50,
-                q05,
-                q95,
-                mean,
-                std,
-                fisher_err: fe,
-                half90_over_fisher: fe.map(|e| 0.5 * (q95 - q05) / e),
-                injection: truths[k],
-                prior: drag.priors[k],
-            }
-        })
-        .collect();
+    let params = param_summaries(&names, &posterior, &errs, &truths, &drag.priors);
     let ln_bf_laplace = match (&lap, &vlap) {
         (Some(a), Some(b)) => Some(a.ln_z - b.ln_z),
         _ => None,
@@ -235,31 +280,12 @@ pub fn sample(
         .map(|(n, p)| (n.clone(), *p))
         .collect();
     let mut warnings = run.warnings;
-    // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
-    // of the sampler's errors plus the Laplace approximation's own ~1 nat; a gap of many nats
-    // means the sampler missed the peak
-    if let Some(n) = &run.evidence {
-        for (what, z, e, l) in [
-            ("vacuum + drag", n.ln_z, n.ln_z_err, lap.as_ref()),
-            (
-                "vacuum only",
-                n.vacuum_ln_z,
-                n.vacuum_ln_z_err,
-                vlap.as_ref(),
-            ),
-        ] {
-            if let Some(l) = l {
-                if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
-                    warnings.push(format!(
-                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
-                        kind.name(),
-                        (z - l.ln_z).abs(),
-                        l.ln_z
-                    ));
-                }
-            }
-        }
-    }
+    warnings.extend(evidence_warnings(
+        kind,
+        run.evidence.as_ref(),
+        lap.as_ref(),
+        vlap.as_ref(),
+    ));
     let report = SampleReport {
         spec: plan.name().into(),
         sampler: kind,
