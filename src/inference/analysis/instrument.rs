@@ -5,7 +5,9 @@
 
 use crate::error::{Error, Result};
 use crate::inference::analysis::prepare::{data_fn, sample, Prepared};
-use crate::inference::analysis::verdict::{decide, physical_range, NoiseFloor, VerdictInputs};
+use crate::inference::analysis::verdict::{
+    decide, p_outside_range, physical_range, NoiseFloor, VerdictInputs,
+};
 use crate::inference::config::plan::{FitPlan, Injection};
 use crate::inference::config::schema::FitOptions;
 use crate::inference::data::history::PhaseHistory;
@@ -796,11 +798,8 @@ fn audit(
                 "local exponent p_eff in [{a:.3}, {b:.3}] over the swept span leaves the physical range [{pl}, {ph}] (with its tolerance: [{tl}, {th}])"
             ));
         }
-    } else if !(fit.p >= tl && fit.p <= th) {
-        unphysical.push(format!(
-            "p = {:.3} outside the physical range [{pl}, {ph}] (with its tolerance: [{tl}, {th}])",
-            fit.p
-        ));
+    } else if let Some(why) = p_outside_range(fit.p, a) {
+        unphysical.push(why);
     }
     if !rate.is_free() && fit.kappa >= kb[1] / 1.0001 {
         unphysical.push(format!("kappa = {:.3e} at the upper bound", fit.kappa));

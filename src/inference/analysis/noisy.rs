@@ -10,7 +10,7 @@
 
 use crate::error::{Error, Result};
 use crate::inference::analysis::prepare::Prepared;
-use crate::inference::analysis::verdict::{decide_noise, physical_range, NoiseVerdictInputs};
+use crate::inference::analysis::verdict::{decide_noise, p_outside_range, NoiseVerdictInputs};
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan, SigmaPlan};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::likelihood::{Joint, Param, Samples};
@@ -307,14 +307,7 @@ pub fn fit_on(
         .collect();
     // the audit's physical range, and parameters pinned at a bound
     let a = &plan.spec.audit;
-    let [tl, th] = physical_range(a);
-    let mut unphysical = Vec::new();
-    if !(p >= tl && p <= th) {
-        unphysical.push(format!(
-            "p = {p:.3} outside the physical range {:?} (with its tolerance: [{tl}, {th}])",
-            a.p_physical
-        ));
-    }
+    let mut unphysical: Vec<String> = p_outside_range(p, a).into_iter().collect();
     for par in &fitj.free {
         let [lo, hi] = bounds[par.index()];
         let x = fitj.full[par.index()];

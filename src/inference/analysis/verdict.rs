@@ -150,6 +150,18 @@ pub fn physical_range(a: &AuditSpec) -> [f64; 2] {
     ]
 }
 
+/// Why an exponent `p` is unphysical, if it is: outside the audit's physical range widened
+/// by its tolerance ([`physical_range`]). The one check of both verdicts.
+pub fn p_outside_range(p: f64, a: &AuditSpec) -> Option<String> {
+    let [pl, ph] = a.p_physical;
+    let [tl, th] = physical_range(a);
+    (!(p >= tl && p <= th)).then(|| {
+        format!(
+            "p = {p:.3} outside the physical range [{pl}, {ph}] (with its tolerance: [{tl}, {th}])"
+        )
+    })
+}
+
 /// What the noisy-data verdict is decided from.
 #[derive(Clone, Debug, Default)]
 pub struct NoiseVerdictInputs {
