@@ -308,18 +308,7 @@ pub fn fit_on(
     // the audit's physical range, and parameters pinned at a bound
     let a = &plan.spec.audit;
     let mut unphysical: Vec<String> = p_outside_range(p, a).into_iter().collect();
-    for par in &fitj.free {
-        let [lo, hi] = bounds[par.index()];
-        let x = fitj.full[par.index()];
-        let width = hi - lo;
-        if (x - lo).abs() < 1e-6 * width || (hi - x).abs() < 1e-6 * width {
-            unphysical.push(format!(
-                "{} = {:.6e} at its bound: widen its bounds",
-                par.name(),
-                par.natural(x)
-            ));
-        }
-    }
+    unphysical.extend(at_bounds(&fitj, &bounds));
     let (verdict, mut reasons) = decide_noise(
         &NoiseVerdictInputs {
             converged: fitj.run.converged,
@@ -348,27 +337,7 @@ pub fn fit_on(
     };
     let likelihood_eval_s = time3(|| jb.chi2(&xb, jb.n()).map(|_| ()))?;
     let jacobian_eval_s = time3(|| jb.jacobian(&xb, jb.n()).map(|_| ()))?;
-    let sigma_rad = match lp.sigma {
-        SigmaPlan::Known(s) => s,
-        SigmaPlan::Fitted => fitj.sigma_hat.unwrap_or(f64::NAN),
-        SigmaPlan::Column => {
-            let mut s: Vec<f64> = data.inv_sigma.iter().map(|w| 1.0 / w).collect();
-            s.sort_by(f64::total_cmp);
-            s[s.len() / 2]
-        }
-    };
-    let ln_norm: f64 = data
-        .inv_sigma
-        .iter()
-        .map(|w| {
-            let sigma = if data.sigma_fitted {
-                sigma_rad
-            } else {
-                1.0 / w
-            };
-            -(std::f64::consts::TAU.sqrt() * sigma).ln()
-        })
-        .sum();
+    let (sigma_rad, ln_norm) = noise_level(lp, data, &fitj);
     let errors: BTreeMap<String, f64> = match fitj.errors() {
         Some(e) => fitj
             .free
@@ -445,6 +414,51 @@ pub fn fit_on(
         best: fitj,
         vacuum: vac,
     })
+}
+
+/// The noise's 1-sigma level (rad: the known sigma, the fitted one, or the column's median)
+/// and the Gaussian likelihood's normalisation `-sum ln(sqrt(2 pi) sigma_i)`.
+fn noise_level(lp: &LikelihoodPlan, data: &Samples, fitj: &JointFit) -> (f64, f64) {
+    let sigma_rad = match lp.sigma {
+        SigmaPlan::Known(s) => s,
+        SigmaPlan::Fitted => fitj.sigma_hat.unwrap_or(f64::NAN),
+        SigmaPlan::Column => {
+            let mut s: Vec<f64> = data.inv_sigma.iter().map(|w| 1.0 / w).collect();
+            s.sort_by(f64::total_cmp);
+            s[s.len() / 2]
+        }
+    };
+    let ln_norm: f64 = data
+        .inv_sigma
+        .iter()
+        .map(|w| {
+            let sigma = if data.sigma_fitted {
+                sigma_rad
+            } else {
+                1.0 / w
+            };
+            -(std::f64::consts::TAU.sqrt() * sigma).ln()
+        })
+        .sum();
+    (sigma_rad, ln_norm)
+}
+
+/// The free parameters that a fit left at a bound (within 1e-6 of the range).
+fn at_bounds(fitj: &JointFit, bounds: &[[f64; 2]; 5]) -> Vec<String> {
+    let mut unphysical = Vec::new();
+    for par in &fitj.free {
+        let [lo, hi] = bounds[par.index()];
+        let x = fitj.full[par.index()];
+        let width = hi - lo;
+        if (x - lo).abs() < 1e-6 * width || (hi - x).abs() < 1e-6 * width {
+            unphysical.push(format!(
+                "{} = {:.6e} at its bound: widen its bounds",
+                par.name(),
+                par.natural(x)
+            ));
+        }
+    }
+    unphysical
 }
 
 fn physical_report(
