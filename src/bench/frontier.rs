@@ -54,7 +54,7 @@ pub struct Point {
     pub id: String,
     pub arm: String,
     pub window: String,
-    /// Marker family of the plot (see [`family`]).
+    /// The arm's [`BenchFamily`](registry::BenchFamily) (`j2`, `rk4/slim4`, `dop853`, ...).
     pub family: &'static str,
     /// Signed phase error at the last endpoint at or before `frac * t_coal` (rad); `None`
     /// where the run failed.
@@ -83,7 +83,7 @@ impl Point {
             id: id.to_string(),
             arm: arm.to_string(),
             window: window.to_string(),
-            family: family(arm),
+            family: registry::bench_family(arm).name,
             dphi_rad: None,
             trk: None,
             windows: None,
@@ -105,28 +105,6 @@ impl Point {
             }
             _ => None,
         }
-    }
-}
-
-/// The plot family of an arm: `j2`, `j1`, `j2k`, `rk4/slim4`, `rk45`, `nn` (learned),
-/// `dop853`, or `other`.
-pub fn family(arm: &str) -> &'static str {
-    if arm.starts_with("nn-") {
-        "nn"
-    } else if arm.starts_with("j2k-") {
-        "j2k"
-    } else if arm.starts_with("j2-") {
-        "j2"
-    } else if arm.starts_with("j1-") {
-        "j1"
-    } else if arm == "rk45" {
-        "rk45"
-    } else if arm.starts_with("rk4") || arm.starts_with("slim4") {
-        "rk4/slim4"
-    } else if arm == DOP853_ARM || arm == "dop853-floor" {
-        "dop853"
-    } else {
-        "other"
     }
 }
 
@@ -292,7 +270,7 @@ pub fn run_point(
     let arm = arm.map(str::to_string).unwrap_or(row.arm);
     Ok(Point {
         id: id.to_string(),
-        family: family(&arm),
+        family: registry::bench_family(&arm).name,
         arm,
         window: row.window,
         dphi_rad: Some(row.dphi_rad),
@@ -452,25 +430,5 @@ mod tests {
             rows[2].starts_with("a ") && rows[2].contains("failed"),
             "{t}"
         );
-    }
-
-    #[test]
-    fn families() {
-        for (a, f) in [
-            ("j2-exp1", "j2"),
-            ("j2-single+proj", "j2"),
-            ("j2k-d8+proj", "j2k"),
-            ("j1-taylor7", "j1"),
-            ("rk4", "rk4/slim4"),
-            ("slim4", "rk4/slim4"),
-            ("rk45", "rk45"),
-            ("dop853", "dop853"),
-            ("dop853-floor", "dop853"),
-            ("nn-j2-res:base=exp", "nn"),
-            ("nn-j0:off", "nn"),
-            ("x", "other"),
-        ] {
-            assert_eq!(family(a), f, "{a}");
-        }
     }
 }

@@ -3,6 +3,9 @@
 //! Window maps (every family of the maps registry: J2, J1, J2K, RK4, Slim4) chain on a
 //! window rule; RK45 and the DOP853 floor are adaptive and scored on their own accepted-step
 //! grids, so they are parsed here.
+//!
+//! [`BENCH_FAMILIES`] groups the arms as the frontier reports and draws them (one place: a
+//! frontier point's `family`, the figure's markers and legend all read it).
 
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
@@ -247,3 +250,128 @@ pub fn parse(id: &str, sys: &System, law: &ForceLaw<f64>) -> Result<ArmSpec> {
 
 /// The adaptive rows, which are not window maps.
 const ADAPTIVE_IDS: &str = "rk45[@rtol], dop853-floor[@rtol]";
+
+/// A family of bench arms as the frontier reports and draws it.
+#[derive(Debug)]
+pub struct BenchFamily {
+    /// The `family` of a frontier point (`j2`, `rk4/slim4`, ...), as its JSON writes it.
+    pub name: &'static str,
+    /// The family's legend entry on the frontier figure.
+    pub legend: &'static str,
+    /// Drawn as one connected line through its points, labelled by tolerance (the DOP853
+    /// line), not as markers.
+    pub line: bool,
+    /// Whether the family claims an arm (the part of a bench id before `@`).
+    claims: fn(&str) -> bool,
+}
+
+impl BenchFamily {
+    /// Whether the family claims `arm`.
+    pub fn claims(&self, arm: &str) -> bool {
+        (self.claims)(arm)
+    }
+}
+
+/// The bench families, in the frontier legend's order. The claims are disjoint, and the
+/// last family, `other`, claims every arm that no other one does.
+pub const BENCH_FAMILIES: &[BenchFamily] = &[
+    BenchFamily {
+        name: "j2",
+        legend: "J2 (Magnusian)",
+        line: false,
+        claims: |a| a.starts_with("j2-"),
+    },
+    BenchFamily {
+        name: "j1",
+        legend: "J1 (Taylor)",
+        line: false,
+        claims: |a| a.starts_with("j1-"),
+    },
+    BenchFamily {
+        name: "j2k",
+        legend: "J2K (EDMD)",
+        line: false,
+        claims: |a| a.starts_with("j2k-"),
+    },
+    BenchFamily {
+        name: "rk4/slim4",
+        legend: "RK4 / Slim4 (fixed step)",
+        line: false,
+        claims: |a| (a.starts_with("rk4") && a != "rk45") || a.starts_with("slim4"),
+    },
+    BenchFamily {
+        name: "rk45",
+        legend: "RK45 (adaptive)",
+        line: false,
+        claims: |a| a == "rk45",
+    },
+    BenchFamily {
+        name: "nn",
+        legend: "learned (nn-*)",
+        line: false,
+        claims: |a| a.starts_with("nn-"),
+    },
+    BenchFamily {
+        name: "dop853",
+        legend: "DOP853, labelled by rtol",
+        line: true,
+        claims: |a| a == crate::bench::frontier::DOP853_ARM || a == "dop853-floor",
+    },
+    BenchFamily {
+        name: "other",
+        legend: "other",
+        line: false,
+        claims: |_| true,
+    },
+];
+
+/// The family that claims `arm` (`other` when no named family does).
+pub fn bench_family(arm: &str) -> &'static BenchFamily {
+    BENCH_FAMILIES
+        .iter()
+        .find(|f| f.claims(arm))
+        .unwrap_or(&BENCH_FAMILIES[BENCH_FAMILIES.len() - 1])
+}
+
+/// The family called `name` (`other` for a name no family has).
+pub fn bench_family_named(name: &str) -> &'static BenchFamily {
+    BENCH_FAMILIES
+        .iter()
+        .find(|f| f.name == name)
+        .unwrap_or(&BENCH_FAMILIES[BENCH_FAMILIES.len() - 1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_arm_has_one_family() {
+        for (a, f) in [
+            ("j2-exp1", "j2"),
+            ("j2-single+proj", "j2"),
+            ("j2k-d8+proj", "j2k"),
+            ("j1-taylor7", "j1"),
+            ("rk4", "rk4/slim4"),
+            ("slim4", "rk4/slim4"),
+            ("rk45", "rk45"),
+            ("dop853", "dop853"),
+            ("dop853-floor", "dop853"),
+            ("nn-j2-res:base=exp", "nn"),
+            ("nn-j0:off", "nn"),
+            ("x", "other"),
+        ] {
+            assert_eq!(bench_family(a).name, f, "{a}");
+        }
+        // every arm of the default and learned benches has a named family, and exactly one
+        let named = &BENCH_FAMILIES[..BENCH_FAMILIES.len() - 1];
+        for id in DEFAULT_BENCH.iter().chain(LEARNED_BENCH) {
+            let arm = id.split_once('@').map_or(*id, |(a, _)| a);
+            let n = named.iter().filter(|f| f.claims(arm)).count();
+            assert_eq!(n, 1, "{arm} is claimed by {n} families");
+        }
+        assert_eq!(bench_family_named("rk45").legend, "RK45 (adaptive)");
+        assert_eq!(bench_family_named("brand-new").name, "other");
+        assert_eq!(BENCH_FAMILIES.iter().filter(|f| f.line).count(), 1);
+    }
+}

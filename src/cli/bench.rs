@@ -358,9 +358,11 @@ fn plot_frontier(path: &Path, points: &[frontier::Point], truth_err: f64, frac: 
         .collect();
     plot::frontier(
         path,
-        &marks,
-        truth_err,
-        &format!("Accuracy vs cost over 0 .. {frac} t_coal (one thread)"),
+        &plot::FrontierPlot {
+            marks: &marks,
+            floor: truth_err,
+            title: &format!("Accuracy vs cost over 0 .. {frac} t_coal (one thread)"),
+        },
     )
 }
 

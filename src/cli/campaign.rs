@@ -6,7 +6,7 @@
 //! [`crate::inference::campaign`].
 
 use crate::cli::fit::{spec_dir, write_json};
-use crate::cli::plot::{self, Band, Series};
+use crate::cli::plot::{self, Band, LinePlot, Series};
 use crate::error::{Error, Result};
 use crate::inference::campaign::{
     self as camp, draw, injection_plan, injection_seed, shard_arg, sub_seed, InjectionResult,
@@ -440,30 +440,33 @@ fn pp_plot(path: &Path, m: &Merged, levels: &[Vec<f64>]) -> Result<()> {
             y: camp::pp_curve(&levels[k], &xs),
         });
     }
-    plot::lines_with_bands(
-        path,
-        &series,
-        &[Band {
-            name: format!(
-                "{:.0}% binomial band (N = {})",
-                100.0 * m.pp.band_level,
-                m.recovered
-            ),
-            x: xs,
-            lo,
-            hi,
-        }],
-        "credible level",
-        "fraction of injections within it",
-        &format!(
-            "{}: PP plot, {} injections ({} mode); combined p = {:.3}",
-            m.manifest.spec,
-            m.recovered,
-            m.manifest.mode.name(),
-            m.combined_pvalue
+    let bands = [Band {
+        name: format!(
+            "{:.0}% binomial band (N = {})",
+            100.0 * m.pp.band_level,
+            m.recovered
         ),
-        false,
-        None,
+        x: xs,
+        lo,
+        hi,
+    }];
+    plot::line_plot(
+        path,
+        &LinePlot {
+            series: &series,
+            bands: &bands,
+            x_label: "credible level",
+            y_label: "fraction of injections within it",
+            title: &format!(
+                "{}: PP plot, {} injections ({} mode); combined p = {:.3}",
+                m.manifest.spec,
+                m.recovered,
+                m.manifest.mode.name(),
+                m.combined_pvalue
+            ),
+            log_y: false,
+            span: None,
+        },
     )
 }
 

@@ -1,7 +1,7 @@
 //! `sinfonia fit`: fit a hidden drag to a phase history, and the pieces the main job shares
 //! (preparing under a spinner, the summary, the dephasing plots).
 
-use crate::cli::plot::{self, Series};
+use crate::cli::plot::{self, Band, LinePlot, Series, Span};
 use crate::error::{Error, Result};
 use crate::inference::forward::continued_residuals;
 use crate::inference::instrument::{self, data_fn, FitReport, Prepared};
@@ -574,7 +574,7 @@ fn rate_outputs(
             (x.min(y), x.max(y))
         })
         .unzip();
-    let band = crate::cli::plot::Band {
+    let band = Band {
         name: format!("{:.0}% credible band (Laplace)", 100.0 * f.band.level),
         x: bx,
         lo: blo,
@@ -602,19 +602,25 @@ fn rate_outputs(
         ),
     };
     let png = dir.join(format!("{name}-rate.png"));
-    plot::lines_with_bands(
+    plot::line_plot(
         &png,
-        &[Series {
-            name: format!("{} rate", f.family),
-            x: xs,
-            y: ys,
-        }],
-        &[band],
-        "a [r0]",
-        ylab,
-        &title,
-        log_y,
-        Some((f.swept_a[0], f.swept_a[1], "swept by the inspiral".into())),
+        &LinePlot {
+            series: &[Series {
+                name: format!("{} rate", f.family),
+                x: xs,
+                y: ys,
+            }],
+            bands: &[band],
+            x_label: "a [r0]",
+            y_label: ylab,
+            title: &title,
+            log_y,
+            span: Some(Span {
+                x0: f.swept_a[0],
+                x1: f.swept_a[1],
+                label: "swept by the inspiral".into(),
+            }),
+        },
     )?;
     Ok(vec![csv, png])
 }

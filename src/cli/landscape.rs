@@ -1,7 +1,7 @@
 //! `sinfonia landscape`: the RMS residual over a (kappa, p) grid, as CSV and a heatmap.
 
 use crate::cli::fit::{check_data_file, prepare, spec_dir};
-use crate::cli::plot::{self, Mark, MarkStyle};
+use crate::cli::plot::{self, LandscapePlot, Mark, MarkStyle};
 use crate::error::{Error, Result};
 use crate::inference::campaign::{shard_arg, Shard};
 use crate::inference::instrument::{self, FitReport, Landscape, Prepared};
@@ -145,23 +145,25 @@ pub(crate) fn draw(
             style: MarkStyle::Minimum,
         });
     }
-    plot::heatmap(
+    plot::landscape(
         png,
-        &l.kappa,
-        &l.p,
-        &l.rms,
-        "kappa",
-        "p",
-        &format!(
-            "{}: RMS phase residual, {}@{} ({})",
-            plan.name(),
-            plan.spec.model.arm,
-            plan.spec.model.window,
-            entry
-        ),
-        "RMS [rad]",
-        true,
-        &marks,
+        &LandscapePlot {
+            xs: &l.kappa,
+            ys: &l.p,
+            values: &l.rms,
+            x_label: "kappa",
+            y_label: "p",
+            title: &format!(
+                "{}: RMS phase residual, {}@{} ({})",
+                plan.name(),
+                plan.spec.model.arm,
+                plan.spec.model.window,
+                entry
+            ),
+            bar_label: "RMS [rad]",
+            log_x: true,
+            marks: &marks,
+        },
     )?;
     Ok(l)
 }
