@@ -272,9 +272,10 @@ impl BenchFamily {
     }
 }
 
-/// The bench families, in the frontier legend's order. The claims are disjoint, and the
-/// last family, `other`, claims every arm that no other one does.
-pub const BENCH_FAMILIES: &[BenchFamily] = &[
+/// The bench families, in the frontier legend's order. The named families' claims are
+/// disjoint; the last, `other`, claims every arm, and is an arm's family only where no
+/// named one claims it.
+pub static BENCH_FAMILIES: &[BenchFamily] = &[
     BenchFamily {
         name: "j2",
         legend: "J2 (Magnusian)",
@@ -373,5 +374,13 @@ mod tests {
         assert_eq!(bench_family_named("rk45").legend, "RK45 (adaptive)");
         assert_eq!(bench_family_named("brand-new").name, "other");
         assert_eq!(BENCH_FAMILIES.iter().filter(|f| f.line).count(), 1);
+        // the names are what the frontier's JSON and figure match on: distinct
+        for (k, a) in BENCH_FAMILIES.iter().enumerate() {
+            assert!(
+                BENCH_FAMILIES[k + 1..].iter().all(|b| b.name != a.name),
+                "{}",
+                a.name
+            );
+        }
     }
 }

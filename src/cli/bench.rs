@@ -1,6 +1,8 @@
 //! `sinfonia bench`: the benchmark table (SPEC Table 1) on stdout, rows as JSON on request.
 
-use crate::bench::registry::{Arm, DEFAULT_BENCH, LEARNED_BENCH, LEARNED_SEEDS};
+use crate::bench::registry::{
+    bench_family_named, Arm, DEFAULT_BENCH, LEARNED_BENCH, LEARNED_SEEDS,
+};
 use crate::bench::{frontier, run_row, seed_summary, seed_table, table, BenchRow};
 use crate::cli::plot;
 use crate::error::{large, Error, Result};
@@ -341,7 +343,8 @@ fn plot_frontier(path: &Path, points: &[frontier::Point], truth_err: f64, frac: 
         .iter()
         .filter_map(|p| {
             let (d, ms) = (p.dphi_rad?, p.ms_per_inspiral?);
-            let label = if p.family == "dop853" {
+            // the line family's points (the DOP853 line) are labelled by their tolerance
+            let label = if bench_family_named(p.family).line {
                 p.window.trim_start_matches("rtol ").to_string()
             } else {
                 format!("{}@{}", p.arm, p.window)

@@ -261,7 +261,7 @@ fn draw_points<'b>(
         let line: Vec<&FrontierMark> = pts
             .iter()
             .copied()
-            .filter(|m| std::ptr::eq(m.family(), fam))
+            .filter(|m| m.family().name == fam.name)
             .collect();
         if line.is_empty() {
             continue;
@@ -283,7 +283,7 @@ fn draw_points<'b>(
         let of: Vec<&FrontierMark> = pts
             .iter()
             .copied()
-            .filter(|m| !m.lost && std::ptr::eq(m.family(), fam))
+            .filter(|m| !m.lost && m.family().name == fam.name)
             .collect();
         if of.is_empty() {
             continue;
@@ -494,8 +494,28 @@ mod tests {
         f(&p, &marks, 4.17e-8, "frontier").unwrap();
         check_png(&p);
         let dec = png::Decoder::new(std::fs::File::open(&p).unwrap());
-        let info = dec.read_info().unwrap().info().clone();
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
         assert_eq!((info.width, info.height), (FW, FH));
+        // every family of the marks is drawn in its marker's colour inside the axes (the
+        // legend, on the right 300 px, is not searched); filled polygons are not
+        // antialiased, so the exact colour occurs: a quarter of the smallest marker (the x,
+        // ~60 px) is asked for
+        let ch = info.line_size / info.width as usize;
+        let count = |c: RGBColor| {
+            (0..FH as usize)
+                .flat_map(|y| (0..(FW - 300) as usize).map(move |x| (x, y)))
+                .filter(|&(x, y)| {
+                    let i = y * info.line_size + x * ch;
+                    (buf[i], buf[i + 1], buf[i + 2]) == (c.0, c.1, c.2)
+                })
+                .count()
+        };
+        for (fam, (c, _)) in marker_families() {
+            let n = count(c);
+            assert!(n > 15, "family {}: {n} px of its colour {c:?}", fam.name);
+        }
         // degenerate sets draw too
         f(&d.join("empty.png"), &[], f64::NAN, "empty").unwrap();
         f(&d.join("one.png"), &marks[..1], 0.0, "one").unwrap();

@@ -35,7 +35,7 @@ pub struct Span {
     pub label: String,
 }
 
-/// A line plot: the series (drawn in [`PALETTE`](super::canvas::PALETTE) order), bands
+/// A line plot: the series (in the colours of the palette, in order: tab10), bands
 /// drawn under them (each in the colour of the series of the same index), an optional span,
 /// the axis titles, and a log y axis (`log_y`, which skips non-positive values).
 #[derive(Clone, Debug, Default)]
