@@ -1,4 +1,4 @@
-//! The bilby result JSON (src/inference/bilby.rs) and the corner plot (src/cli/plot.rs).
+//! The bilby result JSON (src/inference/report/bilby.rs) and the corner plot (src/cli/plot/corner.rs).
 //! bilby itself reads the file in CI (.ci/run, tests/python/check_bilby.py).
 
 use serde_json::Value;

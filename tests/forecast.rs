@@ -1,4 +1,4 @@
-//! The detectability forecast (`sinfonia forecast`, src/inference/forecast.rs) on a short
+//! The detectability forecast (`sinfonia forecast`, src/inference/analysis/forecast.rs) on a short
 //! span: its scaling with sigma, the agreement of its two routes, the linear regime, and the
 //! command line's refusals. Runs in seconds in release.
 

@@ -44,9 +44,6 @@ pub const TIMING_RUNS: usize = 5;
 pub const SLOW_RUNS: usize = 3;
 /// A first timing run longer than this (s) makes the point slow.
 pub const SLOW_S: f64 = 2.0;
-/// The `arm` of the DOP853 line's points.
-pub const DOP853_ARM: &str = "dop853";
-
 /// One point of the frontier.
 #[derive(Clone, Debug, Serialize)]
 pub struct Point {

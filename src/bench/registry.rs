@@ -13,6 +13,9 @@ use crate::maps::registry::{self, ArmContext};
 use crate::maps::WindowMap;
 use crate::physics::system::{ForceLaw, System};
 
+/// The `arm` of the DOP853 line's points (the direct solve at a tolerance).
+pub const DOP853_ARM: &str = "dop853";
+
 /// A runnable bench row.
 pub enum Arm {
     /// A window map and its window rule.
@@ -316,7 +319,7 @@ pub static BENCH_FAMILIES: &[BenchFamily] = &[
         name: "dop853",
         legend: "DOP853, labelled by rtol",
         line: true,
-        claims: |a| a == crate::bench::frontier::DOP853_ARM || a == "dop853-floor",
+        claims: |a| a == DOP853_ARM || a == "dop853-floor",
     },
     BenchFamily {
         name: "other",

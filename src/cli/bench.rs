@@ -269,10 +269,12 @@ fn run_frontier(a: &BenchArgs, ids: &[String], sys: &System, law: &ForceLaw<f64>
     let t_end = sys.t_end(a.frac);
     let (arms, line) = frontier::split_ids(ids, sys, law)?;
     let mut jobs: Vec<(String, Option<&str>)> = arms.into_iter().map(|id| (id, None)).collect();
-    jobs.extend(
-        line.iter()
-            .map(|&r| (frontier::dop853_id(r), Some(frontier::DOP853_ARM))),
-    );
+    jobs.extend(line.iter().map(|&r| {
+        (
+            frontier::dop853_id(r),
+            Some(crate::bench::registry::DOP853_ARM),
+        )
+    }));
     let pool = frontier::timing_pool()?;
     let pb = progress(jobs.len() as u64 + 2);
     let (truth, truth_err) = reference(sys, law, t_end, a.rtol, &pb)?;

@@ -1,4 +1,4 @@
-"""Check that bilby reads SINFONIA's result JSON (src/inference/bilby.rs) and plots it.
+"""Check that bilby reads SINFONIA's result JSON (src/inference/report/bilby.rs) and plots it.
 
     python check_bilby.py RESULT.json OUTDIR
 
