@@ -609,22 +609,10 @@ pub fn laplace_covariance(
     covariance_of_normal(&normal_matrix(jac, np), w, scale)
 }
 
-/// `J^T J` of a Jacobian with `np` columns.
+/// `J^T J` of a Jacobian with `np` columns
+/// ([`normal_equations`](crate::inference::lm::normal_equations)).
 pub fn normal_matrix(jac: &[Vec<f64>], np: usize) -> nalgebra::DMatrix<f64> {
-    let mut a = nalgebra::DMatrix::<f64>::zeros(np, np);
-    for row in jac {
-        for p in 0..np {
-            for q in p..np {
-                a[(p, q)] += row[p] * row[q];
-            }
-        }
-    }
-    for p in 0..np {
-        for q in 0..p {
-            a[(p, q)] = a[(q, p)];
-        }
-    }
-    a
+    crate::inference::lm::normal_equations(jac, None, np).0
 }
 
 /// [`laplace_covariance`] from the normal matrix `J^T J`.

@@ -21,162 +21,55 @@
 
 use crate::error::{Error, Result};
 use crate::inference::likelihood::{Joint, Param};
+use crate::inference::lm;
 use crate::inference::spec::AuditSpec;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
-/// One Levenberg–Marquardt run.
-#[derive(Clone, Debug)]
-pub struct LmRun {
-    /// The free parameters at the end (fit order, internal form).
-    pub x: Vec<f64>,
-    pub chi2: f64,
-    pub iterations: u64,
-    pub converged: bool,
-    pub status: String,
-    /// Residual evaluations (trial steps) and Jacobian evaluations.
-    pub evals: u64,
-    pub jacobians: u64,
-}
-
-/// The normal equations of residuals `r` and Jacobian rows `jac`: `(J^T J, J^T r)`.
-fn normal(r: &[f64], jac: &[Vec<f64>], k: usize) -> (DMatrix<f64>, DVector<f64>) {
-    let mut a = DMatrix::<f64>::zeros(k, k);
-    let mut g = DVector::<f64>::zeros(k);
-    for (ri, row) in r.iter().zip(jac) {
-        for p in 0..k {
-            g[p] += row[p] * ri;
-            for q in 0..=p {
-                a[(p, q)] += row[p] * row[q];
-            }
-        }
-    }
-    for p in 0..k {
-        for q in 0..p {
-            a[(q, p)] = a[(p, q)];
-        }
-    }
-    (a, g)
-}
+pub use crate::inference::lm::LmRun;
 
 /// Largest Newton decrement at which a fit that no step improves counts as converged.
 pub const STALL_DECREMENT: f64 = 0.1;
 
-/// Bounded Levenberg–Marquardt over the first `n` samples from `x0` (fit order).
+/// The joint model's chi^2 over its first `n` samples as a [`lm::Problem`].
+struct Chi2<'j, 'a> {
+    j: &'j Joint<'a>,
+    n: usize,
+}
+
+impl lm::Problem for Chi2<'_, '_> {
+    fn cost(&self, x: &[f64]) -> Option<f64> {
+        self.j.chi2(x, self.n).ok()
+    }
+    fn jacobian(&self, x: &[f64]) -> Result<lm::Jacobian> {
+        self.j.jacobian(x, self.n)
+    }
+    fn bounds(&self) -> Vec<[f64; 2]> {
+        self.j
+            .free
+            .iter()
+            .map(|p| self.j.bounds[p.index()])
+            .collect()
+    }
+}
+
+/// Bounded Levenberg–Marquardt ([`lm::minimise`]) over the first `n` samples from `x0`
+/// (fit order), converged by [`lm::FisherStep`]: a step below 1e-2 sigma, or no step
+/// and a Newton decrement below [`STALL_DECREMENT`].
 pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
-    let k = x0.len();
     let n = n.min(j.n());
-    let mut x = x0.to_vec();
-    let mut run = LmRun {
-        x: x.clone(),
-        chi2: f64::INFINITY,
-        iterations: 0,
-        converged: false,
-        status: String::new(),
-        evals: 0,
-        jacobians: 0,
+    let rule = lm::FisherStep {
+        tol: 1e-2,
+        stall_decrement: STALL_DECREMENT,
+        sigma_fitted: j.data.sigma_fitted,
+        dof: n.saturating_sub(x0.len()).max(1) as f64,
     };
-    if k == 0 {
-        run.chi2 = j.chi2(&x, n)?;
-        run.evals = 1;
-        run.converged = true;
-        run.status = "no free parameter".into();
-        return Ok(run);
-    }
-    let mut lambda = 1e-3;
-    let mut nu = 2.0;
-    let dof = n.saturating_sub(k).max(1) as f64;
-    while run.iterations < max_iter {
-        run.iterations += 1;
-        let (r, jac) = j.jacobian(&x, n)?;
-        run.jacobians += 1;
-        let chi2: f64 = r.iter().map(|v| v * v).sum();
-        run.chi2 = chi2;
-        // the fitted sigma's square (1 for known sigma at a good fit): the metric's unit
-        let s2 = if j.data.sigma_fitted {
-            (chi2 / dof).max(1e-300)
-        } else {
-            1.0
-        };
-        let (a, g) = normal(&r, &jac, k);
-        let diag: Vec<f64> = (0..k).map(|p| a[(p, p)].max(1e-300)).collect();
-        let mut accepted = false;
-        for _ in 0..40 {
-            let mut m = a.clone();
-            for p in 0..k {
-                m[(p, p)] += lambda * diag[p];
-            }
-            let Some(ch) = m.cholesky() else {
-                lambda *= nu;
-                nu *= 2.0;
-                continue;
-            };
-            let dx = ch.solve(&(-&g));
-            let xn: Vec<f64> = (0..k)
-                .map(|p| {
-                    let [lo, hi] = j.bounds[j.free[p].index()];
-                    (x[p] + dx[p]).clamp(lo, hi)
-                })
-                .collect();
-            let step = DVector::from_iterator(k, (0..k).map(|p| xn[p] - x[p]));
-            // the decrease the linearisation predicts for the (projected) step
-            let pred = -(2.0 * step.dot(&g) + (step.transpose() * &a * &step)[(0, 0)]);
-            run.evals += 1;
-            let c2 = j.chi2(&xn, n).unwrap_or(f64::INFINITY);
-            if c2.is_finite() && c2 < chi2 {
-                let metric = (step.transpose() * &a * &step)[(0, 0)] / s2;
-                // Nielsen's damping update from the gain ratio
-                let rho = if pred > 0.0 { (chi2 - c2) / pred } else { 0.0 };
-                lambda *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
-                lambda = lambda.max(1e-15);
-                nu = 2.0;
-                x = xn;
-                run.chi2 = c2;
-                accepted = true;
-                if metric < 1e-4 {
-                    run.converged = true;
-                    run.status =
-                        format!("converged: the last step was {:.1e} sigma", metric.sqrt());
-                }
-                break;
-            }
-            lambda *= nu;
-            nu *= 2.0;
-            if lambda > 1e16 {
-                break;
-            }
-        }
-        if run.converged {
-            break;
-        }
-        if !accepted {
-            // no step lowers chi^2: a minimum if the Newton decrement (twice the chi^2 the
-            // quadratic model still promises, in units of the metric) is negligible against
-            // every statistic read from the fit: below 0.1, the optimum lies within 0.3 sigma
-            // on the Fisher metric and promises less than 0.05 of chi^2 (Delta chi^2 at 5
-            // sigma is about 28). On the vacuum-null-noise spec the 8-node j2-exp model stalls
-            // at 3.6e-2 where the 16-node one converges by its last step (issue 16).
-            let dec = a
-                .clone()
-                .cholesky()
-                .map(|c| (g.transpose() * c.solve(&g))[(0, 0)] / s2);
-            run.converged = dec.is_some_and(|d| d < STALL_DECREMENT);
-            run.status = match dec {
-                Some(d) if d < STALL_DECREMENT => {
-                    format!("converged: no step lowers chi^2 (Newton decrement {d:.1e})")
-                }
-                Some(d) => format!("stalled: no step lowers chi^2, Newton decrement {d:.1e}"),
-                None => "stalled: singular normal matrix".into(),
-            };
-            break;
-        }
-    }
-    if !run.converged && run.status.is_empty() {
-        run.status = format!("stopped at the iteration limit ({max_iter})");
-    }
-    run.x = x;
-    Ok(run)
+    let opt = lm::Options {
+        max_iters: max_iter,
+        floor: 0.0,
+    };
+    lm::minimise(&Chi2 { j, n }, x0, &rule, &opt)
 }
 
 /// A fitted joint model with its uncertainties.
@@ -317,7 +210,7 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
         (DMatrix::zeros(0, 0), 0)
     } else {
         let (r, jac) = j.jacobian(&run.x, n)?;
-        (normal(&r, &jac, k).0, 1)
+        (lm::normal_equations(&jac, Some(&r), k).0, 1)
     };
     let raw = j.raw_residuals(&run.x)?;
     let rms_rad = (raw.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();

@@ -9,6 +9,7 @@ pub mod history;
 pub mod instrument;
 pub mod joint;
 pub mod likelihood;
+pub mod lm;
 pub mod noise;
 pub mod noisy;
 pub mod optimise;

@@ -14,6 +14,7 @@
 
 use crate::error::{Error, Result};
 use crate::inference::forward::Forward;
+use crate::inference::lm;
 use crate::inference::spec::{FitOptions, Optimiser, MAX_FORWARD_PARAMS};
 use crate::physics::real::Lanes;
 use argmin::core::{CostFunction, Executor, Gradient, State};
@@ -83,7 +84,7 @@ impl Tally {
 pub const MAX_LANES: usize = 8;
 
 /// A residual vector and its Jacobian, `jac[i][k] = d r_i / d theta_k`.
-pub type Jacobian = (Vec<f64>, Vec<Vec<f64>>);
+pub use crate::inference::lm::Jacobian;
 
 /// A Gaussian weight prior on some parameters, as the penalty `sum_k w_k (theta_k - m_k)^2`
 /// added to the sum of squared residuals (rad^2): `w_k = s^2 / tau_k^2` for a prior
@@ -546,16 +547,85 @@ fn argmin_converged(reason: Option<&argmin::core::TerminationReason>) -> bool {
     matches!(reason, Some(R::SolverConverged | R::TargetCostReached))
 }
 
-/// Levenberg–Marquardt on the residual vector with its exact AD Jacobian (any number of
-/// parameters: forward mode in passes of up to [`MAX_LANES`] directions), minimising `sum r^2` plus the
-/// objective's weight prior (free rates also stop when a step moves the rate by less than
-/// the objective's `rate_tol`, or lowers chi^2 at the current residual scale by less than
-/// 0.01): Gauss–Newton steps `(A + lambda (diag A + f)) delta =
-/// -(J^T r + W theta)`, `A = J^T J + W`, `f` a Levenberg floor of 1e-6 of A's mean diagonal,
-/// lambda adapted by the gain, from theta0. Stops when a step
-/// changes theta by less than 1e-9 or the objective by less than 1e-12 relative.
+/// Levenberg–Marquardt ([`lm::minimise`]) on the residual vector with its exact AD
+/// Jacobian (any number of parameters: forward mode in passes of up to [`MAX_LANES`]
+/// directions, or the adjoint's linearisation), minimising `sum r^2` plus the objective's
+/// weight prior within its bounds, from theta0, with a Levenberg floor of 1e-6 of the
+/// normal matrix's mean diagonal on the scaling (so a direction without curvature, an MLP
+/// unit's input weights while its output weight is zero, is damped, not left singular or
+/// handed to the prior alone). Stops when a step changes theta by less than 1e-9 or the
+/// objective by less than 1e-12 relative; free rates also when a step moves the rate by
+/// less than the objective's `rate_tol`, or lowers chi^2 at the current residual scale by
+/// less than 0.01 ([`EndpointStop`]).
 pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
     levenberg_marquardt_tol(obj, theta0, max_iters, 1e-12)
+}
+
+/// The endpoint objective of one run as a least-squares problem: the sum of squares from
+/// the RMS (none outside the bounds or where the model fails), the objective's weight
+/// prior and bounds.
+struct EndpointLs<'p, 'o, 'a> {
+    probe: &'p Probe<'o, 'a>,
+    /// The number of residuals (from the last Jacobian).
+    n_res: std::cell::Cell<usize>,
+}
+
+impl lm::Problem for EndpointLs<'_, '_, '_> {
+    fn cost(&self, th: &[f64]) -> Option<f64> {
+        let rms = self.probe.rms(th);
+        (rms < FAIL_COST).then(|| rms * rms * self.n_res.get() as f64)
+    }
+    fn jacobian(&self, th: &[f64]) -> Result<Jacobian> {
+        let Some((r, j)) = self.probe.residuals_and_jacobian(th) else {
+            // the model's own error, or the bounds theta lies outside
+            let why = self.probe.tally.last_failure.lock().unwrap().clone();
+            return Err(Error::msg(why.unwrap_or_else(|| {
+                format!(
+                    "the start lies outside the bounds {:?} (ln kappa and p for the power law)",
+                    self.probe.obj.bounds
+                )
+            })));
+        };
+        self.n_res.set(r.len().max(1));
+        Ok((r, j))
+    }
+    fn bounds(&self) -> Vec<[f64; 2]> {
+        self.probe.obj.bounds.clone()
+    }
+    fn prior(&self) -> Option<&WeightPrior> {
+        self.probe.obj.prior.as_ref()
+    }
+}
+
+/// The endpoint fits' stop rule: [`lm::RelativeDecrease`], and for free rates (the
+/// objective's `rate_tol`) an accepted step after the second that moves the recovered
+/// `ln(-Edot)` by less than `rate_tol` anywhere on the rate's span, or that lowers chi^2 at
+/// the current residual scale by less than 0.01 as a near-Gauss–Newton step (damping at
+/// most 1e-3): an over-complete MLP crawling along a valley the data leave flat. (From an
+/// exact power law the first steps move the rate little, hence not the first two.)
+struct EndpointStop<'r> {
+    base: lm::RelativeDecrease,
+    rate: &'r crate::inference::rates::Rate,
+    rate_tol: Option<f64>,
+}
+
+impl lm::StopRule for EndpointStop<'_> {
+    fn accepted(&self, s: &lm::Accepted) -> Option<String> {
+        if let Some(st) = self.base.accepted(s) {
+            return Some(st);
+        }
+        let tol = self.rate_tol?;
+        let m = self.rate.max_log_change(s.x, s.x_old);
+        let dchi2 = (s.cost_old - s.cost) / (s.cost_old / s.n_res as f64);
+        ((m < tol || (dchi2 < 1e-2 && s.lambda <= 1e-3)) && s.iteration > 2).then(|| {
+            format!(
+                "converged (the rate moved by {m:.1e} in ln on its span, tolerance {tol:.0e}; the step lowered chi^2 by {dchi2:.1e} at the residual scale)"
+            )
+        })
+    }
+    fn stalled(&self, s: &lm::Stalled) -> (bool, String) {
+        self.base.stalled(s)
+    }
 }
 
 /// [`levenberg_marquardt`] stopping when an accepted step lowers the objective by less than
@@ -566,134 +636,29 @@ pub fn levenberg_marquardt_tol(
     max_iters: u64,
     ftol: f64,
 ) -> Result<Run> {
-    use nalgebra::{DMatrix, DVector};
-    let n = theta0.len();
-    let prior = obj.prior.clone().unwrap_or(WeightPrior {
-        w: vec![0.0; n],
-        mean: vec![0.0; n],
-        n_res: 1,
-    });
-    let rate_tol = obj.rate_tol;
-    let rate = obj.fwd.rate;
-    let obj = obj.probe();
-    let mut th = theta0.to_vec();
-    let penalty = |th: &[f64]| -> f64 { prior.penalty(th) };
-    let sq = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
-    let (mut r, mut jac) = obj.residuals_and_jacobian(&th).ok_or_else(|| {
-        // the model's own error, or the bounds the start lies outside
-        let why = obj
-            .tally
-            .last_failure
-            .lock()
-            .unwrap()
-            .clone()
-            .unwrap_or_else(|| {
-                format!(
-                    "the start lies outside the bounds {:?} (ln kappa and p for the power law)",
-                    obj.obj.bounds
-                )
-            });
+    let probe = obj.probe();
+    let ls = EndpointLs {
+        probe: &probe,
+        n_res: std::cell::Cell::new(1),
+    };
+    let rule = EndpointStop {
+        base: lm::RelativeDecrease { ftol, xtol: 1e-9 },
+        rate: &obj.fwd.rate,
+        rate_tol: obj.rate_tol,
+    };
+    let opt = lm::Options {
+        max_iters,
+        floor: 1e-6,
+    };
+    let run = lm::minimise(&ls, theta0, &rule, &opt).map_err(|e| {
         Error::msg(format!(
-            "Levenberg–Marquardt: the forward model fails at the start theta = {th:?}: {why}"
+            "Levenberg–Marquardt: the forward model fails at the start theta = {theta0:?}: {e}"
         ))
     })?;
-    let n_res = r.len().max(1);
-    let mut cost = sq(&r) + penalty(&th);
-    let mut lambda = 1e-3;
-    let mut iters = 0;
-    let mut status = "max iterations".to_string();
-    let mut converged = false;
-    while iters < max_iters {
-        iters += 1;
-        let mut a = DMatrix::<f64>::zeros(n, n);
-        let mut g = DVector::<f64>::zeros(n);
-        for (ri, ji) in r.iter().zip(&jac) {
-            for p in 0..n {
-                g[p] += ji[p] * ri;
-                for q in p..n {
-                    a[(p, q)] += ji[p] * ji[q];
-                }
-            }
-        }
-        for p in 0..n {
-            for q in 0..p {
-                a[(p, q)] = a[(q, p)];
-            }
-            a[(p, p)] += prior.w[p];
-            g[p] += prior.w[p] * (th[p] - prior.mean[p]);
-        }
-        let mut accepted = false;
-        let mut done = false;
-        // Marquardt's scaling plus a Levenberg floor (1e-6 of the mean curvature), so a
-        // direction without curvature (an MLP unit's input weights while its output weight
-        // is zero) is damped, not left singular or handed to the prior alone
-        let floor = 1e-6 * (0..n).map(|p| a[(p, p)]).sum::<f64>() / n as f64;
-        for _ in 0..40 {
-            let mut m = a.clone();
-            for p in 0..n {
-                m[(p, p)] += lambda * (a[(p, p)] + floor).max(1e-300);
-            }
-            let Some(delta) = m.cholesky().map(|c| c.solve(&(-&g))) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let trial: Vec<f64> = th.iter().zip(delta.iter()).map(|(x, d)| x + d).collect();
-            let rms = obj.rms(&trial);
-            let tcost = rms * rms * n_res as f64 + penalty(&trial);
-            if rms < FAIL_COST && tcost < cost {
-                let cost_before = cost;
-                let lambda_used = lambda;
-                let step = delta.amax();
-                let rel = (cost - tcost) / cost;
-                let moved = rate_tol.map(|_| rate.max_log_change(&trial, &th));
-                th = trial;
-                lambda = (lambda / 3.0).max(1e-12);
-                accepted = true;
-                cost = tcost;
-                if step < 1e-9 || rel < ftol {
-                    status = format!("converged (step {step:.1e}, relative decrease {rel:.1e})");
-                    converged = true;
-                    done = true;
-                } else if let (Some(m), Some(tol)) = (moved, rate_tol) {
-                    // not the first steps (from an exact power law the first moves little);
-                    // or a step worth less than 0.01 of chi^2 at the current residual scale
-                    // (an over-complete MLP crawling along a valley the data leave flat)
-                    // (a near-Gauss–Newton step, damping below 1e-3, not a damped one)
-                    let dchi2 = (cost_before - tcost) / (cost_before / n_res as f64);
-                    if (m < tol || (dchi2 < 1e-2 && lambda_used <= 1e-3)) && iters > 2 {
-                        status = format!(
-                            "converged (the rate moved by {m:.1e} in ln on its span, tolerance {tol:.0e}; the step lowered chi^2 by {dchi2:.1e} at the residual scale)"
-                        );
-                        converged = true;
-                        done = true;
-                    }
-                }
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !accepted {
-            status = "converged (no decrease at any damping)".into();
-            converged = true;
-            break;
-        }
-        if done {
-            break;
-        }
-        match obj.residuals_and_jacobian(&th) {
-            Some((r2, j2)) => {
-                r = r2;
-                jac = j2;
-                cost = sq(&r) + penalty(&th);
-            }
-            None => {
-                status = "forward model failed at an accepted point".into();
-                break;
-            }
-        }
-    }
-    let rms = ((cost - penalty(&th)).max(0.0) / n_res as f64).sqrt();
-    Ok(obj.finish(Optimiser::Lm, theta0, th, rms, iters, (status, converged)))
+    let penalty = obj.prior.as_ref().map_or(0.0, |w| w.penalty(&run.x));
+    let rms = ((run.chi2 - penalty).max(0.0) / ls.n_res.get() as f64).sqrt();
+    let status = (run.status, run.converged);
+    Ok(probe.finish(Optimiser::Lm, theta0, run.x, rms, run.iterations, status))
 }
 
 /// L-BFGS with exact gradients (forward-mode AD or the adjoint) from theta0.
