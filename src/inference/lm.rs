@@ -173,8 +173,9 @@ pub trait StopRule {
     fn stalled(&self, s: &Stalled) -> (bool, String);
 }
 
-/// The joint fit's rule: converged when a step is below `tol` of the parameters' 1-sigma
-/// errors on the Fisher metric (`dx^T F dx < tol^2`, F the normal matrix in units of the
+/// The joint fit's rule: converged when a Gauss–Newton step (undamped: a damped step is
+/// short because its trust region is, wherever the optimum lies) is below `tol` of the
+/// parameters' 1-sigma errors on the Fisher metric (`dx^T F dx < tol^2`, F the normal matrix in units of the
 /// residuals' sigma: of the fitted sigma `chi^2 / dof` where sigma is fitted), or when no
 /// step lowers chi^2 while the Newton decrement (in the same units) is below
 /// `stall_decrement`.
@@ -201,7 +202,8 @@ impl FisherStep {
 impl StopRule for FisherStep {
     fn accepted(&self, s: &Accepted) -> Option<String> {
         let m = s.metric() / self.unit(s.cost_old);
-        (m < self.tol * self.tol)
+        // a Gauss–Newton step: a damped one is short because its trust region is
+        (s.lambda == 0.0 && m < self.tol * self.tol)
             .then(|| format!("converged: the last step was {:.1e} sigma", m.sqrt()))
     }
     fn stalled(&self, s: &Stalled) -> (bool, String) {
@@ -283,6 +285,50 @@ fn damped_step(
         out[p] = s[i];
     }
     Some(out)
+}
+
+/// The damped step at `lambda` kept inside the box: a parameter whose step would cross its
+/// bound is moved onto it and the step re-solved for the others given that move (the
+/// damped quadratic model's minimum on that face), until no step crosses. Clamping the
+/// free step alone can go uphill where parameters are correlated (the clamped part of the
+/// step was compensating the others); `None` where a system is not positive definite.
+fn boxed_step(
+    (a, g, d2, idx): (&DMatrix<f64>, &DVector<f64>, &[f64], &[usize]),
+    lambda: f64,
+    x: &[f64],
+    bound: &dyn Fn(usize) -> [f64; 2],
+) -> Option<DVector<f64>> {
+    let k = x.len();
+    let mut fixed = DVector::<f64>::zeros(k);
+    let mut on_face = vec![false; k];
+    loop {
+        let free: Vec<usize> = idx.iter().copied().filter(|&q| !on_face[q]).collect();
+        // the gradient of the model with the moved parameters' steps in it
+        let gf = g + a * &fixed;
+        let mut s = if free.is_empty() {
+            DVector::<f64>::zeros(k)
+        } else {
+            damped_step(a, &gf, d2, &free, lambda)?
+        };
+        let mut crossed = false;
+        for &q in &free {
+            let [lo, hi] = bound(q);
+            let t = x[q] + s[q];
+            if t < lo || t > hi {
+                fixed[q] = t.clamp(lo, hi) - x[q];
+                on_face[q] = true;
+                crossed = true;
+            }
+        }
+        if !crossed {
+            for q in 0..k {
+                if on_face[q] {
+                    s[q] = fixed[q];
+                }
+            }
+            return Some(s);
+        }
+    }
 }
 
 fn dnorm(d2: &[f64], s: &DVector<f64>) -> f64 {
@@ -460,6 +506,7 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
                 delta *= 0.25;
                 continue;
             };
+            let dx = boxed_step((&a, &g, &d2, &idx), lam, &x, &bound).unwrap_or(dx);
             let project = |dx: &DVector<f64>| -> (Vec<f64>, DVector<f64>) {
                 let xn: Vec<f64> = (0..k)
                     .map(|q| {
@@ -710,7 +757,7 @@ mod tests {
             run.iterations,
             run.status
         );
-        assert_eq!(run.x[1], 0.0);
+        assert_eq!(run.x[1], 0.0, "{run:?}");
         let uu: f64 = lin.jac.iter().map(|r| r[0] * r[0]).sum();
         let uy: f64 = lin.jac.iter().zip(&lin.y).map(|(r, y)| r[0] * y).sum();
         assert!(
@@ -788,6 +835,9 @@ mod tests {
                 lambda: 0.0,
             };
             assert_eq!(rule.accepted(&a).is_some(), conv, "{sigmas}");
+            // a damped step as short proves nothing
+            let damped = Accepted { lambda: 1e-3, ..a };
+            assert!(rule.accepted(&damped).is_none());
         }
         // fitted sigma: chi^2 / dof = 4, so a step of 1.5e-2 on the raw metric is 0.75e-2
         let fitted = FisherStep {
