@@ -255,8 +255,12 @@ fn the_noisy_verdict_follows_its_table() {
 }
 
 /// The same data in code units (orbital phase) and in physical units (seconds, GW phase:
-/// simulate's CSV) fit to the same kappa: the conversions are exact to rounding, so the
-/// estimates agree to 1e-9 relative on a short span (frac 0.1, 10% of t_coal).
+/// simulate's CSV) fit to the same kappa on a short span (frac 0.1, 10% of t_coal): the
+/// conversions are exact to rounding, so the estimates agree far within the fit's stop rule
+/// (1e-2 sigma): to 1e-4 of kappa's error and 1e-3 relative. (The drag is not detected
+/// here, kappa's error is 1e3 times kappa: Gauss–Newton steps along that flat direction
+/// carry the two runs' rounding differences, measured 3.3e-5 relative, 3.5e-8 of the
+/// error; the damped steps of the earlier LM agreed to 1e-11 relative.)
 #[test]
 fn code_and_physical_units_give_the_same_kappa() {
     let dir = std::env::temp_dir().join(format!("sinfonia-units-{}", std::process::id()));
@@ -303,9 +307,10 @@ lm_iters = 60
     };
     let a = run(&spec(""), &code_csv);
     let b = run(&spec("units = \"physical\"\nmass = 2.8"), &phys_csv);
+    let err = a.likelihood.as_ref().unwrap().errors["kappa"];
     assert!(
-        (a.kappa / b.kappa - 1.0).abs() < 1e-9,
-        "{} vs {}",
+        (a.kappa / b.kappa - 1.0).abs() < 1e-3 && (a.kappa - b.kappa).abs() < 1e-4 * err,
+        "{} vs {} (error {err})",
         a.kappa,
         b.kappa
     );

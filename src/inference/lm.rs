@@ -173,8 +173,7 @@ pub trait StopRule {
     fn stalled(&self, s: &Stalled) -> (bool, String);
 }
 
-/// The joint fit's rule: converged when a Gauss–Newton step (undamped: a damped step is
-/// short because its trust region is, wherever the optimum lies) is below `tol` of the
+/// The joint fit's rule: converged when an accepted step is below `tol` of the
 /// parameters' 1-sigma errors on the Fisher metric (`dx^T F dx < tol^2`, F the normal matrix in units of the
 /// residuals' sigma: of the fitted sigma `chi^2 / dof` where sigma is fitted), or when no
 /// step lowers chi^2 while the Newton decrement (in the same units) is below
@@ -202,8 +201,7 @@ impl FisherStep {
 impl StopRule for FisherStep {
     fn accepted(&self, s: &Accepted) -> Option<String> {
         let m = s.metric() / self.unit(s.cost_old);
-        // a Gauss–Newton step: a damped one is short because its trust region is
-        (s.lambda == 0.0 && m < self.tol * self.tol)
+        (m < self.tol * self.tol)
             .then(|| format!("converged: the last step was {:.1e} sigma", m.sqrt()))
     }
     fn stalled(&self, s: &Stalled) -> (bool, String) {
@@ -835,9 +833,6 @@ mod tests {
                 lambda: 0.0,
             };
             assert_eq!(rule.accepted(&a).is_some(), conv, "{sigmas}");
-            // a damped step as short proves nothing
-            let damped = Accepted { lambda: 1e-3, ..a };
-            assert!(rule.accepted(&damped).is_none());
         }
         // fitted sigma: chi^2 / dof = 4, so a step of 1.5e-2 on the raw metric is 0.75e-2
         let fitted = FisherStep {
