@@ -3,15 +3,18 @@
 //! exact Jacobian (forward-mode AD), the Fisher matrix and covariance at the optimum, the
 //! likelihood ratio against the vacuum-only model, its significance, and the verdict.
 //!
-//! Levenberg–Marquardt is written here (argmin 0.11 has none): Marquardt's scaling
-//! `(J^T J + lambda diag(J^T J)) dx = -J^T r` makes the step independent of each
-//! parameter's units (ln kappa against a time scale known to 1e-7), and the converged
-//! normal matrix is the Fisher matrix itself, so the errors cost nothing extra. Steps are
-//! projected onto the bounds. Convergence: a step below 1e-2 of the parameters' 1-sigma
-//! errors (`dx^T F dx < 1e-4`, F the Fisher matrix in units of the fitted sigma), or no step
-//! that lowers chi^2 while the Newton decrement `g^T F^-1 g` (the chi^2 a Newton step would
-//! still gain) is below 1e-3: statistically nothing, and on noiseless data (sigma fitted
-//! to the model's own ~5e-4 rad) the last digits of chi^2 are the forward model's rounding.
+//! The fit is the one bounded Levenberg–Marquardt of [`lm`] (MINPACK's trust-region form:
+//! the scaling by the largest column norms makes the step independent of each parameter's
+//! units, ln kappa against a time scale known to 1e-7, and Gauss–Newton steps are taken
+//! whenever they fit the trust region, whatever the correlations), with steps kept in the
+//! bounds; the converged normal matrix is the Fisher matrix itself, so the errors cost
+//! nothing extra. Convergence ([`lm::FisherStep`]): a step below 1e-2 of the parameters'
+//! 1-sigma errors (`dx^T F dx < 1e-4`, F the Fisher matrix in units of the fitted sigma),
+//! or no step that lowers chi^2 while the Newton decrement `g^T F^-1 g` (the chi^2 a Newton
+//! step would still gain) is below 0.1: statistically nothing, and on noiseless data (sigma
+//! fitted to the model's own ~5e-4 rad) the last digits of chi^2 are the forward model's
+//! rounding. On paper-drag-noise the three starts take 4, 5 and 25 iterations (39, 25 and
+//! 45 with the earlier `lambda diag(J^T J)` damping), sample-short 5 (60, unconverged).
 //!
 //! A time scale or eps off by 1e-4 dephases the whole span by radians, where chi^2 has
 //! many local minima a turn apart. The fit therefore grows its span: the free vacuum

@@ -20,23 +20,35 @@
 //!   Delta` (to 10%): `lambda = 0`, the Gauss–Newton step, whenever that step lies inside.
 //!   Damping `lambda diag(A)` with lambda adapted by the gain instead (what both fits did
 //!   before) damps the weak directions of a correlated problem at every step: with the
-//!   joint fit's correlations of 0.998 the scaled normal matrix has eigenvalues near 1e-4,
-//!   a step along them is cut by `e / (e + lambda)`, and lambda falls by at most 3 per step,
-//!   so the fit walked the kappa–p–eps ridge for 40 to 65 iterations. The trust region is
+//!   joint fit's correlations up to 0.998 the scaled normal matrix has eigenvalues of 2e-3
+//!   and below, a step along them is cut by `e / (e + lambda)`, and lambda fell by at most 3
+//!   per step, so the fit walked the kappa–p–eps ridge for 40 to 65 iterations. The region is
 //!   about step length, not about curvature, so a well-modelled problem takes Gauss–Newton
 //!   steps (quadratic convergence for small residual, linear at the rate of the residual
 //!   curvature otherwise) whatever its conditioning;
 //! - `Delta` starts at the Gauss–Newton step's length (the first step is Gauss–Newton's
 //!   wherever it lowers the cost), doubles after a step whose gain ratio `rho` (actual over
-//!   predicted decrease) is at least 0.75 and shrinks by MINPACK's safeguarded factor in
-//!   `[0.1, 0.5]` after a poor (`rho < 0.25`) or rejected step;
+//!   predicted decrease) is at least 0.75, and halves after a poor (`rho < 0.25`) or
+//!   rejected step (MINPACK's interpolated factor in `[0.1, 0.5]` cut the region tenfold
+//!   after most overshoots along the joint fit's curved kappa–p ridge: 35 iterations from
+//!   the far start of paper-drag-noise against 25 with halving);
 //! - bounds: a parameter on a bound whose descent direction points out of the box is held
-//!   there for the iteration (the step is solved on the others); every other step is
-//!   projected onto the box, and its predicted decrease is the quadratic model's along the
-//!   projected step. A fit whose optimum lies on a bound therefore lands on it and takes
-//!   Gauss–Newton steps in the remaining parameters;
-//! - a step is accepted when it lowers the cost; when none does at any of 40 trust radii
-//!   (each at most half the last), the stop rule decides whether the point is a minimum.
+//!   there for the iteration; a step that would cross a bound moves that parameter onto
+//!   it and is re-solved for the others given the move (clamping alone can go uphill when
+//!   the clamped part was compensating a correlated parameter). A fit whose optimum lies
+//!   on a bound lands on it exactly and takes Gauss–Newton steps in the others;
+//! - a step is accepted when it lowers the cost, every cost (the start's too) evaluated in
+//!   plain f64 (a Jacobian's dual residuals differ from the plain ones in their last
+//!   digits, 1e-9 relative in the joint fit's chi^2, which near the optimum is what is
+//!   compared). When no step does at any of 40 trust radii, or the decrease the model
+//!   predicts is below 1e-15 of the cost, the stop rule decides whether the point is a
+//!   minimum.
+//!
+//! Geodesic acceleration (Transtrum & Sethna 2012: the step's second-order correction from
+//! a finite difference of the residuals along it) was tried on the joint fit and dropped:
+//! the accelerated steps gained more than the quadratic model predicted, the region grew
+//! and the next step overshot, 60 iterations unconverged from paper-drag-noise's far start
+//! (25 without), at two evaluations per trial.
 //!
 //! `J^T J` and `J^T r` are built in one place, [`normal_equations`], also behind the
 //! instrument's Laplace covariance.
