@@ -14,6 +14,7 @@ use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::forward::MAX_FORWARD_PARAMS;
 use crate::inference::model::forward::{law_with, DataFn, Entry, Forward};
 use crate::inference::model::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
+use crate::inference::solve::lm;
 use crate::inference::solve::optimise::Optimiser;
 use crate::inference::solve::optimise::{self, Objective, Run};
 use crate::inference::stats::linalg::{covariance_of_normal, laplace_covariance, normal_matrix};
@@ -931,7 +932,7 @@ fn weight_prior(
     data: &DataFn<'_>,
     floor: f64,
     tau_v: f64,
-) -> Result<Option<optimise::WeightPrior>> {
+) -> Result<Option<lm::WeightPrior>> {
     use crate::inference::model::rates::PriorGroup;
     let tau_in = plan.spec.model.input_prior;
     let groups = fwd.rate.prior_groups();
@@ -956,7 +957,7 @@ fn weight_prior(
         .map(|(g, &a)| if *g == PriorGroup::Input { a } else { 0.0 })
         .collect();
     let n_res = fwd.residuals::<f64>(None, data)?.r.len();
-    Ok(Some(optimise::WeightPrior { w, mean, n_res }))
+    Ok(Some(lm::WeightPrior { w, mean, n_res }))
 }
 
 /// Most re-fits of the evidence's fixed point on the output-weight prior.
@@ -985,7 +986,7 @@ pub struct EvidenceReport {
 /// Returns `(alpha, gamma)`.
 fn evidence_alpha(
     (r0, jac): (&[f64], &[Vec<f64>]),
-    prior: &optimise::WeightPrior,
+    prior: &lm::WeightPrior,
     groups: &[crate::inference::model::rates::PriorGroup],
     theta0: &[f64],
     s: f64,
@@ -1510,7 +1511,7 @@ mod band_tests {
             .iter()
             .copied()
             .collect();
-        let prior = optimise::WeightPrior {
+        let prior = lm::WeightPrior {
             w: groups
                 .iter()
                 .map(|g| if *g == PriorGroup::Output { s * s } else { 0.0 })

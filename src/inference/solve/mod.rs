@@ -2,4 +2,5 @@
 //! the joint fits of the likelihood model ([`joint`]).
 
 pub mod joint;
+pub mod lm;
 pub mod optimise;

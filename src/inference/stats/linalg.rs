@@ -1,6 +1,8 @@
 //! Least-squares linear algebra: the normal matrix `J^T J` and the (pseudo-)inverse
 //! covariance of a Laplace approximation.
 
+use nalgebra::{DMatrix, DVector};
+
 /// `s^2 (J^T J + W)^+` (W diagonal, absent: zero): the pseudo-inverse by the symmetric
 /// eigendecomposition, directions whose curvature is below `1e-12` of the largest dropped
 /// (combinations of parameters that neither the data nor a prior constrain, such as a
@@ -15,22 +17,9 @@ pub fn laplace_covariance(
     covariance_of_normal(&normal_matrix(jac, np), w, scale)
 }
 
-/// `J^T J` of a Jacobian with `np` columns.
+/// `J^T J` of a Jacobian with `np` columns ([`normal_equations`] without residuals).
 pub fn normal_matrix(jac: &[Vec<f64>], np: usize) -> nalgebra::DMatrix<f64> {
-    let mut a = nalgebra::DMatrix::<f64>::zeros(np, np);
-    for row in jac {
-        for p in 0..np {
-            for q in p..np {
-                a[(p, q)] += row[p] * row[q];
-            }
-        }
-    }
-    for p in 0..np {
-        for q in 0..p {
-            a[(p, q)] = a[(q, p)];
-        }
-    }
-    a
+    normal_equations(jac, None, np).0
 }
 
 /// [`laplace_covariance`] from the normal matrix `J^T J`.
@@ -92,4 +81,36 @@ mod tests {
         assert_eq!(dropped, 0);
         assert!((cov[(2, 2)] - 1.0).abs() < 1e-12);
     }
+}
+
+/// `(J^T J, J^T r)` of Jacobian rows `jac` with `k` columns and residuals `r` (`None`:
+/// `J^T J` alone, the second part zero). Each entry sums over the rows in order, so the
+/// bits do not depend on who asks.
+pub fn normal_equations(
+    jac: &[Vec<f64>],
+    r: Option<&[f64]>,
+    k: usize,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let mut a = DMatrix::<f64>::zeros(k, k);
+    let mut g = DVector::<f64>::zeros(k);
+    for (i, row) in jac.iter().enumerate() {
+        if let Some(r) = r {
+            let ri = r[i];
+            for p in 0..k {
+                g[p] += row[p] * ri;
+            }
+        }
+        for p in 0..k {
+            let rp = row[p];
+            for q in 0..=p {
+                a[(p, q)] += rp * row[q];
+            }
+        }
+    }
+    for p in 0..k {
+        for q in 0..p {
+            a[(q, p)] = a[(p, q)];
+        }
+    }
+    (a, g)
 }
