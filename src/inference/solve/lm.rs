@@ -1,7 +1,7 @@
 //! One bounded Levenberg–Marquardt for every least-squares fit: the endpoint RMS fits of
-//! [`optimise`](crate::inference::solve::optimise) (power laws and free rates, with their weight
+//! `optimise` beside this file (power laws and free rates, with their weight
 //! prior) and the sample-time chi^2 of the noisy joint model of
-//! [`joint`](crate::inference::solve::joint). The problem ([`Problem`]: residuals, their Jacobian,
+//! `joint`. The problem ([`Problem`]: residuals, their Jacobian,
 //! an optional quadratic weight prior, box bounds) is kept apart from the solver
 //! ([`minimise`]) and from the stop rule ([`StopRule`]: [`FisherStep`] for the joint fit,
 //! [`RelativeDecrease`] for the endpoint fits, which add their free-rate rules on top), and
