@@ -1,7 +1,8 @@
 //! The joint fit of a drag and the vacuum's nuisance parameters to a noisy phase history
 //! (SPEC 6): bounded Levenberg–Marquardt on the weighted residuals of [`Joint`] with their
-//! exact Jacobian (forward-mode AD), the Fisher matrix and covariance at the optimum, the
-//! likelihood ratio against the vacuum-only model, its significance, and the verdict.
+//! exact Jacobian (forward-mode AD), the vacuum-only fit over growing spans, the drag fit
+//! from several starts, and the Fisher matrix and covariance at the optimum (the likelihood
+//! ratio's significance is in `stats::special`, the verdict in `analysis::verdict`).
 //!
 //! The fit is the one bounded Levenberg–Marquardt of [`lm`] (MINPACK's trust-region form:
 //! the scaling by the largest column norms makes the step independent of each parameter's
