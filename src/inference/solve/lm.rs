@@ -132,6 +132,21 @@ pub struct LmRun {
     pub jacobians: u64,
 }
 
+impl LmRun {
+    /// A run not yet started, at `x0`.
+    fn start(x0: &[f64]) -> Self {
+        LmRun {
+            x: x0.to_vec(),
+            chi2: f64::INFINITY,
+            iterations: 0,
+            converged: false,
+            status: String::new(),
+            evals: 0,
+            jacobians: 0,
+        }
+    }
+}
+
 /// What a stop rule sees after an accepted step.
 pub struct Accepted<'a> {
     /// The iteration that took the step (from 1).
@@ -424,6 +439,86 @@ fn trust_step(
     }
 }
 
+/// The normal equations `(J^T J + W, J^T r + W (x - mean))` with the weight prior `W`.
+fn prior_normal_equations(
+    jac: &[Vec<f64>],
+    r: &[f64],
+    prior: Option<&WeightPrior>,
+    x: &[f64],
+) -> (DMatrix<f64>, DVector<f64>) {
+    let k = x.len();
+    let (mut a, mut g) = normal_equations(jac, Some(r), k);
+    if let Some(w) = prior {
+        for q in 0..k {
+            a[(q, q)] += w.w[q];
+            g[q] += w.w[q] * (x[q] - w.mean[q]);
+        }
+    }
+    (a, g)
+}
+
+/// MINPACK's scaling: each parameter's largest curvature so far (at least `floor` of the
+/// mean curvature; 1 where none is finite and positive).
+fn update_scaling(d2: &mut [f64], a: &DMatrix<f64>, floor: f64) {
+    let k = d2.len();
+    let floor = floor * (0..k).map(|q| a[(q, q)]).sum::<f64>() / k as f64;
+    for q in 0..k {
+        d2[q] = d2[q].max(a[(q, q)]).max(floor);
+        if !(d2[q] > 0.0 && d2[q].is_finite()) {
+            d2[q] = 1.0;
+        }
+    }
+}
+
+/// `x + dx` projected onto the box, and the step actually taken.
+fn project(
+    x: &[f64],
+    dx: &DVector<f64>,
+    bound: &dyn Fn(usize) -> [f64; 2],
+) -> (Vec<f64>, DVector<f64>) {
+    let k = x.len();
+    let xn: Vec<f64> = (0..k)
+        .map(|q| {
+            let [lo, hi] = bound(q);
+            (x[q] + dx[q]).clamp(lo, hi)
+        })
+        .collect();
+    let s = DVector::from_iterator(k, (0..k).map(|q| xn[q] - x[q]));
+    (xn, s)
+}
+
+/// The first trust radius: the Gauss–Newton step's scaled length (1 where there is none).
+fn first_radius(a: &DMatrix<f64>, g: &DVector<f64>, d2: &[f64], idx: &[usize]) -> f64 {
+    let delta = damped_step(a, g, d2, idx, 0.0)
+        .or_else(|| damped_step(a, g, d2, idx, 1e-3))
+        .map_or(1.0, |s| dnorm(d2, &s));
+    if delta > 0.0 && delta.is_finite() {
+        delta
+    } else {
+        1.0
+    }
+}
+
+/// The trust region and the next damping after a trial of gain ratio `rho` (damping `lam`,
+/// scaled length `pnorm`): `(delta, lambda)`.
+fn update_region(rho: f64, lam: f64, pnorm: f64, delta: f64) -> (f64, f64) {
+    if rho < 0.25 {
+        // a poor or rejected step: halve the region (MINPACK's factor, the minimiser of the
+        // quadratic through the cost, its slope and the trial, clamped to [0.1, 0.5], cut the
+        // region tenfold after most overshoots along the joint fit's curved kappa–p ridge,
+        // which the next steps then regrew: 35 iterations from the far start of
+        // paper-drag-noise against 25 with halving)
+        (
+            0.5 * delta.min(10.0 * pnorm.max(f64::MIN_POSITIVE)),
+            2.0 * lam,
+        )
+    } else if rho >= 0.75 || lam == 0.0 {
+        (delta.max(2.0 * pnorm), 0.5 * lam)
+    } else {
+        (delta, lam)
+    }
+}
+
 /// Minimise `p`'s cost from `x0` (inside its bounds) under `rule`. Errors where the model
 /// fails at the start; a failure later ends the run unconverged.
 pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
@@ -440,15 +535,7 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
         let c = p.cost(x)? + penalty(x);
         c.is_finite().then_some(c)
     };
-    let mut run = LmRun {
-        x: x0.to_vec(),
-        chi2: f64::INFINITY,
-        iterations: 0,
-        converged: false,
-        status: String::new(),
-        evals: 0,
-        jacobians: 0,
-    };
+    let mut run = LmRun::start(x0);
     if k == 0 {
         run.evals = 1;
         run.chi2 =
@@ -482,20 +569,8 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
     while run.iterations < opt.max_iters {
         run.iterations += 1;
         run.chi2 = cost;
-        let (mut a, mut g) = normal_equations(&jac, Some(&r), k);
-        if let Some(w) = prior {
-            for q in 0..k {
-                a[(q, q)] += w.w[q];
-                g[q] += w.w[q] * (x[q] - w.mean[q]);
-            }
-        }
-        let floor = opt.floor * (0..k).map(|q| a[(q, q)]).sum::<f64>() / k as f64;
-        for q in 0..k {
-            d2[q] = d2[q].max(a[(q, q)]).max(floor);
-            if !(d2[q] > 0.0 && d2[q].is_finite()) {
-                d2[q] = 1.0;
-            }
-        }
+        let (a, g) = prior_normal_equations(&jac, &r, prior, &x);
+        update_scaling(&mut d2, &a, opt.floor);
         // held: on a bound with the descent direction -g pointing out of the box
         let free: Vec<bool> = (0..k)
             .map(|q| {
@@ -510,13 +585,7 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
             break;
         }
         if !delta.is_finite() {
-            // the first trust radius: the Gauss–Newton step's length
-            delta = damped_step(&a, &g, &d2, &idx, 0.0)
-                .or_else(|| damped_step(&a, &g, &d2, &idx, 1e-3))
-                .map_or(1.0, |s| dnorm(&d2, &s));
-            if !(delta > 0.0 && delta.is_finite()) {
-                delta = 1.0;
-            }
+            delta = first_radius(&a, &g, &d2, &idx);
         }
         let mut accepted = false;
         for _ in 0..MAX_TRIALS {
@@ -525,25 +594,14 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
                 continue;
             };
             let dx = boxed_step((&a, &g, &d2, &idx), lam, &x, &bound).unwrap_or(dx);
-            let project = |dx: &DVector<f64>| -> (Vec<f64>, DVector<f64>) {
-                let xn: Vec<f64> = (0..k)
-                    .map(|q| {
-                        let [lo, hi] = bound(q);
-                        (x[q] + dx[q]).clamp(lo, hi)
-                    })
-                    .collect();
-                let s = DVector::from_iterator(k, (0..k).map(|q| xn[q] - x[q]));
-                (xn, s)
-            };
-            // the decrease the quadratic model predicts along a (projected) step
-            let predict = |s: &DVector<f64>| -(2.0 * s.dot(&g) + (s.transpose() * &a * s)[(0, 0)]);
-            let (xn, s) = project(&dx);
+            let (xn, s) = project(&x, &dx, &bound);
             let pnorm = dnorm(&d2, &s);
             if pnorm == 0.0 {
                 // no representable move (held or clamped everywhere, or a zero gradient)
                 break;
             }
-            let pred = predict(&s);
+            // the decrease the quadratic model predicts along the (projected) step
+            let pred = -(2.0 * s.dot(&g) + (s.transpose() * &a * &s)[(0, 0)]);
             if pred > 0.0 && pred <= ROUNDING * cost {
                 // below the cost's last digits: no trial can show a decrease
                 break;
@@ -561,20 +619,7 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
             } else {
                 -1.0
             };
-            if rho < 0.25 {
-                // a poor or rejected step: halve the region (MINPACK's factor, the minimiser
-                // of the quadratic through the cost, its slope and the trial, clamped to
-                // [0.1, 0.5], cut the region tenfold after most overshoots along the joint
-                // fit's curved kappa–p ridge, which the next steps then regrew: 35 iterations
-                // from the far start of paper-drag-noise against 25 with halving)
-                delta = 0.5 * delta.min(10.0 * pnorm.max(f64::MIN_POSITIVE));
-                lambda = 2.0 * lam;
-            } else if rho >= 0.75 || lam == 0.0 {
-                delta = delta.max(2.0 * pnorm);
-                lambda = 0.5 * lam;
-            } else {
-                lambda = lam;
-            }
+            (delta, lambda) = update_region(rho, lam, pnorm, delta);
             if let Some(c2) = trial.filter(|&c2| c2 < cost) {
                 accepted = true;
                 let xs = std::mem::replace(&mut x, xn);
