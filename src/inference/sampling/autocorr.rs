@@ -168,16 +168,9 @@ pub fn ess(n_walkers: usize, n_steps: usize, tau: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::Rng;
+    use crate::inference::stats::rng::standard_normal as normal;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-
-    /// A Box-Muller standard normal (rand 0.9 without rand_distr).
-    fn normal<R: Rng>(rng: &mut R) -> f64 {
-        let u1: f64 = 1.0 - rng.random::<f64>();
-        let u2: f64 = rng.random::<f64>();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
 
     fn ar1(rho: f64, n: usize, seed: u64) -> Vec<f64> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
