@@ -253,6 +253,57 @@ fn inverse(f: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
     })
 }
 
+/// The Fisher matrix at the injection and the errors it gives.
+struct InjectionFisher {
+    free: Vec<Param>,
+    fisher: DMatrix<f64>,
+    sigma_kappa_p_free: f64,
+    sigma_p: f64,
+    sigma_kappa_p_fixed: f64,
+}
+
+/// The Fisher matrix at the injection (unit weights; the samples' rows and the
+/// `[vacuum.prior]` pulls') and kappa's and p's errors, with p free and with p fixed.
+fn fisher_at_injection(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &LikelihoodPlan,
+    data: &Samples,
+    kappa_ref: f64,
+    p: f64,
+) -> Result<InjectionFisher> {
+    let j0 = joint_model(plan, prep, lp, data)?;
+    let free = j0.free.clone();
+    let mut inj = j0.base;
+    inj[Param::LnKappa.index()] = kappa_ref.ln();
+    inj[Param::P.index()] = p;
+    inj[Param::Phi0.index()] = lp.phi0.value;
+    inj[Param::LnTimeScale.index()] = lp.time_scale.value.ln();
+    inj[Param::LnEps.index()] = lp.eps.value.ln();
+    let j = j0.with(true, free.clone(), inj);
+    let (_, jac) = j.jacobian(&j.start(), j.n())?;
+    let k = free.len();
+    // the samples' rows and the [vacuum.prior] pulls' rows
+    let fisher = normal_matrix(&jac, k);
+    let cov = inverse(&fisher, "p free")?;
+    let ik = free.iter().position(|q| *q == Param::LnKappa).unwrap_or(0);
+    let ip = free.iter().position(|q| *q == Param::P).unwrap_or(1);
+    let sigma_kappa_p_free = kappa_ref * cov[(ik, ik)].max(0.0).sqrt();
+    let sigma_p = cov[(ip, ip)].max(0.0).sqrt();
+    let keep: Vec<usize> = (0..k).filter(|&i| i != ip).collect();
+    let fixed = DMatrix::<f64>::from_fn(keep.len(), keep.len(), |a, b| fisher[(keep[a], keep[b])]);
+    let cov_fixed = inverse(&fixed, "p fixed")?;
+    let ikf = keep.iter().position(|&i| i == ik).unwrap_or(0);
+    let sigma_kappa_p_fixed = kappa_ref * cov_fixed[(ikf, ikf)].max(0.0).sqrt();
+    Ok(InjectionFisher {
+        free,
+        fisher,
+        sigma_kappa_p_free,
+        sigma_p,
+        sigma_kappa_p_fixed,
+    })
+}
+
 /// The forecast for a likelihood-mode plan at per-sample sigmas `sigmas` (rad of the
 /// history's phase, finite and > 0).
 pub fn forecast(
@@ -300,29 +351,14 @@ pub fn forecast(
 
     // Fisher at the injection, unit weights
     progress("the Fisher matrix at the injection");
-    let j0 = joint_model(plan, &prep, &lp, &data)?;
-    let free = j0.free.clone();
-    let mut inj = j0.base;
-    inj[Param::LnKappa.index()] = kappa_ref.ln();
-    inj[Param::P.index()] = p;
-    inj[Param::Phi0.index()] = lp.phi0.value;
-    inj[Param::LnTimeScale.index()] = lp.time_scale.value.ln();
-    inj[Param::LnEps.index()] = lp.eps.value.ln();
-    let j = j0.with(true, free.clone(), inj);
-    let (_, jac) = j.jacobian(&j.start(), j.n())?;
+    let InjectionFisher {
+        free,
+        fisher,
+        sigma_kappa_p_free,
+        sigma_p,
+        sigma_kappa_p_fixed,
+    } = fisher_at_injection(plan, &prep, &lp, &data, kappa_ref, p)?;
     let k = free.len();
-    // the samples' rows and the [vacuum.prior] pulls' rows
-    let fisher = normal_matrix(&jac, k);
-    let cov = inverse(&fisher, "p free")?;
-    let ik = free.iter().position(|q| *q == Param::LnKappa).unwrap_or(0);
-    let ip = free.iter().position(|q| *q == Param::P).unwrap_or(1);
-    let sigma_kappa_p_free = kappa_ref * cov[(ik, ik)].max(0.0).sqrt();
-    let sigma_p = cov[(ip, ip)].max(0.0).sqrt();
-    let keep: Vec<usize> = (0..k).filter(|&i| i != ip).collect();
-    let fixed = DMatrix::<f64>::from_fn(keep.len(), keep.len(), |a, b| fisher[(keep[a], keep[b])]);
-    let cov_fixed = inverse(&fixed, "p fixed")?;
-    let ikf = keep.iter().position(|&i| i == ik).unwrap_or(0);
-    let sigma_kappa_p_fixed = kappa_ref * cov_fixed[(ikf, ikf)].max(0.0).sqrt();
 
     // the likelihood ratio at kappa_ref and kappa_ref / 10. The fits' weight: the
     // Levenberg-Marquardt stop (a step below 1e-3 sigma, `dx^T F dx < 1e-6`) is in units
