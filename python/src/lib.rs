@@ -636,11 +636,14 @@ fn build_likelihood(
         .iter()
         .zip(&t.priors)
         .map(|(n, p)| {
-            let (cls, kw) = p.bilby();
+            let b = sinfonia::inference::report::bilby::Prior::from(p);
             (
                 n.clone(),
-                cls.to_string(),
-                kw.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+                b.class_name().to_string(),
+                b.kwargs()
+                    .into_iter()
+                    .map(|(k, v)| (k.to_string(), v))
+                    .collect(),
             )
         })
         .collect();

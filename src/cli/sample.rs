@@ -8,7 +8,6 @@ use crate::cli::plot;
 use crate::error::{Error, Result};
 use crate::inference::analysis::sample::{sample, SampleRun};
 use crate::inference::config::plan::FitPlan;
-use crate::inference::model::priors::Prior;
 use crate::inference::report::bilby::{self, ResultMeta};
 use crate::inference::sampling::SamplerKind;
 use crate::output::{atomic_write, StagedDir};
@@ -33,29 +32,6 @@ pub struct SampleArgs {
     /// Output directory (written whole or not at all).
     #[arg(long, default_value = "sinfonia-sample")]
     pub out: PathBuf,
-}
-
-fn to_bilby(p: &Prior) -> bilby::Prior {
-    match *p {
-        Prior::Uniform { min, max } => bilby::Prior::Uniform {
-            minimum: min,
-            maximum: max,
-        },
-        Prior::LogUniform { min, max } => bilby::Prior::LogUniform {
-            minimum: min,
-            maximum: max,
-        },
-        Prior::Normal { mean, sigma, .. } => {
-            let [lo, hi] = p.support();
-            bilby::Prior::TruncatedGaussian {
-                mu: mean,
-                sigma,
-                minimum: lo,
-                maximum: hi,
-            }
-        }
-        Prior::Fixed { value } => bilby::Prior::DeltaFunction { peak: value },
-    }
 }
 
 /// The posterior CSV: one column per parameter, then `log_likelihood,log_prior`.
@@ -210,7 +186,7 @@ pub fn run(a: &SampleArgs) -> Result<()> {
         meta.injection_parameters = Some(inj);
     }
     for (n, p) in &r.priors {
-        meta.priors.insert(n.clone(), to_bilby(p));
+        meta.priors.insert(n.clone(), bilby::Prior::from(p));
     }
     for (n, v) in &r.fixed {
         meta.priors

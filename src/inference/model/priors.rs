@@ -193,29 +193,6 @@ impl Prior {
             _ => 0.0,
         }
     }
-
-    /// bilby's class name and keyword arguments for this prior.
-    pub fn bilby(&self) -> (&'static str, Vec<(&'static str, f64)>) {
-        match *self {
-            Prior::Uniform { min, max } => ("Uniform", vec![("minimum", min), ("maximum", max)]),
-            Prior::LogUniform { min, max } => {
-                ("LogUniform", vec![("minimum", min), ("maximum", max)])
-            }
-            Prior::Normal { mean, sigma, .. } => {
-                let [lo, hi] = self.support();
-                (
-                    "TruncatedGaussian",
-                    vec![
-                        ("mu", mean),
-                        ("sigma", sigma),
-                        ("minimum", lo),
-                        ("maximum", hi),
-                    ],
-                )
-            }
-            Prior::Fixed { value } => ("DeltaFunction", vec![("peak", value)]),
-        }
-    }
 }
 
 #[cfg(test)]

@@ -48,6 +48,34 @@ pub enum Prior {
     DeltaFunction { peak: f64 },
 }
 
+/// The one mapping of our priors to bilby's: a normal prior is bilby's truncated Gaussian on
+/// its support (an untruncated one on `(-inf, inf)`), a fixed one a delta function.
+impl From<&crate::inference::model::priors::Prior> for Prior {
+    fn from(p: &crate::inference::model::priors::Prior) -> Prior {
+        use crate::inference::model::priors::Prior as P;
+        match *p {
+            P::Uniform { min, max } => Prior::Uniform {
+                minimum: min,
+                maximum: max,
+            },
+            P::LogUniform { min, max } => Prior::LogUniform {
+                minimum: min,
+                maximum: max,
+            },
+            P::Normal { mean, sigma, .. } => {
+                let [lo, hi] = p.support();
+                Prior::TruncatedGaussian {
+                    mu: mean,
+                    sigma,
+                    minimum: lo,
+                    maximum: hi,
+                }
+            }
+            P::Fixed { value } => Prior::DeltaFunction { peak: value },
+        }
+    }
+}
+
 impl Prior {
     /// bilby's class name.
     pub fn class_name(&self) -> &'static str {
@@ -99,29 +127,34 @@ impl Prior {
         Ok(())
     }
 
-    /// The bilby JSON of this prior for parameter `name` (latex label = `name`).
-    pub fn to_json(&self, name: &str) -> Value {
-        let mut kw = Map::new();
+    /// The numeric keyword arguments, as bilby names them.
+    pub fn kwargs(&self) -> Vec<(&'static str, f64)> {
         match *self {
             Prior::Uniform { minimum, maximum } | Prior::LogUniform { minimum, maximum } => {
-                kw.insert("minimum".into(), num(minimum));
-                kw.insert("maximum".into(), num(maximum));
+                vec![("minimum", minimum), ("maximum", maximum)]
             }
             Prior::TruncatedGaussian {
                 mu,
                 sigma,
                 minimum,
                 maximum,
-            } => {
-                kw.insert("mu".into(), num(mu));
-                kw.insert("sigma".into(), num(sigma));
-                kw.insert("minimum".into(), num(minimum));
-                kw.insert("maximum".into(), num(maximum));
-            }
-            Prior::DeltaFunction { peak } => {
-                kw.insert("peak".into(), num(peak));
-            }
+            } => vec![
+                ("mu", mu),
+                ("sigma", sigma),
+                ("minimum", minimum),
+                ("maximum", maximum),
+            ],
+            Prior::DeltaFunction { peak } => vec![("peak", peak)],
         }
+    }
+
+    /// The bilby JSON of this prior for parameter `name` (latex label = `name`).
+    pub fn to_json(&self, name: &str) -> Value {
+        let mut kw: Map<String, Value> = self
+            .kwargs()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), num(v)))
+            .collect();
         kw.insert("name".into(), json!(name));
         kw.insert("latex_label".into(), json!(name));
         kw.insert("unit".into(), Value::Null);
