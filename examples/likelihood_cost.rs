@@ -4,6 +4,7 @@
 //! then drag + vacuum from one start), on noiseless truth data (medians of 5 timings; one
 //! start, so the fit runs on one thread). `cargo run --release --example likelihood_cost`.
 
+use sinfonia::inference::data::noise::white::White;
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::model::rates::Rate;
@@ -50,10 +51,9 @@ fn main() {
         t_end,
     };
     let data = Samples {
-        inv_sigma: vec![1.0 / 1e-2; t.len()],
+        noise: std::sync::Arc::new(White::known(1e-2, t.len())),
         t,
         phase,
-        sigma_fitted: false,
     };
     let base = [3e-8f64.ln(), 1.0, 0.0, 0.0, sys.eps.ln()];
     let bounds = [

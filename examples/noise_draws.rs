@@ -15,8 +15,10 @@
 
 use rayon::prelude::*;
 use sinfonia::inference::analysis::noisy::{base_and_bounds, free_params};
-use sinfonia::inference::config::plan::{FitPlan, LikelihoodPlan, SigmaPlan};
+use sinfonia::inference::config::plan::{FitPlan, LikelihoodPlan};
 use sinfonia::inference::data::history::PhaseHistory;
+use sinfonia::inference::data::noise::white::White;
+use sinfonia::inference::data::noise::NoiseChoice;
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::solve::joint::{self, JointFit};
 use sinfonia::inference::stats::rng::standard_normals;
@@ -44,8 +46,7 @@ fn noisy(h: &PhaseHistory, t_end: f64, sigma: f64, seed: Option<u64>) -> Samples
         phase: (0..n)
             .map(|i| h.phase[i] + z.as_ref().map_or(0.0, |z| sigma * z[i]))
             .collect(),
-        inv_sigma: vec![1.0 / sigma; n],
-        sigma_fitted: false,
+        noise: std::sync::Arc::new(White::known(sigma, n)),
     }
 }
 
@@ -90,13 +91,13 @@ fn main() {
     let spec = Path::new("fits/paper-drag-noise.toml");
     let plan = FitPlan::read(spec).expect("spec");
     let lp = plan.likelihood.expect("a likelihood-mode spec");
-    let SigmaPlan::Known(sigma) = lp.sigma else {
+    let NoiseChoice::Known(sigma) = lp.sigma else {
         panic!("the spec's sigma is not known");
     };
     // the clean truth: the same plan with sigma fitted adds no noise
     let mut clean_plan = plan.clone();
     clean_plan.likelihood = Some(LikelihoodPlan {
-        sigma: SigmaPlan::Fitted,
+        sigma: NoiseChoice::Fitted,
         ..lp
     });
     let t0 = Instant::now();

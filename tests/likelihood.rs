@@ -8,6 +8,8 @@ use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::analysis::verdict::{decide_noise, NoiseVerdictInputs};
 use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::config::schema::AuditSpec;
+use sinfonia::inference::data::noise::fitted::Fitted;
+use sinfonia::inference::data::noise::{NoiseModel, Whitening};
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::model::rates::Rate;
@@ -52,10 +54,9 @@ fn truth_samples(sys: &System, kappa: f64, t_end: f64, s: f64, phi0: f64) -> Sam
         .map(|&x| truth.phase_at(s * x).unwrap() + phi0)
         .collect();
     Samples {
-        inv_sigma: vec![1.0; t.len()],
+        noise: std::sync::Arc::new(Fitted::new(t.len())),
         t,
         phase,
-        sigma_fitted: true,
     }
 }
 
@@ -104,6 +105,70 @@ fn the_joint_jacobian_is_exact() {
             "{}: AD vs FD differ by {worst:e} (column scale {scale:e})",
             Param::ALL[k].name()
         );
+    }
+}
+
+/// An AR(1) noise model written here, outside the crate (as a new noise model's file would
+/// be): its whitening `e_i = (r_i - rho r_{i-1}) / a` reaches the joint model's residuals and,
+/// through the dual numbers, every Jacobian column: both equal `W` applied to the white
+/// model's (unit weights) to rounding (1e-12 of the column's scale: one multiply-add more).
+#[derive(Debug)]
+struct Ar1(Whitening);
+impl NoiseModel for Ar1 {
+    fn name(&self) -> &'static str {
+        "ar1"
+    }
+    fn whitening(&self) -> &Whitening {
+        &self.0
+    }
+    fn level(&self, _: Option<f64>) -> f64 {
+        f64::NAN
+    }
+    fn marginal_sigma(&self) -> Option<Vec<f64>> {
+        None
+    }
+}
+
+#[test]
+fn a_correlated_noise_model_whitens_residuals_and_jacobian_columns() {
+    let sys = System::paper();
+    let t_end = 60.0;
+    let white = truth_samples(&sys, 3e-8, t_end, 1.0, 0.0);
+    let n = white.t.len();
+    let (a, rho) = (0.02, 0.7);
+    let w = Whitening {
+        diag: vec![1.0 / a; n],
+        sub: vec![vec![-rho / a; n]],
+    };
+    let mut corr = white.clone();
+    corr.noise = std::sync::Arc::new(Ar1(w.clone()));
+    let fwd = forward(sys, t_end);
+    let base = [(3e-8f64).ln(), 1.0, 0.01, 1e-5, sys.eps.ln() + 1e-3];
+    let jw = Joint::new(&fwd, &white, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
+    let jc = Joint::new(&fwd, &corr, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
+    let x = jw.start();
+    let (rw, jacw) = jw.jacobian(&x, n).unwrap();
+    let (rc, jacc) = jc.jacobian(&x, n).unwrap();
+    let mut want = rw.clone();
+    w.whiten(&mut want);
+    let rscale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for i in 0..n {
+        assert!((rc[i] - want[i]).abs() <= 1e-12 * rscale, "residual {i}");
+    }
+    assert!((rc[1] - (rw[1] - rho * rw[0]) / a).abs() <= 1e-12 * rscale);
+    for k in 0..5 {
+        let mut col: Vec<f64> = jacw.iter().map(|row| row[k]).collect();
+        w.whiten(&mut col);
+        let scale = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(scale > 0.0);
+        for i in 0..n {
+            assert!(
+                (jacc[i][k] - col[i]).abs() <= 1e-12 * scale,
+                "column {k} row {i}: {} vs {}",
+                jacc[i][k],
+                col[i]
+            );
+        }
     }
 }
 

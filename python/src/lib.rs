@@ -317,9 +317,8 @@ impl ForwardModel {
         }
         let samples = Samples {
             phase: vec![0.0; n],
-            inv_sigma: vec![1.0; n],
+            noise: std::sync::Arc::new(sinfonia::inference::data::noise::white::White::known(1.0, n)),
             t: times,
-            sigma_fitted: false,
         };
         let mut base = [0.0; 5];
         for (k, p) in Param::ALL.iter().enumerate() {

@@ -12,8 +12,9 @@ use crate::inference::analysis::campaign::{
     self as camp, draw, injection_plan, injection_seed, shard_arg, sub_seed, InjectionResult,
     Manifest, Merged, Shard, FORMAT, PARAMS, STREAM_NOISE, STREAM_SAMPLER,
 };
-use crate::inference::config::plan::{FitPlan, SigmaPlan};
+use crate::inference::config::plan::FitPlan;
 use crate::inference::config::schema::Mode;
+use crate::inference::data::noise::NoiseChoice;
 use crate::outln;
 use crate::output::{atomic_write, blob::fnv1a, check_writable};
 use clap::Subcommand;
@@ -149,7 +150,7 @@ fn manifest_of(
     let bytes = std::fs::read(spec)
         .map_err(|e| Error::msg(format!("cannot read fit spec {}: {e}", spec.display())))?;
     let sigma = match plan.likelihood.map(|l| l.sigma) {
-        Some(SigmaPlan::Known(s)) => s,
+        Some(NoiseChoice::Known(s)) => s,
         _ => f64::NAN,
     };
     let m = Manifest {

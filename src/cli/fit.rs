@@ -3,7 +3,7 @@
 
 use crate::cli::plot::{self, Band, LinePlot, Series, Span};
 use crate::error::{Error, Result};
-use crate::inference::analysis::instrument::{self, FitReport};
+use crate::inference::analysis::instrument::{self, FitReport, FreeRateReport};
 use crate::inference::analysis::noisy::LikelihoodReport;
 use crate::inference::analysis::prepare::{data_fn, Prepared};
 use crate::inference::config::plan::FitPlan;
@@ -187,90 +187,7 @@ pub fn summary(r: &FitReport) -> String {
             "  kappa = {:.6e}   p = {:.6}   ({status})\n",
             r.kappa, r.p
         )),
-        Some(f) => {
-            s.push_str(&format!(
-                "  free rate: {} ({} parameters) over a in [{}, {}]; swept a = {:.4} .. {:.4}\n",
-                f.family, f.n_params, f.a_span[0], f.a_span[1], f.swept_a[0], f.swept_a[1]
-            ));
-            s.push_str(&format!(
-                "  effective power law over the swept span: kappa = {:.6e}   p = {:.6}; local p_eff in [{:.4}, {:.4}] ({status})\n",
-                r.kappa, r.p, f.p_eff_range[0], f.p_eff_range[1]
-            ));
-            if let Some(w) = f.max_abs_ratio_err {
-                s.push_str(&format!(
-                    "  recovered / injected rate: max |ratio - 1| = {:.4}% over the swept span, {:.4}% over its central 80% in ln a\n",
-                    100.0 * w,
-                    100.0 * f.max_abs_ratio_err_inner.unwrap_or(f64::NAN)
-                ));
-            }
-            s.push_str(&format!(
-                "  max |Edot| / ({PAPER_KAPPA:e} a^-2) over the swept span = {:.3e}\n",
-                f.max_rate_over_paper
-            ));
-            let b = &f.band;
-            s.push_str(&format!(
-                "  {:.0}% credible band (Laplace, residual scale {:.3e} rad: {}){}; BIC {:.1}\n",
-                100.0 * b.level,
-                b.scale_rad,
-                b.scale_from,
-                b.covers_injection_inner
-                    .map(|c| format!(
-                        "; covers the injected rate at {:.0}% of the central points",
-                        100.0 * c
-                    ))
-                    .unwrap_or_default(),
-                f.bic
-            ));
-            if let Some(e) = &f.evidence {
-                s.push_str(&format!(
-                    "  output-weight prior by the evidence: tau = {:.3e} ({:.2} of {} output weights determined by the data; tau after each re-fit: {}){}\n",
-                    e.tau,
-                    e.gamma,
-                    e.n_output,
-                    e.tau_history
-                        .iter()
-                        .map(|t| format!("{t:.3e}"))
-                        .collect::<Vec<_>>()
-                        .join(" -> "),
-                    if e.converged { "" } else { " (not converged)" }
-                ));
-            }
-            if let Some(mc) = &f.model_choice {
-                s.push_str(&format!(
-                    "  model choice ({}): {}; preferred size {}\n",
-                    mc.criterion,
-                    mc.rows
-                        .iter()
-                        .map(|r| format!(
-                            "{} -> rms {:.3e}, BIC {:.1}{}{}",
-                            r.size,
-                            r.residual_rms_rad,
-                            r.bic,
-                            r.max_abs_ratio_err_inner
-                                .map(|e| format!(", central err {:.3}%", 100.0 * e))
-                                .unwrap_or_default(),
-                            if r.converged { "" } else { " (not converged)" }
-                        ))
-                        .collect::<Vec<_>>()
-                        .join("; "),
-                    mc.preferred
-                ));
-            }
-            s.push_str(&format!(
-                "  gradient: {}, {:.3} s against {:.3} s for one forward model: cost ratio {:.2}{}; full Jacobian ({} directions, LM) {:.3} s: {:.2}\n",
-                f.gradient,
-                f.gradient_wall_s,
-                f.forward_wall_s,
-                f.gradient_cost_ratio,
-                f.alt_gradient
-                    .as_ref()
-                    .map(|(m, x)| format!(" ({m}: {x:.2})"))
-                    .unwrap_or_default(),
-                f.n_params,
-                f.jacobian_wall_s,
-                f.jacobian_cost_ratio
-            ));
-        }
+        Some(f) => s.push_str(&free_rate_summary(r, f, status)),
     }
     if let Some(inj) = &r.injection {
         if inj.kappa > 0.0 {
@@ -325,6 +242,96 @@ pub fn summary(r: &FitReport) -> String {
             r.failed_evaluations
         ));
     }
+    s
+}
+
+/// The free-rate block of the summary: the family, the effective power law, the
+/// recovered rate against the injected one, the band, the evidence, the model choice and
+/// the gradient's cost.
+fn free_rate_summary(r: &FitReport, f: &FreeRateReport, status: &str) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "  free rate: {} ({} parameters) over a in [{}, {}]; swept a = {:.4} .. {:.4}\n",
+        f.family, f.n_params, f.a_span[0], f.a_span[1], f.swept_a[0], f.swept_a[1]
+    ));
+    s.push_str(&format!(
+        "  effective power law over the swept span: kappa = {:.6e}   p = {:.6}; local p_eff in [{:.4}, {:.4}] ({status})\n",
+        r.kappa, r.p, f.p_eff_range[0], f.p_eff_range[1]
+    ));
+    if let Some(w) = f.max_abs_ratio_err {
+        s.push_str(&format!(
+            "  recovered / injected rate: max |ratio - 1| = {:.4}% over the swept span, {:.4}% over its central 80% in ln a\n",
+            100.0 * w,
+            100.0 * f.max_abs_ratio_err_inner.unwrap_or(f64::NAN)
+        ));
+    }
+    s.push_str(&format!(
+        "  max |Edot| / ({PAPER_KAPPA:e} a^-2) over the swept span = {:.3e}\n",
+        f.max_rate_over_paper
+    ));
+    let b = &f.band;
+    s.push_str(&format!(
+        "  {:.0}% credible band (Laplace, residual scale {:.3e} rad: {}){}; BIC {:.1}\n",
+        100.0 * b.level,
+        b.scale_rad,
+        b.scale_from,
+        b.covers_injection_inner
+            .map(|c| format!(
+                "; covers the injected rate at {:.0}% of the central points",
+                100.0 * c
+            ))
+            .unwrap_or_default(),
+        f.bic
+    ));
+    if let Some(e) = &f.evidence {
+        s.push_str(&format!(
+            "  output-weight prior by the evidence: tau = {:.3e} ({:.2} of {} output weights determined by the data; tau after each re-fit: {}){}\n",
+            e.tau,
+            e.gamma,
+            e.n_output,
+            e.tau_history
+                .iter()
+                .map(|t| format!("{t:.3e}"))
+                .collect::<Vec<_>>()
+                .join(" -> "),
+            if e.converged { "" } else { " (not converged)" }
+        ));
+    }
+    if let Some(mc) = &f.model_choice {
+        s.push_str(&format!(
+            "  model choice ({}): {}; preferred size {}\n",
+            mc.criterion,
+            mc.rows
+                .iter()
+                .map(|r| format!(
+                    "{} -> rms {:.3e}, BIC {:.1}{}{}",
+                    r.size,
+                    r.residual_rms_rad,
+                    r.bic,
+                    r.max_abs_ratio_err_inner
+                        .map(|e| format!(", central err {:.3}%", 100.0 * e))
+                        .unwrap_or_default(),
+                    if r.converged { "" } else { " (not converged)" }
+                ))
+                .collect::<Vec<_>>()
+                .join("; "),
+            mc.preferred
+        ));
+    }
+    s.push_str(&format!(
+        "  gradient: {}, {:.3} s against {:.3} s for one forward model: cost ratio {:.2}{}; full Jacobian ({} directions, LM) {:.3} s: {:.2}\n",
+        f.gradient,
+        f.gradient_wall_s,
+        f.forward_wall_s,
+        f.gradient_cost_ratio,
+        f.alt_gradient
+            .as_ref()
+            .map(|(m, x)| format!(" ({m}: {x:.2})"))
+            .unwrap_or_default(),
+        f.n_params,
+        f.jacobian_wall_s,
+        f.jacobian_cost_ratio
+    ));
     s
 }
 

@@ -20,8 +20,9 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::noisy;
 use crate::inference::analysis::prepare::Prepared;
-use crate::inference::config::plan::{DataPlan, FitPlan, Injection, SigmaPlan};
+use crate::inference::config::plan::{DataPlan, FitPlan, Injection};
 use crate::inference::config::schema::Mode;
+use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::SamplerKind;
@@ -374,7 +375,7 @@ pub fn campaign_priors(plan: &FitPlan) -> Result<Vec<Prior>> {
             "{name}: a campaign needs the likelihood mode: add [noise] with a known sigma"
         ))
     })?;
-    if !matches!(lp.sigma, SigmaPlan::Known(_)) || !lp.noisy {
+    if !matches!(lp.sigma, NoiseChoice::Known(_)) || !lp.noisy {
         return Err(Error::msg(format!(
             "{name}: a campaign needs a known noise sigma: [noise] sigma = a number"
         )));

@@ -29,7 +29,9 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::noisy::{joint_model, samples};
 use crate::inference::analysis::prepare::{self, sample, Prepared};
-use crate::inference::config::plan::{DataPlan, FitPlan, Injection, LikelihoodPlan, SigmaPlan};
+use crate::inference::config::plan::{DataPlan, FitPlan, Injection, LikelihoodPlan};
+use crate::inference::data::noise::white::White;
+use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::law_with;
 use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::model::rates::PAPER_KAPPA;
@@ -40,6 +42,7 @@ use crate::integrators::truth::Truth;
 use nalgebra::DMatrix;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The significances the forecast reports.
@@ -191,13 +194,12 @@ fn asimov_samples(
     w: f64,
 ) -> Result<Samples> {
     let fitted = LikelihoodPlan {
-        sigma: SigmaPlan::Fitted,
+        sigma: NoiseChoice::Fitted,
         ..*lp
     };
     let mut s = samples(h, &fitted, t_end)?;
     // constant weights and sigma known: chi^2 is in units of sigma = 1 / w
-    s.sigma_fitted = false;
-    s.inv_sigma.iter_mut().for_each(|x| *x = w);
+    s.noise = Arc::new(White::weighted(w, s.t.len()));
     Ok(s)
 }
 
@@ -342,7 +344,7 @@ pub fn forecast(
         beta: 0.0,
     });
     ap.likelihood = Some(LikelihoodPlan {
-        sigma: SigmaPlan::Fitted,
+        sigma: NoiseChoice::Fitted,
         ..lp
     });
     progress("truth solves (DOP853)");

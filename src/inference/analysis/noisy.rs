@@ -11,7 +11,7 @@
 use crate::error::{Error, Result};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::analysis::verdict::{decide_noise, p_outside_range, NoiseVerdictInputs};
-use crate::inference::config::plan::{FitPlan, LikelihoodPlan, SigmaPlan};
+use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::likelihood::{Joint, Param, Samples};
 use crate::inference::solve::joint::{self, JointFit};
@@ -150,25 +150,8 @@ pub fn samples(h: &PhaseHistory, lp: &LikelihoodPlan, t_end: f64) -> Result<Samp
     let n = h.t.partition_point(|&t| t <= t_end * (1.0 + 1e-12));
     let t = h.t[..n].to_vec();
     let phase = h.phase[..n].to_vec();
-    let inv_sigma = match lp.sigma {
-        SigmaPlan::Known(s) => vec![1.0 / s; n],
-        SigmaPlan::Fitted => vec![1.0; n],
-        SigmaPlan::Column => match &h.sigma {
-            Some(s) => s[..n].iter().map(|v| 1.0 / v).collect(),
-            None => {
-                return Err(Error::msg(format!(
-                    "{}: noise.sigma = \"column\" but the history has no sigma column (header t,phase,sigma)",
-                    h.source
-                )))
-            }
-        },
-    };
-    Ok(Samples {
-        t,
-        phase,
-        inv_sigma,
-        sigma_fitted: lp.sigma == SigmaPlan::Fitted,
-    })
+    let noise = lp.sigma.model(n, h.sigma.as_deref(), &h.source)?;
+    Ok(Samples { t, phase, noise })
 }
 
 /// Every parameter's value and bounds (internal form) from the plan.
@@ -312,7 +295,7 @@ pub fn fit_on(
     let (verdict, mut reasons) = decide_noise(
         &NoiseVerdictInputs {
             converged: fitj.run.converged,
-            sigma_known: !data.sigma_fitted,
+            sigma_known: !data.noise.fitted_scale(),
             chi2_dof,
             dof: fitj.dof,
             significance: z,
@@ -337,7 +320,10 @@ pub fn fit_on(
     };
     let likelihood_eval_s = time3(|| jb.chi2(&xb, jb.n()).map(|_| ()))?;
     let jacobian_eval_s = time3(|| jb.jacobian(&xb, jb.n()).map(|_| ()))?;
-    let (sigma_rad, ln_norm) = noise_level(lp, data, &fitj);
+    // the noise's 1-sigma level (rad: the known sigma, the fitted one, or the column's
+    // median) and the Gaussian likelihood's normalisation
+    let sigma_rad = data.noise.level(fitj.sigma_hat);
+    let ln_norm = data.noise.ln_norm(data.t.len(), fitj.sigma_hat);
     let errors: BTreeMap<String, f64> = match fitj.errors() {
         Some(e) => fitj
             .free
@@ -366,12 +352,7 @@ pub fn fit_on(
         chi2_dof,
         ln_likelihood: -0.5 * fitj.chi2_data * scale + ln_norm,
         samples: fitj.n,
-        sigma_mode: match lp.sigma {
-            SigmaPlan::Known(_) => "known",
-            SigmaPlan::Column => "column",
-            SigmaPlan::Fitted => "fitted",
-        }
-        .into(),
+        sigma_mode: data.noise.name().into(),
         sigma_rad,
         sigma_err_rad: fitj
             .sigma_hat
@@ -414,33 +395,6 @@ pub fn fit_on(
         best: fitj,
         vacuum: vac,
     })
-}
-
-/// The noise's 1-sigma level (rad: the known sigma, the fitted one, or the column's median)
-/// and the Gaussian likelihood's normalisation `-sum ln(sqrt(2 pi) sigma_i)`.
-fn noise_level(lp: &LikelihoodPlan, data: &Samples, fitj: &JointFit) -> (f64, f64) {
-    let sigma_rad = match lp.sigma {
-        SigmaPlan::Known(s) => s,
-        SigmaPlan::Fitted => fitj.sigma_hat.unwrap_or(f64::NAN),
-        SigmaPlan::Column => {
-            let mut s: Vec<f64> = data.inv_sigma.iter().map(|w| 1.0 / w).collect();
-            s.sort_by(f64::total_cmp);
-            s[s.len() / 2]
-        }
-    };
-    let ln_norm: f64 = data
-        .inv_sigma
-        .iter()
-        .map(|w| {
-            let sigma = if data.sigma_fitted {
-                sigma_rad
-            } else {
-                1.0 / w
-            };
-            -(std::f64::consts::TAU.sqrt() * sigma).ln()
-        })
-        .sum();
-    (sigma_rad, ln_norm)
 }
 
 /// The free parameters that a fit left at a bound (within 1e-6 of the range).

@@ -3,8 +3,9 @@
 //! model, and the data checks against the spec's system.
 
 use crate::error::{Error, Result};
-use crate::inference::config::plan::{DataPlan, FitPlan, Injection, SigmaPlan};
+use crate::inference::config::plan::{DataPlan, FitPlan, Injection};
 use crate::inference::data::history::PhaseHistory;
+use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::{law_with, Forward};
 use crate::integrators::truth::Truth;
 use crate::maps::j2::J2;
@@ -98,35 +99,38 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
     let sigma = plan
         .likelihood
         .map(|l| l.sigma)
-        .or(plan.free_noise.map(|n| SigmaPlan::Known(n.sigma)));
-    let known = plan
+        .or(plan.free_noise.map(|n| NoiseChoice::Known(n.sigma)));
+    let seed = plan
         .likelihood
-        .and_then(|l| match l.sigma {
-            SigmaPlan::Known(s) => Some((s, l.seed)),
-            _ => None,
-        })
-        .or(plan.free_noise.map(|n| (n.sigma, n.seed)));
-    if let (Some((sig, seed)), DataPlan::Truth(_), None) = (known, &plan.data, data_override) {
-        {
-            let z = crate::inference::stats::rng::standard_normals(seed, data.t.len());
-            let noisy: Vec<f64> = data
-                .phase
-                .iter()
-                .zip(&z)
-                .map(|(p, n)| p + sig * n)
-                .collect();
-            data = PhaseHistory {
-                phase: noisy,
-                source: format!("{} + noise (sigma {sig:e} rad, seed {seed})", data.source),
-                ..data
-            }
-            .with_sigma(vec![sig; z.len()])?;
+        .map(|l| l.seed)
+        .or(plan.free_noise.map(|n| n.seed));
+    if let (Some(choice @ NoiseChoice::Known(_)), Some(seed), DataPlan::Truth(_), None) =
+        (sigma, seed, &plan.data, data_override)
+    {
+        // a draw of the noise model at every sample of the history
+        let n = data.t.len();
+        let noise = choice.model(n, None, &data.source)?;
+        let z = crate::inference::stats::rng::standard_normals(seed, n);
+        let draw = noise.draw(&z)?;
+        let noisy: Vec<f64> = data.phase.iter().zip(&draw).map(|(p, e)| p + e).collect();
+        let column = noise
+            .marginal_sigma()
+            .ok_or_else(|| Error::msg("a known noise model without a marginal sigma"))?;
+        data = PhaseHistory {
+            phase: noisy,
+            source: format!(
+                "{} + noise (sigma {:e} rad, seed {seed})",
+                data.source,
+                noise.level(None)
+            ),
+            ..data
         }
+        .with_sigma(column)?;
     }
     // the noise the start checks must tolerate
     let noise_sigma = match sigma {
-        Some(SigmaPlan::Known(s)) => s,
-        Some(SigmaPlan::Column) => data
+        Some(NoiseChoice::Known(s)) => s,
+        Some(NoiseChoice::Column) => data
             .sigma
             .as_ref()
             .map_or(0.0, |v| v.iter().fold(0.0f64, |m, x| m.max(*x))),

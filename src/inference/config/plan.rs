@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::inference::config::schema::*;
+use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::Entry;
 use crate::inference::model::priors::Prior;
 use crate::inference::model::rates::{PowerLaw, Rate};
@@ -76,14 +77,6 @@ pub struct FreeNoise {
     pub seed: u64,
 }
 
-/// How the per-sample sigma is known, in rad of orbital phase.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum SigmaPlan {
-    Known(f64),
-    Column,
-    Fitted,
-}
-
 /// One vacuum parameter of the likelihood fit: its value (fixed) or start (free) and bounds,
 /// in code units and orbital phase.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,7 +92,7 @@ pub struct VacuumParam {
 /// The likelihood mode: the noise model and the vacuum's nuisance parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LikelihoodPlan {
-    pub sigma: SigmaPlan,
+    pub sigma: NoiseChoice,
     /// Seed of the noise added to synthesised data.
     pub seed: u64,
     /// Whether the spec has a `[noise]` table (otherwise sigma is fitted).
@@ -154,7 +147,7 @@ impl FitPlan {
                 self.name()
             )));
         };
-        if lp.sigma == SigmaPlan::Fitted {
+        if lp.sigma == NoiseChoice::Fitted {
             return Err(Error::msg(format!(
                 "{}: sampling needs a known sigma: [noise] sigma = a number or \"column\"",
                 self.name()

@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use crate::inference::config::plan::*;
 use crate::inference::config::schema::*;
+use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::{Entry, MAX_FORWARD_PARAMS};
 use crate::inference::model::rates::{Chebyshev, LogSpan, Mlp, Rate, RateModel};
 use crate::inference::solve::optimise::Optimiser;
@@ -721,7 +722,7 @@ impl FitSpec {
         // fit: the noise is the residual scale of its weight prior and of its credible band
         let mut free_noise = None;
         if let (true, Some(lp)) = (rate.is_free(), &likelihood) {
-            if let (SigmaPlan::Known(sig), false) = (lp.sigma, lp.vacuum_free()) {
+            if let (NoiseChoice::Known(sig), false) = (lp.sigma, lp.vacuum_free()) {
                 free_noise = Some(FreeNoise {
                     sigma: sig,
                     seed: lp.seed,
@@ -814,14 +815,14 @@ impl FitSpec {
         }
         let per = phase.per_orbital();
         let sigma = match self.noise.as_ref().map(|n| n.sigma) {
-            None | Some(SigmaSpec::Fit) => SigmaPlan::Fitted,
+            None | Some(SigmaSpec::Fit) => NoiseChoice::Fitted,
             Some(SigmaSpec::Column) => {
                 if self.data.source == DataSource::Truth {
                     return Err(Error::msg(
                         "field `noise.sigma` = \"column\": synthesised data (source = \"truth\") have no sigma column; give a number",
                     ));
                 }
-                SigmaPlan::Column
+                NoiseChoice::Column
             }
             Some(SigmaSpec::Value(v)) => {
                 if !(v.is_finite() && v > 0.0) {
@@ -829,7 +830,7 @@ impl FitSpec {
                         "field `noise.sigma` = {v}: must be finite and > 0 (rad)"
                     )));
                 }
-                SigmaPlan::Known(v / per)
+                NoiseChoice::Known(v / per)
             }
         };
         let v = vac.unwrap_or(VacuumSpec {
@@ -886,7 +887,7 @@ impl FitSpec {
                     "field `vacuum.prior.{name}`: a prior on a fixed parameter does nothing: free it in vacuum.free or drop the prior"
                 )));
             }
-            if sigma == SigmaPlan::Fitted {
+            if sigma == NoiseChoice::Fitted {
                 return Err(Error::msg(format!(
                     "field `vacuum.prior.{name}`: priors need a known sigma ([noise] sigma = a number or \"column\")"
                 )));

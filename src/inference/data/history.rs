@@ -51,157 +51,13 @@ impl PhaseHistory {
             line,
             why,
         };
-        let mut header_seen = false;
-        // with a `sigma` column: 3 fields per row
-        let mut with_sigma = false;
-        let mut t: Vec<f64> = Vec::new();
-        let mut raw: Vec<f64> = Vec::new();
-        let mut sig: Vec<f64> = Vec::new();
-        let mut lines_of: Vec<usize> = Vec::new();
-        let mut last_line = 0;
-        for (i, line) in text.lines().enumerate() {
-            let ln = i + 1;
-            last_line = ln;
-            let s = line.trim_start_matches('\u{feff}').trim();
-            if s.is_empty() || s.starts_with('#') {
-                continue;
-            }
-            let fields: Vec<&str> = s.split(',').map(|f| f.trim()).collect();
-            if !header_seen {
-                if (fields.len() == 2 || fields.len() == 3)
-                    && fields[0].eq_ignore_ascii_case("t")
-                    && fields[1].eq_ignore_ascii_case("phase")
-                    && (fields.len() == 2 || fields[2].eq_ignore_ascii_case("sigma"))
-                {
-                    header_seen = true;
-                    with_sigma = fields.len() == 3;
-                    continue;
-                }
-                return Err(err(
-                    ln,
-                    format!("expected the header `t,phase`, found `{s}` (`t,phase,sigma` is also accepted)"),
-                ));
-            }
-            if with_sigma && fields.len() != 3 {
-                return Err(err(
-                    ln,
-                    format!("expected 3 fields (t,phase,sigma), found {}", fields.len()),
-                ));
-            }
-            if !with_sigma && fields.len() != 2 {
-                return Err(err(
-                    ln,
-                    format!("expected 2 fields (t,phase), found {}", fields.len()),
-                ));
-            }
-            let mut vals = [0.0; 2];
-            for (k, name) in ["t", "phase"].iter().enumerate() {
-                let v: f64 = fields[k]
-                    .parse()
-                    .map_err(|_| err(ln, format!("non-numeric {name} value `{}`", fields[k])))?;
-                if !v.is_finite() {
-                    return Err(err(ln, format!("non-finite {name} value `{}`", fields[k])));
-                }
-                vals[k] = v;
-            }
-            if let Some(&tp) = t.last() {
-                if vals[0] <= tp {
-                    return Err(err(
-                        ln,
-                        format!(
-                            "t = {} does not increase strictly (previous row: t = {tp})",
-                            vals[0]
-                        ),
-                    ));
-                }
-            }
-            if with_sigma {
-                let v: f64 = fields[2]
-                    .parse()
-                    .map_err(|_| err(ln, format!("non-numeric sigma value `{}`", fields[2])))?;
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(err(
-                        ln,
-                        format!(
-                            "sigma value `{}` must be finite and > 0 (the 1-sigma phase noise of the row)",
-                            fields[2]
-                        ),
-                    ));
-                }
-                sig.push(v);
-            }
-            t.push(vals[0]);
-            raw.push(vals[1]);
-            lines_of.push(ln);
-        }
-        if !header_seen {
-            return Err(err(
-                last_line.max(1),
-                "missing header `t,phase` (no header found)".into(),
-            ));
-        }
-        if t.len() < MIN_ROWS {
-            return Err(err(
-                last_line.max(1),
-                format!("only {} data rows; at least {MIN_ROWS} are needed", t.len()),
-            ));
-        }
-        // A time step far below the span (e.g. a subnormal t after t = 0) leaves the
-        // interpolant's slopes without digits (or infinite): refused, naming the row.
-        let span = t[t.len() - 1] - t[0];
-        for k in 1..t.len() {
-            let dt = t[k] - t[k - 1];
-            if !(dt >= MIN_REL_STEP * span) {
-                return Err(err(
-                    lines_of[k],
-                    format!(
-                        "t = {} is only {dt:e} after the previous row (t = {}): steps below {MIN_REL_STEP:e} of the span {span:e} cannot be interpolated",
-                        t[k],
-                        t[k - 1]
-                    ),
-                ));
-            }
-        }
-        // Wrapped column: every value within one 2 pi band and at least one jump >= pi.
-        let (lo, hi) = raw
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                (a.min(v), b.max(v))
-            });
-        let jumps = raw.windows(2).any(|w| (w[1] - w[0]).abs() >= PI);
-        let wrapped = jumps && hi - lo <= 2.0 * PI * (1.0 + 1e-9);
-        let mut steps = Vec::with_capacity(raw.len() - 1);
-        for k in 1..raw.len() {
-            let d = raw[k] - raw[k - 1];
-            let s = if wrapped { wrap(d) } else { d };
-            if s.abs() >= PI {
-                // a step that overflows f64 (phases near +-1.8e308) is named by its two values
-                let step = if s.is_finite() {
-                    format!("{s:.4} rad")
-                } else {
-                    format!("from {:e} to {:e}", raw[k - 1], raw[k])
-                };
-                return Err(err(lines_of[k], format!("phase step {step} >= pi from the previous row: sampling too coarse to unwrap")));
-            }
-            steps.push(s);
-        }
-        // A step against the dominant direction by more than pi/2 is an aliased step >= pi.
-        let net: f64 = steps.iter().sum();
-        for (k, &s) in steps.iter().enumerate() {
-            if s.abs() > PI / 2.0 && s * net < 0.0 {
-                return Err(err(lines_of[k + 1], format!("phase step {s:.4} rad runs against the phase's direction (a step >= pi aliased by wrapping): sampling too coarse to unwrap")));
-            }
-        }
-        let mut phase = Vec::with_capacity(raw.len());
-        phase.push(raw[0]);
-        for s in steps {
-            let p = *phase.last().unwrap() + s;
-            phase.push(p);
-        }
+        let rows = Rows::read(text, &err)?;
+        rows.check_steps(&err)?;
+        let phase = unwrap_phase(&rows.raw, &rows.lines_of, &err)?;
         Ok(PhaseHistory {
-            t,
+            t: rows.t,
             phase,
-            sigma: with_sigma.then_some(sig),
+            sigma: rows.sigma,
             source: source.to_string(),
         })
     }
@@ -352,6 +208,201 @@ impl PhaseHistory {
             + (3.0 * s2 - 2.0 * s) * mb;
         (value, rate)
     }
+}
+
+/// The rows of a history's CSV text, as read (times, raw phases, the sigma column) with
+/// their line numbers.
+struct Rows {
+    t: Vec<f64>,
+    raw: Vec<f64>,
+    sigma: Option<Vec<f64>>,
+    lines_of: Vec<usize>,
+}
+
+type LineError<'a> = &'a dyn Fn(usize, String) -> Error;
+
+impl Rows {
+    /// The header and the rows: fields, numbers, strictly increasing t, positive sigma, at
+    /// least [`MIN_ROWS`] rows.
+    fn read(text: &str, err: LineError<'_>) -> Result<Rows> {
+        let mut header_seen = false;
+        // with a `sigma` column: 3 fields per row
+        let mut with_sigma = false;
+        let mut t: Vec<f64> = Vec::new();
+        let mut raw: Vec<f64> = Vec::new();
+        let mut sig: Vec<f64> = Vec::new();
+        let mut lines_of: Vec<usize> = Vec::new();
+        let mut last_line = 0;
+        for (i, line) in text.lines().enumerate() {
+            let ln = i + 1;
+            last_line = ln;
+            let s = line.trim_start_matches('\u{feff}').trim();
+            if s.is_empty() || s.starts_with('#') {
+                continue;
+            }
+            let fields: Vec<&str> = s.split(',').map(|f| f.trim()).collect();
+            if !header_seen {
+                if (fields.len() == 2 || fields.len() == 3)
+                    && fields[0].eq_ignore_ascii_case("t")
+                    && fields[1].eq_ignore_ascii_case("phase")
+                    && (fields.len() == 2 || fields[2].eq_ignore_ascii_case("sigma"))
+                {
+                    header_seen = true;
+                    with_sigma = fields.len() == 3;
+                    continue;
+                }
+                return Err(err(
+                    ln,
+                    format!("expected the header `t,phase`, found `{s}` (`t,phase,sigma` is also accepted)"),
+                ));
+            }
+            let [tv, pv] = read_row(&fields, with_sigma, ln, err)?;
+            if let Some(&tp) = t.last() {
+                if tv <= tp {
+                    return Err(err(
+                        ln,
+                        format!("t = {tv} does not increase strictly (previous row: t = {tp})"),
+                    ));
+                }
+            }
+            if with_sigma {
+                sig.push(read_sigma(fields[2], ln, err)?);
+            }
+            t.push(tv);
+            raw.push(pv);
+            lines_of.push(ln);
+        }
+        if !header_seen {
+            return Err(err(
+                last_line.max(1),
+                "missing header `t,phase` (no header found)".into(),
+            ));
+        }
+        if t.len() < MIN_ROWS {
+            return Err(err(
+                last_line.max(1),
+                format!("only {} data rows; at least {MIN_ROWS} are needed", t.len()),
+            ));
+        }
+        Ok(Rows {
+            t,
+            raw,
+            sigma: with_sigma.then_some(sig),
+            lines_of,
+        })
+    }
+
+    /// A time step far below the span (e.g. a subnormal t after t = 0) leaves the
+    /// interpolant's slopes without digits (or infinite): refused, naming the row.
+    fn check_steps(&self, err: LineError<'_>) -> Result<()> {
+        let t = &self.t;
+        let span = t[t.len() - 1] - t[0];
+        for k in 1..t.len() {
+            let dt = t[k] - t[k - 1];
+            if !(dt >= MIN_REL_STEP * span) {
+                return Err(err(
+                    self.lines_of[k],
+                    format!(
+                        "t = {} is only {dt:e} after the previous row (t = {}): steps below {MIN_REL_STEP:e} of the span {span:e} cannot be interpolated",
+                        t[k],
+                        t[k - 1]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One data row's field count, t and phase, each checked.
+fn read_row(fields: &[&str], with_sigma: bool, ln: usize, err: LineError<'_>) -> Result<[f64; 2]> {
+    if with_sigma && fields.len() != 3 {
+        return Err(err(
+            ln,
+            format!("expected 3 fields (t,phase,sigma), found {}", fields.len()),
+        ));
+    }
+    if !with_sigma && fields.len() != 2 {
+        return Err(err(
+            ln,
+            format!("expected 2 fields (t,phase), found {}", fields.len()),
+        ));
+    }
+    let mut vals = [0.0; 2];
+    for (k, name) in ["t", "phase"].iter().enumerate() {
+        let v: f64 = fields[k]
+            .parse()
+            .map_err(|_| err(ln, format!("non-numeric {name} value `{}`", fields[k])))?;
+        if !v.is_finite() {
+            return Err(err(ln, format!("non-finite {name} value `{}`", fields[k])));
+        }
+        vals[k] = v;
+    }
+    Ok(vals)
+}
+
+/// A row's sigma field: finite and > 0.
+fn read_sigma(field: &str, ln: usize, err: LineError<'_>) -> Result<f64> {
+    let v: f64 = field
+        .parse()
+        .map_err(|_| err(ln, format!("non-numeric sigma value `{field}`")))?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(err(
+            ln,
+            format!(
+                "sigma value `{field}` must be finite and > 0 (the 1-sigma phase noise of the row)"
+            ),
+        ));
+    }
+    Ok(v)
+}
+
+/// The unwrapped phase of a raw column. Wrapped column: every value within one 2 pi band
+/// and at least one jump >= pi. Refused where a step (after wrapping) reaches pi, or runs
+/// against the phase's direction by more than pi/2 (an aliased step >= pi).
+fn unwrap_phase(raw: &[f64], lines_of: &[usize], err: LineError<'_>) -> Result<Vec<f64>> {
+    // Wrapped column: every value within one 2 pi band and at least one jump >= pi.
+    let (lo, hi) = raw
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let jumps = raw.windows(2).any(|w| (w[1] - w[0]).abs() >= PI);
+    let wrapped = jumps && hi - lo <= 2.0 * PI * (1.0 + 1e-9);
+    let mut steps = Vec::with_capacity(raw.len() - 1);
+    for k in 1..raw.len() {
+        let d = raw[k] - raw[k - 1];
+        let s = if wrapped { wrap(d) } else { d };
+        if s.abs() >= PI {
+            // a step that overflows f64 (phases near +-1.8e308) is named by its two values
+            let step = if s.is_finite() {
+                format!("{s:.4} rad")
+            } else {
+                format!("from {:e} to {:e}", raw[k - 1], raw[k])
+            };
+            return Err(err(
+                lines_of[k],
+                format!(
+                    "phase step {step} >= pi from the previous row: sampling too coarse to unwrap"
+                ),
+            ));
+        }
+        steps.push(s);
+    }
+    // A step against the dominant direction by more than pi/2 is an aliased step >= pi.
+    let net: f64 = steps.iter().sum();
+    for (k, &s) in steps.iter().enumerate() {
+        if s.abs() > PI / 2.0 && s * net < 0.0 {
+            return Err(err(lines_of[k + 1], format!("phase step {s:.4} rad runs against the phase's direction (a step >= pi aliased by wrapping): sampling too coarse to unwrap")));
+        }
+    }
+    let mut phase = Vec::with_capacity(raw.len());
+    phase.push(raw[0]);
+    for s in steps {
+        let p = *phase.last().unwrap() + s;
+        phase.push(p);
+    }
+    Ok(phase)
 }
 
 /// The number of nodes `x <= t` of an increasing `ts` (`partition_point`, the same answer):

@@ -25,6 +25,7 @@
 //! (the sample times `s t_i` are dual too).
 
 use crate::error::{Error, Result};
+use crate::inference::data::noise::NoiseModel;
 use crate::inference::model::forward::{Entry, Forward};
 use crate::maps::chain::{Chain, WindowRule};
 use crate::physics::lanes::Lanes;
@@ -32,6 +33,7 @@ use crate::physics::real::{c, val, vals, Real};
 use crate::physics::system::{semi_major, Drag};
 use serde::Serialize;
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 /// The joint model's parameters, in their internal (fit) form: the one parameter table (the
 /// order, the reported names, which are the drag's and which the vacuum's, the internal log
@@ -119,18 +121,16 @@ impl Param {
     }
 }
 
-/// A phase history prepared for the likelihood: code-unit times, orbital phase, weights.
+/// A phase history prepared for the likelihood: code-unit times, orbital phase, its noise.
 #[derive(Clone, Debug)]
 pub struct Samples {
     pub t: Vec<f64>,
     /// Unwrapped orbital phase; [`Joint::new`] moves it by whole turns onto the model's
     /// branch.
     pub phase: Vec<f64>,
-    /// `1 / sigma_i` (all 1 when sigma is fitted).
-    pub inv_sigma: Vec<f64>,
-    /// Whether sigma is fitted (the weights are then 1 and the errors scale with the
-    /// residuals' RMS).
-    pub sigma_fitted: bool,
+    /// The noise model over these samples: its whitening weights the residuals (and so the
+    /// Jacobian's columns); its scale is known or fitted.
+    pub noise: Arc<dyn NoiseModel>,
 }
 
 /// The joint model: a forward model, the data, which parameters are free.
@@ -266,15 +266,16 @@ impl<'a> Joint<'a> {
             .collect())
     }
 
-    /// Weighted residuals `(m_i - d_i) / sigma_i` at the first `n` samples, then the pulls
-    /// of the free parameters' priors.
+    /// Whitened residuals `W (m - d)` at the first `n` samples (white noise: `(m_i - d_i) /
+    /// sigma_i`), then the pulls of the free parameters' priors.
     pub fn residuals<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
         let m = self.model(x, n)?;
         let mut r: Vec<T> = m
             .into_iter()
             .enumerate()
-            .map(|(i, mi)| (mi - self.d[i]) * self.data.inv_sigma[i])
+            .map(|(i, mi)| mi - self.d[i])
             .collect();
+        self.data.noise.whitening().whiten(&mut r);
         for p in &self.free {
             if let Some([mean, w]) = self.prior[p.index()] {
                 r.push((x[p.index()] - mean) * (1.0 / w));

@@ -15,7 +15,7 @@ pub struct JointTarget<'a> {
     pub joint: Joint<'a>,
     /// The sampled parameters' priors, in `joint.free` order (natural units).
     pub priors: Vec<Prior>,
-    /// `-sum ln(sqrt(2 pi) sigma_i)`.
+    /// The noise's Gaussian normalisation (white: `-sum ln(sqrt(2 pi) sigma_i)`).
     pub ln_norm: f64,
 }
 
@@ -32,12 +32,7 @@ impl<'a> JointTarget<'a> {
         let mut j = joint.with(joint.drag, free, joint.base);
         j.prior = [None; 5];
         let pr = j.free.iter().map(|p| priors[p.index()].unwrap()).collect();
-        let ln_norm = j
-            .data
-            .inv_sigma
-            .iter()
-            .map(|w| -((2.0 * std::f64::consts::PI).sqrt() / w).ln())
-            .sum();
+        let ln_norm = j.data.noise.ln_norm(j.data.t.len(), None);
         JointTarget {
             joint: j,
             priors: pr,

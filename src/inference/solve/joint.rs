@@ -66,7 +66,7 @@ pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
     let rule = lm::FisherStep {
         tol: 1e-2,
         stall_decrement: STALL_DECREMENT,
-        sigma_fitted: j.data.sigma_fitted,
+        sigma_fitted: j.data.noise.fitted_scale(),
         dof: n.saturating_sub(x0.len()).max(1) as f64,
     };
     let opt = lm::Options {
@@ -217,7 +217,11 @@ fn finish(j: &Joint<'_>, run: LmRun, stage_iterations: u64) -> Result<JointFit> 
     let full = j.full(&run.x);
     let pulls = j.pulls(&full);
     let chi2_data = run.chi2 - pulls.iter().map(|(_, u)| u * u).sum::<f64>();
-    let sigma_hat = j.data.sigma_fitted.then(|| (chi2_data / dof as f64).sqrt());
+    let sigma_hat = j
+        .data
+        .noise
+        .fitted_scale()
+        .then(|| (chi2_data / dof as f64).sqrt());
     let scale = sigma_hat.map_or(1.0, |s| s * s);
     let cov = if k == 0 {
         Some(DMatrix::zeros(0, 0))

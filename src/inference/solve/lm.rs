@@ -519,6 +519,17 @@ fn update_region(rho: f64, lam: f64, pnorm: f64, delta: f64) -> (f64, f64) {
     }
 }
 
+/// Which parameters may move: not held on a bound with the descent direction `-g` pointing
+/// out of the box.
+fn movable(x: &[f64], g: &DVector<f64>, bound: &dyn Fn(usize) -> [f64; 2]) -> Vec<bool> {
+    (0..x.len())
+        .map(|q| {
+            let [lo, hi] = bound(q);
+            !((x[q] <= lo && g[q] > 0.0) || (x[q] >= hi && g[q] < 0.0))
+        })
+        .collect()
+}
+
 /// Minimise `p`'s cost from `x0` (inside its bounds) under `rule`. Errors where the model
 /// fails at the start; a failure later ends the run unconverged.
 pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
@@ -540,8 +551,7 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
         run.evals = 1;
         run.chi2 =
             evaluate(x0).ok_or_else(|| Error::msg("the model fails with no free parameter"))?;
-        run.converged = true;
-        run.status = "no free parameter".into();
+        (run.converged, run.status) = (true, "no free parameter".into());
         return Ok(run);
     }
     let bounds = p.bounds();
@@ -571,13 +581,7 @@ pub fn minimise<P: Problem + ?Sized, S: StopRule + ?Sized>(
         run.chi2 = cost;
         let (a, g) = prior_normal_equations(&jac, &r, prior, &x);
         update_scaling(&mut d2, &a, opt.floor);
-        // held: on a bound with the descent direction -g pointing out of the box
-        let free: Vec<bool> = (0..k)
-            .map(|q| {
-                let [lo, hi] = bound(q);
-                !((x[q] <= lo && g[q] > 0.0) || (x[q] >= hi && g[q] < 0.0))
-            })
-            .collect();
+        let free = movable(&x, &g, &bound);
         let idx: Vec<usize> = (0..k).filter(|&q| free[q]).collect();
         if idx.is_empty() {
             run.converged = true;

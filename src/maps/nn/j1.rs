@@ -185,6 +185,81 @@ pub struct J1NnReport {
     pub val_rel_error: f64,
 }
 
+/// One state's loss under the objective `obj` at network outputs `o` (the remainder's four
+/// frame amplitudes) and its gradient in `o`: the distillation's squared one-window error
+/// against the truth, or the ODE objective's squared rate residual, both in the units of the
+/// remainder's amplitude.
+fn remainder_loss(
+    obj: Objective,
+    law: &ForceLaw<f64>,
+    lawd: &ForceLaw<Dual64>,
+    tw: &Tower<f64>,
+    h: f64,
+    truth: &State,
+    o: &[f64; 4],
+) -> (f64, [f64; 4]) {
+    let h5 = h.powi(5);
+    let a = h5 * h * tw.z6;
+    // the remainder's frame directions at full amplitude
+    let dirs: Vec<[f64; 4]> = (0..4)
+        .map(|k| {
+            let mut f = [0.0; 4];
+            f[k] = 1.0;
+            from_frame(&tw.qh, &tw.th, &f)
+        })
+        .collect();
+    let mut w = tw.t5.eval(h);
+    for k in 0..4 {
+        for m in 0..4 {
+            w[m] += a * o[k] * dirs[k][m];
+        }
+    }
+    let mut d = [0.0; 4];
+    match obj {
+        Objective::Distill => {
+            let mut l = 0.0;
+            let mut e = [0.0; 4];
+            for m in 0..4 {
+                e[m] = (w[m] - truth[m]) / a;
+                l += e[m] * e[m];
+            }
+            for k in 0..4 {
+                d[k] = 2.0 * (0..4).map(|m| e[m] * dirs[k][m]).sum::<f64>();
+            }
+            (l, d)
+        }
+        Objective::Ode => {
+            let ap = 6.0 * h5 * tw.z6;
+            let rate = t5_rate(&tw.t5, h);
+            // f(w) and its Jacobian columns by dual numbers
+            let fw = law.rhs(&w);
+            let jac: Vec<[f64; 4]> = (0..4)
+                .map(|k| {
+                    let wd: [Dual64; 4] =
+                        std::array::from_fn(|m| Dual64::new(w[m], a * dirs[k][m]));
+                    let fd = lawd.rhs(&wd);
+                    std::array::from_fn(|m| fd[m].eps)
+                })
+                .collect();
+            let mut r = [0.0; 4];
+            for m in 0..4 {
+                let mut s = rate[m] - fw[m];
+                for k in 0..4 {
+                    s += ap * o[k] * dirs[k][m];
+                }
+                r[m] = s / ap;
+            }
+            let l: f64 = r.iter().map(|x| x * x).sum();
+            for k in 0..4 {
+                // d r / d o_k = dirs_k - Df(w) (A dirs_k) / A'
+                let s: f64 = (0..4).map(|m| r[m] * (dirs[k][m] - jac[k][m] / ap)).sum();
+                d[k] = 2.0 * s;
+            }
+            (l, d)
+        }
+    }
+}
+
 /// Train one learned J1 remainder.
 pub fn train(
     sys: &System,
@@ -247,66 +322,12 @@ pub fn train(
         let nb = cfg.batch as f64;
         let (l, g) = net.loss_grad(&bx, |j, o, d| {
             let i = idx[j];
-            let (tw, h) = (&towers[i], hs[i]);
-            let h5 = h.powi(5);
-            let a = h5 * h * tw.z6;
-            // the remainder's frame directions at full amplitude
-            let dirs: Vec<[f64; 4]> = (0..4)
-                .map(|k| {
-                    let mut f = [0.0; 4];
-                    f[k] = 1.0;
-                    from_frame(&tw.qh, &tw.th, &f)
-                })
-                .collect();
-            let mut w = tw.t5.eval(h);
+            let o4 = [o[0], o[1], o[2], o[3]];
+            let (l, dl) = remainder_loss(cfg.obj, law, &lawd, &towers[i], hs[i], &truth[i], &o4);
             for k in 0..4 {
-                for m in 0..4 {
-                    w[m] += a * o[k] * dirs[k][m];
-                }
+                d[k] = dl[k] / nb;
             }
-            match cfg.obj {
-                Objective::Distill => {
-                    let mut l = 0.0;
-                    let mut e = [0.0; 4];
-                    for m in 0..4 {
-                        e[m] = (w[m] - truth[i][m]) / a;
-                        l += e[m] * e[m];
-                    }
-                    for k in 0..4 {
-                        d[k] = 2.0 * (0..4).map(|m| e[m] * dirs[k][m]).sum::<f64>() / nb;
-                    }
-                    l / nb
-                }
-                Objective::Ode => {
-                    let ap = 6.0 * h5 * tw.z6;
-                    let rate = t5_rate(&tw.t5, h);
-                    // f(w) and its Jacobian columns by dual numbers
-                    let fw = law.rhs(&w);
-                    let jac: Vec<[f64; 4]> = (0..4)
-                        .map(|k| {
-                            let wd: [Dual64; 4] =
-                                std::array::from_fn(|m| Dual64::new(w[m], a * dirs[k][m]));
-                            let fd = lawd.rhs(&wd);
-                            std::array::from_fn(|m| fd[m].eps)
-                        })
-                        .collect();
-                    let mut r = [0.0; 4];
-                    for m in 0..4 {
-                        let mut s = rate[m] - fw[m];
-                        for k in 0..4 {
-                            s += ap * o[k] * dirs[k][m];
-                        }
-                        r[m] = s / ap;
-                    }
-                    let l: f64 = r.iter().map(|x| x * x).sum();
-                    for k in 0..4 {
-                        // d r / d o_k = dirs_k - Df(w) (A dirs_k) / A'
-                        let s: f64 = (0..4).map(|m| r[m] * (dirs[k][m] - jac[k][m] / ap)).sum();
-                        d[k] = 2.0 * s / nb;
-                    }
-                    l / nb
-                }
-            }
+            l / nb
         });
         opt.step(net.params_mut(), &g, sched.lr(step));
         if step % 2000 == 0 {

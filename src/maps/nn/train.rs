@@ -462,6 +462,200 @@ fn own_loss(map: &J2<f64>, d: &Data, amp: &[[f64; 4]]) -> Result<f64> {
     Ok(s / d.z.len() as f64)
 }
 
+/// The training and validation data: one draw of states, fixed across seeds, and the time
+/// spent making them.
+fn train_data(
+    sys: &System,
+    law: &ForceLaw<f64>,
+    cfg: &TrainConfig,
+    base: &J2<f64>,
+) -> Result<(Data, Data)> {
+    let n = cfg.n_train + cfg.n_val;
+    let states = draw_states(&cfg.annulus, n, DATA_SEED);
+    let mut rng = ChaCha8Rng::seed_from_u64(DATA_SEED ^ 0x5eed);
+    let u: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
+    let all = make_data(sys, law, cfg, base, states, u)?;
+    let split = |lo: usize, hi: usize| Data {
+        z: all.z[lo..hi].to_vec(),
+        h: all.h[lo..hi].to_vec(),
+        w: all.w[lo..hi].to_vec(),
+        u_base: all.u_base[lo..hi].to_vec(),
+        res: all.res[lo..hi].to_vec(),
+    };
+    Ok((split(0, cfg.n_train), split(cfg.n_train, n)))
+}
+
+/// The amplitude prior, measured on the training residuals.
+fn amplitude_prior(tr: &Data, cfg: &TrainConfig) -> Result<Prior> {
+    let mut la = Vec::new();
+    let mut lk = Vec::new();
+    for (z, &h) in tr.z.iter().zip(&tr.h) {
+        let a = crate::physics::system::semi_major(z);
+        la.push(a.ln());
+        lk.push((h / t_orb(z)?).ln());
+    }
+    Prior::fit(&la, &lk, &tr.res, cfg.window == TrainWindow::Ladder)
+}
+
+/// The network's inputs and the prior's amplitudes at every datum of `d`.
+fn features(d: &Data, f: &ResidualField) -> Result<(Vec<f64>, Vec<[f64; 4]>)> {
+    let mut xs = Vec::new();
+    let mut amp = Vec::new();
+    for (z, &h) in d.z.iter().zip(&d.h) {
+        xs.extend(f.inputs_f64(z, h)?);
+        amp.push(f.amplitudes_f64(z, h)?);
+    }
+    Ok((xs, amp))
+}
+
+/// The distillation objective on the training data: targets in prior units, the network's
+/// inputs, and the offsets of the exponential's nonlinearity.
+struct Distil<'a> {
+    base: &'a J2<f64>,
+    tr: &'a Data,
+    xs: Vec<f64>,
+    amp: Vec<[f64; 4]>,
+    target0: Vec<[f64; 4]>,
+    ni: usize,
+}
+
+impl Distil<'_> {
+    /// The offsets of the exponential's nonlinearity, from the exact model with `field`.
+    fn refresh_offsets(&self, field: &ResidualField) -> Result<(J2<f64>, Vec<[f64; 4]>)> {
+        let m = with_field(self.base, Arc::new(field.clone_shallow()));
+        let ex = exact(&m, &self.tr.z, &self.tr.h)?;
+        let o = offsets(field, &ex, &self.tr.u_base, &self.tr.z, &self.amp, &self.xs);
+        Ok((m, o))
+    }
+
+    /// The batch `idx`'s mean squared error against the offset targets, and its gradient.
+    fn grad(&self, net: &Mlp, idx: &[usize], offs: &[[f64; 4]]) -> (f64, Vec<f64>) {
+        let ni = self.ni;
+        let bx: Vec<f64> = idx
+            .iter()
+            .flat_map(|&i| self.xs[i * ni..(i + 1) * ni].to_vec())
+            .collect();
+        let nb = idx.len() as f64;
+        net.loss_grad(&bx, |j, o, d| {
+            let i = idx[j];
+            let mut l = 0.0;
+            for k in 0..4 {
+                let e = o[k] - (self.target0[i][k] - offs[i][k]);
+                l += e * e;
+                d[k] = 2.0 * e / nb;
+            }
+            l / nb
+        })
+    }
+}
+
+/// The secular stage: distillation plus the panels' squared secular errors (linearised
+/// between refreshes). Returns the last step's total loss (`None` without steps); `offs` is
+/// kept current.
+#[allow(clippy::too_many_arguments)]
+fn secular_stage(
+    sys: &System,
+    law: &ForceLaw<f64>,
+    cfg: &TrainConfig,
+    panel: &Panel,
+    field: &mut ResidualField,
+    d: &Distil<'_>,
+    batches: &mut Batches,
+    offs: &mut Vec<[f64; 4]>,
+    progress: &(dyn Fn(&str, usize, usize, f64) + Sync),
+) -> Result<Option<f64>> {
+    // the panels: the training window's, or for the network trained across windows one
+    // per window of its ladder (a secular-aware objective defined across window lengths)
+    let panels: Vec<Panel> = match cfg.window {
+        TrainWindow::Ladder => LADDER_PANELS
+            .iter()
+            .map(|&k| {
+                Panel::new(
+                    sys,
+                    PANEL_FRAC,
+                    cfg.sec_panel,
+                    |z| match k {
+                        None => Ok(sys.t_isco),
+                        Some(k) => Ok(k * t_orb(z)?),
+                    },
+                    |z, h| w_true(law, z, h),
+                )
+            })
+            .collect::<Result<_>>()?,
+        _ => vec![panel.clone()],
+    };
+    let sec: Vec<SecPanel> = panels
+        .into_iter()
+        .map(|p| SecPanel::new(p, field))
+        .collect::<Result<_>>()?;
+    let mut b = vec![(0.0, 0.0); sec.len()];
+    let mut opt = Adam::new(field.net.params().len());
+    let sched = Schedule {
+        lr0: cfg.sec_lr0,
+        lr_min: cfg.lr_min,
+        steps: cfg.sec_steps,
+        warmup: 50.min(cfg.sec_steps / 10),
+    };
+    let refresh = (cfg.sec_steps / cfg.rounds).max(1);
+    let s2 = cfg.sec_scale * cfg.sec_scale;
+    let mut last = None;
+    for step in 0..cfg.sec_steps {
+        if step % refresh == 0 {
+            let m = with_field(d.base, Arc::new(field.clone_shallow()));
+            for (sp, bp) in sec.iter().zip(b.iter_mut()) {
+                let u = exact(&m, &sp.p.z, &sp.p.h)?;
+                let (pe, pl) = sp.p.predicted(&u);
+                let (le, ll) = sp.lin(&field.net);
+                *bp = (pe - le, pl - ll);
+            }
+            if step > 0 {
+                *offs = d.refresh_offsets(field)?.1;
+            }
+        }
+        let idx = batches.next_batch().to_vec();
+        let (l, mut g) = d.grad(&field.net, &idx, offs);
+        let mut total = l;
+        for (sp, bp) in sec.iter().zip(&b) {
+            let (le, ll) = sp.lin(&field.net);
+            let (pe, pl) = (bp.0 + le, bp.1 + ll);
+            let (_, gs) = field.net.loss_grad(&sp.xs, |i, _o, d| {
+                for k in 0..4 {
+                    d[k] = 2.0 * (pe * sp.ge[i][k] + pl * sp.gl[i][k]) / s2;
+                }
+                0.0
+            });
+            for (a, b) in g.iter_mut().zip(&gs) {
+                *a += b;
+            }
+            total += (pe * pe + pl * pl) / s2;
+        }
+        last = Some(total);
+        opt.step(field.net.params_mut(), &g, sched.lr(step));
+        if step % 500 == 0 {
+            progress("secular", step, cfg.sec_steps, total);
+        }
+    }
+    Ok(last)
+}
+
+/// The weight file's extra values: the prior, the input box, the window input's range (lo
+/// == hi == 0 without one) and the validation losses.
+fn extra_values(prior: &Prior, input: &InputBox, report: &TrainReport) -> Vec<f64> {
+    let mut extra = prior.to_vec();
+    extra.extend_from_slice(&[
+        input.lo[0],
+        input.lo[1],
+        input.lo[2],
+        input.hi[0],
+        input.hi[1],
+        input.hi[2],
+    ]);
+    let (ka, kb) = input.lnk.unwrap_or((0.0, 0.0));
+    extra.extend_from_slice(&[ka, kb]);
+    extra.extend_from_slice(&[report.val_loss_off, report.val_loss]);
+    extra
+}
+
 /// Train the network of `cfg`. `progress(stage, step, steps, loss)` is called now and then.
 pub fn train(
     sys: &System,
@@ -478,37 +672,11 @@ pub fn train(
         ));
     }
     let base = cfg.base_map(law)?;
-    // data: one draw of states for training and validation, fixed across seeds
-    let n = cfg.n_train + cfg.n_val;
-    let states = draw_states(&cfg.annulus, n, DATA_SEED);
-    let mut rng = ChaCha8Rng::seed_from_u64(DATA_SEED ^ 0x5eed);
-    let u: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
     progress("data", 0, 1, 0.0);
-    let all = make_data(sys, law, cfg, &base, states, u)?;
-    let split = |lo: usize, hi: usize| Data {
-        z: all.z[lo..hi].to_vec(),
-        h: all.h[lo..hi].to_vec(),
-        w: all.w[lo..hi].to_vec(),
-        u_base: all.u_base[lo..hi].to_vec(),
-        res: all.res[lo..hi].to_vec(),
-    };
-    let tr = split(0, cfg.n_train);
-    let va = split(cfg.n_train, n);
+    let (tr, va) = train_data(sys, law, cfg, &base)?;
     let data_s = t0.elapsed().as_secs_f64();
 
-    // the amplitude prior, measured on the training residuals
-    let lak = |d: &Data| -> Result<(Vec<f64>, Vec<f64>)> {
-        let mut la = Vec::new();
-        let mut lk = Vec::new();
-        for (z, &h) in d.z.iter().zip(&d.h) {
-            let a = crate::physics::system::semi_major(z);
-            la.push(a.ln());
-            lk.push((h / t_orb(z)?).ln());
-        }
-        Ok((la, lk))
-    };
-    let (la, lk) = lak(&tr)?;
-    let prior = Prior::fit(&la, &lk, &tr.res, cfg.window == TrainWindow::Ladder)?;
+    let prior = amplitude_prior(&tr, cfg)?;
     let input = InputBox {
         lo: cfg.annulus.lo(),
         hi: cfg.annulus.hi(),
@@ -519,18 +687,8 @@ pub fn train(
         input,
         prior,
     };
-    let feats = |d: &Data, f: &ResidualField| -> Result<(Vec<f64>, Vec<[f64; 4]>)> {
-        let mut xs = Vec::new();
-        let mut amp = Vec::new();
-        for (z, &h) in d.z.iter().zip(&d.h) {
-            xs.extend(f.inputs_f64(z, h)?);
-            amp.push(f.amplitudes_f64(z, h)?);
-        }
-        Ok((xs, amp))
-    };
-    let (xs, amp) = feats(&tr, &field)?;
-    let (_, amp_va) = feats(&va, &field)?;
-    let ni = field.net.n_in();
+    let (xs, amp) = features(&tr, &field)?;
+    let (_, amp_va) = features(&va, &field)?;
     let target0: Vec<[f64; 4]> = (0..tr.z.len())
         .map(|i| {
             let mut y = [0.0; 4];
@@ -540,6 +698,14 @@ pub fn train(
             y
         })
         .collect();
+    let distil = Distil {
+        base: &base,
+        tr: &tr,
+        ni: field.net.n_in(),
+        xs,
+        amp,
+        target0,
+    };
     let mut offs = vec![[0.0f64; 4]; tr.z.len()];
     let mut report = TrainReport {
         file: cfg.file_name(),
@@ -579,39 +745,14 @@ pub fn train(
         cfg.batch,
         cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15),
     );
-    // the offsets of the exponential's nonlinearity, from the exact model with `field`
-    let refresh_offsets = |field: &ResidualField| -> Result<(J2<f64>, Vec<[f64; 4]>)> {
-        let m = with_field(&base, Arc::new(field.clone_shallow()));
-        let ex = exact(&m, &tr.z, &tr.h)?;
-        let o = offsets(field, &ex, &tr.u_base, &tr.z, &amp, &xs);
-        Ok((m, o))
-    };
     let per_round = cfg.steps / cfg.rounds;
     let mut last = 0.0;
-    let distill_grad = |net: &Mlp, idx: &[usize], offs: &[[f64; 4]]| -> (f64, Vec<f64>) {
-        let bx: Vec<f64> = idx
-            .iter()
-            .flat_map(|&i| xs[i * ni..(i + 1) * ni].to_vec())
-            .collect();
-        let nb = idx.len() as f64;
-        let (l, g) = net.loss_grad(&bx, |j, o, d| {
-            let i = idx[j];
-            let mut l = 0.0;
-            for k in 0..4 {
-                let e = o[k] - (target0[i][k] - offs[i][k]);
-                l += e * e;
-                d[k] = 2.0 * e / nb;
-            }
-            l / nb
-        });
-        (l, g)
-    };
     for step in 0..cfg.steps {
         if step > 0 && step % per_round == 0 && step / per_round < cfg.rounds {
-            offs = refresh_offsets(&field)?.1;
+            offs = distil.refresh_offsets(&field)?.1;
         }
         let idx = batches.next_batch().to_vec();
-        let (l, g) = distill_grad(&field.net, &idx, &offs);
+        let (l, g) = distil.grad(&field.net, &idx, &offs);
         last = l;
         opt.step(field.net.params_mut(), &g, sched.lr(step));
         if step % 500 == 0 {
@@ -619,7 +760,7 @@ pub fn train(
         }
     }
     report.train_loss = last;
-    let (m, o) = refresh_offsets(&field)?;
+    let (m, o) = distil.refresh_offsets(&field)?;
     offs = o;
     report.nonlinearity = offs
         .iter()
@@ -628,96 +769,26 @@ pub fn train(
     report.secular_plain = panel_pred(&m)?;
 
     if cfg.secular {
-        // the panels: the training window's, or for the network trained across windows one
-        // per window of its ladder (a secular-aware objective defined across window lengths)
-        let panels: Vec<Panel> = match cfg.window {
-            TrainWindow::Ladder => LADDER_PANELS
-                .iter()
-                .map(|&k| {
-                    Panel::new(
-                        sys,
-                        PANEL_FRAC,
-                        cfg.sec_panel,
-                        |z| match k {
-                            None => Ok(sys.t_isco),
-                            Some(k) => Ok(k * t_orb(z)?),
-                        },
-                        |z, h| w_true(law, z, h),
-                    )
-                })
-                .collect::<Result<_>>()?,
-            _ => vec![panel.clone()],
-        };
-        let sec: Vec<SecPanel> = panels
-            .into_iter()
-            .map(|p| SecPanel::new(p, &field))
-            .collect::<Result<_>>()?;
-        let mut b = vec![(0.0, 0.0); sec.len()];
-        let mut opt = Adam::new(field.net.params().len());
-        let sched = Schedule {
-            lr0: cfg.sec_lr0,
-            lr_min: cfg.lr_min,
-            steps: cfg.sec_steps,
-            warmup: 50.min(cfg.sec_steps / 10),
-        };
-        let refresh = (cfg.sec_steps / cfg.rounds).max(1);
-        let s2 = cfg.sec_scale * cfg.sec_scale;
-        for step in 0..cfg.sec_steps {
-            if step % refresh == 0 {
-                let m = with_field(&base, Arc::new(field.clone_shallow()));
-                for (sp, bp) in sec.iter().zip(b.iter_mut()) {
-                    let u = exact(&m, &sp.p.z, &sp.p.h)?;
-                    let (pe, pl) = sp.p.predicted(&u);
-                    let (le, ll) = sp.lin(&field.net);
-                    *bp = (pe - le, pl - ll);
-                }
-                if step > 0 {
-                    offs = refresh_offsets(&field)?.1;
-                }
-            }
-            let idx = batches.next_batch().to_vec();
-            let (l, mut g) = distill_grad(&field.net, &idx, &offs);
-            let mut total = l;
-            for (sp, bp) in sec.iter().zip(&b) {
-                let (le, ll) = sp.lin(&field.net);
-                let (pe, pl) = (bp.0 + le, bp.1 + ll);
-                let (_, gs) = field.net.loss_grad(&sp.xs, |i, _o, d| {
-                    for k in 0..4 {
-                        d[k] = 2.0 * (pe * sp.ge[i][k] + pl * sp.gl[i][k]) / s2;
-                    }
-                    0.0
-                });
-                for (a, b) in g.iter_mut().zip(&gs) {
-                    *a += b;
-                }
-                total += (pe * pe + pl * pl) / s2;
-            }
-            last = total;
-            opt.step(field.net.params_mut(), &g, sched.lr(step));
-            if step % 500 == 0 {
-                progress("secular", step, cfg.sec_steps, total);
-            }
+        if let Some(l) = secular_stage(
+            sys,
+            law,
+            cfg,
+            &panel,
+            &mut field,
+            &distil,
+            &mut batches,
+            &mut offs,
+            progress,
+        )? {
+            report.train_loss = l;
         }
-        report.train_loss = last;
         let m = with_field(&base, Arc::new(field.clone_shallow()));
         report.secular_tuned = Some(panel_pred(&m)?);
     }
     let m = with_field(&base, Arc::new(field.clone_shallow()));
     report.val_loss = own_loss(&m, &va, &amp_va)?;
     report.wall_s = t0.elapsed().as_secs_f64();
-    let mut extra = prior.to_vec();
-    extra.extend_from_slice(&[
-        input.lo[0],
-        input.lo[1],
-        input.lo[2],
-        input.hi[0],
-        input.hi[1],
-        input.hi[2],
-    ]);
-    // no window input: stored as lo == hi == 0
-    let (ka, kb) = input.lnk.unwrap_or((0.0, 0.0));
-    extra.extend_from_slice(&[ka, kb]);
-    extra.extend_from_slice(&[report.val_loss_off, report.val_loss]);
+    let extra = extra_values(&prior, &input, &report);
     Ok((
         Weights {
             key: cfg.key(sys, law),
