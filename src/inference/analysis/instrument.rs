@@ -14,9 +14,9 @@ use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::forward::MAX_FORWARD_PARAMS;
 use crate::inference::model::forward::{law_with, DataFn, Entry, Forward};
 use crate::inference::model::rates::{PowerLaw, Rate, RateModel, PAPER_KAPPA};
-use crate::inference::solve::lm;
 use crate::inference::solve::optimise::Optimiser;
 use crate::inference::solve::optimise::{self, Objective, Run};
+use crate::inference::solve::{lm, multistart};
 use crate::inference::stats::linalg::{covariance_of_normal, laplace_covariance, normal_matrix};
 use crate::inference::stats::special::normal_quantile;
 use crate::integrators::truth::Truth;
@@ -601,14 +601,11 @@ fn line_fits(plan: &FitPlan, obj: &Objective) -> Result<Vec<[f64; 2]>> {
     lobj.adjoint = false;
     let mut p2 = plan.clone();
     p2.rate = line;
-    let runs: Vec<Result<optimise::Run>> = plan
-        .starts
-        .par_iter()
-        .map(|&s| optimise::levenberg_marquardt(&lobj, &p2.start_theta(s), plan.spec.fit.lm_iters))
-        .collect();
+    let runs = multistart::from_starts(&plan.starts, |s| {
+        optimise::levenberg_marquardt(&lobj, &p2.start_theta(s), plan.spec.fit.lm_iters)
+    })?;
     let mut out = Vec::new();
-    for (run, &s) in runs.into_iter().zip(&plan.starts) {
-        let run = run?;
+    for (s, run) in runs {
         obj.totals.absorb_run(&run);
         let st = if run.rms_rad < optimise::FAIL_COST {
             plan.start_of_line(run.theta[0], run.theta[1])
@@ -631,13 +628,11 @@ fn descend(
 ) -> Result<Vec<Descent>> {
     let first = plan.method().first();
     let fit = &plan.spec.fit;
-    let runs: Vec<Result<Run>> = starts
-        .par_iter()
-        .map(|&s| run_optimiser(obj, first, &plan.start_theta(s), fit))
-        .collect();
+    let runs = multistart::from_starts(starts, |s| {
+        run_optimiser(obj, first, &plan.start_theta(s), fit)
+    })?;
     let mut out = Vec::with_capacity(runs.len());
-    for (run, &start) in runs.into_iter().zip(starts) {
-        let run = run?;
+    for (start, run) in runs {
         obj.record(&run);
         out.push(Descent {
             run,
@@ -677,9 +672,7 @@ fn optimise(
     };
     let mut starts = descend(plan, obj, first_starts, false)?;
     let best_of = |starts: &[Descent]| {
-        (0..starts.len())
-            .min_by(|&a, &b| starts[a].run.rms_rad.total_cmp(&starts[b].run.rms_rad))
-            .ok_or_else(|| Error::msg("no optimiser ran"))
+        multistart::best(starts, |d| d.run.rms_rad).ok_or_else(|| Error::msg("no optimiser ran"))
     };
     let mut best = best_of(&starts)?;
     let far = starts[best].run.rms_rad > plan.spec.audit.ratio_max * floor;

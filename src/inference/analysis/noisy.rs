@@ -15,6 +15,7 @@ use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::likelihood::{Joint, Param, Samples};
 use crate::inference::solve::joint::{self, JointFit};
+use crate::inference::solve::multistart;
 use crate::inference::stats::special::significance;
 use crate::physics::units::{self, PhaseKind, Physical};
 use serde::Serialize;
@@ -272,9 +273,8 @@ pub fn fit_on(
         plan.starts.len()
     ));
     let runs = joint::fit_drag_all(&j, vac.full, &plan.starts, max_iter)?;
-    let best = (0..runs.len())
-        .min_by(|&a, &b| runs[a].1.chi2.total_cmp(&runs[b].1.chi2))
-        .ok_or_else(|| Error::msg("no joint fit ran"))?;
+    let best =
+        multistart::best(&runs, |r| r.1.chi2).ok_or_else(|| Error::msg("no joint fit ran"))?;
     let fitj = runs[best].1.clone();
     let kappa = fitj.full[0].exp();
     let p = fitj.full[1];

@@ -25,10 +25,9 @@
 
 use crate::error::{Error, Result};
 use crate::inference::model::likelihood::{Joint, Param};
-use crate::inference::solve::lm;
+use crate::inference::solve::{lm, multistart};
 use crate::inference::stats::linalg::normal_equations;
 use nalgebra::DMatrix;
-use rayon::prelude::*;
 use std::f64::consts::PI;
 
 use crate::inference::solve::lm::LmRun;
@@ -276,19 +275,16 @@ pub fn fit_drag_all(
     if starts.is_empty() {
         return Err(Error::msg("no start for the joint fit"));
     }
-    starts
-        .par_iter()
-        .map(|&[kappa, p]| {
-            let mut base = vacuum_base;
-            let kb = j.bounds[Param::LnKappa.index()];
-            let pb = j.bounds[Param::P.index()];
-            base[Param::LnKappa.index()] = kappa.ln().clamp(kb[0], kb[1]);
-            base[Param::P.index()] = p.clamp(pb[0], pb[1]);
-            let s = j.with(true, j.free.clone(), base);
-            let r = lm(&s, &s.start(), s.n(), max_iter)?;
-            Ok(([kappa, p], finish(&s, r, 0)?))
-        })
-        .collect()
+    multistart::from_starts(starts, |[kappa, p]| {
+        let mut base = vacuum_base;
+        let kb = j.bounds[Param::LnKappa.index()];
+        let pb = j.bounds[Param::P.index()];
+        base[Param::LnKappa.index()] = kappa.ln().clamp(kb[0], kb[1]);
+        base[Param::P.index()] = p.clamp(pb[0], pb[1]);
+        let s = j.with(true, j.free.clone(), base);
+        let r = lm(&s, &s.start(), s.n(), max_iter)?;
+        finish(&s, r, 0)
+    })
 }
 
 /// [`fit_drag_all`]'s lowest chi^2 (ties to the first start).
@@ -298,12 +294,8 @@ pub fn fit_drag(
     starts: &[[f64; 2]],
     max_iter: u64,
 ) -> Result<JointFit> {
-    let all = fit_drag_all(j, vacuum_base, starts, max_iter)?;
-    let mut best: Option<JointFit> = None;
-    for (_, f) in all {
-        if best.as_ref().is_none_or(|b| f.chi2 < b.chi2) {
-            best = Some(f);
-        }
-    }
-    best.ok_or_else(|| Error::msg("no joint fit ran"))
+    let mut all = fit_drag_all(j, vacuum_base, starts, max_iter)?;
+    let best =
+        multistart::best(&all, |r| r.1.chi2).ok_or_else(|| Error::msg("no joint fit ran"))?;
+    Ok(all.swap_remove(best).1)
 }
