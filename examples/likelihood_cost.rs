@@ -2,7 +2,8 @@
 //! the 76,143 samples of a history sampled every T_isco, one Jacobian by forward-mode AD
 //! with 2 and with 5 free parameters, and the joint fits (vacuum-only over growing spans,
 //! then drag + vacuum from one start), on noiseless truth data (medians of 5 timings; one
-//! start, so the fit runs on one thread). `cargo run --release --example likelihood_cost`.
+//! start, so the fit runs on one thread), and the noise model's whitening on its own.
+//! `cargo run --release --example likelihood_cost`.
 
 use sinfonia::inference::data::noise::white::White;
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
@@ -78,6 +79,28 @@ fn main() {
         j5.jacobian(&x5, j5.n()).unwrap();
     });
     println!("one chi^2 (f64, j2-exp@orbit, 1,517 windows + dense output): {c:.4} s");
+    // the noise model's share: its whitening of every residual (f64) and of the residuals
+    // with 5 dual directions (the 5-parameter Jacobian's), medians of 5 x 100 passes
+    let w = data.noise.whitening();
+    let mut r = vec![1.0f64; data.t.len()];
+    let wf = median5(|| {
+        for _ in 0..100 {
+            w.whiten(std::hint::black_box(&mut r));
+        }
+    }) / 100.0;
+    let mut rd = vec![num_dual::DualSVec64::<5>::from_re(1.0); data.t.len()];
+    let wd = median5(|| {
+        for _ in 0..100 {
+            w.whiten(std::hint::black_box(&mut rd));
+        }
+    }) / 100.0;
+    println!(
+        "the noise model's whitening ({}): {:.2e} s per chi^2 ({:.2e} of it), {:.2e} s per 5-parameter Jacobian",
+        data.noise.name(),
+        wf,
+        wf / c,
+        wd
+    );
     println!(
         "one Jacobian, 2 free parameters (kappa, p): {g2:.4} s ({:.1} x chi^2)",
         g2 / c

@@ -4,8 +4,9 @@
 
 use super::axes::{range, AxisFmt};
 use super::canvas::{bad_input, draw_box, perr, register_font, write_png, Chart2d};
-use super::density::{contour_segments, histogram, mass_levels, quantile, Density2d};
+use super::density::{contour_segments, histogram, mass_levels, Density2d};
 use crate::error::{Error, Result};
+use crate::inference::stats::pp::quantile;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;

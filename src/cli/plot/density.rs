@@ -10,17 +10,6 @@
 //! The smoothing kernel is not normalised (`exp(-i^2 / 2 sigma^2)`, cut at 3 sigma): every
 //! use is scale-free (mass fractions, a shading relative to the peak).
 
-/// Linear-interpolated quantile of sorted `v` (`q` clamped to [0, 1]; NaN when empty).
-pub(super) fn quantile(v: &[f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let x = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let i = x.floor() as usize;
-    let j = (i + 1).min(v.len() - 1);
-    v[i] + (x - i as f64) * (v[j] - v[i])
-}
-
 /// Counts of `v` in `nb` equal bins from `lo` to `hi` (each bin holds `[a, b)`; values
 /// outside, and non-finite ones, are not counted).
 pub(super) fn histogram(v: &[f64], lo: f64, hi: f64, nb: usize) -> Vec<f64> {
@@ -240,15 +229,6 @@ mod tests {
                 (r * a.cos(), r * a.sin())
             })
             .collect()
-    }
-
-    #[test]
-    fn quantiles_interpolate_linearly() {
-        let v = [0.0, 1.0, 2.0, 3.0, 4.0];
-        for (q, want) in [(0.0, 0.0), (0.5, 2.0), (0.125, 0.5), (1.0, 4.0), (2.0, 4.0)] {
-            assert_eq!(quantile(&v, q), want, "q = {q}");
-        }
-        assert!(quantile(&[], 0.5).is_nan());
     }
 
     #[test]

@@ -314,13 +314,14 @@ pub fn pp_grid() -> Vec<f64> {
 }
 
 /// The `q`-quantile of ascending `sorted` samples by linear interpolation between order
-/// statistics (numpy's default, `method='linear'`); NaN for no samples.
+/// statistics (numpy's default, `method='linear'`; `q` clamped to [0, 1]); NaN for no
+/// samples. The one quantile: the campaign's statistics and the corner plot's read it.
 pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     let n = sorted.len();
     if n == 0 {
         return f64::NAN;
     }
-    let x = q * (n - 1) as f64;
+    let x = q.clamp(0.0, 1.0) * (n - 1) as f64;
     let (i, f) = (x.floor() as usize, x - x.floor());
     if i + 1 < n {
         sorted[i] * (1.0 - f) + sorted[i + 1] * f
@@ -331,6 +332,29 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    /// numpy's rule for `np.quantile(v, q)` (method 'linear': `(1 - f) v[i] + f v[i + 1]`
+    /// with `i + f = q (n - 1)`), worked by hand on 0..4 and on an uneven sample: at q =
+    /// 0.1, 0.33, 0.9 of [1, 2, 4, 8, 16, 32], i + f = 0.5, 1.65, 4.5: 1.5, 3.3, 24.
+    #[test]
+    fn quantiles_interpolate_linearly_as_numpy() {
+        let v = [0.0, 1.0, 2.0, 3.0, 4.0];
+        for (q, want) in [
+            (0.0, 0.0),
+            (0.5, 2.0),
+            (0.125, 0.5),
+            (1.0, 4.0),
+            (2.0, 4.0),
+            (-1.0, 0.0),
+        ] {
+            assert_eq!(super::quantile(&v, q), want, "q = {q}");
+        }
+        let u = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0];
+        for (q, want) in [(0.1, 1.5), (0.33, 3.3), (0.9, 24.0)] {
+            assert!((super::quantile(&u, q) - want).abs() < 1e-12, "q = {q}");
+        }
+        assert!(super::quantile(&[], 0.5).is_nan());
+    }
+
     use super::*;
 
     /// Q_KS against values of Kolmogorov's distribution (both series summed to convergence
