@@ -2,10 +2,11 @@
 //! Tolerances: the targets (kappa within 0.1% and p within 2% for the default
 //! forward model; the paper's vacuum null kappa / 3e-8 <= 2e-10) and the verdicts.
 
-use sinfonia::inference::analysis::instrument::{fit_and_audit, FitReport};
+use sinfonia::inference::analysis::instrument::fit_and_audit;
 use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::model::rates::PAPER_KAPPA;
+use sinfonia::inference::report::fit::FitReport;
 use std::path::Path;
 
 fn fit(spec: &str) -> FitReport {
@@ -87,7 +88,7 @@ fn results_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            let l = sinfonia::inference::analysis::instrument::landscape(
+            let l = sinfonia::inference::analysis::landscape::landscape(
                 &prep.forward,
                 &prep.data,
                 [2e-8, 4e-8],

@@ -3,7 +3,7 @@
 //! recovered, the noisy verdicts on the shipped specs, code and physical units giving the
 //! same kappa, and the spec's new checks.
 
-use sinfonia::inference::analysis::instrument::{fit_and_audit, FitReport};
+use sinfonia::inference::analysis::instrument::fit_and_audit;
 use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::analysis::verdict::{decide_noise, NoiseVerdictInputs};
 use sinfonia::inference::config::plan::FitPlan;
@@ -13,6 +13,7 @@ use sinfonia::inference::data::noise::{NoiseModel, Whitening};
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
 use sinfonia::inference::model::rates::Rate;
+use sinfonia::inference::report::fit::FitReport;
 use sinfonia::inference::solve::joint::{self};
 use sinfonia::integrators::truth::Truth;
 use sinfonia::maps::chain::WindowRule;

@@ -2,7 +2,8 @@
 //! spec's bounds, and the secular-shift entry end to end on the paper's injection (full
 //! span): tests that fail on the single-line mutations the issue found surviving.
 
-use sinfonia::inference::analysis::instrument::{fit_and_audit, landscape};
+use sinfonia::inference::analysis::instrument::fit_and_audit;
+use sinfonia::inference::analysis::landscape::landscape;
 use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::analysis::verdict::{decide, physical_range, NoiseFloor, VerdictInputs};
 use sinfonia::inference::config::plan::FitPlan;

@@ -3,13 +3,14 @@
 
 use crate::cli::plot::{self, Band, LinePlot, Series, Span};
 use crate::error::{Error, Result};
-use crate::inference::analysis::instrument::{self, FitReport, FreeRateReport};
-use crate::inference::analysis::noisy::LikelihoodReport;
+use crate::inference::analysis::instrument::{self};
 use crate::inference::analysis::prepare::{data_fn, Prepared};
 use crate::inference::config::plan::FitPlan;
 use crate::inference::model::forward::continued_residuals;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::rates::{RateModel, PAPER_KAPPA};
+use crate::inference::report::fit::{FitReport, FreeRateReport};
+use crate::inference::report::likelihood::LikelihoodReport;
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use crate::physics::real::val;
 use crate::{out, outln};

@@ -4,10 +4,11 @@ use crate::cli::fit::{check_data_file, prepare, spec_dir};
 use crate::cli::plot::{self, LandscapePlot, Mark, MarkStyle};
 use crate::error::{Error, Result};
 use crate::inference::analysis::campaign::{shard_arg, Shard};
-use crate::inference::analysis::instrument::{self, FitReport, Landscape};
+use crate::inference::analysis::landscape::Landscape;
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::{grid_ok, FitPlan, GRID_SIZES};
 use crate::inference::config::plan::{DataPlan, Injection};
+use crate::inference::report::fit::FitReport;
 use crate::outln;
 use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -87,7 +88,7 @@ pub(crate) fn render(
         .unwrap(),
     );
     let tick = || pb.inc(1);
-    let l = instrument::landscape(
+    let l = crate::inference::analysis::landscape::landscape(
         &prep.forward,
         &prep.data,
         plan.spec.landscape.kappa,
@@ -193,7 +194,11 @@ fn run_part(
     dir: &Path,
 ) -> Result<PathBuf> {
     let spec = &plan.spec;
-    let (ks, ps) = instrument::landscape_axes(spec.landscape.kappa, spec.landscape.p, grid);
+    let (ks, ps) = crate::inference::analysis::landscape::landscape_axes(
+        spec.landscape.kappa,
+        spec.landscape.p,
+        grid,
+    );
     let cells: Vec<usize> = shard.indices(grid[0] * grid[1]).collect();
     let pb = ProgressBar::new(cells.len() as u64);
     pb.set_style(
@@ -203,7 +208,14 @@ fn run_part(
         .unwrap(),
     );
     let tick = || pb.inc(1);
-    let vals = instrument::landscape_cells(&prep.forward, &prep.data, &ks, &ps, &cells, &tick);
+    let vals = crate::inference::analysis::landscape::landscape_cells(
+        &prep.forward,
+        &prep.data,
+        &ks,
+        &ps,
+        &cells,
+        &tick,
+    );
     pb.finish_and_clear();
     let mut text = part_header(
         plan.name(),
@@ -350,7 +362,11 @@ fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscap
             dir.display()
         )));
     }
-    let (ks, ps) = instrument::landscape_axes(spec.landscape.kappa, spec.landscape.p, grid);
+    let (ks, ps) = crate::inference::analysis::landscape::landscape_axes(
+        spec.landscape.kappa,
+        spec.landscape.p,
+        grid,
+    );
     let nk = grid[0];
     let rms = (0..grid[1])
         .map(|ip| (0..nk).map(|ik| vals[ip * nk + ik].unwrap()).collect())

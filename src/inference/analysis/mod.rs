@@ -1,11 +1,13 @@
-//! The workflows: the instrument ([`instrument`]: noiseless fits, free rates, audits,
-//! landscapes), the verdicts ([`verdict`]), fits to noisy data ([`noisy`]), the detectability forecast
-//! ([`forecast`]), posteriors and evidences ([`sample`]), injection–recovery campaigns
-//! ([`campaign`]).
+//! The workflows: the instrument ([`instrument`]: noiseless fits and their audits), a free
+//! rate's report ([`free_rate`]), the residual landscape ([`landscape`]), the verdicts
+//! ([`verdict`]), fits to noisy data ([`noisy`]), the detectability forecast ([`forecast`]),
+//! posteriors and evidences ([`sample`]), injection–recovery campaigns ([`campaign`]).
 
 pub mod campaign;
 pub mod forecast;
+pub mod free_rate;
 pub mod instrument;
+pub mod landscape;
 pub mod noisy;
 pub mod prepare;
 pub mod sample;

@@ -3,7 +3,7 @@
 //! runs are independent, collected in order, and the first failure in start order is the one
 //! reported (rayon's `collect` into a `Result` would return whichever failed first in time).
 //! The endpoint fits (`analysis::instrument`'s first optimiser and its line starts) and the
-//! joint fits ([`super::joint::fit_drag_all`]) run through it.
+//! joint fits (`joint::fit_drag_all`) run through it.
 
 use crate::error::Result;
 use rayon::prelude::*;
