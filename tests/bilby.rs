@@ -204,6 +204,36 @@ fn missing_and_non_finite_numbers() {
         back["posterior"]["content"]["p"].as_array().unwrap().len(),
         50
     );
+    // the file holds the posterior's own numbers (not only the writer's): every column
+    // against the samples it came from (to 1e-15 relative: serde_json's parser is not
+    // correctly rounded in the last bit), the fixed parameter at its DeltaFunction's peak,
+    // and the priors' arguments
+    let c = &back["posterior"]["content"];
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-15 * b.abs();
+    for i in 0..50 {
+        for (j, name) in good.names.iter().enumerate() {
+            let v = c[name][i].as_f64().unwrap();
+            assert!(same(v, good.samples[i][j]), "{name}[{i}] = {v}");
+        }
+        assert!(same(
+            c["log_likelihood"][i].as_f64().unwrap(),
+            good.ln_likelihood[i]
+        ));
+        assert!(same(c["log_prior"][i].as_f64().unwrap(), good.ln_prior[i]));
+        assert_eq!(c["eps"][i].as_f64(), Some(0.0));
+    }
+    let pr = &back["priors"];
+    assert_eq!(pr["p"]["kwargs"]["minimum"].as_f64(), Some(0.0));
+    assert_eq!(pr["p"]["kwargs"]["maximum"].as_f64(), Some(3.0));
+    assert_eq!(pr["kappa"]["kwargs"]["maximum"].as_f64(), Some(1e-6));
+    assert_eq!(pr["time_scale"]["kwargs"]["mu"].as_f64(), Some(1.0));
+    assert_eq!(pr["time_scale"]["kwargs"]["minimum"].as_f64(), Some(0.99));
+    assert_eq!(pr["time_scale"]["kwargs"]["maximum"].as_f64(), Some(1.01));
+    assert_eq!(back["injection_parameters"]["kappa"].as_f64(), Some(3e-8));
+    assert_eq!(
+        back["sampling_time"]["__total_seconds__"].as_f64(),
+        Some(2.5)
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -109,6 +109,45 @@ fn sharded_campaign_merges_bit_identically() {
         let pv = p["ks_pvalue"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&pv));
     }
+    // the merged statistics from the merged levels, recomputed here by their definitions:
+    // the two-sided KS distance D = max_i max(i/n - l_(i), l_(i) - (i-1)/n), the central
+    // coverages (|l - 1/2| < w/2), the PP curve (fraction of levels below x), and Fisher's
+    // combination of the two KS p-values, p1 p2 (1 - ln(p1 p2)) (chi^2_4's survival at
+    // -2 ln(p1 p2))
+    let params = v["params"].as_array().unwrap();
+    assert_eq!(params.len(), 2);
+    let mut ps = Vec::new();
+    for (k, p) in params.iter().enumerate() {
+        let mut lv: Vec<f64> = levels.iter().map(|l| l[1][k].as_f64().unwrap()).collect();
+        let n = lv.len() as f64;
+        let inside = |w: f64| lv.iter().filter(|l| (*l - 0.5).abs() < 0.5 * w).count() as f64 / n;
+        assert_eq!(p["coverage_68"].as_f64(), Some(inside(0.6827)));
+        assert_eq!(p["coverage_90"].as_f64(), Some(inside(0.9)));
+        let curve: Vec<f64> = (0..=100)
+            .map(|i| lv.iter().filter(|&&l| l < i as f64 / 100.0).count() as f64 / n)
+            .collect();
+        let got: Vec<f64> = v["pp"]["curves"][k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(got, curve, "PP curve {k}");
+        lv.sort_by(f64::total_cmp);
+        let d = lv
+            .iter()
+            .enumerate()
+            .map(|(i, &l)| ((i + 1) as f64 / n - l).max(l - i as f64 / n))
+            .fold(0.0, f64::max);
+        assert!(
+            (p["ks_statistic"].as_f64().unwrap() - d).abs() < 1e-15,
+            "D {k}"
+        );
+        ps.push(p["ks_pvalue"].as_f64().unwrap());
+    }
+    let x = ps[0] * ps[1];
+    let want = x * (1.0 - x.ln());
+    assert!((v["combined_pvalue"].as_f64().unwrap() - want).abs() < 1e-12);
     // a rerun skips everything
     let r = ok(&[
         "campaign",

@@ -102,6 +102,26 @@ fn forecast_scales_and_its_two_routes_agree() {
         "LR / Fisher at 5 sigma: {:.4} (thresholds alone: {expect:.4})",
         f.rows[0].kappa_min_lr[k5] / f.rows[0].kappa_min_fisher[k5]
     );
+    // the thresholds' ratio: -2 ln erfc(5 / sqrt 2) = 28.743702426857556 (Python's
+    // math.erfc) against 25; the two routes agree to it up to the forward model's own error
+    // (measured: 1.0717 against 1.0723; bound 2%)
+    assert!((expect - (28.743702426857556f64 / 25.0).sqrt()).abs() < 1e-6);
+    assert!((f.delta_chi2_threshold_lr[k5] - 28.743702426857556).abs() < 1e-5);
+    assert!((f.delta_chi2_threshold_fisher[k5] - 25.0).abs() < 1e-12);
+    let q = f.rows[0].kappa_min_lr[k5] / f.rows[0].kappa_min_fisher[k5];
+    assert!(
+        (q / expect - 1.0).abs() < 0.1,
+        "LR / Fisher {q} vs {expect}"
+    );
+    // every row is the unit forecast scaled: sigma_kappa(p fixed) sigma Z, and
+    // Delta chi^2(kappa_ref, sigma) = Delta chi^2(kappa_ref, 1) / sigma_orbital^2
+    for r in &f.rows {
+        let so = r.sigma_orbital_rad;
+        assert!(
+            (r.kappa_min_fisher[k5] / (5.0 * f.sigma_kappa_unit_p_fixed * so) - 1.0).abs() < 1e-12
+        );
+        assert!((r.delta_chi2_ref * so * so / f.asimov_ref.delta_chi2 - 1.0).abs() < 1e-12);
+    }
     // (iii) the linear regime: Delta chi^2 at kappa_ref over that at kappa_ref / 10
     assert!(
         (f.linearity_ratio / 100.0 - 1.0).abs() < 0.1,

@@ -468,6 +468,29 @@ fn a_fitted_sigma_is_the_noises() {
         l.sigma_rad
     );
     assert!((l.chi2_dof - 1.0).abs() < 1e-9, "{}", l.chi2_dof);
-    assert!(l.errors["kappa"] > 0.0 && l.errors["kappa"].is_finite());
+    // dof = n - k (kappa, p, phi0 free), and the fitted sigma's error sigma / sqrt(2 dof)
+    assert_eq!(l.dof, l.samples - 3);
+    let err = l.sigma_err_rad.unwrap();
+    assert!((err / (l.sigma_rad / (2.0 * l.dof as f64).sqrt()) - 1.0).abs() < 1e-12);
+    // the Fisher errors scale with the fitted sigma: the same data with sigma known at
+    // 0.01 fit to the same optimum (both stop within 1e-2 of an error of it), whose errors
+    // are the fitted ones times 0.01 / sigma_hat (to the Jacobian's change over that step,
+    // ~1e-3)
+    let known = text.replace("sigma = \"fit\"", "sigma = 0.01");
+    let plan = FitPlan::parse(&known, "s.toml").unwrap();
+    let prep = prepare(&plan, &dir, None).unwrap();
+    let rk = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    let lk = rk.likelihood.as_ref().unwrap();
+    assert_eq!(lk.sigma_mode, "known");
+    for name in ["kappa", "p", "phi0"] {
+        let ratio = l.errors[name] / lk.errors[name];
+        assert!(
+            (ratio / (l.sigma_rad / 0.01) - 1.0).abs() < 3e-3,
+            "{name}: errors {} (fitted) vs {} (known): ratio {ratio}, sigma ratio {}",
+            l.errors[name],
+            lk.errors[name],
+            l.sigma_rad / 0.01
+        );
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

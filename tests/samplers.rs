@@ -210,9 +210,22 @@ fn ensemble_correlated_5d_gaussian_moments_within_mc_errors() {
         }
     }
     eprintln!("ensemble: worst covariance deviation {worst:.2} sigma");
-    // The ensemble tau of the flattened chain equals the reported one.
+    // The reported tau is the walker-averaged estimate over the kept steps [burn, n) (not
+    // over the whole chain), and ESS and the chain's length in tau are the documented
+    // identities `W (n - burn) / tau_i` and `(n - burn) / max tau`, the stop rule's
+    // `n - burn >= 50 max tau`.
+    let kept = res.n_steps - res.burn;
     let again = integrated_time_ensemble(&res.series(0, res.burn));
     assert_eq!(again.tau, res.tau[0]);
+    let whole = integrated_time_ensemble(&res.series(0, 0));
+    assert_ne!(whole.tau, res.tau[0]);
+    let tmax = res.tau.iter().copied().fold(0.0, f64::max);
+    for i in 0..d {
+        let want = (opts.walkers * kept) as f64 / res.tau[i];
+        assert!((res.ess[i] - want).abs() < 1e-9 * want, "ESS {i}");
+    }
+    assert!((res.chain_in_tau - kept as f64 / tmax).abs() < 1e-9);
+    assert!(kept as f64 >= 50.0 * tmax);
 }
 
 #[test]

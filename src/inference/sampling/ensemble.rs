@@ -524,3 +524,26 @@ pub fn run_ensemble<T: Target + ?Sized>(
         converged,
     })
 }
+
+#[cfg(test)]
+mod stream_tests {
+    use super::stream_seed;
+
+    /// Every (step, walker) of a run, and of the neighbouring seeds, has its own stream:
+    /// no two of 3 seeds x 500 steps x 64 walkers share a generator seed (a collision of
+    /// 96,000 random 64-bit values has probability ~2.5e-10).
+    #[test]
+    fn walker_streams_do_not_collide() {
+        let mut seen = std::collections::HashSet::new();
+        for seed in [0u64, 1, 2] {
+            for step in 0..500u64 {
+                for walker in 0..64u64 {
+                    assert!(
+                        seen.insert(stream_seed(seed, step, walker)),
+                        "collision at ({seed}, {step}, {walker})"
+                    );
+                }
+            }
+        }
+    }
+}

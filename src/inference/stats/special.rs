@@ -144,15 +144,24 @@ mod tests {
         }
     }
 
-    /// Two-sided Gaussian tails: 3 sigma is p = 2.6998e-3, 5 sigma 5.7330e-7; for two
-    /// parameters p = exp(-dchi2/2), so dchi2 = -2 ln p gives back Z (to the erfc fit's
-    /// 1.2e-7 relative accuracy, here 1e-5 in Z).
+    /// Two-sided Gaussian tails `p = erfc(Z / sqrt 2)` to full precision (Python's
+    /// `math.erfc`): Z = 1, 3, 5 give 0.31731050786291415, 2.6997960632601913e-3,
+    /// 5.733031437583892e-7; for two parameters p = exp(-dchi2/2), so dchi2 = -2 ln p gives
+    /// back Z to the erfc fit's 1.2e-7 relative accuracy: dZ = dp/p / |d ln p / dZ| < 1e-7
+    /// (|d ln p / dZ| >= 1.5 for Z >= 1); bound 1e-6.
     #[test]
     fn significance_inverts_the_gaussian_tail() {
-        for (z, p) in [(3.0, 2.6998e-3), (5.0, 5.7330e-7), (1.0, 0.31731)] {
+        for (z, p) in [
+            (3.0, 2.6997960632601913e-3),
+            (5.0, 5.733031437583892e-7),
+            (1.0, 0.31731050786291415),
+        ] {
             let d = -2.0 * f64::ln(p);
             let got = significance(d, 2);
-            assert!((got - z).abs() < 2e-4, "{z}: {got}");
+            assert!((got - z).abs() < 1e-6, "{z}: {got}");
+            // and ln erfc itself, to its stated 1.2e-7 relative accuracy
+            let le = ln_erfc(z / SQRT_2);
+            assert!((le - p.ln()).abs() < 1.2e-7, "ln erfc({z}/sqrt 2) = {le}");
         }
         assert_eq!(significance(-1.0, 2), 0.0);
         // far tails stay finite and grow like sqrt(dchi2)
