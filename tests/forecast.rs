@@ -110,7 +110,7 @@ fn forecast_scales_and_its_two_routes_agree() {
     assert!((f.delta_chi2_threshold_fisher[k5] - 25.0).abs() < 1e-12);
     let q = f.rows[0].kappa_min_lr[k5] / f.rows[0].kappa_min_fisher[k5];
     assert!(
-        (q / expect - 1.0).abs() < 0.1,
+        (q / expect - 1.0).abs() < 0.02,
         "LR / Fisher {q} vs {expect}"
     );
     // every row is the unit forecast scaled: sigma_kappa(p fixed) sigma Z, and
