@@ -291,6 +291,56 @@ fn eval<T: Target + ?Sized>(target: &T, u: &[f64]) -> (Vec<f64>, f64) {
     (x, if l.is_nan() { f64::NEG_INFINITY } else { l })
 }
 
+/// One constrained random walk: `steps` Gaussian proposals in the unit cube (shaped by the
+/// live points' Cholesky factor `chol`, scaled by `scale`), a move accepted where the
+/// likelihood exceeds `l_star`; up to 20 x `steps` proposals while none is accepted.
+struct Walk<'c> {
+    chol: &'c [f64],
+    d: usize,
+    scale: f64,
+    l_star: f64,
+    steps: usize,
+}
+
+impl Walk<'_> {
+    /// The walk from `(u, x, l)`: the end point, accepted and tried proposals, and the
+    /// likelihood evaluations made.
+    fn run<T: Target + ?Sized>(
+        &self,
+        target: &T,
+        rng: &mut ChaCha8Rng,
+        (mut u, mut x, mut l): (Vec<f64>, Vec<f64>, f64),
+    ) -> (Vec<f64>, Vec<f64>, f64, usize, usize, usize) {
+        let d = self.d;
+        let (mut acc, mut tried, mut evals) = (0usize, 0usize, 0usize);
+        let mut prop = vec![0.0; d];
+        let mut z = vec![0.0; d];
+        while tried < self.steps || (acc == 0 && tried < 20 * self.steps) {
+            tried += 1;
+            let s = self.scale;
+            z.iter_mut().for_each(|v| *v = standard_normal(rng));
+            let mut inside = true;
+            for i in 0..d {
+                let step: f64 = (0..=i).map(|k| self.chol[i * d + k] * z[k]).sum();
+                prop[i] = u[i] + s * step;
+                inside &= (0.0..=1.0).contains(&prop[i]);
+            }
+            if !inside {
+                continue;
+            }
+            let (px, pl) = eval(target, &prop);
+            evals += 1;
+            if pl > self.l_star {
+                acc += 1;
+                u.copy_from_slice(&prop);
+                x = px;
+                l = pl;
+            }
+        }
+        (u, x, l, acc, tried, evals)
+    }
+}
+
 /// Run nested sampling on `target`. `progress`, if given, is called every 100 iterations with
 /// `(iteration, ln Z so far, the live points' possible remaining contribution to ln Z)`.
 pub fn run_nested<T: Target + ?Sized>(
@@ -376,34 +426,19 @@ pub fn run_nested<T: Target + ?Sized>(
         if start >= worst {
             start += 1;
         }
-        let mut u = live_u[start].clone();
-        let mut x = live_x[start].clone();
-        let mut l = live_l[start];
-        let (mut acc, mut tried) = (0usize, 0usize);
-        let mut prop = vec![0.0; d];
-        let mut z = vec![0.0; d];
-        while tried < opts.walk_steps || (acc == 0 && tried < 20 * opts.walk_steps) {
-            tried += 1;
-            let s = ln_scale.exp();
-            z.iter_mut().for_each(|v| *v = standard_normal(&mut rng));
-            let mut inside = true;
-            for i in 0..d {
-                let step: f64 = (0..=i).map(|k| chol[i * d + k] * z[k]).sum();
-                prop[i] = u[i] + s * step;
-                inside &= (0.0..=1.0).contains(&prop[i]);
-            }
-            if !inside {
-                continue;
-            }
-            let (px, pl) = eval(target, &prop);
-            evaluations += 1;
-            if pl > l_star {
-                acc += 1;
-                u.copy_from_slice(&prop);
-                x = px;
-                l = pl;
-            }
-        }
+        let walk = Walk {
+            chol: &chol,
+            d,
+            scale: ln_scale.exp(),
+            l_star,
+            steps: opts.walk_steps,
+        };
+        let (u, x, l, acc, tried, evals) = walk.run(
+            target,
+            &mut rng,
+            (live_u[start].clone(), live_x[start].clone(), live_l[start]),
+        );
+        evaluations += evals;
         let rate = acc as f64 / tried as f64;
         ln_scale = (ln_scale + (rate - 0.5)).min(3.0);
         acc_total += acc;
