@@ -15,8 +15,12 @@ use crate::inference::analysis::campaign::{
 use crate::inference::config::plan::{FitPlan, SigmaPlan};
 use crate::inference::config::schema::Mode;
 use crate::outln;
-use crate::output::{atomic_write, blob::fnv1a, check_writable};
+use crate::output::{
+    atomic_write, blob::fnv1a, check_output_dir, check_writable, path_identity,
+    refuse_overwrite_inputs, write_new, FileSet,
+};
 use clap::Subcommand;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -222,36 +226,24 @@ fn run_shard(a: &RunArgs) -> Result<()> {
         eprintln!("sinfonia: warning: {w}");
     }
     let dir = &a.out;
+    claim_directory(dir, &manifest)?;
     std::fs::create_dir_all(dir.join("injections")).map_err(|e| {
         Error::msg(format!(
             "cannot create campaign directory {}: {e}",
             dir.display()
         ))
     })?;
-    let mpath = manifest_path(dir);
-    if mpath.exists() {
-        let old: Manifest = read_json(&mpath, "campaign manifest")?;
-        if old != manifest {
-            return Err(Error::msg(format!(
-                "{} holds a different campaign ({}): use another --out directory",
-                dir.display(),
-                manifest_diff(&old, &manifest).join("; ")
-            )));
-        }
-    } else {
-        write_json(&mpath, &manifest)?;
-    }
     let sdir = spec_dir(spec);
     let t0 = Instant::now();
     let mine: Vec<usize> = shard.indices(n).collect();
-    outln!(
+    progress(format_args!(
         "{}: campaign of {n} injections (seed {}, {} mode), shard {shard}: {} injections into {}",
         manifest.spec,
         a.seed,
         manifest.mode.name(),
         mine.len(),
         dir.display()
-    )?;
+    ));
     let (mut done, mut skipped, mut failed) = (0usize, 0usize, 0usize);
     for (j, &k) in mine.iter().enumerate() {
         let path = result_path(dir, k);
@@ -296,19 +288,63 @@ fn run_shard(a: &RunArgs) -> Result<()> {
                 )
             }
         };
-        outln!(
+        progress(format_args!(
             "  [{}/{}] injection {k}: kappa {:.4e}, p {:.4} -> {what} ({:.1} s)",
             j + 1,
             mine.len(),
             r.truth[0],
             r.truth[1],
             ti.elapsed().as_secs_f64()
-        )?;
+        ));
     }
+    // the one line on stdout, after every result file is written: a closed or full stdout
+    // loses only this summary (exit 1, saying so), never a result
     outln!(
         "  shard {shard}: {done} recovered, {failed} failed, {skipped} already done (skipped) in {:.1} s",
         t0.elapsed().as_secs_f64()
-    )?;
+    )
+    .map_err(|e| match e {
+        Error::Stdout(why) => Error::Stdout(format!(
+            "{why} (the shard's {} result files are written; only this summary is lost)",
+            mine.len()
+        )),
+        e => e,
+    })?;
+    Ok(())
+}
+
+/// A progress line on stderr. Progress is no result: a closed or full stderr does not stop
+/// the campaign (the line is dropped), and stdout stays free for the summary.
+fn progress(args: std::fmt::Arguments<'_>) {
+    let _ = writeln!(std::io::stderr(), "{args}");
+}
+
+/// Make `dir` this campaign's, or refuse it before anything is written: an output directory
+/// that is a file, a device or read-only is refused; where `dir/campaign.json` exists it must
+/// be this campaign's manifest; where it does not, it is created exclusively (of two
+/// campaigns started into one fresh directory at once, exactly one claims it and the other
+/// is refused).
+fn claim_directory(dir: &Path, manifest: &Manifest) -> Result<()> {
+    check_output_dir(dir)?;
+    std::fs::create_dir_all(dir).map_err(|e| {
+        Error::msg(format!(
+            "cannot create campaign directory {}: {e}",
+            dir.display()
+        ))
+    })?;
+    let mpath = manifest_path(dir);
+    let text = serde_json::to_string_pretty(manifest).map_err(|e| Error::msg(e.to_string()))?;
+    if write_new(&mpath, text.as_bytes())? {
+        return Ok(());
+    }
+    let old: Manifest = read_json(&mpath, "campaign manifest")?;
+    if old != *manifest {
+        return Err(Error::msg(format!(
+            "{} holds a different campaign ({}): use another --out directory",
+            dir.display(),
+            manifest_diff(&old, manifest).join("; ")
+        )));
+    }
     Ok(())
 }
 
@@ -479,9 +515,42 @@ fn pp_plot(path: &Path, m: &Merged, levels: &[Vec<f64>]) -> Result<()> {
     )
 }
 
+/// Refuse merge outputs that name a file of the campaign itself (its manifest, its Slurm
+/// scripts, anything in `injections/`) or each other, before anything is read or written.
+fn refuse_campaign_files(dir: &Path, outputs: &[&Path]) -> Result<()> {
+    let own = [
+        ("campaign.json", "the campaign's manifest"),
+        ("campaign.sbatch", "the campaign's Slurm array script"),
+        ("merge.sbatch", "the campaign's Slurm merge script"),
+        ("submit.sh", "the campaign's Slurm submit script"),
+    ];
+    let results = path_identity(&dir.join("injections"));
+    for o in outputs {
+        let id = path_identity(o);
+        for (f, what) in own {
+            if id == path_identity(&dir.join(f)) {
+                return Err(Error::msg(format!(
+                    "refusing to write {}: it is {what} ({}); name another --json / --png",
+                    o.display(),
+                    dir.join(f).display()
+                )));
+            }
+        }
+        if id.starts_with(&results) {
+            return Err(Error::msg(format!(
+                "refusing to write {}: it is in the campaign's results folder {}; name another --json / --png",
+                o.display(),
+                dir.join("injections").display()
+            )));
+        }
+    }
+    refuse_overwrite_inputs(outputs, &[])
+}
+
 fn merge(a: &MergeArgs) -> Result<()> {
     let json = a.json.clone().unwrap_or_else(|| a.dir.join("merged.json"));
     let png = a.png.clone().unwrap_or_else(|| a.dir.join("pp.png"));
+    refuse_campaign_files(&a.dir, &[&json, &png])?;
     let (m, results) = read_campaign(&a.dir)?;
     check_writable(&json)?;
     check_writable(&png)?;
@@ -489,8 +558,12 @@ fn merge(a: &MergeArgs) -> Result<()> {
     let levels: Vec<Vec<f64>> = (0..m.params.len())
         .map(|k| merged.credible_levels.iter().map(|(_, l)| l[k]).collect())
         .collect();
-    write_json(&json, &merged)?;
-    pp_plot(&png, &merged, &levels)?;
+    // the report and the plot as one set: both or neither
+    let mut set = FileSet::new();
+    let text = serde_json::to_string_pretty(&merged).map_err(|e| Error::msg(e.to_string()))?;
+    set.write(&json, text.as_bytes())?;
+    set.write_with(&png, ".png", |tmp| pp_plot(tmp, &merged, &levels))?;
+    set.commit()?;
     outln!(
         "{}: {} of {} injections recovered ({} mode, seed {}){}{}",
         m.spec,
@@ -596,6 +669,8 @@ fn sbatch(a: &SbatchArgs) -> Result<()> {
         None => std::env::current_exe()
             .map_err(|e| Error::msg(format!("cannot find this binary: {e}")))?,
     };
+    // the directory must be free or this campaign's: its tasks would all refuse another's
+    claim_directory(&a.out, &m)?;
     std::fs::create_dir_all(a.out.join("slurm"))
         .map_err(|e| Error::msg(format!("cannot create {}: {e}", a.out.display())))?;
     let dir = absolute(&a.out)?;
