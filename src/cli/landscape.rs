@@ -9,7 +9,9 @@ use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::{grid_ok, FitPlan, GRID_SIZES};
 use crate::inference::config::plan::{DataPlan, Injection};
 use crate::outln;
-use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
+use crate::output::{
+    atomic_write, check_output_dir, check_writable, refuse_overwrite_inputs, FileSet,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -108,7 +110,8 @@ pub(crate) fn render(
 }
 
 /// Write a landscape's CSV and heatmap (the injection, the starts and a fitted minimum
-/// marked).
+/// marked), as one set: both appear or neither (an error or a signal while the heatmap is
+/// drawn leaves the previous CSV and PNG as they were).
 pub(crate) fn draw(
     plan: &FitPlan,
     injection: Option<&Injection>,
@@ -118,7 +121,8 @@ pub(crate) fn draw(
     csv: &Path,
     fitted: Option<&FitReport>,
 ) -> Result<Landscape> {
-    atomic_write(csv, l.to_csv().as_bytes())?;
+    let mut set = FileSet::new();
+    set.write(csv, l.to_csv().as_bytes())?;
     let mut marks = Vec::new();
     if let Some(inj) = injection {
         if inj.kappa > 0.0 {
@@ -146,26 +150,29 @@ pub(crate) fn draw(
             style: MarkStyle::Minimum,
         });
     }
-    plot::landscape(
-        png,
-        &LandscapePlot {
-            xs: &l.kappa,
-            ys: &l.p,
-            values: &l.rms,
-            x_label: "kappa",
-            y_label: "p",
-            title: &format!(
-                "{}: RMS phase residual, {}@{} ({})",
-                plan.name(),
-                plan.spec.model.arm,
-                plan.spec.model.window,
-                entry
-            ),
-            bar_label: "RMS [rad]",
-            log_x: true,
-            marks: &marks,
-        },
-    )?;
+    set.write_with(png, ".png", |tmp| {
+        plot::landscape(
+            tmp,
+            &LandscapePlot {
+                xs: &l.kappa,
+                ys: &l.p,
+                values: &l.rms,
+                x_label: "kappa",
+                y_label: "p",
+                title: &format!(
+                    "{}: RMS phase residual, {}@{} ({})",
+                    plan.name(),
+                    plan.spec.model.arm,
+                    plan.spec.model.window,
+                    entry
+                ),
+                bar_label: "RMS [rad]",
+                log_x: true,
+                marks: &marks,
+            },
+        )
+    })?;
+    set.commit()?;
     Ok(l)
 }
 
@@ -223,6 +230,22 @@ fn run_part(
     let path = dir.join(part_name(plan.name(), shard));
     atomic_write(&path, text.as_bytes())?;
     Ok(path)
+}
+
+/// The partial-row files in `dir` (of any spec: `*-landscape-part-*.csv`), the inputs that
+/// no output may overwrite.
+fn part_files(dir: &Path) -> Vec<PathBuf> {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    rd.flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.contains("-landscape-part-") && n.ends_with(".csv"))
+        })
+        .collect()
 }
 
 /// The landscape from its shards' partial rows in `dir` (every shard 0..n of one count,
@@ -371,10 +394,21 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
     let spec = &plan.spec;
     check_data_file(a.data.as_deref())?;
     let grid = a.grid.unwrap_or(spec.landscape.grid);
+    let mut inputs = vec![a.spec.clone()];
+    inputs.extend(a.data.iter().cloned());
+    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
+        inputs.push(f);
+    }
     if let (Some(shard), Some(dir)) = (a.shard, &a.parts) {
+        let part = dir.join(part_name(plan.name(), shard));
+        refuse_overwrite_inputs(
+            &[part.as_path()],
+            &inputs.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+        )?;
+        check_output_dir(dir)?;
         std::fs::create_dir_all(dir)
             .map_err(|e| Error::msg(format!("cannot create {}: {e}", dir.display())))?;
-        check_writable(&dir.join(part_name(plan.name(), shard)))?;
+        check_writable(&part)?;
         let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
         let path = run_part(&plan, &prep, grid, shard, dir)?;
         outln!(
@@ -393,10 +427,9 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("{}-landscape.png", spec.name)));
     let csv = a.csv.clone().unwrap_or_else(|| png.with_extension("csv"));
-    let mut inputs = vec![a.spec.clone()];
-    inputs.extend(a.data.iter().cloned());
-    if let Some(f) = plan.data_file(&spec_dir(&a.spec)) {
-        inputs.push(f);
+    // a merge reads every part file in its directory: none may be overwritten
+    if let Some(dir) = &a.merge {
+        inputs.extend(part_files(dir));
     }
     refuse_overwrite_inputs(
         &[png.as_path(), csv.as_path()],
