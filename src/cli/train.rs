@@ -11,7 +11,7 @@ use crate::maps::nn::{train, NnId, TrainConfig};
 use crate::maps::registry::ArmFamily;
 use crate::nn::weights::Save;
 use crate::outln;
-use crate::output::{atomic_write, check_writable};
+use crate::output::{atomic_write, check_output_dir, check_writable, refuse_overwrite_inputs};
 use crate::physics::system::System;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -154,6 +154,9 @@ pub fn run(a: &TrainArgs) -> Result<()> {
 /// Train every seed of `a` in turn: `cfg(seed)` the configuration, `name` its file name,
 /// `train` the run (with a progress callback `(stage, step, steps, loss)`), `line` the
 /// report's summary; each weight file is written atomically, then its line is printed.
+/// Every output (each seed's weight file, the `--json` report) is checked before the first
+/// seed trains: one naming another (`--json` onto a weight file, a seed given twice) is
+/// refused, and so is an unwritable one.
 fn each_seed<C, R: Serialize, W: Save>(
     a: &TrainArgs,
     cfg: impl Fn(u64) -> C,
@@ -164,19 +167,29 @@ fn each_seed<C, R: Serialize, W: Save>(
     if a.seed.iter().any(|&s| s == 0) {
         return Err(Error::domain("--seed", "0", "seeds are positive integers"));
     }
-    if let Some(p) = &a.json {
-        check_writable(p)?;
-    }
+    let weights: Vec<PathBuf> = a.seed.iter().map(|&s| a.out.join(name(&cfg(s)))).collect();
+    let outputs: Vec<&Path> = weights
+        .iter()
+        .map(|p| p.as_path())
+        .chain(a.json.as_deref())
+        .collect();
+    refuse_overwrite_inputs(&outputs, &[])?;
+    check_output_dir(&a.out)?;
     if !a.out.is_dir() {
         std::fs::create_dir_all(&a.out)
             .map_err(|e| Error::msg(format!("cannot create --out {}: {e}", a.out.display())))?;
     }
+    if let Some(p) = &a.json {
+        check_writable(p)?;
+    }
+    for p in &weights {
+        check_writable(p)?;
+    }
     let mut reports = Vec::new();
-    for &seed in &a.seed {
+    for (&seed, path) in a.seed.iter().zip(&weights) {
         let c = cfg(seed);
         let file = name(&c);
-        let path: &Path = &a.out.join(&file);
-        check_writable(path)?;
+        let path: &Path = path;
         let progress = |stage: &str, step: usize, steps: usize, loss: f64| {
             if stage != "data" {
                 eprintln!("  {file} seed {seed}: {stage} {step}/{steps}, loss {loss:.3e}");
