@@ -10,7 +10,7 @@ use crate::inference::config::plan::FitPlan;
 use crate::inference::model::forward::continued_residuals;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::rates::{RateModel, PAPER_KAPPA};
-use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
+use crate::output::{atomic_write, check_output_dir, check_writable, refuse_overwrite_inputs};
 use crate::physics::real::val;
 use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -71,15 +71,17 @@ pub(crate) fn guard_outputs(
 }
 
 /// A `--json` file and an `--out` directory must be writable now, not after the work (the
-/// directory is created; `name` is the spec's).
+/// directory is created; `name` is the spec's). A file, a device or a FIFO as `--out`, or a
+/// read-only directory, is refused; a `--json` device or FIFO is written through.
 pub(crate) fn writable(json: Option<&Path>, out: Option<&Path>, name: &str) -> Result<()> {
-    if let Some(p) = json {
-        check_writable(p)?;
-    }
     if let Some(d) = out {
+        check_output_dir(d)?;
         std::fs::create_dir_all(d)
             .map_err(|e| Error::msg(format!("cannot create {}: {e}", d.display())))?;
         check_writable(&d.join(format!("{name}.json")))?;
+    }
+    if let Some(p) = json {
+        check_writable(p)?;
     }
     Ok(())
 }

@@ -123,14 +123,21 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     ];
     let outputs: Vec<PathBuf> = files.iter().map(|f| a.out.join(f)).collect();
     guard_outputs(&plan, &a.spec, a.data.as_deref(), &outputs)?;
-    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| {
-            Error::msg(format!(
-                "cannot create output directory {}: {e}",
-                parent.display()
-            ))
-        })?;
+    if !a.out.exists() {
+        if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| {
+                Error::msg(format!(
+                    "cannot create output directory {}: {e}",
+                    parent.display()
+                ))
+            })?;
+        }
     }
+    // the destination is checked, and the files' stage made, before any work: an existing
+    // file, device or FIFO, a read-only directory or a missing parent is refused now, not
+    // after the sampling; the directory appears whole or not at all (an existing one is
+    // written into, its mode and other files kept)
+    let staged = StagedDir::new(&a.out)?;
     let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
     let pb = spinner(&format!("{name}: sampling"));
     let bar = ProgressBar::hidden();
@@ -166,8 +173,6 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     pb.finish_and_clear();
     bar.finish_and_clear();
     let r = r?;
-    // the files, staged: the directory appears whole or not at all
-    let staged = StagedDir::new(&a.out)?;
     let mut meta = ResultMeta::new(&name, a.sampler.bilby_name());
     meta.outdir = a.out.display().to_string();
     if let Some((z, e)) = r.ln_evidence {
