@@ -661,6 +661,7 @@ impl FileSet {
             // render into a private temporary (a device's directory such as /dev is no place
             // for one), and hold the bytes until the commit
             let tmp = std::env::temp_dir().join(format!(".sinfonia-{name}.tmp{pid}{ext}"));
+            remove_stale_temporaries(&std::env::temp_dir().join(format!("sinfonia-{name}")));
             let bytes = {
                 let _w = writing();
                 register(&tmp);

@@ -30,9 +30,12 @@ pub struct RunArgs {
 /// The main job: the paper's injection and the vacuum null, with the landscape and plots.
 ///
 /// The output directory appears whole or not at all: every file is written into a staged
-/// sibling directory that is renamed onto `--out` only when the whole job has succeeded (an
-/// error or a signal leaves `--out` as it was). Standard output comes last, so a closed
-/// stdout loses no file.
+/// directory (a sibling `.DIR.tmpPID` renamed onto a new `--out`, or `DIR/.sinfonia-stage.tmpPID`
+/// inside an existing one, whose files are then renamed into it as a set) only when the whole
+/// job has succeeded; an error or a signal leaves `--out` as it was, and an existing `--out`
+/// keeps its mode and the files the job does not write ([`StagedDir`]). The destination is
+/// checked before any work (a file, a device, a FIFO or a read-only directory is refused).
+/// Standard output comes last, so a closed stdout loses no file.
 pub fn run(a: &RunArgs) -> Result<()> {
     let grid_override = a.grid;
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
