@@ -1,11 +1,12 @@
 //! Priors of the sampled parameters (issue 12): uniform, log-uniform, truncated normal,
 //! fixed. Each is normalised on its support and has an inverse CDF (the prior transform
 //! from the unit cube that nested sampling needs). The truncated normal's CDF uses
-//! [`ln_erfc`](crate::inference::stats::special::ln_erfc) (relative error < 1.2e-7), inverted by
-//! bisection to 1e-12 of its support.
+//! [`ln_erfc`](crate::inference::stats::special::ln_erfc) (relative error < 1.2e-7), inverted in
+//! standardised coordinates in closed form
+//! ([`truncated_normal_quantile`](crate::inference::stats::special::truncated_normal_quantile)).
 
 use crate::error::{Error, Result};
-use crate::inference::stats::special::ln_erfc;
+use crate::inference::stats::special::{ln_erfc, truncated_normal_quantile};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, SQRT_2};
 
@@ -142,19 +143,11 @@ impl Prior {
             Prior::Uniform { min, max } => min + u * (max - min),
             Prior::LogUniform { min, max } => (min.ln() + u * (max / min).ln()).exp(),
             Prior::Normal { mean, sigma, .. } => {
+                // in standardised coordinates (issue 29.1: a bisection in x could not shrink
+                // its bracket below one float step where sigma < ~1e-5 mean, and spun)
                 let [lo, hi] = self.support();
-                let (c0, c1) = (phi((lo - mean) / sigma), phi((hi - mean) / sigma));
-                let target = c0 + u * (c1 - c0);
-                let (mut a, mut b) = (lo, hi);
-                while b - a > 1e-12 * (hi - lo) {
-                    let m = 0.5 * (a + b);
-                    if phi((m - mean) / sigma) < target {
-                        a = m;
-                    } else {
-                        b = m;
-                    }
-                }
-                0.5 * (a + b)
+                let z = truncated_normal_quantile(u, (lo - mean) / sigma, (hi - mean) / sigma);
+                (mean + sigma * z).clamp(lo, hi)
             }
             Prior::Fixed { value } => value,
         }
@@ -267,5 +260,57 @@ mod tests {
         }
         .check("k")
         .is_err());
+    }
+
+    /// Issue 29.1: a normal far narrower than its mean (sigma 1e-6 .. 1e-15 of it) has its
+    /// known quantiles `mean + sigma z_u` (to the quantile's accuracy or one float step of
+    /// the mean, whichever is larger); the old bisection in x never returned here. A
+    /// truncation in the far tail keeps its quantiles too.
+    #[test]
+    fn narrow_normals_have_their_quantiles() {
+        // z_u of the standard normal (Python's statistics.NormalDist().inv_cdf)
+        let z = [
+            (0.025, -1.959963984540054),
+            (0.5, 0.0),
+            (0.841344746068543, 1.0),
+            (0.975, 1.959963984540054),
+        ];
+        for (mean, sigma) in [
+            (1.0, 1e-6),
+            (1.0, 1e-9),
+            (1.0, 1e-15),
+            (1e10, 1e-3),
+            (-3.0, 1e-12),
+        ] {
+            let p = Prior::Normal {
+                mean,
+                sigma,
+                min: None,
+                max: None,
+            };
+            p.check("x").unwrap();
+            for (u, zu) in z {
+                let x = p.from_unit(u);
+                let want = mean + sigma * zu;
+                let tol = (1e-7 * sigma).max(2.0 * f64::EPSILON * mean.abs());
+                assert!(
+                    (x - want).abs() <= tol,
+                    "N({mean}, {sigma}) u {u}: {x} vs {want}"
+                );
+            }
+            let [lo, hi] = p.support();
+            assert_eq!(p.from_unit(0.0), lo);
+            assert_eq!(p.from_unit(1.0), hi);
+        }
+        // truncated to [mean + 5 sigma, mean + 6 sigma]: the median at z = 5.131371763283919
+        let p = Prior::Normal {
+            mean: 1.0,
+            sigma: 1e-6,
+            min: Some(1.0 + 5e-6),
+            max: Some(1.0 + 6e-6),
+        };
+        p.check("x").unwrap();
+        let x = p.from_unit(0.5);
+        assert!((x - (1.0 + 5.131371763283919e-6)).abs() < 1e-13, "{x}");
     }
 }

@@ -74,6 +74,39 @@ pub fn truncated_normal_cdf(x: f64, mean: f64, sd: f64, lo: f64, hi: f64) -> f64
     ((z - a) / (b - a)).clamp(0.0, 1.0)
 }
 
+/// The quantile at level `u` in [0, 1] of the standard normal truncated to `[za, zb]`
+/// (`za < zb`, either may be infinite), in standardised coordinates: the caller transforms
+/// `x = mean + sd z`. Closed form through [`normal_quantile`], no iteration: the level is
+/// carried in whichever tail is the smaller, `Phi(za) + u m` below or
+/// `Q(zb) + (1 - u) m` above (`Q(z) = Phi(-z)`, `m` the mass), so a truncation far in
+/// either tail or a level near 1 keeps its relative precision. The result is clamped to
+/// `[za, zb]`.
+pub fn truncated_normal_quantile(u: f64, za: f64, zb: f64) -> f64 {
+    let u = if u.is_nan() { 0.5 } else { u };
+    if u <= 0.0 {
+        return za;
+    }
+    if u >= 1.0 {
+        return zb;
+    }
+    // the mass, each part in its own accurate tail
+    let m = if za >= 0.0 {
+        normal_cdf(-za) - normal_cdf(-zb)
+    } else if zb <= 0.0 {
+        normal_cdf(zb) - normal_cdf(za)
+    } else {
+        1.0 - normal_cdf(za) - normal_cdf(-zb)
+    };
+    let below = normal_cdf(za) + u * m;
+    let above = normal_cdf(-zb) + (1.0 - u) * m;
+    let z = if below <= above {
+        normal_quantile(below)
+    } else {
+        -normal_quantile(above)
+    };
+    z.clamp(za, zb)
+}
+
 /// The standard normal quantile (Acklam's rational approximation: relative error below
 /// 1.2e-9, far below what a band's level needs).
 pub fn normal_quantile(p: f64) -> f64 {
@@ -142,6 +175,37 @@ mod tests {
                 normal_quantile(p)
             );
         }
+    }
+
+    /// Quantiles of truncated standard normals against Python's `statistics.NormalDist`
+    /// (`inv_cdf` of `Phi(za) + u (Phi(zb) - Phi(za))`, exact to ~1e-15): a truncation
+    /// straddling nothing, one in each far tail, the untruncated law, and the ends.
+    #[test]
+    fn truncated_normal_quantiles() {
+        let cases = [
+            (0.5, 3.0, 0.1, 0.5893335405904019),
+            (0.5, 3.0, 0.5, 1.0154582534059826),
+            (0.5, 3.0, 0.9, 1.8512240709778358),
+            (5.0, 6.0, 0.1, 5.020202578936887),
+            (5.0, 6.0, 0.5, 5.131371763283919),
+            (5.0, 6.0, 0.9, 5.42148435093792),
+            (-6.0, -5.0, 0.1, -5.421484350937918),
+            (-6.0, -5.0, 0.9, -5.020202578936887),
+            (-10.0, 10.0, 0.975, 1.9599639845400536),
+            (f64::NEG_INFINITY, f64::INFINITY, 1e-10, -6.361340902404056),
+        ];
+        for (za, zb, u, want) in cases {
+            let got = truncated_normal_quantile(u, za, zb);
+            // Acklam's 1.2e-9 relative in z, the erfc fit's 1.2e-7 relative in the level
+            // (a shift of 1.2e-7 / (z f(z) / F(z)) in z: 3e-8 in the far tails here)
+            assert!(
+                (got - want).abs() < 1e-7 * want.abs().max(1.0),
+                "[{za}, {zb}] u {u}: {got} vs {want}"
+            );
+        }
+        assert_eq!(truncated_normal_quantile(0.0, 0.5, 3.0), 0.5);
+        assert_eq!(truncated_normal_quantile(1.0, 0.5, 3.0), 3.0);
+        assert!(truncated_normal_quantile(f64::NAN, -1.0, 1.0).abs() < 1e-12);
     }
 
     /// Two-sided Gaussian tails: 3 sigma is p = 2.6998e-3, 5 sigma 5.7330e-7; for two
