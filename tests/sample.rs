@@ -143,3 +143,61 @@ fn priors_are_checked() {
     let pr = p.priors().unwrap();
     assert!(pr.iter().all(|x| x.is_some()));
 }
+
+/// Issue 29.2: an ensemble whose chain cannot be stored (1000 walkers x 1e7 steps x 5
+/// parameters, ~1.8 TiB) is refused with the spec, before the fit, naming the fields and the
+/// memory; it used to abort in the allocator (SIGABRT) after the fit. Too few walkers for
+/// the sampled parameters are refused up front too.
+#[test]
+fn an_ensemble_too_large_to_store_is_refused_up_front() {
+    let base = std::fs::read_to_string(fixture()).unwrap();
+    let d = tmp("mem");
+    for (walkers, steps, want) in [
+        (
+            "1000",
+            "10000000",
+            &[
+                "sampler",
+                "walkers 1000",
+                "max_steps 10000000",
+                "GiB",
+                "limit",
+            ][..],
+        ),
+        ("4", "300", &["sampler.walkers", "10 for 5"][..]),
+    ] {
+        let text = base
+            .replace("walkers = 12", &format!("walkers = {walkers}"))
+            .replace("max_steps = 300", &format!("max_steps = {steps}"));
+        let spec = d.join("big.toml");
+        std::fs::write(&spec, &text).unwrap();
+        let o = Command::new(BIN)
+            .args(["sample"])
+            .arg(&spec)
+            .arg("--out")
+            .arg(d.join("o"))
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "walkers {walkers}: {e}");
+        for w in want {
+            assert!(e.contains(w), "walkers {walkers}: {w:?} missing in {e}");
+        }
+        assert!(
+            !String::from_utf8_lossy(&o.stdout).contains("joint fit"),
+            "refused after the fit"
+        );
+        assert!(!d.join("o").exists(), "a refused run left its directory");
+    }
+    // the largest plan under the limit passes: the bound is the stated one, not a guess
+    let per = sinfonia::inference::sampling::ensemble::storage_per_walker_step(5) as f64;
+    let limit = sinfonia::inference::sampling::ensemble::STORAGE_LIMIT_BYTES;
+    let steps = (limit / (per * 1000.0)).floor() as usize;
+    for (s, ok) in [(steps, true), (steps + 1, false)] {
+        let text = base
+            .replace("walkers = 12", "walkers = 1000")
+            .replace("max_steps = 300", &format!("max_steps = {s}"));
+        assert_eq!(FitPlan::parse(&text, "s.toml").is_ok(), ok, "max_steps {s}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -7,6 +7,7 @@ use crate::inference::config::plan::*;
 use crate::inference::config::schema::*;
 use crate::inference::model::forward::{Entry, MAX_FORWARD_PARAMS};
 use crate::inference::model::rates::{Chebyshev, LogSpan, Mlp, Rate, RateModel};
+use crate::inference::sampling::ensemble;
 use crate::inference::solve::optimise::Optimiser;
 use crate::maps::chain::WindowRule;
 use crate::physics::system::System;
@@ -238,7 +239,7 @@ impl FitSpec {
         let phase = self.phase_kind();
         let (likelihood, free_noise) = self.noise_plan(&b, &sys, phase, &rate)?;
         self.check_prior(&b, likelihood.is_some())?;
-        self.check_sampler(&b)?;
+        self.check_sampler(&b, likelihood.as_ref())?;
         if physical.is_none()
             && self.data.phase == Some(PhaseKind::Gw)
             && self.data.source == DataSource::Truth
@@ -775,7 +776,7 @@ impl FitSpec {
     }
 
     /// The `[sampler]` section.
-    fn check_sampler(&self, b: &Bad) -> Result<()> {
+    fn check_sampler(&self, b: &Bad, likelihood: Option<&LikelihoodPlan>) -> Result<()> {
         let sm = &self.sampler;
         if !(sm.tau_multiple.is_finite() && sm.tau_multiple > 0.0)
             || !(sm.ball.is_finite() && sm.ball > 0.0)
@@ -793,6 +794,45 @@ impl FitSpec {
                 ),
                 "need walkers 0 (auto) or 4 ..= 1e5, max_steps 1 ..= 1e7, tau_multiple > 0, ball > 0, live 10 ..= 1e5",
             );
+        }
+        // the ensemble's storage, before any work (issue 29.2: walkers 1000 x max_steps 1e7
+        // passed and the allocator aborted after the fit): only where sampling is possible
+        if let Some(lp) = likelihood {
+            let fixed = self
+                .prior
+                .unwrap_or_default()
+                .in_order()
+                .iter()
+                .filter(|p| p.is_some_and(|p| p.fixed().is_some()))
+                .count();
+            let frees = [lp.phi0.free, lp.time_scale.free, lp.eps.free];
+            let dim = (2 + frees.iter().filter(|f| **f).count()).saturating_sub(fixed);
+            let walkers = ensemble::walker_count(sm.walkers, dim);
+            if dim > 0 && walkers < 2 * dim {
+                return b.at(
+                    "sampler.walkers",
+                    sm.walkers.to_string(),
+                    &format!(
+                        "the ensemble needs at least 2 walkers per sampled parameter: {} for {dim} (or 0: automatic)",
+                        2 * dim
+                    ),
+                );
+            }
+            let bytes = ensemble::storage_bytes(walkers, sm.max_steps, dim);
+            if bytes > ensemble::STORAGE_LIMIT_BYTES {
+                let gib = |x: f64| x / (1024.0 * 1024.0 * 1024.0);
+                return b.at(
+                    "sampler",
+                    format!("walkers {walkers}, max_steps {}", sm.max_steps),
+                    &format!(
+                        "the ensemble would store {:.1} GiB ({walkers} walkers x {} steps x {dim} parameters: {} bytes per walker-step for the chain, its posterior copy and the autocorrelation estimate), over the limit of {:.0} GiB: lower sampler.walkers or sampler.max_steps",
+                        gib(bytes),
+                        sm.max_steps,
+                        ensemble::storage_per_walker_step(dim),
+                        gib(ensemble::STORAGE_LIMIT_BYTES)
+                    ),
+                );
+            }
         }
         Ok(())
     }

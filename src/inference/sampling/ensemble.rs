@@ -66,6 +66,38 @@ use crate::inference::stats::rng::{splitmix64, standard_normal};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
+/// The walkers the ensemble runs for a `[sampler] walkers` setting and `dim` sampled
+/// parameters: the setting (0: four per parameter, at least 8), rounded up to even (the
+/// two-half stretch move splits the ensemble in equal halves).
+pub fn walker_count(setting: usize, dim: usize) -> usize {
+    let w = if setting == 0 {
+        (4 * dim).max(8)
+    } else {
+        setting
+    };
+    w + w % 2
+}
+
+/// Bytes stored per walker and step with `dim` parameters: the chain itself (`dim`
+/// positions, ln L and ln prior, 8 bytes each), the posterior copied from it (a `Vec` per
+/// sample: `dim` values, its 24-byte header and ~16 bytes of allocator overhead, ln L and
+/// ln prior), and the autocorrelation estimate's copy of each parameter's series (all
+/// parameters at once on a parallel pool).
+pub fn storage_per_walker_step(dim: usize) -> usize {
+    let d = dim.max(1);
+    8 * (d + 2) + (8 * d + 24 + 16 + 16) + 8 * d
+}
+
+/// The most memory an ensemble run may plan to store ([`storage_per_walker_step`] x walkers x
+/// steps), checked with the spec (issue 29.2): 8 GiB, a third of a 24 GiB workstation, so
+/// that the run fails up front rather than after the fit or by the allocator's abort.
+pub const STORAGE_LIMIT_BYTES: f64 = 8.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// The planned storage in bytes (as f64: the product may exceed `usize`).
+pub fn storage_bytes(walkers: usize, steps: usize, dim: usize) -> f64 {
+    walkers as f64 * steps as f64 * storage_per_walker_step(dim) as f64
+}
+
 /// The ensemble as a registry [`Sampler`]: walkers in a Gaussian ball around the joint
 /// fit's optimum (`ball` Fisher errors wide), run until the chain is `tau_multiple`
 /// autocorrelation times long or `max_steps`; the posterior is the chain after burn-in.
@@ -80,12 +112,7 @@ impl Sampler for Ensemble {
         tick: Tick<'_>,
     ) -> Result<Run<EnsembleSummary>, String> {
         let dim = pb.drag.dim();
-        let walkers = if sm.walkers == 0 {
-            (4 * dim).max(8)
-        } else {
-            sm.walkers
-        };
-        let walkers = walkers + walkers % 2;
+        let walkers = walker_count(sm.walkers, dim);
         let scales: Vec<f64> = pb
             .errors
             .iter()
@@ -127,7 +154,9 @@ impl Sampler for Ensemble {
             ));
         }
         Ok(Run {
-            posterior: r.posterior(r.burn, 1, names),
+            posterior: r
+                .try_posterior(r.burn, 1, names)
+                .map_err(|e| e.to_string())?,
             converged: d.converged,
             diagnostics: d,
             evidence: None,
@@ -225,6 +254,12 @@ pub enum EnsembleError {
     },
     #[error("ensemble: bad option: {0}")]
     BadOption(String),
+    #[error("ensemble: out of memory storing the chain of {walkers} walkers x {dim} parameters at step {step} (sampler.walkers x sampler.max_steps too large for this machine)")]
+    OutOfMemory {
+        walkers: usize,
+        dim: usize,
+        step: usize,
+    },
 }
 
 /// The chain and its diagnostics.
@@ -281,12 +316,33 @@ impl EnsembleResult {
     /// The chain after `burn` steps, every `thin`-th step (`thin >= 1`), all walkers, flattened
     /// step-major into equal-weight samples.
     pub fn posterior<S: AsRef<str>>(&self, burn: usize, thin: usize, names: &[S]) -> Posterior {
+        self.try_posterior(burn, thin, names)
+            .expect("memory for the posterior")
+    }
+
+    /// [`Self::posterior`], its storage reserved fallibly (an error, not the allocator's
+    /// abort, where memory runs out).
+    pub fn try_posterior<S: AsRef<str>>(
+        &self,
+        burn: usize,
+        thin: usize,
+        names: &[S],
+    ) -> Result<Posterior, EnsembleError> {
         assert_eq!(names.len(), self.dim, "one name per parameter");
         let thin = thin.max(1);
         let mut p = Posterior {
             names: names.iter().map(|s| s.as_ref().to_string()).collect(),
             ..Default::default()
         };
+        let rows = (burn.min(self.n_steps)..self.n_steps).step_by(thin).len() * self.n_walkers;
+        let oom = |_| EnsembleError::OutOfMemory {
+            walkers: self.n_walkers,
+            dim: self.dim,
+            step: self.n_steps,
+        };
+        p.samples.try_reserve_exact(rows).map_err(oom)?;
+        p.ln_likelihood.try_reserve_exact(rows).map_err(oom)?;
+        p.ln_prior.try_reserve_exact(rows).map_err(oom)?;
         for s in (burn.min(self.n_steps)..self.n_steps).step_by(thin) {
             for w in 0..self.n_walkers {
                 p.samples.push(self.position(s, w).to_vec());
@@ -295,7 +351,7 @@ impl EnsembleResult {
                 p.ln_prior.push(self.ln_prior[s * self.n_walkers + w]);
             }
         }
-        p
+        Ok(p)
     }
 }
 
@@ -415,10 +471,17 @@ pub fn run_ensemble<T: Target + ?Sized>(
     let mut ll: Vec<f64> = init.iter().map(|e| e.0).collect();
     let mut lp: Vec<f64> = init.iter().map(|e| e.1).collect();
     let mut accepted = vec![0usize; nw];
-    let cap = opts.max_steps.min(1 << 20);
-    let mut chain = Vec::with_capacity(cap * nw * d);
-    let mut chain_ll = Vec::with_capacity(cap * nw);
-    let mut chain_lp = Vec::with_capacity(cap * nw);
+    // the chain grows by amortised doubling through try_reserve: a machine short of memory
+    // gets an error, never the allocator's abort (issue 29.2; the spec's check bounds the
+    // plan by STORAGE_LIMIT_BYTES up front)
+    let oom = |step: usize| EnsembleError::OutOfMemory {
+        walkers: nw,
+        dim: d,
+        step,
+    };
+    let mut chain: Vec<f64> = Vec::new();
+    let mut chain_ll: Vec<f64> = Vec::new();
+    let mut chain_lp: Vec<f64> = Vec::new();
     let half = nw / 2;
     let (a, seed) = (opts.a, opts.seed);
     let mut n = 0usize;
@@ -467,6 +530,9 @@ pub fn run_ensemble<T: Target + ?Sized>(
                 }
             }
         }
+        chain.try_reserve(nw * d).map_err(|_| oom(n))?;
+        chain_ll.try_reserve(nw).map_err(|_| oom(n))?;
+        chain_lp.try_reserve(nw).map_err(|_| oom(n))?;
         chain.extend_from_slice(&pos);
         chain_ll.extend_from_slice(&ll);
         chain_lp.extend_from_slice(&lp);
