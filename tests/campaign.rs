@@ -520,3 +520,126 @@ fn sharded_landscape_merges_identically() {
     let m = run(&["landscape", s(&spec), "--shard", "0/2"]);
     assert_eq!(m.code, Some(2), "{}", m.stderr);
 }
+
+/// Issue 29.3 and 29.4: landscape parts carry the hash of the resolved spec and data, so
+/// parts of two specs with one name, grid and ranges (another `frac`, another injected
+/// kappa) are refused instead of merged into a landscape of two computations; a part
+/// without a hash (older sinfonia) is refused as such; an RMS that is negative or not
+/// finite is refused with its file, line and value instead of becoming the grid minimum.
+#[test]
+fn landscape_parts_of_another_spec_or_with_a_bad_rms_are_refused() {
+    let t = Tmp::new("landscape-hash");
+    let base = std::fs::read_to_string(fixture()).unwrap();
+    let a = t.write("a.toml", &base);
+    for (tag, from, to) in [
+        ("frac", "frac = 0.04", "frac = 0.05"),
+        ("kappa", "kappa = 2e-5", "kappa = 2.5e-5"),
+    ] {
+        let text = base.replacen(from, to, 1);
+        assert_ne!(text, base, "{from}");
+        let b = t.write(&format!("b-{tag}.toml"), &text);
+        let parts = t.p(&format!("parts-{tag}"));
+        for (spec, shard) in [(&a, "0/2"), (&b, "1/2")] {
+            ok(&[
+                "landscape",
+                s(spec),
+                "--grid",
+                "3x2",
+                "--shard",
+                shard,
+                "--parts",
+                s(&parts),
+            ]);
+        }
+        for spec in [&a, &b] {
+            let png = t.p("m.png");
+            let m = run(&[
+                "landscape",
+                s(spec),
+                "--grid",
+                "3x2",
+                "--merge",
+                s(&parts),
+                "--png",
+                s(&png),
+            ]);
+            assert_eq!(m.code, Some(1), "{tag}: {}\n{}", m.stdout, m.stderr);
+            assert!(
+                m.stderr
+                    .contains(".csv:1: computed from another spec or data"),
+                "{tag}: {}",
+                m.stderr
+            );
+            assert!(
+                !png.exists() && !t.p("m.csv").exists(),
+                "{tag}: a refused merge wrote"
+            );
+        }
+    }
+    // one spec's parts merge; then an old header, a negative and an infinite RMS
+    let parts = t.p("parts-ok");
+    for shard in ["0/2", "1/2"] {
+        ok(&[
+            "landscape",
+            s(&a),
+            "--grid",
+            "3x2",
+            "--shard",
+            shard,
+            "--parts",
+            s(&parts),
+        ]);
+    }
+    let png = t.p("ok.png");
+    ok(&[
+        "landscape",
+        s(&a),
+        "--grid",
+        "3x2",
+        "--merge",
+        s(&parts),
+        "--png",
+        s(&png),
+    ]);
+    let part = parts.join("campaign-short-landscape-part-1-of-2.csv");
+    let good = std::fs::read_to_string(&part).unwrap();
+    let head = good.lines().next().unwrap().to_string();
+    assert!(head.contains(" spec-hash="), "{head}");
+    let old_head: String = head
+        .split(' ')
+        .filter(|w| !w.starts_with("spec-hash="))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let row = good.lines().nth(2).unwrap().to_string();
+    let (cell, _) = row.split_once(',').unwrap();
+    for (text, want) in [
+        (good.replacen(&head, &old_head, 1), "without a spec hash"),
+        (
+            good.replacen(&row, &format!("{cell},-1e-3"), 1),
+            "is not a finite number >= 0",
+        ),
+        (
+            good.replacen(&row, &format!("{cell},inf"), 1),
+            "is not a finite number >= 0",
+        ),
+    ] {
+        std::fs::write(&part, &text).unwrap();
+        let m = run(&[
+            "landscape",
+            s(&a),
+            "--grid",
+            "3x2",
+            "--merge",
+            s(&parts),
+            "--png",
+            s(&png),
+        ]);
+        assert_eq!(m.code, Some(1), "{want}: {}", m.stdout);
+        assert!(
+            m.stderr.contains("landscape-part-1-of-2.csv:") && m.stderr.contains(want),
+            "{}",
+            m.stderr
+        );
+        assert!(!m.stdout.contains("grid minimum"), "{}", m.stdout);
+    }
+}

@@ -9,7 +9,7 @@ use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::{grid_ok, FitPlan, GRID_SIZES};
 use crate::inference::config::plan::{DataPlan, Injection};
 use crate::outln;
-use crate::output::{atomic_write, check_writable, refuse_overwrite_inputs};
+use crate::output::{atomic_write, blob::fnv1a, check_writable, refuse_overwrite_inputs};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -169,10 +169,38 @@ pub(crate) fn draw(
     Ok(l)
 }
 
+/// The hash that ties a shard's rows to the computation (issue 29.3: parts of two specs
+/// with one name, grid and ranges merged into one landscape): FNV-1a of the resolved spec
+/// (every field, defaults filled, as JSON: comments and layout do not count) and of the
+/// bytes of the phase history read (`--data` or the spec's file; none for synthesised
+/// data), as 16 hex digits.
+fn spec_hash(plan: &FitPlan, spec: &Path, data: Option<&Path>) -> Result<String> {
+    let mut bytes = serde_json::to_vec(&plan.spec)
+        .map_err(|e| Error::msg(format!("cannot serialise the spec: {e}")))?;
+    let file = data
+        .map(Path::to_path_buf)
+        .or_else(|| plan.data_file(&spec_dir(spec)));
+    if let Some(f) = file {
+        bytes.push(0);
+        bytes.extend(
+            std::fs::read(&f)
+                .map_err(|e| Error::msg(format!("cannot read {}: {e}", f.display())))?,
+        );
+    }
+    Ok(format!("{:016x}", fnv1a(&bytes)))
+}
+
 /// The header line of a shard's partial rows.
-fn part_header(name: &str, shard: Shard, grid: [usize; 2], kappa: [f64; 2], p: [f64; 2]) -> String {
+fn part_header(
+    name: &str,
+    hash: &str,
+    shard: Shard,
+    grid: [usize; 2],
+    kappa: [f64; 2],
+    p: [f64; 2],
+) -> String {
     format!(
-        "# sinfonia-landscape-part name={name} shard={shard} grid={}x{} kappa={:e},{:e} p={:e},{:e}",
+        "# sinfonia-landscape-part name={name} spec-hash={hash} shard={shard} grid={}x{} kappa={:e},{:e} p={:e},{:e}",
         grid[0], grid[1], kappa[0], kappa[1], p[0], p[1]
     )
 }
@@ -188,6 +216,7 @@ fn part_name(name: &str, shard: Shard) -> String {
 fn run_part(
     plan: &FitPlan,
     prep: &Prepared,
+    hash: &str,
     grid: [usize; 2],
     shard: Shard,
     dir: &Path,
@@ -207,6 +236,7 @@ fn run_part(
     pb.finish_and_clear();
     let mut text = part_header(
         plan.name(),
+        hash,
         shard,
         grid,
         spec.landscape.kappa,
@@ -227,7 +257,12 @@ fn run_part(
 
 /// The landscape from its shards' partial rows in `dir` (every shard 0..n of one count,
 /// every cell exactly once, the grid and ranges of the spec).
-fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscape, usize)> {
+fn merge_parts(
+    plan: &FitPlan,
+    hash: &str,
+    grid: [usize; 2],
+    dir: &Path,
+) -> Result<(Landscape, usize)> {
     if !dir.is_dir() {
         return Err(Error::msg(format!(
             "landscape parts directory {} does not exist",
@@ -278,8 +313,27 @@ fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscap
                 )
             })?;
         let shard = Shard::parse(shard_s).map_err(|e| bad(1, e.to_string()))?;
+        match head
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("spec-hash="))
+        {
+            None => {
+                return Err(bad(
+                    1,
+                    "a part written without a spec hash (an older sinfonia): it cannot be tied to this spec; recompute it (`sinfonia landscape SPEC --shard i/n --parts DIR`)".into(),
+                ))
+            }
+            Some(h) if h != hash => {
+                return Err(bad(
+                    1,
+                    format!("computed from another spec or data (spec hash {h}, this spec's {hash}): a merge would mix two landscapes; recompute the shards with one spec"),
+                ))
+            }
+            _ => {}
+        }
         let want = part_header(
             plan.name(),
+            hash,
             shard,
             grid,
             spec.landscape.kappa,
@@ -319,11 +373,20 @@ fn merge_parts(plan: &FitPlan, grid: [usize; 2], dir: &Path) -> Result<(Landscap
                     format!("cell {c} does not belong to shard {shard} of {n_cells} cells"),
                 ));
             }
+            // an RMS is finite and >= 0; a lost cell is written empty (issue 29.4: a
+            // negative RMS was merged and became the grid minimum)
             let v: f64 = if v.is_empty() {
                 f64::NAN
             } else {
-                v.parse()
-                    .map_err(|_| bad(ln, format!("rms `{v}` is not a number")))?
+                match v.parse::<f64>() {
+                    Ok(x) if x.is_finite() && x >= 0.0 => x,
+                    _ => {
+                        return Err(bad(
+                            ln,
+                            format!("rms `{v}` of cell {c} is not a finite number >= 0 (an RMS; a lost cell is empty)"),
+                        ))
+                    }
+                }
             };
             if vals[c].is_some() {
                 return Err(bad(ln, format!("cell {c} appears twice")));
@@ -376,7 +439,8 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
             .map_err(|e| Error::msg(format!("cannot create {}: {e}", dir.display())))?;
         check_writable(&dir.join(part_name(plan.name(), shard)))?;
         let prep = prepare(&plan, &spec_dir(&a.spec), a.data.as_deref())?;
-        let path = run_part(&plan, &prep, grid, shard, dir)?;
+        let hash = spec_hash(&plan, &a.spec, a.data.as_deref())?;
+        let path = run_part(&plan, &prep, &hash, grid, shard, dir)?;
         outln!(
             "{}: landscape {}x{} shard {shard}: {} of {} cells",
             spec.name,
@@ -406,7 +470,8 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
     check_writable(&csv)?;
     let l = match &a.merge {
         Some(dir) => {
-            let (l, n) = merge_parts(&plan, grid, dir)?;
+            let hash = spec_hash(&plan, &a.spec, a.data.as_deref())?;
+            let (l, n) = merge_parts(&plan, &hash, grid, dir)?;
             // the injection prepare() would mark: synthesised data only
             let inj = match (&plan.data, &a.data) {
                 (DataPlan::Truth(i), None) => Some(*i),
