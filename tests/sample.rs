@@ -201,3 +201,73 @@ fn an_ensemble_too_large_to_store_is_refused_up_front() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// Issue 29.4: values whose arithmetic overflows f64 are refused when the spec is read,
+/// naming the file, the field and the value: prior widths (the density would be 0 and every
+/// optimum "outside its prior"), a noise sigma whose chi^2 is not finite, a start ball that
+/// puts every walker on one point. The limits themselves pass.
+#[test]
+fn values_that_overflow_are_refused_with_the_spec() {
+    let base = std::fs::read_to_string(fixture()).unwrap();
+    let d = tmp("overflow");
+    let kappa = "kappa = { dist = \"log-uniform\", min = 1e-9, max = 1e-5 }";
+    let p = "p = { dist = \"uniform\", min = -2.0, max = 6.0 }";
+    for (from, to, want) in [
+        (
+            p,
+            "p = { dist = \"uniform\", min = -1e308, max = 1e308 }",
+            &["prior.p", "1e308", "overflows"][..],
+        ),
+        (
+            kappa,
+            "kappa = { dist = \"log-uniform\", min = 1e-300, max = 1e300 }",
+            &["prior.kappa", "1e300", "overflows"][..],
+        ),
+        (
+            "sigma = 1e-2",
+            "sigma = 1e308",
+            &["noise.sigma", "1e308", "chi^2"][..],
+        ),
+        (
+            "sigma = 1e-2",
+            "sigma = 1e-308",
+            &["noise.sigma", "1e-308", "chi^2"][..],
+        ),
+        (
+            "live = 50",
+            "live = 50\nball = 1e-300",
+            &["sampler.ball", "1e-300"][..],
+        ),
+    ] {
+        let text = base.replace(from, to);
+        assert_ne!(text, base, "{from}");
+        let spec = d.join("bad.toml");
+        std::fs::write(&spec, &text).unwrap();
+        let o = Command::new(BIN)
+            .args(["sample"])
+            .arg(&spec)
+            .arg("--out")
+            .arg(d.join("o"))
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{to}: {e}");
+        assert!(e.contains("bad.toml"), "{to}: {e}");
+        for w in want {
+            assert!(e.contains(w), "{to}: {w:?} missing in {e}");
+        }
+        assert!(!d.join("o").exists(), "a refused run left its directory");
+    }
+    for (from, to) in [
+        ("sigma = 1e-2", "sigma = 1e-100"),
+        ("sigma = 1e-2", "sigma = 1e100"),
+        ("live = 50", "live = 50\nball = 1e-6"),
+        (p, "p = { dist = \"uniform\", min = -8e307, max = 8e307 }"),
+    ] {
+        let text = base.replace(from, to);
+        FitPlan::parse(&text, "s.toml")
+            .and_then(|p| p.priors())
+            .expect(to);
+    }
+    std::fs::remove_dir_all(&d).ok();
+}

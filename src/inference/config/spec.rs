@@ -795,6 +795,19 @@ impl FitSpec {
                 "need walkers 0 (auto) or 4 ..= 1e5, max_steps 1 ..= 1e7, tau_multiple > 0, ball > 0, live 10 ..= 1e5",
             );
         }
+        // the start ball (issue 29.4: ball = 1e-300 started every walker on one point and
+        // gave zero-width intervals with rc 0). A stretch move scales the spread by z in
+        // [1/2, 2], so a ball of b Fisher sigmas takes ~log2(1/b) accepted moves per walker
+        // to open to the posterior: b >= 1e-6 costs at most ~20, and keeps the spread of a
+        // parameter measured to 1e-9 of its value ~400 float steps wide (the sampler checks
+        // the spread itself against 1000 float steps of the centre at its start)
+        if sm.ball < BALL_MIN {
+            return b.at(
+                "sampler.ball",
+                format!("{:e}", sm.ball),
+                &format!("the walkers' start ball (in Fisher sigmas) must be >= {BALL_MIN:e}: smaller starts every walker on one point within f64's resolution"),
+            );
+        }
         // the ensemble's storage, before any work (issue 29.2: walkers 1000 x max_steps 1e7
         // passed and the allocator aborted after the fit): only where sampling is possible
         if let Some(lp) = likelihood {
@@ -867,6 +880,19 @@ impl FitSpec {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(Error::msg(format!(
                         "field `noise.sigma` = {v}: must be finite and > 0 (rad)"
+                    )));
+                }
+                // chi^2 = sum r^2 / sigma^2 and the Fisher matrix sum J J^T / sigma^2 must be
+                // finite, nonzero and invertible in f64 (issue 29.4: sigma = 1e-308 gave
+                // chi^2 = inf, 1e308 sigma^2 = inf and Delta chi^2 = NaN, with rc 0). With
+                // residuals up to 1e6 rad, Jacobian entries up to 1e20 rad per unit and up to
+                // 1e8 samples the sums stay below 1e48 / sigma^2, the covariance
+                // sigma^2 (J J^T)^-1 below sigma^2 1e40: sigma in [1e-100, 1e100] keeps both
+                // within f64's 1e±308 with margin
+                if !(SIGMA_RANGE[0]..=SIGMA_RANGE[1]).contains(&v) {
+                    return Err(Error::msg(format!(
+                        "field `noise.sigma` = {v:e}: outside [{:e}, {:e}] rad, where chi^2 and the Fisher matrix of the data stay finite in f64",
+                        SIGMA_RANGE[0], SIGMA_RANGE[1]
                     )));
                 }
                 SigmaPlan::Known(v / per)
@@ -982,6 +1008,12 @@ impl FitPlan {
         FitSpec::parse(text, source)?.plan(source)
     }
 }
+
+/// The known noise sigma's range (rad; see [`FitSpec::likelihood_plan`] for its origin).
+pub const SIGMA_RANGE: [f64; 2] = [1e-100, 1e100];
+
+/// The smallest `[sampler] ball` (Fisher sigmas; see [`FitSpec::check_sampler`]).
+pub const BALL_MIN: f64 = 1e-6;
 
 /// The spec file's name in error messages: `FILE: field `F` = V: why`.
 struct Bad<'a>(&'a str);

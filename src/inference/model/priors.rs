@@ -52,10 +52,18 @@ impl Prior {
         let bad = |why: String| Err(Error::msg(format!("field `prior.{name}`: {why}")));
         let fin = |v: f64| v.is_finite();
         match *self {
+            // the widths must be finite numbers (issue 29.4): the uniform's density is
+            // 1/(max - min), the log-uniform's 1/(x ln(max/min)) (bilby's too); where the
+            // width overflows f64 the density is 0 everywhere and every point "lies outside"
             Prior::Uniform { min, max } => {
                 if !(fin(min) && fin(max) && min < max) {
                     return bad(format!(
                         "uniform needs finite min < max, got [{min}, {max}]"
+                    ));
+                }
+                if !fin(max - min) {
+                    return bad(format!(
+                        "uniform [{min:e}, {max:e}]: its width max - min overflows f64 (the density 1/(max - min) would be 0); narrow it"
                     ));
                 }
             }
@@ -65,6 +73,11 @@ impl Prior {
                         "log-uniform needs finite 0 < min < max, got [{min}, {max}]"
                     ));
                 }
+                if !fin(max / min) {
+                    return bad(format!(
+                        "log-uniform [{min:e}, {max:e}]: the ratio max/min overflows f64 (the density 1/(x ln(max/min)) would be 0); narrow it"
+                    ));
+                }
             }
             Prior::Normal { mean, sigma, .. } => {
                 if !(fin(mean) && fin(sigma) && sigma > 0.0) {
@@ -72,10 +85,21 @@ impl Prior {
                         "normal needs a finite mean and sigma > 0, got mean {mean}, sigma {sigma}"
                     ));
                 }
+                // Laplace's evidence adds the curvature 1/sigma^2
+                if !fin(1.0 / (sigma * sigma)) {
+                    return bad(format!(
+                        "normal sigma {sigma:e}: its curvature 1/sigma^2 overflows f64 (need sigma > 1.5e-154)"
+                    ));
+                }
                 let [lo, hi] = self.support();
                 if !(fin(lo) && fin(hi) && lo < hi) {
                     return bad(format!(
-                        "normal truncation needs finite min < max, got [{lo}, {hi}]"
+                        "normal truncation needs finite min < max, got [{lo}, {hi}] (mean {mean}, sigma {sigma}: the default truncation is 10 sigma about the mean)"
+                    ));
+                }
+                if !fin(hi - lo) {
+                    return bad(format!(
+                        "normal truncation [{lo:e}, {hi:e}]: its width overflows f64; narrow it"
                     ));
                 }
                 if phi((hi - mean) / sigma) - phi((lo - mean) / sigma) < 1e-12 {
@@ -252,6 +276,73 @@ mod tests {
             }
         }
         assert!(Prior::LogUniform { min: 0.0, max: 1.0 }.check("k").is_err());
+        // widths that overflow f64 (issue 29.4): refused, naming the field and the values;
+        // the widest that fit pass
+        for (p, ok) in [
+            (
+                Prior::Uniform {
+                    min: -1e308,
+                    max: 1e308,
+                },
+                false,
+            ),
+            (
+                Prior::Uniform {
+                    min: -8e307,
+                    max: 8e307,
+                },
+                true,
+            ),
+            (
+                Prior::LogUniform {
+                    min: 1e-300,
+                    max: 1e300,
+                },
+                false,
+            ),
+            (
+                Prior::LogUniform {
+                    min: 1e-150,
+                    max: 1e150,
+                },
+                true,
+            ),
+            (
+                Prior::Normal {
+                    mean: 0.0,
+                    sigma: 1e-160,
+                    min: None,
+                    max: None,
+                },
+                false,
+            ),
+            (
+                Prior::Normal {
+                    mean: 0.0,
+                    sigma: 1.0,
+                    min: Some(-1e308),
+                    max: Some(1e308),
+                },
+                false,
+            ),
+        ] {
+            let r = p.check("k");
+            assert_eq!(r.is_ok(), ok, "{p:?}: {r:?}");
+            if ok {
+                // a finite density everywhere in the support
+                let [lo, hi] = p.support();
+                for u in [0.0, 0.3, 1.0] {
+                    let x = p.from_unit(u);
+                    assert!(
+                        x >= lo && x <= hi && p.ln_pdf(x).is_finite(),
+                        "{p:?} at {x}"
+                    );
+                }
+            } else {
+                let e = r.unwrap_err().to_string();
+                assert!(e.contains("prior.k") && e.contains("overflows"), "{e}");
+            }
+        }
         assert!(Prior::Normal {
             mean: 0.0,
             sigma: 1.0,

@@ -119,6 +119,17 @@ impl Sampler for Ensemble {
             .zip(pb.center)
             .map(|(e, c)| sm.ball * e.unwrap_or(1e-6 * c.abs().max(1e-12)))
             .collect();
+        // a spread below 1000 float steps of the centre starts every walker on one point
+        // (issue 29.4): zero-width intervals, not a posterior
+        for ((name, s), c) in pb.names.iter().zip(&scales).zip(pb.center) {
+            let floor = 1e3 * f64::EPSILON * c.abs().max(f64::MIN_POSITIVE);
+            if !(*s >= floor) {
+                return Err(format!(
+                    "the walkers' start ball for {name} is {s:e} wide (sampler.ball = {} Fisher sigmas) about {c:e}, under 1000 float steps of it: the walkers would start on one point; raise sampler.ball",
+                    sm.ball
+                ));
+            }
+        }
         let start = gaussian_ball(pb.center, &scales, walkers, sm.seed);
         progress(&format!(
             "ensemble: {walkers} walkers, up to {} steps, until {} tau",
@@ -147,6 +158,13 @@ impl Sampler for Ensemble {
             evaluations: r.evaluations,
         };
         let mut warnings = Vec::new();
+        if sm.walkers != 0 && sm.walkers != walkers {
+            // issue 29.13: the rounding used to be silent (walkers = 5 reported as 6)
+            warnings.push(format!(
+                "sampler.walkers = {} rounded up to {walkers}: the stretch move updates two equal halves of the ensemble",
+                sm.walkers
+            ));
+        }
         if !d.converged {
             warnings.push(format!(
                 "the chain is {:.1} autocorrelation times long, short of the {} asked: raise sampler.max_steps (intervals and ESS are rough)",
@@ -589,4 +607,83 @@ pub fn run_ensemble<T: Target + ?Sized>(
         evaluations,
         converged,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A unit normal in each coordinate, flat prior on [-1e6, 1e6].
+    struct Normal(usize);
+    impl Target for Normal {
+        fn dim(&self) -> usize {
+            self.0
+        }
+        fn ln_likelihood(&self, x: &[f64]) -> f64 {
+            -0.5 * x.iter().map(|v| (v - 1.0) * (v - 1.0)).sum::<f64>()
+        }
+        fn ln_prior(&self, x: &[f64]) -> f64 {
+            if x.iter().all(|v| v.abs() <= 1e6) {
+                0.0
+            } else {
+                f64::NEG_INFINITY
+            }
+        }
+        fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+            u.iter().map(|u| -1e6 + 2e6 * u).collect()
+        }
+    }
+
+    fn run(walkers: usize, errors: &[Option<f64>]) -> Result<Run<EnsembleSummary>, String> {
+        let t = Normal(2);
+        let names = ["a".to_string(), "b".to_string()];
+        let pb = Problem {
+            drag: &t,
+            vacuum: &t,
+            names: &names,
+            center: &[1.0, 1.0],
+            errors,
+        };
+        let sm = Settings {
+            walkers,
+            max_steps: 200,
+            tau_multiple: 50.0,
+            ball: 0.1,
+            live: 50,
+            seed: 3,
+        };
+        Ensemble::run(&pb, &sm, &|_| {}, None)
+    }
+
+    /// Issue 29.4 and 29.13: a start ball under 1000 float steps of its centre (every walker
+    /// on one point: zero-width intervals) is refused naming the parameter; an odd walker
+    /// count is rounded up with a warning that says so, not silently.
+    #[test]
+    fn a_collapsed_ball_is_refused_and_rounding_is_reported() {
+        let e = run(8, &[Some(1.0), Some(1e-16)])
+            .err()
+            .expect("collapsed ball");
+        assert!(e.contains("for b") && e.contains("sampler.ball"), "{e}");
+        let r = run(5, &[Some(1.0), Some(1.0)]).unwrap();
+        assert_eq!(r.diagnostics.walkers, 6);
+        assert!(
+            r.warnings
+                .iter()
+                .any(|w| w.contains("sampler.walkers = 5 rounded up to 6")),
+            "{:?}",
+            r.warnings
+        );
+        // a spread posterior: the interval is not a point
+        let xs: Vec<f64> = r.posterior.samples.iter().map(|s| s[1]).collect();
+        let (lo, hi) = xs
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!(hi - lo > 0.5, "{lo} .. {hi}");
+        let r = run(6, &[Some(1.0), Some(1.0)]).unwrap();
+        assert!(
+            r.warnings.iter().all(|w| !w.contains("rounded")),
+            "{:?}",
+            r.warnings
+        );
+    }
 }
