@@ -362,8 +362,9 @@ fn campaign_refusals() {
 
 /// Full mode (the ensemble sampler per injection) on 2 short injections: levels in [0, 1],
 /// and the same bits from one process and from 2 shards (seed 3: injection 1 lies at the
-/// prior's edge, its fit outside the prior, which `sinfonia sample` refuses: a `failed`
-/// result that the merge reports).
+/// prior's edge; its fit used to leave the prior and `sinfonia sample` refused it, a
+/// `failed` result; the fit now runs inside the prior's support, issue 29.15, and both are
+/// recovered).
 #[test]
 fn full_mode_ranks_the_truth_among_samples() {
     let t = Tmp::new("campaign-full");
@@ -403,13 +404,6 @@ fn full_mode_ranks_the_truth_among_samples() {
         let a = std::fs::read(one.join(&f)).unwrap();
         assert_eq!(a, std::fs::read(sh.join(&f)).unwrap(), "{f} differs");
         let v: serde_json::Value = serde_json::from_slice(&a).unwrap();
-        // `sinfonia sample` refuses a fit optimum outside the prior (a draw at the prior's
-        // edge): such an injection is a `failed` result, which the merge lists
-        if v["status"] == "failed" {
-            let e = v["error"].as_str().unwrap();
-            assert!(e.contains("lies outside its prior"), "{v}");
-            continue;
-        }
         assert_eq!(v["status"], "ok", "{v}");
         for x in v["credible_level"].as_array().unwrap() {
             let x = x.as_f64().unwrap();
@@ -418,7 +412,7 @@ fn full_mode_ranks_the_truth_among_samples() {
     }
     let m = ok(&["campaign", "merge", s(&one)]);
     assert!(
-        m.stdout.contains("of 2 injections recovered (full mode"),
+        m.stdout.contains("2 of 2 injections recovered (full mode"),
         "{}",
         m.stdout
     );

@@ -271,3 +271,163 @@ fn values_that_overflow_are_refused_with_the_spec() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// Run `sinfonia sample` on spec text; returns (exit code, stdout, stderr, the report JSON,
+/// the posterior CSV's rows).
+#[allow(clippy::type_complexity)]
+fn sample_text(
+    tag: &str,
+    text: &str,
+) -> (
+    Option<i32>,
+    String,
+    String,
+    Option<serde_json::Value>,
+    Vec<Vec<f64>>,
+) {
+    let d = tmp(tag);
+    let spec = d.join("s.toml");
+    std::fs::write(&spec, text).unwrap();
+    let out = d.join("out");
+    let o = Command::new(BIN)
+        .args(["sample"])
+        .arg(&spec)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let name = text
+        .lines()
+        .find_map(|l| l.strip_prefix("name = "))
+        .unwrap()
+        .trim_matches('"')
+        .to_string();
+    let rep = std::fs::read_to_string(out.join(format!("{name}-sample.json")))
+        .ok()
+        .map(|t| serde_json::from_str(&t).unwrap());
+    let rows = std::fs::read_to_string(out.join(format!("{name}-posterior.csv")))
+        .map(|t| {
+            t.lines()
+                .skip(1)
+                .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+                .collect()
+        })
+        .unwrap_or_default();
+    let r = (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+        rep,
+        rows,
+    );
+    std::fs::remove_dir_all(&d).ok();
+    r
+}
+
+/// Issue 29.14: a sampler that starts from a joint fit that did not converge (forced: one
+/// LM iteration) says so in stdout, in the report's warnings and in `fit_converged`; the
+/// fixture's own fit (60 iterations) converges and says nothing.
+#[test]
+fn a_sampler_says_when_its_starting_fit_did_not_converge() {
+    let base = std::fs::read_to_string(fixture())
+        .unwrap()
+        .replace("max_steps = 300", "max_steps = 100");
+    for (iters, converged) in [("1", false), ("60", true)] {
+        let text = base.replace("lm_iters = 60", &format!("lm_iters = {iters}"));
+        let (code, stdout, stderr, rep, _) = sample_text(&format!("lm{iters}"), &text);
+        assert_eq!(code, Some(0), "{stdout}\n{stderr}");
+        let rep = rep.unwrap();
+        assert_eq!(rep["fit_converged"], converged, "lm_iters {iters}");
+        let said = "the joint fit that starts the sampler did not converge";
+        assert_eq!(
+            stdout.contains(said),
+            !converged,
+            "lm_iters {iters}: {stdout}"
+        );
+        let warned = rep["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().contains(said));
+        assert_eq!(warned, !converged, "lm_iters {iters}: {}", rep["warnings"]);
+    }
+}
+
+/// A vacuum history (kappa = 0) on 10% of t_coal with the vacuum free and uniform priors on
+/// it, sampled with 100 steps.
+fn vacuum_spec(prior: &str, start: &str) -> String {
+    format!(
+        "name = \"vac\"\n[system]\nfrac = 0.1\n[data]\nsource = \"truth\"\nkappa = 0.0\np = 1.0\ndt_isco = 1.0\n\
+         [noise]\nsigma = 1e-2\n[vacuum]\nfree = [\"phi0\", \"time_scale\", \"eps\"]\n\
+         [fit]\nstarts = [{start}]\nlm_iters = 60\n[prior]\n{prior}\n\
+         [sampler]\nwalkers = 12\nmax_steps = 100\n"
+    )
+}
+
+/// Issue 29.15: on a vacuum history with uniform priors on the vacuum parameters the
+/// sampler works end to end. (a) A start whose unconstrained joint fit slides along the
+/// kappa-eps degeneracy to eps = 2.0e-6, outside eps's prior [2.4e-6, 2.6e-6] (it used to
+/// stop: "the joint fit's optimum eps = 2.008250e-6 lies outside its prior"): the fit now
+/// runs inside the prior, stops at its edge, and the result says so (warning and
+/// `optimum_outside_prior`). (b) The default drag priors, where the walkers' ball of 0.1
+/// Fisher sigmas (kappa's error 3e4 times its value) started outside the prior and in a
+/// plunge ("walker 0 starts where ln p is not finite"). Every sample lies in the priors.
+#[test]
+fn a_vacuum_history_samples_inside_the_priors() {
+    let vac_priors = "phi0 = { dist = \"uniform\", min = -0.1, max = 0.1 }\n\
+        time_scale = { dist = \"uniform\", min = 0.999, max = 1.001 }\n\
+        eps = { dist = \"uniform\", min = 2.4e-6, max = 2.6e-6 }\n";
+    let drag = "kappa = { dist = \"log-uniform\", min = 1e-9, max = 1e-5 }\n\
+        p = { dist = \"uniform\", min = -2.0, max = 6.0 }\n";
+    let cases = [
+        (format!("{drag}{vac_priors}"), "[3e-6, 1.0]", "", true),
+        (
+            "eps = { dist = \"uniform\", min = 2.4e-6, max = 2.6e-6 }\n\
+             time_scale = { dist = \"uniform\", min = 0.999, max = 1.001 }\n"
+                .to_string(),
+            "[2e-8, 0.5], [5e-8, 1.5], [1e-8, 2.0]",
+            "\nkappa_bounds = [1e-14, 1e-4]\np_bounds = [-60.0, 60.0]",
+            false,
+        ),
+    ];
+    for (k, (prior, start, bounds, edge)) in cases.iter().enumerate() {
+        let text =
+            vacuum_spec(prior, start).replace("lm_iters = 60", &format!("lm_iters = 60{bounds}"));
+        let (code, stdout, stderr, rep, rows) = sample_text(&format!("vac{k}"), &text);
+        assert_eq!(code, Some(0), "case {k}: {stdout}\n{stderr}");
+        let rep = rep.unwrap();
+        // every sample inside its prior's support
+        for p in rep["params"].as_array().unwrap() {
+            let (q05, q95) = (p["q05"].as_f64().unwrap(), p["q95"].as_f64().unwrap());
+            assert!(
+                q95 > q05,
+                "case {k}: {} has a zero-width interval",
+                p["name"]
+            );
+        }
+        // every sample inside its prior's support (the CSV's columns in the params' order)
+        assert!(rows.len() > 100, "case {k}: {} samples", rows.len());
+        for (c, p) in rep["params"].as_array().unwrap().iter().enumerate() {
+            let pr = &p["prior"];
+            let (lo, hi) = (pr["min"].as_f64().unwrap(), pr["max"].as_f64().unwrap());
+            for r in &rows {
+                assert!(
+                    r[c] >= lo && r[c] <= hi,
+                    "case {k}: {} = {} outside [{lo}, {hi}]",
+                    p["name"],
+                    r[c]
+                );
+            }
+        }
+        let edges = rep["optimum_outside_prior"].as_array().unwrap();
+        let at_eps = edges
+            .iter()
+            .any(|e| e["fit"] == "joint" && e["param"] == "eps" && e["edge"] == 2.4e-6);
+        assert_eq!(at_eps, *edge, "case {k}: {edges:?}");
+        assert_eq!(
+            stdout.contains("stops at the edge 2.4e-6 of the prior of eps"),
+            *edge,
+            "case {k}: {stdout}"
+        );
+    }
+}

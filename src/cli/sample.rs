@@ -90,6 +90,11 @@ fn summary(r: &SampleRun) -> String {
             "  Laplace: ln Z(drag) = {:.3}, ln Z(vacuum) = {:.3}, ln Bayes factor = {:.3}\n",
             a.ln_z, b.ln_z, bf
         )),
+        // an evidence that is not finite: the Bayes factor is undefined (null in the JSON)
+        (Some(a), Some(b), None) => s.push_str(&format!(
+            "  Laplace: ln Z(drag) = {:.3}, ln Z(vacuum) = {:.3}, ln Bayes factor undefined (an evidence is not finite: see the warnings)\n",
+            a.ln_z, b.ln_z
+        )),
         _ => s.push_str(
             "  Laplace: not available (singular curvature, or a prior fixes a fitted parameter)\n",
         ),

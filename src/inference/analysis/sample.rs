@@ -66,9 +66,108 @@ pub struct SampleReport {
     pub sample_wall_s: f64,
     /// The joint fit's verdict on the same data.
     pub fit_verdict: String,
+    /// Whether the joint fit that starts the sampler converged (issue 29.14: a sampler that
+    /// starts from an unconverged fit says so).
+    pub fit_converged: bool,
+    /// The fits (run inside the priors' box) that stopped at a prior's edge: the data's
+    /// optimum lies outside the prior there (issue 29.15).
+    pub optimum_outside_prior: Vec<PriorEdge>,
     /// What the run's own checks doubt: an unconverged chain, nested sampling against
     /// Laplace where the posterior is near-Gaussian.
     pub warnings: Vec<String>,
+}
+
+/// A fit that stopped at the edge of a parameter's prior (the fits run inside the priors'
+/// support): the data's optimum lies beyond it.
+#[derive(Clone, Debug, Serialize)]
+pub struct PriorEdge {
+    /// `"joint"` (drag + vacuum) or `"vacuum-only"`.
+    pub fit: &'static str,
+    pub param: String,
+    /// The fit's value (natural units) and the prior's edge it stopped at.
+    pub value: f64,
+    pub edge: f64,
+}
+
+/// The plan with its fit's bounds intersected with the priors' supports (issue 29.15: on a
+/// vacuum history the joint fit's optimum lay outside a uniform prior on eps and the walkers
+/// started where the prior is 0), its starts and free vacuum values moved into that box. A
+/// log parameter's edge is nudged inward by float steps until `exp(ln edge)` lies inside
+/// the support (the fits run on `ln x`).
+fn within_priors(plan: &FitPlan, priors: &[Option<Prior>; 5]) -> Result<FitPlan> {
+    let mut out = plan.clone();
+    let Some(lp) = out.likelihood.as_mut() else {
+        return Ok(out);
+    };
+    let fit = &mut out.spec.fit;
+    let mut boxes: [&mut [f64; 2]; 5] = [
+        &mut fit.kappa_bounds,
+        &mut fit.p_bounds,
+        &mut lp.phi0.bounds,
+        &mut lp.time_scale.bounds,
+        &mut lp.eps.bounds,
+    ];
+    for (k, b) in boxes.iter_mut().enumerate() {
+        let Some(pr) = priors[k] else { continue };
+        let par = Param::ALL[k];
+        let [lo, hi] = pr.support();
+        let (mut a, mut z) = (b[0].max(lo), b[1].min(hi));
+        if par.is_log() {
+            while par.natural(par.internal(a)) < lo && a < z {
+                a = a.next_up();
+            }
+            while par.natural(par.internal(z)) > hi && z > a {
+                z = z.next_down();
+            }
+        }
+        if !(a < z) {
+            return Err(Error::msg(format!(
+                "{}: the prior of {} ({pr:?}) and the fit's bounds [{:e}, {:e}] do not overlap: the fit that starts the sampler has nowhere to go",
+                plan.name(),
+                par.name(),
+                b[0],
+                b[1]
+            )));
+        }
+        **b = [a, z];
+    }
+    let (kb, pb) = (fit.kappa_bounds, fit.p_bounds);
+    for st in out.starts.iter_mut() {
+        *st = [st[0].clamp(kb[0], kb[1]), st[1].clamp(pb[0], pb[1])];
+    }
+    out.starts.dedup();
+    for v in [&mut lp.phi0, &mut lp.time_scale, &mut lp.eps] {
+        if v.free {
+            v.value = v.value.clamp(v.bounds[0], v.bounds[1]);
+        }
+    }
+    Ok(out)
+}
+
+/// The sampled parameters at which `fit` stopped on its prior's edge (within 1e-6 of the
+/// support's width in the fit's own coordinates, as the fit's at-bound check).
+fn prior_edges(which: &'static str, fit: &JointFit, priors: &[Option<Prior>; 5]) -> Vec<PriorEdge> {
+    let mut out = Vec::new();
+    for par in &fit.free {
+        let Some(pr) = priors[par.index()] else {
+            continue;
+        };
+        let [lo, hi] = pr.support();
+        let (a, z) = (par.internal(lo), par.internal(hi));
+        let x = fit.full[par.index()];
+        let tol = 1e-6 * (z - a);
+        for (e, edge) in [(a, lo), (z, hi)] {
+            if (x - e).abs() <= tol {
+                out.push(PriorEdge {
+                    fit: which,
+                    param: par.name().to_string(),
+                    value: par.natural(x),
+                    edge,
+                });
+            }
+        }
+    }
+    out
 }
 
 /// A finished sampling run: the report, the equal-weight posterior, and what the bilby
@@ -152,7 +251,21 @@ fn evidence_warnings(
             ("vacuum only", n.vacuum_ln_z, n.vacuum_ln_z_err, vlap),
         ] {
             if let Some(l) = l {
-                if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
+                if !l.ln_z.is_finite() {
+                    // issue 29.13: not the sampler's fault
+                    warnings.push(format!(
+                        "Laplace's ln Z of the {what} model is {} (ln L at its fit {:.3}, ln prior there {:.3}): {}; the {} evidence ({z:.3} +- {e:.3}) has no Laplace check",
+                        l.ln_z,
+                        l.ln_l_max,
+                        l.ln_prior_at_max,
+                        if !l.ln_prior_at_max.is_finite() {
+                            "the fit's optimum lies outside the prior"
+                        } else {
+                            "the model fails at the fit's optimum"
+                        },
+                        kind.name()
+                    ));
+                } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
                     warnings.push(format!(
                         "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
                         kind.name(),
@@ -182,6 +295,10 @@ pub fn sample(
         ))
     })?;
     let priors = plan.priors()?;
+    // the fits that start the sampler run inside the priors' support
+    let boxed = within_priors(plan, &priors)?;
+    let plan = &boxed;
+    let lp = plan.likelihood.as_ref().unwrap_or(lp);
     let fixed_by_prior = plan.fixed_by_prior();
     let sm = plan.spec.sampler;
     let seed = seed.unwrap_or(sm.seed);
@@ -211,7 +328,17 @@ pub fn sample(
     let vlap = laplace(&vacuum, &fit.vacuum);
     let names = drag.names();
     let errs = fisher_errors(&fit.best);
-    let center = drag.natural(&drag.joint.start());
+    // the fit ran inside the support (within_priors); a clamp takes out the last float step
+    // of ln/exp round trips
+    let center: Vec<f64> = drag
+        .natural(&drag.joint.start())
+        .iter()
+        .zip(&drag.priors)
+        .map(|(c, pr)| {
+            let [lo, hi] = pr.support();
+            c.clamp(lo, hi)
+        })
+        .collect();
     for ((n, c), pr) in names.iter().zip(&center).zip(&drag.priors) {
         if !pr.ln_pdf(*c).is_finite() {
             return Err(Error::msg(format!(
@@ -226,12 +353,14 @@ pub fn sample(
         .iter()
         .map(|n| errs.get(n.as_str()).copied())
         .collect();
+    let supports: Vec<[f64; 2]> = drag.priors.iter().map(|p| p.support()).collect();
     let problem = Problem {
         drag: &drag,
         vacuum: &vacuum,
         names: &names,
         center: &center,
         errors: &errors,
+        supports: &supports,
     };
     let settings = Settings {
         walkers: sm.walkers,
@@ -255,8 +384,9 @@ pub fn sample(
         .map(|n| injection.get(n.as_str()).copied())
         .collect();
     let params = param_summaries(&names, &posterior, &errs, &truths, &drag.priors);
+    // undefined (None, JSON null) unless both evidences are finite: stdout and the JSON agree
     let ln_bf_laplace = match (&lap, &vlap) {
-        (Some(a), Some(b)) => Some(a.ln_z - b.ln_z),
+        (Some(a), Some(b)) if (a.ln_z - b.ln_z).is_finite() => Some(a.ln_z - b.ln_z),
         _ => None,
     };
     let ln_evidence = match (&run.evidence, &lap) {
@@ -279,7 +409,30 @@ pub fn sample(
         .filter(|(n, _)| *n == "kappa" || *n == "p")
         .map(|(n, p)| (n.clone(), *p))
         .collect();
-    let mut warnings = run.warnings;
+    let mut warnings = Vec::new();
+    if !fit.converged {
+        warnings.push(format!(
+            "the joint fit that starts the sampler did not converge (fit.lm_iters = {}, verdict {}): the walkers start away from the optimum and Laplace's evidence is at a point that is not the peak; raise fit.lm_iters",
+            plan.spec.fit.lm_iters, fit.verdict
+        ));
+    }
+    let mut edges = prior_edges("joint", &fit.best, &priors);
+    edges.extend(prior_edges("vacuum-only", &fit.vacuum, &priors));
+    for e in &edges {
+        warnings.push(format!(
+            "the {} fit, run inside the priors, stops at the edge {:e} of the prior of {} ({:e}): the data's optimum (from fit.starts) lies outside the prior; {}",
+            e.fit,
+            e.edge,
+            e.param,
+            e.value,
+            if e.fit == "joint" {
+                "the posterior piles up against that edge (widen the prior if the edge is not physical)"
+            } else {
+                "the vacuum-only model's Laplace evidence is for a peak cut by the prior (rough)"
+            }
+        ));
+    }
+    warnings.extend(run.warnings);
     warnings.extend(evidence_warnings(
         kind,
         run.evidence.as_ref(),
@@ -301,6 +454,8 @@ pub fn sample(
         fit_wall_s,
         sample_wall_s,
         fit_verdict: fit.verdict.to_string(),
+        fit_converged: fit.converged,
+        optimum_outside_prior: edges,
         warnings,
     };
     Ok(SampleRun {

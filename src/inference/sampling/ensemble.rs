@@ -63,6 +63,7 @@ use rayon::prelude::*;
 use super::autocorr::{integrated_time_ensemble, TauEstimate};
 use super::{Posterior, Problem, Run, Sampler, Settings, Target, Tick};
 use crate::inference::stats::rng::{splitmix64, standard_normal};
+use crate::inference::stats::special::truncated_normal_quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -113,11 +114,20 @@ impl Sampler for Ensemble {
     ) -> Result<Run<EnsembleSummary>, String> {
         let dim = pb.drag.dim();
         let walkers = walker_count(sm.walkers, dim);
+        // ball Fisher sigmas, but no wider than ball x the prior's width, nor, for a positive
+        // parameter (kappa, time_scale, eps), than ball x its value: where the data constrain
+        // a parameter less than that (a vacuum history's kappa and p: Fisher errors 1e4 times
+        // the value), the linear error means nothing and the prior or the value is its scale
+        // (issue 29.15)
         let scales: Vec<f64> = pb
             .errors
             .iter()
             .zip(pb.center)
-            .map(|(e, c)| sm.ball * e.unwrap_or(1e-6 * c.abs().max(1e-12)))
+            .zip(pb.supports)
+            .map(|((e, c), [lo, hi])| {
+                let e = e.unwrap_or(1e-6 * c.abs().max(1e-12)).min(hi - lo);
+                sm.ball * if *lo >= 0.0 && *c > 0.0 { e.min(*c) } else { e }
+            })
             .collect();
         // a spread below 1000 float steps of the centre starts every walker on one point
         // (issue 29.4): zero-width intervals, not a posterior
@@ -130,7 +140,7 @@ impl Sampler for Ensemble {
                 ));
             }
         }
-        let start = gaussian_ball(pb.center, &scales, walkers, sm.seed);
+        let start = start_inside(pb, &scales, walkers, sm.seed)?;
         progress(&format!(
             "ensemble: {walkers} walkers, up to {} steps, until {} tau",
             sm.max_steps, sm.tau_multiple
@@ -395,6 +405,84 @@ pub fn gaussian_ball(center: &[f64], scales: &[f64], walkers: usize, seed: u64) 
         .collect()
 }
 
+/// [`gaussian_ball`] with each coordinate inside its support `[lo, hi]` (the prior's: a
+/// walker must start where the prior is not 0; issue 29.15): a draw outside is redrawn from
+/// the same stream (up to 64 times; draws inside are those of [`gaussian_ball`]), then taken
+/// from the normal truncated to the support by its quantile. A centre outside the support is
+/// first moved onto it.
+pub fn gaussian_ball_within(
+    center: &[f64],
+    scales: &[f64],
+    supports: &[[f64; 2]],
+    walkers: usize,
+    seed: u64,
+) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..walkers)
+        .map(|_| {
+            center
+                .iter()
+                .zip(scales)
+                .zip(supports)
+                .map(|((c, s), &[lo, hi])| {
+                    let c = c.clamp(lo, hi);
+                    for _ in 0..64 {
+                        let x = c + s * standard_normal(&mut rng);
+                        if x >= lo && x <= hi {
+                            return x;
+                        }
+                    }
+                    let u: f64 = rng.random();
+                    let z = truncated_normal_quantile(u, (lo - c) / s, (hi - c) / s);
+                    (c + s * z).clamp(lo, hi)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The walkers' start: [`gaussian_ball_within`] the prior's support; a walker where the
+/// model fails (ln L = -inf: e.g. a drag strong enough to plunge the orbit) is redrawn in a
+/// ball half as wide about the centre, up to 30 times (the centre itself must hold).
+fn start_inside(
+    pb: &Problem<'_>,
+    scales: &[f64],
+    walkers: usize,
+    seed: u64,
+) -> Result<Vec<Vec<f64>>, String> {
+    let mut start = gaussian_ball_within(pb.center, scales, pb.supports, walkers, seed);
+    let finite = |x: &[f64]| {
+        let lp = pb.drag.ln_prior(x);
+        lp.is_finite() && (lp + pb.drag.ln_likelihood(x)).is_finite()
+    };
+    let mut bad: Vec<usize> = (0..walkers)
+        .into_par_iter()
+        .filter(|&w| !finite(&start[w]))
+        .collect();
+    let mut s: Vec<f64> = scales.to_vec();
+    for round in 1..=30u64 {
+        if bad.is_empty() {
+            break;
+        }
+        s.iter_mut().for_each(|v| *v *= 0.5);
+        let redraw = gaussian_ball_within(
+            pb.center,
+            &s,
+            pb.supports,
+            walkers,
+            splitmix64(seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+        );
+        for &w in &bad {
+            start[w] = redraw[w].clone();
+        }
+        bad = bad
+            .into_par_iter()
+            .filter(|&w| !finite(&start[w]))
+            .collect();
+    }
+    Ok(start)
+}
+
 /// An accepted proposal: position, ln L, ln prior.
 type Accepted = (Vec<f64>, f64, f64);
 
@@ -643,6 +731,7 @@ mod tests {
             names: &names,
             center: &[1.0, 1.0],
             errors,
+            supports: &[[-1e6, 1e6]; 2],
         };
         let sm = Settings {
             walkers,

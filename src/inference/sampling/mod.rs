@@ -83,6 +83,9 @@ pub struct Problem<'a> {
     /// The joint fit's optimum (natural units) and its Fisher errors (`None`: singular).
     pub center: &'a [f64],
     pub errors: &'a [Option<f64>],
+    /// Each drag-model parameter's prior support `[lo, hi]` (natural units): samplers start
+    /// inside it.
+    pub supports: &'a [[f64; 2]],
 }
 
 /// Progress of a run: `(step, of, figure)` (an MCMC's step of its most, its running tau; a
