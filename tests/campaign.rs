@@ -401,8 +401,9 @@ fn campaign_refusals() {
 
 /// Full mode (the ensemble sampler per injection) on 2 short injections: levels in [0, 1],
 /// and the same bits from one process and from 2 shards (seed 3: injection 1 lies at the
-/// prior's edge, its fit outside the prior, which `sinfonia sample` refuses: a `failed`
-/// result that the merge reports).
+/// prior's edge; its fit used to leave the prior and `sinfonia sample` refused it, a
+/// `failed` result; the fit now runs inside the prior's support, issue 29.15, and both are
+/// recovered).
 #[test]
 fn full_mode_ranks_the_truth_among_samples() {
     let t = Tmp::new("campaign-full");
@@ -442,13 +443,6 @@ fn full_mode_ranks_the_truth_among_samples() {
         let a = std::fs::read(one.join(&f)).unwrap();
         assert_eq!(a, std::fs::read(sh.join(&f)).unwrap(), "{f} differs");
         let v: serde_json::Value = serde_json::from_slice(&a).unwrap();
-        // `sinfonia sample` refuses a fit optimum outside the prior (a draw at the prior's
-        // edge): such an injection is a `failed` result, which the merge lists
-        if v["status"] == "failed" {
-            let e = v["error"].as_str().unwrap();
-            assert!(e.contains("lies outside its prior"), "{v}");
-            continue;
-        }
         assert_eq!(v["status"], "ok", "{v}");
         for x in v["credible_level"].as_array().unwrap() {
             let x = x.as_f64().unwrap();
@@ -457,7 +451,7 @@ fn full_mode_ranks_the_truth_among_samples() {
     }
     let m = ok(&["campaign", "merge", s(&one)]);
     assert!(
-        m.stdout.contains("of 2 injections recovered (full mode"),
+        m.stdout.contains("2 of 2 injections recovered (full mode"),
         "{}",
         m.stdout
     );
@@ -558,4 +552,127 @@ fn sharded_landscape_merges_identically() {
     // a shard without --parts is a usage error
     let m = run(&["landscape", s(&spec), "--shard", "0/2"]);
     assert_eq!(m.code, Some(2), "{}", m.stderr);
+}
+
+/// Issue 29.3 and 29.4: landscape parts carry the hash of the resolved spec and data, so
+/// parts of two specs with one name, grid and ranges (another `frac`, another injected
+/// kappa) are refused instead of merged into a landscape of two computations; a part
+/// without a hash (older sinfonia) is refused as such; an RMS that is negative or not
+/// finite is refused with its file, line and value instead of becoming the grid minimum.
+#[test]
+fn landscape_parts_of_another_spec_or_with_a_bad_rms_are_refused() {
+    let t = Tmp::new("landscape-hash");
+    let base = std::fs::read_to_string(fixture()).unwrap();
+    let a = t.write("a.toml", &base);
+    for (tag, from, to) in [
+        ("frac", "frac = 0.04", "frac = 0.05"),
+        ("kappa", "kappa = 2e-5", "kappa = 2.5e-5"),
+    ] {
+        let text = base.replacen(from, to, 1);
+        assert_ne!(text, base, "{from}");
+        let b = t.write(&format!("b-{tag}.toml"), &text);
+        let parts = t.p(&format!("parts-{tag}"));
+        for (spec, shard) in [(&a, "0/2"), (&b, "1/2")] {
+            ok(&[
+                "landscape",
+                s(spec),
+                "--grid",
+                "3x2",
+                "--shard",
+                shard,
+                "--parts",
+                s(&parts),
+            ]);
+        }
+        for spec in [&a, &b] {
+            let png = t.p("m.png");
+            let m = run(&[
+                "landscape",
+                s(spec),
+                "--grid",
+                "3x2",
+                "--merge",
+                s(&parts),
+                "--png",
+                s(&png),
+            ]);
+            assert_eq!(m.code, Some(1), "{tag}: {}\n{}", m.stdout, m.stderr);
+            assert!(
+                m.stderr
+                    .contains(".csv:1: computed from another spec or data"),
+                "{tag}: {}",
+                m.stderr
+            );
+            assert!(
+                !png.exists() && !t.p("m.csv").exists(),
+                "{tag}: a refused merge wrote"
+            );
+        }
+    }
+    // one spec's parts merge; then an old header, a negative and an infinite RMS
+    let parts = t.p("parts-ok");
+    for shard in ["0/2", "1/2"] {
+        ok(&[
+            "landscape",
+            s(&a),
+            "--grid",
+            "3x2",
+            "--shard",
+            shard,
+            "--parts",
+            s(&parts),
+        ]);
+    }
+    let png = t.p("ok.png");
+    ok(&[
+        "landscape",
+        s(&a),
+        "--grid",
+        "3x2",
+        "--merge",
+        s(&parts),
+        "--png",
+        s(&png),
+    ]);
+    let part = parts.join("campaign-short-landscape-part-1-of-2.csv");
+    let good = std::fs::read_to_string(&part).unwrap();
+    let head = good.lines().next().unwrap().to_string();
+    assert!(head.contains(" spec-hash="), "{head}");
+    let old_head: String = head
+        .split(' ')
+        .filter(|w| !w.starts_with("spec-hash="))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let row = good.lines().nth(2).unwrap().to_string();
+    let (cell, _) = row.split_once(',').unwrap();
+    for (text, want) in [
+        (good.replacen(&head, &old_head, 1), "without a spec hash"),
+        (
+            good.replacen(&row, &format!("{cell},-1e-3"), 1),
+            "is not a finite number >= 0",
+        ),
+        (
+            good.replacen(&row, &format!("{cell},inf"), 1),
+            "is not a finite number >= 0",
+        ),
+    ] {
+        std::fs::write(&part, &text).unwrap();
+        let m = run(&[
+            "landscape",
+            s(&a),
+            "--grid",
+            "3x2",
+            "--merge",
+            s(&parts),
+            "--png",
+            s(&png),
+        ]);
+        assert_eq!(m.code, Some(1), "{want}: {}", m.stdout);
+        assert!(
+            m.stderr.contains("landscape-part-1-of-2.csv:") && m.stderr.contains(want),
+            "{}",
+            m.stderr
+        );
+        assert!(!m.stdout.contains("grid minimum"), "{}", m.stdout);
+    }
 }

@@ -267,6 +267,7 @@ fn nested_runs_of_the_two_models_are_independent() {
         names: &names,
         center: &t.m,
         errors: &[Some(1.0), Some(2.0)],
+        supports: &[[-30.0, 30.0]; 2],
     };
     let sm = Settings {
         walkers: 0,

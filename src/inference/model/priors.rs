@@ -1,11 +1,12 @@
 //! Priors of the sampled parameters (issue 12): uniform, log-uniform, truncated normal,
 //! fixed. Each is normalised on its support and has an inverse CDF (the prior transform
 //! from the unit cube that nested sampling needs). The truncated normal's CDF uses
-//! [`ln_erfc`](crate::inference::stats::special::ln_erfc) (relative error < 1.2e-7), inverted by
-//! bisection to 1e-12 of its support.
+//! [`ln_erfc`](crate::inference::stats::special::ln_erfc) (relative error < 1.2e-7), inverted in
+//! standardised coordinates in closed form
+//! ([`truncated_normal_quantile`](crate::inference::stats::special::truncated_normal_quantile)).
 
 use crate::error::{Error, Result};
-use crate::inference::stats::special::ln_erfc;
+use crate::inference::stats::special::{ln_erfc, truncated_normal_quantile};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, SQRT_2};
 
@@ -51,10 +52,18 @@ impl Prior {
         let bad = |why: String| Err(Error::msg(format!("field `prior.{name}`: {why}")));
         let fin = |v: f64| v.is_finite();
         match *self {
+            // the widths must be finite numbers (issue 29.4): the uniform's density is
+            // 1/(max - min), the log-uniform's 1/(x ln(max/min)) (bilby's too); where the
+            // width overflows f64 the density is 0 everywhere and every point "lies outside"
             Prior::Uniform { min, max } => {
                 if !(fin(min) && fin(max) && min < max) {
                     return bad(format!(
                         "uniform needs finite min < max, got [{min}, {max}]"
+                    ));
+                }
+                if !fin(max - min) {
+                    return bad(format!(
+                        "uniform [{min:e}, {max:e}]: its width max - min overflows f64 (the density 1/(max - min) would be 0); narrow it"
                     ));
                 }
             }
@@ -64,6 +73,11 @@ impl Prior {
                         "log-uniform needs finite 0 < min < max, got [{min}, {max}]"
                     ));
                 }
+                if !fin(max / min) {
+                    return bad(format!(
+                        "log-uniform [{min:e}, {max:e}]: the ratio max/min overflows f64 (the density 1/(x ln(max/min)) would be 0); narrow it"
+                    ));
+                }
             }
             Prior::Normal { mean, sigma, .. } => {
                 if !(fin(mean) && fin(sigma) && sigma > 0.0) {
@@ -71,10 +85,21 @@ impl Prior {
                         "normal needs a finite mean and sigma > 0, got mean {mean}, sigma {sigma}"
                     ));
                 }
+                // Laplace's evidence adds the curvature 1/sigma^2
+                if !fin(1.0 / (sigma * sigma)) {
+                    return bad(format!(
+                        "normal sigma {sigma:e}: its curvature 1/sigma^2 overflows f64 (need sigma > 1.5e-154)"
+                    ));
+                }
                 let [lo, hi] = self.support();
                 if !(fin(lo) && fin(hi) && lo < hi) {
                     return bad(format!(
-                        "normal truncation needs finite min < max, got [{lo}, {hi}]"
+                        "normal truncation needs finite min < max, got [{lo}, {hi}] (mean {mean}, sigma {sigma}: the default truncation is 10 sigma about the mean)"
+                    ));
+                }
+                if !fin(hi - lo) {
+                    return bad(format!(
+                        "normal truncation [{lo:e}, {hi:e}]: its width overflows f64; narrow it"
                     ));
                 }
                 if phi((hi - mean) / sigma) - phi((lo - mean) / sigma) < 1e-12 {
@@ -142,19 +167,11 @@ impl Prior {
             Prior::Uniform { min, max } => min + u * (max - min),
             Prior::LogUniform { min, max } => (min.ln() + u * (max / min).ln()).exp(),
             Prior::Normal { mean, sigma, .. } => {
+                // in standardised coordinates (issue 29.1: a bisection in x could not shrink
+                // its bracket below one float step where sigma < ~1e-5 mean, and spun)
                 let [lo, hi] = self.support();
-                let (c0, c1) = (phi((lo - mean) / sigma), phi((hi - mean) / sigma));
-                let target = c0 + u * (c1 - c0);
-                let (mut a, mut b) = (lo, hi);
-                while b - a > 1e-12 * (hi - lo) {
-                    let m = 0.5 * (a + b);
-                    if phi((m - mean) / sigma) < target {
-                        a = m;
-                    } else {
-                        b = m;
-                    }
-                }
-                0.5 * (a + b)
+                let z = truncated_normal_quantile(u, (lo - mean) / sigma, (hi - mean) / sigma);
+                (mean + sigma * z).clamp(lo, hi)
             }
             Prior::Fixed { value } => value,
         }
@@ -259,6 +276,73 @@ mod tests {
             }
         }
         assert!(Prior::LogUniform { min: 0.0, max: 1.0 }.check("k").is_err());
+        // widths that overflow f64 (issue 29.4): refused, naming the field and the values;
+        // the widest that fit pass
+        for (p, ok) in [
+            (
+                Prior::Uniform {
+                    min: -1e308,
+                    max: 1e308,
+                },
+                false,
+            ),
+            (
+                Prior::Uniform {
+                    min: -8e307,
+                    max: 8e307,
+                },
+                true,
+            ),
+            (
+                Prior::LogUniform {
+                    min: 1e-300,
+                    max: 1e300,
+                },
+                false,
+            ),
+            (
+                Prior::LogUniform {
+                    min: 1e-150,
+                    max: 1e150,
+                },
+                true,
+            ),
+            (
+                Prior::Normal {
+                    mean: 0.0,
+                    sigma: 1e-160,
+                    min: None,
+                    max: None,
+                },
+                false,
+            ),
+            (
+                Prior::Normal {
+                    mean: 0.0,
+                    sigma: 1.0,
+                    min: Some(-1e308),
+                    max: Some(1e308),
+                },
+                false,
+            ),
+        ] {
+            let r = p.check("k");
+            assert_eq!(r.is_ok(), ok, "{p:?}: {r:?}");
+            if ok {
+                // a finite density everywhere in the support
+                let [lo, hi] = p.support();
+                for u in [0.0, 0.3, 1.0] {
+                    let x = p.from_unit(u);
+                    assert!(
+                        x >= lo && x <= hi && p.ln_pdf(x).is_finite(),
+                        "{p:?} at {x}"
+                    );
+                }
+            } else {
+                let e = r.unwrap_err().to_string();
+                assert!(e.contains("prior.k") && e.contains("overflows"), "{e}");
+            }
+        }
         assert!(Prior::Normal {
             mean: 0.0,
             sigma: 1.0,
@@ -267,5 +351,57 @@ mod tests {
         }
         .check("k")
         .is_err());
+    }
+
+    /// Issue 29.1: a normal far narrower than its mean (sigma 1e-6 .. 1e-15 of it) has its
+    /// known quantiles `mean + sigma z_u` (to the quantile's accuracy or one float step of
+    /// the mean, whichever is larger); the old bisection in x never returned here. A
+    /// truncation in the far tail keeps its quantiles too.
+    #[test]
+    fn narrow_normals_have_their_quantiles() {
+        // z_u of the standard normal (Python's statistics.NormalDist().inv_cdf)
+        let z = [
+            (0.025, -1.959963984540054),
+            (0.5, 0.0),
+            (0.841344746068543, 1.0),
+            (0.975, 1.959963984540054),
+        ];
+        for (mean, sigma) in [
+            (1.0, 1e-6),
+            (1.0, 1e-9),
+            (1.0, 1e-15),
+            (1e10, 1e-3),
+            (-3.0, 1e-12),
+        ] {
+            let p = Prior::Normal {
+                mean,
+                sigma,
+                min: None,
+                max: None,
+            };
+            p.check("x").unwrap();
+            for (u, zu) in z {
+                let x = p.from_unit(u);
+                let want = mean + sigma * zu;
+                let tol = (1e-7 * sigma).max(2.0 * f64::EPSILON * mean.abs());
+                assert!(
+                    (x - want).abs() <= tol,
+                    "N({mean}, {sigma}) u {u}: {x} vs {want}"
+                );
+            }
+            let [lo, hi] = p.support();
+            assert_eq!(p.from_unit(0.0), lo);
+            assert_eq!(p.from_unit(1.0), hi);
+        }
+        // truncated to [mean + 5 sigma, mean + 6 sigma]: the median at z = 5.131371763283919
+        let p = Prior::Normal {
+            mean: 1.0,
+            sigma: 1e-6,
+            min: Some(1.0 + 5e-6),
+            max: Some(1.0 + 6e-6),
+        };
+        p.check("x").unwrap();
+        let x = p.from_unit(0.5);
+        assert!((x - (1.0 + 5.131371763283919e-6)).abs() < 1e-13, "{x}");
     }
 }

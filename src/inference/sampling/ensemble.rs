@@ -63,8 +63,41 @@ use rayon::prelude::*;
 use super::autocorr::{integrated_time_ensemble, TauEstimate};
 use super::{Posterior, Problem, Run, Sampler, Settings, Target, Tick};
 use crate::inference::stats::rng::{splitmix64, standard_normal};
+use crate::inference::stats::special::truncated_normal_quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
+
+/// The walkers the ensemble runs for a `[sampler] walkers` setting and `dim` sampled
+/// parameters: the setting (0: four per parameter, at least 8), rounded up to even (the
+/// two-half stretch move splits the ensemble in equal halves).
+pub fn walker_count(setting: usize, dim: usize) -> usize {
+    let w = if setting == 0 {
+        (4 * dim).max(8)
+    } else {
+        setting
+    };
+    w + w % 2
+}
+
+/// Bytes stored per walker and step with `dim` parameters: the chain itself (`dim`
+/// positions, ln L and ln prior, 8 bytes each), the posterior copied from it (a `Vec` per
+/// sample: `dim` values, its 24-byte header and ~16 bytes of allocator overhead, ln L and
+/// ln prior), and the autocorrelation estimate's copy of each parameter's series (all
+/// parameters at once on a parallel pool).
+pub fn storage_per_walker_step(dim: usize) -> usize {
+    let d = dim.max(1);
+    8 * (d + 2) + (8 * d + 24 + 16 + 16) + 8 * d
+}
+
+/// The most memory an ensemble run may plan to store ([`storage_per_walker_step`] x walkers x
+/// steps), checked with the spec (issue 29.2): 8 GiB, a third of a 24 GiB workstation, so
+/// that the run fails up front rather than after the fit or by the allocator's abort.
+pub const STORAGE_LIMIT_BYTES: f64 = 8.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// The planned storage in bytes (as f64: the product may exceed `usize`).
+pub fn storage_bytes(walkers: usize, steps: usize, dim: usize) -> f64 {
+    walkers as f64 * steps as f64 * storage_per_walker_step(dim) as f64
+}
 
 /// The ensemble as a registry [`Sampler`]: walkers in a Gaussian ball around the joint
 /// fit's optimum (`ball` Fisher errors wide), run until the chain is `tau_multiple`
@@ -80,19 +113,34 @@ impl Sampler for Ensemble {
         tick: Tick<'_>,
     ) -> Result<Run<EnsembleSummary>, String> {
         let dim = pb.drag.dim();
-        let walkers = if sm.walkers == 0 {
-            (4 * dim).max(8)
-        } else {
-            sm.walkers
-        };
-        let walkers = walkers + walkers % 2;
+        let walkers = walker_count(sm.walkers, dim);
+        // ball Fisher sigmas, but no wider than ball x the prior's width, nor, for a positive
+        // parameter (kappa, time_scale, eps), than ball x its value: where the data constrain
+        // a parameter less than that (a vacuum history's kappa and p: Fisher errors 1e4 times
+        // the value), the linear error means nothing and the prior or the value is its scale
+        // (issue 29.15)
         let scales: Vec<f64> = pb
             .errors
             .iter()
             .zip(pb.center)
-            .map(|(e, c)| sm.ball * e.unwrap_or(1e-6 * c.abs().max(1e-12)))
+            .zip(pb.supports)
+            .map(|((e, c), [lo, hi])| {
+                let e = e.unwrap_or(1e-6 * c.abs().max(1e-12)).min(hi - lo);
+                sm.ball * if *lo >= 0.0 && *c > 0.0 { e.min(*c) } else { e }
+            })
             .collect();
-        let start = gaussian_ball(pb.center, &scales, walkers, sm.seed);
+        // a spread below 1000 float steps of the centre starts every walker on one point
+        // (issue 29.4): zero-width intervals, not a posterior
+        for ((name, s), c) in pb.names.iter().zip(&scales).zip(pb.center) {
+            let floor = 1e3 * f64::EPSILON * c.abs().max(f64::MIN_POSITIVE);
+            if !(*s >= floor) {
+                return Err(format!(
+                    "the walkers' start ball for {name} is {s:e} wide (sampler.ball = {} Fisher sigmas) about {c:e}, under 1000 float steps of it: the walkers would start on one point; raise sampler.ball",
+                    sm.ball
+                ));
+            }
+        }
+        let start = start_inside(pb, &scales, walkers, sm.seed)?;
         progress(&format!(
             "ensemble: {walkers} walkers, up to {} steps, until {} tau",
             sm.max_steps, sm.tau_multiple
@@ -120,6 +168,13 @@ impl Sampler for Ensemble {
             evaluations: r.evaluations,
         };
         let mut warnings = Vec::new();
+        if sm.walkers != 0 && sm.walkers != walkers {
+            // issue 29.13: the rounding used to be silent (walkers = 5 reported as 6)
+            warnings.push(format!(
+                "sampler.walkers = {} rounded up to {walkers}: the stretch move updates two equal halves of the ensemble",
+                sm.walkers
+            ));
+        }
         if !d.converged {
             warnings.push(format!(
                 "the chain is {:.1} autocorrelation times long, short of the {} asked: raise sampler.max_steps (intervals and ESS are rough)",
@@ -127,7 +182,9 @@ impl Sampler for Ensemble {
             ));
         }
         Ok(Run {
-            posterior: r.posterior(r.burn, 1, names),
+            posterior: r
+                .try_posterior(r.burn, 1, names)
+                .map_err(|e| e.to_string())?,
             converged: d.converged,
             diagnostics: d,
             evidence: None,
@@ -225,6 +282,12 @@ pub enum EnsembleError {
     },
     #[error("ensemble: bad option: {0}")]
     BadOption(String),
+    #[error("ensemble: out of memory storing the chain of {walkers} walkers x {dim} parameters at step {step} (sampler.walkers x sampler.max_steps too large for this machine)")]
+    OutOfMemory {
+        walkers: usize,
+        dim: usize,
+        step: usize,
+    },
 }
 
 /// The chain and its diagnostics.
@@ -281,12 +344,33 @@ impl EnsembleResult {
     /// The chain after `burn` steps, every `thin`-th step (`thin >= 1`), all walkers, flattened
     /// step-major into equal-weight samples.
     pub fn posterior<S: AsRef<str>>(&self, burn: usize, thin: usize, names: &[S]) -> Posterior {
+        self.try_posterior(burn, thin, names)
+            .expect("memory for the posterior")
+    }
+
+    /// [`Self::posterior`], its storage reserved fallibly (an error, not the allocator's
+    /// abort, where memory runs out).
+    pub fn try_posterior<S: AsRef<str>>(
+        &self,
+        burn: usize,
+        thin: usize,
+        names: &[S],
+    ) -> Result<Posterior, EnsembleError> {
         assert_eq!(names.len(), self.dim, "one name per parameter");
         let thin = thin.max(1);
         let mut p = Posterior {
             names: names.iter().map(|s| s.as_ref().to_string()).collect(),
             ..Default::default()
         };
+        let rows = (burn.min(self.n_steps)..self.n_steps).step_by(thin).len() * self.n_walkers;
+        let oom = |_| EnsembleError::OutOfMemory {
+            walkers: self.n_walkers,
+            dim: self.dim,
+            step: self.n_steps,
+        };
+        p.samples.try_reserve_exact(rows).map_err(oom)?;
+        p.ln_likelihood.try_reserve_exact(rows).map_err(oom)?;
+        p.ln_prior.try_reserve_exact(rows).map_err(oom)?;
         for s in (burn.min(self.n_steps)..self.n_steps).step_by(thin) {
             for w in 0..self.n_walkers {
                 p.samples.push(self.position(s, w).to_vec());
@@ -295,7 +379,7 @@ impl EnsembleResult {
                 p.ln_prior.push(self.ln_prior[s * self.n_walkers + w]);
             }
         }
-        p
+        Ok(p)
     }
 }
 
@@ -319,6 +403,84 @@ pub fn gaussian_ball(center: &[f64], scales: &[f64], walkers: usize, seed: u64) 
                 .collect()
         })
         .collect()
+}
+
+/// [`gaussian_ball`] with each coordinate inside its support `[lo, hi]` (the prior's: a
+/// walker must start where the prior is not 0; issue 29.15): a draw outside is redrawn from
+/// the same stream (up to 64 times; draws inside are those of [`gaussian_ball`]), then taken
+/// from the normal truncated to the support by its quantile. A centre outside the support is
+/// first moved onto it.
+pub fn gaussian_ball_within(
+    center: &[f64],
+    scales: &[f64],
+    supports: &[[f64; 2]],
+    walkers: usize,
+    seed: u64,
+) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..walkers)
+        .map(|_| {
+            center
+                .iter()
+                .zip(scales)
+                .zip(supports)
+                .map(|((c, s), &[lo, hi])| {
+                    let c = c.clamp(lo, hi);
+                    for _ in 0..64 {
+                        let x = c + s * standard_normal(&mut rng);
+                        if x >= lo && x <= hi {
+                            return x;
+                        }
+                    }
+                    let u: f64 = rng.random();
+                    let z = truncated_normal_quantile(u, (lo - c) / s, (hi - c) / s);
+                    (c + s * z).clamp(lo, hi)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The walkers' start: [`gaussian_ball_within`] the prior's support; a walker where the
+/// model fails (ln L = -inf: e.g. a drag strong enough to plunge the orbit) is redrawn in a
+/// ball half as wide about the centre, up to 30 times (the centre itself must hold).
+fn start_inside(
+    pb: &Problem<'_>,
+    scales: &[f64],
+    walkers: usize,
+    seed: u64,
+) -> Result<Vec<Vec<f64>>, String> {
+    let mut start = gaussian_ball_within(pb.center, scales, pb.supports, walkers, seed);
+    let finite = |x: &[f64]| {
+        let lp = pb.drag.ln_prior(x);
+        lp.is_finite() && (lp + pb.drag.ln_likelihood(x)).is_finite()
+    };
+    let mut bad: Vec<usize> = (0..walkers)
+        .into_par_iter()
+        .filter(|&w| !finite(&start[w]))
+        .collect();
+    let mut s: Vec<f64> = scales.to_vec();
+    for round in 1..=30u64 {
+        if bad.is_empty() {
+            break;
+        }
+        s.iter_mut().for_each(|v| *v *= 0.5);
+        let redraw = gaussian_ball_within(
+            pb.center,
+            &s,
+            pb.supports,
+            walkers,
+            splitmix64(seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+        );
+        for &w in &bad {
+            start[w] = redraw[w].clone();
+        }
+        bad = bad
+            .into_par_iter()
+            .filter(|&w| !finite(&start[w]))
+            .collect();
+    }
+    Ok(start)
 }
 
 /// An accepted proposal: position, ln L, ln prior.
@@ -415,10 +577,17 @@ pub fn run_ensemble<T: Target + ?Sized>(
     let mut ll: Vec<f64> = init.iter().map(|e| e.0).collect();
     let mut lp: Vec<f64> = init.iter().map(|e| e.1).collect();
     let mut accepted = vec![0usize; nw];
-    let cap = opts.max_steps.min(1 << 20);
-    let mut chain = Vec::with_capacity(cap * nw * d);
-    let mut chain_ll = Vec::with_capacity(cap * nw);
-    let mut chain_lp = Vec::with_capacity(cap * nw);
+    // the chain grows by amortised doubling through try_reserve: a machine short of memory
+    // gets an error, never the allocator's abort (issue 29.2; the spec's check bounds the
+    // plan by STORAGE_LIMIT_BYTES up front)
+    let oom = |step: usize| EnsembleError::OutOfMemory {
+        walkers: nw,
+        dim: d,
+        step,
+    };
+    let mut chain: Vec<f64> = Vec::new();
+    let mut chain_ll: Vec<f64> = Vec::new();
+    let mut chain_lp: Vec<f64> = Vec::new();
     let half = nw / 2;
     let (a, seed) = (opts.a, opts.seed);
     let mut n = 0usize;
@@ -467,6 +636,9 @@ pub fn run_ensemble<T: Target + ?Sized>(
                 }
             }
         }
+        chain.try_reserve(nw * d).map_err(|_| oom(n))?;
+        chain_ll.try_reserve(nw).map_err(|_| oom(n))?;
+        chain_lp.try_reserve(nw).map_err(|_| oom(n))?;
         chain.extend_from_slice(&pos);
         chain_ll.extend_from_slice(&ll);
         chain_lp.extend_from_slice(&lp);
@@ -545,5 +717,85 @@ mod stream_tests {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A unit normal in each coordinate, flat prior on [-1e6, 1e6].
+    struct Normal(usize);
+    impl Target for Normal {
+        fn dim(&self) -> usize {
+            self.0
+        }
+        fn ln_likelihood(&self, x: &[f64]) -> f64 {
+            -0.5 * x.iter().map(|v| (v - 1.0) * (v - 1.0)).sum::<f64>()
+        }
+        fn ln_prior(&self, x: &[f64]) -> f64 {
+            if x.iter().all(|v| v.abs() <= 1e6) {
+                0.0
+            } else {
+                f64::NEG_INFINITY
+            }
+        }
+        fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+            u.iter().map(|u| -1e6 + 2e6 * u).collect()
+        }
+    }
+
+    fn run(walkers: usize, errors: &[Option<f64>]) -> Result<Run<EnsembleSummary>, String> {
+        let t = Normal(2);
+        let names = ["a".to_string(), "b".to_string()];
+        let pb = Problem {
+            drag: &t,
+            vacuum: &t,
+            names: &names,
+            center: &[1.0, 1.0],
+            errors,
+            supports: &[[-1e6, 1e6]; 2],
+        };
+        let sm = Settings {
+            walkers,
+            max_steps: 200,
+            tau_multiple: 50.0,
+            ball: 0.1,
+            live: 50,
+            seed: 3,
+        };
+        Ensemble::run(&pb, &sm, &|_| {}, None)
+    }
+
+    /// Issue 29.4 and 29.13: a start ball under 1000 float steps of its centre (every walker
+    /// on one point: zero-width intervals) is refused naming the parameter; an odd walker
+    /// count is rounded up with a warning that says so, not silently.
+    #[test]
+    fn a_collapsed_ball_is_refused_and_rounding_is_reported() {
+        let e = run(8, &[Some(1.0), Some(1e-16)])
+            .err()
+            .expect("collapsed ball");
+        assert!(e.contains("for b") && e.contains("sampler.ball"), "{e}");
+        let r = run(5, &[Some(1.0), Some(1.0)]).unwrap();
+        assert_eq!(r.diagnostics.walkers, 6);
+        assert!(
+            r.warnings
+                .iter()
+                .any(|w| w.contains("sampler.walkers = 5 rounded up to 6")),
+            "{:?}",
+            r.warnings
+        );
+        // a spread posterior: the interval is not a point
+        let xs: Vec<f64> = r.posterior.samples.iter().map(|s| s[1]).collect();
+        let (lo, hi) = xs
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!(hi - lo > 0.5, "{lo} .. {hi}");
+        let r = run(6, &[Some(1.0), Some(1.0)]).unwrap();
+        assert!(
+            r.warnings.iter().all(|w| !w.contains("rounded")),
+            "{:?}",
+            r.warnings
+        );
     }
 }
