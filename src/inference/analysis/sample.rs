@@ -279,6 +279,49 @@ fn evidence_warnings(
     warnings
 }
 
+/// `full` (internal form) with the prior-fixed values in place, from parameter `from` on.
+fn with_fixed(mut full: [f64; 5], fixed: &[Option<f64>], from: usize) -> [f64; 5] {
+    for (k, v) in fixed.iter().enumerate().skip(from) {
+        if let Some(v) = v {
+            full[k] = Param::ALL[k].internal(*v);
+        }
+    }
+    full
+}
+
+/// The warnings on the fits that start the sampler: an unconverged joint fit, and each fit
+/// stopped at a prior's edge (also returned as data for the report).
+fn start_warnings(
+    plan: &FitPlan,
+    fit: &NoisyOutcome,
+    priors: &[Option<Prior>; 5],
+) -> (Vec<String>, Vec<PriorEdge>) {
+    let mut warnings = Vec::new();
+    if !fit.converged {
+        warnings.push(format!(
+            "the joint fit that starts the sampler did not converge (fit.lm_iters = {}, verdict {}): the walkers start away from the optimum and Laplace's evidence is at a point that is not the peak; raise fit.lm_iters",
+            plan.spec.fit.lm_iters, fit.verdict
+        ));
+    }
+    let mut edges = prior_edges("joint", &fit.best, &priors);
+    edges.extend(prior_edges("vacuum-only", &fit.vacuum, &priors));
+    for e in &edges {
+        warnings.push(format!(
+            "the {} fit, run inside the priors, stops at the edge {:e} of the prior of {} ({:e}): the data's optimum (from fit.starts) lies outside the prior; {}",
+            e.fit,
+            e.edge,
+            e.param,
+            e.value,
+            if e.fit == "joint" {
+                "the posterior piles up against that edge (widen the prior if the edge is not physical)"
+            } else {
+                "the vacuum-only model's Laplace evidence is for a peak cut by the prior (rough)"
+            }
+        ));
+    }
+    (warnings, edges)
+}
+
 /// Sample the plan's posterior (and, for nested sampling, both models' evidence).
 pub fn sample(
     plan: &FitPlan,
@@ -309,20 +352,10 @@ pub fn sample(
     let fit_wall_s = t0.elapsed().as_secs_f64();
     let j = noisy::joint_model(plan, prep, lp, &data)?;
     // the sampler's model: the fit's optimum as base, prior-fixed values in place
-    let mut base = fit.best.full;
-    for (k, v) in fixed_by_prior.iter().enumerate() {
-        if let Some(v) = v {
-            base[k] = Param::ALL[k].internal(*v);
-        }
-    }
+    let base = with_fixed(fit.best.full, &fixed_by_prior, 0);
     let drag = JointTarget::new(&j.with(true, j.free.clone(), base), &priors);
     let vac_free: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
-    let mut vbase = fit.vacuum.full;
-    for (k, v) in fixed_by_prior.iter().enumerate().skip(2) {
-        if let Some(v) = v {
-            vbase[k] = Param::ALL[k].internal(*v);
-        }
-    }
+    let vbase = with_fixed(fit.vacuum.full, &fixed_by_prior, 2);
     let vacuum = JointTarget::new(&j.with(false, vac_free, vbase), &priors);
     let lap = laplace(&drag, &fit.best);
     let vlap = laplace(&vacuum, &fit.vacuum);
@@ -409,29 +442,7 @@ pub fn sample(
         .filter(|(n, _)| *n == "kappa" || *n == "p")
         .map(|(n, p)| (n.clone(), *p))
         .collect();
-    let mut warnings = Vec::new();
-    if !fit.converged {
-        warnings.push(format!(
-            "the joint fit that starts the sampler did not converge (fit.lm_iters = {}, verdict {}): the walkers start away from the optimum and Laplace's evidence is at a point that is not the peak; raise fit.lm_iters",
-            plan.spec.fit.lm_iters, fit.verdict
-        ));
-    }
-    let mut edges = prior_edges("joint", &fit.best, &priors);
-    edges.extend(prior_edges("vacuum-only", &fit.vacuum, &priors));
-    for e in &edges {
-        warnings.push(format!(
-            "the {} fit, run inside the priors, stops at the edge {:e} of the prior of {} ({:e}): the data's optimum (from fit.starts) lies outside the prior; {}",
-            e.fit,
-            e.edge,
-            e.param,
-            e.value,
-            if e.fit == "joint" {
-                "the posterior piles up against that edge (widen the prior if the edge is not physical)"
-            } else {
-                "the vacuum-only model's Laplace evidence is for a peak cut by the prior (rough)"
-            }
-        ));
-    }
+    let (mut warnings, edges) = start_warnings(plan, &fit, &priors);
     warnings.extend(run.warnings);
     warnings.extend(evidence_warnings(
         kind,

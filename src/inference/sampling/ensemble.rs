@@ -516,17 +516,9 @@ fn estimate_tau(chain: &[f64], n: usize, walkers: usize, dim: usize) -> (usize, 
     (burn, taus_from(burn))
 }
 
-/// Run the stretch-move sampler on `target` from `start` (one position per walker; the caller
-/// places them, e.g. with [`gaussian_ball`] around an optimum). `progress`, if given, is called
-/// every `check_every` steps and at the end with `(step, max_steps, max tau estimate)` (NaN
-/// before the first estimate).
-pub fn run_ensemble<T: Target + ?Sized>(
-    target: &T,
-    start: &[Vec<f64>],
-    opts: &EnsembleOptions,
-    progress: Option<&dyn Fn(usize, usize, f64)>,
-) -> Result<EnsembleResult, EnsembleError> {
-    let d = target.dim();
+/// The run's options and starts checked: an even walker count of at least 4 and 2 d, one
+/// start of dimension d per walker, a > 1, check_every > 0, min_tau_multiple > 0.
+fn check_run(d: usize, start: &[Vec<f64>], opts: &EnsembleOptions) -> Result<(), EnsembleError> {
     let nw = opts.walkers;
     if !nw.is_multiple_of(2) || nw < 4 || nw < 2 * d {
         return Err(EnsembleError::WalkerCount {
@@ -560,6 +552,65 @@ pub fn run_ensemble<T: Target + ?Sized>(
             });
         }
     }
+    Ok(())
+}
+
+/// The walkers' state as one half of the ensemble sees it while the other half moves.
+struct Walkers<'w> {
+    pos: &'w [f64],
+    ll: &'w [f64],
+    lp: &'w [f64],
+    d: usize,
+}
+
+impl Walkers<'_> {
+    /// Goodman & Weare's stretch move of walker `j` about a partner drawn from the other
+    /// half (`other_start..other_start + half`), from its own stream `stream`: `z` from
+    /// `g(z) ~ 1 / sqrt(z)` on `[1/a, a]`, accepted with probability
+    /// `min(1, z^(d-1) p(y) / p(x_j))`. Returns the accepted move and whether the model was
+    /// evaluated.
+    fn stretch<T: Target + ?Sized>(
+        &self,
+        target: &T,
+        j: usize,
+        other_start: usize,
+        half: usize,
+        a: f64,
+        stream: u64,
+    ) -> (Option<Accepted>, bool) {
+        let d = self.d;
+        let mut rng = ChaCha8Rng::seed_from_u64(stream);
+        let k = other_start + rng.random_range(0..half);
+        let u: f64 = rng.random();
+        let z = ((a - 1.0) * u + 1.0).powi(2) / a;
+        let xj = &self.pos[j * d..(j + 1) * d];
+        let xk = &self.pos[k * d..(k + 1) * d];
+        let y: Vec<f64> = xj
+            .iter()
+            .zip(xk)
+            .map(|(xj, xk)| xk + z * (xj - xk))
+            .collect();
+        let (ly, py, evaluated) = ln_posterior(target, &y);
+        let ln_q = (d as f64 - 1.0) * z.ln() + (ly + py) - (self.ll[j] + self.lp[j]);
+        let r: f64 = rng.random();
+        let accept = (ly + py).is_finite() && r.ln() < ln_q;
+        (accept.then_some((y, ly, py)), evaluated)
+    }
+}
+
+/// Run the stretch-move sampler on `target` from `start` (one position per walker; the caller
+/// places them, e.g. with [`gaussian_ball`] around an optimum). `progress`, if given, is called
+/// every `check_every` steps and at the end with `(step, max_steps, max tau estimate)` (NaN
+/// before the first estimate).
+pub fn run_ensemble<T: Target + ?Sized>(
+    target: &T,
+    start: &[Vec<f64>],
+    opts: &EnsembleOptions,
+    progress: Option<&dyn Fn(usize, usize, f64)>,
+) -> Result<EnsembleResult, EnsembleError> {
+    let d = target.dim();
+    let nw = opts.walkers;
+    check_run(d, start, opts)?;
     let init: Vec<(f64, f64, bool)> = start.par_iter().map(|x| ln_posterior(target, x)).collect();
     let mut evaluations = init.iter().filter(|e| e.2).count();
     for (w, &(ll, lp, _)) in init.iter().enumerate() {
@@ -608,22 +659,20 @@ pub fn run_ensemble<T: Target + ?Sized>(
                 .clone()
                 .into_par_iter()
                 .map(|j| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(seed, n as u64, j as u64));
-                    let k = other_start + rng.random_range(0..half);
-                    let u: f64 = rng.random();
-                    let z = ((a - 1.0) * u + 1.0).powi(2) / a;
-                    let xj = &pos_ref[j * d..(j + 1) * d];
-                    let xk = &pos_ref[k * d..(k + 1) * d];
-                    let y: Vec<f64> = xj
-                        .iter()
-                        .zip(xk)
-                        .map(|(xj, xk)| xk + z * (xj - xk))
-                        .collect();
-                    let (ly, py, evaluated) = ln_posterior(target, &y);
-                    let ln_q = (d as f64 - 1.0) * z.ln() + (ly + py) - (ll_ref[j] + lp_ref[j]);
-                    let r: f64 = rng.random();
-                    let accept = (ly + py).is_finite() && r.ln() < ln_q;
-                    (accept.then_some((y, ly, py)), evaluated)
+                    let walkers = Walkers {
+                        pos: pos_ref,
+                        ll: ll_ref,
+                        lp: lp_ref,
+                        d,
+                    };
+                    walkers.stretch(
+                        target,
+                        j,
+                        other_start,
+                        half,
+                        a,
+                        stream_seed(seed, n as u64, j as u64),
+                    )
                 })
                 .collect();
             for (j, (m, evaluated)) in mine.zip(moves) {
