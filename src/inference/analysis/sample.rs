@@ -322,6 +322,37 @@ fn start_warnings(
     (warnings, edges)
 }
 
+/// Where the walkers start: the joint fit's optimum (natural units), inside each prior's
+/// support, or an error naming the parameter whose optimum lies outside its prior.
+fn start_center(
+    plan: &FitPlan,
+    drag: &JointTarget<'_>,
+    names: &[String],
+    fit: &NoisyOutcome,
+) -> Result<Vec<f64>> {
+    // the fit ran inside the support (within_priors); a clamp takes out the last float step
+    // of ln/exp round trips
+    let center: Vec<f64> = drag
+        .natural(&drag.joint.start())
+        .iter()
+        .zip(&drag.priors)
+        .map(|(c, pr)| {
+            let [lo, hi] = pr.support();
+            c.clamp(lo, hi)
+        })
+        .collect();
+    for ((n, c), pr) in names.iter().zip(&center).zip(&drag.priors) {
+        if !pr.ln_pdf(*c).is_finite() {
+            return Err(Error::msg(format!(
+                "{}: the joint fit's optimum {n} = {c:.6e} lies outside its prior {pr:?} (fit verdict: {}): widen the prior, or the data do not constrain {n}",
+                plan.name(),
+                fit.verdict
+            )));
+        }
+    }
+    Ok(center)
+}
+
 /// Sample the plan's posterior (and, for nested sampling, both models' evidence).
 pub fn sample(
     plan: &FitPlan,
@@ -361,26 +392,7 @@ pub fn sample(
     let vlap = laplace(&vacuum, &fit.vacuum);
     let names = drag.names();
     let errs = fisher_errors(&fit.best);
-    // the fit ran inside the support (within_priors); a clamp takes out the last float step
-    // of ln/exp round trips
-    let center: Vec<f64> = drag
-        .natural(&drag.joint.start())
-        .iter()
-        .zip(&drag.priors)
-        .map(|(c, pr)| {
-            let [lo, hi] = pr.support();
-            c.clamp(lo, hi)
-        })
-        .collect();
-    for ((n, c), pr) in names.iter().zip(&center).zip(&drag.priors) {
-        if !pr.ln_pdf(*c).is_finite() {
-            return Err(Error::msg(format!(
-                "{}: the joint fit's optimum {n} = {c:.6e} lies outside its prior {pr:?} (fit verdict: {}): widen the prior, or the data do not constrain {n}",
-                plan.name(),
-                fit.verdict
-            )));
-        }
-    }
+    let center = start_center(plan, &drag, &names, &fit)?;
     let t1 = Instant::now();
     let errors: Vec<Option<f64>> = names
         .iter()
