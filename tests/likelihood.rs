@@ -335,7 +335,8 @@ fn likelihood_specs_are_checked() {
     let base = "name = \"t\"\n[data]\nsource = \"truth\"\nkappa = 3e-8\n";
     for (extra, field) in [
         ("[noise]\nsigma = -1.0\n", "noise.sigma"),
-        ("[noise]\nsigma = \"column\"\n", "noise.sigma"),
+        // sigma = "column" with source = "truth" parses: --data may replace the source
+        // (refused where the data are built: tests/messages.rs)
         ("[noise]\nsigma = \"loud\"\n", "noise.sigma"),
         (
             "[noise]\nsigma = 0.01\n[vacuum]\nfree = [\"eps\"]\neps_bounds = [1e-6, 1e-7]\n",

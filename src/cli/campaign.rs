@@ -524,7 +524,8 @@ fn merge(a: &MergeArgs) -> Result<()> {
             p.mean_error,
             p.mean_relative_error,
             p.pull_mean,
-            p.pull_std,
+            // undefined for one injection
+            p.pull_std.map_or("-".to_string(), |v| format!("{v:.3}")),
             p.coverage_68,
             p.coverage_90
         )?;

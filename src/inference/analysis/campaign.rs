@@ -213,9 +213,10 @@ pub struct ParamStats {
     pub mean_error: f64,
     pub mean_relative_error: f64,
     /// The standardised error `(estimate - truth) / sd` in the fit's coordinates: mean and
-    /// standard deviation (0 and 1 for a calibrated Gaussian posterior).
+    /// standard deviation (0 and 1 for a calibrated Gaussian posterior); the standard
+    /// deviation needs two injections (`None`, JSON null, with one: issue 29.13, it was 0).
     pub pull_mean: f64,
-    pub pull_std: f64,
+    pub pull_std: Option<f64>,
     /// The fraction of injections inside the central 68% and 90% credible intervals.
     pub coverage_68: f64,
     pub coverage_90: f64,
@@ -324,7 +325,7 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             mean_error: mean(&err),
             mean_relative_error: mean(&rel),
             pull_mean: mean(&pulls),
-            pull_std: std_dev(&pulls),
+            pull_std: (pulls.len() >= 2).then(|| std_dev(&pulls)),
             coverage_68: inside(0.6827),
             coverage_90: inside(0.9),
         });

@@ -62,6 +62,16 @@ pub fn forward_model(plan: &FitPlan, t_end: f64) -> Result<Forward> {
 /// Build the data (synthesised or read), the vacuum truth and the forward model; check that
 /// the data fit the plan's system.
 pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) -> Result<Prepared> {
+    let sigma_plan = plan.likelihood.map(|l| l.sigma);
+    if let (Some(SigmaPlan::Column), DataPlan::Truth(_), None) =
+        (sigma_plan, &plan.data, data_override)
+    {
+        // not at parse time: --data replaces the source (issue 29.13)
+        return Err(Error::msg(format!(
+            "{}: field `noise.sigma` = \"column\": the data are synthesised (source = \"truth\", no --data), and synthesised data have no sigma column; give a number, or pass --data FILE with a t,phase,sigma history",
+            plan.name()
+        )));
+    }
     let sys = plan.sys;
     let t_end = plan.t_end;
     let (rtol, dt) = (plan.spec.data.rtol, plan.spec.data.dt_isco * sys.t_isco);
@@ -133,19 +143,41 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
         _ => 0.0,
     };
     let wall_truth_s = t0.elapsed().as_secs_f64();
-    // the start checks hold where the vacuum is fixed; free vacuum parameters absorb them
-    if !plan.likelihood.is_some_and(|l| l.vacuum_free()) {
+    // the start checks hold where the vacuum is fixed; free vacuum parameters absorb them.
+    // They test a file against the spec's system (units); synthesised data are the system's
+    // by construction, and a strong injected drag that moves the first orbits is no unit
+    // error (issue 29.13: kappa 3e-4 at frac 0.04 was blamed on the units)
+    if !plan.likelihood.is_some_and(|l| l.vacuum_free()) && injection.is_none() {
         check_data(&sys, &data, &vacuum, 0.05 + 5.0 * noise_sigma)?;
     }
     let mut warnings = Vec::new();
+    // a file's sigma column that the spec's sigma overrides (issue 29.13: it was silent)
+    if let (Some(_), Some(sp)) = (&data.sigma, sigma_plan) {
+        let why = match sp {
+            SigmaPlan::Known(_) if injection.is_none() => Some("[noise] sigma is a number"),
+            SigmaPlan::Fitted => Some("sigma is fitted ([noise] sigma = \"fit\" or absent)"),
+            _ => None,
+        };
+        if let Some(why) = why {
+            warnings.push(format!(
+                "{}: its sigma column is ignored: {why}, which sets every sample's sigma; use [noise] sigma = \"column\" to weight by the file's",
+                data.source
+            ));
+        }
+    }
     let past = data
         .t
         .iter()
         .filter(|&&t| t > t_end * (1.0 + 1e-12))
         .count();
     if past > 0 {
+        // in the file's own time unit (issue 29.13: a physical file's span was in code units)
+        let span = match plan.physical {
+            Some(_) => format!("{:.6} s", t_end * t_unit),
+            None => format!("{t_end:.6}"),
+        };
         warnings.push(format!(
-            "{}: {past} of {} rows lie past the spec's span (t > {t_end:.6} = system.frac {} t_coal) and are not fitted; raise system.frac to use them",
+            "{}: {past} of {} rows lie past the spec's span (t > {span} = system.frac {} t_coal) and are not fitted; raise system.frac to use them",
             data.source,
             data.t.len(),
             plan.spec.system.frac

@@ -234,6 +234,16 @@ fn param_summaries(
         .collect()
 }
 
+/// `ln Z(drag) - ln Z(vacuum)` by Laplace: undefined (`None`, JSON null) unless both
+/// evidences exist and the difference is finite, so that stdout and the JSON agree (issue
+/// 29.13: stdout printed `inf` where the JSON had null).
+fn laplace_bayes_factor(lap: Option<&Laplace>, vlap: Option<&Laplace>) -> Option<f64> {
+    match (lap, vlap) {
+        (Some(a), Some(b)) if (a.ln_z - b.ln_z).is_finite() => Some(a.ln_z - b.ln_z),
+        _ => None,
+    }
+}
+
 /// A sampler's evidences against Laplace's, where both exist.
 fn evidence_warnings(
     kind: SamplerKind,
@@ -384,11 +394,7 @@ pub fn sample(
         .map(|n| injection.get(n.as_str()).copied())
         .collect();
     let params = param_summaries(&names, &posterior, &errs, &truths, &drag.priors);
-    // undefined (None, JSON null) unless both evidences are finite: stdout and the JSON agree
-    let ln_bf_laplace = match (&lap, &vlap) {
-        (Some(a), Some(b)) if (a.ln_z - b.ln_z).is_finite() => Some(a.ln_z - b.ln_z),
-        _ => None,
-    };
+    let ln_bf_laplace = laplace_bayes_factor(lap.as_ref(), vlap.as_ref());
     let ln_evidence = match (&run.evidence, &lap) {
         (Some(e), _) => Some((e.ln_z, Some(e.ln_z_err))),
         (None, Some(l)) => Some((l.ln_z, None)),
@@ -472,4 +478,57 @@ pub fn sample(
         ln_bayes_factor,
         fit,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lap(ln_l_max: f64, ln_prior_at_max: f64) -> Laplace {
+        Laplace {
+            ln_z: ln_l_max + ln_prior_at_max,
+            ln_l_max,
+            ln_prior_at_max,
+            ln_det: 0.0,
+        }
+    }
+
+    /// Issue 29.13: where Laplace's vacuum evidence is -inf because the fit's optimum lies
+    /// outside the prior, the warning says so and does not blame the sampler's walk; the
+    /// Laplace Bayes factor is then undefined (None), not inf. A finite Laplace far from the
+    /// sampler's value still blames the sampler.
+    #[test]
+    fn an_infinite_laplace_evidence_is_not_blamed_on_the_sampler() {
+        let ev = Evidence {
+            ln_z: 10.0,
+            ln_z_err: 0.5,
+            vacuum_ln_z: -20.0,
+            vacuum_ln_z_err: 0.5,
+        };
+        let (a, outside, fails) = (
+            lap(11.0, -1.0),
+            lap(-15.0, f64::NEG_INFINITY),
+            lap(f64::NEG_INFINITY, -1.0),
+        );
+        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&outside));
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].contains("vacuum only") && w[0].contains("outside the prior"),
+            "{w:?}"
+        );
+        assert!(!w[0].contains("missed"), "{w:?}");
+        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&fails));
+        assert!(w[0].contains("the model fails"), "{w:?}");
+        assert_eq!(laplace_bayes_factor(Some(&a), Some(&outside)), None);
+        assert_eq!(
+            laplace_bayes_factor(Some(&a), Some(&lap(-19.0, -1.0))),
+            Some(30.0)
+        );
+        let far = lap(-50.0, -1.0);
+        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&far));
+        assert!(
+            w.len() == 1 && w[0].contains("missed the likelihood's peak"),
+            "{w:?}"
+        );
+    }
 }

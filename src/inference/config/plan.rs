@@ -206,6 +206,22 @@ impl FitPlan {
             }
             out[k] = if pr.fixed().is_some() { None } else { Some(pr) };
         }
+        if out.iter().all(Option::is_none) {
+            // issue 29.13: this used to run a sampler of no parameters and fail at the corner
+            // plot, naming the staging directory
+            let fixed: Vec<&str> = given
+                .in_order()
+                .iter()
+                .zip(PriorSpec::NAMES)
+                .filter(|(p, _)| p.is_some_and(|p| p.fixed().is_some()))
+                .map(|(_, n)| n)
+                .collect();
+            return Err(Error::msg(format!(
+                "{}: field `prior`: nothing to sample: {} fixed by their priors and no other parameter free; give one a prior that is not fixed, or use `sinfonia fit`",
+                self.name(),
+                fixed.join(", ")
+            )));
+        }
         Ok(out)
     }
 

@@ -868,14 +868,9 @@ impl FitSpec {
         let per = phase.per_orbital();
         let sigma = match self.noise.as_ref().map(|n| n.sigma) {
             None | Some(SigmaSpec::Fit) => SigmaPlan::Fitted,
-            Some(SigmaSpec::Column) => {
-                if self.data.source == DataSource::Truth {
-                    return Err(Error::msg(
-                        "field `noise.sigma` = \"column\": synthesised data (source = \"truth\") have no sigma column; give a number",
-                    ));
-                }
-                SigmaPlan::Column
-            }
+            // with source = "truth" the column must come from `--data`, which the spec does
+            // not know: checked where the data are built (analysis::prepare; issue 29.13)
+            Some(SigmaSpec::Column) => SigmaPlan::Column,
             Some(SigmaSpec::Value(v)) => {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(Error::msg(format!(
