@@ -240,3 +240,54 @@ fn a_one_injection_merge_has_no_pull_std() {
         assert_eq!(cols[6] == "-", !defined, "{n}: {row}");
     }
 }
+
+/// A spec stored as the campaign's manifest path (`DIR/campaign.json` with `--out DIR`) was
+/// read as a broken manifest, with the advice to delete it: the spec. Now both `campaign`
+/// and `campaign sbatch` refuse it naming the spec and the manifest, and the spec's bytes
+/// are untouched; the same spec elsewhere runs.
+#[test]
+fn a_spec_at_the_manifests_path_is_not_advised_deleted() {
+    let t = Tmp::new("msg-manifest-spec");
+    let dir = t.p("c");
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = dir.join("campaign.json");
+    let bytes = std::fs::read(fixture("campaign-short.toml")).unwrap();
+    std::fs::write(&spec, &bytes).unwrap();
+    for args in [
+        vec!["campaign", s(&spec), "--injections", "1", "--out", s(&dir)],
+        vec![
+            "campaign",
+            "sbatch",
+            s(&spec),
+            "--shards",
+            "1",
+            "--injections",
+            "1",
+            "--out",
+            s(&dir),
+        ],
+    ] {
+        let o = run(&args);
+        assert_eq!(o.code, Some(1), "{args:?}: {}", o.stderr);
+        assert!(
+            o.stderr
+                .contains("is where this campaign keeps its manifest")
+                && !o.stderr.contains("delete it"),
+            "{}",
+            o.stderr
+        );
+        assert_eq!(std::fs::read(&spec).unwrap(), bytes, "the spec was changed");
+        assert!(!dir.join("injections").exists() && !dir.join("slurm").exists());
+    }
+    let elsewhere = t.p("other");
+    let o = run(&[
+        "campaign",
+        s(&spec),
+        "--injections",
+        "1",
+        "--out",
+        s(&elsewhere),
+    ]);
+    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    assert!(elsewhere.join("campaign.json").exists());
+}

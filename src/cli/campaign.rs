@@ -227,7 +227,7 @@ fn run_shard(a: &RunArgs) -> Result<()> {
         eprintln!("sinfonia: warning: {w}");
     }
     let dir = &a.out;
-    claim_directory(dir, &manifest)?;
+    claim_directory(dir, &manifest, spec)?;
     std::fs::create_dir_all(dir.join("injections")).map_err(|e| {
         Error::msg(format!(
             "cannot create campaign directory {}: {e}",
@@ -325,7 +325,17 @@ fn progress(args: std::fmt::Arguments<'_>) {
 /// be this campaign's manifest; where it does not, it is created exclusively (of two
 /// campaigns started into one fresh directory at once, exactly one claims it and the other
 /// is refused).
-fn claim_directory(dir: &Path, manifest: &Manifest) -> Result<()> {
+fn claim_directory(dir: &Path, manifest: &Manifest, spec: &Path) -> Result<()> {
+    // a spec stored as the manifest's path would be read as a broken manifest (and the
+    // advice to delete it would delete the spec): refused, naming both (issue 29.13)
+    let mpath = manifest_path(dir);
+    crate::output::refuse_overwrite_inputs(&[&mpath], &[spec]).map_err(|_| {
+        Error::msg(format!(
+            "the fit spec {} is where this campaign keeps its manifest ({}): move the spec out of the campaign directory, or choose another --out",
+            spec.display(),
+            mpath.display()
+        ))
+    })?;
     check_output_dir(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| {
         Error::msg(format!(
@@ -672,7 +682,7 @@ fn sbatch(a: &SbatchArgs) -> Result<()> {
             .map_err(|e| Error::msg(format!("cannot find this binary: {e}")))?,
     };
     // the directory must be free or this campaign's: its tasks would all refuse another's
-    claim_directory(&a.out, &m)?;
+    claim_directory(&a.out, &m, &a.spec)?;
     std::fs::create_dir_all(a.out.join("slurm"))
         .map_err(|e| Error::msg(format!("cannot create {}: {e}", a.out.display())))?;
     let dir = absolute(&a.out)?;
