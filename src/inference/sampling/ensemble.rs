@@ -407,9 +407,9 @@ pub fn gaussian_ball(center: &[f64], scales: &[f64], walkers: usize, seed: u64) 
 
 /// [`gaussian_ball`] with each coordinate inside its support `[lo, hi]` (the prior's: a
 /// walker must start where the prior is not 0; issue 29.15): a draw outside is redrawn from
-/// the same stream (up to 64 times; draws inside are those of [`gaussian_ball`]), then taken
-/// from the normal truncated to the support by its quantile. A centre outside the support is
-/// first moved onto it.
+/// the same stream (up to 64 times), then taken from the normal truncated to the support by
+/// its quantile; where every draw falls inside, the walkers are exactly [`gaussian_ball`]'s.
+/// A centre outside the support is first moved onto it.
 pub fn gaussian_ball_within(
     center: &[f64],
     scales: &[f64],
@@ -773,6 +773,28 @@ mod tests {
             r.warnings.iter().all(|w| !w.contains("rounded")),
             "{:?}",
             r.warnings
+        );
+    }
+
+    /// Issue 29.15: a ball about a centre on its support's edge starts every walker inside
+    /// the support, and one that fits inside is exactly the plain ball.
+    #[test]
+    fn the_ball_stays_inside_the_support() {
+        let (c, sc) = ([1e-9, 0.0], [1e-6, 10.0]);
+        let sup = [[1e-9, 1e-5], [-2.0, 6.0]];
+        let w = gaussian_ball_within(&c, &sc, &sup, 400, 7);
+        for x in &w {
+            for (v, [lo, hi]) in x.iter().zip(sup) {
+                assert!(*v >= lo && *v <= hi, "{x:?}");
+            }
+        }
+        // both sides of p's centre are reached, kappa spreads off its edge
+        assert!(w.iter().any(|x| x[1] < -1.0) && w.iter().any(|x| x[1] > 5.0));
+        assert!(w.iter().filter(|x| x[0] > 1e-7).count() > 100);
+        let wide = [[-1e3, 1e3], [-1e3, 1e3]];
+        assert_eq!(
+            gaussian_ball_within(&[0.5, 0.5], &[0.1, 0.1], &wide, 20, 3),
+            gaussian_ball(&[0.5, 0.5], &[0.1, 0.1], 20, 3)
         );
     }
 }
