@@ -4,6 +4,7 @@
 //! same kappa, and the spec's new checks.
 
 use sinfonia::inference::analysis::instrument::fit_and_audit;
+use sinfonia::inference::analysis::noisy;
 use sinfonia::inference::analysis::prepare::prepare;
 use sinfonia::inference::analysis::verdict::{decide_noise, NoiseVerdictInputs};
 use sinfonia::inference::config::plan::FitPlan;
@@ -229,9 +230,19 @@ fn a_misstated_clock_and_phase_origin_are_recovered() {
 /// injection within 3 Fisher sigma, chi^2/dof within 5 sqrt(2/dof) of 1, the drag detected
 /// far above 5 sigma, and the surviving dephasing near SPEC 6's noiseless 3.8e-2 rad (noise
 /// adds sigma^2 / RMS ~ 3e-3 rad in quadrature; bound 10%).
+///
+/// The errors and correlations are checked against chi^2 itself: half its Hessian at the
+/// reported optimum by central second differences of `Joint::chi2` (samples and prior pulls;
+/// no Jacobian, no AD; 102 evaluations), inverted and carried to natural units here. The two
+/// differ by the residuals' curvature term `sum r r''` (zero mean; measured: errors agree
+/// to 4e-4). Bounds: errors to 1%, correlations to 0.01 absolute. An error off by
+/// sqrt 2, a dof or Jacobian factor, a prior pull counted twice or a wrong unit transform
+/// fails them.
 #[test]
 fn the_noisy_injection_is_recovered_with_honest_errors() {
-    let r = fit("paper-drag-noise.toml");
+    let plan = FitPlan::read(&fits().join("paper-drag-noise.toml")).unwrap();
+    let prep = prepare(&plan, &fits(), None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
     let l = r.likelihood.as_ref().unwrap();
     assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
     for (name, inj) in [("kappa", 3e-8), ("p", 1.0)] {
@@ -243,12 +254,118 @@ fn the_noisy_injection_is_recovered_with_honest_errors() {
     assert!((l.vacuum_only_rms_rad / 3.8e-2 - 1.0).abs() < 0.1);
     assert!((l.raw_dephasing_rad - 9.32).abs() < 0.05);
     assert_eq!(l.param_names, ["kappa", "p", "phi0", "time_scale", "eps"]);
-    // the correlation matrix: symmetric, unit diagonal, entries in [-1, 1]
-    let c = &l.correlation;
+    // the independent Fisher matrix: half the central-difference Hessian of chi^2
+    let lp = plan.likelihood.as_ref().unwrap();
+    let data = noisy::samples(&prep.data, lp, plan.t_end).unwrap();
+    let j = noisy::joint_model(&plan, &prep, lp, &data).unwrap();
+    let names = ["kappa", "p", "phi0", "time_scale", "eps"];
+    let logs = [true, false, false, true, true];
+    let x0: Vec<f64> = (0..5)
+        .map(|a| {
+            let v = l.params[names[a]];
+            if logs[a] {
+                v.ln()
+            } else {
+                v
+            }
+        })
+        .collect();
+    // The Hessian is taken in the basis of the Fisher matrix's eigenvectors, each scaled
+    // to one standard deviation along it: the axes themselves are useless here, the
+    // correlation matrix's smallest eigenvalue being ~3e-6, so axis-aligned differences
+    // need chi^2 to ~1e-8 relative and the forward model's own rounding and the steps'
+    // quartic error both exceed that (measured: errors 25-50% off, drifting with the step).
+    // The basis only picks where to difference; the curvature is chi^2's. In it the
+    // reported Fisher matrix is the identity, and chi^2 changes by ~SC^2 per step.
+    let n = j.n();
+    let c0 = j.chi2(&x0, n).unwrap();
+    let (_, jac) = j.jacobian(&x0, n).unwrap();
+    let mut f_ad = nalgebra::DMatrix::<f64>::zeros(5, 5);
+    for row in &jac {
+        for a in 0..5 {
+            for b in 0..5 {
+                f_ad[(a, b)] += row[a] * row[b];
+            }
+        }
+    }
+    let eig = f_ad.symmetric_eigen();
+    // column k: the internal displacement of one standard deviation along eigenvector k
+    let basis = nalgebra::DMatrix::<f64>::from_fn(5, 5, |a, k| {
+        eig.eigenvectors[(a, k)] / eig.eigenvalues[k].sqrt()
+    });
+    let chi2 = |sc: f64, d: &[(usize, f64)]| {
+        let mut x = x0.clone();
+        for &(k, s) in d {
+            for a in 0..5 {
+                x[a] += s * sc * basis[(a, k)];
+            }
+        }
+        j.chi2(&x, n).unwrap()
+    };
+    let hessian = |sc: f64| {
+        let mut m = nalgebra::DMatrix::<f64>::zeros(5, 5);
+        for a in 0..5 {
+            m[(a, a)] =
+                0.5 * (chi2(sc, &[(a, 1.0)]) - 2.0 * c0 + chi2(sc, &[(a, -1.0)])) / (sc * sc);
+            for b in 0..a {
+                let d2 = chi2(sc, &[(a, 1.0), (b, 1.0)])
+                    - chi2(sc, &[(a, 1.0), (b, -1.0)])
+                    - chi2(sc, &[(a, -1.0), (b, 1.0)])
+                    + chi2(sc, &[(a, -1.0), (b, -1.0)]);
+                m[(a, b)] = 0.5 * d2 / (4.0 * sc * sc);
+                m[(b, a)] = m[(a, b)];
+            }
+        }
+        m
+    };
+    // Along the weakest direction chi^2 is far from quadratic over one standard deviation
+    // (measured: M_ww = 1 + 2.75 SC^2, a quartic term: the valley is curved, a straight step
+    // leaves it), so the second differences at SC = 1/4 and 1/2 are extrapolated to zero
+    // step (Richardson: (4 M(h/2) - M(h)) / 3 removes the h^2 term). The reported Fisher
+    // matrix must be chi^2's Hessian at the optimum: M(0) = I, to the observed-minus-expected
+    // information term (measured 0.004 on the weakest direction, 2e-5 elsewhere; bound 0.02).
+    let (m_q, m_h) = (hessian(0.25), hessian(0.5));
+    let m0 = (4.0 * &m_q - &m_h) / 3.0;
     for a in 0..5 {
-        assert!((c[a][a] - 1.0).abs() < 1e-12);
         for b in 0..5 {
-            assert!((c[a][b] - c[b][a]).abs() < 1e-12 && c[a][b].abs() <= 1.0 + 1e-12);
+            let want = if a == b { 1.0 } else { 0.0 };
+            assert!(
+                (m0[(a, b)] - want).abs() < 0.02,
+                "chi^2's Hessian in the reported Fisher basis, entry ({a}, {b}): {} (step 1/4: {}, 1/2: {})",
+                m0[(a, b)],
+                m_q[(a, b)],
+                m_h[(a, b)]
+            );
+        }
+    }
+    let binv = basis.clone().try_inverse().unwrap();
+    let fisher = binv.transpose() * m0 * &binv;
+    let cov = fisher
+        .cholesky()
+        .expect("chi^2's Hessian is positive definite")
+        .inverse();
+    for a in 0..5 {
+        let e_int = cov[(a, a)].sqrt();
+        let e_fd = if logs[a] {
+            e_int * l.params[names[a]]
+        } else {
+            e_int
+        };
+        let e = l.errors[names[a]];
+        assert!(
+            (e / e_fd - 1.0).abs() < 0.01,
+            "{}: reported error {e:e}, independent Fisher {e_fd:e}",
+            names[a]
+        );
+        for b in 0..5 {
+            let c_fd = cov[(a, b)] / (cov[(a, a)] * cov[(b, b)]).sqrt();
+            let c = l.correlation[a][b];
+            assert!(
+                (c - c_fd).abs() < 0.01,
+                "corr({}, {}): reported {c}, independent {c_fd}",
+                names[a],
+                names[b]
+            );
         }
     }
 }

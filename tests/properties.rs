@@ -209,6 +209,43 @@ fn ensemble_samples_the_gaussian_and_reports_its_own_rule() {
     }
 }
 
+/// The stop rule read often (check_every = 10, burn ~ 2 tau ~ 55 steps): the run stops at
+/// the first check where the kept chain, `n - burn`, reaches 50 max tau, so the rule holds
+/// at the end and the chain is at most one check interval longer than the rule needed.
+/// (With checks every 200 steps the stop can lie up to 199 steps past the first step the
+/// rule allows, which hides a rule that counts the burn-in as chain.) A rule that counts the
+/// burn-in stops where `n >= 50 tau` but `n - burn < 50 tau`. Measured: 1435 steps, burn
+/// 55, max tau 27.5 at check_every = 1 (seed 3).
+#[test]
+fn ensemble_stops_at_the_first_check_its_rule_allows() {
+    let t = g2();
+    let opts = EnsembleOptions {
+        walkers: 16,
+        max_steps: 5_000,
+        min_tau_multiple: 50.0,
+        check_every: 10,
+        seed: 3,
+        a: 2.0,
+    };
+    let start = gaussian_ball(&t.m, &[0.1, 0.1], opts.walkers, 9);
+    let r = run_ensemble(&t, &start, &opts, None).unwrap();
+    assert!(r.converged);
+    let kept = (r.n_steps - r.burn) as f64;
+    let tmax = r.tau.iter().copied().fold(0.0, f64::max);
+    assert!(
+        kept >= 50.0 * tmax,
+        "{kept} kept steps vs 50 tau = {}",
+        50.0 * tmax
+    );
+    // one check interval (10 steps), plus 50 times the tau estimate's drift over it
+    // (measured: kept - 50 tau = 16.2 steps)
+    assert!(
+        kept < 50.0 * tmax + 25.0,
+        "{kept} kept steps vs 50 tau = {}",
+        50.0 * tmax
+    );
+}
+
 // ---------------------------------------------------------------------------------------
 // nested sampling
 
