@@ -10,6 +10,7 @@ use sinfonia::inference::analysis::verdict::{decide_noise, NoiseVerdictInputs};
 use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::config::schema::AuditSpec;
 use sinfonia::inference::data::noise::fitted::Fitted;
+use sinfonia::inference::data::noise::white::White;
 use sinfonia::inference::data::noise::{NoiseModel, Whitening};
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
 use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
@@ -106,6 +107,70 @@ fn the_joint_jacobian_is_exact() {
             worst < 1e-5 * scale + 1e-13 / steps[k],
             "{}: AD vs FD differ by {worst:e} (column scale {scale:e})",
             Param::ALL[k].name()
+        );
+    }
+}
+
+/// The Fisher matrix holds the priors' rows: with Gaussian priors on the time scale and eps
+/// as wide as the data's own marginal errors (20 orbits, sigma 1e-2, the vacuum-only fit of
+/// phi0, s, eps), the fit's covariance is `(J^T J + diag(1 / w^2))^-1`, `J` the whitened
+/// sample rows (exact Jacobian at the optimum) and `w` the priors' widths set here, to 1e-9
+/// relative (the same sums in another order); without the prior rows the variances of s
+/// and eps would be about twice as large (asserted above 1.3: the priors matter here).
+#[test]
+fn the_fisher_matrix_holds_the_priors() {
+    let sys = System::paper();
+    let t_end = 125.0;
+    let mut data = truth_samples(&sys, 0.0, t_end, 1.0, 0.0);
+    data.noise = std::sync::Arc::new(White::known(1e-2, data.t.len()));
+    let fwd = forward(sys, t_end);
+    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln()];
+    let free = vec![Param::Phi0, Param::LnTimeScale, Param::LnEps];
+    let mut j = Joint::new(&fwd, &data, false, free, base, bounds(&sys)).unwrap();
+    let n = j.n();
+    let gram = |jac: &[Vec<f64>]| {
+        let mut f = nalgebra::DMatrix::<f64>::zeros(3, 3);
+        for row in &jac[..n] {
+            for a in 0..3 {
+                for b in 0..3 {
+                    f[(a, b)] += row[a] * row[b];
+                }
+            }
+        }
+        f
+    };
+    // the priors' widths: the data-only marginal errors at the start
+    let (_, jac0) = j.jacobian(&j.start(), n).unwrap();
+    let c0 = gram(&jac0).try_inverse().unwrap();
+    let (w_s, w_e) = (c0[(1, 1)].sqrt(), c0[(2, 2)].sqrt());
+    j.prior[Param::LnTimeScale.index()] = Some([0.0, w_s]);
+    j.prior[Param::LnEps.index()] = Some([sys.eps.ln(), w_e]);
+    let v = joint::fit_vacuum(&j, 40).unwrap();
+    assert!(v.run.converged, "{}", v.run.status);
+    let x: Vec<f64> = v.free.iter().map(|p| v.full[p.index()]).collect();
+    let (_, jac) = j.jacobian(&x, n).unwrap();
+    let f = gram(&jac);
+    let mut fp = f.clone();
+    fp[(1, 1)] += 1.0 / (w_s * w_s);
+    fp[(2, 2)] += 1.0 / (w_e * w_e);
+    let (cov_data, cov_prior) = (f.try_inverse().unwrap(), fp.try_inverse().unwrap());
+    let cov = v.cov.as_ref().unwrap();
+    for a in 0..3 {
+        for b in 0..3 {
+            let scale = (cov_prior[(a, a)] * cov_prior[(b, b)]).sqrt();
+            assert!(
+                (cov[(a, b)] - cov_prior[(a, b)]).abs() < 1e-9 * scale,
+                "cov ({a}, {b}): fit {:e}, (J^T J + priors)^-1 {:e}",
+                cov[(a, b)],
+                cov_prior[(a, b)]
+            );
+        }
+    }
+    for a in [1, 2] {
+        let r = cov_data[(a, a)] / cov_prior[(a, a)];
+        assert!(
+            r > 1.3,
+            "the prior on parameter {a} hardly matters (variance ratio {r})"
         );
     }
 }
