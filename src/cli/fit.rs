@@ -426,7 +426,37 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
         "    cost: {:.3} s per likelihood, {:.3} s per Jacobian; {} iterations (vacuum-only: {})\n",
         l.likelihood_eval_s, l.jacobian_eval_s, l.fit_iterations, l.vacuum_fit_iterations
     ));
+    s.push_str(&budget_lines(l));
     s
+}
+
+/// The model-error budget's lines of the summary (or why there is none).
+fn budget_lines(l: &LikelihoodReport) -> String {
+    let Some(b) = &l.model_budget else {
+        return l
+            .model_budget_missing
+            .as_ref()
+            .map(|w| format!("    {w}\n"))
+            .unwrap_or_default();
+    };
+    let shifts: Vec<String> = l
+        .param_names
+        .iter()
+        .filter_map(|n| b.bias_sigma.get(n).map(|v| format!("{n} {v:+.3}")))
+        .collect();
+    format!(
+        "    model-error budget (this arm against {}): chi^2 {:.4} after the fit ({:.4} raw), largest phase error {:.3e} rad; shifts in sigma: {}{}\n      the reference against rtol {:e}: chi^2 {:.1e}, largest shift {:.1e} sigma{}\n",
+        b.reference,
+        b.model_error_chi2_fitted,
+        b.model_error_chi2,
+        b.model_error_max_abs_rad,
+        shifts.join(", "),
+        if b.limited { "  (MODEL-LIMITED)" } else { "" },
+        b.reference_check_rtol,
+        b.reference_error_chi2,
+        b.reference_bias_sigma_max,
+        if b.reference_ok() { "" } else { "  (the reference itself is not converged: the budget is an estimate)" }
+    )
 }
 
 /// The likelihood fits' residuals in bins (the mean of each bin of samples, so that the

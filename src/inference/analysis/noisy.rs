@@ -13,6 +13,7 @@ use crate::inference::analysis::prepare::Prepared;
 use crate::inference::analysis::verdict::{decide_noise, p_outside_range, NoiseVerdictInputs};
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::data::history::PhaseHistory;
+use crate::inference::model::budget::{self, ModelBudget};
 use crate::inference::model::likelihood::{Joint, Param, Samples};
 use crate::inference::report::likelihood::{LikelihoodReport, PhysicalReport, ResidualSeries};
 use crate::inference::solve::joint::{self, JointFit};
@@ -212,6 +213,9 @@ pub fn fit_on(
             "the Fisher matrix is singular: some free parameter is not constrained by the data (no errors)".into(),
         );
     }
+    progress("the forward model's error budget (the exact model at the estimate)");
+    let (model_budget, model_budget_missing, verdict) =
+        model_budget(&j, &fitj, verdict, &mut reasons);
     // cost of one likelihood and one Jacobian at the optimum
     let jb = j.with(true, fitj.free.clone(), fitj.full);
     let xb = jb.start();
@@ -274,6 +278,8 @@ pub fn fit_on(
         jacobian_eval_s,
         phase: PhaseKind::Orbital.name(),
         physical,
+        model_budget,
+        model_budget_missing,
     };
     let evaluations = vac.evals + runs.iter().map(|r| r.1.evals).sum::<u64>();
     let jacobians = vac.jacobians + runs.iter().map(|r| r.1.jacobians).sum::<u64>();
@@ -360,5 +366,44 @@ fn physical_report(
         vacuum_only_rms_rad: vac.rms_rad * per,
         raw_dephasing_rad: raw_last * per,
         sigma_rad: sigma_rad * per,
+    }
+}
+
+/// The model-error budget of a drag fit (model::budget) and the verdict it leaves: an
+/// in-class or null verdict whose estimate the arm's own error shifts beyond the budget's
+/// limits becomes `model-limited` (the reason names the parameter and the shift); a budget
+/// whose reference is itself not converged is said so. No budget (no Fisher matrix, no
+/// physical drag law, a reference that fails) is reported with its reason, never silently.
+fn model_budget(
+    j: &Joint<'_>,
+    fitj: &JointFit,
+    verdict: &'static str,
+    reasons: &mut Vec<String>,
+) -> (Option<ModelBudget>, Option<String>, &'static str) {
+    let jb = j.with(true, fitj.free.clone(), fitj.full);
+    let scale = fitj.sigma_hat.map_or(1.0, |s| s * s);
+    match budget::budget(&jb, &jb.start(), &fitj.fisher, scale) {
+        Ok(b) => {
+            let mut verdict = verdict;
+            if b.limited && (verdict == "in-class" || verdict == "null") {
+                reasons.push(format!(
+                    "{} (the fit alone would read {verdict})",
+                    b.reason()
+                ));
+                verdict = "model-limited";
+            }
+            if !b.reference_ok() {
+                reasons.push(format!(
+                    "the model-error budget's reference ({}) is itself off by chi^2 = {:.2e} and {:.2e} sigma against rtol {:e}: the budget is only an estimate",
+                    b.reference, b.reference_error_chi2, b.reference_bias_sigma_max, b.reference_check_rtol
+                ));
+            }
+            (Some(b), None, verdict)
+        }
+        Err(e) => {
+            let why = format!("no model-error budget: {e}");
+            reasons.push(why.clone());
+            (None, Some(why), verdict)
+        }
     }
 }

@@ -1,7 +1,9 @@
 //! Models: rate models ([`rates`]), forward models with their exact derivatives
 //! ([`forward`]), the joint likelihood model of a noisy history and its parameter table
-//! ([`likelihood`]), and priors ([`priors`]).
+//! ([`likelihood`]), the forward model's error budget against the exact model
+//! ([`budget`]), and priors ([`priors`]).
 
+pub mod budget;
 pub mod forward;
 pub mod likelihood;
 pub mod priors;

@@ -2,6 +2,7 @@
 //! errors, correlations, chi^2/dof, the likelihood ratio, the vacuum re-fit, the physical-unit
 //! restatement; and the residual series the plots draw.
 
+use crate::inference::model::budget::ModelBudget;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -61,6 +62,11 @@ pub struct LikelihoodReport {
     pub phase: &'static str,
     /// The same results in physical units (`system.units = "physical"`).
     pub physical: Option<PhysicalReport>,
+    /// The forward model's error budget at the estimate (model::budget): the arm against
+    /// the exact model, and the shift of each parameter it causes.
+    pub model_budget: Option<ModelBudget>,
+    /// Why there is no budget, where there is none.
+    pub model_budget_missing: Option<String>,
 }
 
 /// The likelihood results in physical units and the history's phase.

@@ -1,0 +1,126 @@
+//! The forward model's error budget (issue 30, model::budget) against what it predicts:
+//! the offset of a fit of the arm to **noiseless** exact data is the model's own bias, so
+//! the budget's linear-response shift at the estimate must equal that offset in units of
+//! the Fisher errors, and its fitted chi^2 the chi^2 the fit ends at. Both are independent of
+//! the budget's arithmetic: a fit (LM over the arm's chain) against the budget's one DOP853
+//! solve and one linear solve. The paper's system and injection over its full span (0.9
+//! t_coal, one sample per T_isco, 76,144 samples): j2-exp@orbit with the vacuum pinned (sigma
+//! 1e-2, a shift of -3.6 sigma in kappa: the biased campaign of the issue) and with the
+//! vacuum free (sigma 1e-3: -2.4 sigma in the time scale). Each case: ~1-4 s.
+
+use sinfonia::inference::analysis::instrument::fit_and_audit;
+use sinfonia::inference::analysis::noisy;
+use sinfonia::inference::analysis::prepare::{prepare, sample};
+use sinfonia::inference::config::plan::FitPlan;
+use sinfonia::inference::model::forward::law_with;
+use sinfonia::integrators::truth::Truth;
+use std::path::Path;
+
+/// The shipped paper-drag-noise spec with its noise sigma replaced and, if `pinned`, the
+/// vacuum fixed at the system's values (no [vacuum] tables).
+fn spec(sigma: &str, pinned: bool) -> FitPlan {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let mut text = std::fs::read_to_string(dir.join("paper-drag-noise.toml")).unwrap();
+    text = text.replace(
+        "sigma = 1e-2\nseed = 1",
+        &format!("sigma = {sigma}\nseed = 1"),
+    );
+    if pinned {
+        let a = text.find("[vacuum]").unwrap();
+        let b = text.find("[model]").unwrap();
+        text.replace_range(a..b, "");
+    }
+    FitPlan::parse(&text, "budget test spec").unwrap()
+}
+
+/// Fit the spec's arm to noiseless truth samples of the injection (kappa 3e-8, p 1) and
+/// compare each free parameter's offset (in its Fisher error) with the budget's shift.
+/// Returns the budget's worst shift.
+fn offset_is_predicted(plan: &FitPlan, truth_values: &[(&str, f64)], tol_rel: f64) -> f64 {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let prep = prepare(plan, &dir, None).unwrap();
+    let sys = prep.sys;
+    let truth = Truth::solve(&sys, &law_with(&sys, 3e-8, 1.0, 0.0), plan.t_end, 1e-13).unwrap();
+    let h = sample(&truth, plan.t_end, sys.t_isco, "noiseless truth").unwrap();
+    let lp = plan.likelihood.as_ref().unwrap();
+    let data = noisy::samples(&h, lp, plan.t_end).unwrap();
+    let o = noisy::fit_on(plan, &prep, lp, &data, &|_| {}).unwrap();
+    assert!(o.converged);
+    let l = &o.report;
+    let b = l.model_budget.as_ref().expect("a budget");
+    assert!(b.reference_ok(), "{b:?}");
+    for &(name, v) in truth_values {
+        let measured = (l.params[name] - v) / l.errors[name];
+        let predicted = b.bias_sigma[name];
+        // linear response against the fit's nonlinear optimum, and the fit's own stop rule
+        // (steps under 1e-2 of an error): tol_rel of the shift plus 0.01 sigma (measured:
+        // 7e-4 sigma at most, kappa pinned)
+        assert!(
+            (measured - predicted).abs() < tol_rel * predicted.abs() + 0.01,
+            "{name}: the noiseless fit is off by {measured:+.4} sigma, the budget predicts {predicted:+.4}"
+        );
+    }
+    // the chi^2 the noiseless fit ends at is what the parameters leave of the model error
+    // (measured: 1.1316 vs 1.1318 pinned, 28.0184 vs 28.0183 free)
+    let ended = l.chi2;
+    assert!(
+        (ended - b.model_error_chi2_fitted).abs() < 0.01 * b.model_error_chi2_fitted + 1e-3,
+        "noiseless fit chi^2 {ended}, budget {}",
+        b.model_error_chi2_fitted
+    );
+    assert!(b.model_error_chi2 > b.model_error_chi2_fitted);
+    b.worst_bias_sigma
+}
+
+/// Vacuum pinned, sigma 1e-2: the issue's biased campaign (kappa pulls averaging -3.57).
+/// Measured: kappa -3.6166 (fit) vs -3.6159 (budget); p +1.6884 vs +1.6886.
+#[test]
+fn the_budget_predicts_the_pinned_vacuums_bias() {
+    let plan = spec("1e-2", true);
+    let worst = offset_is_predicted(&plan, &[("kappa", 3e-8), ("p", 1.0)], 0.01);
+    assert!(worst < -3.0, "worst shift {worst}");
+}
+
+/// Vacuum free (with the spec's priors), sigma 1e-3: the time scale absorbs most of the
+/// model error and shifts by -2.4404 sigma (fit and budget alike), kappa by +0.715.
+#[test]
+fn the_budget_predicts_the_free_vacuums_bias() {
+    let plan = spec("1e-3", false);
+    let values = [
+        ("kappa", 3e-8),
+        ("p", 1.0),
+        ("phi0", 0.0),
+        ("time_scale", 1.0),
+        ("eps", plan.sys.eps),
+    ];
+    let worst = offset_is_predicted(&plan, &values, 0.01);
+    assert!(worst.abs() > 1.0, "worst shift {worst}");
+}
+
+/// Through the whole fit on noisy data: the pinned vacuum at sigma 1e-2 is model-limited
+/// (the reason names kappa and its shift, and what the fit alone would have said); the
+/// shipped spec (vacuum free, sigma 1e-2: shifts under 0.25 sigma) stays in-class with its
+/// budget in the report.
+#[test]
+fn a_model_limited_fit_says_so() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let plan = spec("1e-2", true);
+    let prep = prepare(&plan, &dir, None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    assert_eq!(r.verdict, "model-limited", "{:?}", r.reasons);
+    let why = r.reasons.join(" | ");
+    assert!(why.contains("shifts kappa by -3.6"), "{why}");
+    assert!(why.contains("would read in-class"), "{why}");
+    let plan = FitPlan::read(&dir.join("paper-drag-noise.toml")).unwrap();
+    let prep = prepare(&plan, &dir, None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
+    let b = r
+        .likelihood
+        .as_ref()
+        .unwrap()
+        .model_budget
+        .as_ref()
+        .unwrap();
+    assert!(!b.limited && b.worst_bias_sigma.abs() < 0.3, "{b:?}");
+}
