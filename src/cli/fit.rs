@@ -430,8 +430,34 @@ fn likelihood_summary(l: &LikelihoodReport) -> String {
     s
 }
 
-/// The model-error budget's lines of the summary (or why there is none).
+/// The model-error budget's lines of the summary (or why there is none), and the auto arm's
+/// ladder.
 fn budget_lines(l: &LikelihoodReport) -> String {
+    let mut s = String::new();
+    if let Some(c) = &l.arm_choice {
+        s.push_str(&format!(
+            "    arm = auto: {} chosen, {}; the rungs at the pilot estimate {}:\n",
+            c.chosen, c.reason, c.pilot
+        ));
+        for r in &c.rungs {
+            match &r.budget {
+                Some(b) => s.push_str(&format!(
+                    "      {:<22} largest shift {} {:+.3} sigma, chi^2 {:.3e} after the fit ({:.3e} raw), {:.3} s per likelihood\n",
+                    r.id, b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted, b.model_error_chi2, r.likelihood_eval_s
+                )),
+                None => s.push_str(&format!(
+                    "      {:<22} no budget: {}\n",
+                    r.id,
+                    r.error.as_deref().unwrap_or("?")
+                )),
+            }
+        }
+    }
+    s.push_str(&budget_block(l));
+    s
+}
+
+fn budget_block(l: &LikelihoodReport) -> String {
     let Some(b) = &l.model_budget else {
         return l
             .model_budget_missing

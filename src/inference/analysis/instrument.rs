@@ -464,7 +464,8 @@ fn noisy_report(
     progress: &dyn Fn(&str),
     t0: Instant,
 ) -> Result<FitReport> {
-    let o = crate::inference::analysis::noisy::fit(plan, prep, lp, progress)?;
+    let data = crate::inference::analysis::noisy::samples(&prep.data, lp, plan.t_end)?;
+    let o = crate::inference::analysis::auto_arm::fit(plan, prep, lp, &data, progress)?;
     let (kerr, perr) = match prep.injection {
         Some(inj) if inj.kappa > 0.0 => (Some(o.kappa / inj.kappa - 1.0), Some(o.p / inj.p - 1.0)),
         _ => (None, None),
@@ -487,7 +488,11 @@ fn noisy_report(
         spec: plan.name().into(),
         data_source: prep.data.source.clone(),
         arm: plan.arm_label().into(),
-        window: plan.spec.model.window.clone(),
+        window: o
+            .report
+            .arm_choice
+            .as_ref()
+            .map_or_else(|| plan.spec.model.window.clone(), |c| c.window.clone()),
         entry: plan.entry.name().into(),
         rate: plan.rate.kind().into(),
         method: "lm (joint likelihood)".into(),

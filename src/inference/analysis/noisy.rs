@@ -110,7 +110,7 @@ fn named(fit: &JointFit, lp_all: bool) -> BTreeMap<String, f64> {
 }
 
 /// Median of three timings of `f`, in seconds.
-fn time3(mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+pub(crate) fn time3(mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     let mut v = Vec::with_capacity(3);
     for _ in 0..3 {
         let t = Instant::now();
@@ -280,6 +280,7 @@ pub fn fit_on(
         physical,
         model_budget,
         model_budget_missing,
+        arm_choice: None,
     };
     let evaluations = vac.evals + runs.iter().map(|r| r.1.evals).sum::<u64>();
     let jacobians = vac.jacobians + runs.iter().map(|r| r.1.jacobians).sum::<u64>();
@@ -382,7 +383,7 @@ fn model_budget(
 ) -> (Option<ModelBudget>, Option<String>, &'static str) {
     let jb = j.with(true, fitj.free.clone(), fitj.full);
     let scale = fitj.sigma_hat.map_or(1.0, |s| s * s);
-    match budget::budget(&jb, &jb.start(), &fitj.fisher, scale) {
+    match budget::budget(&jb, &jb.start(), scale) {
         Ok(b) => {
             let mut verdict = verdict;
             if b.limited && (verdict == "in-class" || verdict == "null") {

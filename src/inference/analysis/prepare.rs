@@ -15,6 +15,7 @@ use std::path::Path;
 use std::time::Instant;
 
 /// Everything a fit needs besides the optimiser.
+#[derive(Clone)]
 pub struct Prepared {
     pub sys: System,
     pub t_end: f64,

@@ -66,6 +66,9 @@ pub struct FitPlan {
     pub likelihood: Option<LikelihoodPlan>,
     /// A free rate's known white noise (`[noise]` with a sigma, the vacuum fixed).
     pub free_noise: Option<FreeNoise>,
+    /// `model.arm = "auto"`: the likelihood fit picks its window from a ladder by the
+    /// model-error budget (`analysis::auto_arm`); `arm` holds the ladder's arm.
+    pub auto_arm: bool,
 }
 
 /// Known white noise on a free-rate fit's data: seeded draws added to synthesised data; the

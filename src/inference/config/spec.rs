@@ -25,6 +25,9 @@ const MAX_INIT_SCALE: f64 = 10.0;
 const MAX_STARTS: usize = 1000;
 /// Most windows (an upper bound) of one forward-model evaluation.
 const MAX_WINDOWS: f64 = 1e6;
+/// `model.arm = "auto"` (analysis::auto_arm) and the arm its window ladder refines.
+pub const AUTO: &str = "auto";
+pub const AUTO_ARM: &str = "j2-exp";
 
 /// The dotted key (`table.key`) that line `line` (1-based) of a TOML text sets, if any.
 fn key_at(text: &str, line: usize) -> Option<String> {
@@ -129,12 +132,22 @@ impl FitSpec {
     /// What the spec's arm takes in a fit, from the arm registry (an id no fit family claims
     /// is refused by the check of `model.arm`; until then it counts as differentiable).
     fn arm_capabilities(&self) -> crate::maps::registry::FitCapabilities {
-        crate::maps::registry::fit_capabilities(&self.model.arm).unwrap_or(
+        crate::maps::registry::fit_capabilities(self.arm_id()).unwrap_or(
             crate::maps::registry::FitCapabilities {
                 differentiable: true,
                 generator_entry: true,
             },
         )
+    }
+
+    /// The arm id the checks and the forward model read: `auto` starts its ladder from
+    /// [`AUTO_ARM`] (`analysis::auto_arm`).
+    fn arm_id(&self) -> &str {
+        if self.model.arm == AUTO {
+            AUTO_ARM
+        } else {
+            &self.model.arm
+        }
     }
 
     /// The entry.
@@ -235,10 +248,14 @@ impl FitSpec {
         self.check_audit(&b)?;
         let direct = self.entry_kind() == EntryKind::Direct;
         let entry = self.entry();
-        let arm = (!direct).then(|| self.model.arm.clone());
+        let arm = (!direct).then(|| self.arm_id().to_string());
+        let auto_arm = self.model.arm == AUTO;
         let physical = self.physical().map_err(|e| b.wrap(e))?;
         let phase = self.phase_kind();
         let (likelihood, free_noise) = self.noise_plan(&b, &sys, phase, &rate)?;
+        if auto_arm {
+            self.check_auto(&b, likelihood.is_some())?;
+        }
         self.check_prior(&b, likelihood.is_some())?;
         self.check_sampler(&b, likelihood.as_ref())?;
         if physical.is_none()
@@ -267,7 +284,30 @@ impl FitSpec {
             phase,
             likelihood,
             free_noise,
+            auto_arm,
         })
+    }
+
+    /// `model.arm = "auto"`: the ladder refines the J2 window of a likelihood fit, so it takes
+    /// the likelihood mode, the generator entry and the power law.
+    fn check_auto(&self, b: &Bad, likelihood: bool) -> Result<()> {
+        let why = if self.entry_kind() != EntryKind::Generator {
+            Some((
+                "model.entry",
+                format!("{:?}", self.entry().name()),
+                "arm = \"auto\" refines the generator entry's window: entry = \"generator\"",
+            ))
+        } else if !matches!(self.model.rate, RateFamily::PowerLaw) {
+            Some(("model.rate", format!("{:?}", self.model.rate.name()), "arm = \"auto\" budgets the power-law drag against the exact model: rate = \"power-law\""))
+        } else if !likelihood {
+            Some(("model.arm", "\"auto\"".to_string(), "arm = \"auto\" chooses the arm by the likelihood's model-error budget: it needs the likelihood mode ([noise] or free [vacuum] parameters)"))
+        } else {
+            None
+        };
+        match why {
+            Some((f, v, w)) => b.at(f, v, w),
+            None => Ok(()),
+        }
     }
 
     /// The system, the spec's name (a plain file stem: it names files inside `--out`) and
@@ -491,7 +531,7 @@ impl FitSpec {
     fn check_arm(&self, b: &Bad) -> Result<()> {
         let entry_kind = self.entry_kind();
         let direct = entry_kind == EntryKind::Direct;
-        let arm = self.model.arm.as_str();
+        let arm = self.arm_id();
         let method = &self.fit.method;
         let method_name = format!("{:?}", method.to_string());
         if !direct && !crate::maps::registry::is_fit_id(arm) {

@@ -149,30 +149,76 @@ fn response(
     (ww / scale, (ww - absorbed).max(0.0) / scale, shift)
 }
 
-/// The budget of the joint model `j` at free parameters `x` (internal, fit order), with the
-/// fit's Fisher matrix `fisher` (internal, priors included) and covariance scale `scale`
-/// (the fitted sigma's square, or 1).
-pub fn budget(j: &Joint<'_>, x: &[f64], fisher: &DMatrix<f64>, scale: f64) -> Result<ModelBudget> {
+/// The reference model at an estimate, solved once for every arm budgeted there: its
+/// sampled phases at [`REFERENCE_RTOL`] and at a tenth of it.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    pub phase: Vec<f64>,
+    pub check: Vec<f64>,
+    pub wall_s: f64,
+}
+
+impl Reference {
+    /// The reference at free parameters `x` (internal, `j`'s fit order) over every sample.
+    pub fn at(j: &Joint<'_>, x: &[f64]) -> Result<Reference> {
+        let t0 = std::time::Instant::now();
+        let full = j.full(x);
+        let n = j.n();
+        let phase = reference_phase(j, &full, n, REFERENCE_RTOL)?;
+        let check = reference_phase(j, &full, n, 0.1 * REFERENCE_RTOL)?;
+        Ok(Reference {
+            phase,
+            check,
+            wall_s: t0.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// The budget of the joint model `j` at free parameters `x` (internal, fit order); `scale`
+/// is the covariance scale (the fitted sigma's square, or 1). The Fisher matrix is `J^T J`
+/// over every whitened row at `x`, the priors' rows included: the fit's own at its optimum.
+pub fn budget(j: &Joint<'_>, x: &[f64], scale: f64) -> Result<ModelBudget> {
+    let r = Reference::at(j, x)?;
+    budget_with(j, x, scale, &r)
+}
+
+/// [`budget`] against a reference already solved at `x` (another arm's budget at the same
+/// estimate, e.g. the rungs of analysis::auto_arm).
+pub fn budget_with(
+    j: &Joint<'_>,
+    x: &[f64],
+    scale: f64,
+    reference: &Reference,
+) -> Result<ModelBudget> {
     let t0 = std::time::Instant::now();
     let n = j.n();
     let k = x.len();
-    if k == 0 || fisher.nrows() != k {
+    if k == 0 {
+        return Err(Error::msg("the model-error budget needs free parameters"));
+    }
+    if reference.phase.len() != n || reference.check.len() != n {
         return Err(Error::msg(
-            "the model-error budget needs the fit's free parameters and Fisher matrix",
+            "the model-error budget's reference was solved on other samples",
         ));
     }
-    let chol = fisher
-        .clone()
-        .cholesky()
-        .ok_or_else(|| Error::msg("the Fisher matrix is singular: no model-error budget"))?;
     let full = j.full(x);
     let m_arm = j.model::<f64>(&full, n)?;
-    let m_ref = reference_phase(j, &full, n, REFERENCE_RTOL)?;
-    let m_chk = reference_phase(j, &full, n, 0.1 * REFERENCE_RTOL)?;
-    let (_, jac) = j.jacobian(x, n)?;
-    let jac = &jac[..n];
+    let (_, jac_all) = j.jacobian(x, n)?;
+    let mut fisher = DMatrix::<f64>::zeros(k, k);
+    for row in &jac_all {
+        for a in 0..k {
+            for b in 0..k {
+                fisher[(a, b)] += row[a] * row[b];
+            }
+        }
+    }
+    let chol = fisher
+        .cholesky()
+        .ok_or_else(|| Error::msg("the Fisher matrix is singular: no model-error budget"))?;
+    let jac = &jac_all[..n];
+    let (m_ref, m_chk) = (&reference.phase, &reference.check);
     let d: Vec<f64> = m_ref.iter().zip(&m_arm).map(|(r, a)| r - a).collect();
-    let dc: Vec<f64> = m_chk.iter().zip(&m_ref).map(|(c, r)| c - r).collect();
+    let dc: Vec<f64> = m_chk.iter().zip(m_ref).map(|(c, r)| c - r).collect();
     let (chi2, chi2_fit, shift) = response(j, jac, &chol, &d, scale);
     let (chi2_r, _, shift_r) = response(j, jac, &chol, &dc, scale);
     let cov_diag: Vec<f64> = {
@@ -228,6 +274,6 @@ pub fn budget(j: &Joint<'_>, x: &[f64], fisher: &DMatrix<f64>, scale: f64) -> Re
         reference_check_rtol: 0.1 * REFERENCE_RTOL,
         reference_error_chi2: chi2_r,
         reference_bias_sigma_max: ref_max,
-        wall_s: t0.elapsed().as_secs_f64(),
+        wall_s: reference.wall_s + t0.elapsed().as_secs_f64(),
     })
 }

@@ -67,6 +67,38 @@ pub struct LikelihoodReport {
     pub model_budget: Option<ModelBudget>,
     /// Why there is no budget, where there is none.
     pub model_budget_missing: Option<String>,
+    /// `model.arm = "auto"`: the ladder's rungs, their budgets at the pilot estimate and the
+    /// one chosen.
+    pub arm_choice: Option<ArmChoice>,
+}
+
+/// How `model.arm = "auto"` chose its forward model (analysis::auto_arm).
+#[derive(Clone, Debug, Serialize)]
+pub struct ArmChoice {
+    /// The chosen arm and window, `arm@window`.
+    pub chosen: String,
+    pub window: String,
+    pub reason: String,
+    /// The largest |shift| (Fisher errors) a rung may have to be chosen.
+    pub target_bias_sigma: f64,
+    /// The pilot fit's estimate (the coarsest rung's), where every rung was budgeted.
+    pub pilot: String,
+    /// Every rung tried, coarsest first.
+    pub rungs: Vec<Rung>,
+}
+
+/// One rung of the auto arm's ladder, budgeted at the pilot estimate.
+#[derive(Clone, Debug, Serialize)]
+pub struct Rung {
+    /// `arm@window`.
+    pub id: String,
+    pub window: String,
+    pub budget: Option<ModelBudget>,
+    /// Why the rung has no budget (its chain or the reference failed).
+    pub error: Option<String>,
+    /// One likelihood (chi^2) evaluation over every sample, seconds (median of 3; a
+    /// measured cost, reported only: the choice reads the budgets).
+    pub likelihood_eval_s: f64,
 }
 
 /// The likelihood results in physical units and the history's phase.

@@ -1,0 +1,144 @@
+//! `model.arm = "auto"` (issue 30.2): the forward model of a likelihood fit chosen by its
+//! model-error budget (model::budget) for this spec's span, sample times and noise.
+//!
+//! The ladder is the J2 map (`j2-exp`, the generator entry) on windows `W, W/2, W/4, W/8`, `W`
+//! the spec's `model.window` (default one orbit). A rung's cost is its window count: halving
+//! the window doubles the chain's windows and so the likelihood's and Jacobian's cost (each
+//! rung's measured cost per likelihood is reported beside its budget, never read by the
+//! choice, so the choice is a function of the inputs only); its accuracy improves by about
+//! 2^4 in phase per halving (measured on the paper's span: raw chi^2 166 at one orbit, 0.72
+//! at half an orbit, at sigma 1e-2).
+//!
+//! The choice: a pilot fit with the coarsest rung gives the estimate; there the exact model
+//! is solved once ([`Reference::at`]) and every rung, coarsest first, is budgeted against it
+//! (its own chain and Jacobian at the pilot estimate); the first rung whose largest |shift|
+//! is below [`TARGET_BIAS_SIGMA`] Fisher errors and whose fitted chi^2 is below the budget's
+//! limit is chosen, and the fit is rerun with it (the pilot is kept when the coarsest rung
+//! passes). If no rung passes, the finest is used and its own budget makes the verdict
+//! model-limited where the shift exceeds the limit. The pilot's estimate is biased by at most
+//! the coarsest rung's budget; the budgets' dependence on the estimate is smooth at that
+//! scale (the shifts vary by parts in 1e3 across one Fisher error, tests/budget.rs).
+
+use crate::error::Result;
+use crate::inference::analysis::noisy::{self, time3, NoisyOutcome};
+use crate::inference::analysis::prepare::Prepared;
+use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
+use crate::inference::model::budget::{budget_with, Reference, CHI2_LIMIT};
+use crate::inference::model::likelihood::Samples;
+use crate::inference::report::likelihood::{ArmChoice, Rung};
+use crate::maps::chain::WindowRule;
+
+/// The largest |shift| (Fisher errors) of a chosen rung.
+pub const TARGET_BIAS_SIGMA: f64 = 0.1;
+/// Rungs: the spec's window halved up to this many times less one.
+pub const RUNGS: u32 = 4;
+
+/// The window of rung `i`: the spec's window over `2^i`.
+fn rung_rule(rule: WindowRule, i: u32) -> WindowRule {
+    let f = f64::from(1u32 << i);
+    match rule {
+        WindowRule::Orbits(k) => WindowRule::Orbits(k / f),
+        WindowRule::Fixed(h) => WindowRule::Fixed(h / f),
+    }
+}
+
+/// The likelihood fit of a plan: with `model.arm = "auto"` the ladder's choice (module doc),
+/// otherwise [`noisy::fit_on`] with the spec's arm. (The fit report and the sampler's starting
+/// fits call this; noisy itself knows nothing of the ladder.)
+pub fn fit(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &LikelihoodPlan,
+    data: &Samples,
+    progress: &dyn Fn(&str),
+) -> Result<NoisyOutcome> {
+    if !plan.auto_arm {
+        return noisy::fit_on(plan, prep, lp, data, progress);
+    }
+    let arm = plan.arm_label().to_string();
+    let label = |r: &WindowRule| r.label(&prep.sys);
+    progress(&format!(
+        "arm = auto: the pilot fit with {arm}@{}",
+        label(&prep.forward.rule)
+    ));
+    let pilot = noisy::fit_on(plan, prep, lp, data, progress)?;
+    let scale = pilot.best.sigma_hat.map_or(1.0, |s| s * s);
+    let j0 = noisy::joint_model(plan, prep, lp, data)?;
+    let jp = j0.with(true, pilot.best.free.clone(), pilot.best.full);
+    let reference = Reference::at(&jp, &jp.start())?;
+    let mut rungs = Vec::new();
+    let mut chosen: Option<(u32, Prepared)> = None;
+    for i in 0..RUNGS {
+        let rule = rung_rule(prep.forward.rule, i);
+        let mut pr = prep.clone();
+        pr.forward.rule = rule;
+        let id = format!("{arm}@{}", label(&rule));
+        progress(&format!(
+            "arm = auto: the budget of {id} at the pilot estimate"
+        ));
+        let j = noisy::joint_model(plan, &pr, lp, data)?.with(
+            true,
+            pilot.best.free.clone(),
+            pilot.best.full,
+        );
+        let x = j.start();
+        let (budget, error) = match budget_with(&j, &x, scale, &reference) {
+            Ok(b) => (Some(b), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        let likelihood_eval_s = time3(|| j.chi2(&x, j.n()).map(|_| ())).unwrap_or(f64::NAN);
+        let pass = budget.as_ref().is_some_and(|b| {
+            b.worst_bias_sigma.abs() < TARGET_BIAS_SIGMA
+                && b.model_error_chi2_fitted < CHI2_LIMIT
+                && b.reference_ok()
+        });
+        rungs.push(Rung {
+            id,
+            window: label(&rule),
+            budget,
+            error,
+            likelihood_eval_s,
+        });
+        if pass || i + 1 == RUNGS {
+            chosen = Some((i, pr));
+            if pass {
+                break;
+            }
+        }
+    }
+    let (i, pr) = chosen.expect("the ladder has rungs");
+    let last = &rungs[rungs.len() - 1];
+    let passed = last.budget.as_ref().is_some_and(|b| {
+        b.worst_bias_sigma.abs() < TARGET_BIAS_SIGMA && b.model_error_chi2_fitted < CHI2_LIMIT
+    });
+    let reason = match (&last.budget, passed) {
+        (Some(b), true) => format!(
+            "the cheapest rung whose largest shift at the pilot estimate ({} {:+.3} sigma) is below {TARGET_BIAS_SIGMA} sigma, with chi^2 {:.3} left after the fit",
+            b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
+        ),
+        (Some(b), false) => format!(
+            "no rung reaches {TARGET_BIAS_SIGMA} sigma: the finest ({} {:+.3} sigma, chi^2 {:.3}); a finer window or the direct model is needed",
+            b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
+        ),
+        (None, _) => "no rung could be budgeted: the finest".to_string(),
+    };
+    let pilot_at = format!(
+        "{} (kappa {:.6e}, p {:.6})",
+        rungs[0].id, pilot.kappa, pilot.p
+    );
+    let mut out = if i == 0 {
+        pilot
+    } else {
+        progress(&format!("arm = auto: the fit with {}", last.id));
+        noisy::fit_on(plan, &pr, lp, data, progress)?
+    };
+    out.report.arm_choice = Some(ArmChoice {
+        chosen: last.id.clone(),
+        window: last.window.clone(),
+        reason,
+        target_bias_sigma: TARGET_BIAS_SIGMA,
+        pilot: pilot_at,
+        rungs,
+    });
+    Ok(out)
+}
