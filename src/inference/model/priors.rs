@@ -164,8 +164,14 @@ impl Prior {
     pub fn from_unit(&self, u: f64) -> f64 {
         let u = u.clamp(0.0, 1.0);
         match *self {
-            Prior::Uniform { min, max } => min + u * (max - min),
-            Prior::LogUniform { min, max } => (min.ln() + u * (max / min).ln()).exp(),
+            // clamped to the support: the rounding of `min + u (max - min)` and of
+            // `exp(ln min + ...)` can land one float step outside it (issue 29 fuzzing:
+            // log-uniform [1e-5, 3e-5] gave 9.999999999999997e-6 at u = 0, where the prior's
+            // own density is 0 and a nested sampler's draw lies outside its support)
+            Prior::Uniform { min, max } => (min + u * (max - min)).clamp(min, max),
+            Prior::LogUniform { min, max } => {
+                (min.ln() + u * (max / min).ln()).exp().clamp(min, max)
+            }
             Prior::Normal { mean, sigma, .. } => {
                 // in standardised coordinates (issue 29.1: a bisection in x could not shrink
                 // its bracket below one float step where sigma < ~1e-5 mean, and spun)
