@@ -46,6 +46,41 @@ fn phi(z: f64) -> f64 {
     }
 }
 
+/// The standard normal mass of `[za, zb]` (`za <= zb`), accurate where the CDF difference
+/// is not: `Phi` carries an absolute error up to ~6e-8 near the centre (that of
+/// [`ln_erfc`]), which swamped the mass of a truncation narrower than that (issue 29
+/// fuzzing: sigma = 1e308 truncated to [1e-4, 1e300], a mass of 4e-9, came out ~1e-7 and the
+/// density's normalisation overflowed). An interval under 0.05 standard deviations wide is
+/// integrated by Simpson's rule (relative error < 1e-9); one on one side of the mean by the
+/// difference of its tails (no cancellation against 1); one about the mean by `Phi`.
+fn normal_mass(za: f64, zb: f64) -> f64 {
+    let pdf = |z: f64| (-0.5 * z * z).exp() / (2.0 * PI).sqrt();
+    let w = zb - za;
+    if w < 0.05 {
+        return w / 6.0 * (pdf(za) + 4.0 * pdf(0.5 * (za + zb)) + pdf(zb));
+    }
+    let tail = |z: f64| 0.5 * ln_erfc(z / SQRT_2).exp(); // Q(z) for z >= 0
+    if za >= 0.0 {
+        tail(za) - tail(zb)
+    } else if zb <= 0.0 {
+        tail(-zb) - tail(-za)
+    } else {
+        phi(zb) - phi(za)
+    }
+}
+
+/// `ln(sigma sqrt(2 pi) mass)`, a truncated normal's log normalisation; by logs where the
+/// product overflows (sigma near f64's largest on a narrow truncation: the product itself,
+/// at most the truncation's width, is finite).
+fn ln_normal_norm(sigma: f64, mass: f64) -> f64 {
+    let norm = sigma * (2.0 * PI).sqrt() * mass;
+    if norm.is_finite() {
+        norm.ln()
+    } else {
+        sigma.ln() + ((2.0 * PI).sqrt() * mass).ln()
+    }
+}
+
 impl Prior {
     /// Check the prior (`name` for messages).
     pub fn check(&self, name: &str) -> Result<()> {
@@ -102,9 +137,17 @@ impl Prior {
                         "normal truncation [{lo:e}, {hi:e}]: its width overflows f64; narrow it"
                     ));
                 }
-                if phi((hi - mean) / sigma) - phi((lo - mean) / sigma) < 1e-12 {
+                let mass = normal_mass((lo - mean) / sigma, (hi - mean) / sigma);
+                if !(mass >= 1e-12) {
                     return bad(format!(
                         "the truncation [{lo}, {hi}] holds no mass of normal({mean}, {sigma})"
+                    ));
+                }
+                // the density's normalisation (issue 29 fuzzing: sigma = 1e308 truncated to
+                // [1e-4, 1e300] passed, and its density was exp(-inf) = 0 everywhere)
+                if !ln_normal_norm(sigma, mass).is_finite() {
+                    return bad(format!(
+                        "normal sigma {sigma:e} on [{lo:e}, {hi:e}]: its normalisation ln(sigma sqrt(2 pi) mass) is not finite (mass {mass:e}); narrow it"
                     ));
                 }
             }
@@ -153,8 +196,8 @@ impl Prior {
             Prior::LogUniform { min, max } => -x.ln() - (max / min).ln().ln(),
             Prior::Normal { mean, sigma, .. } => {
                 let z = (x - mean) / sigma;
-                let mass = phi((hi - mean) / sigma) - phi((lo - mean) / sigma);
-                -0.5 * z * z - (sigma * (2.0 * PI).sqrt() * mass).ln()
+                let mass = normal_mass((lo - mean) / sigma, (hi - mean) / sigma);
+                -0.5 * z * z - ln_normal_norm(sigma, mass)
             }
             Prior::Fixed { .. } => 0.0,
         }
