@@ -428,6 +428,13 @@ pub fn read_campaign(dir: &Path) -> Result<(Manifest, Vec<InjectionResult>)> {
         )));
     }
     let m: Manifest = read_json(&mpath, "campaign manifest")?;
+    // the manifest's values before any work (issue 29 fuzzing: `injections` =
+    // 4294967296 aborted on allocating the results, 18446744073709551615 panicked)
+    check_manifest(&m).map_err(|why| Error::File {
+        file: mpath.display().to_string(),
+        line: 0,
+        why,
+    })?;
     let mut results = Vec::with_capacity(m.injections);
     let mut missing = Vec::new();
     for k in 0..m.injections {
@@ -477,6 +484,61 @@ pub fn read_campaign(dir: &Path) -> Result<(Manifest, Vec<InjectionResult>)> {
         )));
     }
     Ok((m, results))
+}
+
+/// A manifest's values (read from a file, so checked like a spec): the format, a count
+/// within [`MAX_INJECTIONS`], the parameters of [`PARAMS`] with a usable prior each, a noise
+/// sigma and a span.
+fn check_manifest(m: &Manifest) -> std::result::Result<(), String> {
+    if m.format != FORMAT {
+        return Err(format!(
+            "field `format` = {:?}: not a campaign manifest of this sinfonia (expected {FORMAT:?})",
+            m.format
+        ));
+    }
+    if m.injections == 0 || m.injections > MAX_INJECTIONS {
+        return Err(format!(
+            "field `injections` = {}: a campaign has 1 ..= {MAX_INJECTIONS} injections",
+            m.injections
+        ));
+    }
+    if m.params != PARAMS {
+        return Err(format!(
+            "field `params` = {:?}: a campaign draws {PARAMS:?}",
+            m.params
+        ));
+    }
+    if m.priors.len() != m.params.len() {
+        return Err(format!(
+            "field `priors`: {} priors for the {} parameters {PARAMS:?}",
+            m.priors.len(),
+            m.params.len()
+        ));
+    }
+    for (name, p) in m.params.iter().zip(&m.priors) {
+        p.check(name).map_err(|e| format!("field `priors`: {e}"))?;
+        if p.fixed().is_some() {
+            return Err(format!(
+                "field `priors`: the prior of {name} is fixed: a campaign draws it"
+            ));
+        }
+    }
+    if m.priors[0].support()[0] <= 0.0 {
+        return Err(format!(
+            "field `priors`: the kappa prior {:?} reaches 0 or below (a campaign's kappa is > 0)",
+            m.priors[0]
+        ));
+    }
+    if !(m.sigma_rad.is_finite() && m.sigma_rad > 0.0) {
+        return Err(format!(
+            "field `sigma_rad` = {}: a noise sigma is finite and > 0",
+            m.sigma_rad
+        ));
+    }
+    if !(m.frac > 0.0 && m.frac < 1.0) {
+        return Err(format!("field `frac` = {}: must lie in (0, 1)", m.frac));
+    }
+    Ok(())
 }
 
 /// The PP plot: each parameter's empirical CDF of credible levels, the diagonal and the
