@@ -470,6 +470,7 @@ pub fn read_campaign(dir: &Path) -> Result<(Manifest, Vec<InjectionResult>)> {
         if r.status == "ok" && !r.credible_level.iter().all(|l| (0.0..=1.0).contains(l)) {
             return Err(bad("a credible level outside [0, 1]".into()));
         }
+        check_result(&r, &m).map_err(bad)?;
         results.push(r);
     }
     if !missing.is_empty() {
@@ -537,6 +538,80 @@ fn check_manifest(m: &Manifest) -> std::result::Result<(), String> {
     }
     if !(m.frac > 0.0 && m.frac < 1.0) {
         return Err(format!("field `frac` = {}: must lie in (0, 1)", m.frac));
+    }
+    Ok(())
+}
+
+/// An injection result's values against its manifest (the lengths and the credible levels
+/// are checked by the caller): the format, the status, the truth inside the prior it was
+/// drawn from, and for a recovered injection a finite estimate (kappa > 0), standard
+/// deviations > 0 and a finite chi^2.
+fn check_result(r: &InjectionResult, m: &Manifest) -> std::result::Result<(), String> {
+    if r.format != FORMAT {
+        return Err(format!(
+            "field `format` = {:?}: not an injection result of this sinfonia (expected {FORMAT:?})",
+            r.format
+        ));
+    }
+    if r.noise_seed != sub_seed(r.seed, STREAM_NOISE) {
+        return Err(format!(
+            "field `noise_seed` = {}: not the noise seed of injection seed {} ({})",
+            r.noise_seed,
+            r.seed,
+            sub_seed(r.seed, STREAM_NOISE)
+        ));
+    }
+    match r.status.as_str() {
+        "ok" => {}
+        "failed" => {
+            if r.error.as_deref().is_none_or(str::is_empty) {
+                return Err("status \"failed\" without an `error`".into());
+            }
+        }
+        s => {
+            return Err(format!(
+                "field `status` = {s:?}: expected \"ok\" or \"failed\""
+            ))
+        }
+    }
+    for ((name, p), &t) in m.params.iter().zip(&m.priors).zip(&r.truth) {
+        // drawn from the prior: inside its support (to rounding: the draws of an earlier
+        // sinfonia could land one float step outside a log-uniform's ends)
+        let [lo, hi] = p.support();
+        let tol = |v: f64| 1e-12 * v.abs();
+        if !(t >= lo - tol(lo) && t <= hi + tol(hi)) {
+            return Err(format!(
+                "field `truth`: {name} = {t:e} lies outside the manifest's prior [{lo:e}, {hi:e}] it was drawn from"
+            ));
+        }
+    }
+    if r.status != "ok" {
+        return Ok(());
+    }
+    for (k, name) in m.params.iter().enumerate() {
+        let (e, sd) = (r.estimate[k], r.sd_internal[k]);
+        if !(e.is_finite() && (k != 0 || e > 0.0)) {
+            return Err(format!(
+                "field `estimate`: {name} = {e}: {}",
+                if k == 0 {
+                    "kappa's estimate is finite and > 0"
+                } else {
+                    "an estimate is finite"
+                }
+            ));
+        }
+        if !(sd.is_finite() && sd > 0.0) {
+            return Err(format!(
+                "field `sd_internal`: {name} = {sd}: a posterior's standard deviation is finite and > 0"
+            ));
+        }
+    }
+    if let Some(c) = r.chi2_dof {
+        if !(c.is_finite() && c >= 0.0) {
+            return Err(format!(
+                "field `chi2_dof` = {c}: a chi^2 per degree of freedom is finite and >= 0"
+            ));
+        }
     }
     Ok(())
 }

@@ -299,6 +299,19 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             failed.first().map(|f| f.error.as_str()).unwrap_or("-")
         )));
     }
+    // the values of every recovered injection, one per parameter (read_campaign checks
+    // the files; this is a public function)
+    if let Some(r) = ok.iter().find(|r| {
+        r.truth.len() != np
+            || r.estimate.len() != np
+            || r.sd_internal.len() != np
+            || r.credible_level.len() != np
+    }) {
+        return Err(Error::msg(format!(
+            "campaign {}: injection {} needs {np} values in truth, estimate, sd_internal and credible_level",
+            manifest.spec, r.index
+        )));
+    }
     let n = ok.len();
     let xs = pp_grid();
     let level = 0.9;
@@ -317,16 +330,52 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             .iter()
             .map(|r| (internal(k, r.estimate[k]) - internal(k, r.truth[k])) / r.sd_internal[k])
             .collect();
+        // every injection's error and pull is a number (issue 29 fuzzing: a result file's
+        // estimate of 1e308 merged into `pull_mean: null`, a NaN or infinity in the report)
+        for (i, r) in ok.iter().enumerate() {
+            for (what, v) in [
+                ("error", err[i]),
+                ("relative error", rel[i]),
+                ("pull", pulls[i]),
+            ] {
+                if !v.is_finite() {
+                    return Err(Error::msg(format!(
+                        "campaign {}: injection {}: the {what} of {} overflows f64 (estimate {:e}, truth {:e}, sd {:e}): not a number the statistics can use; delete its result file to recompute it",
+                        manifest.spec,
+                        r.index,
+                        manifest.params[k],
+                        r.estimate[k],
+                        r.truth[k],
+                        r.sd_internal[k]
+                    )));
+                }
+            }
+        }
         let inside =
             |w: f64| lv.iter().filter(|&&l| (l - 0.5).abs() < 0.5 * w).count() as f64 / n as f64;
+        let (mean_error, mean_relative_error, pull_mean) = (mean(&err), mean(&rel), mean(&pulls));
+        let pull_std = (pulls.len() >= 2).then(|| std_dev(&pulls));
+        for (what, v) in [
+            ("mean error", mean_error),
+            ("mean relative error", mean_relative_error),
+            ("mean pull", pull_mean),
+            ("pull standard deviation", pull_std.unwrap_or(0.0)),
+        ] {
+            if !v.is_finite() {
+                return Err(Error::msg(format!(
+                    "campaign {}: the {what} of {} overflows f64: the estimates or truths of its injections are extreme",
+                    manifest.spec, manifest.params[k]
+                )));
+            }
+        }
         params.push(ParamStats {
             name: manifest.params[k].clone(),
             ks_statistic: d,
             ks_pvalue: ks_pvalue(d, n),
-            mean_error: mean(&err),
-            mean_relative_error: mean(&rel),
-            pull_mean: mean(&pulls),
-            pull_std: (pulls.len() >= 2).then(|| std_dev(&pulls)),
+            mean_error,
+            mean_relative_error,
+            pull_mean,
+            pull_std,
             coverage_68: inside(0.6827),
             coverage_90: inside(0.9),
         });
