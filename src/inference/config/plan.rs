@@ -199,6 +199,26 @@ impl FitPlan {
             }
             out[k] = if pr.fixed().is_some() { None } else { Some(pr) };
         }
+        // each resolved prior as the samplers get it (issue 29 fuzzing: a GW-phase phi0
+        // prior log-uniform on [5e-324, 1.5e-323], checked as written, halved to orbital
+        // phase into [0, 1e-323], and its inverse CDF was NaN; the defaults are built from
+        // the bounds and the [vacuum.prior] widths, which nothing checked as a prior)
+        for (k, p) in out.iter().enumerate() {
+            let Some(p) = p else { continue };
+            p.check(PriorSpec::NAMES[k]).map_err(|e| {
+                let from = if given.in_order()[k].is_some() {
+                    ""
+                } else {
+                    " (the default prior, from the [fit] or [vacuum] bounds and the [vacuum.prior] width)"
+                };
+                let unit = if k == 2 && per != 1.0 {
+                    " (in orbital phase: the spec's GW-phase values halved)"
+                } else {
+                    ""
+                };
+                Error::msg(format!("{}: {e}{unit}{from}", self.name()))
+            })?;
+        }
         if out.iter().all(Option::is_none) {
             // issue 29.13: this used to run a sampler of no parameters and fail at the corner
             // plot, naming the staging directory
