@@ -124,3 +124,65 @@ fn a_model_limited_fit_says_so() {
         .unwrap();
     assert!(!b.limited && b.worst_bias_sigma.abs() < 0.3, "{b:?}");
 }
+
+/// `model.arm = "auto"` on the pinned vacuum at sigma 1e-2: the ladder's rungs at the pilot
+/// estimate are budgeted coarsest first, every rung before the chosen one misses the 0.1
+/// sigma target, the chosen one meets it, and the final fit (its own budget at its own
+/// estimate) is in-class with its window in the report. Measured: one orbit -3.62, half
+/// -0.23, a quarter +0.10, an eighth +0.04 sigma (kappa): the eighth is chosen.
+#[test]
+fn the_auto_arm_takes_the_cheapest_rung_that_meets_its_target() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let mut text = std::fs::read_to_string(dir.join("paper-drag-noise.toml"))
+        .unwrap()
+        .replace("arm = \"j2-exp\"", "arm = \"auto\"");
+    let a = text.find("[vacuum]").unwrap();
+    let b = text.find("[model]").unwrap();
+    text.replace_range(a..b, "");
+    let plan = FitPlan::parse(&text, "auto").unwrap();
+    assert!(plan.auto_arm);
+    let prep = prepare(&plan, &dir, None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    let l = r.likelihood.as_ref().unwrap();
+    let c = l.arm_choice.as_ref().expect("the auto arm's choice");
+    let (last, before) = c.rungs.split_last().unwrap();
+    for rung in before {
+        let b = rung.budget.as_ref().unwrap();
+        assert!(
+            b.worst_bias_sigma.abs() >= c.target_bias_sigma || b.model_error_chi2_fitted >= 1.0,
+            "{} passes but was not chosen: {b:?}",
+            rung.id
+        );
+    }
+    let lb = last.budget.as_ref().unwrap();
+    assert!(lb.worst_bias_sigma.abs() < c.target_bias_sigma, "{lb:?}");
+    assert_eq!(c.chosen, last.id);
+    assert_eq!(r.window, last.window);
+    assert!(
+        c.rungs.len() > 1,
+        "the coarsest rung is model-limited here: {:?}",
+        c.rungs[0]
+    );
+    let fb = l.model_budget.as_ref().unwrap();
+    assert!(fb.worst_bias_sigma.abs() < 0.15 && !fb.limited, "{fb:?}");
+    assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
+}
+
+/// `arm = "auto"` needs the likelihood mode, the generator entry and the power law; each
+/// refusal names the field.
+#[test]
+fn the_auto_arm_is_refused_where_it_cannot_choose() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let noisy = std::fs::read_to_string(dir.join("paper-drag-noise.toml"))
+        .unwrap()
+        .replace("arm = \"j2-exp\"", "arm = \"auto\"");
+    let shift = noisy.replace("entry = \"generator\"", "entry = \"shift\"");
+    let e = FitPlan::parse(&shift, "t").unwrap_err().to_string();
+    assert!(e.contains("model.entry") && e.contains("auto"), "{e}");
+    let plain = std::fs::read_to_string(dir.join("paper-drag.toml"))
+        .unwrap()
+        .replace("arm = \"j2-exp\"", "arm = \"auto\"");
+    assert!(plain.contains("arm = \"auto\""));
+    let e = FitPlan::parse(&plain, "t").unwrap_err().to_string();
+    assert!(e.contains("model.arm") && e.contains("likelihood"), "{e}");
+}
