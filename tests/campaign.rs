@@ -97,6 +97,30 @@ fn sharded_campaign_merges_bit_identically() {
     );
     let v: serde_json::Value = serde_json::from_slice(&a).unwrap();
     assert_eq!(v["recovered"], 8);
+    // every injection carries its model-error budget, and the merge counts the
+    // model-limited ones from the results' own flags
+    assert_eq!(v["budgeted"], 8);
+    let mut limited = Vec::new();
+    for k in 0..8 {
+        let f = one.join("injections").join(format!("{k:06}.json"));
+        let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap();
+        let b = r["model_bias_sigma"]
+            .as_array()
+            .expect("a budget per injection");
+        assert_eq!(b.len(), 2);
+        assert!(b.iter().all(|x| x.as_f64().unwrap().is_finite()));
+        assert!(r["model_error_chi2_fitted"].as_f64().unwrap() >= 0.0);
+        if r["model_limited"].as_bool().unwrap() {
+            limited.push(k);
+        }
+    }
+    let merged_limited: Vec<usize> = v["model_limited"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap() as usize)
+        .collect();
+    assert_eq!(merged_limited, limited);
     let levels = v["credible_levels"].as_array().unwrap();
     assert_eq!(levels.len(), 8);
     for l in levels {

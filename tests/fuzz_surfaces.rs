@@ -1082,6 +1082,9 @@ fn base_campaign() -> &'static [(String, String)] {
                 },
                 converged: k != 1,
                 chi2_dof: (!failed).then_some(1.02),
+                model_bias_sigma: (!failed).then(|| vec![0.05, -0.02]),
+                model_error_chi2_fitted: (!failed).then_some(0.01),
+                model_limited: (!failed).then_some(k == 3),
                 truth,
             };
             files.push((

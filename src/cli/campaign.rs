@@ -394,6 +394,9 @@ fn one_injection(
         credible_level: Vec::new(),
         converged: false,
         chi2_dof: None,
+        model_bias_sigma: None,
+        model_error_chi2_fitted: None,
+        model_limited: None,
     };
     match rec {
         Ok(x) => {
@@ -402,6 +405,14 @@ fn one_injection(
             r.credible_level = x.credible_level;
             r.converged = x.converged;
             r.chi2_dof = x.chi2_dof;
+            if let Some(b) = &x.budget {
+                r.model_bias_sigma = PARAMS
+                    .iter()
+                    .map(|n| b.bias_sigma.get(*n).copied())
+                    .collect::<Option<Vec<f64>>>();
+                r.model_error_chi2_fitted = Some(b.model_error_chi2_fitted);
+                r.model_limited = Some(b.limited);
+            }
         }
         Err(e) => {
             r.status = "failed".into();
@@ -613,6 +624,21 @@ fn check_result(r: &InjectionResult, m: &Manifest) -> std::result::Result<(), St
             ));
         }
     }
+    if let Some(b) = &r.model_bias_sigma {
+        if b.len() != m.params.len() || b.iter().any(|v| !v.is_finite()) {
+            return Err(format!(
+                "field `model_bias_sigma` = {b:?}: one finite shift per parameter ({})",
+                m.params.join(", ")
+            ));
+        }
+    }
+    if let Some(c) = r.model_error_chi2_fitted {
+        if !(c.is_finite() && c >= 0.0) {
+            return Err(format!(
+                "field `model_error_chi2_fitted` = {c}: a chi^2 is finite and >= 0"
+            ));
+        }
+    }
     Ok(())
 }
 
@@ -735,6 +761,14 @@ fn merge(a: &MergeArgs) -> Result<()> {
             format!("; {} not converged", merged.unconverged.len())
         }
     )?;
+    if merged.budgeted > 0 {
+        outln!(
+            "  model-error budget: {} of {} budgeted injections model-limited (a drag parameter shifted beyond 0.3 Fisher errors by the forward model's own error, or chi^2 > 1 left after the fit){}",
+            merged.model_limited.len(),
+            merged.budgeted,
+            if merged.model_limited.is_empty() { String::new() } else { format!(": the PP statistics measure the model's bias as much as the posterior's calibration (first: injection {})", merged.model_limited[0]) }
+        )?;
+    }
     outln!("  param    KS D     KS p     mean err       mean rel err   pull mean  pull std  in 68%   in 90%")?;
     for p in &merged.params {
         outln!(

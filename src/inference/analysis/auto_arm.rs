@@ -23,8 +23,8 @@ use crate::error::Result;
 use crate::inference::analysis::noisy::{self, time3, NoisyOutcome};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
-use crate::inference::model::budget::{budget_with, Reference, CHI2_LIMIT};
-use crate::inference::model::likelihood::Samples;
+use crate::inference::model::budget::{budget_with, ModelBudget, Reference, CHI2_LIMIT};
+use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::report::likelihood::{ArmChoice, Rung};
 use crate::maps::chain::WindowRule;
 
@@ -42,29 +42,24 @@ fn rung_rule(rule: WindowRule, i: u32) -> WindowRule {
     }
 }
 
-/// The likelihood fit of a plan: with `model.arm = "auto"` the ladder's choice (module doc),
-/// otherwise [`noisy::fit_on`] with the spec's arm. (The fit report and the sampler's starting
-/// fits call this; noisy itself knows nothing of the ladder.)
-pub fn fit(
+/// The ladder's choice at an estimate (module doc): every rung, coarsest first, budgeted
+/// at the free parameters `free`/`full` (internal) against one reference solve, until one
+/// meets the target; that rung's index and prepared forward model (the finest if none
+/// does), every rung tried, and the reason.
+pub fn choose(
     plan: &FitPlan,
     prep: &Prepared,
     lp: &LikelihoodPlan,
     data: &Samples,
+    free: &[Param],
+    full: [f64; 5],
+    scale: f64,
     progress: &dyn Fn(&str),
-) -> Result<NoisyOutcome> {
-    if !plan.auto_arm {
-        return noisy::fit_on(plan, prep, lp, data, progress);
-    }
+) -> Result<(u32, Prepared, Vec<Rung>, String)> {
     let arm = plan.arm_label().to_string();
     let label = |r: &WindowRule| r.label(&prep.sys);
-    progress(&format!(
-        "arm = auto: the pilot fit with {arm}@{}",
-        label(&prep.forward.rule)
-    ));
-    let pilot = noisy::fit_on(plan, prep, lp, data, progress)?;
-    let scale = pilot.best.sigma_hat.map_or(1.0, |s| s * s);
     let j0 = noisy::joint_model(plan, prep, lp, data)?;
-    let jp = j0.with(true, pilot.best.free.clone(), pilot.best.full);
+    let jp = j0.with(true, free.to_vec(), full);
     let reference = Reference::at(&jp, &jp.start())?;
     let mut rungs = Vec::new();
     let mut chosen: Option<(u32, Prepared)> = None;
@@ -76,22 +71,14 @@ pub fn fit(
         progress(&format!(
             "arm = auto: the budget of {id} at the pilot estimate"
         ));
-        let j = noisy::joint_model(plan, &pr, lp, data)?.with(
-            true,
-            pilot.best.free.clone(),
-            pilot.best.full,
-        );
+        let j = noisy::joint_model(plan, &pr, lp, data)?.with(true, free.to_vec(), full);
         let x = j.start();
         let (budget, error) = match budget_with(&j, &x, scale, &reference) {
             Ok(b) => (Some(b), None),
             Err(e) => (None, Some(e.to_string())),
         };
         let likelihood_eval_s = time3(|| j.chi2(&x, j.n()).map(|_| ())).unwrap_or(f64::NAN);
-        let pass = budget.as_ref().is_some_and(|b| {
-            b.worst_bias_sigma.abs() < TARGET_BIAS_SIGMA
-                && b.model_error_chi2_fitted < CHI2_LIMIT
-                && b.reference_ok()
-        });
+        let pass = budget.as_ref().is_some_and(meets_target);
         rungs.push(Rung {
             id,
             window: label(&rule),
@@ -108,20 +95,59 @@ pub fn fit(
     }
     let (i, pr) = chosen.expect("the ladder has rungs");
     let last = &rungs[rungs.len() - 1];
-    let passed = last.budget.as_ref().is_some_and(|b| {
-        b.worst_bias_sigma.abs() < TARGET_BIAS_SIGMA && b.model_error_chi2_fitted < CHI2_LIMIT
-    });
-    let reason = match (&last.budget, passed) {
-        (Some(b), true) => format!(
+    let reason = match &last.budget {
+        Some(b) if meets_target(b) => format!(
             "the cheapest rung whose largest shift at the pilot estimate ({} {:+.3} sigma) is below {TARGET_BIAS_SIGMA} sigma, with chi^2 {:.3} left after the fit",
             b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
         ),
-        (Some(b), false) => format!(
+        Some(b) => format!(
             "no rung reaches {TARGET_BIAS_SIGMA} sigma: the finest ({} {:+.3} sigma, chi^2 {:.3}); a finer window or the direct model is needed",
             b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
         ),
-        (None, _) => "no rung could be budgeted: the finest".to_string(),
+        None => "no rung could be budgeted: the finest".to_string(),
     };
+    Ok((i, pr, rungs, reason))
+}
+
+/// A rung's budget meets the ladder's target: its largest |shift| under
+/// [`TARGET_BIAS_SIGMA`], its fitted chi^2 under the budget's limit, its reference converged.
+fn meets_target(b: &ModelBudget) -> bool {
+    b.worst_bias_sigma.abs() < TARGET_BIAS_SIGMA
+        && b.model_error_chi2_fitted < CHI2_LIMIT
+        && b.reference_ok()
+}
+
+/// The likelihood fit of a plan: with `model.arm = "auto"` the ladder's choice (module doc),
+/// otherwise [`noisy::fit_on`] with the spec's arm. (The fit report and the sampler's starting
+/// fits call this; noisy itself knows nothing of the ladder.)
+pub fn fit(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &LikelihoodPlan,
+    data: &Samples,
+    progress: &dyn Fn(&str),
+) -> Result<NoisyOutcome> {
+    if !plan.auto_arm {
+        return noisy::fit_on(plan, prep, lp, data, progress);
+    }
+    progress(&format!(
+        "arm = auto: the pilot fit with {}@{}",
+        plan.arm_label(),
+        prep.forward.rule.label(&prep.sys)
+    ));
+    let pilot = noisy::fit_on(plan, prep, lp, data, progress)?;
+    let scale = pilot.best.sigma_hat.map_or(1.0, |s| s * s);
+    let (i, pr, rungs, reason) = choose(
+        plan,
+        prep,
+        lp,
+        data,
+        &pilot.best.free,
+        pilot.best.full,
+        scale,
+        progress,
+    )?;
+    let last = &rungs[rungs.len() - 1];
     let pilot_at = format!(
         "{} (kappa {:.6e}, p {:.6})",
         rungs[0].id, pilot.kappa, pilot.p

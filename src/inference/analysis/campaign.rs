@@ -18,11 +18,13 @@
 //! ([`rank_level`]).
 
 use crate::error::{Error, Result};
+use crate::inference::analysis::auto_arm;
 use crate::inference::analysis::noisy;
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::{DataPlan, FitPlan, Injection};
 use crate::inference::config::schema::Mode;
 use crate::inference::data::noise::NoiseChoice;
+use crate::inference::model::budget::{self, ModelBudget};
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::SamplerKind;
@@ -195,6 +197,15 @@ pub struct InjectionResult {
     /// chi^2 per degree of freedom of the fit (fast mode).
     #[serde(default)]
     pub chi2_dof: Option<f64>,
+    /// The forward model's error budget at the fit (fast mode; model::budget): the shift of
+    /// each drag parameter it causes, in Fisher errors ([`PARAMS`] order), the chi^2 it leaves
+    /// after the fit, and whether that makes the injection model-limited.
+    #[serde(default)]
+    pub model_bias_sigma: Option<Vec<f64>>,
+    #[serde(default)]
+    pub model_error_chi2_fitted: Option<f64>,
+    #[serde(default)]
+    pub model_limited: Option<bool>,
 }
 
 impl InjectionResult {
@@ -253,6 +264,12 @@ pub struct Merged {
     pub recovered: usize,
     pub failed: Vec<Failure>,
     pub unconverged: Vec<usize>,
+    /// The recovered injections whose model-error budget makes them model-limited, and how
+    /// many recovered injections carry a budget at all.
+    #[serde(default)]
+    pub model_limited: Vec<usize>,
+    #[serde(default)]
+    pub budgeted: usize,
     pub params: Vec<ParamStats>,
     /// Fisher's combination of the per-parameter KS p-values.
     pub combined_pvalue: f64,
@@ -392,6 +409,12 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             .filter(|r| !r.converged)
             .map(|r| r.index)
             .collect(),
+        model_limited: ok
+            .iter()
+            .filter(|r| r.model_limited == Some(true))
+            .map(|r| r.index)
+            .collect(),
+        budgeted: ok.iter().filter(|r| r.model_limited.is_some()).count(),
         params,
         combined_pvalue,
         pp: PpData {
@@ -478,6 +501,8 @@ pub struct Recovery {
     pub credible_level: Vec<f64>,
     pub converged: bool,
     pub chi2_dof: Option<f64>,
+    /// The model-error budget at the fit (fast mode; `None` where it could not be made).
+    pub budget: Option<ModelBudget>,
 }
 
 /// The prior's support in the fit's coordinate.
@@ -500,7 +525,26 @@ pub fn recover_fast(
         .ok_or_else(|| Error::msg("a campaign needs the likelihood mode"))?;
     let data = noisy::samples(&prep.data, &lp, plan.t_end)?;
     let j = noisy::joint_model(plan, prep, &lp, &data)?;
-    let fit = joint::fit_drag(&j, j.base, &plan.starts, plan.spec.fit.lm_iters)?;
+    let mut fit = joint::fit_drag(&j, j.base, &plan.starts, plan.spec.fit.lm_iters)?;
+    // model.arm = "auto": the ladder at this injection's pilot fit, refitted on its choice
+    let chosen = if plan.auto_arm {
+        let scale = fit.sigma_hat.map_or(1.0, |s| s * s);
+        let (i, pr, _, _) =
+            auto_arm::choose(plan, prep, &lp, &data, &fit.free, fit.full, scale, &|_| {})?;
+        (i > 0).then_some(pr)
+    } else {
+        None
+    };
+    let prep_c;
+    let j = match &chosen {
+        Some(pr) => {
+            prep_c = pr;
+            let jc = noisy::joint_model(plan, prep_c, &lp, &data)?;
+            fit = joint::fit_drag(&jc, jc.base, &plan.starts, plan.spec.fit.lm_iters)?;
+            jc
+        }
+        None => j,
+    };
     let cov = fit.cov.as_ref().ok_or_else(|| {
         Error::msg("the Fisher matrix is singular at the fit: no Gaussian posterior")
     })?;
@@ -536,12 +580,15 @@ pub fn recover_fast(
     .to_vec();
     let estimate = vec![Param::LnKappa.natural(m[0]), Param::P.natural(m[1])];
     let sd = vec![c[0][0].sqrt(), c[1][1].sqrt()];
+    let jb = j.with(true, fit.free.clone(), fit.full);
+    let scale = fit.sigma_hat.map_or(1.0, |s| s * s);
     Ok(Recovery {
         estimate,
         sd_internal: sd,
         credible_level: level,
         converged: fit.run.converged,
         chi2_dof: Some(fit.chi2_data / fit.dof as f64),
+        budget: budget::budget(&jb, &jb.start(), scale).ok(),
     })
 }
 
@@ -586,6 +633,7 @@ pub fn recover_full(
         credible_level: level,
         converged,
         chi2_dof: None,
+        budget: None,
     })
 }
 
