@@ -118,8 +118,8 @@ fn meets_target(b: &ModelBudget) -> bool {
 }
 
 /// The likelihood fit of a plan: with `model.arm = "auto"` the ladder's choice (module doc),
-/// otherwise [`noisy::fit_on`] with the spec's arm. (The fit report and the sampler's starting
-/// fits call this; noisy itself knows nothing of the ladder.)
+/// otherwise [`noisy::fit_on`] with the spec's arm. (The fit report and the campaign call
+/// this or [`choose`]; noisy itself knows nothing of the ladder.)
 pub fn fit(
     plan: &FitPlan,
     prep: &Prepared,
@@ -127,8 +127,20 @@ pub fn fit(
     data: &Samples,
     progress: &dyn Fn(&str),
 ) -> Result<NoisyOutcome> {
+    fit_prepared(plan, prep, lp, data, progress).map(|(o, _)| o)
+}
+
+/// [`fit`], with the prepared forward model of the chosen rung where it is not `prep`'s own
+/// (the sampler runs on it).
+pub fn fit_prepared(
+    plan: &FitPlan,
+    prep: &Prepared,
+    lp: &LikelihoodPlan,
+    data: &Samples,
+    progress: &dyn Fn(&str),
+) -> Result<(NoisyOutcome, Option<Prepared>)> {
     if !plan.auto_arm {
-        return noisy::fit_on(plan, prep, lp, data, progress);
+        return Ok((noisy::fit_on(plan, prep, lp, data, progress)?, None));
     }
     progress(&format!(
         "arm = auto: the pilot fit with {}@{}",
@@ -148,15 +160,12 @@ pub fn fit(
         progress,
     )?;
     let last = &rungs[rungs.len() - 1];
-    let pilot_at = format!(
-        "{} (kappa {:.6e}, p {:.6})",
-        rungs[0].id, pilot.kappa, pilot.p
-    );
-    let mut out = if i == 0 {
-        pilot
+    let pilot_at = format!("{} (kappa {:.6e}, p {:.6})", rungs[0].id, pilot.kappa, pilot.p);
+    let (mut out, chosen) = if i == 0 {
+        (pilot, None)
     } else {
         progress(&format!("arm = auto: the fit with {}", last.id));
-        noisy::fit_on(plan, &pr, lp, data, progress)?
+        (noisy::fit_on(plan, &pr, lp, data, progress)?, Some(pr))
     };
     out.report.arm_choice = Some(ArmChoice {
         chosen: last.id.clone(),
@@ -166,5 +175,5 @@ pub fn fit(
         pilot: pilot_at,
         rungs,
     });
-    Ok(out)
+    Ok((out, chosen))
 }

@@ -12,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::inference::analysis::noisy::{self, NoisyOutcome};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::FitPlan;
+use crate::inference::model::budget::ModelBudget;
 use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::posterior::{laplace, JointTarget, Laplace};
@@ -73,8 +74,12 @@ pub struct SampleReport {
     /// optimum lies outside the prior there (issue 29.15).
     pub optimum_outside_prior: Vec<PriorEdge>,
     /// What the run's own checks doubt: an unconverged chain, nested sampling against
-    /// Laplace where the posterior is near-Gaussian.
+    /// Laplace where the posterior is near-Gaussian, a model-limited starting fit.
     pub warnings: Vec<String>,
+    /// The forward model's error budget at the starting fit (model::budget): the shift of
+    /// each parameter, in Fisher errors, by which the posterior is biased (in the bilby
+    /// result's meta_data with the rest of this report).
+    pub model_budget: Option<ModelBudget>,
 }
 
 /// A fit that stopped at the edge of a parameter's prior (the fits run inside the priors'
@@ -313,6 +318,12 @@ fn start_warnings(
             plan.spec.fit.lm_iters, fit.verdict
         ));
     }
+    if let Some(b) = fit.report.model_budget.as_ref().filter(|b| b.limited) {
+        warnings.push(format!(
+            "the forward model's own error shifts {} by {:+.2} sigma at the fit that starts the sampler (chi^2 {:.3} left after the fit): the posterior is biased by about that much and its intervals do not cover the model's error; use a finer model.window or model.arm = \"auto\"",
+            b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
+        ));
+    }
     let mut edges = prior_edges("joint", &fit.best, &priors);
     edges.extend(prior_edges("vacuum-only", &fit.vacuum, &priors));
     for e in &edges {
@@ -389,7 +400,10 @@ pub fn sample(
     let t0 = Instant::now();
     let data = noisy::samples(&prep.data, lp, plan.t_end)?;
     progress("the joint fit (its optimum starts the sampler)");
-    let fit = noisy::fit_on(plan, prep, lp, &data, progress)?;
+    let (fit, chosen) =
+        crate::inference::analysis::auto_arm::fit_prepared(plan, prep, lp, &data, progress)?;
+    // model.arm = "auto": the sampler runs on the rung the ladder chose
+    let prep = chosen.as_ref().unwrap_or(prep);
     let fit_wall_s = t0.elapsed().as_secs_f64();
     let j = noisy::joint_model(plan, prep, lp, &data)?;
     // the sampler's model: the fit's optimum as base, prior-fixed values in place
@@ -486,6 +500,7 @@ pub fn sample(
         fit_converged: fit.converged,
         optimum_outside_prior: edges,
         warnings,
+        model_budget: fit.report.model_budget.clone(),
     };
     Ok(SampleRun {
         priors: names
