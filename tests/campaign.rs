@@ -87,6 +87,15 @@ fn sharded_campaign_merges_bit_identically() {
         m.stdout
     );
     assert!(m.stdout.contains("KS p"), "{}", m.stdout);
+    // the table prints the merged pull std to 3 decimals (it once cut "0.909" to "0.9")
+    let mv: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sh.join("merged.json")).unwrap()).unwrap();
+    let std0 = mv["params"][0]["pull_std"].as_f64().unwrap();
+    assert!(
+        m.stdout.contains(&format!(" {std0:.3} ")),
+        "pull std {std0:.3} not in\n{}",
+        m.stdout
+    );
     let a = std::fs::read(one.join("merged.json")).unwrap();
     let b = std::fs::read(sh.join("merged.json")).unwrap();
     assert_eq!(a, b, "merged.json differs between one process and 3 shards");

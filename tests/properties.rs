@@ -463,8 +463,18 @@ fn forecast_rows_and_thresholds_are_the_documented_formulas() {
         sigma_kappa_p_fixed: 2e-9,
         sigma_p: 0.3,
         delta_chi2_ref: 4.0e4,
+        model_bias_unit: Some(1.2e-3),
+        model_chi2_fitted_unit: Some(2e-6),
     };
     let r = u.row(2e-3);
+    // the budget scales as 1 / sigma (a shift in Fisher errors) and 1 / sigma^2 (chi^2), in
+    // orbital sigma (2e-3 GW = 1e-3 orbital): 1.2 sigma and chi^2 2, model-limited
+    assert!((r.model_bias_sigma_max.unwrap() - 1.2).abs() < 1e-12);
+    assert!((r.model_error_chi2_fitted.unwrap() - 2.0).abs() < 1e-12);
+    assert_eq!(r.model_limited, Some(true));
+    let r2 = u.row(2e-1);
+    assert!((r2.model_bias_sigma_max.unwrap() - 0.012).abs() < 1e-15);
+    assert_eq!(r2.model_limited, Some(false));
     let s = 1e-3;
     assert!((r.sigma_orbital_rad - s).abs() < 1e-18);
     let close = |a: f64, b: f64| (a / b - 1.0).abs() < 1e-12;

@@ -772,7 +772,8 @@ fn merge(a: &MergeArgs) -> Result<()> {
     outln!("  param    KS D     KS p     mean err       mean rel err   pull mean  pull std  in 68%   in 90%")?;
     for p in &merged.params {
         outln!(
-            "  {:<6} {:>7.4}  {:>7.4}  {:>+13.4e}  {:>+13.4e}  {:>+8.3}  {:>8.3}  {:>6.3}  {:>6.3}",
+            // (the pull std is a string: a precision there would cut it to 3 characters)
+            "  {:<6} {:>7.4}  {:>7.4}  {:>+13.4e}  {:>+13.4e}  {:>+8.3}  {:>8}  {:>6.3}  {:>6.3}",
             p.name,
             p.ks_statistic,
             p.ks_pvalue,

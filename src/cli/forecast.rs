@@ -63,27 +63,33 @@ pub fn table(f: &Forecast) -> String {
         f.delta_chi2_threshold_lr[0], f.delta_chi2_threshold_lr[1]
     ));
     s.push_str(&format!(
-        "  {:>10}  {:>12}  {:>12}  {:>12}  {:>12}  {:>14}\n",
+        "  {:>10}  {:>12}  {:>12}  {:>12}  {:>12}  {:>14}  {:>16}\n",
         format!("sigma[{}]", f.phase),
         "Fisher 3sig",
         "Fisher 5sig",
         "LR 3sig",
         "LR 5sig",
-        "sig_kappa(p)"
+        "sig_kappa(p)",
+        "model shift"
     ));
     for r in &f.rows {
+        let shift = match (r.model_bias_sigma_max, r.model_limited) {
+            (Some(b), Some(l)) => format!("{b:.3}{}", if l { " LIMITED" } else { "" }),
+            _ => "-".into(),
+        };
         s.push_str(&format!(
-            "  {:>10.3e}  {:>12.4e}  {:>12.4e}  {:>12.4e}  {:>12.4e}  {:>14.4e}\n",
+            "  {:>10.3e}  {:>12.4e}  {:>12.4e}  {:>12.4e}  {:>12.4e}  {:>14.4e}  {:>16}\n",
             r.sigma_rad,
             r.kappa_min_fisher[0],
             r.kappa_min_fisher[1],
             r.kappa_min_lr[0],
             r.kappa_min_lr[1],
-            r.sigma_kappa_p_free
+            r.sigma_kappa_p_free,
+            shift
         ));
     }
     s.push_str(
-        "  (kappa_min in code units; Fisher with p fixed at its injected value; last column: Fisher sigma_kappa with p free)\n",
+        "  (kappa_min in code units; Fisher with p fixed at its injected value; sig_kappa(p): Fisher sigma_kappa with p free; model shift: the forward model's largest bias at the injection in Fisher errors, LIMITED beyond 0.3 sigma or chi^2 1 left after the fit)\n",
     );
     for n in &f.notes {
         s.push_str(&format!("  note: {n}\n"));

@@ -160,7 +160,10 @@ pub fn fit_prepared(
         progress,
     )?;
     let last = &rungs[rungs.len() - 1];
-    let pilot_at = format!("{} (kappa {:.6e}, p {:.6})", rungs[0].id, pilot.kappa, pilot.p);
+    let pilot_at = format!(
+        "{} (kappa {:.6e}, p {:.6})",
+        rungs[0].id, pilot.kappa, pilot.p
+    );
     let (mut out, chosen) = if i == 0 {
         (pilot, None)
     } else {

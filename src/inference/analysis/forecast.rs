@@ -32,6 +32,7 @@ use crate::inference::analysis::prepare::{self, sample, Prepared};
 use crate::inference::config::plan::{DataPlan, FitPlan, Injection, LikelihoodPlan};
 use crate::inference::data::noise::white::White;
 use crate::inference::data::noise::NoiseChoice;
+use crate::inference::model::budget::{self, ModelBudget, BIAS_LIMIT_SIGMA, CHI2_LIMIT};
 use crate::inference::model::forward::law_with;
 use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::model::rates::PAPER_KAPPA;
@@ -96,6 +97,13 @@ pub struct ForecastRow {
     pub kappa_min_lr: Vec<f64>,
     /// `Delta chi^2(kappa_ref, sigma)`.
     pub delta_chi2_ref: f64,
+    /// The forward model's error budget at the injection (model::budget) at this sigma: the
+    /// largest |shift| of a parameter in its Fisher errors (`1 / sigma` times the unit
+    /// one), the chi^2 it leaves after the fit (`1 / sigma^2` times), and whether that makes
+    /// a fit at this noise model-limited (None: no budget, see the notes).
+    pub model_bias_sigma_max: Option<f64>,
+    pub model_error_chi2_fitted: Option<f64>,
+    pub model_limited: Option<bool>,
 }
 
 /// The forecast.
@@ -150,6 +158,10 @@ pub struct UnitForecast {
     pub sigma_kappa_p_fixed: f64,
     pub sigma_p: f64,
     pub delta_chi2_ref: f64,
+    /// The model-error budget at the injection at sigma = 1 rad orbital: the largest
+    /// |shift| (Fisher errors) and the fitted chi^2 (None: no budget).
+    pub model_bias_unit: Option<f64>,
+    pub model_chi2_fitted_unit: Option<f64>,
 }
 
 impl UnitForecast {
@@ -172,6 +184,12 @@ impl UnitForecast {
                 .map(|&z| self.kappa_ref * (lr_threshold(z) / dref).sqrt())
                 .collect(),
             delta_chi2_ref: dref,
+            model_bias_sigma_max: self.model_bias_unit.map(|b| b / s),
+            model_error_chi2_fitted: self.model_chi2_fitted_unit.map(|c| c / (s * s)),
+            model_limited: self
+                .model_bias_unit
+                .zip(self.model_chi2_fitted_unit)
+                .map(|(b, c)| b / s > BIAS_LIMIT_SIGMA || c / (s * s) > CHI2_LIMIT),
         }
     }
 }
@@ -262,6 +280,8 @@ struct InjectionFisher {
     sigma_kappa_p_free: f64,
     sigma_p: f64,
     sigma_kappa_p_fixed: f64,
+    /// The model-error budget at the injection, unit weights (or why there is none).
+    budget: std::result::Result<ModelBudget, String>,
 }
 
 /// The Fisher matrix at the injection (unit weights; the samples' rows and the
@@ -297,12 +317,14 @@ fn fisher_at_injection(
     let cov_fixed = inverse(&fixed, "p fixed")?;
     let ikf = keep.iter().position(|&i| i == ik).unwrap_or(0);
     let sigma_kappa_p_fixed = kappa_ref * cov_fixed[(ikf, ikf)].max(0.0).sqrt();
+    let budget = budget::budget(&j, &j.start(), 1.0).map_err(|e| e.to_string());
     Ok(InjectionFisher {
         free,
         fisher,
         sigma_kappa_p_free,
         sigma_p,
         sigma_kappa_p_fixed,
+        budget,
     })
 }
 
@@ -356,6 +378,7 @@ pub fn forecast(
     let InjectionFisher {
         free,
         fisher,
+        budget,
         sigma_kappa_p_free,
         sigma_p,
         sigma_kappa_p_fixed,
@@ -411,7 +434,12 @@ pub fn forecast(
         sigma_kappa_p_fixed,
         sigma_p,
         delta_chi2_ref: asimov_ref.delta_chi2,
+        model_bias_unit: budget.as_ref().ok().map(|b| b.worst_bias_sigma.abs()),
+        model_chi2_fitted_unit: budget.as_ref().ok().map(|b| b.model_error_chi2_fitted),
     };
+    if let Err(e) = &budget {
+        notes.push(format!("no model-error budget: {e}"));
+    }
     let rows = sigmas.iter().map(|&s| unit.row(s)).collect();
     Ok(Forecast {
         spec: plan.name().to_string(),
