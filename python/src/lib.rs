@@ -317,7 +317,9 @@ impl ForwardModel {
         }
         let samples = Samples {
             phase: vec![0.0; n],
-            noise: std::sync::Arc::new(sinfonia::inference::data::noise::white::White::known(1.0, n)),
+            noise: std::sync::Arc::new(sinfonia::inference::data::noise::white::White::known(
+                1.0, n,
+            )),
             t: times,
         };
         let mut base = [0.0; 5];
@@ -474,6 +476,9 @@ struct Likelihood {
     injection: Option<String>,
     spec_name: String,
     system: String,
+    /// The forward model evaluated, `arm@window` (with `model.arm = "auto"`: the ladder's
+    /// choice at the spec's own data, as `sinfonia fit` and `sinfonia sample` make it).
+    arm: String,
 }
 
 impl Likelihood {
@@ -538,6 +543,13 @@ impl Likelihood {
         let t = self.target();
         let xi = t.internal(&v);
         nogil(py, || t.joint.chi2(&xi, t.joint.n()))
+    }
+
+    /// The forward model evaluated, `arm@window` (`model.arm = "auto"`: the window the
+    /// model-error budget chose; see the README).
+    #[getter]
+    fn arm(&self) -> String {
+        self.arm.clone()
     }
 
     /// The sampled parameters' names (natural units; phi0 in orbital rad).
@@ -612,6 +624,25 @@ fn build_likelihood(
     let fixed = plan.fixed_by_prior();
     let (prep, warnings) = sinfonia::cli::fit::prepare_quiet(plan, dir, data)?;
     let samples = noisy::samples(&prep.data, &lp, plan.t_end)?;
+    // model.arm = "auto": the ladder's choice on the data (a pilot fit and the rungs'
+    // budgets), the forward model `sinfonia sample` would sample on
+    let prep = if plan.auto_arm {
+        let (_, chosen) = sinfonia::inference::analysis::auto_arm::fit_prepared(
+            plan,
+            &prep,
+            &lp,
+            &samples,
+            &|_| {},
+        )?;
+        chosen.unwrap_or(prep)
+    } else {
+        prep
+    };
+    let arm = format!(
+        "{}@{}",
+        plan.arm_label(),
+        prep.forward.rule.label(&prep.sys)
+    );
     let injection = match prep.injection {
         Some(i) => Some(to_json(&i)?),
         None => None,
@@ -654,6 +685,7 @@ fn build_likelihood(
             spec_name: plan.name().to_string(),
             system: to_json(&plan.sys)?,
             cell,
+            arm,
         },
         warnings,
     ))

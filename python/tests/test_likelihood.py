@@ -70,3 +70,21 @@ def test_not_a_likelihood_spec(cli, root):
         sinfonia.likelihood(os.path.join(root, "fits", "paper-drag.toml"))
     # the CLI names the spec by the path it was given
     assert str(e.value) == msg
+
+
+def test_auto_arm_is_the_fits_choice(root, tmp_path):
+    """model.arm = "auto" (sigma 1e-3 on the short span: the budget moves the window from one
+    orbit to half): the likelihood evaluates the rung `sinfonia.fit` chose, and the fit's
+    own budget there is within the ladder's target."""
+    text = open(os.path.join(root, SPEC)).read()
+    text = text.replace("sigma = 1e-2", "sigma = 1e-3").replace(
+        "[data]", '[model]\narm = "auto"\n\n[data]'
+    )
+    spec = tmp_path / "auto.toml"
+    spec.write_text(text)
+    lk = sinfonia.likelihood(str(spec))
+    r = sinfonia.fit(str(spec))
+    choice = r["arm_choice"]
+    assert lk.arm == choice["chosen"] == "j2-exp@" + r["window"]
+    assert lk.arm == "j2-exp@0.5orbit", choice
+    assert abs(r["model_budget"]["worst_bias_sigma"]) < choice["target_bias_sigma"] + 0.05
