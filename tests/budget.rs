@@ -6,7 +6,8 @@
 //! solve and one linear solve. The paper's system and injection over its full span (0.9
 //! t_coal, one sample per T_isco, 76,144 samples): j2-exp@orbit with the vacuum pinned (sigma
 //! 1e-2, a shift of -3.6 sigma in kappa: the biased campaign of the issue) and with the
-//! vacuum free (sigma 1e-3: -2.4 sigma in the time scale). Each case: ~1-4 s.
+//! vacuum free (sigma 1e-3: -2.4 sigma in the time scale). Each case: ~1-4 s; the auto
+//! arm's cases ~5-10 s.
 
 use sinfonia::inference::analysis::instrument::fit_and_audit;
 use sinfonia::inference::analysis::noisy;
@@ -185,4 +186,40 @@ fn the_auto_arm_is_refused_where_it_cannot_choose() {
     assert!(plain.contains("arm = \"auto\""));
     let e = FitPlan::parse(&plain, "t").unwrap_err().to_string();
     assert!(e.contains("model.arm") && e.contains("likelihood"), "{e}");
+}
+
+/// At sigma 1e-3 with the vacuum pinned no J2 window reaches the target (measured: -36.2,
+/// -2.29, +1.01, +0.38 sigma in kappa from one orbit to an eighth), and the ladder ends at
+/// the direct model (DOP853 at rtol 1e-11: -0.071 sigma), which the fit then uses: the report
+/// names it, its own budget is under the target, the verdict is in-class.
+#[test]
+fn the_auto_arm_ends_at_the_direct_model() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    let mut text = std::fs::read_to_string(dir.join("paper-drag-noise.toml"))
+        .unwrap()
+        .replace("arm = \"j2-exp\"", "arm = \"auto\"")
+        .replace("sigma = 1e-2\nseed = 1", "sigma = 1e-3\nseed = 1");
+    let a = text.find("[vacuum]").unwrap();
+    let b = text.find("[model]").unwrap();
+    text.replace_range(a..b, "");
+    let plan = FitPlan::parse(&text, "auto-direct").unwrap();
+    let prep = prepare(&plan, &dir, None).unwrap();
+    let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+    let l = r.likelihood.as_ref().unwrap();
+    let c = l.arm_choice.as_ref().unwrap();
+    assert_eq!(
+        c.rungs.len(),
+        5,
+        "{:?}",
+        c.rungs.iter().map(|r| &r.id).collect::<Vec<_>>()
+    );
+    for rung in &c.rungs[..4] {
+        let w = rung.budget.as_ref().unwrap().worst_bias_sigma;
+        assert!(w.abs() > c.target_bias_sigma, "{} {w}", rung.id);
+    }
+    assert_eq!(c.chosen, "dop853@1e-11");
+    assert_eq!((r.arm.as_str(), r.entry.as_str()), ("dop853", "direct"));
+    let fb = l.model_budget.as_ref().unwrap();
+    assert!(fb.worst_bias_sigma.abs() < c.target_bias_sigma, "{fb:?}");
+    assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
 }

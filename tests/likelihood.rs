@@ -175,6 +175,51 @@ fn the_fisher_matrix_holds_the_priors() {
     }
 }
 
+/// The direct model in the likelihood (`entry = "direct"`, Forward::direct_phase): against
+/// noiseless truth samples of the same force law with a clock off by 2e-4 and a phase
+/// origin of 0.7 rad, at those parameters, the residuals are the two DOP853 solves'
+/// difference (rtol 1e-12 against the data's 1e-13: measured 1.1e-11 rad at most over 20
+/// orbits; bound 1e-8), which checks the branch (whole turns) and the clock; and the AD
+/// Jacobian (lanes through the integrator at the f64 solve's steps) against central
+/// differences: the differenced model re-chooses its steps, a jump of ~rtol per residual,
+/// so the bound is 1e-5 of the column's scale plus 1e-11 / step (measured: 2e-6 of the
+/// scale for kappa, 1.9e-5 for eps, where the 1e-11 / step term holds it).
+#[test]
+fn the_direct_model_is_the_truth_and_its_jacobian_exact() {
+    let sys = System::paper();
+    let t_end = 125.0;
+    let (s_true, phi0_true) = (1.0 + 2e-4, 0.7);
+    let data = truth_samples(&sys, 3e-8, t_end / s_true, s_true, phi0_true);
+    let mut fwd = forward(sys, t_end);
+    fwd.entry = Entry::Direct { rtol: 1e-12 };
+    let base = [(3e-8f64).ln(), 1.0, phi0_true, s_true.ln(), sys.eps.ln()];
+    let j = Joint::new(&fwd, &data, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
+    let x: Vec<f64> = base.to_vec();
+    let raw = j.raw_residuals(&x).unwrap();
+    let worst = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(worst < 1e-8, "direct model vs truth: {worst:e} rad");
+    let (_, jac) = j.jacobian(&x, j.n()).unwrap();
+    let steps = [1e-4, 1e-2, 1e-6, 1e-7, 1e-7];
+    for k in 0..5 {
+        let mut xp = x.clone();
+        let mut xm = x.clone();
+        xp[k] += steps[k];
+        xm[k] -= steps[k];
+        let rp = j.residuals::<f64>(&j.full(&xp), j.n()).unwrap();
+        let rm = j.residuals::<f64>(&j.full(&xm), j.n()).unwrap();
+        let scale = jac.iter().map(|row| row[k].abs()).fold(0.0, f64::max);
+        assert!(scale > 0.0, "column {k} is zero");
+        let worst = (0..rp.len())
+            .map(|i| ((rp[i] - rm[i]) / (2.0 * steps[k]) - jac[i][k]).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-5 * scale + 1e-11 / steps[k],
+            "{}: AD vs FD differ by {worst:e} (column scale {scale:e})",
+            Param::ALL[k].name()
+        );
+    }
+}
+
 /// An AR(1) noise model written here, outside the crate (as a new noise model's file would
 /// be): its whitening `e_i = (r_i - rho r_{i-1}) / a` reaches the joint model's residuals and,
 /// through the dual numbers, every Jacobian column: both equal `W` applied to the white
@@ -605,15 +650,18 @@ fn likelihood_specs_are_checked() {
             "[system]\nunits = \"physical\"\nmass = 2.8\nr0 = 100.0\nf_gw0 = 23.0\n",
             "system.f_gw0",
         ),
-        (
-            "[noise]\nsigma = 0.01\n[model]\nentry = \"direct\"\n[fit]\nmethod = \"nelder-mead\"\n",
-            "model.entry",
-        ),
     ] {
         let text = format!("{base}{extra}");
         let e = FitPlan::parse(&text, "t.toml").unwrap_err().to_string();
         assert!(e.contains(field), "{extra:?}: {e}");
     }
+    // the direct model is a likelihood model (issue 30: Forward::direct_phase)
+    let p = FitPlan::parse(
+        &format!("{base}[noise]\nsigma = 0.01\n[model]\nentry = \"direct\"\n"),
+        "t.toml",
+    )
+    .unwrap();
+    assert!(p.likelihood.is_some() && matches!(p.entry, Entry::Direct { .. }));
     // f_gw0 gives r0
     let p = FitPlan::parse(
         &format!("{base}[system]\nunits = \"physical\"\nmass = 2.8\nf_gw0 = 23.0803596\n"),

@@ -2,7 +2,11 @@
 //! model-error budget (model::budget) for this spec's span, sample times and noise.
 //!
 //! The ladder is the J2 map (`j2-exp`, the generator entry) on windows `W, W/2, W/4, W/8`, `W`
-//! the spec's `model.window` (default one orbit). A rung's cost is its window count: halving
+//! the spec's `model.window` (default one orbit), then the direct model (DOP853 through the
+//! whole force law) at [`DIRECT_RTOL`]. Below half an orbit J2's own error stops falling
+//! like `h^4` (measured on the vacuum, `sinfonia bench`: end phase 1.39e-3, 9.2e-5,
+//! -1.38e-4, -5.7e-5 rad from one orbit to an eighth; more quadrature nodes change nothing),
+//! so the direct model, not a finer window, is the accurate end of the ladder. A rung's cost is its window count: halving
 //! the window doubles the chain's windows and so the likelihood's and Jacobian's cost (each
 //! rung's measured cost per likelihood is reported beside its budget, never read by the
 //! choice, so the choice is a function of the inputs only); its accuracy improves by about
@@ -24,14 +28,32 @@ use crate::inference::analysis::noisy::{self, time3, NoisyOutcome};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::model::budget::{budget_with, ModelBudget, Reference, CHI2_LIMIT};
+use crate::inference::model::forward::Entry;
 use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::report::likelihood::{ArmChoice, Rung};
 use crate::maps::chain::WindowRule;
 
 /// The largest |shift| (Fisher errors) of a chosen rung.
 pub const TARGET_BIAS_SIGMA: f64 = 0.1;
-/// Rungs: the spec's window halved up to this many times less one.
+/// J2 rungs: the spec's window halved up to this many times less one.
 pub const RUNGS: u32 = 4;
+/// The last rung: the direct model (DOP853 through the whole force law, `entry = "direct"`)
+/// at this tolerance. Measured on the paper's span (`sinfonia bench`): end-phase error
+/// 6.6e-6 rad in 0.05 s against j2-exp@0.125orbit's 5.7e-5 rad in 0.07 s; in the likelihood
+/// 0.12 s per evaluation and 0.18 s per Jacobian, against 0.07 s and ~0.1 s.
+pub const DIRECT_RTOL: f64 = 1e-11;
+
+/// The forward model a prepared plan evaluates, `arm@window` or `dop853@<rtol>`.
+pub fn model_id(plan: &FitPlan, prep: &Prepared) -> String {
+    match prep.forward.entry {
+        Entry::Direct { rtol } => format!("dop853@{rtol:e}"),
+        _ => format!(
+            "{}@{}",
+            plan.arm_label(),
+            prep.forward.rule.label(&prep.sys)
+        ),
+    }
+}
 
 /// The window of rung `i`: the spec's window over `2^i`.
 fn rung_rule(rule: WindowRule, i: u32) -> WindowRule {
@@ -56,18 +78,21 @@ pub fn choose(
     scale: f64,
     progress: &dyn Fn(&str),
 ) -> Result<(u32, Prepared, Vec<Rung>, String)> {
-    let arm = plan.arm_label().to_string();
     let label = |r: &WindowRule| r.label(&prep.sys);
     let j0 = noisy::joint_model(plan, prep, lp, data)?;
     let jp = j0.with(true, free.to_vec(), full);
     let reference = Reference::at(&jp, &jp.start())?;
     let mut rungs = Vec::new();
     let mut chosen: Option<(u32, Prepared)> = None;
-    for i in 0..RUNGS {
-        let rule = rung_rule(prep.forward.rule, i);
+    let n_rungs = RUNGS + 1;
+    for i in 0..n_rungs {
         let mut pr = prep.clone();
-        pr.forward.rule = rule;
-        let id = format!("{arm}@{}", label(&rule));
+        if i < RUNGS {
+            pr.forward.rule = rung_rule(prep.forward.rule, i);
+        } else {
+            pr.forward.entry = Entry::Direct { rtol: DIRECT_RTOL };
+        }
+        let id = model_id(plan, &pr);
         progress(&format!(
             "arm = auto: the budget of {id} at the pilot estimate"
         ));
@@ -80,13 +105,16 @@ pub fn choose(
         let likelihood_eval_s = time3(|| j.chi2(&x, j.n()).map(|_| ())).unwrap_or(f64::NAN);
         let pass = budget.as_ref().is_some_and(meets_target);
         rungs.push(Rung {
+            window: match pr.forward.entry {
+                Entry::Direct { .. } => "direct".into(),
+                _ => label(&pr.forward.rule),
+            },
             id,
-            window: label(&rule),
             budget,
             error,
             likelihood_eval_s,
         });
-        if pass || i + 1 == RUNGS {
+        if pass || i + 1 == n_rungs {
             chosen = Some((i, pr));
             if pass {
                 break;
@@ -101,7 +129,7 @@ pub fn choose(
             b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
         ),
         Some(b) => format!(
-            "no rung reaches {TARGET_BIAS_SIGMA} sigma: the finest ({} {:+.3} sigma, chi^2 {:.3}); a finer window or the direct model is needed",
+            "no rung reaches {TARGET_BIAS_SIGMA} sigma: the last ({} {:+.3} sigma, chi^2 {:.3}); the direct model at a tighter direct_rtol is needed",
             b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
         ),
         None => "no rung could be budgeted: the finest".to_string(),

@@ -487,13 +487,20 @@ fn noisy_report(
     Ok(FitReport {
         spec: plan.name().into(),
         data_source: prep.data.source.clone(),
-        arm: plan.arm_label().into(),
+        // model.arm = "auto": the chosen rung's arm, window and entry
+        arm: o.report.arm_choice.as_ref().map_or_else(
+            || plan.arm_label().to_string(),
+            |c| c.chosen.split('@').next().unwrap_or_default().to_string(),
+        ),
         window: o
             .report
             .arm_choice
             .as_ref()
             .map_or_else(|| plan.spec.model.window.clone(), |c| c.window.clone()),
-        entry: plan.entry.name().into(),
+        entry: match &o.report.arm_choice {
+            Some(c) if c.window == "direct" => "direct".into(),
+            _ => plan.entry.name().into(),
+        },
         rate: plan.rate.kind().into(),
         method: "lm (joint likelihood)".into(),
         kappa: o.kappa,

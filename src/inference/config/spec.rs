@@ -752,9 +752,6 @@ impl FitSpec {
         phase: PhaseKind,
         rate: &Rate,
     ) -> Result<(Option<LikelihoodPlan>, Option<FreeNoise>)> {
-        let entry_kind = self.entry_kind();
-        let entry_name = format!("{:?}", entry_kind.name());
-        let direct = entry_kind == EntryKind::Direct;
         let mut likelihood = match self.likelihood_plan(sys, phase) {
             Ok(l) => l,
             Err(e) => return Err(b.wrap(e)),
@@ -778,8 +775,6 @@ impl FitSpec {
                     format!("{:?}", self.model.rate.name()),
                     "a free rate takes a known noise sigma with the vacuum fixed; the likelihood mode with a fitted sigma or free [vacuum] parameters fits the power law",
                 ))
-            } else if direct {
-                Some(("model.entry", entry_name.clone(), "the likelihood mode needs exact derivatives: entry = \"generator\" or \"shift\""))
             } else if !self.arm_capabilities().differentiable {
                 Some((
                     "model.arm",

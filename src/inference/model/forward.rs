@@ -214,6 +214,76 @@ impl Forward {
         Ok((t, ang))
     }
 
+    /// The direct model's unwrapped orbital phase at model times `s t_i` (`t` ascending,
+    /// `s t_last` the span's end), with the drag `theta` (None: vacuum) and the coupling
+    /// `eps` in any scalar: the likelihood's exact forward model (issue 30). The DOP853 solve
+    /// of [`Forward::direct_angles`] (step control on the real parts, so the lanes are the
+    /// exact derivative of the discrete model) from `z0` at this eps; the angle at each time
+    /// from its dense output, put on the branch of the f64 truth's unwrapped phase (the
+    /// same solve: the branch is a constant 2 pi k, without derivative); and the clock's
+    /// derivative by the chain rule, `d phase(s t) / ds = t omega`, with `omega = L / r^2`
+    /// from the state (the dense output is read at the real time `val(s) t`).
+    pub fn direct_phase<T: Real>(
+        &self,
+        theta: Option<&[T]>,
+        eps: T,
+        s: T,
+        t: &[f64],
+        rtol: f64,
+    ) -> Result<Vec<T>> {
+        use crate::integrators::dop853::{self, Options};
+        use crate::integrators::truth::Truth;
+        use crate::physics::system::{check_state, PhaseTrack};
+        let Some(&t_last) = t.last() else {
+            return Ok(Vec::new());
+        };
+        let mut law: ForceLaw<T> = self.arm.law().lift();
+        law.eps = eps;
+        if let Some(th) = theta {
+            law.drag = Some(Self::drag(th));
+        }
+        let mut z0: [T; 4] = lift(&self.sys.z0());
+        z0[2] = eps * (-64.0 / 5.0);
+        let z0v = vals(&z0);
+        check_state(&self.sys, &z0v, 0.0)?;
+        let sv = val(s);
+        let t_end = sv * t_last;
+        let opt = Options::new(rtol, 1e-3 * rtol).dense(true);
+        let mut track = PhaseTrack::new(&z0v, 0.0);
+        let sol = dop853::solve(
+            |_t, z: &[T; 4]| law.rhs(z),
+            0.0,
+            &z0,
+            t_end,
+            &opt,
+            |tt, z| track.check(&self.sys, &vals(z), tt),
+        )?;
+        let dense = sol
+            .dense
+            .ok_or_else(|| Error::msg("DOP853 kept no dense output"))?;
+        // the branch: the f64 truth of the same law and start (its unwrapped phase)
+        let law_f = ForceLaw {
+            eps: val(eps),
+            drag: law.drag.map(|d| Drag {
+                kappa: val(d.kappa),
+                p: val(d.p),
+            }),
+            radial: law.radial.map(val),
+        };
+        let truth = Truth::solve_from(&self.sys, &law_f, &z0v, t_end, rtol)?;
+        let ds = s - c::<T>(sv);
+        t.iter()
+            .map(|&ti| {
+                let tm = (sv * ti).min(t_end);
+                let z = dense.eval(tm)?;
+                let a = z[1].atan2(z[0]);
+                let branch = truth.phase_at(tm)? - val(a);
+                let omega = (z[0] * z[3] - z[1] * z[2]) / (z[0] * z[0] + z[1] * z[1]);
+                Ok(a + branch + ds * ti * omega)
+            })
+            .collect()
+    }
+
     /// Residuals of the model against `data` (a phase at any t, `None` past its range).
     pub fn residuals<T: Real>(
         &self,

@@ -253,6 +253,18 @@ impl<'a> Joint<'a> {
         let s = x[Param::LnTimeScale.index()].exp();
         let eps = x[Param::LnEps.index()].exp();
         let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
+        if let Entry::Direct { rtol } = self.fwd.entry {
+            // the exact model: DOP853 through the whole force law (Forward::direct_phase)
+            let phi0 = x[Param::Phi0.index()];
+            let ph = self.fwd.direct_phase(
+                self.drag.then_some(&theta[..]),
+                eps,
+                s,
+                &self.data.t[..n],
+                rtol,
+            )?;
+            return Ok(ph.into_iter().map(|p| p + phi0).collect());
+        }
         let t_last = self.data.t[n - 1];
         let t_end = val(s) * t_last + window_margin(&self.fwd.rule);
         let ch = self
@@ -406,11 +418,6 @@ pub fn drag_of(x: &[f64; 5]) -> Drag<f64> {
         kappa: x[Param::LnKappa.index()].exp(),
         p: x[Param::P.index()],
     }
-}
-
-/// Whether the forward model's entry admits the joint model (exact derivatives).
-pub fn entry_ok(e: &Entry) -> bool {
-    !matches!(e, Entry::Direct { .. })
 }
 
 #[cfg(test)]
