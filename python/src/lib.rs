@@ -638,11 +638,7 @@ fn build_likelihood(
     } else {
         prep
     };
-    let arm = format!(
-        "{}@{}",
-        plan.arm_label(),
-        prep.forward.rule.label(&prep.sys)
-    );
+    let arm = sinfonia::inference::analysis::auto_arm::model_id(plan, &prep);
     let injection = match prep.injection {
         Some(i) => Some(to_json(&i)?),
         None => None,
