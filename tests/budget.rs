@@ -189,11 +189,14 @@ fn the_auto_arm_is_refused_where_it_cannot_choose() {
 }
 
 /// At sigma 1e-3 with the vacuum pinned no J2 window reaches the target (measured: -36.2,
-/// -2.29, +1.01, +0.38 sigma in kappa from one orbit to an eighth), and the ladder ends at
-/// the direct model (DOP853 at rtol 1e-11: -0.071 sigma), which the fit then uses: the report
-/// names it, its own budget is under the target, the verdict is in-class.
+/// -2.29, +1.01, +0.38 sigma in kappa from one orbit to an eighth), and the ladder goes on to
+/// its accurate rungs (the direct model at rtol 1e-10: -0.44 sigma; the learned residual map
+/// per orbit: -0.012 sigma; dop853 at 1e-11: -0.07), in the shipped ladder's cost order: the
+/// first that meets the target is chosen and the fit uses it (the report names it; its own
+/// budget is under the target; the verdict is in-class).
 #[test]
-fn the_auto_arm_ends_at_the_direct_model() {
+fn the_auto_arm_leaves_the_j2_windows_at_sigma_1e_3() {
+    use sinfonia::inference::config::ladder::Ladder;
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
     let mut text = std::fs::read_to_string(dir.join("paper-drag-noise.toml"))
         .unwrap()
@@ -202,23 +205,37 @@ fn the_auto_arm_ends_at_the_direct_model() {
     let a = text.find("[vacuum]").unwrap();
     let b = text.find("[model]").unwrap();
     text.replace_range(a..b, "");
-    let plan = FitPlan::parse(&text, "auto-direct").unwrap();
+    let plan = FitPlan::parse(&text, "auto-accurate").unwrap();
     let prep = prepare(&plan, &dir, None).unwrap();
     let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
     let l = r.likelihood.as_ref().unwrap();
     let c = l.arm_choice.as_ref().unwrap();
+    let ladder = Ladder::shipped().unwrap();
+    let order: Vec<String> = ladder.rungs.iter().map(|r| r.model.id()).collect();
+    let tried: Vec<&String> = c.rungs.iter().map(|r| &r.id).collect();
     assert_eq!(
-        c.rungs.len(),
-        5,
-        "{:?}",
-        c.rungs.iter().map(|r| &r.id).collect::<Vec<_>>()
+        tried,
+        order[..tried.len()].iter().collect::<Vec<_>>(),
+        "the rungs are tried in the ladder's order"
     );
-    for rung in &c.rungs[..4] {
+    let (last, before) = c.rungs.split_last().unwrap();
+    for rung in before {
         let w = rung.budget.as_ref().unwrap().worst_bias_sigma;
-        assert!(w.abs() > c.target_bias_sigma, "{} {w}", rung.id);
+        assert!(w.abs() >= c.target_bias_sigma, "{} {w}", rung.id);
     }
-    assert_eq!(c.chosen, "dop853@1e-11");
-    assert_eq!((r.arm.as_str(), r.entry.as_str()), ("dop853", "direct"));
+    for rung in c.rungs.iter().filter(|r| r.id.starts_with("j2-exp@")) {
+        assert!(rung.id != c.chosen, "a J2 window was chosen: {:?}", rung.budget);
+    }
+    assert!(c.rungs.iter().filter(|r| r.id.starts_with("j2-exp@")).count() >= 4);
+    assert_eq!(c.chosen, last.id);
+    let lb = last.budget.as_ref().unwrap();
+    assert!(lb.worst_bias_sigma.abs() < c.target_bias_sigma, "{lb:?}");
+    if last.window == "direct" {
+        assert_eq!((r.arm.as_str(), r.entry.as_str()), ("dop853", "direct"));
+    } else {
+        assert_eq!(format!("{}@{}", r.arm, r.window), c.chosen);
+        assert_eq!(r.entry, "generator");
+    }
     let fb = l.model_budget.as_ref().unwrap();
     assert!(fb.worst_bias_sigma.abs() < c.target_bias_sigma, "{fb:?}");
     assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);

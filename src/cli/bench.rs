@@ -47,7 +47,23 @@ pub struct BenchArgs {
     /// With `--frontier`: write the log-log frontier plot here (PNG).
     #[arg(long, requires = "frontier")]
     pub png: Option<PathBuf>,
+    /// Measure the auto arm's ladder and write it here (TOML; the shipped one is
+    /// `assets/ladder.toml`): every `--rung` (default: J2 on one orbit to an eighth, the
+    /// learned residual map per orbit, the direct model at rtol 1e-10 and 1e-11), its cost
+    /// per likelihood and per Jacobian and its model-error budget at the spec's injection.
+    #[arg(long, conflicts_with_all = ["frontier", "arms", "list"])]
+    pub ladder: Option<PathBuf>,
+    /// With `--ladder`: the likelihood spec to measure on (default: the shipped
+    /// fits/paper-drag-noise.toml, the paper's injection with sigma 1e-2 and the vacuum free).
+    #[arg(long, requires = "ladder")]
+    pub spec: Option<PathBuf>,
+    /// With `--ladder`: a candidate rung, `arm@window` or `dop853@<rtol>` (repeatable).
+    #[arg(long = "rung", requires = "ladder")]
+    pub rungs: Vec<String>,
 }
+
+/// The spec the ladder is measured on by default.
+const LADDER_SPEC: &str = include_str!("../../fits/paper-drag-noise.toml");
 
 pub fn run(a: &BenchArgs) -> Result<()> {
     if a.list {
@@ -58,6 +74,9 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             outln!("{id}  (learned: seeds 1, 2, 3 and the network-off row)")?;
         }
         return Ok(());
+    }
+    if let Some(out) = &a.ladder {
+        return run_ladder(a, out);
     }
     check_span(a.frac, a.rtol)?;
     let outputs: Vec<&Path> = a.json.iter().chain(&a.png).map(|p| p.as_path()).collect();
@@ -415,4 +434,140 @@ fn expand_learned(ids: &[String], sys: &System) -> Result<(Vec<String>, Vec<Lear
         }
     }
     Ok((out, groups))
+}
+
+/// `sinfonia bench --ladder FILE`: measure the candidate rungs (analysis::auto_arm::measure)
+/// and write the ladder file; the table on stdout.
+fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
+    use crate::inference::analysis::auto_arm::{measure, CANDIDATES};
+    use crate::inference::analysis::prepare::prepare;
+    use crate::inference::config::ladder::{Ladder, RungModel};
+    use crate::inference::config::plan::FitPlan;
+    use crate::inference::config::schema::SigmaSpec;
+    let inputs: Vec<&Path> = a.spec.iter().map(|p| p.as_path()).collect();
+    let outputs: Vec<&Path> = std::iter::once(out).chain(a.json.as_deref()).collect();
+    refuse_overwrite_inputs(&outputs, &inputs)?;
+    for p in &outputs {
+        check_writable(p)?;
+    }
+    let ids: Vec<String> = if a.rungs.is_empty() {
+        CANDIDATES.iter().map(|s| s.to_string()).collect()
+    } else {
+        a.rungs.clone()
+    };
+    let models = ids
+        .iter()
+        .map(|id| RungModel::parse(id))
+        .collect::<Result<Vec<_>>>()?;
+    let (plan, dir, what) = match &a.spec {
+        Some(p) => (
+            FitPlan::read(p)?,
+            p.parent().map(Path::to_path_buf).unwrap_or_default(),
+            p.display().to_string(),
+        ),
+        None => (
+            FitPlan::parse(LADDER_SPEC, "fits/paper-drag-noise.toml (embedded)")?,
+            PathBuf::from("."),
+            "fits/paper-drag-noise.toml".to_string(),
+        ),
+    };
+    let pb = progress(models.len() as u64 + 2);
+    pb.set_message("the spec's data");
+    let prep = prepare(&plan, &dir, None)?;
+    pb.inc(1);
+    let rows = measure(&plan, &prep, &models, &|m: &str| {
+        pb.set_message(m.to_string());
+        pb.inc(1);
+    })?;
+    pb.finish_and_clear();
+    let lp = plan.likelihood.as_ref().expect("measure checked the likelihood mode");
+    let measured_on = format!(
+        "{what}: span 0 .. {:.2} ({} t_coal), {} samples, sigma {}, free {}; at the injection",
+        plan.t_end,
+        plan.spec.system.frac,
+        prep.data.t.len(),
+        match plan.spec.noise.as_ref().map(|n| &n.sigma) {
+            Some(SigmaSpec::Value(s)) => format!("{s:e} rad"),
+            Some(SigmaSpec::Column) => "from the data's column".to_string(),
+            Some(SigmaSpec::Fit) | None => "fitted".to_string(),
+        },
+        crate::inference::analysis::noisy::free_params(lp)
+            .iter()
+            .map(|p| p.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let records: Vec<_> = rows.iter().filter_map(|r| r.record.clone()).collect();
+    if records.is_empty() {
+        return Err(Error::msg(format!(
+            "no candidate rung could be measured: {}",
+            rows.iter()
+                .filter_map(|r| r.error.as_ref().map(|e| format!("{}: {e}", r.model.id())))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )));
+    }
+    let command = format!(
+        "sinfonia bench --ladder FILE{}{}",
+        a.spec.as_ref().map_or(String::new(), |p| format!(" --spec {}", p.display())),
+        a.rungs.iter().map(|r| format!(" --rung {r}")).collect::<String>()
+    );
+    let text = Ladder::to_toml(&measured_on, &command, &records)?;
+    // it must read back as a ladder (the auto arm's parser)
+    Ladder::parse(&text, &out.display().to_string())?;
+    atomic_write(out, text.as_bytes())?;
+    if let Some(j) = &a.json {
+        let v: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "rung": r.model.id(),
+                    "record": r.record,
+                    "budget": r.budget,
+                    "error": r.error,
+                })
+            })
+            .collect();
+        let s = serde_json::to_string_pretty(&v).map_err(|e| Error::msg(e.to_string()))?;
+        atomic_write(j, s.as_bytes())?;
+    }
+    outln!("SINFONIA ladder on {measured_on}")?;
+    outln!(
+        "{:<46} {:>10} {:>10} {:>11} {:>11} {:>10}  shifts (sigma)",
+        "rung", "chi2 s", "jac s", "max|dphi|", "chi2 raw", "chi2 fit"
+    )?;
+    for r in &rows {
+        match (&r.record, &r.budget) {
+            (Some(rec), Some(b)) => outln!(
+                "{:<46} {:>10.4} {:>10.4} {:>11.3e} {:>11.4} {:>10.4}  {}",
+                r.model.id(),
+                rec.likelihood_s,
+                rec.jacobian_s,
+                rec.largest_phase_error_rad,
+                b.model_error_chi2,
+                b.model_error_chi2_fitted,
+                b.bias_sigma
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:+.3}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )?,
+            _ => outln!(
+                "{:<46} failed: {}",
+                r.model.id(),
+                r.error.as_deref().unwrap_or("?")
+            )?,
+        }
+    }
+    if let Some(b) = rows.iter().find_map(|r| r.budget.as_ref()) {
+        outln!(
+            "reference dop853 rtol {:e} against rtol {:e}: chi2 {:.2e}, largest shift {:.2e} sigma",
+            b.reference_rtol,
+            b.reference_check_rtol,
+            b.reference_error_chi2,
+            b.reference_bias_sigma_max
+        )?;
+    }
+    outln!("wrote {}", out.display())?;
+    Ok(())
 }

@@ -194,6 +194,13 @@ macro_rules! arm_registry {
                 Err($crate::maps::registry::unknown("model.arm", id, true))
             }
 
+            /// The arm's id (as its map writes it).
+            pub fn id(&self) -> String {
+                match self {
+                    $(VacuumArm::$v(m) => $crate::maps::WindowMap::<f64>::id(m),)*
+                }
+            }
+
             /// The known vacuum force law of the arm.
             pub fn law(&self) -> $crate::physics::system::ForceLaw<f64> {
                 match self {

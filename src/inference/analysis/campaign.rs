@@ -529,9 +529,7 @@ pub fn recover_fast(
     // model.arm = "auto": the ladder at this injection's pilot fit, refitted on its choice
     let chosen = if plan.auto_arm {
         let scale = fit.sigma_hat.map_or(1.0, |s| s * s);
-        let (i, pr, _, _) =
-            auto_arm::choose(plan, prep, &lp, &data, &fit.free, fit.full, scale, &|_| {})?;
-        (i > 0).then_some(pr)
+        auto_arm::choose(plan, prep, &lp, &data, &fit.free, fit.full, scale, &|_| {})?.prepared
     } else {
         None
     };

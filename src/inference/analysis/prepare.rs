@@ -51,14 +51,19 @@ pub fn forward_model(plan: &FitPlan, t_end: f64) -> Result<Forward> {
         // the direct model integrates the force law and never calls its arm
         None => VacuumArm::J2(J2::from_id("j2-exp", sys.vacuum())?),
     };
-    Ok(Forward {
+    let f = Forward {
         sys: *sys,
         arm,
         rule: plan.rule,
         entry: plan.entry,
         rate: plan.rate,
         t_end,
-    })
+    };
+    // model.arm = "auto": the pilot's forward model is the ladder's cheapest rung that builds
+    if plan.auto_arm {
+        return crate::inference::analysis::auto_arm::pilot_forward(&f).map(|(_, f)| f);
+    }
+    Ok(f)
 }
 
 /// Build the data (synthesised or read), the vacuum truth and the forward model; check that

@@ -89,6 +89,30 @@ impl<T: Real> Residuals<T> {
 }
 
 impl Forward {
+    /// The same forward model on window map `arm` (an arm id) with windows `window` (a window
+    /// label), the trial drag inside its generator: a rung of the auto arm's ladder
+    /// (analysis::auto_arm).
+    pub fn on_map(&self, arm: &str, window: &str) -> Result<Forward> {
+        let rule = WindowRule::parse(window, &self.sys)?;
+        let vac = VacuumArm::from_id(arm, &self.sys, self.sys.vacuum(), &rule)?;
+        Ok(Forward {
+            arm: vac,
+            rule,
+            entry: Entry::Generator,
+            ..self.clone()
+        })
+    }
+
+    /// The same forward model as the direct model (DOP853 through the force law) at `rtol`.
+    pub fn on_direct(&self, rtol: f64) -> Forward {
+        Forward {
+            entry: Entry::Direct { rtol },
+            ..self.clone()
+        }
+    }
+}
+
+impl Forward {
     /// Trial drag force for parameters `theta = (ln kappa, p)`.
     fn drag<T: Real>(theta: &[T]) -> Drag<T> {
         Drag {
