@@ -8,8 +8,13 @@ that the example can narrow the drag priors to the paper's region: kappa log-uni
 [1e-8, 1e-7], p uniform on [0, 2] (the spec's defaults span its fit bounds, 1e-14 .. 1e-4
 and -60 .. 60, which a handful of live points compresses only in many more iterations).
 By default the vacuum parameters (phi0, time_scale, eps) are pinned at their nominal
-values (bilby ``DeltaFunction`` priors) and dynesty samples (kappa, p); ``--full`` samples
-all five with the spec's vacuum priors (a few times longer). Prints the 90% intervals, the
+values (the spec's ``[vacuum]`` table removed, so that the likelihood is the pinned one)
+and dynesty samples (kappa, p); ``--full`` samples all five with the spec's vacuum priors
+(a few times longer). The forward model is the auto arm (``model.arm = "auto"``, issue 30):
+the ladder's cheapest rung whose model-error budget at this noise shifts no parameter by
+0.1 sigma or more. With the vacuum pinned the Fisher errors shrink 40-130x and the spec's
+own ``j2-exp@orbit`` would bias kappa by -3.6 sigma (``--arm j2-exp`` shows it: the 90%
+intervals miss the injection). Prints the 90% intervals, the
 medians, ln Z and the wall time; writes bilby's result into DIR (default: a temporary
 folder, removed).
 """
@@ -38,9 +43,13 @@ def main():
     ap.add_argument("--full", action="store_true", help="sample the vacuum parameters too")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--outdir", default=None)
+    ap.add_argument("--arm", default="auto", help="model.arm (default: the auto arm)")
     a = ap.parse_args()
     with open(SPEC, "rb") as f:
         spec = tomllib.load(f)
+    spec["model"]["arm"] = a.arm
+    if not a.full:
+        del spec["vacuum"]
     spec["prior"] = {
         "kappa": {"dist": "log-uniform", "min": 1e-8, "max": 1e-7},
         "p": {"dist": "uniform", "min": 0.0, "max": 2.0},
@@ -48,8 +57,7 @@ def main():
     t0 = time.time()
     lk = DragLikelihood(spec)
     inj = lk.injection_parameters()
-    fix = {} if a.full else {k: inj[k] for k in ("phi0", "time_scale", "eps")}
-    priors = lk.priors(fix=fix)
+    priors = lk.priors()
     t_setup = time.time() - t0
     bilby.core.utils.logger.setLevel("WARNING")
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,6 +84,7 @@ def main():
         )
         wall = time.time() - t1
     post = res.posterior
+    print(f"forward model {lk.core.arm}")
     print(
         f"bilby {bilby.__version__} dynesty, nlive {a.nlive}, sampled "
         f"{', '.join(res.search_parameter_keys)}; {len(post)} posterior samples"

@@ -163,7 +163,7 @@ pub(crate) fn draw(
                 title: &format!(
                     "{}: RMS phase residual, {}@{} ({})",
                     plan.name(),
-                    plan.spec.model.arm,
+                    plan.arm_label(),
                     plan.spec.model.window,
                     entry
                 ),

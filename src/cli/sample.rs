@@ -61,6 +61,11 @@ fn summary(r: &SampleRun) -> String {
         rep.sample_wall_s,
         rep.fit_verdict
     );
+    s.push_str(&format!("  forward model {}", rep.forward_model));
+    if let Some(c) = &rep.arm_choice {
+        s.push_str(&format!(" (arm = auto: {})", c.reason));
+    }
+    s.push('\n');
     s.push_str(
         "  param           median        5%            95%         90% half / Fisher   injection\n",
     );

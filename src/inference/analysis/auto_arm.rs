@@ -29,7 +29,7 @@ use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::ladder::{Ladder, RungModel, RungRecord};
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::model::budget::{budget_with, ModelBudget, Reference, CHI2_LIMIT};
-use crate::inference::model::forward::{Entry, Forward};
+use crate::inference::model::forward::Entry;
 use crate::inference::model::likelihood::{Param, Samples};
 use crate::inference::report::likelihood::{ArmChoice, Rung};
 
@@ -51,35 +51,10 @@ pub fn model_id(plan: &FitPlan, prep: &Prepared) -> String {
     }
 }
 
-/// `base` on the ladder rung `rung`.
-pub fn rung_forward(base: &Forward, rung: &RungModel) -> Result<Forward> {
-    match rung {
-        RungModel::Map { arm, window } => base.on_map(arm, window),
-        RungModel::Direct { rtol } => Ok(base.on_direct(*rtol)),
-    }
-}
-
-/// The pilot's forward model: the shipped ladder's cheapest rung that builds for `base`'s
-/// system, its index among the rungs.
-pub fn pilot_forward(base: &Forward) -> Result<(usize, Forward)> {
-    let ladder = Ladder::shipped()?;
-    let mut why = Vec::new();
-    for (i, r) in ladder.rungs.iter().enumerate() {
-        match rung_forward(base, &r.model) {
-            Ok(f) => return Ok((i, f)),
-            Err(e) => why.push(format!("{}: {e}", r.model.id())),
-        }
-    }
-    Err(Error::msg(format!(
-        "arm = auto: no rung of the ladder builds for this system ({})",
-        why.join("; ")
-    )))
-}
-
 /// The ladder's choice at an estimate (module doc): every rung, cheapest first, budgeted
 /// at the free parameters `free`/`full` (internal) against one reference solve, until one
 /// meets the target. `prep` is the pilot's (its forward model the ladder's first rung that
-/// builds, [`pilot_forward`]). Returns the chosen rung's prepared forward model where it is
+/// builds, [`Ladder::pilot`]). Returns the chosen rung's prepared forward model where it is
 /// not the pilot's, its index, every rung tried, and the reason ([`Choice`]).
 #[allow(clippy::too_many_arguments)]
 pub fn choose(
@@ -93,7 +68,7 @@ pub fn choose(
     progress: &dyn Fn(&str),
 ) -> Result<Choice> {
     let ladder = Ladder::shipped()?;
-    let (pilot_i, _) = pilot_forward(&prep.forward)?;
+    let (pilot_i, _) = ladder.pilot(&prep.forward)?;
     let j0 = noisy::joint_model(plan, prep, lp, data)?;
     let jp = j0.with(true, free.to_vec(), full);
     let reference = Reference::at(&jp, &jp.start())?;
@@ -101,7 +76,7 @@ pub fn choose(
     let mut tried: Vec<(usize, Prepared)> = Vec::new();
     let mut passed = None;
     for lr in ladder.rungs.iter().skip(pilot_i) {
-        let pr = match rung_forward(&prep.forward, &lr.model) {
+        let pr = match lr.model.forward(&prep.forward) {
             Ok(f) => Prepared {
                 forward: f,
                 ..prep.clone()
@@ -334,7 +309,7 @@ pub fn measure(
         progress(&m.id());
         let one = || -> Result<(RungRecord, ModelBudget)> {
             let pr = Prepared {
-                forward: rung_forward(&prep.forward, m)?,
+                forward: m.forward(&prep.forward)?,
                 ..prep.clone()
             };
             let j = noisy::joint_model(plan, &pr, lp, &data)?.with(true, free.clone(), full);

@@ -61,7 +61,9 @@ pub fn forward_model(plan: &FitPlan, t_end: f64) -> Result<Forward> {
     };
     // model.arm = "auto": the pilot's forward model is the ladder's cheapest rung that builds
     if plan.auto_arm {
-        return crate::inference::analysis::auto_arm::pilot_forward(&f).map(|(_, f)| f);
+        return crate::inference::config::ladder::Ladder::shipped()?
+            .pilot(&f)
+            .map(|(_, f)| f);
     }
     Ok(f)
 }

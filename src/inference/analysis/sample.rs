@@ -80,6 +80,10 @@ pub struct SampleReport {
     /// each parameter, in Fisher errors, by which the posterior is biased (in the bilby
     /// result's meta_data with the rest of this report).
     pub model_budget: Option<ModelBudget>,
+    /// The forward model the sampler ran on, `arm@window` or `dop853@<rtol>`.
+    pub forward_model: String,
+    /// `model.arm = "auto"`: how the ladder chose it (its rungs' budgets at the pilot).
+    pub arm_choice: Option<crate::inference::report::likelihood::ArmChoice>,
 }
 
 /// A fit that stopped at the edge of a parameter's prior (the fits run inside the priors'
@@ -501,6 +505,8 @@ pub fn sample(
         optimum_outside_prior: edges,
         warnings,
         model_budget: fit.report.model_budget.clone(),
+        forward_model: crate::inference::analysis::auto_arm::model_id(plan, prep),
+        arm_choice: fit.report.arm_choice.clone(),
     };
     Ok(SampleRun {
         priors: names

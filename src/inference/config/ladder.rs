@@ -14,6 +14,7 @@
 //! force law).
 
 use crate::error::{Error, Result};
+use crate::inference::model::forward::Forward;
 use crate::integrators::dop853::MIN_RTOL;
 use crate::maps::registry::{check_arm_id, fit_capabilities};
 use serde::{Deserialize, Serialize};
@@ -37,6 +38,15 @@ impl RungModel {
         match self {
             RungModel::Map { arm, window } => format!("{arm}@{window}"),
             RungModel::Direct { rtol } => format!("dop853@{rtol:e}"),
+        }
+    }
+
+    /// `base` on this rung: its arm and window with the drag inside the generator, or the
+    /// direct model at its tolerance.
+    pub fn forward(&self, base: &Forward) -> Result<Forward> {
+        match self {
+            RungModel::Map { arm, window } => base.on_map(arm, window),
+            RungModel::Direct { rtol } => Ok(base.on_direct(*rtol)),
         }
     }
 
@@ -216,6 +226,22 @@ impl Ladder {
             measured_on: f.measured_on,
             rungs,
         })
+    }
+
+    /// The pilot's forward model: the cheapest rung that builds for `base`'s system, and
+    /// its index.
+    pub fn pilot(&self, base: &Forward) -> Result<(usize, Forward)> {
+        let mut why = Vec::new();
+        for (i, r) in self.rungs.iter().enumerate() {
+            match r.model.forward(base) {
+                Ok(f) => return Ok((i, f)),
+                Err(e) => why.push(format!("{}: {e}", r.model.id())),
+            }
+        }
+        Err(Error::msg(format!(
+            "arm = auto: no rung of the ladder builds for this system ({})",
+            why.join("; ")
+        )))
     }
 
     /// The shipped ladder (`assets/ladder.toml`), parsed once.

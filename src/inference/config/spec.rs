@@ -62,6 +62,15 @@ impl FitSpec {
         if !given {
             spec.model.entry = spec.default_entry();
         }
+        // an unset arm: the auto arm for a likelihood spec whose drag it can budget (the
+        // power law through the generator), the J2 map otherwise (issue 30.2)
+        let arm_given = toml::from_str::<toml::Table>(text)
+            .ok()
+            .and_then(|t| t.get("model")?.as_table()?.get("arm").cloned())
+            .is_some();
+        if !arm_given && spec.auto_by_default() {
+            spec.model.arm = AUTO.to_string();
+        }
         Ok(spec)
     }
 
@@ -127,6 +136,16 @@ impl FitSpec {
         } else {
             EntryKind::Generator
         }
+    }
+
+    /// Whether an unset `model.arm` means `auto`: a likelihood spec (`[noise]`, or free
+    /// `[vacuum]` parameters) with the power law entering by the generator.
+    pub fn auto_by_default(&self) -> bool {
+        let likelihood =
+            self.noise.is_some() || self.vacuum.as_ref().is_some_and(|v| !v.free.is_empty());
+        likelihood
+            && self.model.rate == RateFamily::PowerLaw
+            && self.model.entry == EntryKind::Generator
     }
 
     /// What the spec's arm takes in a fit, from the arm registry (an id no fit family claims
