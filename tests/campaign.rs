@@ -110,6 +110,7 @@ fn sharded_campaign_merges_bit_identically() {
     // model-limited ones from the results' own flags
     assert_eq!(v["budgeted"], 8);
     let mut limited = Vec::new();
+    let mut models = std::collections::BTreeMap::new();
     for k in 0..8 {
         let f = one.join("injections").join(format!("{k:06}.json"));
         let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap();
@@ -122,7 +123,19 @@ fn sharded_campaign_merges_bit_identically() {
         if r["model_limited"].as_bool().unwrap() {
             limited.push(k);
         }
+        // the spec names no arm: the auto arm, whose choice each result records and the
+        // merge counts
+        let f = r["forward_model"].as_str().expect("a forward model per injection");
+        *models.entry(f.to_string()).or_insert(0u64) += 1;
     }
+    let merged_models: std::collections::BTreeMap<String, u64> = v["forward_models"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, n)| (k.clone(), n.as_u64().unwrap()))
+        .collect();
+    assert_eq!(merged_models, models);
+    assert!(m.stdout.contains("forward models: "), "{}", m.stdout);
     let merged_limited: Vec<usize> = v["model_limited"]
         .as_array()
         .unwrap()
@@ -481,6 +494,10 @@ fn full_mode_ranks_the_truth_among_samples() {
             let x = x.as_f64().unwrap();
             assert!((0.0..=1.0).contains(&x), "{x}");
         }
+        // full mode carries the budget of the fit that starts the sampler, and the forward
+        // model it sampled on
+        assert_eq!(v["model_bias_sigma"].as_array().map(|b| b.len()), Some(2), "{v}");
+        assert!(v["forward_model"].as_str().is_some_and(|f| f.contains('@')), "{v}");
     }
     let m = ok(&["campaign", "merge", s(&one)]);
     assert!(
@@ -488,6 +505,7 @@ fn full_mode_ranks_the_truth_among_samples() {
         "{}",
         m.stdout
     );
+    assert!(m.stdout.contains("model-error budget: "), "{}", m.stdout);
 }
 
 /// `landscape --shard i/n --parts DIR` and `--merge DIR`: the same CSV and PNG as one

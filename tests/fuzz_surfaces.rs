@@ -1085,6 +1085,7 @@ fn base_campaign() -> &'static [(String, String)] {
                 model_bias_sigma: (!failed).then(|| vec![0.05, -0.02]),
                 model_error_chi2_fitted: (!failed).then_some(0.01),
                 model_limited: (!failed).then_some(k == 3),
+                forward_model: (!failed).then(|| "j2-exp@0.5orbit".into()),
                 truth,
             };
             files.push((

@@ -397,6 +397,7 @@ fn one_injection(
         model_bias_sigma: None,
         model_error_chi2_fitted: None,
         model_limited: None,
+        forward_model: None,
     };
     match rec {
         Ok(x) => {
@@ -405,6 +406,7 @@ fn one_injection(
             r.credible_level = x.credible_level;
             r.converged = x.converged;
             r.chi2_dof = x.chi2_dof;
+            r.forward_model = Some(x.forward_model);
             if let Some(b) = &x.budget {
                 r.model_bias_sigma = PARAMS
                     .iter()
@@ -632,6 +634,13 @@ fn check_result(r: &InjectionResult, m: &Manifest) -> std::result::Result<(), St
             ));
         }
     }
+    if let Some(f) = &r.forward_model {
+        if f.is_empty() || f.len() > 200 || f.chars().any(|c| c.is_control()) {
+            return Err(format!(
+                "field `forward_model` = {f:?}: a forward model's id (arm@window), 1-200 printable characters"
+            ));
+        }
+    }
     if let Some(c) = r.model_error_chi2_fitted {
         if !(c.is_finite() && c >= 0.0) {
             return Err(format!(
@@ -767,6 +776,17 @@ fn merge(a: &MergeArgs) -> Result<()> {
             merged.model_limited.len(),
             merged.budgeted,
             if merged.model_limited.is_empty() { String::new() } else { format!(": the PP statistics measure the model's bias as much as the posterior's calibration (first: injection {})", merged.model_limited[0]) }
+        )?;
+    }
+    if !merged.forward_models.is_empty() {
+        outln!(
+            "  forward models: {}",
+            merged
+                .forward_models
+                .iter()
+                .map(|(f, n)| format!("{f} x{n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         )?;
     }
     outln!("  param    KS D     KS p     mean err       mean rel err   pull mean  pull std  in 68%   in 90%")?;

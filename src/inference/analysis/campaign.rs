@@ -206,6 +206,10 @@ pub struct InjectionResult {
     pub model_error_chi2_fitted: Option<f64>,
     #[serde(default)]
     pub model_limited: Option<bool>,
+    /// The forward model the recovery ran on, `arm@window` or `dop853@<rtol>` (with
+    /// `model.arm = "auto"`: the ladder's choice for this injection).
+    #[serde(default)]
+    pub forward_model: Option<String>,
 }
 
 impl InjectionResult {
@@ -270,6 +274,9 @@ pub struct Merged {
     pub model_limited: Vec<usize>,
     #[serde(default)]
     pub budgeted: usize,
+    /// How many recovered injections ran on each forward model (those that name one).
+    #[serde(default)]
+    pub forward_models: std::collections::BTreeMap<String, usize>,
     pub params: Vec<ParamStats>,
     /// Fisher's combination of the per-parameter KS p-values.
     pub combined_pvalue: f64,
@@ -415,6 +422,13 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             .map(|r| r.index)
             .collect(),
         budgeted: ok.iter().filter(|r| r.model_limited.is_some()).count(),
+        forward_models: ok
+            .iter()
+            .filter_map(|r| r.forward_model.clone())
+            .fold(std::collections::BTreeMap::new(), |mut m, f| {
+                *m.entry(f).or_insert(0) += 1;
+                m
+            }),
         params,
         combined_pvalue,
         pp: PpData {
@@ -501,8 +515,11 @@ pub struct Recovery {
     pub credible_level: Vec<f64>,
     pub converged: bool,
     pub chi2_dof: Option<f64>,
-    /// The model-error budget at the fit (fast mode; `None` where it could not be made).
+    /// The model-error budget at the fit (fast mode) or at the fit that starts the sampler
+    /// (full mode); `None` where it could not be made.
     pub budget: Option<ModelBudget>,
+    /// The forward model the recovery ran on.
+    pub forward_model: String,
 }
 
 /// The prior's support in the fit's coordinate.
@@ -580,6 +597,7 @@ pub fn recover_fast(
     let sd = vec![c[0][0].sqrt(), c[1][1].sqrt()];
     let jb = j.with(true, fit.free.clone(), fit.full);
     let scale = fit.sigma_hat.map_or(1.0, |s| s * s);
+    let forward_model = auto_arm::model_id(plan, chosen.as_ref().unwrap_or(prep));
     Ok(Recovery {
         estimate,
         sd_internal: sd,
@@ -587,6 +605,7 @@ pub fn recover_fast(
         converged: fit.run.converged,
         chi2_dof: Some(fit.chi2_data / fit.dof as f64),
         budget: budget::budget(&jb, &jb.start(), scale).ok(),
+        forward_model,
     })
 }
 
@@ -631,7 +650,8 @@ pub fn recover_full(
         credible_level: level,
         converged,
         chi2_dof: None,
-        budget: None,
+        budget: r.report.model_budget.clone(),
+        forward_model: r.report.forward_model.clone(),
     })
 }
 
