@@ -190,10 +190,11 @@ fn the_auto_arm_is_refused_where_it_cannot_choose() {
 
 /// At sigma 1e-3 with the vacuum pinned no J2 window reaches the target (measured: -36.2,
 /// -2.29, +1.01, +0.38 sigma in kappa from one orbit to an eighth), and the ladder goes on to
-/// its accurate rungs (the learned residual map per orbit: -0.012 sigma; the direct model at
-/// rtol 1e-11: -0.07), in the shipped ladder's cost order: the first that meets the target
-/// is chosen and the fit uses it (the report names it; its own budget is under the target;
-/// the verdict is in-class).
+/// its accurate rungs (at the injection: j2-omega2 at half and a quarter orbit +0.19 and
+/// +0.21 sigma in p, at an eighth +0.019; the learned residual map per orbit -0.012; the
+/// direct model at rtol 1e-10 -1.04, at 1e-11 -0.071), in the shipped ladder's cost order:
+/// the first that meets the target is chosen and the fit uses it (the report names it; its
+/// own budget is under the target; the verdict is in-class).
 #[test]
 fn the_auto_arm_leaves_the_j2_windows_at_sigma_1e_3() {
     use sinfonia::inference::config::ladder::Ladder;
