@@ -241,3 +241,34 @@ fn the_auto_arm_leaves_the_j2_windows_at_sigma_1e_3() {
     assert!(fb.worst_bias_sigma.abs() < c.target_bias_sigma, "{fb:?}");
     assert_eq!(r.verdict, "in-class", "{:?}", r.reasons);
 }
+
+/// The shipped noisy specs with their arm line removed (an unset arm in a likelihood spec is
+/// the auto arm) keep their verdicts: the vacuum null stays `null` and the radial force the
+/// time scale absorbs stays `out-of-class` (measured: both on j2-exp@0.5orbit; the null's
+/// drag at 2.06 sigma, the out-of-class time scale pulled +10.0 prior sigma).
+#[test]
+fn the_shipped_noisy_specs_keep_their_verdicts_under_the_auto_arm() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
+    for (name, verdict) in [
+        ("vacuum-null-noise.toml", "null"),
+        ("out-of-class-noise.toml", "out-of-class"),
+    ] {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap();
+        assert!(text.contains("arm = \"j2-exp\"\n"), "{name}");
+        let text = text.replace("arm = \"j2-exp\"\n", "");
+        let plan = FitPlan::parse(&text, name).unwrap();
+        assert!(plan.auto_arm, "{name}: an unset arm is auto in a likelihood spec");
+        let prep = prepare(&plan, &dir, None).unwrap();
+        let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
+        let l = r.likelihood.as_ref().unwrap();
+        assert!(l.arm_choice.is_some(), "{name}");
+        assert_eq!(r.verdict, verdict, "{name}: {:?}", r.reasons);
+    }
+    // a spec without a likelihood keeps the J2 map
+    let plain = std::fs::read_to_string(dir.join("paper-drag.toml"))
+        .unwrap()
+        .replace("arm = \"j2-exp\"\n", "");
+    let plan = FitPlan::parse(&plain, "paper-drag.toml").unwrap();
+    assert!(!plan.auto_arm);
+    assert_eq!(plan.arm_label(), "j2-exp");
+}

@@ -166,3 +166,54 @@ fn the_bench_writes_a_ladder_the_auto_arm_reads() {
     assert!(!dir.join("x.toml").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `sinfonia bench --likelihood SPEC --arm ... --json F`: one row per forward model with its
+/// cost, its model-error chi^2 and the sample count; K > 1 is refused by name (batched
+/// evaluation is not built) and writes nothing.
+#[test]
+fn the_likelihood_bench_prints_a_row_per_forward_model() {
+    let bin = env!("CARGO_BIN_EXE_sinfonia");
+    let dir = std::env::temp_dir().join(format!("sinfonia-likbench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/sample-short.toml");
+    let json = dir.join("rows.json");
+    let o = Command::new(bin)
+        .args(["bench", "--likelihood"])
+        .arg(&spec)
+        .args(["--arm", "j2-exp@orbit", "--arm", "dop853@1e-11", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let (a, b) = (&rows[0], &rows[1]);
+    assert_eq!((a["arm"].as_str(), a["window"].as_str()), (Some("j2-exp"), Some("orbit")));
+    assert_eq!(b["window"].as_str(), Some("direct"));
+    for r in rows {
+        assert_eq!(r["batch"], 1);
+        assert!(r["ms_per_eval"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["ms_per_gradient"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["model_error_chi2"].as_f64().unwrap() >= 0.0, "{r}");
+        assert!(r["samples"].as_u64().unwrap() > 100, "{r}");
+    }
+    // the direct model at 1e-11 is closer to the reference than J2 on one orbit
+    assert!(
+        b["model_error_chi2"].as_f64().unwrap() < a["model_error_chi2"].as_f64().unwrap(),
+        "{rows:?}"
+    );
+    let out = dir.join("k4.json");
+    let o = Command::new(bin)
+        .args(["bench", "--likelihood"])
+        .arg(&spec)
+        .args(["--batch", "4", "--json"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--batch") && e.contains("31.2"), "{e}");
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

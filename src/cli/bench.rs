@@ -60,6 +60,16 @@ pub struct BenchArgs {
     /// With `--ladder`: a candidate rung, `arm@window` or `dop853@<rtol>` (repeatable).
     #[arg(long = "rung", requires = "ladder")]
     pub rungs: Vec<String>,
+    /// The likelihood's cost on a spec (issue 31's baseline): one row per forward model
+    /// (`--arm arm@window` or `dop853@<rtol>`, repeatable; default: the shipped ladder's
+    /// rungs) with its wall per chi^2 and per Jacobian on one core (median of 3), its
+    /// model-error chi^2 at the spec's injection and the sample count.
+    #[arg(long, value_name = "SPEC", conflicts_with_all = ["frontier", "ladder", "list"])]
+    pub likelihood: Option<PathBuf>,
+    /// With `--likelihood`: parameter points per call. Only K = 1 exists: batched
+    /// evaluation (issue 31.2) is not built, and K > 1 is refused.
+    #[arg(long = "batch", requires = "likelihood")]
+    pub batch: Vec<usize>,
 }
 
 /// The spec the ladder is measured on by default.
@@ -77,6 +87,9 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     }
     if let Some(out) = &a.ladder {
         return run_ladder(a, out);
+    }
+    if let Some(spec) = &a.likelihood {
+        return run_likelihood(a, spec);
     }
     check_span(a.frac, a.rtol)?;
     let outputs: Vec<&Path> = a.json.iter().chain(&a.png).map(|p| p.as_path()).collect();
@@ -569,5 +582,103 @@ fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
         )?;
     }
     outln!("wrote {}", out.display())?;
+    Ok(())
+}
+
+/// `sinfonia bench --likelihood SPEC`: the likelihood's cost per forward model on one core
+/// (analysis::auto_arm::measure in the one-thread timing pool), as a table and `--json` rows.
+fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
+    use crate::inference::analysis::auto_arm::measure;
+    use crate::inference::analysis::prepare::prepare;
+    use crate::inference::config::ladder::{Ladder, RungModel};
+    use crate::inference::config::plan::FitPlan;
+    if let Some(k) = a.batch.iter().find(|&&k| k != 1) {
+        return Err(Error::domain(
+            "--batch",
+            k,
+            "only K = 1 exists: batched evaluation of K parameter points (issue 31.2) is not built yet",
+        ));
+    }
+    let outputs: Vec<&Path> = a.json.iter().map(|p| p.as_path()).collect();
+    refuse_overwrite_inputs(&outputs, &[spec])?;
+    for p in &outputs {
+        check_writable(p)?;
+    }
+    let models = if a.arms.is_empty() {
+        Ladder::shipped()?
+            .rungs
+            .iter()
+            .map(|r| r.model.clone())
+            .collect::<Vec<_>>()
+    } else {
+        a.arms
+            .iter()
+            .map(|id| RungModel::parse(id))
+            .collect::<Result<Vec<_>>>()?
+    };
+    let plan = FitPlan::read(spec)?;
+    let dir = spec.parent().map(Path::to_path_buf).unwrap_or_default();
+    let pb = progress(models.len() as u64 + 2);
+    pb.set_message("the spec's data");
+    let prep = prepare(&plan, &dir, None)?;
+    pb.inc(1);
+    let pool = frontier::timing_pool()?;
+    let rows = pool.install(|| {
+        measure(&plan, &prep, &models, &|m: &str| {
+            pb.set_message(m.to_string());
+            pb.inc(1);
+        })
+    })?;
+    pb.finish_and_clear();
+    let samples = prep.data.t.len();
+    let json: Vec<serde_json::Value> = rows
+        .iter()
+        .map(|r| {
+            let (arm, window) = match &r.model {
+                RungModel::Map { arm, window } => (arm.clone(), window.clone()),
+                RungModel::Direct { rtol } => (format!("dop853@{rtol:e}"), "direct".to_string()),
+            };
+            serde_json::json!({
+                "arm": arm,
+                "window": window,
+                "batch": 1,
+                "ms_per_eval": r.record.as_ref().map(|x| 1e3 * x.likelihood_s),
+                "ms_per_gradient": r.record.as_ref().map(|x| 1e3 * x.jacobian_s),
+                "model_error_chi2": r.budget.as_ref().map(|b| b.model_error_chi2),
+                "model_error_chi2_fitted": r.budget.as_ref().map(|b| b.model_error_chi2_fitted),
+                "samples": samples,
+                "error": r.error,
+            })
+        })
+        .collect();
+    if let Some(j) = &a.json {
+        let s = serde_json::to_string_pretty(&json).map_err(|e| Error::msg(e.to_string()))?;
+        atomic_write(j, s.as_bytes())?;
+    }
+    outln!(
+        "SINFONIA likelihood cost on {} ({samples} samples, one core, batch 1; the gradient is the whole Jacobian by forward-mode AD)",
+        spec.display()
+    )?;
+    outln!(
+        "{:<46} {:>12} {:>14} {:>12} {:>10}",
+        "forward model", "ms per eval", "ms per grad", "chi2 model", "chi2 fit"
+    )?;
+    for r in &rows {
+        match (&r.record, &r.budget) {
+            (Some(x), Some(b)) => outln!(
+                "{:<46} {:>12.2} {:>14.2} {:>12.4} {:>10.4}",
+                r.model.id(),
+                1e3 * x.likelihood_s,
+                1e3 * x.jacobian_s,
+                b.model_error_chi2,
+                b.model_error_chi2_fitted
+            )?,
+            _ => outln!(
+                "{:<46} failed: {}",
+                r.model.id(),
+                r.error.as_deref().unwrap_or("?")
+            )?,
+        }
+    }
     Ok(())
 }
