@@ -210,8 +210,9 @@ fn ensemble_samples_the_gaussian_and_reports_its_own_rule() {
 }
 
 /// The stop rule read often (check_every = 10, burn ~ 2 tau ~ 55 steps): the run stops at
-/// the first check where the kept chain, `n - burn`, reaches 50 max tau, so the rule holds
-/// at the end and the chain is at most one check interval longer than the rule needed.
+/// the first check where the kept chain, `n - burn`, reaches 50 max tau and every tau is
+/// stable to 1% since the previous check, so the rule holds at the end and the chain is a few
+/// check intervals longer than the length rule alone needed.
 /// (With checks every 200 steps the stop can lie up to 199 steps past the first step the
 /// rule allows, which hides a rule that counts the burn-in as chain.) A rule that counts the
 /// burn-in stops where `n >= 50 tau` but `n - burn < 50 tau`. Measured: 1435 steps, burn
@@ -237,13 +238,50 @@ fn ensemble_stops_at_the_first_check_its_rule_allows() {
         "{kept} kept steps vs 50 tau = {}",
         50.0 * tmax
     );
-    // one check interval (10 steps), plus 50 times the tau estimate's drift over it
-    // (measured: kept - 50 tau = 16.2 steps)
+    // a few check intervals (10 steps each): the length rule, then every tau stable to 1%
+    // between two checks (measured: kept - 50 tau = 16.2 steps with the length rule alone,
+    // 31.9 with the stability test)
     assert!(
-        kept < 50.0 * tmax + 25.0,
+        kept < 50.0 * tmax + 60.0,
         "{kept} kept steps vs 50 tau = {}",
         50.0 * tmax
     );
+}
+
+/// A run far shorter than its autocorrelation time is never called converged: 5 steps
+/// checked at every step with a 20-tau target once read tau = 0.125 and stopped "converged"
+/// (issue 29's fuzzing). The rule floors tau at one step and asks every tau to be stable to
+/// 1% between checks, so here it runs on until the chain really is 20 of its (long-run) tau
+/// long. Long-run max tau of this target: 27.5 steps (the test above, seed 3).
+#[test]
+fn a_short_chain_is_not_called_converged() {
+    let t = g2();
+    let short = EnsembleOptions {
+        walkers: 16,
+        max_steps: 5,
+        min_tau_multiple: 20.0,
+        check_every: 1,
+        seed: 3,
+        a: 2.0,
+    };
+    let start = gaussian_ball(&t.m, &[0.1, 0.1], short.walkers, 9);
+    let r = run_ensemble(&t, &start, &short, None).unwrap();
+    assert!(!r.converged, "5 steps called converged: tau {:?}", r.tau);
+    let long = EnsembleOptions {
+        max_steps: 20_000,
+        ..short
+    };
+    let r = run_ensemble(&t, &start, &long, None).unwrap();
+    assert!(r.converged);
+    let tmax = r.tau.iter().copied().fold(0.0, f64::max);
+    // the stop happens where tau is no longer underestimated: within 30% of the long-run
+    // 27.5 (a tau estimate from a 20-tau chain has a relative error of about 25%)
+    assert!(
+        (tmax - 27.5).abs() < 0.3 * 27.5,
+        "stopped after {} steps with max tau {tmax}",
+        r.n_steps
+    );
+    assert!((r.n_steps - r.burn) as f64 >= 20.0 * tmax);
 }
 
 // ---------------------------------------------------------------------------------------

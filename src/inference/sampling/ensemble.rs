@@ -21,9 +21,13 @@
 //! ([`super::autocorr`], emcee's ensemble convention, Sokal's window c = 5): first on the whole
 //! chain, giving `tau0 = max_i tau_i`; the burn-in is then `burn = min(ceil(2 tau0), n/2)` steps,
 //! and `tau_i` is re-estimated on steps `[burn, n)`. The run stops, converged, once
-//! `(n - burn) >= min_tau_multiple * max_i tau_i` with every `tau_i` read inside Sokal's window;
-//! otherwise it runs to `max_steps` and reports `converged = false`. ESS per parameter is
-//! `W (n - burn) / tau_i`.
+//! `(n - burn) >= min_tau_multiple * max(1, max_i tau_i)` with every `tau_i` read inside
+//! Sokal's window and every `tau_i` within [`TAU_STABLE`] (relative) of its estimate at the
+//! previous check (emcee's monitoring rule); otherwise it runs to `max_steps` and reports
+//! `converged = false`. The floor of one step and the stability test exist because a chain
+//! much shorter than its autocorrelation time underestimates it: a 5-step run once read tau
+//! = 0.125 and called 3 kept steps "20 tau" (issue 29's fuzzing); such an estimate grows from
+//! check to check, so it is never stable. ESS per parameter is `W (n - burn) / tau_i`.
 //!
 //! ## ganesh or our own: our own (measured)
 //!
@@ -67,6 +71,10 @@ use crate::inference::stats::special::truncated_normal_quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
+
+/// Largest relative change of every tau_i between two checks for the chain to count as
+/// converged (emcee's documented monitoring rule uses 1%).
+pub const TAU_STABLE: f64 = 0.01;
 /// The walkers the ensemble runs for a `[sampler] walkers` setting and `dim` sampled
 /// parameters: the setting (0: four per parameter, at least 8), rounded up to even (the
 /// two-half stretch move splits the ensemble in equal halves).
@@ -644,6 +652,7 @@ pub fn run_ensemble<T: Target + ?Sized>(
     let mut n = 0usize;
     let mut last: Option<(usize, Vec<TauEstimate>)> = None;
     let mut converged = false;
+    let mut previous: Option<Vec<f64>> = None;
 
     while n < opts.max_steps {
         for h in 0..2 {
@@ -695,8 +704,15 @@ pub fn run_ensemble<T: Target + ?Sized>(
         if n.is_multiple_of(opts.check_every) || n == opts.max_steps {
             let (burn, taus) = estimate_tau(&chain, n, nw, d);
             let tmax = taus.iter().map(|t| t.tau).fold(f64::NAN, f64::max);
+            let stable = previous.as_ref().is_some_and(|p| {
+                p.iter()
+                    .zip(&taus)
+                    .all(|(a, t)| (t.tau - a).abs() <= TAU_STABLE * t.tau)
+            });
             let ok = taus.iter().all(|t| t.windowed && t.tau.is_finite())
-                && (n - burn) as f64 >= opts.min_tau_multiple * tmax;
+                && (n - burn) as f64 >= opts.min_tau_multiple * tmax.max(1.0)
+                && stable;
+            previous = Some(taus.iter().map(|t| t.tau).collect());
             if let Some(cb) = progress {
                 cb(n, opts.max_steps, tmax);
             }
