@@ -225,9 +225,19 @@ fn the_auto_arm_leaves_the_j2_windows_at_sigma_1e_3() {
         assert!(w.abs() >= c.target_bias_sigma, "{} {w}", rung.id);
     }
     for rung in c.rungs.iter().filter(|r| r.id.starts_with("j2-exp@")) {
-        assert!(rung.id != c.chosen, "a J2 window was chosen: {:?}", rung.budget);
+        assert!(
+            rung.id != c.chosen,
+            "a J2 window was chosen: {:?}",
+            rung.budget
+        );
     }
-    assert!(c.rungs.iter().filter(|r| r.id.starts_with("j2-exp@")).count() >= 4);
+    assert!(
+        c.rungs
+            .iter()
+            .filter(|r| r.id.starts_with("j2-exp@"))
+            .count()
+            >= 4
+    );
     assert_eq!(c.chosen, last.id);
     let lb = last.budget.as_ref().unwrap();
     assert!(lb.worst_bias_sigma.abs() < c.target_bias_sigma, "{lb:?}");
@@ -257,7 +267,10 @@ fn the_shipped_noisy_specs_keep_their_verdicts_under_the_auto_arm() {
         assert!(text.contains("arm = \"j2-exp\"\n"), "{name}");
         let text = text.replace("arm = \"j2-exp\"\n", "");
         let plan = FitPlan::parse(&text, name).unwrap();
-        assert!(plan.auto_arm, "{name}: an unset arm is auto in a likelihood spec");
+        assert!(
+            plan.auto_arm,
+            "{name}: an unset arm is auto in a likelihood spec"
+        );
         let prep = prepare(&plan, &dir, None).unwrap();
         let r = fit_and_audit(&plan, &prep, &|_| {}).unwrap();
         let l = r.likelihood.as_ref().unwrap();

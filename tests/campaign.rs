@@ -125,7 +125,9 @@ fn sharded_campaign_merges_bit_identically() {
         }
         // the spec names no arm: the auto arm, whose choice each result records and the
         // merge counts
-        let f = r["forward_model"].as_str().expect("a forward model per injection");
+        let f = r["forward_model"]
+            .as_str()
+            .expect("a forward model per injection");
         *models.entry(f.to_string()).or_insert(0u64) += 1;
     }
     let merged_models: std::collections::BTreeMap<String, u64> = v["forward_models"]
@@ -496,8 +498,15 @@ fn full_mode_ranks_the_truth_among_samples() {
         }
         // full mode carries the budget of the fit that starts the sampler, and the forward
         // model it sampled on
-        assert_eq!(v["model_bias_sigma"].as_array().map(|b| b.len()), Some(2), "{v}");
-        assert!(v["forward_model"].as_str().is_some_and(|f| f.contains('@')), "{v}");
+        assert_eq!(
+            v["model_bias_sigma"].as_array().map(|b| b.len()),
+            Some(2),
+            "{v}"
+        );
+        assert!(
+            v["forward_model"].as_str().is_some_and(|f| f.contains('@')),
+            "{v}"
+        );
     }
     let m = ok(&["campaign", "merge", s(&one)]);
     assert!(

@@ -70,11 +70,7 @@ fn the_shipped_ladder_is_what_the_bench_measures() {
 #[test]
 fn a_bad_ladder_is_refused_by_rung_and_field() {
     let cases: [(&str, &str, &str); 6] = [
-        (
-            "likelihood_s = 0.01",
-            "likelihood_s = -1.0",
-            "likelihood_s",
-        ),
+        ("likelihood_s = 0.01", "likelihood_s = -1.0", "likelihood_s"),
         (
             "arm = \"j2-exp\"\nwindow = \"orbit\"",
             "arm = \"j2-exp\"\nwindow = \"orbit\"\ndirect_rtol = 1e-11",
@@ -91,7 +87,11 @@ fn a_bad_ladder_is_refused_by_rung_and_field() {
             "listed twice",
         ),
         ("direct_rtol = 1e-11", "direct_rtol = 1e-30", "direct_rtol"),
-        ("likelihood_s = 0.01", "likelihood_s = 0.01\ncost = 3", "cost"),
+        (
+            "likelihood_s = 0.01",
+            "likelihood_s = 0.01\ncost = 3",
+            "cost",
+        ),
     ];
     let base = "measured_on = \"t\"\ncommand = \"c\"\n[[rung]]\narm = \"j2-exp\"\nwindow = \"orbit\"\nlikelihood_s = 0.01\njacobian_s = 0.05\nlargest_phase_error_rad = 1e-3\nworst_bias_sigma = 0.2\n[[rung]]\narm = \"j2-exp\"\nwindow = \"0.5orbit\"\nlikelihood_s = 0.02\njacobian_s = 0.1\nlargest_phase_error_rad = 1e-4\nworst_bias_sigma = 0.01\n[[rung]]\ndirect_rtol = 1e-11\nlikelihood_s = 0.1\njacobian_s = 0.2\nlargest_phase_error_rad = 1e-5\nworst_bias_sigma = 0.001\n";
     let ok = Ladder::parse(base, "base.toml").unwrap();
@@ -103,9 +103,12 @@ fn a_bad_ladder_is_refused_by_rung_and_field() {
         assert!(e.contains(expect), "{to}: {e}");
         assert!(e.contains("bad.toml"), "{e}");
     }
-    let e = Ladder::parse("measured_on = \"t\"\ncommand = \"c\"\nrung = []\n", "empty.toml")
-        .unwrap_err()
-        .to_string();
+    let e = Ladder::parse(
+        "measured_on = \"t\"\ncommand = \"c\"\nrung = []\n",
+        "empty.toml",
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("no [[rung]]"), "{e}");
     // cheapest first, whatever the file's order
     let swapped = base.replacen("likelihood_s = 0.01", "likelihood_s = 0.5", 1);
@@ -135,13 +138,20 @@ fn the_bench_writes_a_ladder_the_auto_arm_reads() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("j2-exp@orbit") && stdout.contains("dop853@1e-11"), "{stdout}");
+    assert!(
+        stdout.contains("j2-exp@orbit") && stdout.contains("dop853@1e-11"),
+        "{stdout}"
+    );
     let text = std::fs::read_to_string(&out).unwrap();
     let l = Ladder::parse(&text, "written").unwrap();
     let ids: Vec<String> = l.rungs.iter().map(|r| r.model.id()).collect();
     assert_eq!(ids.len(), 2);
     assert!(ids.contains(&"j2-exp@orbit".to_string()) && ids.contains(&"dop853@1e-11".to_string()));
-    assert!(l.measured_on.contains("sample-short.toml"), "{}", l.measured_on);
+    assert!(
+        l.measured_on.contains("sample-short.toml"),
+        "{}",
+        l.measured_on
+    );
     // the spec is an input: not overwritten
     let before = std::fs::read(&spec).unwrap();
     let o = Command::new(bin)
@@ -189,7 +199,10 @@ fn the_likelihood_bench_prints_a_row_per_forward_model() {
     let rows = rows.as_array().unwrap();
     assert_eq!(rows.len(), 2);
     let (a, b) = (&rows[0], &rows[1]);
-    assert_eq!((a["arm"].as_str(), a["window"].as_str()), (Some("j2-exp"), Some("orbit")));
+    assert_eq!(
+        (a["arm"].as_str(), a["window"].as_str()),
+        (Some("j2-exp"), Some("orbit"))
+    );
     assert_eq!(b["window"].as_str(), Some("direct"));
     for r in rows {
         assert_eq!(r["batch"], 1);

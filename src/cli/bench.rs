@@ -48,8 +48,9 @@ pub struct BenchArgs {
     #[arg(long, requires = "frontier")]
     pub png: Option<PathBuf>,
     /// Measure the auto arm's ladder and write it here (TOML; the shipped one is
-    /// `assets/ladder.toml`): every `--rung` (default: J2 on one orbit to an eighth, the
-    /// learned residual map per orbit, the direct model at rtol 1e-10 and 1e-11), its cost
+    /// `assets/ladder.toml`): every `--rung` (default: j2-exp on one orbit to an eighth,
+    /// j2-omega2 on half an orbit to an eighth, the learned residual map per orbit, the
+    /// direct model at rtol 1e-10 and 1e-11: auto_arm::CANDIDATES), its cost
     /// per likelihood and per Jacobian and its model-error budget at the spec's injection.
     #[arg(long, conflicts_with_all = ["frontier", "arms", "list"])]
     pub ladder: Option<PathBuf>,
@@ -452,10 +453,8 @@ fn expand_learned(ids: &[String], sys: &System) -> Result<(Vec<String>, Vec<Lear
 /// `sinfonia bench --ladder FILE`: measure the candidate rungs (analysis::auto_arm::measure)
 /// and write the ladder file; the table on stdout.
 fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
-    use crate::inference::analysis::auto_arm::{measure, CANDIDATES};
-    use crate::inference::analysis::prepare::prepare;
+    use crate::inference::analysis::auto_arm::CANDIDATES;
     use crate::inference::config::ladder::{Ladder, RungModel};
-    use crate::inference::config::plan::FitPlan;
     use crate::inference::config::schema::SigmaSpec;
     let inputs: Vec<&Path> = a.spec.iter().map(|p| p.as_path()).collect();
     let outputs: Vec<&Path> = std::iter::once(out).chain(a.json.as_deref()).collect();
@@ -472,28 +471,15 @@ fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
         .iter()
         .map(|id| RungModel::parse(id))
         .collect::<Result<Vec<_>>>()?;
-    let (plan, dir, what) = match &a.spec {
-        Some(p) => (
-            FitPlan::read(p)?,
-            p.parent().map(Path::to_path_buf).unwrap_or_default(),
-            p.display().to_string(),
-        ),
-        None => (
-            FitPlan::parse(LADDER_SPEC, "fits/paper-drag-noise.toml (embedded)")?,
-            PathBuf::from("."),
-            "fits/paper-drag-noise.toml".to_string(),
-        ),
-    };
-    let pb = progress(models.len() as u64 + 2);
-    pb.set_message("the spec's data");
-    let prep = prepare(&plan, &dir, None)?;
-    pb.inc(1);
-    let rows = measure(&plan, &prep, &models, &|m: &str| {
-        pb.set_message(m.to_string());
-        pb.inc(1);
-    })?;
-    pb.finish_and_clear();
-    let lp = plan.likelihood.as_ref().expect("measure checked the likelihood mode");
+    let (plan, prep, rows) = measured(a.spec.as_deref(), &models)?;
+    let what = a.spec.as_ref().map_or_else(
+        || "fits/paper-drag-noise.toml".to_string(),
+        |p| p.display().to_string(),
+    );
+    let lp = plan
+        .likelihood
+        .as_ref()
+        .expect("measure checked the likelihood mode");
     let measured_on = format!(
         "{what}: span 0 .. {:.2} ({} t_coal), {} samples, sigma {}, free {}; at the injection",
         plan.t_end,
@@ -522,8 +508,13 @@ fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
     }
     let command = format!(
         "sinfonia bench --ladder FILE{}{}",
-        a.spec.as_ref().map_or(String::new(), |p| format!(" --spec {}", p.display())),
-        a.rungs.iter().map(|r| format!(" --rung {r}")).collect::<String>()
+        a.spec
+            .as_ref()
+            .map_or(String::new(), |p| format!(" --spec {}", p.display())),
+        a.rungs
+            .iter()
+            .map(|r| format!(" --rung {r}"))
+            .collect::<String>()
     );
     let text = Ladder::to_toml(&measured_on, &command, &records)?;
     // it must read back as a ladder (the auto arm's parser)
@@ -547,7 +538,12 @@ fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
     outln!("SINFONIA ladder on {measured_on}")?;
     outln!(
         "{:<46} {:>10} {:>10} {:>11} {:>11} {:>10}  shifts (sigma)",
-        "rung", "chi2 s", "jac s", "max|dphi|", "chi2 raw", "chi2 fit"
+        "rung",
+        "chi2 s",
+        "jac s",
+        "max|dphi|",
+        "chi2 raw",
+        "chi2 fit"
     )?;
     for r in &rows {
         match (&r.record, &r.budget) {
@@ -588,10 +584,7 @@ fn run_ladder(a: &BenchArgs, out: &Path) -> Result<()> {
 /// `sinfonia bench --likelihood SPEC`: the likelihood's cost per forward model on one core
 /// (analysis::auto_arm::measure in the one-thread timing pool), as a table and `--json` rows.
 fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
-    use crate::inference::analysis::auto_arm::measure;
-    use crate::inference::analysis::prepare::prepare;
     use crate::inference::config::ladder::{Ladder, RungModel};
-    use crate::inference::config::plan::FitPlan;
     if let Some(k) = a.batch.iter().find(|&&k| k != 1) {
         return Err(Error::domain(
             "--batch",
@@ -616,20 +609,7 @@ fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
             .map(|id| RungModel::parse(id))
             .collect::<Result<Vec<_>>>()?
     };
-    let plan = FitPlan::read(spec)?;
-    let dir = spec.parent().map(Path::to_path_buf).unwrap_or_default();
-    let pb = progress(models.len() as u64 + 2);
-    pb.set_message("the spec's data");
-    let prep = prepare(&plan, &dir, None)?;
-    pb.inc(1);
-    let pool = frontier::timing_pool()?;
-    let rows = pool.install(|| {
-        measure(&plan, &prep, &models, &|m: &str| {
-            pb.set_message(m.to_string());
-            pb.inc(1);
-        })
-    })?;
-    pb.finish_and_clear();
+    let (_, prep, rows) = measured(Some(spec), &models)?;
     let samples = prep.data.t.len();
     let json: Vec<serde_json::Value> = rows
         .iter()
@@ -661,7 +641,11 @@ fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
     )?;
     outln!(
         "{:<46} {:>12} {:>14} {:>12} {:>10}",
-        "forward model", "ms per eval", "ms per grad", "chi2 model", "chi2 fit"
+        "forward model",
+        "ms per eval",
+        "ms per grad",
+        "chi2 model",
+        "chi2 fit"
     )?;
     for r in &rows {
         match (&r.record, &r.budget) {
@@ -681,4 +665,41 @@ fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The spec (`None`: the embedded fits/paper-drag-noise.toml) prepared and `models` measured
+/// on it (analysis::auto_arm::measure) in the one-thread timing pool, with a progress bar.
+fn measured(
+    spec: Option<&Path>,
+    models: &[crate::inference::config::ladder::RungModel],
+) -> Result<(
+    crate::inference::config::plan::FitPlan,
+    crate::inference::analysis::prepare::Prepared,
+    Vec<crate::inference::analysis::auto_arm::Measured>,
+)> {
+    use crate::inference::analysis::auto_arm::measure;
+    use crate::inference::analysis::prepare::prepare;
+    use crate::inference::config::plan::FitPlan;
+    let (plan, dir) = match spec {
+        Some(p) => (
+            FitPlan::read(p)?,
+            p.parent().map(Path::to_path_buf).unwrap_or_default(),
+        ),
+        None => (
+            FitPlan::parse(LADDER_SPEC, "fits/paper-drag-noise.toml (embedded)")?,
+            PathBuf::from("."),
+        ),
+    };
+    let pb = progress(models.len() as u64 + 2);
+    pb.set_message("the spec's data");
+    let prep = prepare(&plan, &dir, None)?;
+    pb.inc(1);
+    let rows = frontier::timing_pool()?.install(|| {
+        measure(&plan, &prep, models, &|m: &str| {
+            pb.set_message(m.to_string());
+            pb.inc(1);
+        })
+    })?;
+    pb.finish_and_clear();
+    Ok((plan, prep, rows))
 }

@@ -95,8 +95,11 @@ pub fn choose(
                 continue;
             }
         };
-        let id = model_id(plan, &pr);
-        progress(&format!("arm = auto: the budget of {id} at the pilot estimate"));
+        // the ladder's own id (model_id reads the map's id, which drops its options)
+        let id = lr.model.id();
+        progress(&format!(
+            "arm = auto: the budget of {id} at the pilot estimate"
+        ));
         let j = noisy::joint_model(plan, &pr, lp, data)?.with(true, free.to_vec(), full);
         let x = j.start();
         let (budget, error) = match budget_with(&j, &x, scale, &reference) {
@@ -124,7 +127,12 @@ pub fn choose(
         None => (0..tried.len())
             .filter(|&k| rungs[tried[k].0].budget.is_some())
             .min_by(|&a, &b| {
-                let w = |k: usize| rungs[tried[k].0].budget.as_ref().map_or(f64::INFINITY, |b| b.worst_bias_sigma.abs());
+                let w = |k: usize| {
+                    rungs[tried[k].0]
+                        .budget
+                        .as_ref()
+                        .map_or(f64::INFINITY, |b| b.worst_bias_sigma.abs())
+                };
                 w(a).total_cmp(&w(b))
             })
             .ok_or_else(|| {
@@ -296,10 +304,11 @@ pub fn measure(
     candidates: &[RungModel],
     progress: &dyn Fn(&str),
 ) -> Result<Vec<Measured>> {
-    let lp = plan
-        .likelihood
-        .as_ref()
-        .ok_or_else(|| Error::msg("the ladder is measured on a likelihood spec ([noise] or free [vacuum] parameters)"))?;
+    let lp = plan.likelihood.as_ref().ok_or_else(|| {
+        Error::msg(
+            "the ladder is measured on a likelihood spec ([noise] or free [vacuum] parameters)",
+        )
+    })?;
     let inj = prep.injection.ok_or_else(|| {
         Error::msg("the ladder is measured at an injection: a spec with data.source = \"truth\"")
     })?;

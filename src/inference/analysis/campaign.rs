@@ -422,13 +422,13 @@ pub fn merge(manifest: &Manifest, results: &[InjectionResult]) -> Result<Merged>
             .map(|r| r.index)
             .collect(),
         budgeted: ok.iter().filter(|r| r.model_limited.is_some()).count(),
-        forward_models: ok
-            .iter()
-            .filter_map(|r| r.forward_model.clone())
-            .fold(std::collections::BTreeMap::new(), |mut m, f| {
+        forward_models: ok.iter().filter_map(|r| r.forward_model.clone()).fold(
+            std::collections::BTreeMap::new(),
+            |mut m, f| {
                 *m.entry(f).or_insert(0) += 1;
                 m
-            }),
+            },
+        ),
         params,
         combined_pvalue,
         pp: PpData {

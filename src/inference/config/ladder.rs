@@ -61,7 +61,11 @@ impl RungModel {
         };
         if arm == "dop853" {
             let rtol = w.parse::<f64>().map_err(|_| {
-                Error::domain("ladder rung", format!("{id:?}"), "dop853@<rtol> with rtol a number")
+                Error::domain(
+                    "ladder rung",
+                    format!("{id:?}"),
+                    "dop853@<rtol> with rtol a number",
+                )
             })?;
             check_rtol(rtol, id)?;
             return Ok(RungModel::Direct { rtol });
@@ -210,10 +214,7 @@ impl Ladder {
                 }
             }
             if rungs.iter().any(|o: &LadderRung| o.model == model) {
-                return Err(Error::msg(format!(
-                    "{at}: {} is listed twice",
-                    model.id()
-                )));
+                return Err(Error::msg(format!("{at}: {} is listed twice", model.id())));
             }
             rungs.push(LadderRung {
                 model,
@@ -247,9 +248,11 @@ impl Ladder {
     /// The shipped ladder (`assets/ladder.toml`), parsed once.
     pub fn shipped() -> Result<&'static Ladder> {
         static L: OnceLock<std::result::Result<Ladder, String>> = OnceLock::new();
-        L.get_or_init(|| Ladder::parse(SHIPPED, "the shipped assets/ladder.toml").map_err(|e| e.to_string()))
-            .as_ref()
-            .map_err(|e| Error::msg(e.clone()))
+        L.get_or_init(|| {
+            Ladder::parse(SHIPPED, "the shipped assets/ladder.toml").map_err(|e| e.to_string())
+        })
+        .as_ref()
+        .map_err(|e| Error::msg(e.clone()))
     }
 
     /// The file's text for `rungs` (in the order given).

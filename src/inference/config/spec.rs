@@ -55,20 +55,19 @@ impl FitSpec {
     /// messages. [`FitSpec::plan`] checks the values.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
         let mut spec: FitSpec = Self::parse_schema(text, source)?;
-        let given = toml::from_str::<toml::Table>(text)
-            .ok()
-            .and_then(|t| t.get("model")?.as_table()?.get("entry").cloned())
-            .is_some();
-        if !given {
+        let table = toml::from_str::<toml::Table>(text).ok();
+        let given = |key: &str| {
+            table
+                .as_ref()
+                .and_then(|t| t.get("model")?.as_table()?.get(key))
+                .is_some()
+        };
+        if !given("entry") {
             spec.model.entry = spec.default_entry();
         }
         // an unset arm: the auto arm for a likelihood spec whose drag it can budget (the
         // power law through the generator), the J2 map otherwise (issue 30.2)
-        let arm_given = toml::from_str::<toml::Table>(text)
-            .ok()
-            .and_then(|t| t.get("model")?.as_table()?.get("arm").cloned())
-            .is_some();
-        if !arm_given && spec.auto_by_default() {
+        if !given("arm") && spec.auto_by_default() {
             spec.model.arm = AUTO.to_string();
         }
         Ok(spec)

@@ -71,7 +71,6 @@ use crate::inference::stats::special::truncated_normal_quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-
 /// Largest relative change of every tau_i between two checks for the chain to count as
 /// converged (emcee's documented monitoring rule uses 1%).
 pub const TAU_STABLE: f64 = 0.01;
