@@ -129,8 +129,10 @@ fn a_model_limited_fit_says_so() {
 /// `model.arm = "auto"` on the pinned vacuum at sigma 1e-2: the ladder's rungs at the pilot
 /// estimate are budgeted coarsest first, every rung before the chosen one misses the 0.1
 /// sigma target, the chosen one meets it, and the final fit (its own budget at its own
-/// estimate) is in-class with its window in the report. Measured: one orbit -3.62, half
-/// -0.23, a quarter +0.10, an eighth +0.04 sigma (kappa): the eighth is chosen.
+/// estimate) is in-class with its window in the report. Measured: the ladder's cheapest
+/// rung, j2c@orbit (J2 with its defect fitted in ln a, issue 31.3), shifts kappa by +0.034
+/// sigma and is chosen at once (before it: j2-exp at one orbit -3.62, half -0.23, a quarter
+/// +0.10, an eighth +0.04 sigma, the eighth chosen).
 #[test]
 fn the_auto_arm_takes_the_cheapest_rung_that_meets_its_target() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits");
@@ -159,10 +161,11 @@ fn the_auto_arm_takes_the_cheapest_rung_that_meets_its_target() {
     assert!(lb.worst_bias_sigma.abs() < c.target_bias_sigma, "{lb:?}");
     assert_eq!(c.chosen, last.id);
     assert_eq!(r.window, last.window);
-    assert!(
-        c.rungs.len() > 1,
-        "the coarsest rung is model-limited here: {:?}",
-        c.rungs[0]
+    assert_eq!(
+        (c.rungs.len(), c.chosen.as_str()),
+        (1, "j2c@orbit"),
+        "the cheapest rung meets the target here: {:?}",
+        c.rungs
     );
     let fb = l.model_budget.as_ref().unwrap();
     assert!(fb.worst_bias_sigma.abs() < 0.15 && !fb.limited, "{fb:?}");
@@ -188,13 +191,13 @@ fn the_auto_arm_is_refused_where_it_cannot_choose() {
     assert!(e.contains("model.arm") && e.contains("likelihood"), "{e}");
 }
 
-/// At sigma 1e-3 with the vacuum pinned no J2 window reaches the target (measured: -36.2,
-/// -2.29, +1.01, +0.38 sigma in kappa from one orbit to an eighth), and the ladder goes on to
-/// its accurate rungs (at the injection: j2-omega2 at half and a quarter orbit +0.19 and
-/// +0.21 sigma in p, at an eighth +0.019; the learned residual map per orbit -0.012; the
-/// direct model at rtol 1e-10 -1.04, at 1e-11 -0.071), in the shipped ladder's cost order:
-/// the first that meets the target is chosen and the fit uses it (the report names it; its
-/// own budget is under the target; the verdict is in-class).
+/// At sigma 1e-3 with the vacuum pinned the cheapest rung misses the target and the walk goes
+/// on, in the shipped ladder's cost order: j2c@orbit shifts kappa by +0.34 sigma (its drag
+/// response, 1.3e-5 rad over the span, is what this noise resolves), j2c@0.5orbit by +0.012
+/// (at the injection; before issue 31.3 no J2 window reached it: -36.2, -2.29, +1.01, +0.38
+/// sigma from one orbit of j2-exp to an eighth, and the learned map was chosen). The first
+/// that meets the target is chosen and the fit uses it (the report names it; its own budget
+/// is under the target; the verdict is in-class).
 #[test]
 fn the_auto_arm_leaves_the_j2_windows_at_sigma_1e_3() {
     use sinfonia::inference::config::ladder::Ladder;
@@ -224,20 +227,13 @@ fn the_auto_arm_leaves_the_j2_windows_at_sigma_1e_3() {
         let w = rung.budget.as_ref().unwrap().worst_bias_sigma;
         assert!(w.abs() >= c.target_bias_sigma, "{} {w}", rung.id);
     }
-    for rung in c.rungs.iter().filter(|r| r.id.starts_with("j2-exp@")) {
-        assert!(
-            rung.id != c.chosen,
-            "a J2 window was chosen: {:?}",
-            rung.budget
-        );
-    }
+    assert_eq!(c.rungs[0].id, "j2c@orbit");
     assert!(
+        c.rungs.len() >= 2,
+        "the cheapest rung passed: {:?}",
         c.rungs
-            .iter()
-            .filter(|r| r.id.starts_with("j2-exp@"))
-            .count()
-            >= 4
     );
+    assert_eq!(c.chosen, "j2c@0.5orbit", "{:?}", c.rungs);
     assert_eq!(c.chosen, last.id);
     let lb = last.budget.as_ref().unwrap();
     assert!(lb.worst_bias_sigma.abs() < c.target_bias_sigma, "{lb:?}");

@@ -726,3 +726,107 @@ fn a_fitted_sigma_is_the_noises() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Issue 31.1: chi^2 by the data's moments equals the per-sample sum to rounding, on the
+/// paper's noisy injection (76,143 samples, sigma 1e-2, j2-exp per orbit): at the
+/// injection, at time scales 1e-6 and 1e-4 off (a sample's model time moves by up to 7
+/// and 700 time units, so samples cross window edges and blocks; the blocks are the
+/// windows at the starting point), far off in the drag (kappa x 3, p 2), over a prefix of
+/// the samples, on windows of an eighth of an orbit, and with phi0 moved. The bound 1e-10
+/// relative: the per-sample sum itself is a sum of 76k terms in f64 (1e-12 measured
+/// between the two; the moments' own terms are of the chi^2's size, module doc). The
+/// gradient through the moments is the exact `2 J^T r` of the per-sample Jacobian plus the
+/// priors' `2 pull / w`, to 1e-8 of its largest entry (the dual arithmetic in two orders),
+/// and its value that Jacobian's sum of squares to 1e-10.
+/// A correlated noise model and the direct model keep the per-sample sum.
+#[test]
+fn moments_chi2_equals_the_sample_sum() {
+    let plan = FitPlan::read(&fits().join("paper-drag-noise.toml")).unwrap();
+    let prep = prepare(&plan, &fits(), None).unwrap();
+    let lp = plan.likelihood.as_ref().unwrap();
+    let data = noisy::samples(&prep.data, lp, plan.t_end).unwrap();
+    let j = noisy::joint_model(&plan, &prep, lp, &data).unwrap();
+    assert!(j.uses_moments());
+    let x0 = j.start();
+    let n = j.n();
+    assert!(n > 70_000, "{n}");
+    let check = |j: &Joint, x: &[f64], n: usize, what: &str| {
+        let a = j.chi2(x, n).unwrap();
+        let b = j.chi2_per_sample(x, n).unwrap();
+        assert!(
+            (a - b).abs() <= 1e-10 * b,
+            "{what}: moments {a} vs samples {b} ({:e} relative)",
+            (a - b) / b
+        );
+        eprintln!(
+            "{what}: chi2 {b:.6}, moments off by {:.1e} relative",
+            (a - b) / b
+        );
+        a
+    };
+    let c0 = check(&j, &x0, n, "the start");
+    let mut inj = x0.clone();
+    inj[0] = (3e-8f64).ln();
+    inj[1] = 1.0;
+    check(&j, &inj, n, "the injection");
+    for ds in [1e-6, -1e-6, 1e-4] {
+        let mut x = inj.clone();
+        x[3] += ds;
+        check(&j, &x, n, &format!("ln s {ds:+e}"));
+    }
+    let mut far = inj.clone();
+    far[0] += 3f64.ln();
+    far[1] = 2.0;
+    far[2] += 0.3;
+    let cf = check(&j, &far, n, "far off");
+    assert!(cf > 10.0 * c0, "far off is not far: {cf} vs {c0}");
+    check(&j, &inj, n / 3, "a third of the samples");
+    // windows of an eighth of an orbit: blocks of ~5 samples
+    let mut fwd = prep.forward.clone();
+    fwd.rule = WindowRule::Orbits(0.125);
+    let j8 = Joint::new(&fwd, &data, true, j.free.clone(), j.base, j.bounds).unwrap();
+    assert!(j8.uses_moments());
+    let mut x8 = j8.start();
+    x8[3] += 3e-6;
+    check(&j8, &x8, n, "eighth-orbit windows");
+    // the gradient: 2 J^T r plus the priors' rows (which the Jacobian carries as rows too)
+    let (v, g) = j.chi2_gradient(&inj, n).unwrap();
+    let (r, jac) = j.jacobian(&inj, n).unwrap();
+    let want: Vec<f64> = (0..inj.len())
+        .map(|k| 2.0 * r.iter().zip(&jac).map(|(ri, row)| ri * row[k]).sum::<f64>())
+        .collect();
+    let scale = want.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    for k in 0..inj.len() {
+        assert!(
+            (g[k] - want[k]).abs() <= 1e-8 * scale,
+            "gradient {k}: {} vs {} (scale {scale:e})",
+            g[k],
+            want[k]
+        );
+    }
+    // the value part of the dual chain is not the f64 chain's bits (its fixed-point solves
+    // stop on the same tolerance along other roundings): the Jacobian's own residuals show
+    // the same offset, so it is the chain's, not the moments'
+    let c = j.chi2(&inj, n).unwrap();
+    let cr: f64 = r.iter().map(|x| x * x).sum();
+    eprintln!(
+        "the dual chi2 off the f64 one by {:.1e} relative; the Jacobian's residuals by {:.1e}",
+        (v - c) / c,
+        (cr - c) / c
+    );
+    assert!((v - cr).abs() <= 1e-10 * c, "{v} vs {cr}");
+    assert!((v - c).abs() <= 1e-8 * c, "{v} vs {c}");
+    // correlated noise and the direct model: the per-sample sum
+    let mut corr = data.clone();
+    let w = Whitening {
+        diag: vec![100.0; data.t.len()],
+        sub: vec![vec![-70.0; data.t.len()]],
+    };
+    corr.noise = std::sync::Arc::new(Ar1(w));
+    let jc = Joint::new(&prep.forward, &corr, true, j.free.clone(), j.base, j.bounds).unwrap();
+    assert!(!jc.uses_moments());
+    let mut direct = prep.forward.clone();
+    direct.entry = Entry::Direct { rtol: 1e-10 };
+    let jd = Joint::new(&direct, &data, true, j.free.clone(), j.base, j.bounds).unwrap();
+    assert!(!jd.uses_moments());
+}

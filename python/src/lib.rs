@@ -330,16 +330,15 @@ impl ForwardModel {
                 p.internal(x[k])
             };
         }
-        let joint = Joint {
-            fwd: &self.fwd,
-            data: &samples,
-            d: vec![0.0; n],
+        let joint = Joint::raw(
+            &self.fwd,
+            &samples,
+            vec![0.0; n],
             drag,
-            free: if jac { Param::ALL.to_vec() } else { Vec::new() },
+            if jac { Param::ALL.to_vec() } else { Vec::new() },
             base,
-            bounds: [[f64::NEG_INFINITY, f64::INFINITY]; 5],
-            prior: [None; 5],
-        };
+            [[f64::NEG_INFINITY, f64::INFINITY]; 5],
+        );
         if !jac {
             return Ok((joint.model::<f64>(&base, n)?, None));
         }

@@ -74,8 +74,8 @@ def test_not_a_likelihood_spec(cli, root):
 
 def test_auto_arm_is_the_fits_choice(root, tmp_path):
     """model.arm = "auto" (sigma 1e-3 on the short span: the budget moves the window from one
-    orbit to half): the likelihood evaluates the rung `sinfonia.fit` chose, and the fit's
-    own budget there is within the ladder's target."""
+    orbit of the corrected map j2c to half): the likelihood evaluates the rung `sinfonia.fit`
+    chose, and the fit's own budget there is within the ladder's target."""
     text = open(os.path.join(root, SPEC)).read()
     text = text.replace("sigma = 1e-2", "sigma = 1e-3").replace(
         "[data]", '[model]\narm = "auto"\n\n[data]'
@@ -85,6 +85,7 @@ def test_auto_arm_is_the_fits_choice(root, tmp_path):
     lk = sinfonia.likelihood(str(spec))
     r = sinfonia.fit(str(spec))
     choice = r["arm_choice"]
-    assert lk.arm == choice["chosen"] == "j2-exp@" + r["window"]
-    assert lk.arm == "j2-exp@0.5orbit", choice
+    assert lk.arm == choice["chosen"] == "j2c@" + r["window"]
+    assert lk.arm == "j2c@0.5orbit", choice
+    assert choice["rungs"][0]["id"] == "j2c@orbit", choice
     assert abs(r["model_budget"]["worst_bias_sigma"]) < choice["target_bias_sigma"] + 0.05

@@ -72,6 +72,12 @@ pub const DEFAULT_BENCH: &[&str] = &[
     "j2-omega2:arc=picard2,per-orbit=8+proj@orbit",
     "j2-omega2:arc=picard+proj@0.5orbit",
     "j2-omega2:arc=picard,per-orbit=8+proj@0.25orbit",
+    // the J2 maps with a correction fitted in ln a (issue 31.3, maps/j2c.rs)
+    "j2c:base=v0@orbit",
+    "j2c@2orbit",
+    "j2c@orbit",
+    "j2c@0.5orbit",
+    "j2c:base=exp@orbit",
     "j1-taylor5@isco",
     "j1-taylor5+proj@isco",
     "j1-taylor7@isco",
@@ -284,6 +290,12 @@ pub static BENCH_FAMILIES: &[BenchFamily] = &[
         legend: "J2 (Magnusian)",
         line: false,
         claims: |a| a.starts_with("j2-"),
+    },
+    BenchFamily {
+        name: "j2c",
+        legend: "J2C (J2 + fitted correction in ln a)",
+        line: false,
+        claims: |a| a.starts_with("j2c"),
     },
     BenchFamily {
         name: "j1",

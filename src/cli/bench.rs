@@ -623,7 +623,11 @@ fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
                 "window": window,
                 "batch": 1,
                 "ms_per_eval": r.record.as_ref().map(|x| 1e3 * x.likelihood_s),
-                "ms_per_gradient": r.record.as_ref().map(|x| 1e3 * x.jacobian_s),
+                "ms_per_gradient": r.costs.as_ref().map(|x| 1e3 * x.gradient_s),
+                "ms_per_jacobian": r.record.as_ref().map(|x| 1e3 * x.jacobian_s),
+                "ms_per_eval_per_sample_sum": r.costs.as_ref().map(|x| 1e3 * x.per_sample_s),
+                "data_term": r.costs.as_ref().map(|x| if x.moments { "moments" } else { "per-sample" }),
+                "moments_rel_diff": r.costs.as_ref().map(|x| x.moments_rel_diff),
                 "model_error_chi2": r.budget.as_ref().map(|b| b.model_error_chi2),
                 "model_error_chi2_fitted": r.budget.as_ref().map(|b| b.model_error_chi2_fitted),
                 "samples": samples,
@@ -636,24 +640,30 @@ fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
         atomic_write(j, s.as_bytes())?;
     }
     outln!(
-        "SINFONIA likelihood cost on {} ({samples} samples, one core, batch 1; the gradient is the whole Jacobian by forward-mode AD)",
+        "SINFONIA likelihood cost on {} ({samples} samples, one core, batch 1, median of 3)",
         spec.display()
     )?;
     outln!(
-        "{:<46} {:>12} {:>14} {:>12} {:>10}",
+        "{:<46} {:>8} {:>9} {:>9} {:>9} {:>10} {:>10} {:>9}",
         "forward model",
-        "ms per eval",
-        "ms per grad",
+        "ms eval",
+        "ms grad",
+        "ms jac",
+        "ms sum",
+        "data term",
         "chi2 model",
         "chi2 fit"
     )?;
     for r in &rows {
-        match (&r.record, &r.budget) {
-            (Some(x), Some(b)) => outln!(
-                "{:<46} {:>12.2} {:>14.2} {:>12.4} {:>10.4}",
+        match (&r.record, &r.budget, &r.costs) {
+            (Some(x), Some(b), Some(c)) => outln!(
+                "{:<46} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>10} {:>10.4} {:>9.4}",
                 r.model.id(),
                 1e3 * x.likelihood_s,
+                1e3 * c.gradient_s,
                 1e3 * x.jacobian_s,
+                1e3 * c.per_sample_s,
+                if c.moments { "moments" } else { "per-sample" },
                 b.model_error_chi2,
                 b.model_error_chi2_fitted
             )?,
@@ -664,6 +674,7 @@ fn run_likelihood(a: &BenchArgs, spec: &Path) -> Result<()> {
             )?,
         }
     }
+    outln!("ms eval: one chi^2 (the data term by moments where the model is a chain of windows and the noise white, issue 31.1); ms grad: chi^2 and its gradient (forward-mode AD); ms jac: every whitened residual and its Jacobian row (the fits' LM); ms sum: one chi^2 by the per-sample sum")?;
     Ok(())
 }
 

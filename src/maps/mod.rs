@@ -45,6 +45,7 @@ pub use chain::WindowRule;
 // The arm families: one file each, one line each in the table below.
 pub mod j1;
 pub mod j2;
+pub mod j2c;
 pub mod j2k;
 pub mod nn;
 pub mod rk4;
@@ -53,6 +54,7 @@ pub mod slim4;
 registry::arm_registry! {
     fit {
         J2(j2::J2<f64>),
+        J2c(j2c::J2c<f64>),
         J1(j1::Taylor<f64>),
         J2k(std::sync::Arc<j2k::J2k>),
         NnJ0(nn::j0::NnJ0<f64>),

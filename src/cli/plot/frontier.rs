@@ -99,10 +99,11 @@ fn cross() -> Vec<(i32, i32)> {
 }
 
 /// The marker of the `k`-th marker family in the registry's order (a disc, a square, a
-/// triangle, an x, a diamond, a star; then again from the first).
+/// triangle, an x, a diamond, a star, a pentagon; then again from the first).
 fn marker(k: usize) -> Marker {
     use std::f64::consts::FRAC_PI_2;
-    match k % 6 {
+    match k % 7 {
+        6 => (RGBColor(140, 86, 75), ngon(5, 7.5, -FRAC_PI_2)),
         0 => (RGBColor(31, 119, 180), ngon(20, 6.5, 0.0)),
         1 => (
             RGBColor(255, 127, 14),
@@ -485,6 +486,7 @@ mod tests {
             m("1e-8", "dop853", 20.0, 1e-3, true, false),
             m("1e-10", "dop853", 45.0, 3e-6, true, false),
             m("1e-13", "dop853", 130.0, 4e-8, false, false),
+            m("j2c@orbit", "j2c", 3.3, 6e-7, true, false),
             // skipped, never a panic
             m("nan", "j2", f64::NAN, 1.0, false, false),
             m("zero", "j2", 1.0, 0.0, true, false),

@@ -546,7 +546,20 @@ pub fn recover_fast(
     // model.arm = "auto": the ladder at this injection's pilot fit, refitted on its choice
     let chosen = if plan.auto_arm {
         let scale = fit.sigma_hat.map_or(1.0, |s| s * s);
-        auto_arm::choose(plan, prep, &lp, &data, &fit.free, fit.full, scale, &|_| {})?.prepared
+        let (pilot_i, _) =
+            crate::inference::config::ladder::Ladder::shipped()?.pilot(&prep.forward)?;
+        auto_arm::choose(
+            plan,
+            prep,
+            &lp,
+            &data,
+            &fit.free,
+            fit.full,
+            scale,
+            pilot_i,
+            &|_| {},
+        )?
+        .prepared
     } else {
         None
     };

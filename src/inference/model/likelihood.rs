@@ -20,6 +20,11 @@
 //! closest to `omega_n h_n`, valid while the window's advance departs from the mean
 //! motion's by less than pi.
 //!
+//! chi^2 itself (the samplers' and the fits' cost) runs on the data's per-block moments where
+//! the model is a chain of windows and the noise white ([`Moments`], issue 31.1: O(windows),
+//! equal to the per-sample sum to rounding); the residual vector and its Jacobian (LM) stay
+//! per sample.
+//!
 //! Residuals `(m_i - d_i) / sigma_i` are generic over [`Real`]: with dual parameters they
 //! carry the exact Jacobian through the whole chain, the dense output and the time scale
 //! (the sample times `s t_i` are dual too).
@@ -27,13 +32,30 @@
 use crate::error::{Error, Result};
 use crate::inference::data::noise::NoiseModel;
 use crate::inference::model::forward::{Entry, Forward};
+use crate::inference::model::moments::Moments;
 use crate::maps::chain::{Chain, WindowRule};
 use crate::physics::lanes::Lanes;
 use crate::physics::real::{c, val, vals, Real};
 use crate::physics::system::{semi_major, Drag};
 use serde::Serialize;
 use std::f64::consts::PI;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
+
+/// `self.method::<K>(args)` for K the free-parameter count (1 ..= 5, the dual lanes' width).
+macro_rules! per_free_count {
+    ($self:ident . $m:ident ($($a:expr),*), $k:expr) => {
+        match $k {
+            1 => $self.$m::<1>($($a),*),
+            2 => $self.$m::<2>($($a),*),
+            3 => $self.$m::<3>($($a),*),
+            4 => $self.$m::<4>($($a),*),
+            5 => $self.$m::<5>($($a),*),
+            k => Err(Error::msg(format!(
+                "the joint model has 1 ..= 5 free parameters, not {k}"
+            ))),
+        }
+    };
+}
 
 /// The joint model's parameters, in their internal (fit) form: the one parameter table (the
 /// order, the reported names, which are the drag's and which the vacuum's, the internal log
@@ -152,6 +174,9 @@ pub struct Joint<'a> {
     /// Gaussian priors `(mean, sigma)` (internal form) on free parameters: each adds the
     /// residual row `(x - mean) / sigma` (a pull) after the samples'.
     pub prior: [Option<[f64; 2]>; 5],
+    /// The data term's moments ([`Moments`], issue 31.1), built on the first chi^2 where the
+    /// model is a chain of windows and the noise white; `None` inside: the per-sample sum.
+    moments: OnceLock<Option<Arc<Moments>>>,
 }
 
 impl<'a> Joint<'a> {
@@ -182,6 +207,7 @@ impl<'a> Joint<'a> {
             base,
             bounds,
             prior: [None; 5],
+            moments: OnceLock::new(),
         };
         // the model at the starts over (at most) its first orbit
         let t_orb = 2.0 * PI / val(j.base[Param::LnTimeScale.index()].exp());
@@ -207,6 +233,32 @@ impl<'a> Joint<'a> {
             j.base[Param::Phi0.index()] = (phi0 + sum / n0 as f64).clamp(lo, hi);
         }
         Ok(j)
+    }
+
+    /// A joint model with the data phase `d` taken as given (no move onto the model's branch,
+    /// no phi0 start from the data; no check): for callers that evaluate the model itself,
+    /// e.g. the Python package's forward model at arbitrary times.
+    #[allow(clippy::too_many_arguments)]
+    pub fn raw(
+        fwd: &'a Forward,
+        data: &'a Samples,
+        d: Vec<f64>,
+        drag: bool,
+        free: Vec<Param>,
+        base: [f64; 5],
+        bounds: [[f64; 2]; 5],
+    ) -> Joint<'a> {
+        Joint {
+            fwd,
+            data,
+            d,
+            drag,
+            free,
+            base,
+            bounds,
+            prior: [None; 5],
+            moments: OnceLock::new(),
+        }
     }
 
     /// The same data and forward model with another free set, starts and drag switch.
@@ -251,11 +303,11 @@ impl<'a> Joint<'a> {
     pub fn model<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
         let n = n.min(self.n());
         let s = x[Param::LnTimeScale.index()].exp();
-        let eps = x[Param::LnEps.index()].exp();
-        let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
         if let Entry::Direct { rtol } = self.fwd.entry {
             // the exact model: DOP853 through the whole force law (Forward::direct_phase)
             let phi0 = x[Param::Phi0.index()];
+            let eps = x[Param::LnEps.index()].exp();
+            let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
             let ph = self.fwd.direct_phase(
                 self.drag.then_some(&theta[..]),
                 eps,
@@ -265,11 +317,7 @@ impl<'a> Joint<'a> {
             )?;
             return Ok(ph.into_iter().map(|p| p + phi0).collect());
         }
-        let t_last = self.data.t[n - 1];
-        let t_end = val(s) * t_last + window_margin(&self.fwd.rule);
-        let ch = self
-            .fwd
-            .chain_with(self.drag.then_some(&theta[..]), Some(eps), t_end)?;
+        let ch = self.chain(x, n)?;
         let tm: Vec<T> = self.data.t[..n].iter().map(|&t| s * t).collect();
         let phi0 = x[Param::Phi0.index()];
         Ok(dense_phase(&ch, &tm)?
@@ -304,10 +352,101 @@ impl<'a> Joint<'a> {
             .collect()
     }
 
-    /// `chi^2` (weighted sum of squares) at free parameters `x` over the first `n` samples.
+    /// The forward model's chain of windows (a map arm) far enough to hold the first `n`
+    /// samples' model times.
+    pub fn chain<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Chain<T>> {
+        let n = n.min(self.n()).max(1);
+        let s = x[Param::LnTimeScale.index()].exp();
+        let eps = x[Param::LnEps.index()].exp();
+        let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
+        let t_end = val(s) * self.data.t[n - 1] + window_margin(&self.fwd.rule);
+        self.fwd
+            .chain_with(self.drag.then_some(&theta[..]), Some(eps), t_end)
+    }
+
+    /// `chi^2` (weighted sum of squares) at free parameters `x` over the first `n` samples:
+    /// by the data's moments where they exist (O(windows), [`Moments`]), else the per-sample
+    /// sum ([`Joint::chi2_per_sample`]); the two agree to rounding.
     pub fn chi2(&self, x: &[f64], n: usize) -> Result<f64> {
+        self.chi2_at::<f64>(&self.full(x), n)
+    }
+
+    /// `chi^2` by the per-sample sum of squared whitened residuals (the reference the
+    /// moments reproduce; the only route for correlated noise and the direct model).
+    pub fn chi2_per_sample(&self, x: &[f64], n: usize) -> Result<f64> {
         let r = self.residuals::<f64>(&self.full(x), n)?;
         Ok(r.iter().map(|v| v * v).sum())
+    }
+
+    /// Whether [`Joint::chi2`] runs on the data's moments (a map arm, white noise, and a
+    /// chain at the joint's starting point to block the data by).
+    pub fn uses_moments(&self) -> bool {
+        self.moments().is_some()
+    }
+
+    /// `chi^2` at every parameter (internal form), generic: dual parameters carry its exact
+    /// gradient.
+    pub fn chi2_at<T: Real>(&self, x: &[T; 5], n: usize) -> Result<T> {
+        let Some(m) = self.moments() else {
+            let r = self.residuals(x, n)?;
+            return Ok(r.iter().fold(T::zero(), |acc, v| acc + *v * *v));
+        };
+        let ch = self.chain(x, n)?;
+        let (phi, rate) = endpoint_phases(&ch)?;
+        let s = x[Param::LnTimeScale.index()].exp();
+        let mut v = m.chi2(&ch, &phi, &rate, s, x[Param::Phi0.index()], n)?;
+        for p in &self.free {
+            if let Some([mean, w]) = self.prior[p.index()] {
+                let pull = (x[p.index()] - mean) * (1.0 / w);
+                v += pull * pull;
+            }
+        }
+        Ok(v)
+    }
+
+    /// `chi^2` and its exact gradient in the free parameters (fit order), by forward-mode
+    /// AD through the chain and the moments (issue 31.4).
+    pub fn chi2_gradient(&self, x: &[f64], n: usize) -> Result<(f64, Vec<f64>)> {
+        per_free_count!(self.grad_n(x, n), x.len())
+    }
+
+    fn grad_n<const N: usize>(&self, x: &[f64], n: usize) -> Result<(f64, Vec<f64>)> {
+        let xd: Vec<Lanes<N>> = x
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| Lanes::<N>::constant(v).derivative(k))
+            .collect();
+        let v = self.chi2_at(&self.full(&xd), n)?;
+        Ok((v.re, v.eps.to_vec()))
+    }
+
+    /// The moments, built once: blocks are the windows of the model at the joint's
+    /// starting point (so a window meets about two blocks wherever the parameters go).
+    fn moments(&self) -> Option<&Moments> {
+        self.moments
+            .get_or_init(|| {
+                if matches!(self.fwd.entry, Entry::Direct { .. }) {
+                    return None;
+                }
+                let wh = self.data.noise.whitening();
+                if !wh.sub.is_empty() || wh.len() != self.n() {
+                    return None;
+                }
+                let ch = self.chain::<f64>(&self.base, self.n()).ok()?;
+                let s = self.base[Param::LnTimeScale.index()].exp();
+                let t = &self.data.t;
+                let mut starts = vec![0usize];
+                for edge in &ch.t[1..ch.windows()] {
+                    let i = t.partition_point(|&ti| s * ti < *edge);
+                    if i > *starts.last().unwrap() && i < t.len() {
+                        starts.push(i);
+                    }
+                }
+                Moments::new(t, &self.d, &wh.diag, &starts)
+                    .ok()
+                    .map(Arc::new)
+            })
+            .as_deref()
     }
 
     /// Unweighted residuals (rad of orbital phase) over every sample (no prior rows).
@@ -319,16 +458,7 @@ impl<'a> Joint<'a> {
     /// Weighted residuals and their exact Jacobian (row i: d r_i / d x_k, fit order) by
     /// forward-mode AD with one dual direction per free parameter.
     pub fn jacobian(&self, x: &[f64], n: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
-        match x.len() {
-            1 => self.jac_n::<1>(x, n),
-            2 => self.jac_n::<2>(x, n),
-            3 => self.jac_n::<3>(x, n),
-            4 => self.jac_n::<4>(x, n),
-            5 => self.jac_n::<5>(x, n),
-            k => Err(Error::msg(format!(
-                "the joint model has 1 ..= 5 free parameters, not {k}"
-            ))),
-        }
+        per_free_count!(self.jac_n(x, n), x.len())
     }
 
     fn jac_n<const N: usize>(&self, x: &[f64], n: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
@@ -358,9 +488,9 @@ fn window_margin(rule: &WindowRule) -> f64 {
     }
 }
 
-/// The chain's phase at model times `tm` (ascending, within the chain's span): the cubic
-/// Hermite of each window in its endpoint phases and angular velocities (module doc).
-pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
+/// The chain's unwrapped endpoint phases and the endpoint states' angular velocities `L /
+/// r^2`: the data of every window's cubic Hermite (module doc).
+pub fn endpoint_phases<T: Real>(ch: &Chain<T>) -> Result<(Vec<T>, Vec<T>)> {
     let nw = ch.windows();
     if nw == 0 {
         return Err(Error::msg(
@@ -387,6 +517,14 @@ pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
         let next = phi[n] + d - 2.0 * PI * k;
         phi.push(next);
     }
+    Ok((phi, rate))
+}
+
+/// The chain's phase at model times `tm` (ascending, within the chain's span): the cubic
+/// Hermite of each window in its endpoint phases and angular velocities (module doc).
+pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
+    let nw = ch.windows();
+    let (phi, rate) = endpoint_phases(ch)?;
     let t_last = val(ch.t[nw]);
     let mut out = Vec::with_capacity(tm.len());
     let mut n = 0usize;
