@@ -601,6 +601,7 @@ fn check_sampler(text: &str, run: bool) -> Result<(), TestCaseError> {
         tau_multiple: sm.tau_multiple,
         ball: sm.ball,
         live: sm.live,
+        draws: 4000,
         seed: sm.seed,
     };
     let mut kinds = Vec::new();
@@ -627,6 +628,9 @@ fn check_sampler(text: &str, run: bool) -> Result<(), TestCaseError> {
                 center: &centre,
                 errors: &errors,
                 supports: &supports,
+                covariance: None,
+                vacuum_center: None,
+                vacuum_covariance: None,
             };
             sampling::run(kind, &pb, &settings, &|_| {}, None).map(|r| r.posterior)
         })?;

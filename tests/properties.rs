@@ -343,6 +343,9 @@ fn nested_runs_of_the_two_models_are_independent() {
         center: &t.m,
         errors: &[Some(1.0), Some(2.0)],
         supports: &[[-30.0, 30.0]; 2],
+        covariance: None,
+        vacuum_center: None,
+        vacuum_covariance: None,
     };
     let sm = Settings {
         walkers: 0,
@@ -350,6 +353,7 @@ fn nested_runs_of_the_two_models_are_independent() {
         tau_multiple: 0.0,
         ball: 0.0,
         live: 150,
+        draws: 4000,
         seed: 8,
     };
     let r = Nested::run(&pb, &sm, &|_| {}, None).unwrap();

@@ -431,3 +431,68 @@ fn a_vacuum_history_samples_inside_the_priors() {
         );
     }
 }
+
+/// The importance sampler (issue 32.1) on the short injection: bilby's layout, its
+/// diagnostics under its name (k-hat, ESS, ln Z and its error for both models), the
+/// evidence beside Laplace's (the short span's posterior is near Gaussian: within 0.5 nats,
+/// measured 0.06 for the drag model and 1e-4 for the vacuum's), a posterior holding the injection (4 Fisher errors, as the ensemble's),
+/// and the same posterior bits on one thread and on two.
+#[test]
+fn the_importance_posterior_holds_the_injection_on_any_thread_count() {
+    let d = tmp("is");
+    let run = |threads: &str, out: &Path| {
+        let o = Command::new(BIN)
+            .args(["sample"])
+            .arg(fixture())
+            .args(["--sampler", "importance", "--out"])
+            .arg(out)
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let (o1, o2) = (d.join("one"), d.join("two"));
+    let stdout = run("1", &o1);
+    run("2", &o2);
+    let csv = |o: &Path| std::fs::read(o.join("sample-short-posterior.csv")).unwrap();
+    assert_eq!(
+        csv(&o1),
+        csv(&o2),
+        "the posterior differs between 1 and 2 threads"
+    );
+    let rep: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(o1.join("sample-short-sample.json")).unwrap(),
+    )
+    .unwrap();
+    let is = &rep["importance"];
+    for m in ["drag", "vacuum"] {
+        for k in ["k_hat", "ess", "ln_z", "ln_z_err", "passed"] {
+            assert!(!is[m][k].is_null(), "importance.{m}.{k} missing: {is}");
+        }
+    }
+    let z = is["drag"]["ln_z"].as_f64().unwrap();
+    let l = rep["laplace"]["ln_z"].as_f64().expect("Laplace's ln Z");
+    assert!((z - l).abs() < 0.5, "importance ln Z {z} vs Laplace {l}");
+    let zv = is["vacuum"]["ln_z"].as_f64().unwrap();
+    let lv = rep["vacuum_laplace"]["ln_z"].as_f64().unwrap();
+    assert!(
+        (zv - lv).abs() < 0.5,
+        "vacuum: importance ln Z {zv} vs Laplace {lv}"
+    );
+    for (k, inj) in [(0, 3e-6), (1, 1.0)] {
+        let p = &rep["params"][k];
+        let (med, fe) = (
+            p["median"].as_f64().unwrap(),
+            p["fisher_err"].as_f64().unwrap(),
+        );
+        assert!(
+            (med - inj).abs() < 4.0 * fe,
+            "{}: {med} vs {inj}",
+            p["name"]
+        );
+    }
+    assert!(stdout.contains("k-hat"), "{stdout}");
+    eprintln!("{stdout}");
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -11,11 +11,11 @@
 //! (default 21) single evaluations at the injection (kappa = 3e-8, p = 1, the nominal
 //! vacuum parameters).
 
-use sinfonia::inference::likelihood::Param;
-use sinfonia::inference::noisy;
-use sinfonia::inference::posterior::JointTarget;
+use sinfonia::inference::analysis::noisy;
+use sinfonia::inference::config::plan::FitPlan;
+use sinfonia::inference::model::likelihood::Param;
+use sinfonia::inference::sampling::posterior::JointTarget;
 use sinfonia::inference::sampling::Target;
-use sinfonia::inference::spec::FitPlan;
 use std::path::PathBuf;
 use std::time::Instant;
 

@@ -299,6 +299,37 @@ fn evidence_warnings(
 }
 
 /// `full` (internal form) with the prior-fixed values in place, from parameter `from` on.
+/// A fit's optimum and covariance in the target's own columns and natural units (`D C D`,
+/// `D` the Jacobian of natural in internal form: the value itself for a log parameter);
+/// `None` where the fit's covariance is singular or lacks one of the target's columns.
+fn natural_covariance(t: &JointTarget<'_>, fit: &JointFit) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
+    let c = fit.cov.as_ref()?;
+    let idx: Vec<usize> = t
+        .joint
+        .free
+        .iter()
+        .map(|p| fit.free.iter().position(|q| q == p))
+        .collect::<Option<_>>()?;
+    let center: Vec<f64> = t
+        .joint
+        .free
+        .iter()
+        .map(|p| p.natural(fit.full[p.index()]))
+        .collect();
+    let d: Vec<f64> = t
+        .joint
+        .free
+        .iter()
+        .zip(&center)
+        .map(|(p, v)| if p.is_log() { *v } else { 1.0 })
+        .collect();
+    let k = idx.len();
+    let cov = (0..k)
+        .map(|a| (0..k).map(|b| c[(idx[a], idx[b])] * d[a] * d[b]).collect())
+        .collect();
+    Some((center, cov))
+}
+
 fn with_fixed(mut full: [f64; 5], fixed: &[Option<f64>], from: usize) -> [f64; 5] {
     for (k, v) in fixed.iter().enumerate().skip(from) {
         if let Some(v) = v {
@@ -427,6 +458,8 @@ pub fn sample(
         .map(|n| errs.get(n.as_str()).copied())
         .collect();
     let supports: Vec<[f64; 2]> = drag.priors.iter().map(|p| p.support()).collect();
+    let cov = natural_covariance(&drag, &fit.best).map(|(_, c)| c);
+    let vac = natural_covariance(&vacuum, &fit.vacuum);
     let problem = Problem {
         drag: &drag,
         vacuum: &vacuum,
@@ -434,6 +467,9 @@ pub fn sample(
         center: &center,
         errors: &errors,
         supports: &supports,
+        covariance: cov.as_deref(),
+        vacuum_center: vac.as_ref().map(|(c, _)| c.as_slice()),
+        vacuum_covariance: vac.as_ref().map(|(_, v)| v.as_slice()),
     };
     let settings = Settings {
         walkers: sm.walkers,
@@ -441,6 +477,7 @@ pub fn sample(
         tau_multiple: sm.tau_multiple,
         ball: sm.ball,
         live: sm.live,
+        draws: sm.draws,
         seed,
     };
     let run = sampling::run(kind, &problem, &settings, progress, tick).map_err(Error::msg)?;

@@ -217,6 +217,9 @@ pub struct SamplerSpec {
     /// Nested sampling's live points.
     #[serde(default = "d_live")]
     pub live: usize,
+    /// Importance sampling's draws per model.
+    #[serde(default = "d_draws")]
+    pub draws: usize,
     #[serde(default = "d_sampler_seed")]
     pub seed: u64,
 }
@@ -232,6 +235,9 @@ fn d_ball() -> f64 {
 fn d_live() -> usize {
     200
 }
+fn d_draws() -> usize {
+    20_000
+}
 fn d_sampler_seed() -> u64 {
     1
 }
@@ -243,6 +249,7 @@ impl Default for SamplerSpec {
             tau_multiple: d_tau_multiple(),
             ball: d_ball(),
             live: d_live(),
+            draws: d_draws(),
             seed: d_sampler_seed(),
         }
     }

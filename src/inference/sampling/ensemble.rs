@@ -819,6 +819,9 @@ mod tests {
             center: &[1.0, 1.0],
             errors,
             supports: &[[-1e6, 1e6]; 2],
+            covariance: None,
+            vacuum_center: None,
+            vacuum_covariance: None,
         };
         let sm = Settings {
             walkers,
@@ -826,6 +829,7 @@ mod tests {
             tau_multiple: 50.0,
             ball: 0.1,
             live: 50,
+            draws: 4000,
             seed: 3,
         };
         Ensemble::run(&pb, &sm, &|_| {}, None)

@@ -11,6 +11,7 @@
 
 pub mod autocorr;
 pub mod ensemble;
+pub mod importance;
 pub mod nested;
 pub mod posterior;
 
@@ -69,6 +70,8 @@ pub struct Settings {
     pub ball: f64,
     /// Nested sampling's live points.
     pub live: usize,
+    /// Importance sampling's draws per model.
+    pub draws: usize,
     pub seed: u64,
 }
 
@@ -86,6 +89,12 @@ pub struct Problem<'a> {
     /// Each drag-model parameter's prior support `[lo, hi]` (natural units): samplers start
     /// inside it.
     pub supports: &'a [[f64; 2]],
+    /// The joint fit's covariance (natural units, the drag model's columns; `None`:
+    /// singular): the importance sampler's proposal.
+    pub covariance: Option<&'a [Vec<f64>]>,
+    /// The vacuum-only fit's optimum and covariance over the vacuum model's columns.
+    pub vacuum_center: Option<&'a [f64]>,
+    pub vacuum_covariance: Option<&'a [Vec<f64>]>,
 }
 
 /// Progress of a run: `(step, of, figure)` (an MCMC's step of its most, its running tau; a
@@ -201,4 +210,6 @@ sampler_registry! {
     Ensemble("ensemble", "sinfonia-ensemble") => ensemble::Ensemble,
     /// Skilling's nested sampling (evidence and posterior).
     Nested("nested", "sinfonia-nested") => nested::Nested,
+    /// Importance sampling from the Laplace approximation, checked by PSIS k-hat.
+    Importance("importance", "sinfonia-importance") => importance::Importance,
 }

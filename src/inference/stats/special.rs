@@ -155,9 +155,51 @@ pub fn normal_quantile(p: f64) -> f64 {
     }
 }
 
+/// `ln Gamma(x)` for x > 0 (Lanczos, g = 7, 9 terms: 1e-15 relative).
+pub fn ln_gamma(x: f64) -> f64 {
+    const G: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = G[0];
+    let t = x + 7.5;
+    for (i, g) in G.iter().enumerate().skip(1) {
+        a += g / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ln_gamma_matches_known_values() {
+        for (x, want) in [
+            (1.0, 0.0),
+            (0.5, 0.5 * std::f64::consts::PI.ln()),
+            (5.0, 24f64.ln()),
+            (3.5, (3.323_350_970_447_842_6f64).ln()),
+        ] {
+            assert!(
+                (ln_gamma(x) - want).abs() < 1e-13,
+                "{x}: {} vs {want}",
+                ln_gamma(x)
+            );
+        }
+    }
 
     /// Known quantiles of the standard normal (to 1e-8).
     #[test]
