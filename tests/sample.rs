@@ -18,6 +18,23 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
+/// kappa's and p's posterior medians in a sample report within 4 of their Fisher errors of
+/// the short fixture's injection (3e-6, 1).
+fn medians_hold_the_injection(rep: &serde_json::Value) {
+    for (k, inj) in [(0, 3e-6), (1, 1.0)] {
+        let p = &rep["params"][k];
+        let (med, fe) = (
+            p["median"].as_f64().unwrap(),
+            p["fisher_err"].as_f64().unwrap(),
+        );
+        assert!(
+            (med - inj).abs() < 4.0 * fe,
+            "{}: median {med} vs {inj} (Fisher {fe})",
+            p["name"]
+        );
+    }
+}
+
 /// The ensemble posterior of the short injection: the files, bilby's layout, and a
 /// posterior that holds the injection. Tolerances: kappa's median within 4 of its Fisher
 /// errors of 3e-6 (a 300-step chain is short: its median wanders by ~1/sqrt(ESS ~ 50) of a
@@ -74,18 +91,7 @@ fn the_ensemble_posterior_holds_the_injection() {
         &std::fs::read_to_string(out.join("sample-short-sample.json")).unwrap(),
     )
     .unwrap();
-    for (k, inj) in [(0, 3e-6), (1, 1.0)] {
-        let p = &rep["params"][k];
-        let (med, fe) = (
-            p["median"].as_f64().unwrap(),
-            p["fisher_err"].as_f64().unwrap(),
-        );
-        assert!(
-            (med - inj).abs() < 4.0 * fe,
-            "{}: median {med} vs {inj} (Fisher {fe})",
-            p["name"]
-        );
-    }
+    medians_hold_the_injection(&rep);
     let e = &rep["ensemble"];
     assert_eq!(e["steps"], 300);
     assert!(e["acceptance"].as_f64().unwrap() > 0.2 && e["acceptance"].as_f64().unwrap() < 0.8);
@@ -480,18 +486,7 @@ fn the_importance_posterior_holds_the_injection_on_any_thread_count() {
         (zv - lv).abs() < 0.5,
         "vacuum: importance ln Z {zv} vs Laplace {lv}"
     );
-    for (k, inj) in [(0, 3e-6), (1, 1.0)] {
-        let p = &rep["params"][k];
-        let (med, fe) = (
-            p["median"].as_f64().unwrap(),
-            p["fisher_err"].as_f64().unwrap(),
-        );
-        assert!(
-            (med - inj).abs() < 4.0 * fe,
-            "{}: {med} vs {inj}",
-            p["name"]
-        );
-    }
+    medians_hold_the_injection(&rep);
     assert!(stdout.contains("k-hat"), "{stdout}");
     eprintln!("{stdout}");
     std::fs::remove_dir_all(&d).ok();

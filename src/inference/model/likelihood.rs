@@ -198,17 +198,7 @@ impl<'a> Joint<'a> {
         if free.iter().any(|p| p.is_drag()) && !drag {
             return Err(Error::msg("a vacuum-only model has no rate parameters"));
         }
-        let mut j = Joint {
-            fwd,
-            data,
-            d: data.phase.clone(),
-            drag,
-            free,
-            base,
-            bounds,
-            prior: [None; 5],
-            moments: OnceLock::new(),
-        };
+        let mut j = Joint::raw(fwd, data, data.phase.clone(), drag, free, base, bounds);
         // the model at the starts over (at most) its first orbit
         let t_orb = 2.0 * PI / val(j.base[Param::LnTimeScale.index()].exp());
         let n0 = data.t.partition_point(|&t| t <= data.t[0] + t_orb).max(1);

@@ -141,11 +141,6 @@ impl Moments {
         self.t.is_empty()
     }
 
-    /// Number of blocks.
-    pub fn blocks(&self) -> usize {
-        self.q.len()
-    }
-
     /// `sum_i w_i^2 (m(t_i) - d_i)^2` over the first `n` samples, the model being the
     /// chain's cubic Hermite (endpoint phases `phi`, angular velocities `rate`, from
     /// the likelihood's `endpoint_phases`) at model

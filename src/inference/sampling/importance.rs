@@ -155,7 +155,7 @@ impl StudentT {
     fn draw(&self, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64) {
         let d = self.mu.len();
         let z: Vec<f64> = (0..d).map(|_| standard_normal(rng)).collect();
-        // chi^2_nu as a sum of nu squared normals for integer nu, else by the gamma route
+        // chi^2_nu as a sum of nu squared normals ([`DOF`] is an integer)
         let chi2: f64 = (0..self.nu as usize)
             .map(|_| {
                 let g = standard_normal(rng);
