@@ -602,6 +602,8 @@ fn check_sampler(text: &str, run: bool) -> Result<(), TestCaseError> {
         ball: sm.ball,
         live: sm.live,
         draws: 4000,
+        particles: 1000,
+        prior_reference: false,
         seed: sm.seed,
     };
     let mut kinds = Vec::new();

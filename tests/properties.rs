@@ -354,6 +354,8 @@ fn nested_runs_of_the_two_models_are_independent() {
         ball: 0.0,
         live: 150,
         draws: 4000,
+        particles: 1000,
+        prior_reference: false,
         seed: 8,
     };
     let r = Nested::run(&pb, &sm, &|_| {}, None).unwrap();

@@ -44,7 +44,7 @@ fn the_ensemble_posterior_holds_the_injection() {
     let d = tmp("ens");
     let out = d.join("out");
     let o = Command::new(BIN)
-        .args(["sample"])
+        .args(["sample", "--sampler", "ensemble"])
         .arg(fixture())
         .arg("--out")
         .arg(&out)
@@ -296,7 +296,7 @@ fn sample_text(
     std::fs::write(&spec, text).unwrap();
     let out = d.join("out");
     let o = Command::new(BIN)
-        .args(["sample"])
+        .args(["sample", "--sampler", "ensemble"])
         .arg(&spec)
         .arg("--out")
         .arg(&out)

@@ -2,134 +2,20 @@
 //! 5-D Gaussian (moments within Monte-Carlo errors from its own ESS), nested sampling on
 //! Gaussians and on Feroz & Hobson's two Gaussian shells (ln Z within twice its reported error).
 
-use nalgebra::{DMatrix, DVector};
 use sinfonia::inference::sampling::autocorr::integrated_time_ensemble;
 use sinfonia::inference::sampling::ensemble::{
     gaussian_ball, run_ensemble, EnsembleError, EnsembleOptions,
 };
 use sinfonia::inference::sampling::nested::{run_nested, NestedOptions};
+use sinfonia::inference::sampling::testbed::{Gaussian, Known, TwoShells};
 use sinfonia::inference::sampling::Target;
 
-/// A normalised multivariate Gaussian likelihood under a uniform prior box `[lo, hi]^d`. The
-/// box is wide (>= 9 sigma from the mean on every side), so the likelihood's mass outside it is
-/// below 1e-18 and `Z = 1 / V` to that accuracy: `ln Z = -d ln(hi - lo)`, exact.
-struct Gaussian {
-    mean: DVector<f64>,
-    cov: DMatrix<f64>,
-    prec: DMatrix<f64>,
-    ln_norm: f64,
-    lo: f64,
-    hi: f64,
-}
-
-impl Gaussian {
-    fn new(mean: Vec<f64>, cov: DMatrix<f64>, lo: f64, hi: f64) -> Self {
-        let d = mean.len();
-        let ln_det = cov.clone().cholesky().unwrap().determinant().ln();
-        let prec = cov.clone().try_inverse().unwrap();
-        let ln_norm = -0.5 * (d as f64 * (2.0 * std::f64::consts::PI).ln() + ln_det);
-        Self {
-            mean: DVector::from_vec(mean),
-            cov,
-            prec,
-            ln_norm,
-            lo,
-            hi,
-        }
-    }
-    /// Unit-variance-free equicorrelated covariance `s_i s_j (rho + (1 - rho) delta_ij)`.
-    fn equicorrelated(mean: Vec<f64>, scales: &[f64], rho: f64, lo: f64, hi: f64) -> Self {
-        let d = scales.len();
-        let cov = DMatrix::from_fn(d, d, |i, j| {
-            scales[i] * scales[j] * if i == j { 1.0 } else { rho }
-        });
-        Self::new(mean, cov, lo, hi)
-    }
-    fn exact_ln_z(&self) -> f64 {
-        -(self.mean.len() as f64) * (self.hi - self.lo).ln()
-    }
-}
-
-impl Target for Gaussian {
-    fn dim(&self) -> usize {
-        self.mean.len()
-    }
-    fn ln_likelihood(&self, x: &[f64]) -> f64 {
-        let r = DVector::from_column_slice(x) - &self.mean;
-        self.ln_norm - 0.5 * r.dot(&(&self.prec * &r))
-    }
-    fn ln_prior(&self, x: &[f64]) -> f64 {
-        if x.iter().all(|v| (self.lo..=self.hi).contains(v)) {
-            -(x.len() as f64) * (self.hi - self.lo).ln()
-        } else {
-            f64::NEG_INFINITY
-        }
-    }
-    fn from_unit(&self, u: &[f64]) -> Vec<f64> {
-        u.iter()
-            .map(|u| self.lo + (self.hi - self.lo) * u)
-            .collect()
-    }
-}
-
-/// Feroz & Hobson (2008)'s two Gaussian shells in 2-D: radius r = 2, width w = 0.1, centres
-/// (+-3.5, 0), uniform prior [-6, 6]^2 (V = 144), `L(x) = sum_c N(|x - c|; r, w)` with
-/// `N(rho; r, w) = exp(-(rho - r)^2 / (2 w^2)) / sqrt(2 pi w^2)`.
-///
-/// Evidence. Per shell, in polar coordinates about its centre (ignoring the box for now),
-/// `V Z_c = 2 pi int_0^inf rho N(rho; r, w) d rho = 2 pi [r Phi(r/w) + w phi(r/w)]` (`Phi`,
-/// `phi` the standard normal CDF and density). With r/w = 20, `1 - Phi(20) ~ 3e-89` and
-/// `w phi(20) ~ 1e-88`: `Z_c = 2 pi r / V` to f64 precision. The box cuts each shell only near
-/// its outermost point (3.5 + 2 = 5.5, i.e. 5 w inside the edge x = +-6): the lost mass is below
-/// `Phi(-5) ~ 3e-7` of the shell, below 1e-7 in ln Z. The shells' mutual overlap (at |x| ~ 0 they
-/// are 1.5 = 15 w apart) is likewise negligible. Hence `Z = 2 x 2 pi r / V = 8 pi / 144` and
-/// `ln Z = ln(pi / 18) = -1.7456`.
-struct TwoShells {
-    r: f64,
-    w: f64,
-    centres: [[f64; 2]; 2],
-}
-
-impl TwoShells {
-    fn exact_ln_z(&self) -> f64 {
-        (2.0 * 2.0 * std::f64::consts::PI * self.r / 144.0).ln()
-    }
-}
-
-impl Target for TwoShells {
-    fn dim(&self) -> usize {
-        2
-    }
-    fn ln_likelihood(&self, x: &[f64]) -> f64 {
-        let ln_n = |c: &[f64; 2]| {
-            let rho = ((x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2)).sqrt();
-            -0.5 * ((rho - self.r) / self.w).powi(2)
-                - 0.5 * (2.0 * std::f64::consts::PI * self.w * self.w).ln()
-        };
-        let (a, b) = (ln_n(&self.centres[0]), ln_n(&self.centres[1]));
-        let m = a.max(b);
-        m + ((a - m).exp() + (b - m).exp()).ln()
-    }
-    fn ln_prior(&self, x: &[f64]) -> f64 {
-        if x.iter().all(|v| (-6.0..=6.0).contains(v)) {
-            -(144.0f64).ln()
-        } else {
-            f64::NEG_INFINITY
-        }
-    }
-    fn from_unit(&self, u: &[f64]) -> Vec<f64> {
-        u.iter().map(|u| -6.0 + 12.0 * u).collect()
-    }
-}
+// The problems (a normalised Gaussian under a uniform box, `ln Z = -d ln(hi - lo)`; Feroz &
+// Hobson's two shells, `ln Z = ln(pi / 18)`, derived in `sampling::testbed`) are the library's
+// testbed, shared with `examples/known_evidences.rs`.
 
 fn target5() -> Gaussian {
-    Gaussian::equicorrelated(
-        vec![1.0, -2.0, 0.5, 3.0, 0.0],
-        &[1.0, 2.0, 0.5, 3.0, 1.0],
-        0.99,
-        -30.0,
-        30.0,
-    )
+    Gaussian::wide()
 }
 
 fn ens_opts() -> EnsembleOptions {
@@ -320,7 +206,7 @@ fn nested_correlated_2d_gaussian_evidence() {
         seed: 1,
         ..Default::default()
     };
-    check_nested("2-D Gaussian rho 0.9", &t, t.exact_ln_z(), &opts);
+    check_nested("2-D Gaussian rho 0.9", &t, t.ln_z(), &opts);
     // Equal-weight posterior: mean and correlation of the Gaussian (loose: ~ 5 sigma of ESS).
     let r = run_nested(&t, &opts, None).unwrap();
     let p = r.posterior(&["x", "y"], 9);
@@ -353,22 +239,18 @@ fn nested_correlated_5d_gaussian_evidence() {
         walk_steps: 40,
         ..Default::default()
     };
-    check_nested("5-D Gaussian rho 0.9", &t, t.exact_ln_z(), &opts);
+    check_nested("5-D Gaussian rho 0.9", &t, t.ln_z(), &opts);
 }
 
 #[test]
 fn nested_two_gaussian_shells_evidence() {
-    let t = TwoShells {
-        r: 2.0,
-        w: 0.1,
-        centres: [[-3.5, 0.0], [3.5, 0.0]],
-    };
+    let t = TwoShells;
     let opts = NestedOptions {
         live_points: 400,
         seed: 3,
         ..Default::default()
     };
-    check_nested("two shells 2-D", &t, t.exact_ln_z(), &opts);
+    check_nested("two shells 2-D", &t, t.ln_z(), &opts);
 }
 
 #[test]
@@ -400,16 +282,12 @@ fn nested_bias_over_seeds() {
         -10.0,
         10.0,
     );
-    let sh = TwoShells {
-        r: 2.0,
-        w: 0.1,
-        centres: [[-3.5, 0.0], [3.5, 0.0]],
-    };
+    let sh = TwoShells;
     let probs: [(&str, &dyn Target, f64, usize); 4] = [
-        ("2-D Gaussian", &g2, g2.exact_ln_z(), 25),
-        ("5-D Gaussian", &g5, g5.exact_ln_z(), 40),
-        ("two shells", &sh, sh.exact_ln_z(), 25),
-        ("two shells, walk 50", &sh, sh.exact_ln_z(), 50),
+        ("2-D Gaussian", &g2, g2.ln_z(), 25),
+        ("5-D Gaussian", &g5, g5.ln_z(), 40),
+        ("two shells", &sh, sh.ln_z(), 25),
+        ("two shells, walk 50", &sh, sh.ln_z(), 50),
     ];
     for (name, t, exact, walk) in probs {
         let z: Vec<f64> = (0..K)

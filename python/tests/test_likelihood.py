@@ -20,7 +20,7 @@ def lk(root):
 def test_equals_sinfonia_sample(cli, root, lk, tmp_path):
     """Every posterior sample of `sinfonia sample` (ensemble, the same spec): our ln L and
     ln prior there equal the file's columns, which Rust computed, bit for bit."""
-    cli("sample", SPEC, "--out", str(tmp_path / "s"))
+    cli("sample", SPEC, "--sampler", "ensemble", "--out", str(tmp_path / "s"))
     res = json.load(open(tmp_path / "s" / "sample-short_result.json"))
     post = res["posterior"]["content"]
     names = lk.names

@@ -40,7 +40,7 @@ pub enum Command {
     Landscape(landscape::LandscapeArgs),
     /// Forecast the minimum detectable drag amplitude against the phase noise.
     Forecast(forecast::ForecastArgs),
-    /// Sample the posterior (ensemble, nested or importance), with the evidence and the Bayes factor.
+    /// Sample the posterior (auto, smc, importance, ensemble or nested), with the evidence and the Bayes factor.
     Sample(sample::SampleArgs),
     /// Train a learned arm's network (SINFONIA) and write its weight file.
     Train(train::TrainArgs),

@@ -23,8 +23,9 @@ pub struct SampleArgs {
     /// A phase history that replaces the spec's data source.
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// The sampler.
-    #[arg(long, value_enum, default_value_t = SamplerKind::Ensemble)]
+    /// The sampler (`auto`: importance sampling where the Laplace approximation stands, SMC
+    /// where it does not).
+    #[arg(long, value_enum, default_value_t = SamplerKind::Auto)]
     pub sampler: SamplerKind,
     /// Seed of the sampler (default: the spec's [sampler] seed).
     #[arg(long)]

@@ -259,7 +259,16 @@ fn evidence_warnings(
     evidence: Option<&Evidence>,
     lap: Option<&Laplace>,
     vlap: Option<&Laplace>,
+    edges: &[PriorEdge],
 ) -> Vec<String> {
+    let more = match kind {
+        SamplerKind::Nested => "more live points, sampler.live",
+        SamplerKind::Importance => "more sampler.draws, or --sampler smc",
+        SamplerKind::Smc | SamplerKind::Auto => {
+            "more sampler.particles, or sampler.reference = \"prior\""
+        }
+        SamplerKind::Ensemble => "another sampler",
+    };
     let mut warnings = Vec::new();
     // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
     // of the sampler's errors plus the Laplace approximation's own ~1 nat; a gap of many nats
@@ -269,6 +278,18 @@ fn evidence_warnings(
             ("vacuum + drag", n.ln_z, n.ln_z_err, lap),
             ("vacuum only", n.vacuum_ln_z, n.vacuum_ln_z_err, vlap),
         ] {
+            // a fit stopped on a prior's edge: the Laplace approximation (a Gaussian about an
+            // interior peak) does not hold there, so a gap is Laplace's, not the sampler's
+            let fit = if what == "vacuum only" {
+                "vacuum-only"
+            } else {
+                "joint"
+            };
+            let edge: Vec<&str> = edges
+                .iter()
+                .filter(|e| e.fit == fit)
+                .map(|e| e.param.as_str())
+                .collect();
             if let Some(l) = l {
                 if !l.ln_z.is_finite() {
                     // issue 29.13: not the sampler's fault
@@ -284,9 +305,17 @@ fn evidence_warnings(
                         },
                         kind.name()
                     ));
+                } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e && !edge.is_empty() {
+                    warnings.push(format!(
+                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}); the fit stopped on the prior's edge in {}, where the Laplace approximation does not hold: use the sampler's evidence if its diagnostics passed",
+                        kind.name(),
+                        (z - l.ln_z).abs(),
+                        l.ln_z,
+                        edge.join(", ")
+                    ));
                 } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
                     warnings.push(format!(
-                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence (more live points, sampler.live)",
+                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence ({more})",
                         kind.name(),
                         (z - l.ln_z).abs(),
                         l.ln_z
@@ -478,6 +507,8 @@ pub fn sample(
         ball: sm.ball,
         live: sm.live,
         draws: sm.draws,
+        particles: sm.particles,
+        prior_reference: sm.reference == crate::inference::config::schema::SmcReference::Prior,
         seed,
     };
     let run = sampling::run(kind, &problem, &settings, progress, tick).map_err(Error::msg)?;
@@ -522,6 +553,7 @@ pub fn sample(
         run.evidence.as_ref(),
         lap.as_ref(),
         vlap.as_ref(),
+        &edges,
     ));
     let report = SampleReport {
         spec: plan.name().into(),
@@ -591,14 +623,20 @@ mod tests {
             lap(-15.0, f64::NEG_INFINITY),
             lap(f64::NEG_INFINITY, -1.0),
         );
-        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&outside));
+        let w = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&outside),
+            &[],
+        );
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(
             w[0].contains("vacuum only") && w[0].contains("outside the prior"),
             "{w:?}"
         );
         assert!(!w[0].contains("missed"), "{w:?}");
-        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&fails));
+        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&fails), &[]);
         assert!(w[0].contains("the model fails"), "{w:?}");
         assert_eq!(laplace_bayes_factor(Some(&a), Some(&outside)), None);
         assert_eq!(
@@ -606,9 +644,27 @@ mod tests {
             Some(30.0)
         );
         let far = lap(-50.0, -1.0);
-        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&far));
+        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&far), &[]);
         assert!(
             w.len() == 1 && w[0].contains("missed the likelihood's peak"),
+            "{w:?}"
+        );
+        // the same gap where the vacuum-only fit stopped on a prior's edge is Laplace's
+        let edge = PriorEdge {
+            fit: "vacuum-only",
+            param: "eps".into(),
+            value: 1.0,
+            edge: 1.0,
+        };
+        let w = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&far),
+            &[edge],
+        );
+        assert!(
+            w.len() == 1 && w[0].contains("prior's edge in eps") && !w[0].contains("missed"),
             "{w:?}"
         );
     }

@@ -220,6 +220,13 @@ pub struct SamplerSpec {
     /// Importance sampling's draws per model.
     #[serde(default = "d_draws")]
     pub draws: usize,
+    /// Sequential Monte Carlo's particles per model.
+    #[serde(default = "d_particles")]
+    pub particles: usize,
+    /// Where SMC's tempering starts: `laplace` (the fit's Student-t, where the fit gave a
+    /// covariance; else the prior) or `prior` (for posteriors with several modes).
+    #[serde(default)]
+    pub reference: SmcReference,
     #[serde(default = "d_sampler_seed")]
     pub seed: u64,
 }
@@ -238,6 +245,18 @@ fn d_live() -> usize {
 fn d_draws() -> usize {
     20_000
 }
+/// Where SMC's tempering starts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SmcReference {
+    #[default]
+    Laplace,
+    Prior,
+}
+
+fn d_particles() -> usize {
+    2000
+}
 fn d_sampler_seed() -> u64 {
     1
 }
@@ -250,6 +269,8 @@ impl Default for SamplerSpec {
             ball: d_ball(),
             live: d_live(),
             draws: d_draws(),
+            particles: d_particles(),
+            reference: SmcReference::Laplace,
             seed: d_sampler_seed(),
         }
     }

@@ -838,16 +838,17 @@ impl FitSpec {
             || sm.max_steps > 10_000_000
             || !(sm.live >= 10 && sm.live <= 100_000)
             || !(sm.draws >= 100 && sm.draws <= 10_000_000)
+            || !(sm.particles >= 100 && sm.particles <= 1_000_000)
             || sm.walkers > 100_000
             || (sm.walkers != 0 && sm.walkers < 4)
         {
             return b.at(
                 "sampler",
                 format!(
-                    "walkers {}, max_steps {}, tau_multiple {}, ball {}, live {}, draws {}",
-                    sm.walkers, sm.max_steps, sm.tau_multiple, sm.ball, sm.live, sm.draws
+                    "walkers {}, max_steps {}, tau_multiple {}, ball {}, live {}, draws {}, particles {}",
+                    sm.walkers, sm.max_steps, sm.tau_multiple, sm.ball, sm.live, sm.draws, sm.particles
                 ),
-                "need walkers 0 (auto) or 4 ..= 1e5, max_steps 1 ..= 1e7, tau_multiple > 0, ball > 0, live 10 ..= 1e5, draws 100 ..= 1e7",
+                "need walkers 0 (auto) or 4 ..= 1e5, max_steps 1 ..= 1e7, tau_multiple > 0, ball > 0, live 10 ..= 1e5, draws 100 ..= 1e7, particles 100 ..= 1e6",
             );
         }
         // the start ball (issue 29.4: ball = 1e-300 started every walker on one point and

@@ -830,6 +830,8 @@ mod tests {
             ball: 0.1,
             live: 50,
             draws: 4000,
+            particles: 1000,
+            prior_reference: false,
             seed: 3,
         };
         Ensemble::run(&pb, &sm, &|_| {}, None)

@@ -109,7 +109,7 @@ impl std::fmt::Display for Diagnostics {
 }
 
 /// A Student-t proposal: centre, Cholesky factor of the scale matrix, degrees of freedom.
-struct StudentT {
+pub struct StudentT {
     mu: Vec<f64>,
     l: Vec<Vec<f64>>,
     ln_norm: f64,
@@ -118,7 +118,7 @@ struct StudentT {
 
 impl StudentT {
     /// `None` where the covariance is not positive definite.
-    fn new(mu: &[f64], cov: &[Vec<f64>], widen: f64, nu: f64) -> Option<StudentT> {
+    pub fn new(mu: &[f64], cov: &[Vec<f64>], widen: f64, nu: f64) -> Option<StudentT> {
         let d = mu.len();
         let mut l = vec![vec![0.0; d]; d];
         for i in 0..d {
@@ -152,7 +152,7 @@ impl StudentT {
     }
 
     /// A draw and its log density.
-    fn draw(&self, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64) {
+    pub fn draw(&self, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64) {
         let d = self.mu.len();
         let z: Vec<f64> = (0..d).map(|_| standard_normal(rng)).collect();
         // chi^2_nu as a sum of nu squared normals ([`DOF`] is an integer)
@@ -170,7 +170,8 @@ impl StudentT {
         (x, ln_q)
     }
 
-    fn ln_pdf(&self, x: &[f64]) -> f64 {
+    /// The log density at `x`.
+    pub fn ln_pdf(&self, x: &[f64]) -> f64 {
         let d = self.mu.len();
         // solve L y = x - mu
         let mut y = vec![0.0; d];
@@ -281,8 +282,75 @@ fn log_sum_exp(x: &[f64]) -> f64 {
     m + x.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
 }
 
-/// Draws from `q`, their log weights under `target`, the estimates.
-fn weigh(
+/// The estimates from log weights (`-inf`: outside the prior or a failed model): `ln Z` and
+/// its error, Kish's ESS, PSIS k-hat, and whether they pass.
+pub fn summarize(lws: &[f64]) -> Weights {
+    let draws = lws.len();
+    let finite = lws.iter().filter(|v| v.is_finite()).count();
+    let n = draws as f64;
+    let lse = log_sum_exp(lws);
+    let ln_z = lse - n.ln();
+    // relative error of mean(w): sd(w) / (sqrt(N) mean(w)), from normalised weights
+    let wn: Vec<f64> = lws.iter().map(|v| (v - lse).exp()).collect();
+    let sum_sq: f64 = wn.iter().map(|w| w * w).sum();
+    let ess = if sum_sq > 0.0 { 1.0 / sum_sq } else { 0.0 };
+    let rel_var = (n * sum_sq - 1.0).max(0.0) / (n - 1.0).max(1.0);
+    let ln_z_err = rel_var.sqrt();
+    let (_, k_hat) = psis(lws);
+    let k_hat_max = K_HAT_MAX.min(1.0 - 1.0 / n.log10());
+    let w = Weights {
+        draws,
+        finite,
+        ln_z,
+        ln_z_err,
+        ess,
+        ess_fraction: ess / n,
+        k_hat,
+        k_hat_max,
+        passed: k_hat < k_hat_max && finite > 0 && ess >= MIN_ESS.min(0.25 * n),
+    };
+    w
+}
+
+/// An equal-weight resample (systematic, `rows` rows) of draws by their Pareto-smoothed log
+/// weights.
+pub fn resample(
+    names: &[String],
+    xs: &[Vec<f64>],
+    lls: &[f64],
+    lps: &[f64],
+    lws: &[f64],
+    rows: usize,
+    seed: u64,
+) -> Posterior {
+    let (sw, _) = psis(lws);
+    let draws = xs.len();
+    let rows = rows.clamp(1, draws);
+    let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ 0x1b5));
+    let u0: f64 = rng.random::<f64>() / rows as f64;
+    let mut post = Posterior {
+        names: names.to_vec(),
+        ..Default::default()
+    };
+    let mut cum = 0.0;
+    let mut i = 0usize;
+    for r in 0..rows {
+        let u = u0 + r as f64 / rows as f64;
+        while i + 1 < draws && cum + sw[i].exp() < u {
+            cum += sw[i].exp();
+            i += 1;
+        }
+        post.samples.push(xs[i].clone());
+        post.ln_likelihood.push(lls[i]);
+        post.ln_prior.push(lps[i]);
+    }
+    post
+}
+
+/// Draws from `q`, their log weights under `target`, the estimates: the draws, their
+/// log-likelihoods, log-priors and log weights, and the summary.
+#[allow(clippy::type_complexity)]
+pub fn weigh(
     target: &dyn crate::inference::sampling::Target,
     q: &StudentT,
     draws: usize,
@@ -315,29 +383,7 @@ fn weigh(
         lps.push(lp);
         lws.push(lw);
     }
-    let finite = lws.iter().filter(|v| v.is_finite()).count();
-    let n = draws as f64;
-    let lse = log_sum_exp(&lws);
-    let ln_z = lse - n.ln();
-    // relative error of mean(w): sd(w) / (sqrt(N) mean(w)), from normalised weights
-    let wn: Vec<f64> = lws.iter().map(|v| (v - lse).exp()).collect();
-    let sum_sq: f64 = wn.iter().map(|w| w * w).sum();
-    let ess = if sum_sq > 0.0 { 1.0 / sum_sq } else { 0.0 };
-    let rel_var = (n * sum_sq - 1.0).max(0.0) / (n - 1.0).max(1.0);
-    let ln_z_err = rel_var.sqrt();
-    let (_, k_hat) = psis(&lws);
-    let k_hat_max = K_HAT_MAX.min(1.0 - 1.0 / n.log10());
-    let w = Weights {
-        draws,
-        finite,
-        ln_z,
-        ln_z_err,
-        ess,
-        ess_fraction: ess / n,
-        k_hat,
-        k_hat_max,
-        passed: k_hat < k_hat_max && finite > 0 && ess >= MIN_ESS.min(0.25 * n),
-    };
+    let w = summarize(&lws);
     (xs, lls, lps, lws, w)
 }
 
@@ -376,26 +422,15 @@ impl Sampler for Importance {
             _ => None,
         };
         // the equal-weight rows: a systematic resample by the smoothed weights
-        let (sw, _) = psis(&lws);
-        let rows = (dw.ess.round() as usize).clamp(1, draws);
-        let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(settings.seed ^ 0x1b5));
-        let u0: f64 = rng.random::<f64>() / rows as f64;
-        let mut post = Posterior {
-            names: problem.names.to_vec(),
-            ..Default::default()
-        };
-        let mut cum = 0.0;
-        let mut i = 0usize;
-        for r in 0..rows {
-            let u = u0 + r as f64 / rows as f64;
-            while i + 1 < draws && cum + sw[i].exp() < u {
-                cum += sw[i].exp();
-                i += 1;
-            }
-            post.samples.push(xs[i].clone());
-            post.ln_likelihood.push(lls[i]);
-            post.ln_prior.push(lps[i]);
-        }
+        let post = resample(
+            problem.names,
+            &xs,
+            &lls,
+            &lps,
+            &lws,
+            dw.ess.round() as usize,
+            settings.seed,
+        );
         let mut warnings = Vec::new();
         for (what, w) in [("drag", Some(&dw)), ("vacuum", vacuum.as_ref())] {
             if let Some(w) = w.filter(|w| !w.passed) {
@@ -502,6 +537,8 @@ mod tests {
                 ball: 0.1,
                 live: 10,
                 draws: 4000,
+                particles: 1000,
+                prior_reference: false,
                 seed: 3,
             };
             Importance::run(&pb, &st, &|_| {}, None).unwrap()

@@ -9,11 +9,14 @@
 //! `[campaign] sampler`, the report's diagnostics and bilby's `sampler` field all read the
 //! table.
 
+pub mod auto;
 pub mod autocorr;
 pub mod ensemble;
 pub mod importance;
 pub mod nested;
 pub mod posterior;
+pub mod smc;
+pub mod testbed;
 
 use serde::Serialize;
 
@@ -72,6 +75,11 @@ pub struct Settings {
     pub live: usize,
     /// Importance sampling's draws per model.
     pub draws: usize,
+    /// Sequential Monte Carlo's particles per model.
+    pub particles: usize,
+    /// Temper from the prior even where the fit gave a covariance (a posterior with several
+    /// modes, which the Laplace approximation sees one of).
+    pub prior_reference: bool,
     pub seed: u64,
 }
 
@@ -206,10 +214,14 @@ macro_rules! sampler_registry {
 }
 
 sampler_registry! {
+    /// Importance sampling where the Laplace approximation stands, SMC where it does not.
+    Auto("auto", "sinfonia-auto") => auto::Auto,
     /// Goodman & Weare's affine-invariant ensemble (emcee's stretch move).
     Ensemble("ensemble", "sinfonia-ensemble") => ensemble::Ensemble,
     /// Skilling's nested sampling (evidence and posterior).
     Nested("nested", "sinfonia-nested") => nested::Nested,
     /// Importance sampling from the Laplace approximation, checked by PSIS k-hat.
     Importance("importance", "sinfonia-importance") => importance::Importance,
+    /// Sequential Monte Carlo with adaptive tempering from the Laplace approximation or the prior.
+    Smc("smc", "sinfonia-smc") => smc::Smc,
 }
