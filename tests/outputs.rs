@@ -477,6 +477,7 @@ fn sample_checks_its_output_directory_before_sampling() {
             "sample-short-corner.png",
             "sample-short-posterior.csv",
             "sample-short-sample.json",
+            "sample-short-tempering.png",
             "sample-short_result.json"
         ]
     );

@@ -1,10 +1,13 @@
 //! `sinfonia run`: the main job (the paper's injection and the vacuum null, with the
-//! landscape and the plots).
+//! landscape and the plots; then the posterior of the noisy injection, issue 32.6).
 
-use crate::cli::fit::{dephasing_plots, fit_with_progress, prepare, summary, write_json};
+use crate::cli::fit::{dephasing_plots, fit_with_progress, prepare, spinner, summary, write_json};
 use crate::cli::landscape::{self, grid_arg};
+use crate::cli::sample::{summary as sample_summary, write_outputs};
 use crate::error::{Error, Result};
+use crate::inference::analysis::sample::sample;
 use crate::inference::config::plan::FitPlan;
+use crate::inference::sampling::SamplerKind;
 use crate::output::StagedDir;
 use crate::{out, outln};
 use std::path::{Path, PathBuf};
@@ -13,6 +16,8 @@ use std::path::{Path, PathBuf};
 pub const PAPER_DRAG: &str = include_str!("../../fits/paper-drag.toml");
 /// The vacuum null, embedded.
 pub const VACUUM_NULL: &str = include_str!("../../fits/vacuum-null.toml");
+/// The paper's injection with noise and the vacuum free, for the posterior, embedded.
+pub const PAPER_POSTERIOR: &str = include_str!("../../fits/paper-drag-posterior.toml");
 
 #[derive(clap::Args, Debug)]
 pub struct RunArgs {
@@ -25,6 +30,10 @@ pub struct RunArgs {
     /// Skip the landscape.
     #[arg(long)]
     pub no_landscape: bool,
+    /// Skip the posterior of the noisy injection (`sinfonia sample --sampler auto` on
+    /// fits/paper-drag-posterior.toml, about 50 s on 2 cores).
+    #[arg(long)]
+    pub no_posterior: bool,
 }
 
 /// The main job: the paper's injection and the vacuum null, with the landscape and plots.
@@ -78,6 +87,27 @@ pub fn run(a: &RunArgs) -> Result<()> {
             text += &format!("  landscape {}x{}: grid minimum kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad; wrote {}, {}\n", grid[0], grid[1], shown(&csv), shown(&png));
         }
         reports.push(r);
+    }
+    if !a.no_posterior {
+        let src = "fits/paper-drag-posterior.toml (embedded)";
+        let plan = FitPlan::parse(PAPER_POSTERIOR, src)?;
+        let name = plan.name().to_string();
+        let prep = prepare(&plan, &here, None)?;
+        let pb = spinner(&format!("{name}: sampling"));
+        let r = sample(
+            &plan,
+            &prep,
+            SamplerKind::Auto,
+            None,
+            &|m| pb.set_message(format!("{name}: {m}")),
+            None,
+        );
+        pb.finish_and_clear();
+        let r = r?;
+        let files = write_outputs(&dir, &a.out, &name, SamplerKind::Auto, &r)?;
+        text += &sample_summary(&r);
+        let shown_files: Vec<String> = files.iter().map(|f| shown(&dir.join(f))).collect();
+        text += &format!("  wrote {}\n", shown_files.join(", "));
     }
     write_json(&dir.join("run.json"), &reports)?;
     staged.commit()?;

@@ -9,11 +9,11 @@ use crate::error::{Error, Result};
 use crate::inference::analysis::sample::{sample, SampleRun};
 use crate::inference::config::plan::FitPlan;
 use crate::inference::report::bilby::{self, ResultMeta};
-use crate::inference::sampling::SamplerKind;
+use crate::inference::sampling::{smc, Diagnostics, SamplerKind};
 use crate::output::{atomic_write, StagedDir};
 use crate::{out, outln};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct SampleArgs {
@@ -51,7 +51,7 @@ fn posterior_csv(r: &SampleRun) -> String {
     s
 }
 
-fn summary(r: &SampleRun) -> String {
+pub(crate) fn summary(r: &SampleRun) -> String {
     let rep = &r.report;
     let mut s = format!(
         "{}: {} posterior, {} samples (fit {:.1} s, sampling {:.1} s); joint fit verdict: {}\n",
@@ -87,6 +87,21 @@ fn summary(r: &SampleRun) -> String {
     }
     s.push_str("  (a Gaussian posterior matching the Fisher matrix has 90% half / Fisher = 1.645; phi0 in orbital rad)\n");
     s.push_str(&rep.diagnostics.to_string());
+    if let (Some(e), Some([b, be])) = (&rep.evidence, rep.ln_bayes_factor_sampler) {
+        s.push_str(&format!(
+            "  {}: ln Z(drag) = {:.3} +- {:.3}, ln Z(vacuum) = {:.3} +- {:.3}, ln Bayes factor = {b:.3} +- {be:.3} ({})\n",
+            rep.sampler.name(),
+            e.ln_z,
+            e.ln_z_err,
+            e.vacuum_ln_z,
+            e.vacuum_ln_z_err,
+            if rep.converged {
+                "diagnostics passed"
+            } else {
+                "diagnostics FAILED: see the warnings"
+            }
+        ));
+    }
     match (
         &rep.laplace,
         &rep.vacuum_laplace,
@@ -126,12 +141,7 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     // refuse early: sampling needs the likelihood mode and a known sigma
     plan.priors()?;
     let name = plan.name().to_string();
-    let files = [
-        format!("{name}_result.json"),
-        format!("{name}-posterior.csv"),
-        format!("{name}-corner.png"),
-        format!("{name}-sample.json"),
-    ];
+    let files = output_names(&name, a.sampler);
     let outputs: Vec<PathBuf> = files.iter().map(|f| a.out.join(f)).collect();
     guard_outputs(&plan, &a.spec, a.data.as_deref(), &outputs)?;
     if !a.out.exists() {
@@ -184,8 +194,28 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     pb.finish_and_clear();
     bar.finish_and_clear();
     let r = r?;
-    let mut meta = ResultMeta::new(&name, a.sampler.bilby_name());
-    meta.outdir = a.out.display().to_string();
+    write_outputs(staged.path(), &a.out, &name, a.sampler, &r)?;
+    staged.commit()?;
+    out!("{}", summary(&r))?;
+    for f in &files {
+        outln!("  wrote {}", a.out.join(f).display())?;
+    }
+    Ok(())
+}
+
+/// The sample's four files (`NAME_result.json` in bilby's layout, `NAME-posterior.csv`,
+/// `NAME-corner.png`, `NAME-sample.json`) written into `dir` (a stage); `outdir` is the
+/// directory they will be in, for bilby's `outdir` field. Returns the file names.
+pub fn write_outputs(
+    dir: &Path,
+    outdir: &Path,
+    name: &str,
+    sampler: SamplerKind,
+    r: &SampleRun,
+) -> Result<Vec<String>> {
+    let files = output_names(name, sampler);
+    let mut meta = ResultMeta::new(name, sampler.bilby_name());
+    meta.outdir = outdir.display().to_string();
     if let Some((z, e)) = r.ln_evidence {
         meta.log_evidence = Some(z);
         meta.log_evidence_err = e;
@@ -214,20 +244,80 @@ pub fn run(a: &SampleArgs) -> Result<()> {
         "sinfonia".into(),
         serde_json::to_value(&r.report).map_err(|e| Error::msg(e.to_string()))?,
     );
-    bilby::write_result(&staged.path().join(&files[0]), &meta, &r.posterior)?;
-    atomic_write(&staged.path().join(&files[1]), posterior_csv(&r).as_bytes())?;
+    bilby::write_result(&dir.join(&files[0]), &meta, &r.posterior)?;
+    atomic_write(&dir.join(&files[1]), posterior_csv(r).as_bytes())?;
     plot::corner(
-        &staged.path().join(&files[2]),
+        &dir.join(&files[2]),
         &r.posterior.names,
         &r.posterior.samples,
         Some(&r.truths),
         &format!("{name}: posterior ({} samples)", r.posterior.samples.len()),
     )?;
-    write_json(&staged.path().join(&files[3]), &r.report)?;
-    staged.commit()?;
-    out!("{}", summary(&r))?;
-    for f in &files {
-        outln!("  wrote {}", a.out.join(f).display())?;
+    write_json(&dir.join(&files[3]), &r.report)?;
+    if let (Some(f), Diagnostics::Smc(d) | Diagnostics::Auto(d)) =
+        (files.get(4), &r.report.diagnostics)
+    {
+        tempering_plot(&dir.join(f), name, d)?;
     }
-    Ok(())
+    Ok(files)
+}
+
+/// The sample's file names: with SMC or auto, the tempering plot too.
+pub fn output_names(name: &str, sampler: SamplerKind) -> Vec<String> {
+    let mut v = vec![
+        format!("{name}_result.json"),
+        format!("{name}-posterior.csv"),
+        format!("{name}-corner.png"),
+        format!("{name}-sample.json"),
+    ];
+    if matches!(sampler, SamplerKind::Smc | SamplerKind::Auto) {
+        v.push(format!("{name}-tempering.png"));
+    }
+    v
+}
+
+/// The tempering's diagnostic plot: per stage (x), on a log axis, each model's temperature
+/// beta, the incremental weights' ESS fraction, the random walk's acceptance and the
+/// particles' memory of their resampled points; a model whose importance draws stood has no
+/// stages and is named in the title.
+fn tempering_plot(path: &Path, name: &str, d: &smc::Diagnostics) -> Result<()> {
+    let mut series = Vec::new();
+    let mut stood = Vec::new();
+    for (what, t) in [("drag", Some(&d.drag)), ("vacuum", d.vacuum.as_ref())] {
+        let Some(t) = t else { continue };
+        if t.stages.is_empty() {
+            stood.push(what);
+            continue;
+        }
+        let x: Vec<f64> = (1..=t.stages.len()).map(|i| i as f64).collect();
+        let col = |f: &dyn Fn(&smc::Stage) -> f64| t.stages.iter().map(f).collect::<Vec<f64>>();
+        for (label, y) in [
+            ("beta", col(&|s| s.beta)),
+            ("ESS fraction", col(&|s| s.ess_fraction)),
+            ("walk acceptance", col(&|s| s.accept_walk)),
+            ("memory", col(&|s| s.memory)),
+        ] {
+            series.push(plot::Series {
+                name: format!("{label} ({what})"),
+                x: x.clone(),
+                y,
+            });
+        }
+    }
+    let title = if stood.is_empty() {
+        format!("{name}: tempering")
+    } else {
+        format!(
+            "{name}: tempering ({}: importance sampling stood, no stages)",
+            stood.join(", ")
+        )
+    };
+    plot::lines(
+        path,
+        &series,
+        "stage",
+        "beta, ESS fraction, acceptance, memory",
+        &title,
+        true,
+    )
 }

@@ -55,6 +55,10 @@ pub struct SampleReport {
     pub vacuum_laplace: Option<Laplace>,
     /// `ln Z(drag) - ln Z(vacuum)` by Laplace.
     pub ln_bayes_factor_laplace: Option<f64>,
+    /// The sampler's evidences with their errors, where it computes them, and the Bayes
+    /// factor `[ln B, its error]` from them.
+    pub evidence: Option<Evidence>,
+    pub ln_bayes_factor_sampler: Option<[f64; 2]>,
     /// Whether the sampler's diagnostics passed.
     pub converged: bool,
     /// The sampler's diagnostics, under its name (`"ensemble": {...}`).
@@ -564,6 +568,11 @@ pub fn sample(
         laplace: lap,
         vacuum_laplace: vlap,
         ln_bayes_factor_laplace: ln_bf_laplace,
+        evidence: run.evidence,
+        ln_bayes_factor_sampler: run.evidence.map(|e| {
+            let (b, err) = e.ln_bayes_factor();
+            [b, err]
+        }),
         converged: run.converged,
         diagnostics: run.diagnostics,
         drag_prior,
