@@ -73,7 +73,7 @@ fn main() {
                         ..Default::default()
                     };
                     let r = run_nested(&**pb, &o, None).map_err(|e| e.to_string())?;
-                    Ok((r.ln_z, r.ln_z_err, r.converged))
+                    Ok((r.ln_z, r.ln_z_err, r.converged && r.stuck_at.is_none()))
                 }),
             ),
         ];

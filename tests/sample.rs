@@ -491,3 +491,60 @@ fn the_importance_posterior_holds_the_injection_on_any_thread_count() {
     eprintln!("{stdout}");
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// The default sampler (`auto`, issue 32.5) on the short injection, the path CI's bilby check
+/// takes: its diagnostics under its name for both models (tempered or importance, with the
+/// stages or the k-hat that decided it), the tempering plot, the sampler's evidences and Bayes
+/// factor with errors beside Laplace's (the short span's posterior is near Gaussian: within
+/// 0.5 nats; measured 0.09 for the Bayes factor), a posterior holding the injection (4 Fisher
+/// errors, as the other samplers'), and the same posterior bits on one thread and on two.
+#[test]
+fn the_auto_posterior_holds_the_injection_and_its_evidence() {
+    let d = tmp("auto");
+    let run = |threads: &str, out: &Path| {
+        let o = Command::new(BIN)
+            .args(["sample"])
+            .arg(fixture())
+            .arg("--out")
+            .arg(out)
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let (o1, o2) = (d.join("one"), d.join("two"));
+    let stdout = run("1", &o1);
+    run("2", &o2);
+    let csv = |o: &Path| std::fs::read(o.join("sample-short-posterior.csv")).unwrap();
+    assert_eq!(
+        csv(&o1),
+        csv(&o2),
+        "the posterior differs between 1 and 2 threads"
+    );
+    assert!(o1.join("sample-short-tempering.png").is_file());
+    let rep: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(o1.join("sample-short-sample.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(rep["sampler"], "auto");
+    assert_eq!(rep["converged"], true, "{rep}");
+    let a = &rep["auto"];
+    for m in ["drag", "vacuum"] {
+        for k in ["ln_z", "ln_z_err", "stages", "ess", "passed", "importance"] {
+            assert!(!a[m][k].is_null(), "auto.{m}.{k} missing: {a}");
+        }
+    }
+    let bf = rep["ln_bayes_factor_sampler"]
+        .as_array()
+        .expect("the sampler's ln BF");
+    let (b, be) = (bf[0].as_f64().unwrap(), bf[1].as_f64().unwrap());
+    let bl = rep["ln_bayes_factor_laplace"].as_f64().unwrap();
+    assert!(be > 0.0 && be < 0.2, "ln BF error {be}");
+    assert!(
+        (b - bl).abs() < 0.5,
+        "auto ln BF {b} +- {be} vs Laplace {bl}"
+    );
+    medians_hold_the_injection(&rep);
+    assert!(stdout.contains("ln Bayes factor = "), "{stdout}");
+}

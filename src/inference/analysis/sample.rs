@@ -264,6 +264,7 @@ fn evidence_warnings(
     lap: Option<&Laplace>,
     vlap: Option<&Laplace>,
     edges: &[PriorEdge],
+    converged: bool,
 ) -> Vec<String> {
     let more = match kind {
         SamplerKind::Nested => "more live points, sampler.live",
@@ -316,6 +317,13 @@ fn evidence_warnings(
                         (z - l.ln_z).abs(),
                         l.ln_z,
                         edge.join(", ")
+                    ));
+                } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e && converged {
+                    warnings.push(format!(
+                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}) and the sampler's diagnostics passed: the posterior is likely far from the Gaussian Laplace assumes (a parameter piled towards a prior's edge or unconstrained, as kappa and p on vacuum data), which makes Laplace's the suspect evidence; cross-check with a second sampler ({more})",
+                        kind.name(),
+                        (z - l.ln_z).abs(),
+                        l.ln_z
                     ));
                 } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
                     warnings.push(format!(
@@ -558,6 +566,7 @@ pub fn sample(
         lap.as_ref(),
         vlap.as_ref(),
         &edges,
+        run.converged,
     ));
     let report = SampleReport {
         spec: plan.name().into(),
@@ -638,6 +647,7 @@ mod tests {
             Some(&a),
             Some(&outside),
             &[],
+            false,
         );
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(
@@ -645,7 +655,14 @@ mod tests {
             "{w:?}"
         );
         assert!(!w[0].contains("missed"), "{w:?}");
-        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&fails), &[]);
+        let w = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&fails),
+            &[],
+            false,
+        );
         assert!(w[0].contains("the model fails"), "{w:?}");
         assert_eq!(laplace_bayes_factor(Some(&a), Some(&outside)), None);
         assert_eq!(
@@ -653,7 +670,14 @@ mod tests {
             Some(30.0)
         );
         let far = lap(-50.0, -1.0);
-        let w = evidence_warnings(SamplerKind::Nested, Some(&ev), Some(&a), Some(&far), &[]);
+        let w = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&far),
+            &[],
+            false,
+        );
         assert!(
             w.len() == 1 && w[0].contains("missed the likelihood's peak"),
             "{w:?}"
@@ -671,9 +695,16 @@ mod tests {
             Some(&a),
             Some(&far),
             &[edge],
+            false,
         );
         assert!(
             w.len() == 1 && w[0].contains("prior's edge in eps") && !w[0].contains("missed"),
+            "{w:?}"
+        );
+        // a passed run's gap is put on Laplace, with a cross-check asked
+        let w = evidence_warnings(SamplerKind::Smc, Some(&ev), Some(&a), Some(&far), &[], true);
+        assert!(
+            w.len() == 1 && w[0].contains("suspect") && w[0].contains("sampler.particles"),
             "{w:?}"
         );
     }

@@ -76,6 +76,12 @@ impl Sampler for Nested {
             iterations: r.iterations,
             evaluations: r.evaluations,
             converged: r.converged,
+            copies: r.copies,
+            stuck_at: r.stuck_at,
+            mobility: r.mobility,
+            vacuum_mobility: v.mobility,
+            vacuum_copies: v.copies,
+            vacuum_stuck_at: v.stuck_at,
             vacuum_ln_z: v.ln_z,
             vacuum_ln_z_err: v.ln_z_err,
             vacuum_evaluations: v.evaluations,
@@ -83,9 +89,28 @@ impl Sampler for Nested {
             ln_bayes_factor: r.ln_z - v.ln_z,
             ln_bayes_factor_err: (r.ln_z_err.powi(2) + v.ln_z_err.powi(2)).sqrt(),
         };
+        let mut warnings = Vec::new();
+        for (what, res) in [("drag", &r), ("vacuum", &v)] {
+            if res.stuck_at.is_none() && res.mobility < MIN_MOBILITY {
+                warnings.push(format!(
+                    "nested sampling of the {what} model: the walks moved {:.2} of the live points' spread on average ({MIN_MOBILITY} asked): on a single peak the new live points then keep memory of their starts and ln Z comes out high (5-10 of its errors at 0.43 on the testbed); a posterior with several modes also lowers it; cross-check with --sampler smc",
+                    res.mobility
+                ));
+            }
+            if let Some(i) = res.stuck_at {
+                warnings.push(format!(
+                    "nested sampling of the {what} model: the constrained walk stopped moving at iteration {i} (ln X = {:.1}; {STUCK_COPIES} of {STUCK_WINDOW} consecutive replacements copied their start, {} in all): the live points are no longer draws inside the likelihood contour, so its ln Z and posterior are wrong, whatever the stop rule says; use --sampler auto or smc",
+                    -(i as f64) / sm.live as f64,
+                    res.copies
+                ));
+            }
+        }
         Ok(Run {
             posterior: r.posterior(pb.names, seed),
-            converged: d.converged && d.vacuum_converged,
+            converged: d.converged
+                && d.vacuum_converged
+                && d.stuck_at.is_none()
+                && d.vacuum_stuck_at.is_none(),
             evidence: Some(Evidence {
                 ln_z: d.ln_z,
                 ln_z_err: d.ln_z_err,
@@ -93,7 +118,7 @@ impl Sampler for Nested {
                 vacuum_ln_z_err: d.vacuum_ln_z_err,
             }),
             diagnostics: d,
-            warnings: Vec::new(),
+            warnings,
         })
     }
 }
@@ -108,6 +133,14 @@ pub struct NestedSummary {
     pub iterations: usize,
     pub evaluations: usize,
     pub converged: bool,
+    /// Replacements that copied their start, and where the walk stopped moving.
+    pub copies: usize,
+    pub stuck_at: Option<usize>,
+    /// How far the walks moved ([`NestedResult::mobility`]).
+    pub mobility: f64,
+    pub vacuum_mobility: f64,
+    pub vacuum_copies: usize,
+    pub vacuum_stuck_at: Option<usize>,
     pub vacuum_ln_z: f64,
     pub vacuum_ln_z_err: f64,
     pub vacuum_evaluations: usize,
@@ -127,15 +160,35 @@ impl std::fmt::Display for NestedSummary {
             n.ln_z_err,
             n.information,
             n.evaluations,
-            if n.converged { "" } else { ", NOT converged" },
+            match (n.converged, n.stuck_at) {
+                (_, Some(i)) => format!(", STUCK from iteration {i}"),
+                (false, None) => ", NOT converged".to_string(),
+                (true, None) => String::new(),
+            },
             n.vacuum_ln_z,
             n.vacuum_ln_z_err,
-            if n.vacuum_converged { "" } else { " (NOT converged)" },
+            match (n.vacuum_converged, n.vacuum_stuck_at) {
+                (_, Some(i)) => format!(" (STUCK from iteration {i})"),
+                (false, None) => " (NOT converged)".to_string(),
+                (true, None) => String::new(),
+            },
             n.ln_bayes_factor,
             n.ln_bayes_factor_err
         )
     }
 }
+
+/// The window of replacements over which copies are counted.
+pub const STUCK_WINDOW: usize = 100;
+/// Copies in the window at which the walk has stopped moving.
+pub const STUCK_COPIES: usize = 20;
+/// The mobility below which a run is warned (not failed). Measured (5-D Gaussians, widths
+/// 1e-4 .. 1e-8 of the box, correlations 0.999 .. 0.99999, 200 live points): 25 walk steps
+/// gave mobility 0.92 and ln Z within 2 errors; 5 steps gave 0.43, no copies, and ln Z 2.6 ..
+/// 7.5 nats high (5-10 quoted errors). But a posterior with several modes lowers it too (the
+/// walks stay in their mode while the whitening is the whole cloud's: 0.40 on the testbed's
+/// mixture, 0.27 on the two shells, with ln Z right), so a low mobility is a warning.
+pub const MIN_MOBILITY: f64 = 0.6;
 
 /// Options of [`run_nested`].
 #[derive(Clone, Debug)]
@@ -189,6 +242,23 @@ pub struct NestedResult {
     pub converged: bool,
     /// The random walk's overall acceptance fraction.
     pub walk_acceptance: f64,
+    /// Replacements whose walk accepted no move (the new live point a copy of its start).
+    pub copies: usize,
+    /// The first iteration at which the walk had stopped moving: [`STUCK_COPIES`] or more
+    /// copies among the last [`STUCK_WINDOW`] replacements. From there on the live points
+    /// are copies of each other and the prior volume assigned to each iteration is no longer
+    /// shrinking with them: the evidence is not to be trusted (issue 32.3: on the paper's
+    /// injection such a walk returned ln Z = -7.28e6 against Laplace's 26612.9, and the stop
+    /// rule fired anyway).
+    pub stuck_at: Option<usize>,
+    /// How far the walks moved: the mean over replacements of the squared step from the start
+    /// in the live points' whitened coordinates over `2 d` (1 for an end point independent of
+    /// its start inside a Gaussian cloud; near 0 for a walk that hardly moved, whose point is a
+    /// near-copy of its start).
+    pub mobility: f64,
+    /// The smallest mean of that over [`STUCK_WINDOW`] consecutive replacements.
+    pub mobility_min: f64,
+
     /// Points: the dead points in order, then the final live points.
     pub samples: Vec<Vec<f64>>,
     pub ln_likelihood: Vec<f64>,
@@ -283,6 +353,21 @@ fn live_cholesky(us: &[Vec<f64>], d: usize) -> Vec<f64> {
         }
     }
     l
+}
+
+/// `|L^-1 (b - a)|^2` for the lower Cholesky factor `chol` (row-major `d x d`).
+fn whitened_step(chol: &[f64], d: usize, a: &[f64], b: &[f64]) -> f64 {
+    let mut y = vec![0.0; d];
+    let mut s2 = 0.0;
+    for i in 0..d {
+        let mut v = b[i] - a[i];
+        for k in 0..i {
+            v -= chol[i * d + k] * y[k];
+        }
+        y[i] = v / chol[i * d + i];
+        s2 += y[i] * y[i];
+    }
+    s2
 }
 
 fn eval<T: Target + ?Sized>(target: &T, u: &[f64]) -> (Vec<f64>, f64) {
@@ -383,6 +468,11 @@ pub fn run_nested<T: Target + ?Sized>(
     let (mut acc_total, mut tried_total) = (0usize, 0usize);
     let mut converged = false;
     let mut it = 0usize;
+    let (mut copies, mut stuck_at) = (0usize, None);
+    let (mut mob_sum, mut mob_window, mut mob_min) = (0.0f64, 0.0f64, f64::INFINITY);
+    let mut mob_recent: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
+
+    let mut recent: std::collections::VecDeque<bool> = std::collections::VecDeque::new();
     let ln_half = std::f64::consts::LN_2;
 
     while it < opts.max_iterations {
@@ -438,11 +528,29 @@ pub fn run_nested<T: Target + ?Sized>(
             &mut rng,
             (live_u[start].clone(), live_x[start].clone(), live_l[start]),
         );
+        let m = whitened_step(&chol, d, &live_u[start], &u) / (2.0 * d as f64);
+        mob_sum += m;
+        mob_recent.push_back(m);
+        mob_window += m;
+        if mob_recent.len() > STUCK_WINDOW {
+            mob_window -= mob_recent.pop_front().unwrap_or(0.0);
+        }
+        if mob_recent.len() == STUCK_WINDOW {
+            mob_min = mob_min.min(mob_window / STUCK_WINDOW as f64);
+        }
         evaluations += evals;
         let rate = acc as f64 / tried as f64;
         ln_scale = (ln_scale + (rate - 0.5)).min(3.0);
         acc_total += acc;
         tried_total += tried;
+        copies += (acc == 0) as usize;
+        recent.push_back(acc == 0);
+        if recent.len() > STUCK_WINDOW {
+            recent.pop_front();
+        }
+        if stuck_at.is_none() && recent.iter().filter(|&&c| c).count() >= STUCK_COPIES {
+            stuck_at = Some(it);
+        }
         live_u[worst] = u;
         live_x[worst] = x;
         live_l[worst] = l;
@@ -475,9 +583,67 @@ pub fn run_nested<T: Target + ?Sized>(
         evaluations,
         converged,
         walk_acceptance: acc_total as f64 / tried_total.max(1) as f64,
+        copies,
+        stuck_at,
+        mobility: mob_sum / (it.saturating_sub(1)).max(1) as f64,
+        mobility_min: mob_min,
         samples,
         ln_likelihood: lls,
         ln_prior,
         ln_weight,
     })
+}
+
+#[cfg(test)]
+mod stuck_tests {
+    use super::*;
+
+    /// A likelihood flat over a plateau and a mild slope elsewhere: once every live point is
+    /// on the plateau no proposal has `L > L*`, every replacement copies its start, and the run
+    /// says so (`stuck_at`), where the old run stopped "converged". A correlated 5-D Gaussian
+    /// with the default walk is not flagged and moves (mobility above [`MIN_MOBILITY`]).
+    #[test]
+    fn a_walk_that_stops_moving_is_flagged() {
+        struct Plateau;
+        impl Target for Plateau {
+            fn dim(&self) -> usize {
+                2
+            }
+            fn ln_likelihood(&self, x: &[f64]) -> f64 {
+                let r2 = x[0] * x[0] + x[1] * x[1];
+                if r2 < 0.25 {
+                    0.0
+                } else {
+                    -r2
+                }
+            }
+            fn ln_prior(&self, _: &[f64]) -> f64 {
+                0.0
+            }
+            fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+                u.iter().map(|v| 2.0 * v - 1.0).collect()
+            }
+        }
+        let o = NestedOptions {
+            live_points: 100,
+            seed: 2,
+            ..Default::default()
+        };
+        let r = run_nested(&Plateau, &o, None).unwrap();
+        assert!(
+            r.stuck_at.is_some() && r.copies >= STUCK_COPIES,
+            "{:?} {}",
+            r.stuck_at,
+            r.copies
+        );
+        let g = crate::inference::sampling::testbed::Gaussian::narrow();
+        let r = run_nested(&g, &o, None).unwrap();
+        assert!(
+            r.stuck_at.is_none() && r.copies == 0,
+            "{:?} {}",
+            r.stuck_at,
+            r.copies
+        );
+        assert!(r.mobility > MIN_MOBILITY, "mobility {}", r.mobility);
+    }
 }
