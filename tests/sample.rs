@@ -445,28 +445,7 @@ fn a_vacuum_history_samples_inside_the_priors() {
 /// and the same posterior bits on one thread and on two.
 #[test]
 fn the_importance_posterior_holds_the_injection_on_any_thread_count() {
-    let d = tmp("is");
-    let run = |threads: &str, out: &Path| {
-        let o = Command::new(BIN)
-            .args(["sample"])
-            .arg(fixture())
-            .args(["--sampler", "importance", "--out"])
-            .arg(out)
-            .env("RAYON_NUM_THREADS", threads)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8_lossy(&o.stdout).into_owned()
-    };
-    let (o1, o2) = (d.join("one"), d.join("two"));
-    let stdout = run("1", &o1);
-    run("2", &o2);
-    let csv = |o: &Path| std::fs::read(o.join("sample-short-posterior.csv")).unwrap();
-    assert_eq!(
-        csv(&o1),
-        csv(&o2),
-        "the posterior differs between 1 and 2 threads"
-    );
+    let (o1, stdout) = sample_twice("is", &["--sampler", "importance"]);
     let rep: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(o1.join("sample-short-sample.json")).unwrap(),
     )
@@ -489,7 +468,7 @@ fn the_importance_posterior_holds_the_injection_on_any_thread_count() {
     medians_hold_the_injection(&rep);
     assert!(stdout.contains("k-hat"), "{stdout}");
     eprintln!("{stdout}");
-    std::fs::remove_dir_all(&d).ok();
+    std::fs::remove_dir_all(o1.parent().unwrap()).ok();
 }
 
 /// The default sampler (`auto`, issue 32.5) on the short injection, the path CI's bilby check
@@ -500,28 +479,7 @@ fn the_importance_posterior_holds_the_injection_on_any_thread_count() {
 /// errors, as the other samplers'), and the same posterior bits on one thread and on two.
 #[test]
 fn the_auto_posterior_holds_the_injection_and_its_evidence() {
-    let d = tmp("auto");
-    let run = |threads: &str, out: &Path| {
-        let o = Command::new(BIN)
-            .args(["sample"])
-            .arg(fixture())
-            .arg("--out")
-            .arg(out)
-            .env("RAYON_NUM_THREADS", threads)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8_lossy(&o.stdout).into_owned()
-    };
-    let (o1, o2) = (d.join("one"), d.join("two"));
-    let stdout = run("1", &o1);
-    run("2", &o2);
-    let csv = |o: &Path| std::fs::read(o.join("sample-short-posterior.csv")).unwrap();
-    assert_eq!(
-        csv(&o1),
-        csv(&o2),
-        "the posterior differs between 1 and 2 threads"
-    );
+    let (o1, stdout) = sample_twice("auto", &[]);
     assert!(o1.join("sample-short-tempering.png").is_file());
     let rep: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(o1.join("sample-short-sample.json")).unwrap(),
@@ -547,4 +505,35 @@ fn the_auto_posterior_holds_the_injection_and_its_evidence() {
     );
     medians_hold_the_injection(&rep);
     assert!(stdout.contains("ln Bayes factor = "), "{stdout}");
+    std::fs::remove_dir_all(o1.parent().unwrap()).ok();
+}
+
+/// `sinfonia sample` of the short fixture with `args`, on one thread and on two: checks that
+/// both succeed with the same posterior bits; returns the one-thread run's directory and
+/// stdout.
+fn sample_twice(tag: &str, args: &[&str]) -> (PathBuf, String) {
+    let d = tmp(tag);
+    let run = |threads: &str, out: &Path| {
+        let o = Command::new(BIN)
+            .args(["sample"])
+            .arg(fixture())
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let (o1, o2) = (d.join("one"), d.join("two"));
+    let stdout = run("1", &o1);
+    run("2", &o2);
+    let csv = |o: &Path| std::fs::read(o.join("sample-short-posterior.csv")).unwrap();
+    assert_eq!(
+        csv(&o1),
+        csv(&o2),
+        "{tag}: the posterior differs between 1 and 2 threads"
+    );
+    (o1, stdout)
 }
