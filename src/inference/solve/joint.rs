@@ -263,6 +263,16 @@ pub fn fit_vacuum(j: &Joint<'_>, max_iter: u64) -> Result<JointFit> {
     finish(&v, run, it)
 }
 
+/// The vacuum parameters of a joint model fitted with the drag on and held at `base`'s
+/// `(kappa, p)` (a conditional fit: a profile likelihood's point, or a grid cell's
+/// Laplace-marginalised vacuum); its `free` are the vacuum parameters.
+pub fn fit_conditional(j: &Joint<'_>, base: [f64; 5], max_iter: u64) -> Result<JointFit> {
+    let vac: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
+    let s = j.with(true, vac, base);
+    let run = lm(&s, &s.start(), s.n(), max_iter)?;
+    finish(&s, run, 0)
+}
+
 /// The joint fit with the drag from each start `(kappa, p)` (the vacuum parameters from
 /// `vacuum_base`, e.g. the vacuum-only fit's), in parallel; every start's fit, in start
 /// order.
