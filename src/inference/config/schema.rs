@@ -198,7 +198,8 @@ impl PriorSpec {
     }
 }
 
-/// Settings of the ensemble and nested samplers.
+/// Settings of the samplers (each reads its own: the ensemble, nested sampling, importance
+/// sampling, SMC and auto).
 #[derive(Clone, Copy, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SamplerSpec {
