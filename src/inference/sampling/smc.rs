@@ -78,6 +78,10 @@ pub const LOG_SD: f64 = 2.0;
 pub const MIN_INSIDE: f64 = 0.1;
 /// A sweep accepting fewer than this fraction of its proposals has stopped moving.
 pub const MIN_ACCEPTANCE: f64 = 0.01;
+/// The last stage's memory above which the run warns that its ESS is an upper bound (on the
+/// vacuum history of `tests/sample.rs`, p unconstrained over [-60, 60] as kappa goes to 0:
+/// 0.97, with the evidence and kappa's quantiles still those of a brute-force grid).
+pub const MEMORY_WARN: f64 = 0.9;
 /// The random walk's target acceptance.
 const RW_TARGET: f64 = 0.234;
 
@@ -820,6 +824,17 @@ pub fn run_models(
             warnings.push(format!(
                     "smc of the {what} model: {w}; its posterior and ln Z are not to be trusted: more sampler.particles, or another sampler"
                 ));
+        }
+    }
+    for (what, t) in [("drag", Some(&drag)), ("vacuum", vacuum.as_ref())] {
+        if let Some(s) = t
+            .and_then(|t| t.stages.last())
+            .filter(|s| s.memory > MEMORY_WARN)
+        {
+            warnings.push(format!(
+                "smc of the {what} model: at the last stage the particles keep a correlation of {:.2} with their resampled points (above {MEMORY_WARN}): the moves hardly decorrelate some parameter (one the data leave unconstrained over a wide prior, as p where kappa goes to 0), so the ESS of {:.0} is an upper bound; the evidence is not affected by this alone",
+                s.memory, s.ess
+            ));
         }
     }
     let converged = drag.passed && vacuum.as_ref().is_none_or(|v| v.passed);
