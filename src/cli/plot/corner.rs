@@ -285,10 +285,14 @@ impl<'a> Corner<'a> {
             fx.delta(q[2] - q[1]),
             fx.delta(q[1] - q[0]),
         );
+        // the title's size: 15 px where it fits the panel, smaller (down to 9) where a long
+        // label and offset would overflow it (DejaVu Sans averages ~0.5 em per character in these titles: measured on the kappa title, which fills its panel at 15 px)
+        let avail = area.dim_in_pixel().0.saturating_sub(dx + 2 * M + 6) as f64;
+        let size = (avail / (0.5 * t.chars().count().max(1) as f64)).clamp(9.0, 15.0);
         area.draw(&Text::new(
             t,
             ((dx + M + 6) as i32, (M + 6) as i32),
-            ("sans-serif", 15).into_font(),
+            ("sans-serif", size).into_font(),
         ))
         .map_err(e)?;
         draw_box(&mut chart, (xlo, xhi), (0.0, top), e)
