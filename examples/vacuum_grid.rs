@@ -19,25 +19,49 @@ use sinfonia::inference::sampling::posterior::{laplace, JointTarget};
 use sinfonia::inference::solve::joint;
 
 fn main() -> sinfonia::error::Result<()> {
+    use sinfonia::error::Error;
     let args: Vec<String> = std::env::args().collect();
-    let path = std::path::PathBuf::from(args.get(1).expect("a spec path"));
+    let path = std::path::PathBuf::from(
+        args.get(1)
+            .ok_or_else(|| Error::msg("usage: vacuum_grid SPEC.toml [N_LNKAPPA N_P]"))?,
+    );
     let nk: usize = args.get(2).and_then(|v| v.parse().ok()).unwrap_or(80);
     let np: usize = args.get(3).and_then(|v| v.parse().ok()).unwrap_or(121);
+    if nk < 2 || np < 2 {
+        return Err(Error::msg(format!(
+            "the grid needs at least 2 x 2 cells, not {nk} x {np}"
+        )));
+    }
     let plan = FitPlan::read(&path)?;
     let dir = path.parent().unwrap_or(std::path::Path::new("."));
     let prep = prepare(&plan, dir, None)?;
-    let lp = plan.likelihood.as_ref().expect("likelihood mode");
+    let lp = plan.likelihood.as_ref().ok_or_else(|| {
+        Error::msg(format!(
+            "{}: needs the likelihood mode ([noise] with a known sigma)",
+            path.display()
+        ))
+    })?;
     let data = noisy::samples(&prep.data, lp, plan.t_end)?;
     let j = noisy::joint_model(&plan, &prep, lp, &data)?;
     let priors = plan.priors()?;
     let iters = plan.spec.fit.lm_iters;
     let (k_lo, k_hi) = match priors[Param::LnKappa.index()] {
         Some(Prior::LogUniform { min, max }) => (min.ln(), max.ln()),
-        other => panic!("kappa's prior must be log-uniform, not {other:?}"),
+        other => {
+            return Err(Error::msg(format!(
+                "{}: [prior] kappa must be log-uniform for the grid, not {other:?}",
+                path.display()
+            )))
+        }
     };
     let (p_lo, p_hi) = match priors[Param::P.index()] {
         Some(Prior::Uniform { min, max }) => (min, max),
-        other => panic!("p's prior must be uniform, not {other:?}"),
+        other => {
+            return Err(Error::msg(format!(
+                "{}: [prior] p must be uniform for the grid, not {other:?}",
+                path.display()
+            )))
+        }
     };
     // the vacuum-only model: its fit and Laplace evidence
     let vac = joint::fit_vacuum(&j, iters)?;

@@ -310,28 +310,27 @@ fn evidence_warnings(
                         },
                         kind.name()
                     ));
-                } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e && !edge.is_empty() {
-                    warnings.push(format!(
-                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}); the fit stopped on the prior's edge in {}, where the Laplace approximation does not hold: use the sampler's evidence if its diagnostics passed",
-                        kind.name(),
-                        (z - l.ln_z).abs(),
-                        l.ln_z,
-                        edge.join(", ")
-                    ));
-                } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e && converged {
-                    warnings.push(format!(
-                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}) and the sampler's diagnostics passed: the posterior is likely far from the Gaussian Laplace assumes (a parameter piled towards a prior's edge or unconstrained, as kappa and p on vacuum data), which makes Laplace's the suspect evidence; cross-check with a second sampler ({more})",
-                        kind.name(),
-                        (z - l.ln_z).abs(),
-                        l.ln_z
-                    ));
                 } else if (z - l.ln_z).abs() > 5.0 + 5.0 * e {
-                    warnings.push(format!(
-                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3}): the sampler likely missed the likelihood's peak; do not trust this evidence ({more})",
+                    let gap = format!(
+                        "{} ln Z of the {what} model ({z:.3} +- {e:.3}) is {:.1} nats from Laplace's ({:.3})",
                         kind.name(),
                         (z - l.ln_z).abs(),
                         l.ln_z
-                    ));
+                    );
+                    warnings.push(if !edge.is_empty() {
+                        format!(
+                            "{gap}; the fit stopped on the prior's edge in {}, where the Laplace approximation does not hold: use the sampler's evidence if its diagnostics passed",
+                            edge.join(", ")
+                        )
+                    } else if converged {
+                        format!(
+                            "{gap} and the sampler's diagnostics passed: the posterior is likely far from the Gaussian Laplace assumes (a parameter piled towards a prior's edge or unconstrained, as kappa and p on vacuum data), which makes Laplace's the suspect evidence; cross-check with a second sampler ({more})"
+                        )
+                    } else {
+                        format!(
+                            "{gap}: the sampler likely missed the likelihood's peak; do not trust this evidence ({more})"
+                        )
+                    });
                 }
             }
         }
@@ -339,7 +338,6 @@ fn evidence_warnings(
     warnings
 }
 
-/// `full` (internal form) with the prior-fixed values in place, from parameter `from` on.
 /// A fit's optimum and covariance in the target's own columns and natural units (`D C D`,
 /// `D` the Jacobian of natural in internal form: the value itself for a log parameter);
 /// `None` where the fit's covariance is singular or lacks one of the target's columns.
@@ -371,6 +369,7 @@ fn natural_covariance(t: &JointTarget<'_>, fit: &JointFit) -> Option<(Vec<f64>, 
     Some((center, cov))
 }
 
+/// `full` (internal form) with the prior-fixed values in place, from parameter `from` on.
 fn with_fixed(mut full: [f64; 5], fixed: &[Option<f64>], from: usize) -> [f64; 5] {
     for (k, v) in fixed.iter().enumerate().skip(from) {
         if let Some(v) = v {

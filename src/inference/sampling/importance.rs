@@ -31,8 +31,9 @@
 //! Written here: no crate does PSIS in Rust, and the estimator is fifty lines.
 
 use crate::inference::sampling::{Evidence, Posterior, Problem, Run, Sampler, Settings, Tick};
+use crate::inference::stats::linalg::cholesky_lower;
 use crate::inference::stats::rng::{splitmix64, standard_normal};
-use crate::inference::stats::special::ln_gamma;
+use crate::inference::stats::special::{ln_gamma, log_sum_exp};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -120,23 +121,7 @@ impl StudentT {
     /// `None` where the covariance is not positive definite.
     pub fn new(mu: &[f64], cov: &[Vec<f64>], widen: f64, nu: f64) -> Option<StudentT> {
         let d = mu.len();
-        let mut l = vec![vec![0.0; d]; d];
-        for i in 0..d {
-            for j in 0..=i {
-                let mut s = cov[i][j] * widen * widen;
-                for k in 0..j {
-                    s -= l[i][k] * l[j][k];
-                }
-                if i == j {
-                    if !(s > 0.0) || !s.is_finite() {
-                        return None;
-                    }
-                    l[i][i] = s.sqrt();
-                } else {
-                    l[i][j] = s / l[j][j];
-                }
-            }
-        }
+        let l = cholesky_lower(cov, widen)?;
         let ln_det: f64 = (0..d).map(|i| 2.0 * l[i][i].ln()).sum();
         let df = d as f64;
         let ln_norm = ln_gamma(0.5 * (nu + df))
@@ -274,14 +259,6 @@ pub fn psis(ln_w: &[f64]) -> (Vec<f64>, f64) {
     (x, k_hat)
 }
 
-fn log_sum_exp(x: &[f64]) -> f64 {
-    let m = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !m.is_finite() {
-        return m;
-    }
-    m + x.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
-}
-
 /// The estimates from log weights (`-inf`: outside the prior or a failed model): `ln Z` and
 /// its error, Kish's ESS, PSIS k-hat, and whether they pass.
 pub fn summarize(lws: &[f64]) -> Weights {
@@ -324,27 +301,35 @@ pub fn resample(
     seed: u64,
 ) -> Posterior {
     let (sw, _) = psis(lws);
-    let draws = xs.len();
-    let rows = rows.clamp(1, draws);
+    let w: Vec<f64> = sw.iter().map(|v| v.exp()).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ 0x1b5));
-    let u0: f64 = rng.random::<f64>() / rows as f64;
     let mut post = Posterior {
         names: names.to_vec(),
         ..Default::default()
     };
-    let mut cum = 0.0;
-    let mut i = 0usize;
-    for r in 0..rows {
-        let u = u0 + r as f64 / rows as f64;
-        while i + 1 < draws && cum + sw[i].exp() < u {
-            cum += sw[i].exp();
-            i += 1;
-        }
+    for i in systematic(&w, rows.clamp(1, xs.len()), rng.random::<f64>()) {
         post.samples.push(xs[i].clone());
         post.ln_likelihood.push(lls[i]);
         post.ln_prior.push(lps[i]);
     }
     post
+}
+
+/// Systematic resampling: the indices of `rows` draws by the normalised weights `w`, from
+/// one uniform `u` in [0, 1) (the points `u / rows + r / rows`, r = 0 .. rows - 1, located
+/// in the weights' cumulative sum).
+pub fn systematic(w: &[f64], rows: usize, u: f64) -> Vec<usize> {
+    let mut out = Vec::with_capacity(rows);
+    let (mut cum, mut i) = (w[0], 0usize);
+    for r in 0..rows {
+        let at = u / rows as f64 + r as f64 / rows as f64;
+        while cum < at && i + 1 < w.len() {
+            i += 1;
+            cum += w[i];
+        }
+        out.push(i);
+    }
+    out
 }
 
 /// Draws from `q`, their log weights under `target`, the estimates: the draws, their

@@ -93,7 +93,7 @@ impl Sampler for Nested {
         for (what, res) in [("drag", &r), ("vacuum", &v)] {
             if res.stuck_at.is_none() && res.mobility < MIN_MOBILITY {
                 warnings.push(format!(
-                    "nested sampling of the {what} model: the walks moved {:.2} of the live points' spread on average ({MIN_MOBILITY} asked): on a single peak the new live points then keep memory of their starts and ln Z comes out high (5-10 of its errors at 0.43 on the testbed); a posterior with several modes also lowers it; cross-check with --sampler smc",
+                    "nested sampling of the {what} model: the walks moved {:.2} of the live points' spread on average ({MIN_MOBILITY} asked): on a single peak the new live points then keep memory of their starts and ln Z comes out high; a posterior with several modes also lowers it; cross-check with --sampler smc",
                     res.mobility
                 ));
             }
@@ -256,8 +256,6 @@ pub struct NestedResult {
     /// its start inside a Gaussian cloud; near 0 for a walk that hardly moved, whose point is a
     /// near-copy of its start).
     pub mobility: f64,
-    /// The smallest mean of that over [`STUCK_WINDOW`] consecutive replacements.
-    pub mobility_min: f64,
 
     /// Points: the dead points in order, then the final live points.
     pub samples: Vec<Vec<f64>>,
@@ -469,8 +467,7 @@ pub fn run_nested<T: Target + ?Sized>(
     let mut converged = false;
     let mut it = 0usize;
     let (mut copies, mut stuck_at) = (0usize, None);
-    let (mut mob_sum, mut mob_window, mut mob_min) = (0.0f64, 0.0f64, f64::INFINITY);
-    let mut mob_recent: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
+    let (mut mob_sum, mut walks) = (0.0f64, 0usize);
 
     let mut recent: std::collections::VecDeque<bool> = std::collections::VecDeque::new();
     let ln_half = std::f64::consts::LN_2;
@@ -530,14 +527,7 @@ pub fn run_nested<T: Target + ?Sized>(
         );
         let m = whitened_step(&chol, d, &live_u[start], &u) / (2.0 * d as f64);
         mob_sum += m;
-        mob_recent.push_back(m);
-        mob_window += m;
-        if mob_recent.len() > STUCK_WINDOW {
-            mob_window -= mob_recent.pop_front().unwrap_or(0.0);
-        }
-        if mob_recent.len() == STUCK_WINDOW {
-            mob_min = mob_min.min(mob_window / STUCK_WINDOW as f64);
-        }
+        walks += 1;
         evaluations += evals;
         let rate = acc as f64 / tried as f64;
         ln_scale = (ln_scale + (rate - 0.5)).min(3.0);
@@ -585,8 +575,7 @@ pub fn run_nested<T: Target + ?Sized>(
         walk_acceptance: acc_total as f64 / tried_total.max(1) as f64,
         copies,
         stuck_at,
-        mobility: mob_sum / (it.saturating_sub(1)).max(1) as f64,
-        mobility_min: mob_min,
+        mobility: mob_sum / walks.max(1) as f64,
         samples,
         ln_likelihood: lls,
         ln_prior,

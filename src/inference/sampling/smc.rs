@@ -45,11 +45,13 @@
 //! (`smcrs`-style particle filters) filter state-space models, not tempered posteriors, and
 //! the algorithm above is two hundred lines over the importance sampler's pieces.
 
-use crate::inference::sampling::importance::{self, StudentT, Weights, DOF, WIDEN};
+use crate::inference::sampling::importance::{self, systematic, StudentT, Weights, DOF, WIDEN};
 use crate::inference::sampling::{
     Evidence, Posterior, Problem, Run, Sampler, Settings, Target, Tick,
 };
+use crate::inference::stats::linalg::cholesky_lower;
 use crate::inference::stats::rng::{splitmix64, standard_normal};
+use crate::inference::stats::special::log_sum_exp;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -288,21 +290,19 @@ impl Particle {
     }
 }
 
-fn log_sum_exp(x: impl Iterator<Item = f64> + Clone) -> f64 {
-    let m = x.clone().fold(f64::NEG_INFINITY, f64::max);
-    if !m.is_finite() {
-        return m;
-    }
-    m + x.map(|v| (v - m).exp()).sum::<f64>().ln()
+/// The log weights `d l_i` of a tempering step `d` (`-inf` stays `-inf`: `0 x -inf` would be
+/// NaN).
+fn step_weights(ell: &[f64], d: f64) -> Vec<f64> {
+    ell.iter()
+        .map(|&e| if e == f64::NEG_INFINITY { e } else { d * e })
+        .collect()
 }
 
 /// Kish's ESS of the weights `exp(d l_i)` (`-inf` terms weigh 0).
 fn kish(ell: &[f64], d: f64) -> f64 {
-    let lw = ell
-        .iter()
-        .map(|&e| if e == f64::NEG_INFINITY { e } else { d * e });
-    let a = log_sum_exp(lw.clone());
-    let b = log_sum_exp(lw.map(|v| 2.0 * v));
+    let lw = step_weights(ell, d);
+    let a = log_sum_exp(&lw);
+    let b = log_sum_exp(&lw.iter().map(|v| 2.0 * v).collect::<Vec<f64>>());
     if a.is_finite() {
         (2.0 * a - b).exp()
     } else {
@@ -379,7 +379,7 @@ fn from_moves(v: &[f64], logs: &[bool]) -> Vec<f64> {
 fn moments(ps: &[Particle], lw: &[f64], logs: &[bool]) -> (Vec<f64>, Vec<Vec<f64>>) {
     let d = ps[0].x.len();
     let xs: Vec<Vec<f64>> = ps.iter().map(|p| to_moves(&p.x, logs)).collect();
-    let lse = log_sum_exp(lw.iter().copied());
+    let lse = log_sum_exp(lw);
     let w: Vec<f64> = lw.iter().map(|v| (v - lse).exp()).collect();
     let mut mu = vec![0.0; d];
     for (x, wi) in xs.iter().zip(&w) {
@@ -407,37 +407,16 @@ fn moments(ps: &[Particle], lw: &[f64], logs: &[bool]) -> (Vec<f64>, Vec<Vec<f64
     (mu, cov)
 }
 
-/// Lower Cholesky factor of `cov`, with a relative jitter on the diagonal where it is needed.
+/// Lower Cholesky factor of `cov`, with a relative jitter on the diagonal where it is needed
+/// (particles that have collapsed onto a line in one direction).
 fn cholesky(cov: &[Vec<f64>]) -> Option<Vec<Vec<f64>>> {
-    let d = cov.len();
-    for jitter in [0.0, 1e-12, 1e-9, 1e-6] {
-        let mut l = vec![vec![0.0; d]; d];
-        let mut ok = true;
-        'outer: for i in 0..d {
-            for j in 0..=i {
-                let mut s = cov[i][j];
-                if i == j {
-                    s += jitter * cov[i][i].abs();
-                }
-                for k in 0..j {
-                    s -= l[i][k] * l[j][k];
-                }
-                if i == j {
-                    if !(s > 0.0 && s.is_finite()) {
-                        ok = false;
-                        break 'outer;
-                    }
-                    l[i][i] = s.sqrt();
-                } else {
-                    l[i][j] = s / l[j][j];
-                }
-            }
+    [0.0, 1e-12, 1e-9, 1e-6].iter().find_map(|&jitter| {
+        let mut c = cov.to_vec();
+        for (i, row) in c.iter_mut().enumerate() {
+            row[i] += jitter * row[i].abs();
         }
-        if ok {
-            return Some(l);
-        }
-    }
-    None
+        cholesky_lower(&c, 1.0)
+    })
 }
 
 fn stream(seed: u64, stage: usize, sweep: usize, i: usize) -> ChaCha8Rng {
@@ -548,11 +527,8 @@ pub fn temper(
         }
         let next = next_beta(&ell, beta);
         let db = next - beta;
-        let lw: Vec<f64> = ell
-            .iter()
-            .map(|&e| if e == f64::NEG_INFINITY { e } else { db * e })
-            .collect();
-        let lse = log_sum_exp(lw.iter().copied());
+        let lw = step_weights(&ell, db);
+        let lse = log_sum_exp(&lw);
         ln_z += lse - (n as f64).ln();
         let sum_sq: f64 = lw.iter().map(|v| (2.0 * (v - lse)).exp()).sum();
         var += (n as f64 * sum_sq - 1.0).max(0.0) / (n as f64 - 1.0);
@@ -566,24 +542,17 @@ pub fn temper(
             format!("smc: the particles' covariance at beta = {beta:.3e} is not positive definite (every particle on one point?)")
         })?;
         let q = StudentT::new(&mu, &cov, WIDEN, DOF);
-        // systematic resampling
-        let mut rng = stream(seed, stages.len() + 1, usize::MAX >> 1, 0);
-        let u0: f64 = rng.random::<f64>() / n as f64;
+        let stage = stages.len() + 1;
+        // systematic resampling (its stream's sweep index is one no sweep reaches)
+        let mut rng = stream(seed, stage, usize::MAX >> 1, 0);
         let w: Vec<f64> = lw.iter().map(|v| (v - lse).exp()).collect();
-        let mut picked = Vec::with_capacity(n);
-        let (mut cum, mut i) = (w[0], 0usize);
-        for r in 0..n {
-            let u = u0 + r as f64 / n as f64;
-            while cum < u && i + 1 < n {
-                i += 1;
-                cum += w[i];
-            }
-            picked.push(ps[i].clone());
-        }
+        let picked: Vec<Particle> = systematic(&w, n, rng.random::<f64>())
+            .into_iter()
+            .map(|i| ps[i].clone())
+            .collect();
         ps = picked;
         let before: Vec<Vec<f64>> = ps.iter().map(|p| p.x.clone()).collect();
         // the moves
-        let stage = stages.len() + 1;
         let mut moved = vec![false; n];
         let (mut total, mut sweeps) = (0.0, 0usize);
         let (mut acc_ind, mut n_ind, mut acc_rw, mut n_rw) = (0.0, 0usize, 0.0, 0usize);
@@ -594,7 +563,8 @@ pub fn temper(
                 .par_iter()
                 .enumerate()
                 .map(|(i, p)| {
-                    let mut rng = stream(seed, stage, sweep_id(sweeps), i);
+                    // sweep 0 is the reference's draws' stream
+                    let mut rng = stream(seed, stage, sweeps + 1, i);
                     // proposals in the moves' coordinates v = T(x) (ln x for the `logs`),
                     // with T's Jacobian in the ratio: ln |dx/dv| = sum of the logs' ln x
                     let v = to_moves(&p.x, &logs);
@@ -739,11 +709,6 @@ fn pearson(a: impl Iterator<Item = f64> + Clone, b: impl Iterator<Item = f64> + 
         sbb += (y - mb) * (y - mb);
     }
     sab / (saa * sbb).sqrt()
-}
-
-/// The streams' sweep index (the resampling's stream takes `usize::MAX >> 1`).
-fn sweep_id(s: usize) -> usize {
-    s + 1
 }
 
 impl Sampler for Smc {

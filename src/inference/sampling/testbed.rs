@@ -16,6 +16,7 @@
 //! - [`TwoShells`]: Feroz & Hobson's (2008) two Gaussian shells.
 
 use super::Target;
+use crate::inference::stats::special::log_sum_exp;
 use nalgebra::{DMatrix, DVector};
 use std::f64::consts::PI;
 
@@ -207,9 +208,7 @@ impl Target for Mixture {
             let (a, b) = ((x[0] - m) / self.s, (x[1] - m) / self.s);
             -0.5 * (a * a + b * b) - (2.0 * PI * self.s * self.s).ln()
         };
-        let (a, b) = ((0.7f64).ln() + ln_n(-self.c), (0.3f64).ln() + ln_n(self.c));
-        let m = a.max(b);
-        m + ((a - m).exp() + (b - m).exp()).ln()
+        log_sum_exp(&[(0.7f64).ln() + ln_n(-self.c), (0.3f64).ln() + ln_n(self.c)])
     }
     fn ln_prior(&self, x: &[f64]) -> f64 {
         uniform_box(x, &[-1.0, -1.0], &[1.0, 1.0])
@@ -257,9 +256,7 @@ impl Target for TwoShells {
             let rho = ((x[0] - c).powi(2) + x[1] * x[1]).sqrt();
             -0.5 * ((rho - r) / w).powi(2) - 0.5 * (2.0 * PI * w * w).ln()
         };
-        let (a, b) = (ln_n(-3.5), ln_n(3.5));
-        let m = a.max(b);
-        m + ((a - m).exp() + (b - m).exp()).ln()
+        log_sum_exp(&[ln_n(-3.5), ln_n(3.5)])
     }
     fn ln_prior(&self, x: &[f64]) -> f64 {
         uniform_box(x, &[-6.0, -6.0], &[6.0, 6.0])

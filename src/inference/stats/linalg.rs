@@ -1,5 +1,6 @@
-//! Least-squares linear algebra: the normal matrix `J^T J` and the (pseudo-)inverse
-//! covariance of a Laplace approximation.
+//! Least-squares linear algebra: the normal matrix `J^T J`, the (pseudo-)inverse
+//! covariance of a Laplace approximation, and the lower Cholesky factor of a small dense
+//! covariance (the samplers' proposals).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -113,4 +114,28 @@ pub fn normal_equations(
         }
     }
     (a, g)
+}
+
+/// The lower Cholesky factor of `scale^2 cov` (rows of a small dense symmetric matrix);
+/// `None` where it is not positive definite.
+pub fn cholesky_lower(cov: &[Vec<f64>], scale: f64) -> Option<Vec<Vec<f64>>> {
+    let d = cov.len();
+    let mut l = vec![vec![0.0; d]; d];
+    for i in 0..d {
+        for j in 0..=i {
+            let mut s = cov[i][j] * scale * scale;
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 0.0 && s.is_finite()) {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    Some(l)
 }

@@ -1,5 +1,6 @@
 //! Special functions: `ln erfc` without underflow, the normal CDF (both tails) and quantile,
-//! the truncated normal CDF, and the Gaussian-equivalent significance of a likelihood ratio.
+//! the truncated normal CDF, the Gaussian-equivalent significance of a likelihood ratio,
+//! `ln Gamma` and `ln sum exp`.
 
 use std::f64::consts::SQRT_2;
 
@@ -275,4 +276,13 @@ mod tests {
         assert!(big.is_finite() && (big / 1e3 - 1.0).abs() < 0.01, "{big}");
         assert!((significance(9.0, 1) - 3.0).abs() < 1e-12);
     }
+}
+
+/// `ln sum_i exp(x_i)` without overflow (`-inf` terms add nothing; all `-inf`: `-inf`).
+pub fn log_sum_exp(x: &[f64]) -> f64 {
+    let m = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !m.is_finite() {
+        return m;
+    }
+    m + x.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
 }
