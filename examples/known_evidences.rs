@@ -4,10 +4,11 @@
 //! over the mean quoted error (a calibrated error gives ~1), the mean wall time, and how many
 //! runs passed their own diagnostics.
 //!
-//! `cargo run --release --example known_evidences [-- SEEDS]` (default 20).
+//! `cargo run --release --example known_evidences [-- SEEDS [SAMPLERS]]` (default 20 seeds;
+//! SAMPLERS: comma-separated parts of the samplers' names, e.g. `nested`; default all).
 
 use sinfonia::inference::sampling::importance::{weigh, StudentT, DOF, WIDEN};
-use sinfonia::inference::sampling::nested::{run_nested, NestedOptions};
+use sinfonia::inference::sampling::nested::{run_nested, Moves, NestedOptions};
 use sinfonia::inference::sampling::smc::{temper, Reference};
 use sinfonia::inference::sampling::testbed::{Edge, Gaussian, Known, Mixture, TwoShells};
 use std::time::Instant;
@@ -20,6 +21,11 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
+    // the samplers to run: names containing one of these (comma-separated; default all)
+    let only: Vec<String> = std::env::args()
+        .nth(2)
+        .map(|s| s.split(',').map(str::to_string).collect())
+        .unwrap_or_default();
     let problems: Vec<Box<dyn Known>> = vec![
         Box::new(Gaussian::narrow()),
         Box::new(Edge::default()),
@@ -65,7 +71,7 @@ fn main() {
                 }),
             ),
             (
-                "nested 400",
+                "nested slice 400",
                 Box::new(|s| {
                     let o = NestedOptions {
                         live_points: 400,
@@ -76,8 +82,24 @@ fn main() {
                     Ok((r.ln_z, r.ln_z_err, r.converged && r.stuck_at.is_none()))
                 }),
             ),
+            (
+                "nested walk 400",
+                Box::new(|s| {
+                    let o = NestedOptions {
+                        live_points: 400,
+                        moves: Moves::Walk,
+                        seed: s,
+                        ..Default::default()
+                    };
+                    let r = run_nested(&**pb, &o, None).map_err(|e| e.to_string())?;
+                    Ok((r.ln_z, r.ln_z_err, r.converged && r.stuck_at.is_none()))
+                }),
+            ),
         ];
         for (name, f) in &samplers {
+            if !only.is_empty() && !only.iter().any(|o| name.contains(o.as_str())) {
+                continue;
+            }
             let t0 = Instant::now();
             let (mut devs, mut errs, mut passed, mut failed) = (vec![], vec![], 0, 0);
             for s in 0..seeds {

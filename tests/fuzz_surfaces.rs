@@ -603,6 +603,7 @@ fn check_sampler(text: &str, run: bool) -> Result<(), TestCaseError> {
         live: sm.live,
         draws: 4000,
         particles: 1000,
+        nested_moves: Default::default(),
         prior_reference: false,
         seed: sm.seed,
     };
@@ -626,6 +627,7 @@ fn check_sampler(text: &str, run: bool) -> Result<(), TestCaseError> {
             let pb = Problem {
                 drag: &t,
                 vacuum: &t,
+                gradient: None,
                 names: &names,
                 center: &centre,
                 errors: &errors,

@@ -339,6 +339,7 @@ fn nested_runs_of_the_two_models_are_independent() {
     let pb = Problem {
         drag: &t,
         vacuum: &t,
+        gradient: None,
         names: &names,
         center: &t.m,
         errors: &[Some(1.0), Some(2.0)],
@@ -355,6 +356,7 @@ fn nested_runs_of_the_two_models_are_independent() {
         live: 150,
         draws: 4000,
         particles: 1000,
+        nested_moves: Default::default(),
         prior_reference: false,
         seed: 8,
     };

@@ -272,7 +272,7 @@ fn evidence_warnings(
         SamplerKind::Smc | SamplerKind::Auto => {
             "more sampler.particles, or sampler.reference = \"prior\""
         }
-        SamplerKind::Ensemble => "another sampler",
+        SamplerKind::Ensemble | SamplerKind::Nuts => "another sampler",
     };
     let mut warnings = Vec::new();
     // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
@@ -503,6 +503,7 @@ pub fn sample(
     let problem = Problem {
         drag: &drag,
         vacuum: &vacuum,
+        gradient: Some(&drag),
         names: &names,
         center: &center,
         errors: &errors,
@@ -517,6 +518,7 @@ pub fn sample(
         tau_multiple: sm.tau_multiple,
         ball: sm.ball,
         live: sm.live,
+        nested_moves: sm.nested_moves,
         draws: sm.draws,
         particles: sm.particles,
         prior_reference: sm.reference == crate::inference::config::schema::SmcReference::Prior,

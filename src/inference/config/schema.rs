@@ -218,6 +218,9 @@ pub struct SamplerSpec {
     /// Nested sampling's live points.
     #[serde(default = "d_live")]
     pub live: usize,
+    /// How nested sampling finds a new live point: `slice` (the default) or `walk`.
+    #[serde(default)]
+    pub nested_moves: crate::inference::sampling::nested::Moves,
     /// Importance sampling's draws per model.
     #[serde(default = "d_draws")]
     pub draws: usize,
@@ -269,6 +272,7 @@ impl Default for SamplerSpec {
             tau_multiple: d_tau_multiple(),
             ball: d_ball(),
             live: d_live(),
+            nested_moves: Default::default(),
             draws: d_draws(),
             particles: d_particles(),
             reference: SmcReference::Laplace,

@@ -203,6 +203,15 @@ impl Prior {
         }
     }
 
+    /// `d ln_pdf / dx` inside the support.
+    pub fn d_ln_pdf(&self, x: f64) -> f64 {
+        match *self {
+            Prior::Uniform { .. } | Prior::Fixed { .. } => 0.0,
+            Prior::LogUniform { .. } => -1.0 / x,
+            Prior::Normal { mean, sigma, .. } => -(x - mean) / (sigma * sigma),
+        }
+    }
+
     /// The inverse CDF at `u` in [0, 1].
     pub fn from_unit(&self, u: f64) -> f64 {
         let u = u.clamp(0.0, 1.0);

@@ -815,6 +815,7 @@ mod tests {
         let pb = Problem {
             drag: &t,
             vacuum: &t,
+            gradient: None,
             names: &names,
             center: &[1.0, 1.0],
             errors,
@@ -831,6 +832,7 @@ mod tests {
             live: 50,
             draws: 4000,
             particles: 1000,
+            nested_moves: Default::default(),
             prior_reference: false,
             seed: 3,
         };

@@ -507,6 +507,7 @@ mod tests {
             let pb = Problem {
                 drag: &G,
                 vacuum: &G,
+                gradient: None,
                 names: &names,
                 center: &[1.0, -2.0],
                 errors: &[Some(1.0), Some(2.0)],
@@ -523,6 +524,7 @@ mod tests {
                 live: 10,
                 draws: 4000,
                 particles: 1000,
+                nested_moves: Default::default(),
                 prior_reference: false,
                 seed: 3,
             };

@@ -14,6 +14,7 @@ pub mod autocorr;
 pub mod ensemble;
 pub mod importance;
 pub mod nested;
+pub mod nuts;
 pub mod posterior;
 pub mod smc;
 pub mod testbed;
@@ -31,6 +32,27 @@ pub trait Target: Sync {
     /// The prior's transform of a point `u` of the unit cube `[0, 1]^d` (independent
     /// priors: each coordinate's inverse CDF), for nested sampling.
     fn from_unit(&self, u: &[f64]) -> Vec<f64>;
+}
+
+/// A target's gradient, for gradient-based samplers ([`nuts`]): its density in the sampler's
+/// coordinates `z` (the identity by default; the joint model's internal ones, logs of the
+/// log-scaled parameters, for [`posterior::JointTarget`]), the Jacobian included.
+pub trait Gradient: Target {
+    /// Natural values to `z`.
+    fn to_z(&self, x: &[f64]) -> Vec<f64> {
+        x.to_vec()
+    }
+    /// `z` to natural values.
+    fn from_z(&self, z: &[f64]) -> Vec<f64> {
+        z.to_vec()
+    }
+    /// `dz_i / dx_i` at `x` (the map is per coordinate).
+    fn dz_dx(&self, x: &[f64]) -> Vec<f64> {
+        vec![1.0; x.len()]
+    }
+    /// `(ln L, ln(L pi |dx/dz|), its gradient in z)` at `z`; `None` where the model fails or
+    /// `z` leaves the prior's support.
+    fn ln_density_grad(&self, z: &[f64]) -> Option<(f64, f64, Vec<f64>)>;
 }
 
 /// Equal-weight posterior samples with their log-likelihoods and log-priors.
@@ -73,6 +95,8 @@ pub struct Settings {
     pub ball: f64,
     /// Nested sampling's live points.
     pub live: usize,
+    /// How nested sampling finds a new live point.
+    pub nested_moves: nested::Moves,
     /// Importance sampling's draws per model.
     pub draws: usize,
     /// Sequential Monte Carlo's particles per model.
@@ -89,6 +113,8 @@ pub struct Settings {
 pub struct Problem<'a> {
     pub drag: &'a dyn Target,
     pub vacuum: &'a dyn Target,
+    /// The drag model's gradient (for NUTS), where its target gives one.
+    pub gradient: Option<&'a dyn Gradient>,
     /// The drag model's parameter names, in column order.
     pub names: &'a [String],
     /// The joint fit's optimum (natural units) and its Fisher errors (`None`: singular).
@@ -220,6 +246,8 @@ sampler_registry! {
     Ensemble("ensemble", "sinfonia-ensemble") => ensemble::Ensemble,
     /// Skilling's nested sampling (evidence and posterior).
     Nested("nested", "sinfonia-nested") => nested::Nested,
+    /// The No-U-Turn Sampler on the exact gradient, dense metric from the fit (no evidence).
+    Nuts("nuts", "sinfonia-nuts") => nuts::Nuts,
     /// Importance sampling from the Laplace approximation, checked by PSIS k-hat.
     Importance("importance", "sinfonia-importance") => importance::Importance,
     /// Sequential Monte Carlo with adaptive tempering from the Laplace approximation or the prior.

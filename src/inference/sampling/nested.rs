@@ -9,13 +9,26 @@
 //! are then added with weight `L_j X_final / n` each. `H = sum_i p_i ln L_i - ln Z` (`p_i =
 //! w_i / Z`) is the information and `sigma(ln Z) = sqrt(H / n)`.
 //!
-//! The constrained walk works in the unit cube: it starts at a uniformly chosen live point (other
-//! than the one removed) and takes `walk_steps` Gaussian steps `u' = u + s C^{1/2} N(0, 1)`, `C`
-//! the live points' covariance in the cube (its Cholesky factor; recomputed every 10
-//! iterations, so correlated posteriors get shaped steps), accepting a step when `u'` stays
-//! inside the cube and `L(u') > L_i`. If none of the steps was accepted the walk goes on (up to
-//! 20 x `walk_steps`). The scale `s` is adapted after every walk, `ln s += (acceptance - 0.5)`,
-//! to keep the acceptance near one half.
+//! A new point is found in the unit cube, starting at a uniformly chosen live point (other than
+//! the one removed), by one of two moves ([`Moves`]), both shaped by `C`, the live points'
+//! covariance in the cube (its Cholesky factor, recomputed every 10 iterations):
+//!
+//! - **Slice** (the default; PolyChord, Handley, Hobson & Lasenby 2015, MNRAS 453, 4384;
+//!   dynesty's `rslice`, Speagle 2020, MNRAS 493, 3132): `slices` one-dimensional slice
+//!   updates (Neal 2003, Ann. Stat. 31, 705), each along a direction `v = C^{1/2} e`, `e`
+//!   uniform on the unit sphere. The interval `[-r, 1 - r] s v` (`r` uniform) is stepped out
+//!   by `s v` at either end while the end lies inside the cube with `L > L_i`, then a point is
+//!   drawn uniformly in it and the interval shrunk towards the start until the draw lies inside
+//!   the contour. Each update leaves the prior restricted to `L > L_i` invariant whatever its
+//!   shape, and it always moves: the acceptance of a random walk, which collapses on a narrow
+//!   degenerate contour (every step of size `s` along a thin ridge leaves it), is replaced by
+//!   the shrinking, whose cost grows only with the log of the contour's thinness. The width
+//!   `s` is adapted as dynesty does, `s *= 2 n_expand / (n_expand + n_contract)` per new point,
+//!   so that stepping out and shrinking balance.
+//! - **Walk**: `walk_steps` Gaussian steps `u' = u + s C^{1/2} N(0, 1)`, a step accepted when
+//!   `u'` stays inside the cube and `L(u') > L_i`; if none was accepted the walk goes on (up to
+//!   20 x `walk_steps`). `ln s += (acceptance - 0.5)` after every walk keeps the acceptance near
+//!   one half.
 //!
 //! Deterministic: one ChaCha8 stream from the seed; no parallelism.
 
@@ -42,12 +55,17 @@ impl Sampler for Nested {
         let seed = sm.seed;
         let opts = NestedOptions {
             live_points: sm.live,
+            moves: sm.nested_moves,
             seed,
             ..NestedOptions::default()
         };
         progress(&format!(
-            "nested sampling, vacuum + drag ({} live points)",
-            sm.live
+            "nested sampling, vacuum + drag ({} live points, {} moves)",
+            sm.live,
+            match sm.nested_moves {
+                Moves::Slice => "slice",
+                Moves::Walk => "walk",
+            }
         ));
         let tick_n = |i: usize, lz: f64, rem: f64| {
             if let Some(t) = tick {
@@ -197,8 +215,12 @@ pub struct NestedOptions {
     pub live_points: usize,
     /// Stop once the live points could add less than this to `ln Z`.
     pub dlogz: f64,
+    /// How a new live point is found.
+    pub moves: Moves,
     /// Steps of each constrained random walk (at least; more if none is accepted).
     pub walk_steps: usize,
+    /// Slice updates per new live point (0: `3 + 2 d`).
+    pub slices: usize,
     /// Give up after this many iterations (`converged = false`).
     pub max_iterations: usize,
     pub seed: u64,
@@ -209,11 +231,25 @@ impl Default for NestedOptions {
         Self {
             live_points: 400,
             dlogz: 0.1,
+            moves: Moves::Slice,
             walk_steps: 25,
+            slices: 0,
             max_iterations: 1_000_000,
             seed: 0,
         }
     }
+}
+
+/// How nested sampling finds a new live point inside the likelihood contour.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Moves {
+    /// Slice updates along random directions of the live points' covariance (PolyChord,
+    /// dynesty's `rslice`).
+    #[default]
+    Slice,
+    /// A random walk shaped by the live points' covariance.
+    Walk,
 }
 
 /// Why nested sampling could not run.
@@ -240,7 +276,8 @@ pub struct NestedResult {
     pub evaluations: usize,
     /// Whether the `dlogz` criterion was met (else `max_iterations` ran out).
     pub converged: bool,
-    /// The random walk's overall acceptance fraction.
+    /// The moves' overall acceptance: of the random walk's steps, or the fraction of slice
+    /// updates that moved.
     pub walk_acceptance: f64,
     /// Replacements whose walk accepted no move (the new live point a copy of its start).
     pub copies: usize,
@@ -424,6 +461,99 @@ impl Walk<'_> {
     }
 }
 
+/// Slice updates inside the contour `L > l_star`: `slices` of them, each along `chol e` (`e`
+/// uniform on the unit sphere) with the interval's unit `scale chol e`.
+struct Slice<'c> {
+    chol: &'c [f64],
+    d: usize,
+    scale: f64,
+    l_star: f64,
+    slices: usize,
+}
+
+/// Stepping out stops after this many steps on either side (an interval that keeps growing
+/// is a contour much wider than the width: the width is adapted up meanwhile).
+const MAX_EXPAND: usize = 100;
+/// A slice update gives up (no move along that direction) after this many shrinks: the
+/// interval is then ~2^-100 of its start, a contour thinner than rounding along it.
+const MAX_CONTRACT: usize = 100;
+
+impl Slice<'_> {
+    /// The updates from `(u, x, l)`: the end point, the updates that moved, the updates made,
+    /// the likelihood evaluations, and the expansions and contractions (for the width's
+    /// adaptation).
+    #[allow(clippy::type_complexity)]
+    fn run<T: Target + ?Sized>(
+        &self,
+        target: &T,
+        rng: &mut ChaCha8Rng,
+        (mut u, mut x, mut l): (Vec<f64>, Vec<f64>, f64),
+    ) -> (Vec<f64>, Vec<f64>, f64, usize, usize, usize, usize, usize) {
+        let d = self.d;
+        let (mut moved, mut evals, mut nexp, mut ncon) = (0usize, 0usize, 0usize, 0usize);
+        let mut v = vec![0.0; d];
+        let mut y = vec![0.0; d];
+        for _ in 0..self.slices {
+            let z: Vec<f64> = (0..d).map(|_| standard_normal(rng)).collect();
+            let norm = z.iter().map(|a| a * a).sum::<f64>().sqrt();
+            if norm == 0.0 {
+                continue;
+            }
+            for i in 0..d {
+                v[i] =
+                    self.scale * (0..=i).map(|k| self.chol[i * d + k] * z[k]).sum::<f64>() / norm;
+            }
+            // whether u + t v is inside the cube and the contour (its point and ln L if so)
+            let mut probe = |t: f64, evals: &mut usize| -> Option<(Vec<f64>, f64)> {
+                for i in 0..d {
+                    y[i] = u[i] + t * v[i];
+                    if !(0.0..=1.0).contains(&y[i]) {
+                        return None;
+                    }
+                }
+                let (px, pl) = eval(target, &y);
+                *evals += 1;
+                (pl > self.l_star).then_some((px, pl))
+            };
+            let r: f64 = rng.random();
+            let (mut lo, mut hi) = (-r, 1.0 - r);
+            for _ in 0..MAX_EXPAND {
+                if probe(lo, &mut evals).is_none() {
+                    break;
+                }
+                lo -= 1.0;
+                nexp += 1;
+            }
+            for _ in 0..MAX_EXPAND {
+                if probe(hi, &mut evals).is_none() {
+                    break;
+                }
+                hi += 1.0;
+                nexp += 1;
+            }
+            for _ in 0..MAX_CONTRACT {
+                let t = lo + (hi - lo) * rng.random::<f64>();
+                if let Some((px, pl)) = probe(t, &mut evals) {
+                    for i in 0..d {
+                        u[i] += t * v[i];
+                    }
+                    x = px;
+                    l = pl;
+                    moved += 1;
+                    break;
+                }
+                ncon += 1;
+                if t < 0.0 {
+                    lo = t;
+                } else {
+                    hi = t;
+                }
+            }
+        }
+        (u, x, l, moved, self.slices, evals, nexp, ncon)
+    }
+}
+
 /// Run nested sampling on `target`. `progress`, if given, is called every 100 iterations with
 /// `(iteration, ln Z so far, the live points' possible remaining contribution to ln Z)`.
 pub fn run_nested<T: Target + ?Sized>(
@@ -462,6 +592,14 @@ pub fn run_nested<T: Target + ?Sized>(
     let mut ln_l_prev = f64::NEG_INFINITY;
     let mut ln_x_prev = 0.0f64;
     let mut ln_scale = 0.0f64;
+    // the slice width in whitened units: a uniform d-ball of radius R has a standard
+    // deviation R / sqrt(d + 2) per axis, so the contour spans about 2 sqrt(d + 2) of them
+    let mut slice_scale = 2.0 * ((d + 2) as f64).sqrt();
+    let slices = if opts.slices == 0 {
+        3 + 2 * d
+    } else {
+        opts.slices
+    };
     let mut chol = live_cholesky(&live_u, d);
     let (mut acc_total, mut tried_total) = (0usize, 0usize);
     let mut converged = false;
@@ -513,24 +651,39 @@ pub fn run_nested<T: Target + ?Sized>(
         if start >= worst {
             start += 1;
         }
-        let walk = Walk {
-            chol: &chol,
-            d,
-            scale: ln_scale.exp(),
-            l_star,
-            steps: opts.walk_steps,
+        let from = (live_u[start].clone(), live_x[start].clone(), live_l[start]);
+        let (u, x, l, acc, tried, evals) = match opts.moves {
+            Moves::Walk => {
+                let walk = Walk {
+                    chol: &chol,
+                    d,
+                    scale: ln_scale.exp(),
+                    l_star,
+                    steps: opts.walk_steps,
+                };
+                let r = walk.run(target, &mut rng, from);
+                let rate = r.3 as f64 / r.4 as f64;
+                ln_scale = (ln_scale + (rate - 0.5)).min(3.0);
+                r
+            }
+            Moves::Slice => {
+                let slice = Slice {
+                    chol: &chol,
+                    d,
+                    scale: slice_scale,
+                    l_star,
+                    slices,
+                };
+                let (u, x, l, moved, made, evals, nexp, ncon) = slice.run(target, &mut rng, from);
+                let mult = 2.0 * nexp.max(1) as f64 / (nexp.max(1) + ncon) as f64;
+                slice_scale = (slice_scale * mult).min(1e3);
+                (u, x, l, moved, made, evals)
+            }
         };
-        let (u, x, l, acc, tried, evals) = walk.run(
-            target,
-            &mut rng,
-            (live_u[start].clone(), live_x[start].clone(), live_l[start]),
-        );
         let m = whitened_step(&chol, d, &live_u[start], &u) / (2.0 * d as f64);
         mob_sum += m;
         walks += 1;
         evaluations += evals;
-        let rate = acc as f64 / tried as f64;
-        ln_scale = (ln_scale + (rate - 0.5)).min(3.0);
         acc_total += acc;
         tried_total += tried;
         copies += (acc == 0) as usize;
@@ -634,5 +787,34 @@ mod stuck_tests {
             r.copies
         );
         assert!(r.mobility > MIN_MOBILITY, "mobility {}", r.mobility);
+    }
+
+    /// Slice moves on a ridge 1e-8 of the box wide with correlations 0.99999 (condition number
+    /// ~5e5 on top of the width): the evidence within 3 quoted errors of the exact one, every
+    /// replacement moved, mobility above [`MIN_MOBILITY`]. A random walk of 5 steps per point
+    /// (the same order of evaluations) measured 2.6-7.5 nats high there (5-10 errors), without
+    /// a copy to flag it (session 7's mobility study).
+    #[test]
+    fn slice_moves_hold_a_thin_degenerate_ridge() {
+        use crate::inference::sampling::testbed::{Gaussian, Known};
+        let g =
+            Gaussian::equicorrelated(vec![0.3, 0.4, 0.5, 0.6, 0.7], &[1e-8; 5], 0.99999, 0.0, 1.0);
+        for seed in [1, 2] {
+            let o = NestedOptions {
+                live_points: 200,
+                seed,
+                ..Default::default()
+            };
+            let r = run_nested(&g, &o, None).unwrap();
+            let dev = (r.ln_z - g.ln_z()) / r.ln_z_err;
+            assert!(
+                dev.abs() < 3.0 && r.copies == 0 && r.mobility > MIN_MOBILITY && r.converged,
+                "seed {seed}: ln Z {} vs {} ({dev:.1} errors), copies {}, mobility {:.2}",
+                r.ln_z,
+                g.ln_z(),
+                r.copies,
+                r.mobility
+            );
+        }
     }
 }

@@ -101,6 +101,50 @@ impl Target for JointTarget<'_> {
     }
 }
 
+/// The gradient in the joint model's internal coordinates (ln kappa, p, phi0, ln time_scale,
+/// ln eps): forward-mode derivatives of chi^2 through the chain ([`Joint::chi2_gradient`]),
+/// the priors' exact derivatives, and the log-Jacobian `sum ln x` of the log-scaled ones.
+impl super::Gradient for JointTarget<'_> {
+    fn to_z(&self, x: &[f64]) -> Vec<f64> {
+        self.internal(x)
+    }
+    fn from_z(&self, z: &[f64]) -> Vec<f64> {
+        self.natural(z)
+    }
+    fn dz_dx(&self, x: &[f64]) -> Vec<f64> {
+        self.joint
+            .free
+            .iter()
+            .zip(x)
+            .map(|(p, v)| if p.is_log() { 1.0 / v } else { 1.0 })
+            .collect()
+    }
+    fn ln_density_grad(&self, z: &[f64]) -> Option<(f64, f64, Vec<f64>)> {
+        let x = self.natural(z);
+        let ln_prior = self.ln_prior(&x);
+        if !ln_prior.is_finite() {
+            return None;
+        }
+        let (c, gc) = self.joint.chi2_gradient(z, self.joint.n()).ok()?;
+        if !c.is_finite() {
+            return None;
+        }
+        let ln_l = -0.5 * c + self.ln_norm;
+        let mut lp = ln_l + ln_prior;
+        let mut g = Vec::with_capacity(z.len());
+        for (k, p) in self.joint.free.iter().enumerate() {
+            let dx_dz = if p.is_log() { x[k] } else { 1.0 };
+            let mut gk = -0.5 * gc[k] + self.priors[k].d_ln_pdf(x[k]) * dx_dz;
+            if p.is_log() {
+                lp += z[k];
+                gk += 1.0;
+            }
+            g.push(gk);
+        }
+        Some((ln_l, lp, g))
+    }
+}
+
 /// The Laplace approximation of a model's evidence at its fit.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Laplace {

@@ -120,6 +120,19 @@ impl Target for Gaussian {
     }
 }
 
+impl super::Gradient for Gaussian {
+    fn ln_density_grad(&self, z: &[f64]) -> Option<(f64, f64, Vec<f64>)> {
+        let lp = self.ln_prior(z);
+        if !lp.is_finite() {
+            return None;
+        }
+        let r = DVector::from_column_slice(z) - &self.mean;
+        let g = -(&self.prec * &r);
+        let l = self.ln_norm + 0.5 * r.dot(&g);
+        Some((l, l + lp, g.iter().copied().collect()))
+    }
+}
+
 impl Known for Gaussian {
     fn name(&self) -> String {
         self.label.clone()
@@ -166,6 +179,21 @@ impl Target for Edge {
     }
     fn from_unit(&self, u: &[f64]) -> Vec<f64> {
         vec![u[0], -1.0 + 2.0 * u[1]]
+    }
+}
+
+impl super::Gradient for Edge {
+    fn ln_density_grad(&self, z: &[f64]) -> Option<(f64, f64, Vec<f64>)> {
+        let lp = self.ln_prior(z);
+        if !lp.is_finite() {
+            return None;
+        }
+        let l = self.ln_likelihood(z);
+        let g = vec![
+            -z[0] / (self.s0 * self.s0),
+            -(z[1] - self.m1) / (self.s1 * self.s1),
+        ];
+        Some((l, l + lp, g))
     }
 }
 
