@@ -266,14 +266,7 @@ fn evidence_warnings(
     edges: &[PriorEdge],
     converged: bool,
 ) -> Vec<String> {
-    let more = match kind {
-        SamplerKind::Nested => "more live points, sampler.live",
-        SamplerKind::Importance => "more sampler.draws, or --sampler smc",
-        SamplerKind::Smc | SamplerKind::Auto => {
-            "more sampler.particles, or sampler.reference = \"prior\""
-        }
-        SamplerKind::Ensemble | SamplerKind::Nuts => "another sampler",
-    };
+    let more = kind.advice();
     let mut warnings = Vec::new();
     // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
     // of the sampler's errors plus the Laplace approximation's own ~1 nat; a gap of many nats

@@ -17,6 +17,7 @@ pub struct Auto;
 
 impl Sampler for Auto {
     type Diagnostics = Diagnostics;
+    const ADVICE: &'static str = "more sampler.particles, or sampler.reference = \"prior\"";
 
     fn run(
         problem: &Problem<'_>,

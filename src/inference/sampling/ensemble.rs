@@ -113,6 +113,7 @@ pub struct Ensemble;
 
 impl Sampler for Ensemble {
     type Diagnostics = EnsembleSummary;
+    const ADVICE: &'static str = "another sampler";
     fn run(
         pb: &Problem<'_>,
         sm: &Settings,

@@ -374,6 +374,7 @@ pub fn weigh(
 
 impl Sampler for Importance {
     type Diagnostics = Diagnostics;
+    const ADVICE: &'static str = "more sampler.draws, or --sampler smc";
 
     fn run(
         problem: &Problem<'_>,

@@ -172,6 +172,8 @@ pub struct Run<D> {
 pub trait Sampler {
     /// Its diagnostics: printed (`Display`) and written to the report (`Serialize`).
     type Diagnostics: Serialize + std::fmt::Display + Clone + std::fmt::Debug;
+    /// What to try where its evidence disagrees with another (for the report's warnings).
+    const ADVICE: &'static str;
     /// Sample `problem` with `settings`; `progress` gets one-line stages, `tick` the steps.
     fn run(
         problem: &Problem<'_>,
@@ -196,6 +198,10 @@ macro_rules! sampler_registry {
             /// The registry name.
             pub fn name(self) -> &'static str {
                 match self { $(SamplerKind::$v => $name,)* }
+            }
+            /// What to try where the sampler's evidence is in doubt ([`Sampler::ADVICE`]).
+            pub fn advice(self) -> &'static str {
+                match self { $(SamplerKind::$v => <$ty as Sampler>::ADVICE,)* }
             }
             /// The name bilby's result files carry in their `sampler` field.
             pub fn bilby_name(self) -> &'static str {

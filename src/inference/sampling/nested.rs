@@ -46,6 +46,7 @@ pub struct Nested;
 
 impl Sampler for Nested {
     type Diagnostics = NestedSummary;
+    const ADVICE: &'static str = "more live points, sampler.live";
     fn run(
         pb: &Problem<'_>,
         sm: &Settings,

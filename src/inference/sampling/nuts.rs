@@ -712,6 +712,7 @@ pub struct Nuts;
 
 impl Sampler for Nuts {
     type Diagnostics = NutsSummary;
+    const ADVICE: &'static str = "another sampler";
     fn run(
         pb: &Problem<'_>,
         sm: &Settings,

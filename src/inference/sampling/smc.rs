@@ -713,6 +713,7 @@ fn pearson(a: impl Iterator<Item = f64> + Clone, b: impl Iterator<Item = f64> + 
 
 impl Sampler for Smc {
     type Diagnostics = Diagnostics;
+    const ADVICE: &'static str = "more sampler.particles, or sampler.reference = \"prior\"";
 
     fn run(
         problem: &Problem<'_>,
