@@ -372,6 +372,47 @@ fn with_fixed(mut full: [f64; 5], fixed: &[Option<f64>], from: usize) -> [f64; 5
     full
 }
 
+/// A second optimum is distinct when it lies this many Fisher sigmas (Mahalanobis distance in
+/// the best fit's Fisher metric) from the best.
+const DISTINCT_SIGMAS: f64 = 5.0;
+/// ... and worth a warning when its chi^2 is within this of the best's: a peak of height ratio
+/// `exp(-dchi2 / 2)` >= 1% (volumes aside).
+const SECOND_MODE_DCHI2: f64 = 9.21;
+
+/// The optima among `others` (each start's converged fit: its parameters, internal form, and
+/// chi^2) that are distinct from `best` and nearly as good: (index, squared Mahalanobis
+/// distance, chi^2 above the best's), one per cluster (the first start that found it).
+fn distinct_optima(
+    free: &[Param],
+    fisher: &nalgebra::DMatrix<f64>,
+    (best, best_chi2): (&[f64; 5], f64),
+    others: &[(&[f64; 5], f64)],
+) -> Vec<(usize, f64, f64)> {
+    let dist2 = |a: &[f64; 5], b: &[f64; 5]| {
+        let d: Vec<f64> = free.iter().map(|p| a[p.index()] - b[p.index()]).collect();
+        let mut s = 0.0;
+        for i in 0..d.len() {
+            for j in 0..d.len() {
+                s += d[i] * fisher[(i, j)] * d[j];
+            }
+        }
+        s
+    };
+    let lim = DISTINCT_SIGMAS * DISTINCT_SIGMAS;
+    let mut found: Vec<(usize, f64, f64)> = Vec::new();
+    for (k, (x, chi2)) in others.iter().enumerate() {
+        let dchi2 = chi2 - best_chi2;
+        let m2 = dist2(x, best);
+        if !(m2 > lim && dchi2 < SECOND_MODE_DCHI2 && dchi2.is_finite()) {
+            continue;
+        }
+        if found.iter().all(|&(j, _, _)| dist2(x, others[j].0) > lim) {
+            found.push((k, m2, dchi2));
+        }
+    }
+    found
+}
+
 /// The warnings on the fits that start the sampler: an unconverged joint fit, and each fit
 /// stopped at a prior's edge (also returned as data for the report).
 fn start_warnings(
@@ -390,6 +431,27 @@ fn start_warnings(
         warnings.push(format!(
             "the forward model's own error shifts {} by {:+.2} sigma at the fit that starts the sampler (chi^2 {:.3} left after the fit): the posterior is biased by about that much and its intervals do not cover the model's error; use a finer model.window or model.arm = \"auto\"",
             b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
+        ));
+    }
+    let optima: Vec<(&[f64; 5], f64)> = fit
+        .runs
+        .iter()
+        .filter(|r| r.fit.run.converged)
+        .map(|r| (&r.fit.full, r.fit.chi2))
+        .collect();
+    for (k, m2, dchi2) in distinct_optima(
+        &fit.best.free,
+        &fit.best.fisher,
+        (&fit.best.full, fit.best.chi2),
+        &optima,
+    ) {
+        let r = &fit.runs[k];
+        warnings.push(format!(
+            "the joint fit's start {:?} converged to a second optimum (kappa {:.3e}, p {:.4}) {:.0} Fisher sigmas from the best and only {dchi2:.2} higher in chi^2: the posterior may have more than one mode, or a flat ridge between them, and the samplers that start from the best fit's Laplace approximation (auto, importance, smc's default reference, nuts, the ensemble's ball) see one; use --sampler smc with sampler.reference = \"prior\", or nested",
+            r.start,
+            r.fit.full[Param::LnKappa.index()].exp(),
+            r.fit.full[Param::P.index()],
+            m2.sqrt()
         ));
     }
     let mut edges = prior_edges("joint", &fit.best, &priors);
@@ -608,6 +670,28 @@ pub fn sample(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two parameters of unit Fisher width: a start 8 sigmas away with chi^2 2 higher is a
+    /// second mode (reported once, though two starts found it); one 3 sigmas away is the same
+    /// peak; one 8 sigmas away but 30 higher in chi^2 is not worth a warning.
+    #[test]
+    fn a_second_optimum_nearly_as_good_is_found_once() {
+        let free = [Param::LnKappa, Param::P];
+        let fisher = nalgebra::DMatrix::<f64>::identity(2, 2);
+        let best = [0.0; 5];
+        let at = |k: f64, p: f64| {
+            let mut x = [0.0; 5];
+            x[Param::LnKappa.index()] = k;
+            x[Param::P.index()] = p;
+            x
+        };
+        let (a, b, c, e) = (at(8.0, 0.0), at(8.1, 0.1), at(0.0, 3.0), at(0.0, -8.0));
+        let others = [(&c, 100.5), (&a, 102.0), (&b, 102.1), (&e, 130.0)];
+        let found = distinct_optima(&free, &fisher, (&best, 100.0), &others);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!(found[0].0, 1);
+        assert!((found[0].1 - 64.0).abs() < 1e-12 && (found[0].2 - 2.0).abs() < 1e-12);
+    }
 
     fn lap(ln_l_max: f64, ln_prior_at_max: f64) -> Laplace {
         Laplace {
