@@ -67,15 +67,6 @@ fn main() -> sinfonia::error::Result<()> {
                 b[k] -= h;
                 let fa = t.ln_density_grad(&a).map_or(f64::NAN, |v| v.1);
                 let fb = t.ln_density_grad(&b).map_or(f64::NAN, |v| v.1);
-                if std::env::var("GC_VERBOSE").is_ok() {
-                    eprintln!(
-                        "  {k} h {h:.3e}: {:.6} {:.6} (vs {lp0:.6}); chi2 {:?} {:?}",
-                        fa,
-                        fb,
-                        t.joint.chi2(&a, t.joint.n()).ok(),
-                        t.joint.chi2_per_sample(&a, t.joint.n()).ok()
-                    );
-                }
                 format!("{:+.6e}", (fa - fb) / (2.0 * h))
             })
             .collect();

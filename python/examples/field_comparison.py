@@ -95,7 +95,8 @@ def run_dynesty(spec, nlive, maxcall, seed):
         + (f", nlive {nlive})" if nlive else ", nlive 1000)"),
         "wall_s": wall,
         "calls": calls[0],
-        "converged": calls[0] < maxcall,
+        # dynesty's own count (ours also counts bilby's checks), against its maxcall
+        "converged": int(getattr(res, "num_likelihood_evaluations", 0) or 0) < maxcall,
         "ln_z": float(res.log_evidence),
         "ln_z_err": float(res.log_evidence_err),
         "ess": float(len(post)),

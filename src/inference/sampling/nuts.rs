@@ -242,12 +242,18 @@ struct Integrator<'a> {
 }
 
 impl Integrator<'_> {
-    fn point(&mut self, z: Vec<f64>, r: Vec<f64>) -> Option<Point> {
+    /// ln L, the log density and its gradient at `z`, where they are finite (one gradient
+    /// evaluation, counted).
+    fn density(&mut self, z: &[f64]) -> Option<(f64, f64, Vec<f64>)> {
         self.gradients += 1;
-        let (ln_l, lp, grad) = self.target.ln_density_grad(&z)?;
-        if !(lp.is_finite() && grad.iter().all(|g| g.is_finite())) {
-            return None;
-        }
+        let (ln_l, lp, grad) = self.target.ln_density_grad(z)?;
+        (lp.is_finite() && grad.iter().all(|g| g.is_finite())).then_some((ln_l, lp, grad))
+    }
+
+    /// The point at `z` with momentum `r` (its `Sigma r` computed here), where the density
+    /// and its gradient are finite.
+    fn point(&mut self, z: Vec<f64>, r: Vec<f64>) -> Option<Point> {
+        let (ln_l, lp, grad) = self.density(&z)?;
         let v = sigma_mul(&self.chol, &r);
         Some(Point {
             z,
@@ -262,19 +268,28 @@ impl Integrator<'_> {
     /// One leapfrog step from `p` in direction `dir` (None: the model failed there).
     fn leapfrog(&mut self, p: &Point, dir: f64) -> Option<Point> {
         let e = dir * self.eps;
-        let r: Vec<f64> =
+        let half: Vec<f64> =
             p.r.iter()
                 .zip(&p.grad)
                 .map(|(r, g)| r + 0.5 * e * g)
                 .collect();
-        let v = sigma_mul(&self.chol, &r);
+        let v = sigma_mul(&self.chol, &half);
         let z: Vec<f64> = p.z.iter().zip(&v).map(|(z, v)| z + e * v).collect();
-        let mut q = self.point(z, r)?;
-        for (r, g) in q.r.iter_mut().zip(&q.grad) {
-            *r += 0.5 * e * g;
-        }
-        q.v = sigma_mul(&self.chol, &q.r);
-        Some(q)
+        let (ln_l, lp, grad) = self.density(&z)?;
+        let r: Vec<f64> = half
+            .iter()
+            .zip(&grad)
+            .map(|(r, g)| r + 0.5 * e * g)
+            .collect();
+        let v = sigma_mul(&self.chol, &r);
+        Some(Point {
+            z,
+            r,
+            v,
+            ln_l,
+            lp,
+            grad,
+        })
     }
 
     fn build(&mut self, from: &Point, dir: f64, depth: usize, rng: &mut ChaCha8Rng) -> Tree {
