@@ -13,7 +13,7 @@ use crate::inference::analysis::noisy::{self, NoisyOutcome};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::FitPlan;
 use crate::inference::model::budget::ModelBudget;
-use crate::inference::model::likelihood::Param;
+use crate::inference::model::likelihood::{Joint, Param};
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::posterior::{laplace, JointTarget, Laplace};
 use crate::inference::sampling::{
@@ -258,6 +258,63 @@ fn laplace_bayes_factor(lap: Option<&Laplace>, vlap: Option<&Laplace>) -> Option
 }
 
 /// A sampler's evidences against Laplace's, where both exist.
+/// The bounds within which every drag-model parameter's 90% half-width over its Fisher error
+/// must lie for the posterior to count as the Gaussian that Laplace assumes (1.645 exactly for
+/// a Gaussian matching the Fisher matrix). The Monte Carlo error of a 90% half-width at the
+/// ESS of a few hundred is ~5%, and a posterior that Laplace misjudges by many nats (a
+/// parameter piled at a prior's edge, a ridge, a second mode) puts some ratio far outside:
+/// on vacuum data kappa's is ~1e-3 and p's ~1e2 (session 8).
+pub const GAUSSIAN_HALF90: [f64; 2] = [1.3, 2.0];
+/// The largest offset of a posterior median from the fit's optimum, in Fisher errors, for the
+/// sampler's posterior to be the peak Laplace integrates (a Gaussian's median is its mean:
+/// the offset is the Monte Carlo error, 1/sqrt(ESS) sigmas, plus the model's skew).
+pub const GAUSSIAN_OFFSET: f64 = 1.0;
+
+/// How far (nats, beyond d/2) a sampler's best draw may sit below the fit's optimum before it
+/// counts as having missed the peak: posterior draws of a d-dimensional Gaussian peak sit
+/// chi^2_d / 2 below it, d/2 on average; all of N draws more than d/2 + 5 below has
+/// probability P(chi^2_d > d + 10)^N, 0.010^N for d = 5. (Session 9's short-span nested run
+/// on a second mode: its best draw 12.5 below, its evidence 26 nats low.)
+pub const MISSED_PEAK: f64 = 5.0;
+
+/// What the run's evidence checks see of the sampler's own posterior.
+struct Seen {
+    /// From [`gaussian_shape`].
+    shape: Option<(f64, f64, f64)>,
+    /// The largest ln L among the drag model's posterior draws.
+    best_ln_l: Option<f64>,
+    /// The drag model's dimension.
+    dim: usize,
+}
+
+/// Whether the sampler's own posterior is the near-Gaussian peak Laplace integrates: every
+/// parameter's 90% half-width over its Fisher error inside [`GAUSSIAN_HALF90`] and its median
+/// within [`GAUSSIAN_OFFSET`] Fisher errors of the fit's optimum `center`. Returns the ratios'
+/// range and the largest offset where it does (`None` where a parameter lacks a Fisher
+/// error or the shape is not Gaussian).
+fn gaussian_shape(params: &[ParamSummary], center: &[f64]) -> Option<(f64, f64, f64)> {
+    let (mut lo, mut hi, mut off) = (f64::INFINITY, 0.0f64, 0.0f64);
+    for (p, c) in params.iter().zip(center) {
+        let (e, r) = (p.fisher_err?, p.half90_over_fisher?);
+        if !(e > 0.0 && r.is_finite()) {
+            return None;
+        }
+        lo = lo.min(r);
+        hi = hi.max(r);
+        off = off.max((p.median - c).abs() / e);
+    }
+    (params.len() == center.len()
+        && lo >= GAUSSIAN_HALF90[0]
+        && hi <= GAUSSIAN_HALF90[1]
+        && off <= GAUSSIAN_OFFSET)
+        .then_some((lo, hi, off))
+}
+
+/// The warnings on a sampler's evidences against Laplace's, and whether the sampler's
+/// evidence is to be failed: a gap of many nats where the sampler's own posterior is the
+/// Gaussian Laplace integrates (`shape`, from [`gaussian_shape`]) is the sampler's error, not
+/// Laplace's, even where the sampler's diagnostics passed (session 8: slice nested sampling
+/// 18 nats low on the paper's injection, every diagnostic passed).
 fn evidence_warnings(
     kind: SamplerKind,
     evidence: Option<&Evidence>,
@@ -265,9 +322,12 @@ fn evidence_warnings(
     vlap: Option<&Laplace>,
     edges: &[PriorEdge],
     converged: bool,
-) -> Vec<String> {
+    seen: &Seen,
+) -> (Vec<String>, bool) {
     let more = kind.advice();
     let mut warnings = Vec::new();
+    let mut failed = false;
+    let shape = seen.shape;
     // a sampler's evidence against Laplace: on a near-Gaussian posterior they agree to a few
     // of the sampler's errors plus the Laplace approximation's own ~1 nat; a gap of many nats
     // means the sampler missed the peak
@@ -310,10 +370,44 @@ fn evidence_warnings(
                         (z - l.ln_z).abs(),
                         l.ln_z
                     );
+                    // the drag posterior's shape is known (the sampler's own draws); the
+                    // vacuum-only model's is not (its draws are not kept)
+                    let gaussian = shape.filter(|_| what == "vacuum + drag");
+                    // the sampler's best draw far below the fit's optimum, with an evidence
+                    // below Laplace's: the peak the fit found holds mass the sampler never saw
+                    let missed = seen
+                        .best_ln_l
+                        .filter(|_| what == "vacuum + drag" && z < l.ln_z)
+                        .map(|b| l.ln_l_max - b)
+                        .filter(|gap| *gap > MISSED_PEAK + 0.5 * seen.dim as f64);
+                    if edge.is_empty() && (gaussian.is_some() || missed.is_some()) {
+                        failed = true;
+                    }
                     warnings.push(if !edge.is_empty() {
                         format!(
                             "{gap}; the fit stopped on the prior's edge in {}, where the Laplace approximation does not hold: use the sampler's evidence if its diagnostics passed",
                             edge.join(", ")
+                        )
+                    } else if let Some((lo, hi, off)) = gaussian {
+                        format!(
+                            "{gap}, yet the {}'s own posterior is the Gaussian Laplace integrates (90% half-width / Fisher {lo:.3}-{hi:.3} for every parameter, 1.645 for a Gaussian; medians within {off:.2} Fisher errors of the fit's optimum): the sampler's evidence is wrong{}; do not trust it, and use Laplace's or another sampler's ({more})",
+                            kind.name(),
+                            if converged {
+                                " although its diagnostics passed"
+                            } else {
+                                ""
+                            }
+                        )
+                    } else if let Some(m) = missed {
+                        format!(
+                            "{gap}, and the {}'s best draw has ln L {m:.1} below the fit's optimum ({:.3}): it never reached the peak the fit found, whose mass Laplace counts; the sampler's evidence and posterior are wrong{}: do not trust them ({more})",
+                            kind.name(),
+                            l.ln_l_max,
+                            if converged {
+                                " although its diagnostics passed (a second mode, or a thin neck to the first, that its moves did not cross)"
+                            } else {
+                                ""
+                            }
                         )
                     } else if converged {
                         format!(
@@ -328,7 +422,7 @@ fn evidence_warnings(
             }
         }
     }
-    warnings
+    (warnings, failed)
 }
 
 /// A fit's optimum and covariance in the target's own columns and natural units (`D C D`,
@@ -504,6 +598,83 @@ fn start_center(
     Ok(center)
 }
 
+/// The fits that start a sampler, or that Laplace's evidences are taken at: the plan boxed
+/// inside its priors' support, the priors, the likelihood's samples, the joint and
+/// vacuum-only fits, and (`model.arm = "auto"`) the rung the ladder chose.
+pub struct Start {
+    pub plan: FitPlan,
+    pub priors: [Option<Prior>; 5],
+    pub data: crate::inference::model::likelihood::Samples,
+    pub fit: NoisyOutcome,
+    pub chosen: Option<Prepared>,
+    pub fit_wall_s: f64,
+}
+
+impl Start {
+    /// The starting fits of `plan` (likelihood mode, with priors) on `prep`'s data.
+    pub fn new(plan: &FitPlan, prep: &Prepared, progress: &dyn Fn(&str)) -> Result<Start> {
+        let lp = plan.likelihood.as_ref().ok_or_else(|| {
+            Error::msg(format!(
+                "{}: sampling needs the likelihood mode: add [noise] with a known sigma",
+                plan.name()
+            ))
+        })?;
+        let priors = plan.priors()?;
+        // the fits that start the sampler run inside the priors' support
+        let boxed = within_priors(plan, &priors)?;
+        let lp = boxed.likelihood.as_ref().unwrap_or(lp);
+        let t0 = Instant::now();
+        let data = noisy::samples(&prep.data, lp, boxed.t_end)?;
+        progress("the joint fit (its optimum starts the sampler)");
+        let (fit, chosen) =
+            crate::inference::analysis::auto_arm::fit_prepared(&boxed, prep, lp, &data, progress)?;
+        let fit_wall_s = t0.elapsed().as_secs_f64();
+        Ok(Start {
+            priors,
+            data,
+            fit,
+            chosen,
+            fit_wall_s,
+            plan: boxed,
+        })
+    }
+
+    /// The drag and the vacuum-only models as sampling targets, each based at its fit's
+    /// optimum with the prior-fixed values in place.
+    fn targets<'a>(&self, j: &Joint<'a>) -> (JointTarget<'a>, JointTarget<'a>) {
+        let fixed_by_prior = self.plan.fixed_by_prior();
+        let base = with_fixed(self.fit.best.full, &fixed_by_prior, 0);
+        let drag = JointTarget::new(&j.with(true, j.free.clone(), base), &self.priors);
+        let vac_free: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
+        let vbase = with_fixed(self.fit.vacuum.full, &fixed_by_prior, 2);
+        let vacuum = JointTarget::new(&j.with(false, vac_free, vbase), &self.priors);
+        (drag, vacuum)
+    }
+
+    /// Laplace's evidences of the drag and the vacuum-only models at their fits (`None`
+    /// where the curvature is singular).
+    pub fn laplace(&self, prep: &Prepared) -> Result<(Option<Laplace>, Option<Laplace>)> {
+        let prep = self.chosen.as_ref().unwrap_or(prep);
+        let lp = self
+            .plan
+            .likelihood
+            .as_ref()
+            .expect("Start::new checked it");
+        let j = noisy::joint_model(&self.plan, prep, lp, &self.data)?;
+        let (drag, vacuum) = self.targets(&j);
+        Ok((
+            laplace(&drag, &self.fit.best),
+            laplace(&vacuum, &self.fit.vacuum),
+        ))
+    }
+
+    /// The forward model the fits ran on, `arm@window` or `dop853@<rtol>`.
+    pub fn forward_model(&self, prep: &Prepared) -> String {
+        let prep = self.chosen.as_ref().unwrap_or(prep);
+        crate::inference::analysis::auto_arm::model_id(&self.plan, prep)
+    }
+}
+
 /// Sample the plan's posterior (and, for nested sampling, both models' evidence).
 pub fn sample(
     plan: &FitPlan,
@@ -513,35 +684,31 @@ pub fn sample(
     progress: &dyn Fn(&str),
     tick: Option<&dyn Fn(usize, usize, f64)>,
 ) -> Result<SampleRun> {
-    let lp = plan.likelihood.as_ref().ok_or_else(|| {
-        Error::msg(format!(
-            "{}: sampling needs the likelihood mode: add [noise] with a known sigma",
-            plan.name()
-        ))
-    })?;
-    let priors = plan.priors()?;
-    // the fits that start the sampler run inside the priors' support
-    let boxed = within_priors(plan, &priors)?;
-    let plan = &boxed;
-    let lp = plan.likelihood.as_ref().unwrap_or(lp);
-    let fixed_by_prior = plan.fixed_by_prior();
+    let start = Start::new(plan, prep, progress)?;
+    sample_from(start, prep, kind, seed, progress, tick)
+}
+
+/// [`sample`] from fits already made ([`Start::new`]).
+pub fn sample_from(
+    start: Start,
+    prep: &Prepared,
+    kind: SamplerKind,
+    seed: Option<u64>,
+    progress: &dyn Fn(&str),
+    tick: Option<&dyn Fn(usize, usize, f64)>,
+) -> Result<SampleRun> {
+    let plan = &start.plan;
+    let lp = plan.likelihood.as_ref().expect("Start::new checked it");
+    let priors = start.priors;
     let sm = plan.spec.sampler;
     let seed = seed.unwrap_or(sm.seed);
-    let t0 = Instant::now();
-    let data = noisy::samples(&prep.data, lp, plan.t_end)?;
-    progress("the joint fit (its optimum starts the sampler)");
-    let (fit, chosen) =
-        crate::inference::analysis::auto_arm::fit_prepared(plan, prep, lp, &data, progress)?;
+    let fit_wall_s = start.fit_wall_s;
     // model.arm = "auto": the sampler runs on the rung the ladder chose
-    let prep = chosen.as_ref().unwrap_or(prep);
-    let fit_wall_s = t0.elapsed().as_secs_f64();
-    let j = noisy::joint_model(plan, prep, lp, &data)?;
-    // the sampler's model: the fit's optimum as base, prior-fixed values in place
-    let base = with_fixed(fit.best.full, &fixed_by_prior, 0);
-    let drag = JointTarget::new(&j.with(true, j.free.clone(), base), &priors);
-    let vac_free: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
-    let vbase = with_fixed(fit.vacuum.full, &fixed_by_prior, 2);
-    let vacuum = JointTarget::new(&j.with(false, vac_free, vbase), &priors);
+    let prep = start.chosen.as_ref().unwrap_or(prep);
+    let data = &start.data;
+    let j = noisy::joint_model(plan, prep, lp, data)?;
+    let (drag, vacuum) = start.targets(&j);
+    let fit = &start.fit;
     let lap = laplace(&drag, &fit.best);
     let vlap = laplace(&vacuum, &fit.vacuum);
     let names = drag.names();
@@ -606,7 +773,7 @@ pub fn sample(
     let fixed: Vec<(String, f64)> = Param::ALL
         .iter()
         .filter(|p| !drag.joint.free.contains(p))
-        .map(|p| (p.name().to_string(), p.natural(base[p.index()])))
+        .map(|p| (p.name().to_string(), p.natural(drag.joint.base[p.index()])))
         .collect();
     let drag_prior = names
         .iter()
@@ -616,14 +783,25 @@ pub fn sample(
         .collect();
     let (mut warnings, edges) = start_warnings(plan, &fit, &priors);
     warnings.extend(run.warnings);
-    warnings.extend(evidence_warnings(
+    let (ev_warnings, evidence_failed) = evidence_warnings(
         kind,
         run.evidence.as_ref(),
         lap.as_ref(),
         vlap.as_ref(),
         &edges,
         run.converged,
-    ));
+        &Seen {
+            shape: gaussian_shape(&params, &center),
+            best_ln_l: posterior
+                .ln_likelihood
+                .iter()
+                .copied()
+                .filter(|l| l.is_finite())
+                .reduce(f64::max),
+            dim: names.len(),
+        },
+    );
+    warnings.extend(ev_warnings);
     let report = SampleReport {
         spec: plan.name().into(),
         sampler: kind,
@@ -638,7 +816,7 @@ pub fn sample(
             let (b, err) = e.ln_bayes_factor();
             [b, err]
         }),
-        converged: run.converged,
+        converged: run.converged && !evidence_failed,
         diagnostics: run.diagnostics,
         drag_prior,
         fit_wall_s,
@@ -651,19 +829,21 @@ pub fn sample(
         forward_model: crate::inference::analysis::auto_arm::model_id(plan, prep),
         arm_choice: fit.report.arm_choice.clone(),
     };
+    let priors = names
+        .iter()
+        .cloned()
+        .zip(drag.priors.iter().copied())
+        .collect();
+    drop((drag, vacuum, j));
     Ok(SampleRun {
-        priors: names
-            .iter()
-            .cloned()
-            .zip(drag.priors.iter().copied())
-            .collect(),
+        priors,
         report,
         posterior,
         truths,
         fixed,
         ln_evidence,
         ln_bayes_factor,
-        fit,
+        fit: start.fit,
     })
 }
 
@@ -726,7 +906,9 @@ mod tests {
             Some(&outside),
             &[],
             false,
-        );
+            &NONE,
+        )
+        .0;
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(
             w[0].contains("vacuum only") && w[0].contains("outside the prior"),
@@ -740,7 +922,9 @@ mod tests {
             Some(&fails),
             &[],
             false,
-        );
+            &NONE,
+        )
+        .0;
         assert!(w[0].contains("the model fails"), "{w:?}");
         assert_eq!(laplace_bayes_factor(Some(&a), Some(&outside)), None);
         assert_eq!(
@@ -755,7 +939,9 @@ mod tests {
             Some(&far),
             &[],
             false,
-        );
+            &NONE,
+        )
+        .0;
         assert!(
             w.len() == 1 && w[0].contains("missed the likelihood's peak"),
             "{w:?}"
@@ -774,16 +960,213 @@ mod tests {
             Some(&far),
             &[edge],
             false,
-        );
+            &NONE,
+        )
+        .0;
         assert!(
             w.len() == 1 && w[0].contains("prior's edge in eps") && !w[0].contains("missed"),
             "{w:?}"
         );
         // a passed run's gap is put on Laplace, with a cross-check asked
-        let w = evidence_warnings(SamplerKind::Smc, Some(&ev), Some(&a), Some(&far), &[], true);
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Smc,
+            Some(&ev),
+            Some(&a),
+            Some(&far),
+            &[],
+            true,
+            &NONE,
+        );
         assert!(
-            w.len() == 1 && w[0].contains("suspect") && w[0].contains("sampler.particles"),
+            !failed
+                && w.len() == 1
+                && w[0].contains("suspect")
+                && w[0].contains("sampler.particles"),
             "{w:?}"
         );
+    }
+
+    const NONE: Seen = Seen {
+        shape: None,
+        best_ln_l: None,
+        dim: 5,
+    };
+
+    fn summary(median: f64, fisher: f64, ratio: f64) -> ParamSummary {
+        ParamSummary {
+            name: "x".into(),
+            median,
+            q05: median - ratio * fisher,
+            q95: median + ratio * fisher,
+            mean: median,
+            std: fisher,
+            fisher_err: Some(fisher),
+            half90_over_fisher: Some(ratio),
+            injection: None,
+            prior: Prior::Uniform {
+                min: -1e9,
+                max: 1e9,
+            },
+        }
+    }
+
+    /// Session 8's failure: slice nested sampling put the paper's drag evidence 18 nats below
+    /// Laplace's, with every diagnostic passed and a posterior whose 90% half-widths were
+    /// 1.55-1.62 Fisher errors. Where the sampler's own posterior is the Gaussian Laplace
+    /// integrates, the gap is the sampler's: its evidence is failed and the warning says
+    /// "do not trust". A ratio outside [1.3, 2.0] (kappa piled at its edge on vacuum data) or a
+    /// median off the fit's optimum leaves the blame open, as before; a fit on a prior's edge
+    /// keeps it on Laplace.
+    #[test]
+    fn a_gaussian_posterior_far_from_laplace_fails_the_sampler() {
+        let params = [summary(1.0, 0.1, 1.57), summary(-2.0, 0.5, 1.62)];
+        let shape = gaussian_shape(&params, &[1.01, -2.1]);
+        let (lo, hi, off) = shape.expect("gaussian");
+        assert!((lo - 1.57).abs() < 1e-12 && (hi - 1.62).abs() < 1e-12);
+        assert!((off - 0.2).abs() < 1e-9, "{off}");
+        assert!(
+            gaussian_shape(&params, &[1.2, -2.0]).is_none(),
+            "2 sigmas off"
+        );
+        let piled = [summary(1.0, 0.1, 1e-3), summary(-2.0, 0.5, 1.6)];
+        assert!(gaussian_shape(&piled, &[1.0, -2.0]).is_none());
+        let mut no_fisher = params.clone();
+        no_fisher[1].fisher_err = None;
+        assert!(gaussian_shape(&no_fisher, &[1.0, -2.0]).is_none());
+
+        let ev = Evidence {
+            ln_z: 242692.3,
+            ln_z_err: 0.8,
+            vacuum_ln_z: -299006.0,
+            vacuum_ln_z_err: 0.56,
+        };
+        let (a, v) = (lap(242760.0, -49.4), lap(-298972.0, -34.3));
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&v),
+            &[],
+            true,
+            &Seen {
+                shape,
+                best_ln_l: None,
+                dim: 2,
+            },
+        );
+        assert!(failed, "{w:?}");
+        assert!(
+            w.len() == 1
+                && w[0].contains("is wrong although its diagnostics passed")
+                && w[0].contains("do not trust")
+                && w[0].contains("sampler.live"),
+            "{w:?}"
+        );
+        // the same gap without the shape: blame open, not failed
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&v),
+            &[],
+            true,
+            &NONE,
+        );
+        assert!(!failed && w[0].contains("suspect"), "{w:?}");
+        // and within the tolerance nothing is said
+        let close = lap(242760.0, -67.0);
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&close),
+            Some(&v),
+            &[],
+            true,
+            &Seen {
+                shape,
+                best_ln_l: None,
+                dim: 2,
+            },
+        );
+        assert!(!failed && w.is_empty(), "{w:?}");
+        // a fit on a prior's edge: Laplace's
+        let edge = PriorEdge {
+            fit: "joint",
+            param: "kappa".into(),
+            value: 1e-14,
+            edge: 1e-14,
+        };
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&v),
+            &[edge],
+            true,
+            &Seen {
+                shape,
+                best_ln_l: None,
+                dim: 2,
+            },
+        );
+        assert!(!failed && w[0].contains("prior's edge in kappa"), "{w:?}");
+    }
+
+    /// Session 9's short-span case: nested sampling settled on a second mode (p = -8.5
+    /// against the fit's 1.69), 26 nats below SMC's evidence, with its diagnostics passed,
+    /// a non-Gaussian posterior, and its best draw 12.5 below the fit's optimum. Its best draw far below the fit's optimum fails it; a
+    /// best draw near the optimum (a posterior that reached the peak) does not.
+    #[test]
+    fn a_sampler_whose_draws_never_reach_the_fit_is_failed() {
+        let ev = Evidence {
+            ln_z: 80797.6,
+            ln_z_err: 0.7,
+            vacuum_ln_z: 77908.5,
+            vacuum_ln_z_err: 0.5,
+        };
+        let (a, v) = (lap(80870.0, -44.0), lap(77940.0, -31.3));
+        let seen = |best: f64| Seen {
+            shape: None,
+            best_ln_l: Some(best),
+            dim: 5,
+        };
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&v),
+            &[],
+            true,
+            &seen(80842.0),
+        );
+        assert!(failed, "{w:?}");
+        assert!(
+            w[0].contains("best draw has ln L 28.0 below the fit's optimum")
+                && w[0].contains("do not trust"),
+            "{w:?}"
+        );
+        // a best draw 7.4 below (inside d/2 + 5 = 7.5): not called missed
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&a),
+            Some(&v),
+            &[],
+            true,
+            &seen(80862.6),
+        );
+        assert!(!failed && w[0].contains("suspect"), "{w:?}");
+        // an evidence above Laplace's is not a missed peak
+        let low = lap(80870.0, -90.0);
+        let (w, failed) = evidence_warnings(
+            SamplerKind::Nested,
+            Some(&ev),
+            Some(&low),
+            Some(&v),
+            &[],
+            true,
+            &seen(80842.0),
+        );
+        assert!(!failed && !w[0].contains("best draw"), "{w:?}");
     }
 }
