@@ -56,17 +56,18 @@ fn main() {
         t,
         phase,
     };
-    let base = [3e-8f64.ln(), 1.0, 0.0, 0.0, sys.eps.ln()];
+    let base = [3e-8f64.ln(), 1.0, 0.0, 0.0, sys.eps.ln(), 0.0];
     let bounds = [
         [(1e-14f64).ln(), (1e-4f64).ln()],
         [-60.0, 60.0],
         [-7.0, 7.0],
         [(0.99f64).ln(), (1.01f64).ln()],
         [(0.5 * sys.eps).ln(), (2.0 * sys.eps).ln()],
+        [-1e-6, 1e-6],
     ];
     let two = vec![Param::LnKappa, Param::P];
     let j2 = Joint::new(&fwd, &data, true, two, base, bounds).unwrap();
-    let j5 = Joint::new(&fwd, &data, true, Param::ALL.to_vec(), base, bounds).unwrap();
+    let j5 = Joint::new(&fwd, &data, true, Param::ALL[..5].to_vec(), base, bounds).unwrap();
     let x2 = j2.start();
     let x5 = j5.start();
     let c = median5(|| {

@@ -297,7 +297,7 @@ fn check_prior(name: &str, p: &Prior, text: &str) -> Result<(), TestCaseError> {
     Ok(())
 }
 
-type Priors = sinfonia::error::Result<[Option<Prior>; 5]>;
+type Priors = sinfonia::error::Result<[Option<Prior>; sinfonia::inference::model::likelihood::NP]>;
 type CampaignPriors = sinfonia::error::Result<Vec<Prior>>;
 
 fn check_priors(text: &str) -> Result<(), TestCaseError> {

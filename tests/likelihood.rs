@@ -13,7 +13,7 @@ use sinfonia::inference::data::noise::fitted::Fitted;
 use sinfonia::inference::data::noise::white::White;
 use sinfonia::inference::data::noise::{NoiseModel, Whitening};
 use sinfonia::inference::model::forward::{law_with, Entry, Forward};
-use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples, NP};
 use sinfonia::inference::model::rates::Rate;
 use sinfonia::inference::report::fit::FitReport;
 use sinfonia::inference::solve::joint::{self};
@@ -63,13 +63,14 @@ fn truth_samples(sys: &System, kappa: f64, t_end: f64, s: f64, phi0: f64) -> Sam
     }
 }
 
-fn bounds(sys: &System) -> [[f64; 2]; 5] {
+fn bounds(sys: &System) -> [[f64; 2]; NP] {
     [
         [(1e-14f64).ln(), (1e-4f64).ln()],
         [-60.0, 60.0],
         [-7.0, 7.0],
         [(0.99f64).ln(), (1.01f64).ln()],
         [(0.5 * sys.eps).ln(), (2.0 * sys.eps).ln()],
+        [-1e-6, 1e-6],
     ]
 }
 
@@ -86,8 +87,16 @@ fn the_joint_jacobian_is_exact() {
     let t_end = 125.0;
     let data = truth_samples(&sys, 3e-8, t_end, 1.0, 0.0);
     let fwd = forward(sys, t_end);
-    let base = [(3e-8f64).ln(), 1.0, 0.01, 1e-5, sys.eps.ln() + 1e-3];
-    let j = Joint::new(&fwd, &data, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
+    let base = [(3e-8f64).ln(), 1.0, 0.01, 1e-5, sys.eps.ln() + 1e-3, 0.0];
+    let j = Joint::new(
+        &fwd,
+        &data,
+        true,
+        Param::ALL[..5].to_vec(),
+        base,
+        bounds(&sys),
+    )
+    .unwrap();
     let x = j.start();
     let (_, jac) = j.jacobian(&x, j.n()).unwrap();
     let steps = [1e-4, 1e-2, 1e-6, 1e-7, 1e-7];
@@ -124,7 +133,7 @@ fn the_fisher_matrix_holds_the_priors() {
     let mut data = truth_samples(&sys, 0.0, t_end, 1.0, 0.0);
     data.noise = std::sync::Arc::new(White::known(1e-2, data.t.len()));
     let fwd = forward(sys, t_end);
-    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln()];
+    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln(), 0.0];
     let free = vec![Param::Phi0, Param::LnTimeScale, Param::LnEps];
     let mut j = Joint::new(&fwd, &data, false, free, base, bounds(&sys)).unwrap();
     let n = j.n();
@@ -192,8 +201,23 @@ fn the_direct_model_is_the_truth_and_its_jacobian_exact() {
     let data = truth_samples(&sys, 3e-8, t_end / s_true, s_true, phi0_true);
     let mut fwd = forward(sys, t_end);
     fwd.entry = Entry::Direct { rtol: 1e-12 };
-    let base = [(3e-8f64).ln(), 1.0, phi0_true, s_true.ln(), sys.eps.ln()];
-    let j = Joint::new(&fwd, &data, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
+    let base = [
+        (3e-8f64).ln(),
+        1.0,
+        phi0_true,
+        s_true.ln(),
+        sys.eps.ln(),
+        0.0,
+    ];
+    let j = Joint::new(
+        &fwd,
+        &data,
+        true,
+        Param::ALL[..5].to_vec(),
+        base,
+        bounds(&sys),
+    )
+    .unwrap();
     let x: Vec<f64> = base.to_vec();
     let raw = j.raw_residuals(&x).unwrap();
     let worst = raw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -255,9 +279,25 @@ fn a_correlated_noise_model_whitens_residuals_and_jacobian_columns() {
     let mut corr = white.clone();
     corr.noise = std::sync::Arc::new(Ar1(w.clone()));
     let fwd = forward(sys, t_end);
-    let base = [(3e-8f64).ln(), 1.0, 0.01, 1e-5, sys.eps.ln() + 1e-3];
-    let jw = Joint::new(&fwd, &white, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
-    let jc = Joint::new(&fwd, &corr, true, Param::ALL.to_vec(), base, bounds(&sys)).unwrap();
+    let base = [(3e-8f64).ln(), 1.0, 0.01, 1e-5, sys.eps.ln() + 1e-3, 0.0];
+    let jw = Joint::new(
+        &fwd,
+        &white,
+        true,
+        Param::ALL[..5].to_vec(),
+        base,
+        bounds(&sys),
+    )
+    .unwrap();
+    let jc = Joint::new(
+        &fwd,
+        &corr,
+        true,
+        Param::ALL[..5].to_vec(),
+        base,
+        bounds(&sys),
+    )
+    .unwrap();
     let x = jw.start();
     let (rw, jacw) = jw.jacobian(&x, n).unwrap();
     let (rc, jacc) = jc.jacobian(&x, n).unwrap();
@@ -294,7 +334,7 @@ fn the_vacuum_refit_leaves_what_spec_6_found() {
     let t_end = sys.t_end(0.9);
     let data = truth_samples(&sys, 3e-8, t_end, 1.0, 0.0);
     let fwd = forward(sys, t_end);
-    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln()];
+    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln(), 0.0];
     let free = vec![Param::Phi0, Param::LnTimeScale, Param::LnEps];
     let j = Joint::new(&fwd, &data, false, free, base, bounds(&sys)).unwrap();
     let v = joint::fit_vacuum(&j, 40).unwrap();
@@ -325,7 +365,7 @@ fn a_misstated_clock_and_phase_origin_are_recovered() {
     let (s_true, phi0_true) = (1.0 + 3e-4, 1.3);
     let data = truth_samples(&sys, 0.0, t_end, s_true, phi0_true);
     let fwd = forward(sys, t_end);
-    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln()];
+    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln(), 0.0];
     let free = vec![Param::Phi0, Param::LnTimeScale];
     let j = Joint::new(&fwd, &data, false, free, base, bounds(&sys)).unwrap();
     let v = joint::fit_vacuum(&j, 40).unwrap();

@@ -410,8 +410,9 @@ fn laplace_evidence_is_the_gaussian_integral() {
         [-7.0, 7.0],
         [(0.99f64).ln(), (1.01f64).ln()],
         [(0.5 * sys.eps).ln(), (2.0 * sys.eps).ln()],
+        [-1e-6, 1e-6],
     ];
-    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln() + 1e-4];
+    let base = [(3e-8f64).ln(), 1.0, 0.0, 0.0, sys.eps.ln() + 1e-4, 0.0];
     let j = Joint::new(&fwd, &data, false, vec![Param::LnEps], base, bounds).unwrap();
     let fit = joint::fit_vacuum(&j, 40).unwrap();
     assert!(fit.run.converged, "{}", fit.run.status);
@@ -422,7 +423,7 @@ fn laplace_evidence_is_the_gaussian_integral() {
         min: None,
         max: None,
     };
-    let tg = JointTarget::new(&j, &[None, None, None, None, Some(prior)]);
+    let tg = JointTarget::new(&j, &[None, None, None, None, Some(prior), None]);
     assert_eq!(tg.dim(), 1);
     // the normalisation
     let nd = data.t.len() as f64;

@@ -26,7 +26,7 @@ use sinfonia::inference::analysis::noisy;
 use sinfonia::inference::analysis::prepare::Prepared;
 use sinfonia::inference::config::plan::FitPlan;
 use sinfonia::inference::model::forward::Forward;
-use sinfonia::inference::model::likelihood::{Joint, Param, Samples};
+use sinfonia::inference::model::likelihood::{Joint, Param, Samples, NP};
 use sinfonia::inference::sampling::posterior::JointTarget;
 use sinfonia::inference::sampling::Target;
 use std::ffi::CString;
@@ -127,7 +127,8 @@ fn read_vec(x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
 /// `sigma` (arrays), `comment` (the CSV's `#` line) and `report` (what `--json` prints).
 #[pyfunction]
 #[pyo3(signature = (*, nu=0.25, r0=None, kappa=None, p=None, beta=None, frac=0.9, rtol=1e-14,
-    dt=None, units="code", mass=None, f_gw0=None, phase=None, noise=None, seed=None))]
+    dt=None, units="code", mass=None, f_gw0=None, phase=None, noise=None, seed=None,
+    a_los=None))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
@@ -145,6 +146,7 @@ fn simulate<'py>(
     phase: Option<&str>,
     noise: Option<f64>,
     seed: Option<u64>,
+    a_los: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let units = match units {
         "code" => Units::Code,
@@ -176,6 +178,7 @@ fn simulate<'py>(
         kappa,
         p,
         beta,
+        a_los,
         frac,
         rtol,
         dt,
@@ -234,14 +237,20 @@ fn bench_row<'py>(py: Python<'py>, arm: &str, rtol: f64, frac: f64) -> PyResult<
     json_to_py(py, &json)
 }
 
-/// The five joint parameters in natural units from 2 (kappa, p) or 5 values; missing
-/// vacuum ones take their nominal values (phi0 = 0, time_scale = 1, eps = the system's).
-fn natural5(params: &[f64], eps: f64) -> Result<[f64; 5], Error> {
+/// The joint parameters in natural units from 2 (kappa, p), 5 (.., phi0, time_scale, eps)
+/// or 6 (.., accel) values, and how many were given beyond (kappa, p) up to the vacuum's
+/// five (the Jacobian's columns: 5, or 6 with accel); missing vacuum ones take their
+/// nominal values (phi0 = 0, time_scale = 1, eps = the system's, accel = 0).
+fn natural_params(params: &[f64], eps: f64) -> Result<([f64; NP], usize), Error> {
     match params.len() {
-        2 => Ok([params[0], params[1], 0.0, 1.0, eps]),
-        5 => Ok([params[0], params[1], params[2], params[3], params[4]]),
+        2 => Ok(([params[0], params[1], 0.0, 1.0, eps, 0.0], 5)),
+        5 => Ok(([params[0], params[1], params[2], params[3], params[4], 0.0], 5)),
+        6 => Ok((
+            [params[0], params[1], params[2], params[3], params[4], params[5]],
+            6,
+        )),
         n => Err(Error::msg(format!(
-            "params: (kappa, p) or (kappa, p, phi0, time_scale, eps), not {n} values"
+            "params: (kappa, p), (kappa, p, phi0, time_scale, eps) or (kappa, p, phi0, time_scale, eps, accel), not {n} values"
         ))),
     }
 }
@@ -271,7 +280,7 @@ impl ForwardModel {
     fn eval(
         &self,
         times: Vec<f64>,
-        x: [f64; 5],
+        (x, cols): ([f64; NP], usize),
         jac: bool,
     ) -> Result<(Vec<f64>, Option<Vec<Vec<f64>>>), Error> {
         let n = times.len();
@@ -322,7 +331,7 @@ impl ForwardModel {
             )),
             t: times,
         };
-        let mut base = [0.0; 5];
+        let mut base = [0.0; NP];
         for (k, p) in Param::ALL.iter().enumerate() {
             base[k] = if k == 0 && !drag {
                 0.0
@@ -335,16 +344,20 @@ impl ForwardModel {
             &samples,
             vec![0.0; n],
             drag,
-            if jac { Param::ALL.to_vec() } else { Vec::new() },
+            if jac {
+                Param::ALL[..cols].to_vec()
+            } else {
+                Vec::new()
+            },
             base,
-            [[f64::NEG_INFINITY, f64::INFINITY]; 5],
+            [[f64::NEG_INFINITY, f64::INFINITY]; NP],
         );
         if !jac {
             return Ok((joint.model::<f64>(&base, n)?, None));
         }
-        let (m, j) = joint.jacobian(&base, n)?;
+        let (m, j) = joint.jacobian(&base[..cols], n)?;
         // internal (ln kappa, p, phi0, ln s, ln eps) to natural: d/dv = d/dln v / v
-        let scale: Vec<f64> = Param::ALL
+        let scale: Vec<f64> = Param::ALL[..cols]
             .iter()
             .enumerate()
             .map(|(k, p)| if p.is_log() { 1.0 / x[k] } else { 1.0 })
@@ -411,13 +424,14 @@ impl ForwardModel {
         params: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let t = times.as_array().to_vec();
-        let x = natural5(&read_vec(params)?, self.fwd.sys.eps).map_err(py_err)?;
+        let x = natural_params(&read_vec(params)?, self.fwd.sys.eps).map_err(py_err)?;
         let (m, _) = nogil(py, || self.eval(t, x, false))?;
         Ok(m.into_pyarray(py))
     }
 
     /// (phase, J): the phase at `times` and its Jacobian J[i, k] = d phase_i / d param_k over
-    /// (kappa, p, phi0, time_scale, eps) in natural units, exact (forward-mode AD).
+    /// (kappa, p, phi0, time_scale, eps[, accel]: with six params) in natural units, exact
+    /// (forward-mode AD).
     #[pyo3(signature = (times, params))]
     fn jacobian<'py>(
         &self,
@@ -426,7 +440,7 @@ impl ForwardModel {
         params: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
         let t = times.as_array().to_vec();
-        let x = natural5(&read_vec(params)?, self.fwd.sys.eps).map_err(py_err)?;
+        let x = natural_params(&read_vec(params)?, self.fwd.sys.eps).map_err(py_err)?;
         let (m, j) = nogil(py, || self.eval(t, x, true))?;
         let j = j.unwrap_or_default();
         let arr = PyArray2::from_vec2(py, &j).map_err(|e| SinfoniaError::new_err(e.to_string()))?;

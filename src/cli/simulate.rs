@@ -17,6 +17,7 @@
 
 use crate::cli::write_stdout_bytes;
 use crate::error::{Error, Result};
+use crate::inference::model::likelihood::{check_source_span, source_time};
 use crate::inference::stats::rng::standard_normals;
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
@@ -47,6 +48,11 @@ pub struct SimulateArgs {
     /// Radial term beta >= 0 of `a = -beta r^-3/2 q/r`, an inward force (the paper's is 5e-4).
     #[arg(long, allow_hyphen_values = true)]
     pub beta: Option<f64>,
+    /// Line-of-sight acceleration a_los of the binary's centre of mass, code units (1 / T_u,
+    /// whatever --units; physical: a_los = (a / c) T_u): the row at observer time t holds the
+    /// source phase at tau, t = tau + a_los tau^2 / 2 (SPEC 7). Default 0 (none).
+    #[arg(long = "a-los", allow_hyphen_values = true)]
+    pub a_los: Option<f64>,
     /// End of the span as a fraction of t_coal, in (0, 1).
     #[arg(long, default_value_t = 0.9, allow_hyphen_values = true)]
     pub frac: f64,
@@ -155,6 +161,10 @@ struct Plan {
     phase: PhaseKind,
     /// `(sigma, seed)` of `--noise`.
     noise: Option<(f64, u64)>,
+    /// `--a-los` (0: none): the truth runs to `t_src`, the rows to `t_end`.
+    a_los: f64,
+    /// The source time of the last row, `tau(t_end)` (`t_end` without `--a-los`).
+    t_src: f64,
 }
 
 impl Plan {
@@ -348,6 +358,39 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
         }
         law = law.with_radial(b);
     }
+    let a_los = match a.a_los {
+        Some(v) => {
+            finite("a-los", v)?;
+            if let Err(e) = check_source_span(v, &[0.0, t_end], "a-los") {
+                return Err(Error::domain(
+                    "a-los",
+                    show(v),
+                    &format!(
+                        "the observer time t must map to a source time (t = tau + a_los tau^2 / 2 needs 1 + 2 a_los t > 0 up to t_end = {}): {e}",
+                        show(t_end)
+                    ),
+                ));
+            }
+            v
+        }
+        None => 0.0,
+    };
+    let t_src = if a_los == 0.0 {
+        t_end
+    } else {
+        source_time(t_end, a_los).max(t_end)
+    };
+    if !(t_src < sys.t_coal) {
+        return Err(Error::domain(
+            "a-los",
+            show(a_los),
+            &format!(
+                "the last row's source time tau(t_end) = {} lies past coalescence (t_coal = {}): lower |--a-los| or --frac",
+                show(t_src),
+                show(sys.t_coal)
+            ),
+        ));
+    }
     Ok(Plan {
         sys,
         law,
@@ -357,6 +400,8 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
         phys,
         phase,
         noise,
+        a_los,
+        t_src,
     })
 }
 
@@ -396,7 +441,7 @@ fn default_dt(sys: &System, truth: &Truth) -> f64 {
 fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
     let mut rtol = p.rtol.max(MIN_RTOL * 1.0001);
     for _ in 0..10 {
-        match Truth::solve(&p.sys, &p.law, p.t_end, rtol) {
+        match Truth::solve(&p.sys, &p.law, p.t_src, rtol) {
             Ok(t) => return Ok((t, rtol)),
             Err(Error::Stall { .. }) => rtol *= 2.0,
             Err(Error::Escape {
@@ -408,16 +453,16 @@ fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
                 // orbit falls in: it is no escape
                 return Err(Error::msg(format!(
                     "the truth did not reach the requested end t = {} ({} t_coal): the orbit left the near-Kepler regime at t = {t:.6}: the Kepler energy became non-negative (E = {energy:.3e}) while it fell inward to r = {r:.6} under the inward radial force (beta = {}); beta is far too large for a perturbation of the Kepler orbit",
-                    p.t_end,
-                    p.t_end / p.sys.t_coal,
+                    p.t_src,
+                    p.t_src / p.sys.t_coal,
                     show(p.law.radial.unwrap_or(0.0))
                 )));
             }
             Err(e @ (Error::Plunge { .. } | Error::Escape { .. } | Error::NonFinite { .. })) => {
                 return Err(Error::msg(format!(
                     "the truth did not reach the requested end t = {} ({} t_coal): {e}",
-                    p.t_end,
-                    p.t_end / p.sys.t_coal
+                    p.t_src,
+                    p.t_src / p.sys.t_coal
                 )))
             }
             Err(e) => return Err(e),
@@ -431,7 +476,7 @@ fn solve_clamped(p: &Plan) -> Result<(Truth, f64)> {
 /// The `#` lines on top of the CSV: the units, the phase and the noise (empty for the
 /// default code units, orbital phase, no noise: that output is plain `t,phase`).
 fn comment(p: &Plan) -> String {
-    if p.phys.is_none() && p.phase == PhaseKind::Orbital && p.noise.is_none() {
+    if p.phys.is_none() && p.phase == PhaseKind::Orbital && p.noise.is_none() && p.a_los == 0.0 {
         return String::new();
     }
     let units = match p.phys {
@@ -455,13 +500,26 @@ fn comment(p: &Plan) -> String {
         Some((s, seed)) => format!(", noise sigma {s} rad, seed {seed}"),
         None => String::new(),
     };
-    format!("# sinfonia simulate: {units}, {phase}{noise}\n")
+    let accel = if p.a_los == 0.0 {
+        String::new()
+    } else {
+        format!(
+            ", a_los {} per T_u (observer time t = tau + a_los tau^2 / 2)",
+            p.a_los
+        )
+    };
+    format!("# sinfonia simulate: {units}, {phase}{noise}{accel}\n")
 }
 
 /// The rows `t, phase[, sigma]`: every `dt` (code units) from 0, then the end point, in the
 /// plan's units and phase (the noise added where asked).
 fn rows(p: &Plan, truth: &Truth, dt: f64) -> Result<Rows> {
-    let t_end = truth.t_end();
+    // the rows' observer times end at the span's end; the truth, with --a-los < 0, past it
+    let t_end = if p.a_los == 0.0 {
+        truth.t_end()
+    } else {
+        p.t_end
+    };
     let below = |k: u64| (k as f64 * dt) < t_end * (1.0 - 1e-12);
     // the rows: every k with k dt below the end, then the end point
     let mut n = 0u64;
@@ -478,7 +536,12 @@ fn rows(p: &Plan, truth: &Truth, dt: f64) -> Result<Rows> {
     };
     for i in 0..rows {
         let t = if i + 1 < rows { i as f64 * dt } else { t_end };
-        let phase = truth.phase_at(t)? * ps;
+        let tau = if p.a_los == 0.0 {
+            t
+        } else {
+            source_time(t, p.a_los)
+        };
+        let phase = truth.phase_at(tau)? * ps;
         out.t.push(if p.phys.is_some() { t * ts } else { t });
         match (p.noise, &draws, out.sigma.as_mut()) {
             (Some((sigma, _)), Some(z), Some(sv)) => {
@@ -546,11 +609,21 @@ fn solve(p: &Plan, a: &SimulateArgs) -> Result<Simulation> {
     let dt = p.dt.unwrap_or_else(|| default_dt(&p.sys, &truth));
     check_rows(p.t_end, p.t_end / p.sys.t_coal, dt)?;
     let r = rows(p, &truth, dt)?;
-    let t_end = truth.t_end();
-    let r_end = truth.r_at(t_end)?;
+    // the observer's end (the truth's own, or past it with --a-los < 0)
+    let t_end = if p.a_los == 0.0 {
+        truth.t_end()
+    } else {
+        p.t_end
+    };
+    let t_src = if p.a_los == 0.0 {
+        t_end
+    } else {
+        p.t_src.min(truth.t_end())
+    };
+    let r_end = truth.r_at(t_src)?;
     let drag = p.law.drag;
     let mut j = serde_json::json!({
-        "phase_end": truth.phase_at(t_end)?,
+        "phase_end": truth.phase_at(t_src)?,
         "r_end": r_end,
         "t_end": t_end,
         "frac": t_end / p.sys.t_coal,
@@ -579,6 +652,10 @@ fn solve(p: &Plan, a: &SimulateArgs) -> Result<Simulation> {
         "noise_sigma": p.noise.map(|n| n.0),
         "seed": p.noise.map(|n| n.1),
     });
+    if p.a_los != 0.0 {
+        j["a_los"] = serde_json::json!(p.a_los);
+        j["t_source_end"] = serde_json::json!(t_src);
+    }
     if let Some(b) = p.phys {
         // f_GW of the circular orbit at the start (r = r0) and at the end radius
         j["f_gw_start_hz"] = serde_json::json!(b.f_gw0_hz());

@@ -35,7 +35,7 @@ use crate::inference::config::ladder::{Ladder, RungModel, RungRecord};
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::model::budget::{budget_with, ModelBudget, Reference, CHI2_LIMIT};
 use crate::inference::model::forward::Entry;
-use crate::inference::model::likelihood::{Param, Samples};
+use crate::inference::model::likelihood::{Param, Samples, NP};
 use crate::inference::report::likelihood::{ArmChoice, Rung};
 use serde::Serialize;
 
@@ -70,7 +70,7 @@ pub fn choose(
     lp: &LikelihoodPlan,
     data: &Samples,
     free: &[Param],
-    full: [f64; 5],
+    full: [f64; NP],
     scale: f64,
     pilot_i: usize,
     progress: &dyn Fn(&str),

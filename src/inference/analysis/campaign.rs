@@ -495,6 +495,7 @@ pub fn injection_plan(base: &FitPlan, truth: &[f64], noise_seed: u64) -> FitPlan
         kappa: truth[0],
         p: truth[1],
         beta: 0.0,
+        a_los: base.spec.data.a_los,
     };
     plan.data = DataPlan::Truth(inj);
     plan.spec.data.kappa = truth[0];

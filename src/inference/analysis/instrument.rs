@@ -482,7 +482,14 @@ fn noisy_report(
         status: r.fit.run.status.clone(),
         converged: r.fit.run.converged,
         adapted: false,
-        theta: r.fit.full.to_vec(),
+        // every parameter (internal form); accel only where it is in the model
+        theta: crate::inference::model::likelihood::Param::ALL
+            .iter()
+            .filter(|p| {
+                crate::inference::analysis::noisy::reported(**p, &r.fit.free, r.fit.full[p.index()])
+            })
+            .map(|p| r.fit.full[p.index()])
+            .collect(),
     };
     Ok(FitReport {
         spec: plan.name().into(),

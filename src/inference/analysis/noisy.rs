@@ -14,7 +14,7 @@ use crate::inference::analysis::verdict::{decide_noise, p_outside_range, NoiseVe
 use crate::inference::config::plan::{FitPlan, LikelihoodPlan};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::model::budget::{self, ModelBudget};
-use crate::inference::model::likelihood::{Joint, Param, Samples};
+use crate::inference::model::likelihood::{Joint, Param, Samples, NP};
 use crate::inference::report::likelihood::{LikelihoodReport, PhysicalReport, ResidualSeries};
 use crate::inference::solve::joint::{self, JointFit};
 use crate::inference::solve::multistart;
@@ -60,7 +60,7 @@ pub fn samples(h: &PhaseHistory, lp: &LikelihoodPlan, t_end: f64) -> Result<Samp
 }
 
 /// Every parameter's value and bounds (internal form) from the plan.
-pub fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64; 2]; 5]) {
+pub fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; NP], [[f64; 2]; NP]) {
     let fit = &plan.spec.fit;
     let s0 = plan.starts[0];
     let ln = |b: [f64; 2]| [b[0].ln(), b[1].ln()];
@@ -71,6 +71,7 @@ pub fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64;
             lp.phi0.value,
             lp.time_scale.value.ln(),
             lp.eps.value.ln(),
+            lp.accel.value,
         ],
         [
             ln(fit.kappa_bounds),
@@ -78,6 +79,7 @@ pub fn base_and_bounds(plan: &FitPlan, lp: &LikelihoodPlan) -> ([f64; 5], [[f64;
             lp.phi0.bounds,
             ln(lp.time_scale.bounds),
             ln(lp.eps.bounds),
+            lp.accel.bounds,
         ],
     )
 }
@@ -89,6 +91,7 @@ pub fn free_params(lp: &LikelihoodPlan) -> Vec<Param> {
         (lp.phi0.free, Param::Phi0),
         (lp.time_scale.free, Param::LnTimeScale),
         (lp.eps.free, Param::LnEps),
+        (lp.accel.free, Param::Accel),
     ] {
         if on {
             f.push(p);
@@ -105,8 +108,16 @@ fn named(fit: &JointFit, lp_all: bool) -> BTreeMap<String, f64> {
     };
     params
         .iter()
+        .filter(|p| reported(**p, &fit.free, fit.full[p.index()]))
         .map(|p| (p.name().to_string(), p.natural(fit.full[p.index()])))
         .collect()
+}
+
+/// Whether a report lists parameter `p` (value `x`, internal form): every parameter but
+/// accel, which only where it is in the model (free, or fixed away from 0), so that the
+/// reports without it read as before.
+pub fn reported(p: Param, free: &[Param], x: f64) -> bool {
+    p != Param::Accel || x != 0.0 || free.contains(&p)
 }
 
 /// Median of three timings of `f`, in seconds.
@@ -147,6 +158,7 @@ pub fn joint_model<'a>(
         (lp.phi0, Param::Phi0),
         (lp.time_scale, Param::LnTimeScale),
         (lp.eps, Param::LnEps),
+        (lp.accel, Param::Accel),
     ] {
         if let Some(w) = vp.prior {
             j.prior[p.index()] = Some([p.internal(vp.value), w]);
@@ -308,7 +320,7 @@ pub fn fit_on(
 }
 
 /// The free parameters that a fit left at a bound (within 1e-6 of the range).
-fn at_bounds(fitj: &JointFit, bounds: &[[f64; 2]; 5]) -> Vec<String> {
+fn at_bounds(fitj: &JointFit, bounds: &[[f64; 2]; NP]) -> Vec<String> {
     let mut unphysical = Vec::new();
     for par in &fitj.free {
         let [lo, hi] = bounds[par.index()];

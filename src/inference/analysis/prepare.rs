@@ -7,6 +7,7 @@ use crate::inference::config::plan::{DataPlan, FitPlan, Injection};
 use crate::inference::data::history::PhaseHistory;
 use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::{law_with, Forward};
+use crate::inference::model::likelihood::{check_source_span, source_time};
 use crate::integrators::truth::Truth;
 use crate::maps::j2::J2;
 use crate::maps::vacuum::VacuumArm;
@@ -31,14 +32,38 @@ pub struct Prepared {
 
 /// Sample a truth's unwrapped phase every `dt` (plus the end point) as a phase history.
 pub fn sample(truth: &Truth, t_end: f64, dt: f64, source: &str) -> Result<PhaseHistory> {
+    sample_observed(truth, t_end, dt, 0.0, source)
+}
+
+/// [`sample`] seen by an observer under the line-of-sight acceleration `a_los` (code units,
+/// 1 / T_u; SPEC 7): the same grid of observer times `t` (every `dt` plus the end point),
+/// each row the source phase at the source time `tau(t)` ([`source_time`], exact), so the
+/// truth must reach `tau(t_end)`. At `a_los = 0`, `tau(t) = t` exactly: [`sample`].
+pub fn sample_observed(
+    truth: &Truth,
+    t_end: f64,
+    dt: f64,
+    a_los: f64,
+    source: &str,
+) -> Result<PhaseHistory> {
     let n = (t_end / dt).floor() as usize;
     let mut t: Vec<f64> = (0..=n).map(|i| i as f64 * dt).collect();
     if t_end - t[n] > 1e-9 * dt {
         t.push(t_end);
     }
+    if a_los != 0.0 {
+        check_source_span(a_los, &t, "data.a_los")?;
+    }
     let phase = t
         .iter()
-        .map(|&x| truth.phase_at(x))
+        .map(|&x| {
+            let tau = if a_los == 0.0 {
+                x
+            } else {
+                source_time(x, a_los)
+            };
+            truth.phase_at(tau)
+        })
         .collect::<Result<Vec<_>>>()?;
     PhaseHistory::new(&t, &phase, source)
 }
@@ -103,7 +128,24 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
         (Some(p), _) => (read(p)?, None),
         (None, DataPlan::File(f)) => (read(&spec_dir.join(f))?, None),
         (None, &DataPlan::Truth(inj)) => {
-            if inj.kappa == 0.0 && inj.beta == 0.0 {
+            if inj.a_los != 0.0 {
+                // the observer's grid 0 .. t_end reads the source up to tau(t_end)
+                check_source_span(inj.a_los, &[0.0, t_end], "data.a_los")?;
+                let t_src = source_time(t_end, inj.a_los).max(t_end);
+                let law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                let truth = Truth::solve(&sys, &law, t_src, rtol).map_err(|e| {
+                    Error::msg(format!(
+                        "field `data.a_los` = {:e}: the source must reach tau(t_end) = {t_src} ({} t_coal): {e}",
+                        inj.a_los,
+                        t_src / sys.t_coal
+                    ))
+                })?;
+                let src = format!("synthesised truth (a_los {:e})", inj.a_los);
+                (
+                    sample_observed(&truth, t_end, dt, inj.a_los, &src)?,
+                    Some(inj),
+                )
+            } else if inj.kappa == 0.0 && inj.beta == 0.0 {
                 (vacuum.clone(), Some(inj))
             } else {
                 let law = law_with(&sys, inj.kappa, inj.p, inj.beta);

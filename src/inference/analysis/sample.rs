@@ -13,7 +13,7 @@ use crate::inference::analysis::noisy::{self, NoisyOutcome};
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::config::plan::FitPlan;
 use crate::inference::model::budget::ModelBudget;
-use crate::inference::model::likelihood::Param;
+use crate::inference::model::likelihood::{Param, NP};
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::posterior::{laplace, JointTarget, Laplace};
 use crate::inference::sampling::{
@@ -107,18 +107,19 @@ pub struct PriorEdge {
 /// started where the prior is 0), its starts and free vacuum values moved into that box. A
 /// log parameter's edge is nudged inward by float steps until `exp(ln edge)` lies inside
 /// the support (the fits run on `ln x`).
-fn within_priors(plan: &FitPlan, priors: &[Option<Prior>; 5]) -> Result<FitPlan> {
+fn within_priors(plan: &FitPlan, priors: &[Option<Prior>; NP]) -> Result<FitPlan> {
     let mut out = plan.clone();
     let Some(lp) = out.likelihood.as_mut() else {
         return Ok(out);
     };
     let fit = &mut out.spec.fit;
-    let mut boxes: [&mut [f64; 2]; 5] = [
+    let mut boxes: [&mut [f64; 2]; NP] = [
         &mut fit.kappa_bounds,
         &mut fit.p_bounds,
         &mut lp.phi0.bounds,
         &mut lp.time_scale.bounds,
         &mut lp.eps.bounds,
+        &mut lp.accel.bounds,
     ];
     for (k, b) in boxes.iter_mut().enumerate() {
         let Some(pr) = priors[k] else { continue };
@@ -149,7 +150,7 @@ fn within_priors(plan: &FitPlan, priors: &[Option<Prior>; 5]) -> Result<FitPlan>
         *st = [st[0].clamp(kb[0], kb[1]), st[1].clamp(pb[0], pb[1])];
     }
     out.starts.dedup();
-    for v in [&mut lp.phi0, &mut lp.time_scale, &mut lp.eps] {
+    for v in [&mut lp.phi0, &mut lp.time_scale, &mut lp.eps, &mut lp.accel] {
         if v.free {
             v.value = v.value.clamp(v.bounds[0], v.bounds[1]);
         }
@@ -159,7 +160,11 @@ fn within_priors(plan: &FitPlan, priors: &[Option<Prior>; 5]) -> Result<FitPlan>
 
 /// The sampled parameters at which `fit` stopped on its prior's edge (within 1e-6 of the
 /// support's width in the fit's own coordinates, as the fit's at-bound check).
-fn prior_edges(which: &'static str, fit: &JointFit, priors: &[Option<Prior>; 5]) -> Vec<PriorEdge> {
+fn prior_edges(
+    which: &'static str,
+    fit: &JointFit,
+    priors: &[Option<Prior>; NP],
+) -> Vec<PriorEdge> {
     let mut out = Vec::new();
     for par in &fit.free {
         let Some(pr) = priors[par.index()] else {
@@ -363,7 +368,7 @@ fn natural_covariance(t: &JointTarget<'_>, fit: &JointFit) -> Option<(Vec<f64>, 
 }
 
 /// `full` (internal form) with the prior-fixed values in place, from parameter `from` on.
-fn with_fixed(mut full: [f64; 5], fixed: &[Option<f64>], from: usize) -> [f64; 5] {
+fn with_fixed(mut full: [f64; NP], fixed: &[Option<f64>], from: usize) -> [f64; NP] {
     for (k, v) in fixed.iter().enumerate().skip(from) {
         if let Some(v) = v {
             full[k] = Param::ALL[k].internal(*v);
@@ -385,10 +390,10 @@ const SECOND_MODE_DCHI2: f64 = 9.21;
 fn distinct_optima(
     free: &[Param],
     fisher: &nalgebra::DMatrix<f64>,
-    (best, best_chi2): (&[f64; 5], f64),
-    others: &[(&[f64; 5], f64)],
+    (best, best_chi2): (&[f64; NP], f64),
+    others: &[(&[f64; NP], f64)],
 ) -> Vec<(usize, f64, f64)> {
-    let dist2 = |a: &[f64; 5], b: &[f64; 5]| {
+    let dist2 = |a: &[f64; NP], b: &[f64; NP]| {
         let d: Vec<f64> = free.iter().map(|p| a[p.index()] - b[p.index()]).collect();
         let mut s = 0.0;
         for i in 0..d.len() {
@@ -418,7 +423,7 @@ fn distinct_optima(
 fn start_warnings(
     plan: &FitPlan,
     fit: &NoisyOutcome,
-    priors: &[Option<Prior>; 5],
+    priors: &[Option<Prior>; NP],
 ) -> (Vec<String>, Vec<PriorEdge>) {
     let mut warnings = Vec::new();
     if !fit.converged {
@@ -433,7 +438,7 @@ fn start_warnings(
             b.worst, b.worst_bias_sigma, b.model_error_chi2_fitted
         ));
     }
-    let optima: Vec<(&[f64; 5], f64)> = fit
+    let optima: Vec<(&[f64; NP], f64)> = fit
         .runs
         .iter()
         .filter(|r| r.fit.run.converged)
@@ -606,6 +611,7 @@ pub fn sample(
     let fixed: Vec<(String, f64)> = Param::ALL
         .iter()
         .filter(|p| !drag.joint.free.contains(p))
+        .filter(|p| noisy::reported(**p, &[], base[p.index()]))
         .map(|p| (p.name().to_string(), p.natural(base[p.index()])))
         .collect();
     let drag_prior = names
@@ -678,9 +684,9 @@ mod tests {
     fn a_second_optimum_nearly_as_good_is_found_once() {
         let free = [Param::LnKappa, Param::P];
         let fisher = nalgebra::DMatrix::<f64>::identity(2, 2);
-        let best = [0.0; 5];
+        let best = [0.0; NP];
         let at = |k: f64, p: f64| {
-            let mut x = [0.0; 5];
+            let mut x = [0.0; NP];
             x[Param::LnKappa.index()] = k;
             x[Param::P.index()] = p;
             x

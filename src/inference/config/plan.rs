@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::inference::config::schema::*;
 use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::Entry;
+use crate::inference::model::likelihood::{Param, NP};
 use crate::inference::model::priors::Prior;
 use crate::inference::model::rates::{PowerLaw, Rate};
 use crate::maps::chain::WindowRule;
@@ -27,6 +28,16 @@ pub struct Injection {
     pub kappa: f64,
     pub p: f64,
     pub beta: f64,
+    /// The line-of-sight acceleration (code units, 1 / T_u): the sample at observer time t
+    /// holds the source phase at `tau(t)`
+    /// ([`source_time`](crate::inference::model::likelihood::source_time)); 0: none (and
+    /// not reported).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub a_los: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Where the phase history comes from, resolved.
@@ -103,12 +114,26 @@ pub struct LikelihoodPlan {
     pub phi0: VacuumParam,
     pub time_scale: VacuumParam,
     pub eps: VacuumParam,
+    /// The line-of-sight acceleration a_los (code units, 1 / T_u); its prior width is
+    /// absolute.
+    pub accel: VacuumParam,
 }
 
 impl LikelihoodPlan {
     /// Whether any vacuum parameter is free.
     pub fn vacuum_free(&self) -> bool {
-        self.phi0.free || self.time_scale.free || self.eps.free
+        self.phi0.free || self.time_scale.free || self.eps.free || self.accel.free
+    }
+
+    /// Whether each vacuum parameter is free, in the joint model's order (phi0, time_scale,
+    /// eps, accel).
+    pub fn vacuum_frees(&self) -> [bool; NP - 2] {
+        [
+            self.phi0.free,
+            self.time_scale.free,
+            self.eps.free,
+            self.accel.free,
+        ]
     }
 }
 
@@ -138,12 +163,14 @@ impl FitPlan {
     }
 
     /// The priors of the sampled parameters, in the joint model's order (kappa, p, phi0,
-    /// time_scale, eps; natural units, phi0 in orbital rad); `None` for a parameter that is
-    /// not sampled (a fixed vacuum parameter, or a prior `dist = "fixed"`, whose value then
-    /// replaces the plan's). Defaults: kappa log-uniform and p uniform over the fit's
-    /// bounds; a free vacuum parameter normal about its value with its `[vacuum.prior]`
-    /// width where given (truncated to its bounds), else uniform over its bounds.
-    pub fn priors(&self) -> Result<[Option<Prior>; 5]> {
+    /// time_scale, eps, accel; natural units, phi0 in orbital rad); `None` for a parameter
+    /// that is not sampled (a fixed vacuum parameter, or a prior `dist = "fixed"`, whose
+    /// value then replaces the plan's). Defaults: kappa log-uniform and p uniform over the
+    /// fit's bounds; a free vacuum parameter normal about its value with its
+    /// `[vacuum.prior]` width where given (truncated to its bounds), else uniform over its
+    /// bounds; except accel, whose default bounds are only the span's validity box: a free
+    /// accel needs a prior (`[prior] accel` or `[vacuum.prior] accel`), else an error.
+    pub fn priors(&self) -> Result<[Option<Prior>; NP]> {
         let Some(lp) = &self.likelihood else {
             return Err(Error::msg(format!(
                 "{}: sampling needs the likelihood mode: add [noise] with a known sigma (and [vacuum] free = [...])",
@@ -185,9 +212,18 @@ impl FitPlan {
             vac(&lp.phi0, false),
             vac(&lp.time_scale, true),
             vac(&lp.eps, true),
+            vac(&lp.accel, false),
         ];
         let mut out = defaults;
-        let frees = [true, true, lp.phi0.free, lp.time_scale.free, lp.eps.free];
+        let v = lp.vacuum_frees();
+        let frees = [true, true, v[0], v[1], v[2], v[3]];
+        let accel = Param::Accel.index();
+        if lp.accel.free && lp.accel.prior.is_none() && given.in_order()[accel].is_none() {
+            return Err(Error::msg(format!(
+                "{}: field `prior.accel`: accel is free and sampling needs its prior: give [prior] accel = {{dist = \"uniform\", min = .., max = ..}} (code units, 1 / T_u) or a Gaussian width vacuum.prior.accel",
+                self.name()
+            )));
+        }
         // each prior's own values were checked with the spec ([`FitSpec::plan`])
         for (k, g) in given.in_order().into_iter().enumerate() {
             let Some(mut pr) = g else { continue };
@@ -242,7 +278,7 @@ impl FitPlan {
     }
 
     /// The fixed values that `dist = "fixed"` priors set (name order as [`Self::priors`]).
-    pub fn fixed_by_prior(&self) -> [Option<f64>; 5] {
+    pub fn fixed_by_prior(&self) -> [Option<f64>; NP] {
         let g = self.spec.prior.unwrap_or_default();
         let per = self.phase.per_orbital();
         let mut out = g.in_order().map(|p| p.and_then(|p| p.fixed()));

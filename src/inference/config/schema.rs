@@ -3,7 +3,7 @@
 //! checked together, and resolved into the plan the workflows run, by `FitSpec::plan` in the
 //! `spec` module beside this one.
 
-use crate::inference::model::likelihood::Param;
+use crate::inference::model::likelihood::{Param, NP};
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::SamplerKind;
 use crate::inference::solve::optimise::Optimiser;
@@ -77,6 +77,8 @@ choice!(
         TimeScale = "time_scale",
         /// The radiation-reaction coupling (the chirp mass).
         Eps = "eps",
+        /// The line-of-sight acceleration a_los (code units, 1 / T_u; SPEC 7).
+        Accel = "accel",
     }
 );
 
@@ -186,15 +188,25 @@ pub struct PriorSpec {
     pub time_scale: Option<Prior>,
     #[serde(default)]
     pub eps: Option<Prior>,
+    /// The line-of-sight acceleration (code units, 1 / T_u).
+    #[serde(default)]
+    pub accel: Option<Prior>,
 }
 
 impl PriorSpec {
     /// The parameters' names, in the joint model's order.
-    pub const NAMES: [&'static str; 5] = Param::NAMES;
+    pub const NAMES: [&'static str; NP] = Param::NAMES;
 
     /// The given priors in the joint model's order (as [`Self::NAMES`]).
-    pub fn in_order(&self) -> [Option<Prior>; 5] {
-        [self.kappa, self.p, self.phi0, self.time_scale, self.eps]
+    pub fn in_order(&self) -> [Option<Prior>; NP] {
+        [
+            self.kappa,
+            self.p,
+            self.phi0,
+            self.time_scale,
+            self.eps,
+            self.accel,
+        ]
     }
 }
 
@@ -348,6 +360,13 @@ pub struct VacuumSpec {
     /// Bounds on eps (default: 0.5 .. 2 x the system's).
     #[serde(default)]
     pub eps_bounds: Option<[f64; 2]>,
+    /// The line-of-sight acceleration a_los (code units, 1 / T_u: `t_obs = tau + a_los
+    /// tau^2 / 2`, SPEC 7): value when fixed, start when free (default 0: none).
+    #[serde(default)]
+    pub accel: f64,
+    /// Bounds on accel (default: +-1e-3 / t_end, t_end the span's end in T_u).
+    #[serde(default)]
+    pub accel_bounds: Option<[f64; 2]>,
     /// Gaussian priors on the free vacuum parameters, centred on their values above
     /// (absent: flat within the bounds). Needs a known sigma.
     #[serde(default)]
@@ -367,6 +386,9 @@ pub struct VacuumPrior {
     /// Relative (of ln eps).
     #[serde(default)]
     pub eps: Option<f64>,
+    /// Absolute (code units, 1 / T_u).
+    #[serde(default)]
+    pub accel: Option<f64>,
 }
 pub(super) fn d_phi0_bounds() -> [f64; 2] {
     [-2.0 * std::f64::consts::PI, 2.0 * std::f64::consts::PI]
@@ -440,6 +462,11 @@ pub struct DataSpec {
     /// Injected radial term (out-of-class control).
     #[serde(default)]
     pub beta: f64,
+    /// Injected line-of-sight acceleration (source = truth), code units (1 / T_u): the
+    /// sample at observer time t carries the source phase at `tau`, `t = tau + a_los tau^2
+    /// / 2` (SPEC 7). Physical: `a_los = (a / c) T_u`, a in m/s^2. Default 0 (none).
+    #[serde(default)]
+    pub a_los: f64,
     /// Truth tolerance.
     #[serde(default = "d_rtol")]
     pub rtol: f64,

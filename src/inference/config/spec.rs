@@ -7,6 +7,7 @@ use crate::inference::config::plan::*;
 use crate::inference::config::schema::*;
 use crate::inference::data::noise::NoiseChoice;
 use crate::inference::model::forward::{Entry, MAX_FORWARD_PARAMS};
+use crate::inference::model::likelihood::check_source_span;
 use crate::inference::model::rates::{Chebyshev, LogSpan, Mlp, Rate, RateModel};
 use crate::inference::sampling::ensemble;
 use crate::inference::solve::optimise::Optimiser;
@@ -261,6 +262,11 @@ impl FitSpec {
         let (rate, adjoint) = self.rate_plan(&b)?;
         self.check_arm(&b)?;
         let (t_end, rule) = self.span_plan(&b, &sys)?;
+        if let DataPlan::Truth(inj) = &data {
+            if inj.a_los != 0.0 {
+                check_source_span(inj.a_los, &[0.0, t_end], "data.a_los").map_err(|e| b.wrap(e))?;
+            }
+        }
         let (starts, warnings) = self.starts_plan(&b)?;
         self.check_landscape(&b)?;
         self.check_audit(&b)?;
@@ -377,6 +383,7 @@ impl FitSpec {
                 kappa: self.data.kappa,
                 p: self.data.p,
                 beta: self.data.beta,
+                a_los: self.data.a_los,
             }),
             (DataSource::File, Some(f)) => DataPlan::File(f.clone()),
             (DataSource::File, None) => {
@@ -397,6 +404,21 @@ impl FitSpec {
         }
         if !self.data.p.is_finite() {
             return b.at("data.p", self.data.p.to_string(), "must be finite");
+        }
+        let a = self.data.a_los;
+        if !a.is_finite() {
+            return b.at(
+                "data.a_los",
+                a.to_string(),
+                "the line-of-sight acceleration must be finite (code units, 1 / T_u)",
+            );
+        }
+        if a != 0.0 && self.data.source == DataSource::File {
+            return b.at(
+                "data.a_los",
+                format!("{a:e}"),
+                "an injection: source = \"file\" reads the data as they are (fit it with vacuum.free = [.., \"accel\"])",
+            );
         }
         let min_rtol = crate::integrators::dop853::MIN_RTOL;
         for (name, v) in [
@@ -874,7 +896,7 @@ impl FitSpec {
                 .iter()
                 .filter(|p| p.is_some_and(|p| p.fixed().is_some()))
                 .count();
-            let frees = [lp.phi0.free, lp.time_scale.free, lp.eps.free];
+            let frees = lp.vacuum_frees();
             let dim = (2 + frees.iter().filter(|f| **f).count()).saturating_sub(fixed);
             let walkers = ensemble::walker_count(sm.walkers, dim);
             if dim > 0 && walkers < 2 * dim {
@@ -913,7 +935,7 @@ impl FitSpec {
         let free_any = vac.as_ref().is_some_and(|v| !v.free.is_empty());
         if self.noise.is_none() && !free_any {
             if let Some(v) = &vac {
-                if v.eps.is_some() || v.phi0 != 0.0 || v.time_scale != 1.0 {
+                if v.eps.is_some() || v.phi0 != 0.0 || v.time_scale != 1.0 || v.accel != 0.0 {
                     return Err(Error::msg(
                         "field `vacuum`: fixed vacuum values other than the system's need the likelihood mode: add [noise] or free a parameter",
                     ));
@@ -957,6 +979,8 @@ impl FitSpec {
             time_scale_bounds: d_ts_bounds(),
             eps: None,
             eps_bounds: None,
+            accel: 0.0,
+            accel_bounds: None,
             prior: None,
         });
         let is_free = |n: VacuumName| v.free.contains(&n);
@@ -982,15 +1006,27 @@ impl FitSpec {
         check("phi0", v.phi0, v.phi0_bounds, false)?;
         check("time_scale", v.time_scale, v.time_scale_bounds, true)?;
         check("eps", eps, eps_b, true)?;
+        // accel: every sample of the span 0 .. t_end must keep a source time (1 + 2 a t > 0)
+        // anywhere within the bounds
+        let t_end = sys.t_end(self.system.frac);
+        let accel_b = v
+            .accel_bounds
+            .unwrap_or([-ACCEL_BOUND / t_end, ACCEL_BOUND / t_end]);
+        check("accel", v.accel, accel_b, false)?;
+        for a in accel_b {
+            check_source_span(a, &[0.0, t_end], "vacuum.accel_bounds")?;
+        }
         let pr = v.prior.unwrap_or(VacuumPrior {
             phi0: None,
             time_scale: None,
             eps: None,
+            accel: None,
         });
         for (name, w, free) in [
             ("phi0", pr.phi0, is_free(VacuumName::Phi0)),
             ("time_scale", pr.time_scale, is_free(VacuumName::TimeScale)),
             ("eps", pr.eps, is_free(VacuumName::Eps)),
+            ("accel", pr.accel, is_free(VacuumName::Accel)),
         ] {
             let Some(w) = w else { continue };
             if !(w.is_finite() && w > 0.0) {
@@ -1031,9 +1067,21 @@ impl FitSpec {
                 bounds: eps_b,
                 prior: pr.eps,
             },
+            accel: VacuumParam {
+                free: is_free(VacuumName::Accel),
+                value: v.accel,
+                bounds: accel_b,
+                prior: pr.accel,
+            },
         }))
     }
 }
+
+/// The default bounds of a free accel, `+-ACCEL_BOUND / t_end`: a source-time shift
+/// `a t^2 / 2` of at most 5e-4 t_end at the end of the span (on the paper's span ~3.5 T_u,
+/// some 4 rad of phase: far beyond anything a fit that also frees the clock would call a
+/// nuisance), with `tau(t_end)` within 1.001 t_end of the system's span.
+pub const ACCEL_BOUND: f64 = 1e-3;
 
 /// Reading a spec file (the entry points: parse, validate, resolve).
 impl FitPlan {

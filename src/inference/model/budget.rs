@@ -30,7 +30,7 @@
 //! ~3 s for the fit itself.
 
 use crate::error::{Error, Result};
-use crate::inference::model::likelihood::{Joint, Param};
+use crate::inference::model::likelihood::{check_source_span, source_time, Joint, Param, NP};
 use crate::inference::model::rates::Rate;
 use crate::integrators::truth::Truth;
 use nalgebra::{DMatrix, DVector};
@@ -96,7 +96,7 @@ impl ModelBudget {
 
 /// The reference model's sampled phases at full parameters `full` (internal form) over the
 /// first `n` samples: the full force law by DOP853 at `rtol` (module doc).
-pub fn reference_phase(j: &Joint<'_>, full: &[f64; 5], n: usize, rtol: f64) -> Result<Vec<f64>> {
+pub fn reference_phase(j: &Joint<'_>, full: &[f64; NP], n: usize, rtol: f64) -> Result<Vec<f64>> {
     if !matches!(j.fwd.rate, Rate::PowerLaw) {
         return Err(Error::msg(
             "the model-error budget needs a physical drag law (rate = \"power-law\")",
@@ -116,11 +116,23 @@ pub fn reference_phase(j: &Joint<'_>, full: &[f64; 5], n: usize, rtol: f64) -> R
     }
     let mut z0 = j.fwd.sys.z0();
     z0[2] = -64.0 * eps / 5.0;
-    let t_last = s * j.data.t[n - 1];
+    // the model time: `s t`, or `s tau(t)` under a line-of-sight acceleration
+    let a = full[Param::Accel.index()];
+    if a != 0.0 {
+        check_source_span(a, &j.data.t[..n], "accel")?;
+    }
+    let tm = |t: f64| {
+        if a == 0.0 {
+            s * t
+        } else {
+            s * source_time(t, a)
+        }
+    };
+    let t_last = tm(j.data.t[n - 1]);
     let truth = Truth::solve_from(&j.fwd.sys, &law, &z0, t_last, rtol)?;
     j.data.t[..n]
         .iter()
-        .map(|&t| truth.phase_at((s * t).min(t_last)).map(|p| p + phi0))
+        .map(|&t| truth.phase_at(tm(t).min(t_last)).map(|p| p + phi0))
         .collect()
 }
 

@@ -255,12 +255,49 @@ impl Forward {
         t: &[f64],
         rtol: f64,
     ) -> Result<Vec<T>> {
-        use crate::integrators::dop853::{self, Options};
-        use crate::integrators::truth::Truth;
-        use crate::physics::system::{check_state, PhaseTrack};
         let Some(&t_last) = t.last() else {
             return Ok(Vec::new());
         };
+        let sv = val(s);
+        let ds = s - c::<T>(sv);
+        self.direct_phase_with(theta, eps, sv * t_last, rtol, t.len(), |i| {
+            (sv * t[i], ds * t[i])
+        })
+    }
+
+    /// [`Forward::direct_phase`] at model times `tm` given in any scalar (ascending; e.g.
+    /// `s tau(t_i)` under a line-of-sight acceleration): the dense output at the real time
+    /// `val(tm)`, the lanes by the chain rule `d phase / d tm = omega`.
+    pub fn direct_phase_at<T: Real>(
+        &self,
+        theta: Option<&[T]>,
+        eps: T,
+        tm: &[T],
+        rtol: f64,
+    ) -> Result<Vec<T>> {
+        let Some(&t_last) = tm.last() else {
+            return Ok(Vec::new());
+        };
+        self.direct_phase_with(theta, eps, val(t_last), rtol, tm.len(), |i| {
+            let v = val(tm[i]);
+            (v, tm[i] - c::<T>(v))
+        })
+    }
+
+    /// The direct solve to `t_end`, read at `n` model times: `time(i)` is the i-th's real
+    /// time and its derivative part (a dual with zero real part).
+    fn direct_phase_with<T: Real>(
+        &self,
+        theta: Option<&[T]>,
+        eps: T,
+        t_end: f64,
+        rtol: f64,
+        n: usize,
+        time: impl Fn(usize) -> (f64, T),
+    ) -> Result<Vec<T>> {
+        use crate::integrators::dop853::{self, Options};
+        use crate::integrators::truth::Truth;
+        use crate::physics::system::{check_state, PhaseTrack};
         let mut law: ForceLaw<T> = self.arm.law().lift();
         law.eps = eps;
         if let Some(th) = theta {
@@ -270,8 +307,6 @@ impl Forward {
         z0[2] = eps * (-64.0 / 5.0);
         let z0v = vals(&z0);
         check_state(&self.sys, &z0v, 0.0)?;
-        let sv = val(s);
-        let t_end = sv * t_last;
         let opt = Options::new(rtol, 1e-3 * rtol).dense(true);
         let mut track = PhaseTrack::new(&z0v, 0.0);
         let sol = dop853::solve(
@@ -295,15 +330,15 @@ impl Forward {
             radial: law.radial.map(val),
         };
         let truth = Truth::solve_from(&self.sys, &law_f, &z0v, t_end, rtol)?;
-        let ds = s - c::<T>(sv);
-        t.iter()
-            .map(|&ti| {
-                let tm = (sv * ti).min(t_end);
+        (0..n)
+            .map(|i| {
+                let (tv, dt) = time(i);
+                let tm = tv.min(t_end);
                 let z = dense.eval(tm)?;
                 let a = z[1].atan2(z[0]);
                 let branch = truth.phase_at(tm)? - val(a);
                 let omega = (z[0] * z[3] - z[1] * z[2]) / (z[0] * z[0] + z[1] * z[1]);
-                Ok(a + branch + ds * ti * omega)
+                Ok(a + branch + dt * omega)
             })
             .collect()
     }

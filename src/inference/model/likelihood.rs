@@ -3,9 +3,17 @@
 //! Model: `m(t_i) = Phi(s t_i; eps, theta) + phi0` at the data's own sample times `t_i`
 //! (code units, orbital phase), never by interpolating the data: `Phi` is the forward
 //! model's chain ([`Forward::chain_with`], the vacuum arm with coupling eps, the trial drag
-//! theta = (ln kappa, p)) with dense output inside each window. Five parameters, in the
-//! order of [`Param`]: `ln kappa, p, phi0, ln s, ln eps` (logs keep kappa, s and eps
-//! positive and put their scales into the fit); any subset is free, the rest fixed.
+//! theta = (ln kappa, p)) with dense output inside each window. Six parameters, in the
+//! order of [`Param`]: `ln kappa, p, phi0, ln s, ln eps, accel` (logs keep kappa, s and eps
+//! positive and put their scales into the fit; `accel`, the line-of-sight acceleration
+//! `a_los`, is the value itself); any subset is free, the rest fixed.
+//!
+//! Line-of-sight acceleration (SPEC 7, observer-frame effects): the data at observer time
+//! `t` carry the source phase at `tau(t)`, `t = tau + a tau^2 / 2` ([`source_time`]), so the
+//! model is `Phi(s tau(t_i); eps, theta) + phi0`. With `accel` fixed at 0 (the default) the
+//! model is the linear clock `s t_i`, bit for bit; free (or fixed nonzero), chi^2 takes the
+//! per-sample route ([`Joint::chi2_per_sample`]'s sum): the moments assume a model cubic in
+//! the data time inside each window, which `s tau(t)` is not.
 //!
 //! Dense output: inside window `n` (endpoints `t_n`, `t_{n+1}`, length `h_n`) the phase is the
 //! cubic Hermite in the endpoint phases and the endpoint states' own angular velocities
@@ -41,7 +49,7 @@ use serde::Serialize;
 use std::f64::consts::PI;
 use std::sync::{Arc, OnceLock};
 
-/// `self.method::<K>(args)` for K the free-parameter count (1 ..= 5, the dual lanes' width).
+/// `self.method::<K>(args)` for K the free-parameter count (1 ..= [`NP`], the dual lanes' width).
 macro_rules! per_free_count {
     ($self:ident . $m:ident ($($a:expr),*), $k:expr) => {
         match $k {
@@ -50,8 +58,9 @@ macro_rules! per_free_count {
             3 => $self.$m::<3>($($a),*),
             4 => $self.$m::<4>($($a),*),
             5 => $self.$m::<5>($($a),*),
+            6 => $self.$m::<6>($($a),*),
             k => Err(Error::msg(format!(
-                "the joint model has 1 ..= 5 free parameters, not {k}"
+                "the joint model has 1 ..= {NP} free parameters, not {k}"
             ))),
         }
     };
@@ -68,22 +77,29 @@ pub enum Param {
     Phi0,
     LnTimeScale,
     LnEps,
+    /// The line-of-sight acceleration `a_los` (code units, 1 / T_u; internal form the value
+    /// itself): the model reads the source at `tau(t)` ([`source_time`]).
+    Accel,
 }
 
+/// The number of joint-model parameters (the length of every array indexed by [`Param`]).
+pub const NP: usize = 6;
+
 impl Param {
-    pub const ALL: [Param; 5] = [
+    pub const ALL: [Param; NP] = [
         Param::LnKappa,
         Param::P,
         Param::Phi0,
         Param::LnTimeScale,
         Param::LnEps,
+        Param::Accel,
     ];
 
     /// The reported names, in [`Param::ALL`]'s order.
-    pub const NAMES: [&'static str; 5] = {
-        let mut n = [""; 5];
+    pub const NAMES: [&'static str; NP] = {
+        let mut n = [""; NP];
         let mut i = 0;
-        while i < 5 {
+        while i < NP {
             n[i] = Param::ALL[i].name();
             i += 1;
         }
@@ -116,6 +132,7 @@ impl Param {
             Param::Phi0 => "phi0",
             Param::LnTimeScale => "time_scale",
             Param::LnEps => "eps",
+            Param::Accel => "accel",
         }
     }
 
@@ -168,12 +185,12 @@ pub struct Joint<'a> {
     pub free: Vec<Param>,
     /// Every parameter's value (internal form): the fixed ones' values, the free ones'
     /// starts.
-    pub base: [f64; 5],
+    pub base: [f64; NP],
     /// Internal bounds of every parameter.
-    pub bounds: [[f64; 2]; 5],
+    pub bounds: [[f64; 2]; NP],
     /// Gaussian priors `(mean, sigma)` (internal form) on free parameters: each adds the
     /// residual row `(x - mean) / sigma` (a pull) after the samples'.
-    pub prior: [Option<[f64; 2]>; 5],
+    pub prior: [Option<[f64; 2]>; NP],
     /// The data term's moments ([`Moments`], issue 31.1), built on the first chi^2 where the
     /// model is a chain of windows and the noise white; `None` inside: the per-sample sum.
     moments: OnceLock<Option<Arc<Moments>>>,
@@ -189,8 +206,8 @@ impl<'a> Joint<'a> {
         data: &'a Samples,
         drag: bool,
         free: Vec<Param>,
-        base: [f64; 5],
-        bounds: [[f64; 2]; 5],
+        base: [f64; NP],
+        bounds: [[f64; 2]; NP],
     ) -> Result<Self> {
         if data.t.is_empty() {
             return Err(Error::msg("no data samples"));
@@ -235,8 +252,8 @@ impl<'a> Joint<'a> {
         d: Vec<f64>,
         drag: bool,
         free: Vec<Param>,
-        base: [f64; 5],
-        bounds: [[f64; 2]; 5],
+        base: [f64; NP],
+        bounds: [[f64; 2]; NP],
     ) -> Joint<'a> {
         Joint {
             fwd,
@@ -246,13 +263,13 @@ impl<'a> Joint<'a> {
             free,
             base,
             bounds,
-            prior: [None; 5],
+            prior: [None; NP],
             moments: OnceLock::new(),
         }
     }
 
     /// The same data and forward model with another free set, starts and drag switch.
-    pub fn with(&self, drag: bool, free: Vec<Param>, base: [f64; 5]) -> Joint<'a> {
+    pub fn with(&self, drag: bool, free: Vec<Param>, base: [f64; NP]) -> Joint<'a> {
         Joint {
             drag,
             free,
@@ -267,8 +284,8 @@ impl<'a> Joint<'a> {
     }
 
     /// Every parameter, with the free ones set to `x` (in fit order).
-    pub fn full<T: Real>(&self, x: &[T]) -> [T; 5] {
-        let mut f: [T; 5] = std::array::from_fn(|i| c(self.base[i]));
+    pub fn full<T: Real>(&self, x: &[T]) -> [T; NP] {
+        let mut f: [T; NP] = std::array::from_fn(|i| c(self.base[i]));
         for (k, p) in self.free.iter().enumerate() {
             f[p.index()] = x[k];
         }
@@ -290,25 +307,32 @@ impl<'a> Joint<'a> {
     }
 
     /// The model phase (orbital, rad) at the first `n` samples, all parameters given.
-    pub fn model<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
+    pub fn model<T: Real>(&self, x: &[T; NP], n: usize) -> Result<Vec<T>> {
         let n = n.min(self.n());
         let s = x[Param::LnTimeScale.index()].exp();
+        let accel = self.accel_of(x);
         if let Entry::Direct { rtol } = self.fwd.entry {
             // the exact model: DOP853 through the whole force law (Forward::direct_phase)
             let phi0 = x[Param::Phi0.index()];
             let eps = x[Param::LnEps.index()].exp();
             let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
-            let ph = self.fwd.direct_phase(
-                self.drag.then_some(&theta[..]),
-                eps,
-                s,
-                &self.data.t[..n],
-                rtol,
-            )?;
+            let drag = self.drag.then_some(&theta[..]);
+            let ph = match accel {
+                None => self
+                    .fwd
+                    .direct_phase(drag, eps, s, &self.data.t[..n], rtol)?,
+                Some(a) => {
+                    let tm = self.model_times(s, a, n)?;
+                    self.fwd.direct_phase_at(drag, eps, &tm, rtol)?
+                }
+            };
             return Ok(ph.into_iter().map(|p| p + phi0).collect());
         }
         let ch = self.chain(x, n)?;
-        let tm: Vec<T> = self.data.t[..n].iter().map(|&t| s * t).collect();
+        let tm: Vec<T> = match accel {
+            None => self.data.t[..n].iter().map(|&t| s * t).collect(),
+            Some(a) => self.model_times(s, a, n)?,
+        };
         let phi0 = x[Param::Phi0.index()];
         Ok(dense_phase(&ch, &tm)?
             .into_iter()
@@ -316,9 +340,24 @@ impl<'a> Joint<'a> {
             .collect())
     }
 
+    /// The line-of-sight acceleration where it enters the model: free, or fixed at a
+    /// nonzero value (`None`: the linear clock `s t`, bit for bit the model without it).
+    fn accel_of<T: Real>(&self, x: &[T; NP]) -> Option<T> {
+        let a = x[Param::Accel.index()];
+        (self.free.contains(&Param::Accel) || val(a) != 0.0).then_some(a)
+    }
+
+    /// The model times `s tau(t_i)` of the first `n` samples under the line-of-sight
+    /// acceleration `a` ([`source_time`], checked by [`check_source_span`]).
+    fn model_times<T: Real>(&self, s: T, a: T, n: usize) -> Result<Vec<T>> {
+        let t = &self.data.t[..n];
+        check_source_span(val(a), t, "accel")?;
+        Ok(t.iter().map(|&ti| s * source_time(c(ti), a)).collect())
+    }
+
     /// Whitened residuals `W (m - d)` at the first `n` samples (white noise: `(m_i - d_i) /
     /// sigma_i`), then the pulls of the free parameters' priors.
-    pub fn residuals<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Vec<T>> {
+    pub fn residuals<T: Real>(&self, x: &[T; NP], n: usize) -> Result<Vec<T>> {
         let m = self.model(x, n)?;
         let mut r: Vec<T> = m
             .into_iter()
@@ -335,7 +374,7 @@ impl<'a> Joint<'a> {
     }
 
     /// The prior pulls `(x - mean) / sigma` of the free parameters that have priors.
-    pub fn pulls(&self, full: &[f64; 5]) -> Vec<(Param, f64)> {
+    pub fn pulls(&self, full: &[f64; NP]) -> Vec<(Param, f64)> {
         self.free
             .iter()
             .filter_map(|p| self.prior[p.index()].map(|[m, w]| (*p, (full[p.index()] - m) / w)))
@@ -344,12 +383,19 @@ impl<'a> Joint<'a> {
 
     /// The forward model's chain of windows (a map arm) far enough to hold the first `n`
     /// samples' model times.
-    pub fn chain<T: Real>(&self, x: &[T; 5], n: usize) -> Result<Chain<T>> {
+    pub fn chain<T: Real>(&self, x: &[T; NP], n: usize) -> Result<Chain<T>> {
         let n = n.min(self.n()).max(1);
         let s = x[Param::LnTimeScale.index()].exp();
         let eps = x[Param::LnEps.index()].exp();
         let theta = [x[Param::LnKappa.index()], x[Param::P.index()]];
-        let t_end = val(s) * self.data.t[n - 1] + window_margin(&self.fwd.rule);
+        let t_last = match self.accel_of(x) {
+            None => self.data.t[n - 1],
+            Some(a) => {
+                check_source_span(val(a), &self.data.t[..n], "accel")?;
+                source_time(self.data.t[n - 1], val(a))
+            }
+        };
+        let t_end = val(s) * t_last + window_margin(&self.fwd.rule);
         self.fwd
             .chain_with(self.drag.then_some(&theta[..]), Some(eps), t_end)
     }
@@ -368,16 +414,21 @@ impl<'a> Joint<'a> {
         Ok(r.iter().map(|v| v * v).sum())
     }
 
-    /// Whether [`Joint::chi2`] runs on the data's moments (a map arm, white noise, and a
-    /// chain at the joint's starting point to block the data by).
+    /// Whether [`Joint::chi2`] runs on the data's moments (a map arm, white noise, a chain
+    /// at the joint's starting point to block the data by, and no line-of-sight
+    /// acceleration: neither free nor fixed away from 0).
     pub fn uses_moments(&self) -> bool {
-        self.moments().is_some()
+        self.accel_of(&self.base).is_none() && self.moments().is_some()
     }
 
     /// `chi^2` at every parameter (internal form), generic: dual parameters carry its exact
     /// gradient.
-    pub fn chi2_at<T: Real>(&self, x: &[T; 5], n: usize) -> Result<T> {
-        let Some(m) = self.moments() else {
+    pub fn chi2_at<T: Real>(&self, x: &[T; NP], n: usize) -> Result<T> {
+        // the moments hold a model that is a cubic in the data time inside each window: the
+        // line-of-sight acceleration's clock `s tau(t)` is not linear in t, so with it the
+        // per-sample sum
+        let linear = self.accel_of(x).is_none();
+        let Some(m) = self.moments().filter(|_| linear) else {
             let r = self.residuals(x, n)?;
             return Ok(r.iter().fold(T::zero(), |acc, v| acc + *v * *v));
         };
@@ -540,8 +591,40 @@ pub fn dense_phase<T: Real>(ch: &Chain<T>, tm: &[T]) -> Result<Vec<T>> {
     Ok(out)
 }
 
+/// The source time `tau` of an observer time `t_obs` under a constant line-of-sight
+/// acceleration `a` (code units, 1 / T_u; SPEC 7, observer-frame effects): the root of
+/// `t_obs = tau + a tau^2 / 2` that tends to `t_obs` as `a -> 0`, in the form
+/// `tau = 2 t_obs / (1 + sqrt(1 + 2 a t_obs))` (no cancellation at small `a`; exactly
+/// `t_obs` at `a = 0`). Real where `1 + 2 a t_obs > 0` ([`check_source_span`]). Generic:
+/// a dual `a` carries `d tau / d a = -tau^2 / (2 sqrt(1 + 2 a t_obs))`.
+pub fn source_time<T: Real>(t_obs: T, a: T) -> T {
+    t_obs * 2.0 / ((a * t_obs * 2.0 + 1.0).sqrt() + 1.0)
+}
+
+/// Whether the line-of-sight acceleration `a` maps every observer time in `t` to a source
+/// time ([`source_time`]: `1 + 2 a t > 0`, and `a` finite); the error names `field` and
+/// the value, and the largest `|a|` the span allows.
+pub fn check_source_span(a: f64, t: &[f64], field: &str) -> Result<()> {
+    if !a.is_finite() {
+        return Err(Error::msg(format!(
+            "field `{field}` = {a}: the line-of-sight acceleration must be finite"
+        )));
+    }
+    for &ti in [t.first(), t.last()].into_iter().flatten() {
+        let q = 1.0 + 2.0 * a * ti;
+        if !(q > 0.0) {
+            let reach = t.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            return Err(Error::msg(format!(
+                "field `{field}` = {a:e}: no source time for the observer time t = {ti} (t_obs = tau + a tau^2 / 2 needs 1 + 2 a t > 0, here {q:e}): |{field}| must stay below 1 / (2 max |t|) = {:e} over this span",
+                0.5 / reach
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// The drag of internal parameters (for building truths at a fit).
-pub fn drag_of(x: &[f64; 5]) -> Drag<f64> {
+pub fn drag_of(x: &[f64; NP]) -> Drag<f64> {
     Drag {
         kappa: x[Param::LnKappa.index()].exp(),
         p: x[Param::P.index()],

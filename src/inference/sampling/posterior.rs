@@ -3,7 +3,7 @@
 //! units (kappa, p, phi0, time_scale, eps) and their priors, as a sampling [`Target`]; and
 //! the Laplace approximation of its evidence at a fit.
 
-use crate::inference::model::likelihood::{Joint, Param};
+use crate::inference::model::likelihood::{Joint, Param, NP};
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::Target;
 use crate::inference::solve::joint::JointFit;
@@ -22,7 +22,7 @@ pub struct JointTarget<'a> {
 impl<'a> JointTarget<'a> {
     /// The target of `joint` (sigma known) for the sampled parameters with these priors
     /// (`priors[k]` for `Param::ALL[k]`; `None`: not sampled).
-    pub fn new(joint: &Joint<'a>, priors: &[Option<Prior>; 5]) -> JointTarget<'a> {
+    pub fn new(joint: &Joint<'a>, priors: &[Option<Prior>; NP]) -> JointTarget<'a> {
         let free: Vec<Param> = joint
             .free
             .iter()
@@ -30,7 +30,7 @@ impl<'a> JointTarget<'a> {
             .filter(|p| priors[p.index()].is_some())
             .collect();
         let mut j = joint.with(joint.drag, free, joint.base);
-        j.prior = [None; 5];
+        j.prior = [None; NP];
         let pr = j.free.iter().map(|p| priors[p.index()].unwrap()).collect();
         let ln_norm = j.data.noise.ln_norm(j.data.t.len(), None);
         JointTarget {

@@ -24,7 +24,7 @@
 //! the spec's starts (in parallel, the lowest chi^2 kept, ties to the first start).
 
 use crate::error::{Error, Result};
-use crate::inference::model::likelihood::{Joint, Param};
+use crate::inference::model::likelihood::{Joint, Param, NP};
 use crate::inference::solve::{lm, multistart};
 use crate::inference::stats::linalg::normal_equations;
 use nalgebra::DMatrix;
@@ -80,7 +80,7 @@ pub fn lm(j: &Joint<'_>, x0: &[f64], n: usize, max_iter: u64) -> Result<LmRun> {
 pub struct JointFit {
     pub free: Vec<Param>,
     /// Every parameter at the optimum (internal form).
-    pub full: [f64; 5],
+    pub full: [f64; NP],
     /// chi^2 of the samples and the priors' pulls together (what the fit minimises).
     pub chi2: f64,
     /// chi^2 of the samples alone.
@@ -109,7 +109,7 @@ pub struct JointFit {
 }
 
 impl JointFit {
-    /// The natural value of every free parameter (kappa, p, phi0, time_scale, eps).
+    /// The natural value of every free parameter (kappa, p, phi0, time_scale, eps, accel).
     pub fn natural(&self) -> Vec<f64> {
         self.free
             .iter()
@@ -183,7 +183,7 @@ fn stage_samples(j: &Joint<'_>) -> Vec<usize> {
 
 /// Fit the vacuum parameters of `j` (those free) over growing spans; returns every
 /// parameter afterwards and the iterations spent.
-fn vacuum_stages(j: &Joint<'_>, max_iter: u64) -> Result<([f64; 5], u64)> {
+fn vacuum_stages(j: &Joint<'_>, max_iter: u64) -> Result<([f64; NP], u64)> {
     let vac: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
     let mut base = j.base;
     let mut iters = 0;
@@ -266,7 +266,7 @@ pub fn fit_vacuum(j: &Joint<'_>, max_iter: u64) -> Result<JointFit> {
 /// The vacuum parameters of a joint model fitted with the drag on and held at `base`'s
 /// `(kappa, p)` (a conditional fit: a profile likelihood's point, or a grid cell's
 /// Laplace-marginalised vacuum); its `free` are the vacuum parameters.
-pub fn fit_conditional(j: &Joint<'_>, base: [f64; 5], max_iter: u64) -> Result<JointFit> {
+pub fn fit_conditional(j: &Joint<'_>, base: [f64; NP], max_iter: u64) -> Result<JointFit> {
     let vac: Vec<Param> = j.free.iter().copied().filter(|p| !p.is_drag()).collect();
     let s = j.with(true, vac, base);
     let run = lm(&s, &s.start(), s.n(), max_iter)?;
@@ -278,7 +278,7 @@ pub fn fit_conditional(j: &Joint<'_>, base: [f64; 5], max_iter: u64) -> Result<J
 /// order.
 pub fn fit_drag_all(
     j: &Joint<'_>,
-    vacuum_base: [f64; 5],
+    vacuum_base: [f64; NP],
     starts: &[[f64; 2]],
     max_iter: u64,
 ) -> Result<Vec<([f64; 2], JointFit)>> {
@@ -300,7 +300,7 @@ pub fn fit_drag_all(
 /// [`fit_drag_all`]'s lowest chi^2 (ties to the first start).
 pub fn fit_drag(
     j: &Joint<'_>,
-    vacuum_base: [f64; 5],
+    vacuum_base: [f64; NP],
     starts: &[[f64; 2]],
     max_iter: u64,
 ) -> Result<JointFit> {
