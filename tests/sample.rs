@@ -147,7 +147,11 @@ fn priors_are_checked() {
     }
     let p = FitPlan::parse(&base, "s.toml").unwrap();
     let pr = p.priors().unwrap();
-    assert!(pr.iter().all(|x| x.is_some()));
+    // every free parameter has its prior; accel (the line-of-sight acceleration) is fixed
+    // in the fixture and has none
+    let n = pr.len();
+    assert!(pr[..n - 1].iter().all(|x| x.is_some()), "{pr:?}");
+    assert!(pr[n - 1].is_none(), "{pr:?}");
 }
 
 /// Issue 29.2: an ensemble whose chain cannot be stored (1000 walkers x 1e7 steps x 5
