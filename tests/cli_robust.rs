@@ -395,3 +395,66 @@ fn unusable_j2k_cache_warns_once() {
         "{e}"
     );
 }
+
+// ---- issue 33: environment forces ------------------------------------------------------
+
+/// `simulate --force` runs the truth with the environment (the JSON's end phase is the
+/// library truth's of the same law, bit for bit) and adds to --kappa/--p; a bad value or an
+/// unknown kind is a message naming it and exit 1, never a panic.
+#[test]
+fn simulate_force_matches_the_library_truth_and_rejects_bad_values() {
+    use sinfonia::cli::simulate::parse_force;
+    use sinfonia::integrators::truth::Truth;
+    use sinfonia::physics::system::System;
+    let t = Tmp::new("force");
+    let f = "kind=edge,r_edge=0.9,w=0.02,inner=ostriker,A=2e-6,alpha=1,c_s=0.8,ln_lambda=3";
+    let o = run_in(
+        &t.0,
+        &[
+            "simulate", "--frac", "0.05", "--kappa", "1e-8", "--p", "1", "--force", f, "--json",
+            "--out", "h.csv",
+        ],
+    );
+    let j = json_of(&o);
+    let sys = System::paper();
+    let law = sys
+        .vacuum()
+        .with_drag(1e-8, 1.0)
+        .with_env(parse_force(f).unwrap());
+    let truth = Truth::solve(&sys, &law, sys.t_end(0.05), j["rtol"].as_f64().unwrap()).unwrap();
+    let t_end = truth.t_end();
+    assert_eq!(
+        j["phase_end"].as_f64().unwrap(),
+        truth.phase_at(t_end).unwrap()
+    );
+    // and the environment is not a no-op: the drag alone ends elsewhere
+    let plain = Truth::solve(&sys, &sys.vacuum().with_drag(1e-8, 1.0), t_end, 1e-14).unwrap();
+    assert!((plain.phase_at(t_end).unwrap() - truth.phase_at(t_end).unwrap()).abs() > 1e-6);
+    let o = run_in(
+        &t.0,
+        &[
+            "simulate",
+            "--frac",
+            "0.05",
+            "--force",
+            "kind=ostriker,A=1e-6,alpha=1,c_s=-1,ln_lambda=3",
+        ],
+    );
+    expect_error(&o, 1, &["invalid --force c_s = -1", "sound speed"]);
+    let o = run_in(
+        &t.0,
+        &["simulate", "--frac", "0.05", "--force", "kind=wind,v=1"],
+    );
+    expect_error(&o, 1, &["--force", "unknown variant `wind`"]);
+    let o = run_in(
+        &t.0,
+        &[
+            "simulate",
+            "--frac",
+            "0.05",
+            "--force",
+            "kind=eddington,rate",
+        ],
+    );
+    expect_error(&o, 1, &["`rate` is not key=value"]);
+}

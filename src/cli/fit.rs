@@ -193,7 +193,15 @@ pub fn summary(r: &FitReport) -> String {
         Some(f) => s.push_str(&free_rate_summary(r, f, status)),
     }
     if let Some(inj) = &r.injection {
-        if inj.kappa > 0.0 {
+        if let Some(f) = &inj.force {
+            s.push_str(&format!(
+                "  injection: environment force `{}` (SPEC 7) with kappa = {:e}, p = {}, beta = {:e}: not compared with the fitted power law\n",
+                f.kind(),
+                inj.kappa,
+                inj.p,
+                inj.beta
+            ));
+        } else if inj.kappa > 0.0 {
             s.push_str(&format!(
                 "  injection kappa = {:e}, p = {}{}: kappa {}, p {}\n",
                 inj.kappa,

@@ -17,15 +17,77 @@
 
 use crate::cli::write_stdout_bytes;
 use crate::error::{Error, Result};
+use crate::inference::config::schema::ForceSpec;
 use crate::inference::stats::rng::standard_normals;
 use crate::integrators::dop853::MIN_RTOL;
 use crate::integrators::truth::Truth;
 use crate::outln;
 use crate::output::{atomic_write, check_writable};
+use crate::physics::environment::Environment;
 use crate::physics::system::{ForceLaw, System};
 use crate::physics::units::{PhaseKind, Physical};
 use std::fmt::Write as _;
 use std::path::PathBuf;
+
+/// Parse `--force` (see its help): `key=value` pairs into the fit spec's [`ForceSpec`] (so the
+/// same serde types reject an unknown kind or field), then resolved and checked by
+/// [`ForceSpec::environment`]. Errors name `--force` and the field.
+pub fn parse_force(s: &str) -> Result<Environment<f64>> {
+    use toml::{Table, Value};
+    let bad = |why: String| Error::msg(format!("--force {s:?}: {why}"));
+    let mut pairs = Vec::new();
+    for item in s.split(',') {
+        let item = item.trim();
+        let (k, v) = item
+            .split_once('=')
+            .ok_or_else(|| bad(format!("`{item}` is not key=value")))?;
+        let (k, v) = (k.trim(), v.trim());
+        if k.is_empty() || v.is_empty() {
+            return Err(bad(format!("`{item}` needs a key and a value")));
+        }
+        if pairs.iter().any(|(q, _)| *q == k) {
+            return Err(bad(format!("`{k}` is given twice")));
+        }
+        pairs.push((k, v));
+    }
+    let edge = pairs.iter().any(|&(k, v)| k == "kind" && v == "edge");
+    let (mut top, mut inner) = (Table::new(), Table::new());
+    for (k, v) in pairs {
+        let value = if k == "kind" || k == "inner" {
+            Value::String(v.to_string())
+        } else {
+            Value::Float(
+                v.parse::<f64>()
+                    .map_err(|_| Error::domain(&format!("--force {k}"), v, "must be a number"))?,
+            )
+        };
+        match (edge, k) {
+            (true, "inner") => {
+                inner.insert("kind".into(), value);
+            }
+            (true, "kind" | "r_edge" | "w") | (false, _) => {
+                top.insert(k.into(), value);
+            }
+            (true, _) => {
+                inner.insert(k.into(), value);
+            }
+        }
+    }
+    if edge && !inner.is_empty() {
+        top.insert("inner".into(), Value::Table(inner));
+    }
+    let spec: ForceSpec = Value::Table(top)
+        .try_into()
+        .map_err(|e: toml::de::Error| bad(e.message().trim().to_string()))?;
+    spec.environment().map_err(|e| match e {
+        Error::Domain { name, value, why } => Error::Domain {
+            name: format!("--force {name}"),
+            value,
+            why,
+        },
+        e => e,
+    })
+}
 
 /// Most CSV rows `simulate` will write (guards against a tiny `--dt`).
 const MAX_ROWS: f64 = 5e7;
@@ -47,6 +109,14 @@ pub struct SimulateArgs {
     /// Radial term beta >= 0 of `a = -beta r^-3/2 q/r`, an inward force (the paper's is 5e-4).
     #[arg(long, allow_hyphen_values = true)]
     pub beta: Option<f64>,
+    /// Environment force (SPEC 7) added to --kappa/--p/--beta, as comma-separated key=value
+    /// pairs with the field names of a fit spec's `[data] force`:
+    /// `kind=ostriker,A=..,alpha=..,c_s=..,ln_lambda=..[,delta=0.05]`; `kind=eddington,rate=..`;
+    /// `kind=bondi,B=..,alpha=..`; `kind=torque,K=..,p=..` or `kind=torque,C=..,beta=..,gamma=..`;
+    /// `kind=edge,r_edge=..,w=..,inner=drag,kappa=..,p=..` (or `inner=ostriker` with its
+    /// fields): for an edge every key but kind, r_edge, w, inner belongs to the inner medium.
+    #[arg(long, value_name = "KEY=VALUE,...", allow_hyphen_values = true)]
+    pub force: Option<String>,
     /// End of the span as a fraction of t_coal, in (0, 1).
     #[arg(long, default_value_t = 0.9, allow_hyphen_values = true)]
     pub frac: f64,
@@ -348,6 +418,9 @@ fn plan(a: &SimulateArgs) -> Result<Plan> {
         }
         law = law.with_radial(b);
     }
+    if let Some(f) = &a.force {
+        law = law.with_env(parse_force(f)?);
+    }
     Ok(Plan {
         sys,
         law,
@@ -571,6 +644,7 @@ fn solve(p: &Plan, a: &SimulateArgs) -> Result<Simulation> {
             "kappa": drag.map(|d| d.kappa),
             "p": drag.map(|d| d.p),
             "beta": p.law.radial,
+            "force": p.law.env,
         },
         "units": a.units.name(),
         "phase": p.phase.name(),

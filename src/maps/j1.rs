@@ -52,6 +52,13 @@ pub fn coeffs<T: Real>(law: &ForceLaw<T>, u: &[T; 4], order: usize) -> Result<Ta
             &format!("must lie in 1..={MAX_ORDER}"),
         ));
     }
+    if law.env.is_some() {
+        // the tower below is written term by term for eps, drag and radial: an environment
+        // would be silently dropped
+        return Err(Error::msg(
+            "Taylor coefficients (J1, J2K): the tower covers the radiation reaction, the power-law drag and the radial term; a force law with an environment term (SPEC 7) is not supported",
+        ));
+    }
     if u.iter().any(|v| !val(*v).is_finite()) {
         return Err(Error::NonFinite {
             t: None,

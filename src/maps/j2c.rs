@@ -131,6 +131,11 @@ impl Correction {
         let edges: Vec<f64> = (0..=pieces)
             .map(|i| lo + (hi - lo) * i as f64 / pieces as f64)
             .collect();
+        if law.env.is_some() {
+            return Err(Error::msg(
+                "j2c: the correction is fitted to the radiation reaction and the power-law drag only; a force law with an environment term (SPEC 7) has no correction (use j2 or the DOP853 truth)",
+            ));
+        }
         let npts = PER_SEGMENT.max(3 * (deg + 1));
         let law0 = ForceLaw { drag: None, ..*law };
         let kref = KAPPA_REF * law.eps.abs().max(f64::MIN_POSITIVE);
@@ -447,6 +452,11 @@ impl<T: Real> WindowMap<T> for J2c<T> {
                 "j2c window start: eccentricity",
                 e,
                 &format!("the correction is fitted on quasi-circular states (e <= {E_MAX:e})"),
+            ));
+        }
+        if self.base.law.env.is_some() {
+            return Err(Error::msg(
+                "j2c: the correction covers the radiation reaction and the power-law drag only, not an environment term (SPEC 7)",
             ));
         }
         let u = self.base.ip_endpoint(z, h)?;

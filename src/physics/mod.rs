@@ -3,6 +3,7 @@
 //! once over [`real::Real`] and depends on nothing above it.
 
 pub mod doubled;
+pub mod environment;
 pub mod kepler;
 pub mod lanes;
 pub mod projection;

@@ -3,10 +3,12 @@
 //! Units: G = c = M = 1, lengths in units of r0, times in units of sqrt(r0^3/M); the state
 //! `z = (x, y, px, py)` is per unit reduced mass, p = velocity. Forces are composable: the
 //! radiation-reaction term `eps a_rr`, a power-law drag `-kappa r^-p v`, a radial term
-//! `-beta r^-3/2 q/r`. All force routines are generic over [`Real`] so that the same code
+//! `-beta r^-3/2 q/r`, and a physical environment (SPEC 7, [`Environment`]). All force
+//! routines are generic over [`Real`] so that the same code
 //! yields derivatives by forward-mode AD (in the state and in the force parameters).
 
 use crate::error::{Error, Result};
+use crate::physics::environment::Environment;
 use crate::physics::real::{c, val, Real};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -78,6 +80,7 @@ impl System {
             eps: self.eps,
             drag: None,
             radial: None,
+            env: None,
         }
     }
 }
@@ -98,6 +101,9 @@ pub struct ForceLaw<T = f64> {
     pub drag: Option<Drag<T>>,
     /// Radial term coefficient beta.
     pub radial: Option<T>,
+    /// A physical environment force (SPEC 7), added to the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env: Option<Environment<T>>,
 }
 
 impl ForceLaw<f64> {
@@ -107,6 +113,7 @@ impl ForceLaw<f64> {
             eps: 0.0,
             drag: None,
             radial: None,
+            env: None,
         }
     }
     pub fn with_drag(mut self, kappa: f64, p: f64) -> Self {
@@ -115,6 +122,10 @@ impl ForceLaw<f64> {
     }
     pub fn with_radial(mut self, beta: f64) -> Self {
         self.radial = Some(beta);
+        self
+    }
+    pub fn with_env(mut self, env: Environment<f64>) -> Self {
+        self.env = Some(env);
         self
     }
     /// The same law with parameters of scalar type `T`.
@@ -126,6 +137,7 @@ impl ForceLaw<f64> {
                 p: c(d.p),
             }),
             radial: self.radial.map(c),
+            env: self.env.map(|e| e.lift()),
         }
     }
 }
@@ -140,6 +152,7 @@ impl<T: Real> ForceLaw<T> {
                 p: f(d.p),
             }),
             radial: self.radial.map(&f),
+            env: self.env.map(|e| e.map(&f)),
         }
     }
 
@@ -178,6 +191,11 @@ impl<T: Real> ForceLaw<T> {
             let f = -(beta * ri * ri.sqrt() * ri);
             ax += f * x;
             ay += f * y;
+        }
+        if let Some(env) = &self.env {
+            let a = env.accel(z);
+            ax += a[0];
+            ay += a[1];
         }
         [ax, ay]
     }

@@ -386,6 +386,12 @@ pub fn measure(
     let inj = prep.injection.ok_or_else(|| {
         Error::msg("the ladder is measured at an injection: a spec with data.source = \"truth\"")
     })?;
+    if let Some(f) = inj.force {
+        return Err(Error::msg(format!(
+            "the ladder is measured at a power-law injection; data.force (`{}`) is outside the fitted class",
+            f.kind()
+        )));
+    }
     let data = noisy::samples(&prep.data, lp, plan.t_end)?;
     let (mut full, _) = noisy::base_and_bounds(plan, lp);
     full[0] = inj.kappa.ln();

@@ -495,10 +495,12 @@ pub fn injection_plan(base: &FitPlan, truth: &[f64], noise_seed: u64) -> FitPlan
         kappa: truth[0],
         p: truth[1],
         beta: 0.0,
+        force: None,
     };
     plan.data = DataPlan::Truth(inj);
     plan.spec.data.kappa = truth[0];
     plan.spec.data.p = truth[1];
+    plan.spec.data.force = None;
     if let Some(lp) = plan.likelihood.as_mut() {
         lp.seed = noise_seed;
     }

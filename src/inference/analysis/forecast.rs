@@ -352,9 +352,9 @@ pub fn forecast(
             "data.kappa is 0: the reference amplitude is the paper's {PAPER_KAPPA:e}"
         ));
     }
-    if d.beta != 0.0 || matches!(plan.data, DataPlan::File(_)) {
+    if d.beta != 0.0 || d.force.is_some() || matches!(plan.data, DataPlan::File(_)) {
         notes.push(
-            "the forecast synthesises its own data (the DOP853 truth with the drag alone, beta = 0): the spec's data file or radial term is not used".into(),
+            "the forecast synthesises its own data (the DOP853 truth with the drag alone, beta = 0): the spec's data file, radial term or environment force is not used".into(),
         );
     }
     // the plan's data as the truth with the reference drag, noiseless (sigma fitted: prepare
@@ -364,6 +364,7 @@ pub fn forecast(
         kappa: kappa_ref,
         p,
         beta: 0.0,
+        force: None,
     });
     ap.likelihood = Some(LikelihoodPlan {
         sigma: NoiseChoice::Fitted,

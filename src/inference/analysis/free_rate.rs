@@ -50,7 +50,9 @@ pub(crate) fn free_rate_report(
     let [d0, d1] = plan.spec.model.a_span;
     let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min).max(d0);
     let hi = a_end.iter().copied().fold(0.0, f64::max).min(d1);
-    let inj = prep.injection.filter(|i| i.kappa > 0.0);
+    let inj = prep
+        .injection
+        .filter(|i| i.kappa > 0.0 && i.force.is_none());
     let known = prep.injection.is_some();
     // the Laplace covariance of theta
     let np = rate.n_params();

@@ -467,7 +467,9 @@ fn noisy_report(
     let data = crate::inference::analysis::noisy::samples(&prep.data, lp, plan.t_end)?;
     let o = crate::inference::analysis::auto_arm::fit(plan, prep, lp, &data, progress)?;
     let (kerr, perr) = match prep.injection {
-        Some(inj) if inj.kappa > 0.0 => (Some(o.kappa / inj.kappa - 1.0), Some(o.p / inj.p - 1.0)),
+        Some(inj) if inj.kappa > 0.0 && inj.force.is_none() => {
+            (Some(o.kappa / inj.kappa - 1.0), Some(o.p / inj.p - 1.0))
+        }
         _ => (None, None),
     };
     let run_of = |r: &crate::inference::analysis::noisy::StartRun| RunReport {
@@ -595,7 +597,9 @@ pub fn fit_and_audit(
     };
     let audit = audit(plan, prep, &fitted, free_rate.as_ref(), floors, progress);
     let (kerr, perr) = match prep.injection {
-        Some(inj) if inj.kappa > 0.0 => (Some(kappa / inj.kappa - 1.0), Some(p / inj.p - 1.0)),
+        Some(inj) if inj.kappa > 0.0 && inj.force.is_none() => {
+            (Some(kappa / inj.kappa - 1.0), Some(p / inj.p - 1.0))
+        }
         _ => (None, None),
     };
     let totals = &obj.totals;
@@ -770,17 +774,20 @@ fn model_scan(
         let r = fwd.residuals::<f64>(Some(&run.theta), data)?;
         let rss: f64 = r.r.iter().map(|x| x * x).sum();
         let np = p2.rate.n_params();
-        let inner = prep.injection.filter(|i| i.kappa > 0.0).map(|j| {
-            let [a0, a1] = own.swept_a;
-            let (l0, l1) = (a0.ln(), a1.ln());
-            (10..90)
-                .map(|i| {
-                    let a = (l0 + (l1 - l0) * i as f64 / 99.0).exp();
-                    let e = p2.rate.edot(&run.theta, a);
-                    (e / (-j.kappa * a.powf(-(j.p + 1.0))) - 1.0).abs()
-                })
-                .fold(0.0, f64::max)
-        });
+        let inner = prep
+            .injection
+            .filter(|i| i.kappa > 0.0 && i.force.is_none())
+            .map(|j| {
+                let [a0, a1] = own.swept_a;
+                let (l0, l1) = (a0.ln(), a1.ln());
+                (10..90)
+                    .map(|i| {
+                        let a = (l0 + (l1 - l0) * i as f64 / 99.0).exp();
+                        let e = p2.rate.edot(&run.theta, a);
+                        (e / (-j.kappa * a.powf(-(j.p + 1.0))) - 1.0).abs()
+                    })
+                    .fold(0.0, f64::max)
+            });
         rows.push(ScanRow {
             size: k,
             n_params: np,

@@ -103,10 +103,11 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
         (Some(p), _) => (read(p)?, None),
         (None, DataPlan::File(f)) => (read(&spec_dir.join(f))?, None),
         (None, &DataPlan::Truth(inj)) => {
-            if inj.kappa == 0.0 && inj.beta == 0.0 {
+            if inj.kappa == 0.0 && inj.beta == 0.0 && inj.force.is_none() {
                 (vacuum.clone(), Some(inj))
             } else {
-                let law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                let mut law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                law.env = inj.force;
                 let truth = Truth::solve(&sys, &law, t_end, rtol)?;
                 (sample(&truth, t_end, dt, "synthesised truth")?, Some(inj))
             }

@@ -584,7 +584,9 @@ pub fn sample(
     let sample_wall_s = t1.elapsed().as_secs_f64();
     let injection: BTreeMap<&str, f64> = match prep.injection {
         // vacuum data carry no drag to mark (kappa = 0 lies outside a log prior)
-        Some(inj) if inj.kappa > 0.0 => [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect(),
+        Some(inj) if inj.kappa > 0.0 && inj.force.is_none() => {
+            [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect()
+        }
         Some(_) => BTreeMap::new(),
         None => BTreeMap::new(),
     };

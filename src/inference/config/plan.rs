@@ -8,6 +8,7 @@ use crate::inference::model::forward::Entry;
 use crate::inference::model::priors::Prior;
 use crate::inference::model::rates::{PowerLaw, Rate};
 use crate::maps::chain::WindowRule;
+use crate::physics::environment::Environment;
 use crate::physics::system::System;
 use crate::physics::units::{PhaseKind, Physical};
 use serde::Serialize;
@@ -27,6 +28,9 @@ pub struct Injection {
     pub kappa: f64,
     pub p: f64,
     pub beta: f64,
+    /// An environment force (SPEC 7), added to the drag and radial term.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub force: Option<Environment<f64>>,
 }
 
 /// Where the phase history comes from, resolved.

@@ -7,6 +7,7 @@ use crate::inference::model::likelihood::Param;
 use crate::inference::model::priors::Prior;
 use crate::inference::sampling::SamplerKind;
 use crate::inference::solve::optimise::Optimiser;
+use crate::physics::environment::{Environment, Medium, Ostriker};
 use crate::physics::units::PhaseKind;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::str::FromStr;
@@ -440,6 +441,10 @@ pub struct DataSpec {
     /// Injected radial term (out-of-class control).
     #[serde(default)]
     pub beta: f64,
+    /// Injected environment force (SPEC 7), added to the drag and radial term:
+    /// `force = { kind = "ostriker", A = .., alpha = .., c_s = .., ln_lambda = .. }`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force: Option<ForceSpec>,
     /// Truth tolerance.
     #[serde(default = "d_rtol")]
     pub rtol: f64,
@@ -456,6 +461,153 @@ pub struct DataSpec {
 }
 fn d_p() -> f64 {
     1.0
+}
+
+/// An environment force as a spec writes it (SPEC 7), tagged by `kind`; resolved and checked
+/// by [`ForceSpec::environment`]. Field names follow SPEC 7 (`A`, `B`, `K`, `C`).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ForceSpec {
+    /// Ostriker gas dynamical friction `-A r^-alpha I(M) v / |v|^3`, `M = |v| / c_s`.
+    Ostriker {
+        #[serde(rename = "A")]
+        a: f64,
+        alpha: f64,
+        c_s: f64,
+        ln_lambda: f64,
+        #[serde(default = "d_delta")]
+        delta: f64,
+    },
+    /// Eddington accretion `-rate v`.
+    Eddington { rate: f64 },
+    /// Bondi–Hoyle accretion `-B r^-alpha |v|^-3 v`.
+    Bondi {
+        #[serde(rename = "B")]
+        b: f64,
+        alpha: f64,
+    },
+    /// Type-I migration torque `-K r^-p |v| t_hat`: either `K, p` or the disc's `C, beta,
+    /// gamma` (`K = C`, `p = beta + 2 gamma - 1/2`).
+    Torque {
+        #[serde(rename = "K", default, skip_serializing_if = "Option::is_none")]
+        k: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        p: Option<f64>,
+        #[serde(rename = "C", default, skip_serializing_if = "Option::is_none")]
+        c: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        beta: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        gamma: Option<f64>,
+    },
+    /// A medium switched off inside `r_edge` over a width `w`.
+    Edge {
+        r_edge: f64,
+        w: f64,
+        inner: MediumSpec,
+    },
+}
+
+/// The medium inside a disc edge: `kind = "drag"` (`kappa, p`) or `kind = "ostriker"`.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum MediumSpec {
+    Drag {
+        kappa: f64,
+        p: f64,
+    },
+    Ostriker {
+        #[serde(rename = "A")]
+        a: f64,
+        alpha: f64,
+        c_s: f64,
+        ln_lambda: f64,
+        #[serde(default = "d_delta")]
+        delta: f64,
+    },
+}
+
+fn d_delta() -> f64 {
+    crate::physics::environment::DELTA_DEFAULT
+}
+
+impl ForceSpec {
+    /// The `kind` as written.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ForceSpec::Ostriker { .. } => "ostriker",
+            ForceSpec::Eddington { .. } => "eddington",
+            ForceSpec::Bondi { .. } => "bondi",
+            ForceSpec::Torque { .. } => "torque",
+            ForceSpec::Edge { .. } => "edge",
+        }
+    }
+
+    /// The physics layer's environment, every field checked: an [`Error::Domain`] whose name
+    /// is the field as written (`c_s`, `inner.kappa`, `K`).
+    ///
+    /// [`Error::Domain`]: crate::error::Error::Domain
+    pub fn environment(&self) -> crate::error::Result<Environment<f64>> {
+        use crate::error::Error;
+        let ostriker = |a, alpha, c_s, ln_lambda, delta| Ostriker {
+            a,
+            alpha,
+            c_s,
+            ln_lambda,
+            delta,
+        };
+        let env = match *self {
+            ForceSpec::Ostriker {
+                a,
+                alpha,
+                c_s,
+                ln_lambda,
+                delta,
+            } => Environment::Ostriker(ostriker(a, alpha, c_s, ln_lambda, delta)),
+            ForceSpec::Eddington { rate } => Environment::Eddington { rate },
+            ForceSpec::Bondi { b, alpha } => Environment::Bondi { b, alpha },
+            ForceSpec::Torque {
+                k,
+                p,
+                c,
+                beta,
+                gamma,
+            } => match (k, p, c, beta, gamma) {
+                (Some(k), Some(p), None, None, None) => Environment::Torque { k, p },
+                (None, None, Some(c), Some(beta), Some(gamma)) => {
+                    for (n, v) in [("C", c), ("beta", beta), ("gamma", gamma)] {
+                        if !v.is_finite() {
+                            return Err(Error::domain(n, v, "must be finite"));
+                        }
+                    }
+                    Environment::torque_disc(c, beta, gamma)
+                }
+                _ => {
+                    return Err(Error::domain(
+                        "K/p/C/beta/gamma",
+                        format!("K = {k:?}, p = {p:?}, C = {c:?}, beta = {beta:?}, gamma = {gamma:?}"),
+                        "a torque takes either K and p, or the disc's C, beta and gamma (K = C, p = beta + 2 gamma - 1/2), not a mix",
+                    ))
+                }
+            },
+            ForceSpec::Edge { r_edge, w, inner } => Environment::Edge {
+                inner: match inner {
+                    MediumSpec::Drag { kappa, p } => Medium::PowerLaw { kappa, p },
+                    MediumSpec::Ostriker {
+                        a,
+                        alpha,
+                        c_s,
+                        ln_lambda,
+                        delta,
+                    } => Medium::Ostriker(ostriker(a, alpha, c_s, ln_lambda, delta)),
+                },
+                r_edge,
+                w,
+            },
+        };
+        env.validate()?;
+        Ok(env)
+    }
 }
 fn d_rtol() -> f64 {
     1e-13

@@ -377,7 +377,23 @@ impl FitSpec {
                 kappa: self.data.kappa,
                 p: self.data.p,
                 beta: self.data.beta,
+                force: match &self.data.force {
+                    None => None,
+                    Some(f) => Some(f.environment().or_else(|e| match e {
+                        Error::Domain { name, value, why } => {
+                            b.at(&format!("data.force.{name}"), value, &why)
+                        }
+                        e => Err(b.wrap(e)),
+                    })?),
+                },
             }),
+            (DataSource::File, Some(_)) if self.data.force.is_some() => {
+                return b.at(
+                    "data.force",
+                    format!("{:?}", self.data.force.map(|f| f.kind())),
+                    "source = \"file\" reads the data: an injected force would be ignored (remove it, or set source = \"truth\")",
+                )
+            }
             (DataSource::File, Some(f)) => DataPlan::File(f.clone()),
             (DataSource::File, None) => {
                 return b.at(

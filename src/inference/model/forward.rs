@@ -293,6 +293,7 @@ impl Forward {
                 p: val(d.p),
             }),
             radial: law.radial.map(val),
+            env: law.env.map(|e| e.map(val)),
         };
         let truth = Truth::solve_from(&self.sys, &law_f, &z0v, t_end, rtol)?;
         let ds = s - c::<T>(sv);
