@@ -132,7 +132,8 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
                 // the observer's grid 0 .. t_end reads the source up to tau(t_end)
                 check_source_span(inj.a_los, &[0.0, t_end], "data.a_los")?;
                 let t_src = source_time(t_end, inj.a_los).max(t_end);
-                let law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                let mut law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                law.env = inj.force;
                 let truth = Truth::solve(&sys, &law, t_src, rtol).map_err(|e| {
                     Error::msg(format!(
                         "field `data.a_los` = {:e}: the source must reach tau(t_end) = {t_src} ({} t_coal): {e}",
@@ -145,10 +146,11 @@ pub fn prepare(plan: &FitPlan, spec_dir: &Path, data_override: Option<&Path>) ->
                     sample_observed(&truth, t_end, dt, inj.a_los, &src)?,
                     Some(inj),
                 )
-            } else if inj.kappa == 0.0 && inj.beta == 0.0 {
+            } else if inj.kappa == 0.0 && inj.beta == 0.0 && inj.force.is_none() {
                 (vacuum.clone(), Some(inj))
             } else {
-                let law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                let mut law = law_with(&sys, inj.kappa, inj.p, inj.beta);
+                law.env = inj.force;
                 let truth = Truth::solve(&sys, &law, t_end, rtol)?;
                 (sample(&truth, t_end, dt, "synthesised truth")?, Some(inj))
             }

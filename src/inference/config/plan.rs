@@ -9,6 +9,7 @@ use crate::inference::model::likelihood::{Param, NP};
 use crate::inference::model::priors::Prior;
 use crate::inference::model::rates::{PowerLaw, Rate};
 use crate::maps::chain::WindowRule;
+use crate::physics::environment::Environment;
 use crate::physics::system::System;
 use crate::physics::units::{PhaseKind, Physical};
 use serde::Serialize;
@@ -28,6 +29,9 @@ pub struct Injection {
     pub kappa: f64,
     pub p: f64,
     pub beta: f64,
+    /// An environment force (SPEC 7), added to the drag and radial term.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub force: Option<Environment<f64>>,
     /// The line-of-sight acceleration (code units, 1 / T_u): the sample at observer time t
     /// holds the source phase at `tau(t)`
     /// ([`source_time`](crate::inference::model::likelihood::source_time)); 0: none (and

@@ -328,6 +328,7 @@ impl Forward {
                 p: val(d.p),
             }),
             radial: law.radial.map(val),
+            env: law.env.map(|e| e.map(val)),
         };
         let truth = Truth::solve_from(&self.sys, &law_f, &z0v, t_end, rtol)?;
         (0..n)
