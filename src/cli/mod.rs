@@ -6,6 +6,7 @@ use std::io::Write as _;
 
 pub mod bench;
 pub mod campaign;
+pub mod compare;
 pub mod fit;
 pub mod forecast;
 pub mod landscape;
@@ -46,6 +47,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Injection–recovery campaigns: run (a shard of) one, merge it (PP plot, KS), or write Slurm scripts.
     Campaign(campaign::CampaignArgs),
+    /// Compare models (vacuum, accel, power-law, power-law+accel) on one history: evidences, Bayes factors, chi^2/dof, verdicts, correlations.
+    Compare(compare::CompareArgs),
 }
 
 /// Write formatted text to standard output and flush it; a closed or full stdout is an
@@ -109,6 +112,7 @@ pub fn main() -> i32 {
         Command::Fit(a) => a.out.clone(),
         Command::Forecast(a) => a.out.clone(),
         Command::Sample(a) => Some(a.out.clone()),
+        Command::Compare(a) => a.out.clone(),
         _ => None,
     }
     .filter(|d| !d.exists());
@@ -122,6 +126,7 @@ pub fn main() -> i32 {
         Command::Sample(a) => sample::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Campaign(a) => campaign::run(&a),
+        Command::Compare(a) => compare::run(&a),
     };
     match res {
         Ok(()) => 0,

@@ -6,6 +6,7 @@
 
 pub mod auto_arm;
 pub mod campaign;
+pub mod compare;
 pub mod forecast;
 pub mod free_rate;
 pub mod instrument;

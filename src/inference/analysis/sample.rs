@@ -160,7 +160,7 @@ fn within_priors(plan: &FitPlan, priors: &[Option<Prior>; NP]) -> Result<FitPlan
 
 /// The sampled parameters at which `fit` stopped on its prior's edge (within 1e-6 of the
 /// support's width in the fit's own coordinates, as the fit's at-bound check).
-fn prior_edges(
+pub(crate) fn prior_edges(
     which: &'static str,
     fit: &JointFit,
     priors: &[Option<Prior>; NP],
