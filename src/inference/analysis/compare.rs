@@ -24,7 +24,6 @@
 //! refused with that reason rather than answered by something else.
 
 use crate::error::{Error, Result};
-use crate::inference::analysis::noisy::NoisyOutcome;
 use crate::inference::analysis::prepare::Prepared;
 use crate::inference::analysis::sample::{prior_edges, sample_from, Start};
 use crate::inference::config::plan::{FitPlan, Injection};
@@ -287,12 +286,12 @@ fn laplace_doubts(fit: &JointFit, priors: &[Option<Prior>; NP]) -> Vec<String> {
 }
 
 /// A model's row from its fit (the evidence filled in by the caller).
-fn row(name: ModelName, fit: &JointFit, outcome: &NoisyOutcome) -> ModelResult {
+fn row(name: ModelName, fit: &JointFit, drag_verdict: (&str, &[String])) -> ModelResult {
     let dof = fit.dof.max(1);
     let chi2 = fit.chi2_data;
     let excess = (chi2 - dof as f64) / (2.0 * dof as f64).sqrt();
     let (verdict, reasons) = if name.drag() {
-        (outcome.verdict.to_string(), outcome.reasons.clone())
+        (drag_verdict.0.to_string(), drag_verdict.1.to_vec())
     } else if excess <= 3.0 {
         ("adequate".to_string(), Vec::new())
     } else {
@@ -421,7 +420,7 @@ pub fn compare(
             } else {
                 (&outcome.vacuum, &vlap)
             };
-            let mut r = row(*m, fit, &outcome);
+            let mut r = row(*m, fit, (outcome.verdict, &outcome.reasons));
             match (&evidence, &extra) {
                 (Some(e), Some((conv, w))) => {
                     let (z, ze) = if m.drag() {
@@ -650,6 +649,113 @@ fn degeneracy_notes(rows: &[ModelResult]) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::inference::solve::lm::LmRun;
+    use nalgebra::DMatrix;
+
+    /// A converged fit of (ln kappa, p) at (ln 3e-8, 1) with the given 1-sigma widths.
+    fn fit_at(x: [f64; 2], sd: [f64; 2]) -> JointFit {
+        let mut full = [0.0; NP];
+        full[Param::LnKappa.index()] = x[0];
+        full[Param::P.index()] = x[1];
+        let cov = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![
+            sd[0] * sd[0],
+            sd[1] * sd[1],
+        ]));
+        JointFit {
+            free: vec![Param::LnKappa, Param::P],
+            full,
+            chi2: 100.0,
+            chi2_data: 100.0,
+            pulls: Vec::new(),
+            pull_widths: Vec::new(),
+            n: 102,
+            dof: 100,
+            sigma_hat: None,
+            fisher: cov.clone().try_inverse().unwrap(),
+            cov: Some(cov),
+            run: LmRun {
+                x: x.to_vec(),
+                chi2: 100.0,
+                iterations: 5,
+                converged: true,
+                status: "converged".into(),
+                evals: 5,
+                jacobians: 5,
+            },
+            stage_iterations: 0,
+            evals: 5,
+            jacobians: 5,
+            rms_rad: 0.01,
+            max_abs_rad: 0.03,
+        }
+    }
+
+    fn priors() -> [Option<Prior>; NP] {
+        let mut p = [None; NP];
+        p[Param::LnKappa.index()] = Some(Prior::LogUniform {
+            min: 1e-9,
+            max: 1e-5,
+        });
+        p[Param::P.index()] = Some(Prior::Uniform {
+            min: -2.0,
+            max: 6.0,
+        });
+        p
+    }
+
+    /// Laplace stands for a peak well inside its prior; it is doubted where p's width is a
+    /// sixth of its support (8 / 6 = 1.33: 1.4 doubted, 1.2 not), and where the fit sits on
+    /// kappa's lower edge (ln 1e-9).
+    #[test]
+    fn laplace_is_doubted_at_an_edge_and_where_it_spills_out() {
+        let x = [3e-8f64.ln(), 1.0];
+        assert!(laplace_doubts(&fit_at(x, [0.1, 1.2]), &priors()).is_empty());
+        let d = laplace_doubts(&fit_at(x, [0.1, 1.4]), &priors());
+        assert_eq!(d.len(), 1, "{d:?}");
+        assert!(d[0].contains("Fisher width of p"), "{d:?}");
+        let d = laplace_doubts(&fit_at([1e-9f64.ln(), 1.0], [0.1, 0.1]), &priors());
+        assert!(d.len() == 1 && d[0].contains("edge"), "{d:?}");
+    }
+
+    fn result(name: ModelName, chi2: f64, ln_z: f64, p: Option<(f64, f64)>) -> ModelResult {
+        let mut r = row(
+            name,
+            &fit_at([3e-8f64.ln(), 1.0], [0.1, 0.1]),
+            ("in-class", &[]),
+        );
+        r.chi2 = chi2;
+        r.ln_evidence = Some(ln_z);
+        r.params.remove("p");
+        r.errors.remove("p");
+        if let Some((v, e)) = p {
+            r.params.insert("p".into(), v);
+            r.errors.insert("p".into(), e);
+        }
+        r
+    }
+
+    /// Two models level in chi^2 but 6.8 nats apart in evidence get the Occam note, with the
+    /// p ~ 0 degeneracy named for accel against a p = 0 power law and not for p = 1; a pair
+    /// 10 apart in chi^2 gets none.
+    #[test]
+    fn level_fits_apart_in_evidence_are_called_occam() {
+        let mk = |p: f64, dchi2: f64| {
+            let mut a = result(ModelName::Accel, 100.0, 0.0, None);
+            a.ln_bayes_factor_vs_best = Some(0.0);
+            let mut b = result(ModelName::Accel, 100.0 + dchi2, -6.8, Some((p, 0.03)));
+            b.name = ModelName::PowerLaw;
+            b.ln_bayes_factor_vs_best = Some(-6.8);
+            vec![a, b]
+        };
+        let n = occam_notes(&mk(-0.016, 0.5), ModelName::Accel);
+        assert!(
+            n.len() == 1 && n[0].contains("Occam") && n[0].contains("Eddington"),
+            "{n:?}"
+        );
+        let n = occam_notes(&mk(1.0, 0.5), ModelName::Accel);
+        assert!(n.len() == 1 && !n[0].contains("Eddington"), "{n:?}");
+        assert!(occam_notes(&mk(0.0, 10.0), ModelName::Accel).is_empty());
+    }
 
     #[test]
     fn model_lists_are_parsed_and_refused_by_name() {
