@@ -79,6 +79,26 @@ fn closed_stdout_exits_1_and_the_file_is_written_first() {
     assert!(t.temporaries().is_empty(), "{:?}", t.names());
 }
 
+/// Both stdout and stderr closed before anything is written: the error has nowhere to go,
+/// and the run still exits 1 with the file written (it exited 101, a panic in `eprintln!`).
+#[test]
+fn closed_stdout_and_stderr_exit_1_not_a_panic() {
+    let t = Tmp::new("pipe2");
+    let mut child = Command::new(BIN)
+        .args(["simulate", "--frac", "0.05", "--json", "--out", "h.csv"])
+        .current_dir(&t.0)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    drop(child.stderr.take());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(1), "{status:?}");
+    let csv = std::fs::read_to_string(t.p("h.csv")).unwrap();
+    assert!(csv.starts_with("t,phase\n") && csv.lines().count() > 100);
+}
+
 // ---- item 9: signals and temporaries --------------------------------------------------
 
 /// Send `sig` to the child as soon as `ready` holds (or after `max`), return its output.
