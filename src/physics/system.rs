@@ -94,7 +94,11 @@ pub struct Drag<T = f64> {
 
 /// The non-Kepler part of the acceleration, as a sum of terms. Generic in its parameters so
 /// that derivatives with respect to them come from the same code.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// Its `Debug` form is part of the learned arms' weight-file keys and the J2K cache keys
+/// (`law=ForceLaw { .. }`): a law without an environment prints as it did before the field
+/// existed, so that the shipped weights still match.
+#[derive(Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ForceLaw<T = f64> {
     /// Radiation-reaction coupling (0 switches the term off).
     pub eps: T,
@@ -104,6 +108,19 @@ pub struct ForceLaw<T = f64> {
     /// A physical environment force (SPEC 7), added to the others.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env: Option<Environment<T>>,
+}
+
+impl<T: std::fmt::Debug> std::fmt::Debug for ForceLaw<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut d = f.debug_struct("ForceLaw");
+        d.field("eps", &self.eps)
+            .field("drag", &self.drag)
+            .field("radial", &self.radial);
+        if let Some(e) = &self.env {
+            d.field("env", e);
+        }
+        d.finish()
+    }
 }
 
 impl ForceLaw<f64> {
@@ -380,4 +397,30 @@ impl PhaseTrack {
 /// Angular rate `L / r^2`.
 fn ang_rate(z: &State) -> f64 {
     ang_mom(z) / (z[0] * z[0] + z[1] * z[1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The weight-file keys print the law: one without an environment prints exactly as
+    /// before the field existed (the shipped weights' keys), one with it names it.
+    #[test]
+    fn a_law_without_an_environment_prints_as_before() {
+        let law = ForceLaw {
+            eps: 2.5e-6,
+            drag: None,
+            radial: None,
+            env: None,
+        };
+        assert_eq!(
+            format!("{law:?}"),
+            "ForceLaw { eps: 2.5e-6, drag: None, radial: None }"
+        );
+        let with = ForceLaw {
+            env: Some(Environment::Eddington { rate: 1e-8 }),
+            ..law
+        };
+        assert!(format!("{with:?}").contains("env: Eddington"), "{with:?}");
+    }
 }
