@@ -15,6 +15,7 @@
 //! 6. [`cli`] — the commands and the plots.
 
 pub mod error;
+#[macro_use]
 pub mod output;
 
 pub mod physics;

@@ -34,6 +34,26 @@
 //! between those renames can leave a mixed set; the previous versions are then still in the
 //! `.NAME.bakPID` files, which are not removed automatically.
 
+/// `eprintln!` that never panics: a closed or full stderr loses the message, not the run
+/// (`eprintln!` panics there, and a run whose stdout and stderr were both closed pipes
+/// exited 101 instead of 1).
+#[macro_export]
+macro_rules! errln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// `eprint!` that never panics (see `errln!`).
+#[macro_export]
+macro_rules! errp {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 use crate::error::{Error, Result};
 use std::cell::Cell;
 use std::io::Write;
@@ -180,7 +200,7 @@ impl Drop for Writing {
 pub fn install_signal_cleanup() {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
-        crate::errln!("sinfonia: warning: cannot install the SIGINT/SIGTERM handler; an interrupt may leave temporary files");
+        errln!("sinfonia: warning: cannot install the SIGINT/SIGTERM handler; an interrupt may leave temporary files");
         return;
     };
     std::thread::spawn(move || {
@@ -1159,24 +1179,4 @@ mod tests {
         assert!(e.to_string().contains("a file, not a directory"), "{e}");
         assert_eq!(t.names(), vec!["out", "ro"]);
     }
-}
-
-/// `eprintln!` that never panics: a closed or full stderr loses the message, not the run
-/// (`eprintln!` panics there, and a run whose stdout and stderr were both closed pipes
-/// exited 101 instead of 1).
-#[macro_export]
-macro_rules! errln {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr(), $($arg)*);
-    }};
-}
-
-/// `eprint!` that never panics (see [`errln!`](crate::errln)).
-#[macro_export]
-macro_rules! errp {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = write!(std::io::stderr(), $($arg)*);
-    }};
 }

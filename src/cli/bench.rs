@@ -157,7 +157,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         atomic_write(p, v.as_bytes())?;
     }
     for f in &failures {
-        crate::errln!("sinfonia: bench row failed: {f}");
+        errln!("sinfonia: bench row failed: {f}");
     }
     outln!(
         "SINFONIA bench: nu = {}, r0 = {} M, span 0 .. {} t_coal = {:.2}; truth DOP853 rtol {:e}: phase {:.7} rad, self-error {:.2e} rad (vs rtol {:e}), {} steps, {:.3} s",
@@ -339,7 +339,7 @@ fn run_frontier(a: &BenchArgs, ids: &[String], sys: &System, law: &ForceLaw<f64>
         plot_frontier(p, &points, truth_err, a.frac)?;
     }
     for f in &failures {
-        crate::errln!("sinfonia: frontier point failed: {f}");
+        errln!("sinfonia: frontier point failed: {f}");
     }
     outln!(
         "SINFONIA frontier: nu = {}, r0 = {} M, span 0 .. {} t_coal = {:.2}; truth DOP853 rtol {:e}, self-error {:.2e} rad; {} points",

@@ -224,7 +224,7 @@ fn run_shard(a: &RunArgs) -> Result<()> {
     let shard = a.shard.unwrap_or(Shard::ALL);
     let (plan, priors, manifest) = manifest_of(spec, n, a.seed, a.mode)?;
     for w in &plan.warnings {
-        crate::errln!("sinfonia: warning: {w}");
+        errln!("sinfonia: warning: {w}");
     }
     let dir = &a.out;
     claim_directory(dir, &manifest, spec)?;

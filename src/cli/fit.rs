@@ -95,13 +95,13 @@ pub(crate) fn prepare(plan: &FitPlan, dir: &Path, data: Option<&Path>) -> Result
         plan.spec.data.rtol
     ));
     for w in &plan.warnings {
-        pb.suspend(|| crate::errln!("sinfonia: warning: {w}"));
+        pb.suspend(|| errln!("sinfonia: warning: {w}"));
     }
     let r = crate::inference::analysis::prepare::prepare(plan, dir, data);
     pb.finish_and_clear();
     if let Ok(p) = &r {
         for w in &p.warnings {
-            crate::errln!("sinfonia: warning: {w}");
+            errln!("sinfonia: warning: {w}");
         }
     }
     r.map_err(|e| truth_failure(plan, e))

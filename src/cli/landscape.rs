@@ -556,7 +556,7 @@ pub fn run(a: &LandscapeArgs) -> Result<()> {
         outln!("  grid minimum: kappa = {k:.4e}, p = {p:.4}, RMS {rms:.3e} rad")?;
     }
     if failed > 0 {
-        crate::errln!(
+        errln!(
             "sinfonia: warning: the forward model lost the orbit at {failed} of {} grid points (status `lost` in the CSV)",
             grid[0] * grid[1]
         );

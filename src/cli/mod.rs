@@ -96,7 +96,7 @@ pub fn main() -> i32 {
             if e.use_stderr() {
                 // clap's own `error: ...`, with our prefix like every other error
                 let text = e.render().to_string();
-                crate::errp!("sinfonia: {}", text);
+                errp!("sinfonia: {}", text);
                 return 2;
             }
             // --help, --version: a closed stdout is no failure worth a message here
@@ -134,7 +134,7 @@ pub fn main() -> i32 {
             if let Some(d) = new_dir {
                 let _ = std::fs::remove_dir(d);
             }
-            crate::errln!("sinfonia: error: {e}");
+            errln!("sinfonia: error: {e}");
             1
         }
     }

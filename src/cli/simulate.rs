@@ -752,7 +752,7 @@ pub fn run(a: &SimulateArgs) -> Result<()> {
     }
     let s = solve(&p, a)?;
     if s.report["rtol_clamped"] == serde_json::Value::Bool(true) {
-        crate::errln!(
+        errln!(
             "sinfonia: note: rtol {:e} is not reachable in f64 by DOP853; used {:e}",
             p.rtol,
             s.report["rtol"].as_f64().unwrap_or(f64::NAN)

@@ -192,7 +192,7 @@ fn each_seed<C, R: Serialize, W: Save>(
         let path: &Path = path;
         let progress = |stage: &str, step: usize, steps: usize, loss: f64| {
             if stage != "data" {
-                crate::errln!("  {file} seed {seed}: {stage} {step}/{steps}, loss {loss:.3e}");
+                errln!("  {file} seed {seed}: {stage} {step}/{steps}, loss {loss:.3e}");
             }
         };
         let (w, rep) = train(&c, &progress)?;

@@ -29,7 +29,7 @@ pub(super) fn write_blob(dir: &Path, path: &Path, key: &str, data: &[f64]) -> Re
 fn warn_once(e: &Error) {
     static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
     if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
-        crate::errln!(
+        errln!(
             "sinfonia: warning: the J2K cache is not usable ({e}); J2K trains without it (set SINFONIA_CACHE to a writable directory)"
         );
     }
