@@ -13,6 +13,43 @@
 //! 5. [`inference`] — in sub-layers: statistics, data, models, solvers, samplers, configuration,
 //!    reports, workflows (the instrument, noisy fits, forecasts, posteriors, campaigns).
 //! 6. [`cli`] — the commands and the plots.
+//!
+//! # Using the library
+//!
+//! The command line is a thin layer: every command has a function that returns its report
+//! without a terminal or files (the Python package, `python/`, calls the same ones). A fit
+//! spec is parsed once into a typed plan ([`inference::config::plan::FitPlan`]) and fitted
+//! by [`cli::fit::fit_quiet`], whose report is what `sinfonia fit --json` writes. Here a
+//! strong drag (kappa = 3e-6, p = 1) is injected over 10% of t_coal, noiseless, and
+//! recovered by the default forward model (`j2-exp@orbit`: here to 5e-5 in kappa and 3e-3 in
+//! p, its own error):
+//!
+//! ```
+//! use sinfonia::inference::config::plan::FitPlan;
+//! use std::path::Path;
+//!
+//! let spec = r#"
+//!     name = "doc-example"
+//!     [system]
+//!     frac = 0.1
+//!     [data]
+//!     source = "truth"
+//!     kappa = 3e-6
+//!     p = 1.0
+//!     [fit]
+//!     starts = [[1e-6, 0.5]]
+//! "#;
+//! let plan = FitPlan::parse(spec, "<doc>")?;
+//! let (report, _warnings) = sinfonia::cli::fit::fit_quiet(&plan, Path::new("."), None)?;
+//! assert_eq!(report.verdict, "in-class", "{:?}", report.reasons);
+//! assert!((report.kappa / 3e-6 - 1.0).abs() < 1e-3, "kappa {}", report.kappa);
+//! assert!((report.p - 1.0).abs() < 1e-2, "p {}", report.p);
+//! # Ok::<(), sinfonia::error::Error>(())
+//! ```
+//!
+//! Below the inference layer the pieces are usable alone: the system and its force laws
+//! ([`physics::system`]), the exact solution ([`integrators::truth::Truth`]), a benchmark
+//! row of any arm ([`cli::bench::one_row`]).
 
 pub mod error;
 #[macro_use]

@@ -30,10 +30,14 @@ def simulate(
     phase: Optional[str] = None,
     noise: Optional[float] = None,
     seed: Optional[int] = None,
+    a_los: Optional[float] = None,
+    force: Optional[str] = None,
 ) -> Dict[str, Any]:
     """`sinfonia simulate`: `t`, `phase` (float64 arrays, the CSV's rows in its units and
     phase), `sigma` (array with `noise`, else None), `comment` (the CSV's `#` line) and
-    `report` (what `--json` prints). r0 defaults to 100 M (or follows from f_gw0)."""
+    `report` (what `--json` prints). r0 defaults to 100 M (or follows from f_gw0). `a_los`
+    is `--a-los` (the line-of-sight acceleration, 1 / T_u), `force` is `--force`'s
+    `KEY=VALUE,...` (an environment force, e.g. "kind=eddington,rate=3e-8")."""
 
 def fit(spec: Spec, data: Optional[Union[str, "os.PathLike[str]"]] = None) -> Dict[str, Any]:
     """`sinfonia fit SPEC [--data FILE]`: the report `--json` writes (same keys, same floats)."""

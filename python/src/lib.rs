@@ -128,7 +128,7 @@ fn read_vec(x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
 #[pyfunction]
 #[pyo3(signature = (*, nu=0.25, r0=None, kappa=None, p=None, beta=None, frac=0.9, rtol=1e-14,
     dt=None, units="code", mass=None, f_gw0=None, phase=None, noise=None, seed=None,
-    a_los=None))]
+    a_los=None, force=None))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
@@ -147,6 +147,7 @@ fn simulate<'py>(
     noise: Option<f64>,
     seed: Option<u64>,
     a_los: Option<f64>,
+    force: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let units = match units {
         "code" => Units::Code,
@@ -179,6 +180,7 @@ fn simulate<'py>(
         p,
         beta,
         a_los,
+        force,
         frac,
         rtol,
         dt,

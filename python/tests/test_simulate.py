@@ -34,6 +34,11 @@ def test_shapes_and_dtype():
             ["--frac", "0.1", "--noise", "0.02", "--seed", "7", "--units", "physical",
              "--mass", "2.8"],
         ),
+        (dict(frac=0.05, a_los=-5e-8), ["--frac", "0.05", "--a-los", "-5e-8"]),
+        (
+            dict(frac=0.05, force="kind=ostriker,A=9e-6,alpha=1,c_s=10,ln_lambda=3"),
+            ["--frac", "0.05", "--force", "kind=ostriker,A=9e-6,alpha=1,c_s=10,ln_lambda=3"],
+        ),
     ],
 )
 def test_rows_equal_the_cli_csv(cli, tmp_path, kw, args):
@@ -62,6 +67,7 @@ def test_errors_carry_the_cli_message(cli):
         (dict(kappa=-1.0, p=1.0), ["--kappa", "-1", "--p", "1"]),
         (dict(units="physical"), ["--units", "physical"]),
         (dict(nu=0.3), ["--nu", "0.3"]),
+        (dict(force="kind=ostriker,c_s=0"), ["--force", "kind=ostriker,c_s=0"]),
     ]:
         msg = cli_error(cli("simulate", *args, "--json", check=False))
         with pytest.raises(sinfonia.SinfoniaError) as e:

@@ -203,6 +203,18 @@ fn check_span(frac: f64, rtol: f64) -> Result<()> {
 /// One bench id's row as `sinfonia bench --arm ID --rtol R --frac F` scores it (the same
 /// checks, truth and self-error), without the terminal: for library callers (the Python
 /// package, `python/`). A learned id needs its `seed=`.
+///
+/// The paper's one-step exponential per orbit against the corrected map `j2c` per orbit,
+/// over 5% of t_coal (62 windows; the truth at rtol 1e-13): 2.3e-5 rad against 4e-11, at the
+/// truth's own error:
+///
+/// ```
+/// let exp1 = sinfonia::cli::bench::one_row("j2-exp1@orbit", 1e-13, 0.05)?;
+/// let j2c = sinfonia::cli::bench::one_row("j2c@orbit", 1e-13, 0.05)?;
+/// assert_eq!(j2c.windows, exp1.windows);
+/// assert!(j2c.dphi_rad.abs() < exp1.dphi_rad.abs() / 1000.0);
+/// # Ok::<(), sinfonia::error::Error>(())
+/// ```
 pub fn one_row(id: &str, rtol: f64, frac: f64) -> Result<BenchRow> {
     check_span(frac, rtol)?;
     let sys = System::paper();

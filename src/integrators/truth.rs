@@ -69,6 +69,23 @@ impl Truth {
     /// Solve from `sys.z0()` at t = 0 to `t_end` at `rtol` (atol = 1e-3 rtol). A plunge
     /// (r < r_isco), escape (E >= 0) or non-finite state before `t_end` is an error naming
     /// t and r.
+    ///
+    /// The dephasing of the paper's drag (kappa = 3e-8, p = 1) against the vacuum over the
+    /// first 10% of t_coal; a drag takes energy, so the orbit shrinks faster and gains phase:
+    ///
+    /// ```
+    /// use sinfonia::integrators::truth::Truth;
+    /// use sinfonia::physics::system::System;
+    ///
+    /// let sys = System::paper(); // nu = 1/4, r0 = 100 M
+    /// assert!((sys.t_coal - 7812.5).abs() < 1e-9); // 5 / (256 eps), eps = nu r0^-5/2
+    /// let t_end = sys.t_end(0.1);
+    /// let vacuum = Truth::solve(&sys, &sys.vacuum(), t_end, 1e-12)?;
+    /// let drag = Truth::solve(&sys, &sys.vacuum().with_drag(3e-8, 1.0), t_end, 1e-12)?;
+    /// let dphi = drag.phase_at(t_end)? - vacuum.phase_at(t_end)?;
+    /// assert!(dphi > 0.0 && dphi < 1.0, "dephasing {dphi} rad");
+    /// # Ok::<(), sinfonia::error::Error>(())
+    /// ```
     pub fn solve(sys: &System, law: &ForceLaw<f64>, t_end: f64, rtol: f64) -> Result<Truth> {
         Self::solve_from(sys, law, &sys.z0(), t_end, rtol)
     }
