@@ -364,3 +364,39 @@ fn j1_remainder_differentiates_for_fits() {
     let arm = NnJ1::from_id("nn-j1-rem:obj=ode,seed=1+proj", &sys, &law, &rule).unwrap();
     check_kappa_derivative(&arm, &rule, 30.0, "nn-j1-rem+proj");
 }
+
+/// Checkpoints (issue 34.3): observing a training run changes none of its bits, a checkpoint
+/// comes every `every` steps, and the last one (taken after the final Adam step of a run
+/// without the secular stage) holds the returned network: its panel prediction is the
+/// report's `secular_plain`. A small run (512 states, 60 steps) keeps it quick.
+#[test]
+fn checkpoints_observe_a_training_run_without_changing_it() {
+    use sinfonia::maps::nn::train::{train, train_observed};
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let rule = WindowRule::parse("isco", &sys).unwrap();
+    let mut cfg = NnId::parse("nn-j2:seed=1", &sys, &rule).unwrap().cfg;
+    cfg.n_train = 512;
+    cfg.n_val = 64;
+    cfg.batch = 64;
+    cfg.steps = 60;
+    cfg.sec_panel = 8;
+    let (w0, r0) = train(&sys, &law, &cfg, &|_, _, _, _| {}).unwrap();
+    let mut seen = Vec::new();
+    let (w1, r1) = train_observed(&sys, &law, &cfg, &|_, _, _, _| {}, 20, &mut |c| {
+        seen.push((c.step, c.secular, c.val_loss));
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(w0.net.params(), w1.net.params());
+    assert_eq!(w0.extra, w1.extra);
+    assert_eq!(w0.key, w1.key);
+    let steps: Vec<usize> = seen.iter().map(|s| s.0).collect();
+    assert_eq!(steps, vec![20, 40, 60]);
+    let last = seen.last().unwrap();
+    assert_eq!(last.1, r1.secular_plain);
+    assert_eq!(last.2, r1.val_loss);
+    assert_eq!(r0.secular_plain, r1.secular_plain);
+    // the checkpoints differ from one another: they are snapshots, not copies of the end
+    assert_ne!(seen[0].1, last.1);
+}

@@ -663,6 +663,31 @@ pub fn train(
     cfg: &TrainConfig,
     progress: &(dyn Fn(&str, usize, usize, f64) + Sync),
 ) -> Result<(Weights, TrainReport)> {
+    train_observed(sys, law, cfg, progress, 0, &mut |_| Ok(()))
+}
+
+/// A snapshot of a distillation run (issue 34.3: the chained error of every checkpoint).
+pub struct Checkpoint {
+    /// Distillation steps taken.
+    pub step: usize,
+    /// The map with the network as it is at this step (no projection).
+    pub map: J2<f64>,
+    /// The secular panel's predicted accumulated phase `(dphi_E, dphi_L)` of that map.
+    pub secular: (f64, f64),
+    /// Its held-out own-exponential loss (the pointwise error).
+    pub val_loss: f64,
+}
+
+/// [`train`], handing a [`Checkpoint`] to `observe` after every `every` distillation steps
+/// (none for `every = 0`). Observing changes nothing: the weights are the same bits.
+pub fn train_observed(
+    sys: &System,
+    law: &ForceLaw<f64>,
+    cfg: &TrainConfig,
+    progress: &(dyn Fn(&str, usize, usize, f64) + Sync),
+    every: usize,
+    observe: &mut dyn FnMut(Checkpoint) -> Result<()>,
+) -> Result<(Weights, TrainReport)> {
     let t0 = Instant::now();
     if cfg.n_train < cfg.batch || cfg.batch == 0 || cfg.rounds == 0 || cfg.steps < cfg.rounds {
         return Err(Error::domain(
@@ -757,6 +782,15 @@ pub fn train(
         opt.step(field.net.params_mut(), &g, sched.lr(step));
         if step % 500 == 0 {
             progress("distil", step, cfg.steps, l);
+        }
+        if every > 0 && (step + 1) % every == 0 {
+            let m = with_field(&base, Arc::new(field.clone_shallow()));
+            observe(Checkpoint {
+                step: step + 1,
+                secular: panel_pred(&m)?,
+                val_loss: own_loss(&m, &va, &amp_va)?,
+                map: m,
+            })?;
         }
     }
     report.train_loss = last;
