@@ -140,7 +140,7 @@ pub struct TrainConfig {
 
 impl TrainConfig {
     /// Defaults: 3x64 tanh, 8,192 training and 1,024 held-out states, batch 256, 6,000 Adam
-    /// steps in 3 rounds, cosine 1e-3 -> 1e-5; fine-tune 4,000 steps from 3e-4 on a 48-state
+    /// steps (20,000 for the whole generator) in 3 rounds, cosine 1e-3 -> 1e-5; fine-tune 4,000 steps from 3e-4 on a 48-state
     /// panel with S = 1e-3 rad.
     pub fn new(kind: Kind, base: Base, window: TrainWindow, secular: bool, seed: u64) -> Self {
         TrainConfig {
@@ -153,7 +153,10 @@ impl TrainConfig {
             n_train: 8192,
             n_val: 1024,
             batch: 256,
-            steps: 6000,
+            // the whole generator: the paper's 2e4 Adam steps (its Sec. 3); at 6,000 its
+            // secular defect is still a systematic bias of one sign (29-41 rad chained, all
+            // 27 checkpoints of 3 seeds positive: examples/j2_checkpoints.rs, issue 34.3)
+            steps: if kind == Kind::Whole { 20_000 } else { 6000 },
             rounds: 3,
             lr0: 1e-3,
             lr_min: 1e-5,
