@@ -400,3 +400,34 @@ fn checkpoints_observe_a_training_run_without_changing_it() {
     // the checkpoints differ from one another: they are snapshots, not copies of the end
     assert_ne!(seen[0].1, last.1);
 }
+
+/// The J1 projection on the learned map's own arc (issue 34's experiment): with the network
+/// off (zero last layer) the own arc is the Taylor-5 arc, so the step is the same bits; with
+/// a trained network it differs, by far less than the window moves the state (both project
+/// the same endpoint; only the flux targets differ, by the remainder's effect on the fluxes).
+#[test]
+fn j1_own_arc_projection_reduces_to_the_taylor_arc_without_a_network() {
+    use sinfonia::maps::nn::j1::NnJ1;
+    let sys = System::paper();
+    let law = sys.vacuum();
+    let rule = WindowRule::parse("isco", &sys).unwrap();
+    let trained = NnJ1::from_id("nn-j1-rem:obj=distill,seed=1+proj", &sys, &law, &rule).unwrap();
+    let off = NnJ1 {
+        net: Arc::new(Mlp::glorot(&[3, 64, 64, 64, 4], 1, true).unwrap()),
+        ..trained.clone()
+    };
+    let z = sys.z0();
+    let h = sys.t_isco;
+    let own = |m: &NnJ1| NnJ1 {
+        own_arc: true,
+        ..m.clone()
+    };
+    assert_eq!(off.step(&z, h).unwrap(), own(&off).step(&z, h).unwrap());
+    let (a, b) = (
+        trained.step(&z, h).unwrap(),
+        own(&trained).step(&z, h).unwrap(),
+    );
+    assert_ne!(a, b);
+    // both are projections of the same endpoint: they differ by far less than the window moves
+    assert!(maxdiff(&a, &b) < 1e-9 * maxdiff(&a, &z), "{a:?} {b:?}");
+}

@@ -19,11 +19,14 @@
 use super::field::{frame, from_frame, InputBox};
 use crate::error::{Error, Result};
 use crate::maps::chain::WindowRule;
-use crate::maps::j1::{coeffs, project_on_arc, taylor_flow, TaylorCoeffs};
+use crate::maps::j1::{
+    arc_targets, coeffs, project_on_arc, target_nodes, taylor_flow, TaylorCoeffs,
+};
 use crate::maps::j2k::{draw_states, Annulus};
 use crate::maps::registry::{ArmContext, ArmFamily, FitArm};
 use crate::maps::WindowMap;
 use crate::nn::{weights::Weights, Adam, Batches, Mlp, Schedule};
+use crate::physics::projection::project_delta;
 use crate::physics::real::{val, Dual64, Real};
 use crate::physics::system::{Drag, ForceLaw, State, System};
 use rand::{Rng, SeedableRng};
@@ -57,6 +60,9 @@ pub struct J1NnConfig {
     pub lr_min: f64,
     pub hidden: Vec<usize>,
     pub annulus: Annulus,
+    /// Training windows log-uniform in `[h_lo_frac T_isco, T_isco]` (the paper's: 1/4;
+    /// 1: every window T_isco, the deployment window; issue 34's controlled experiment).
+    pub h_lo_frac: f64,
 }
 
 impl J1NnConfig {
@@ -73,6 +79,7 @@ impl J1NnConfig {
             lr_min: 1e-6,
             hidden: vec![64, 64, 64],
             annulus: Annulus::default(),
+            h_lo_frac: 0.25,
         }
     }
     pub fn sizes(&self) -> Vec<usize> {
@@ -90,8 +97,14 @@ impl J1NnConfig {
     }
     pub fn key(&self, sys: &System, law: &ForceLaw<f64>) -> String {
         let a = &self.annulus;
+        // the shipped files' spelling for the default range
+        let h = if self.h_lo_frac == 0.25 {
+            "t_isco/4".to_string()
+        } else {
+            format!("{:e}t_isco", self.h_lo_frac)
+        };
         format!(
-            "{CODE_VERSION};obj={:?};seed={};sizes={:?};n={};steps={};batch={};lr={:e}->{:e};data_seed={DATA_SEED};h=[t_isco/4,t_isco];truth=taylor20x2;annulus={:e},{:e},{:e},{:e};sys=nu{:e},r0{:e};law={law:?}",
+            "{CODE_VERSION};obj={:?};seed={};sizes={:?};n={};steps={};batch={};lr={:e}->{:e};data_seed={DATA_SEED};h=[{h},t_isco];truth=taylor20x2;annulus={:e},{:e},{:e},{:e};sys=nu{:e},r0{:e};law={law:?}",
             self.obj, self.seed, self.sizes(), self.n_train, self.steps, self.batch, self.lr0, self.lr_min,
             a.r_lo, a.r_hi, a.pr_half, a.pt_half, sys.nu, sys.r0
         )
@@ -141,9 +154,24 @@ pub struct NnJ1<T: Real = f64> {
     pub net: Arc<Mlp>,
     pub input: InputBox,
     pub proj: bool,
+    /// With the projection: flux targets on the learned map's own arc
+    /// `s -> T5(s) + s^6 |z_6| R rho` (the paper's "the map's own window arc"), instead of
+    /// the Taylor-5 arc. Off in every shipped id; issue 34's experiment
+    /// (`examples/j1_windows.rs`).
+    pub own_arc: bool,
 }
 
 impl<T: Real> NnJ1<T> {
+    /// The learned remainder's h^6 coefficient vector `|z_6| R rho(u)` (the network does not
+    /// read h) and the Taylor-5 coefficients.
+    fn parts(&self, u: &[T; 4]) -> Result<([T; 4], TaylorCoeffs<T>)> {
+        let tw = tower(&self.law, u)?;
+        let mut o = [T::zero(); 4];
+        self.net.forward(&self.input.invariants(u).0, &mut o);
+        let f = [o[0] * tw.z6, o[1] * tw.z6, o[2] * tw.z6, o[3] * tw.z6];
+        Ok((from_frame(&tw.qh, &tw.th, &f), tw.t5))
+    }
+
     /// `Phi_theta(u, h)` before any projection, and the Taylor-5 coefficients.
     fn endpoint(&self, u: &[T; 4], h: T) -> Result<([T; 4], TaylorCoeffs<T>)> {
         let tw = tower(&self.law, u)?;
@@ -169,6 +197,22 @@ impl<T: Real> WindowMap<T> for NnJ1<T> {
         let (w, t5) = self.endpoint(z, h)?;
         if !self.proj {
             return Ok(w);
+        }
+        if self.own_arc {
+            let (c, t5) = self.parts(z)?;
+            let arc = |s: T| {
+                let s2 = s * s;
+                let s6 = s2 * s2 * s2;
+                let b = t5.eval(s);
+                [
+                    b[0] + s6 * c[0],
+                    b[1] + s6 * c[1],
+                    b[2] + s6 * c[2],
+                    b[3] + s6 * c[3],
+                ]
+            };
+            let (de, dl) = arc_targets(&self.law, arc, h, target_nodes(val(h)));
+            return project_delta(z, de, dl, &w);
         }
         project_on_arc(&self.law, z, &t5, &w, h)
     }
@@ -268,18 +312,23 @@ pub fn train(
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<(Weights, J1NnReport)> {
     let t0 = Instant::now();
-    if cfg.seed == 0 || cfg.batch == 0 || cfg.steps == 0 || cfg.n_train < cfg.batch {
+    if cfg.seed == 0
+        || cfg.batch == 0
+        || cfg.steps == 0
+        || cfg.n_train < cfg.batch
+        || !(cfg.h_lo_frac > 0.0 && cfg.h_lo_frac <= 1.0)
+    {
         return Err(Error::domain(
             "training",
             format!("{cfg:?}"),
-            "need seed >= 1, n_train >= batch > 0, steps > 0",
+            "need seed >= 1, n_train >= batch > 0, steps > 0, h_lo_frac in (0, 1]",
         ));
     }
     let n_val = 1024;
     let states = draw_states(&cfg.annulus, cfg.n_train + n_val, DATA_SEED);
     let mut rng = ChaCha8Rng::seed_from_u64(DATA_SEED ^ 0x11);
     let hs: Vec<f64> = (0..states.len())
-        .map(|_| sys.t_isco * 0.25f64.powf(rng.random::<f64>()))
+        .map(|_| sys.t_isco * cfg.h_lo_frac.powf(rng.random::<f64>()))
         .collect();
     let input = InputBox {
         lo: cfg.annulus.lo(),
@@ -341,6 +390,7 @@ pub fn train(
         net: Arc::new(net.clone()),
         input,
         proj: false,
+        own_arc: false,
     };
     let (mut num, mut den) = (0.0, 0.0);
     for i in cfg.n_train..states.len() {
@@ -442,6 +492,7 @@ impl NnJ1<f64> {
                 lnk: None,
             },
             proj: nn.proj,
+            own_arc: false,
         })
     }
 }
@@ -471,6 +522,7 @@ impl FitArm for NnJ1<f64> {
             net: self.net.clone(),
             input: self.input,
             proj: self.proj,
+            own_arc: self.own_arc,
         })
     }
 }
