@@ -8,9 +8,9 @@
 //! seeds), this trains both variants for each seed and objective and chains each over the
 //! paper's span at T_isco, with and without the shell projection, beside the held-out
 //! one-window error (relative to the Taylor-5 remainder, on the variant's own windows). A
-//! second switch, where the projection takes its flux targets: on the Taylor-5 arc (ours,
-//! shipped) or on the learned map's own arc (the paper's wording, "along the map's own window
-//! arc"): column `own arc`.
+//! second switch, where the projection takes its flux targets: on the Taylor-5 arc (`arc=t5`,
+//! the row before this experiment) or on the learned map's own arc (the paper's wording,
+//! "along the map's own window arc"; `arc=own`, now the default): column `own arc`.
 //!
 //! `cargo run --release --example j1_windows [-- SEEDS OBJ]` (default `1,2,3 ode`; OBJ `ode`
 //! or `distill`; about a minute per training on 2 cores).

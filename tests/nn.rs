@@ -411,7 +411,16 @@ fn j1_own_arc_projection_reduces_to_the_taylor_arc_without_a_network() {
     let sys = System::paper();
     let law = sys.vacuum();
     let rule = WindowRule::parse("isco", &sys).unwrap();
-    let trained = NnJ1::from_id("nn-j1-rem:obj=distill,seed=1+proj", &sys, &law, &rule).unwrap();
+    let trained = NnJ1::from_id(
+        "nn-j1-rem:obj=distill,arc=t5,seed=1+proj",
+        &sys,
+        &law,
+        &rule,
+    )
+    .unwrap();
+    assert!(!trained.own_arc);
+    let default = NnJ1::from_id("nn-j1-rem:obj=distill,seed=1+proj", &sys, &law, &rule).unwrap();
+    assert!(default.own_arc, "arc=own is the default");
     let off = NnJ1 {
         net: Arc::new(Mlp::glorot(&[3, 64, 64, 64, 4], 1, true).unwrap()),
         ..trained.clone()

@@ -109,6 +109,8 @@ pub const LEARNED_BENCH: &[&str] = &[
     "nn-j1-rem:obj=ode+proj@isco",
     "nn-j1-rem:obj=distill@isco",
     "nn-j1-rem:obj=distill+proj@isco",
+    "nn-j1-rem:obj=ode,h=isco+proj@isco",
+    "nn-j1-rem:obj=distill,h=isco+proj@isco",
     "nn-j2k-adam@isco",
     "nn-j2k-adam+proj@isco",
     "nn-j2k-adam:init=ls@isco",

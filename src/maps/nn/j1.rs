@@ -13,8 +13,10 @@
 //! - `obj=distill`: `|(Phi_true_h(u) - Phi(u, h)) / A|^2`, the truth a Taylor-20 solve.
 //!
 //! The shell projection (`+proj`) is applied at deployment only, with flux targets on the
-//! Taylor-5 arc (as `j1-taylor5+proj`). Generic over [`Real`] (fits differentiate through it).
-//! Ids: `nn-j1-rem:obj=ode|distill[,seed=N][+proj]` at `@isco`.
+//! learned map's own arc (`arc=own`, the default, as the paper writes it) or on the Taylor-5
+//! arc (`arc=t5`, as `j1-taylor5+proj`). `h=isco` trains on T_isco windows only (the
+//! deployment window). Generic over [`Real`] (fits differentiate through it).
+//! Ids: `nn-j1-rem:obj=ode|distill[,arc=own|t5][,h=isco][,seed=N][+proj]` at `@isco`.
 
 use super::field::{frame, from_frame, InputBox};
 use crate::error::{Error, Result};
@@ -93,7 +95,15 @@ impl J1NnConfig {
             Objective::Ode => "ode",
             Objective::Distill => "distill",
         };
-        format!("nn-j1-rem-{o}-isco-s{}.bin", self.seed)
+        // the paper's training windows keep the shipped name; T_isco-only windows are named
+        let h = if self.h_lo_frac == 0.25 {
+            String::new()
+        } else if self.h_lo_frac == 1.0 {
+            "-hisco".to_string()
+        } else {
+            format!("-h{:e}", self.h_lo_frac)
+        };
+        format!("nn-j1-rem-{o}{h}-isco-s{}.bin", self.seed)
     }
     pub fn key(&self, sys: &System, law: &ForceLaw<f64>) -> String {
         let a = &self.annulus;
@@ -155,9 +165,9 @@ pub struct NnJ1<T: Real = f64> {
     pub input: InputBox,
     pub proj: bool,
     /// With the projection: flux targets on the learned map's own arc
-    /// `s -> T5(s) + s^6 |z_6| R rho` (the paper's "the map's own window arc"), instead of
-    /// the Taylor-5 arc. Off in every shipped id; issue 34's experiment
-    /// (`examples/j1_windows.rs`).
+    /// `s -> T5(s) + s^6 |z_6| R rho` (the paper's "the map's own window arc"; `arc=own`, the
+    /// default since issue 34: 2.7x better chained, `examples/j1_windows.rs`), else on the
+    /// Taylor-5 arc (`arc=t5`).
     pub own_arc: bool,
 }
 
@@ -425,6 +435,9 @@ pub fn train(
 pub struct NnJ1Id {
     pub cfg: J1NnConfig,
     pub proj: bool,
+    /// The projection's flux targets on the learned map's own arc (`arc=own`, the default)
+    /// or on the Taylor-5 arc (`arc=t5`, the row before issue 34).
+    pub own_arc: bool,
 }
 
 impl NnJ1Id {
@@ -439,16 +452,21 @@ impl NnJ1Id {
         }
         let mut obj = None;
         let mut seed = 1;
+        let mut own_arc = true;
+        let mut h_lo_frac = 0.25;
         for o in opts {
             match o.split_once('=') {
                 Some(("obj", "ode")) => obj = Some(Objective::Ode),
                 Some(("obj", "distill")) => obj = Some(Objective::Distill),
                 Some(("seed", s)) => seed = super::seed_option(s, o, id)?,
+                Some(("arc", "own")) => own_arc = true,
+                Some(("arc", "t5")) => own_arc = false,
+                Some(("h", "isco")) => h_lo_frac = 1.0,
                 _ => {
                     return Err(Error::domain(
                         "arm option",
                         format!("{o:?} in {id:?}"),
-                        "options are obj=ode|distill and seed=N",
+                        "options are obj=ode|distill, arc=own|t5 (the projection's flux targets), h=isco (trained on T_isco windows only) and seed=N",
                     ))
                 }
             }
@@ -456,10 +474,9 @@ impl NnJ1Id {
         let obj =
             obj.ok_or_else(|| Error::domain("arm", id, "nn-j1-rem needs obj=ode or obj=distill"))?;
         super::require_isco(id, sys, rule, "the learned J1 remainder")?;
-        Ok(NnJ1Id {
-            cfg: J1NnConfig::new(obj, seed),
-            proj,
-        })
+        let mut cfg = J1NnConfig::new(obj, seed);
+        cfg.h_lo_frac = h_lo_frac;
+        Ok(NnJ1Id { cfg, proj, own_arc })
     }
 
     pub fn network_off(&self) -> String {
@@ -492,14 +509,14 @@ impl NnJ1<f64> {
                 lnk: None,
             },
             proj: nn.proj,
-            own_arc: false,
+            own_arc: nn.own_arc,
         })
     }
 }
 
 impl ArmFamily for NnJ1<f64> {
     const PREFIX: &'static str = "nn-j1";
-    const IDS: &'static str = "nn-j1-rem:obj=ode|distill[+proj]";
+    const IDS: &'static str = "nn-j1-rem:obj=ode|distill[,arc=own|t5][,h=isco][+proj]";
     fn parse_id(id: &str, cx: &ArmContext<'_>) -> Result<Self> {
         NnJ1::from_id(id, cx.sys, cx.law, cx.rule)
     }
