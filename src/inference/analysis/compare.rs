@@ -338,6 +338,47 @@ fn row(name: ModelName, fit: &JointFit, drag_verdict: (&str, &[String])) -> Mode
 }
 
 /// Fit (and, with a sampler, sample) each model on `prep`'s data.
+///
+/// A strong drag (kappa = 3e-6, p = 1) over 5% of t_coal, white noise of 1e-2 rad, the
+/// vacuum's phase offset, clock and coupling free with priors: on so short a span the free
+/// vacuum absorbs much of the drag, yet the power law is best by Laplace's evidence (what
+/// `sinfonia compare` prints as a table):
+///
+/// ```
+/// use sinfonia::inference::analysis::compare::{compare, Method, ModelName};
+/// use sinfonia::inference::config::plan::FitPlan;
+/// use std::path::Path;
+///
+/// let spec = r#"
+///     name = "doc-example"
+///     [system]
+///     frac = 0.05
+///     [data]
+///     source = "truth"
+///     kappa = 3e-6
+///     p = 1.0
+///     [noise]
+///     sigma = 1e-2
+///     [vacuum]
+///     free = ["phi0", "time_scale", "eps"]
+///     [vacuum.prior]
+///     time_scale = 1e-4
+///     eps = 1e-2
+///     [fit]
+///     starts = [[3e-6, 1.0]]
+///     [prior]
+///     kappa = { dist = "log-uniform", min = 1e-9, max = 1e-5 }
+///     p = { dist = "uniform", min = -2.0, max = 6.0 }
+/// "#;
+/// let plan = FitPlan::parse(spec, "<doc>")?;
+/// let (prep, _warnings) = sinfonia::cli::fit::prepare_quiet(&plan, Path::new("."), None)?;
+/// let models = [ModelName::Vacuum, ModelName::PowerLaw];
+/// let run = compare(&plan, &prep, &models, Method::Laplace, None, &|_| {})?;
+/// assert_eq!(run.report.best.as_deref(), Some("power-law"));
+/// let vacuum = &run.report.models[0];
+/// assert!(vacuum.ln_bayes_factor_vs_best.unwrap() < 0.0);
+/// # Ok::<(), sinfonia::error::Error>(())
+/// ```
 pub fn compare(
     plan: &FitPlan,
     prep: &Prepared,

@@ -681,6 +681,47 @@ impl Start {
 }
 
 /// Sample the plan's posterior (and, for nested sampling, both models' evidence).
+///
+/// The same short noisy injection as `compare`'s example, sampled by `auto` (importance
+/// sampling from the fit's Laplace approximation, SMC where its k-hat or ESS fails): the
+/// diagnostics pass and kappa's 90% interval holds the injection:
+///
+/// ```
+/// use sinfonia::inference::analysis::sample::sample;
+/// use sinfonia::inference::config::plan::FitPlan;
+/// use sinfonia::inference::sampling::SamplerKind;
+/// use std::path::Path;
+///
+/// let spec = r#"
+///     name = "doc-example"
+///     [system]
+///     frac = 0.05
+///     [data]
+///     source = "truth"
+///     kappa = 3e-6
+///     p = 1.0
+///     [noise]
+///     sigma = 1e-2
+///     [vacuum]
+///     free = ["phi0", "time_scale", "eps"]
+///     [vacuum.prior]
+///     time_scale = 1e-4
+///     eps = 1e-2
+///     [fit]
+///     starts = [[3e-6, 1.0]]
+///     [prior]
+///     kappa = { dist = "log-uniform", min = 1e-9, max = 1e-5 }
+///     p = { dist = "uniform", min = -2.0, max = 6.0 }
+/// "#;
+/// let plan = FitPlan::parse(spec, "<doc>")?;
+/// let (prep, _warnings) = sinfonia::cli::fit::prepare_quiet(&plan, Path::new("."), None)?;
+/// let run = sample(&plan, &prep, SamplerKind::Auto, Some(1), &|_| {}, None)?;
+/// assert!(run.report.converged);
+/// let kappa = &run.report.params[0];
+/// assert_eq!(kappa.name, "kappa");
+/// assert!(kappa.q05 < 3e-6 && 3e-6 < kappa.q95, "{} .. {}", kappa.q05, kappa.q95);
+/// # Ok::<(), sinfonia::error::Error>(())
+/// ```
 pub fn sample(
     plan: &FitPlan,
     prep: &Prepared,
