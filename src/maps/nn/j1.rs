@@ -204,11 +204,8 @@ impl<T: Real> WindowMap<T> for NnJ1<T> {
         if !val(h).is_finite() {
             return Err(Error::domain("h", val(h), "window length must be finite"));
         }
-        let (w, t5) = self.endpoint(z, h)?;
-        if !self.proj {
-            return Ok(w);
-        }
-        if self.own_arc {
+        if self.proj && self.own_arc {
+            // one tower and one network evaluation give both the endpoint and the arc
             let (c, t5) = self.parts(z)?;
             let arc = |s: T| {
                 let s2 = s * s;
@@ -222,7 +219,11 @@ impl<T: Real> WindowMap<T> for NnJ1<T> {
                 ]
             };
             let (de, dl) = arc_targets(&self.law, arc, h, target_nodes(val(h)));
-            return project_delta(z, de, dl, &w);
+            return project_delta(z, de, dl, &arc(h));
+        }
+        let (w, t5) = self.endpoint(z, h)?;
+        if !self.proj {
+            return Ok(w);
         }
         project_on_arc(&self.law, z, &t5, &w, h)
     }
