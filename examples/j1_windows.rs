@@ -23,16 +23,12 @@ use sinfonia::maps::nn::j1::{train, J1NnConfig, NnJ1, Objective};
 use sinfonia::physics::system::System;
 use std::sync::Arc;
 
+#[path = "support/mod.rs"]
+mod support;
+
 fn main() -> sinfonia::error::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let seeds: Vec<u64> = args
-        .first()
-        .map(|s| {
-            s.split(',')
-                .map(|x| x.parse().expect("SEEDS: 1,2,3"))
-                .collect()
-        })
-        .unwrap_or_else(|| vec![1, 2, 3]);
+    let seeds = support::seeds(args.first());
     let obj = match args.get(1).map(String::as_str).unwrap_or("ode") {
         "ode" => Objective::Ode,
         "distill" => Objective::Distill,

@@ -26,6 +26,9 @@ use sinfonia::maps::nn::{NnId, NnJ2};
 use sinfonia::maps::WindowMap;
 use sinfonia::physics::system::System;
 
+#[path = "support/mod.rs"]
+mod support;
+
 struct Row {
     seed: u64,
     step: usize,
@@ -68,26 +71,9 @@ fn spearman(x: &[f64], y: &[f64]) -> f64 {
     sxy / (sxx * syy).sqrt()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 fn main() -> sinfonia::error::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let seeds: Vec<u64> = args
-        .first()
-        .map(|s| {
-            s.split(',')
-                .map(|x| x.parse().expect("SEEDS: 1,2,3"))
-                .collect()
-        })
-        .unwrap_or_else(|| vec![1, 2, 3]);
+    let seeds = support::seeds(args.first());
     let n: usize = args.get(1).map(|s| s.parse().expect("N")).unwrap_or(9);
     let steps: Option<usize> = args.get(2).map(|s| s.parse().expect("STEPS"));
     let sys = System::paper();
@@ -196,14 +182,12 @@ fn main() -> sinfonia::error::Result<()> {
         if fin.is_empty() || all.is_empty() {
             continue;
         }
-        let band = |v: &[f64]| {
-            v.iter().cloned().fold(0.0, f64::max) / v.iter().cloned().fold(f64::INFINITY, f64::min)
-        };
+        let band = support::band;
         println!(
             "{what}: final checkpoints median {:.3e} rad, band {:.1}x; all checkpoints median {:.3e}, band {:.1}x",
-            median(fin.clone()),
+            support::median(fin.clone()),
             band(&fin),
-            median(all.clone()),
+            support::median(all.clone()),
             band(&all)
         );
     }

@@ -140,7 +140,7 @@ pub struct TrainConfig {
 
 impl TrainConfig {
     /// Defaults: 3x64 tanh, 8,192 training and 1,024 held-out states, batch 256, 6,000 Adam
-    /// steps (20,000 for the whole generator) in 3 rounds, cosine 1e-3 -> 1e-5; fine-tune 4,000 steps from 3e-4 on a 48-state
+    /// steps (20,000 for the whole generator, 60,000 for the ladder) in 3 rounds, cosine 1e-3 -> 1e-5; fine-tune 4,000 steps from 3e-4 on a 48-state
     /// panel with S = 1e-3 rad.
     pub fn new(kind: Kind, base: Base, window: TrainWindow, secular: bool, seed: u64) -> Self {
         TrainConfig {
@@ -155,8 +155,16 @@ impl TrainConfig {
             batch: 256,
             // the whole generator: the paper's 2e4 Adam steps (its Sec. 3); at 6,000 its
             // secular defect is still a systematic bias of one sign (29-41 rad chained, all
-            // 27 checkpoints of 3 seeds positive: examples/j2_checkpoints.rs, issue 34.3)
-            steps: if kind == Kind::Whole { 20_000 } else { 6000 },
+            // 27 checkpoints of 3 seeds positive: examples/j2_checkpoints.rs, issue 34.3).
+            // The ladder: 60,000, where its held-out loss (0.5-1.1e-4) is at or below the
+            // paper's 2.3-2.6e-4; at 6,000 (2.6-5.0e-3) and 20,000 (6.4-7.0e-4) it is 10x and
+            // 2.5x above it and the 4-orbit rung chains to 0.66 and 0.72 rad against the
+            // paper's 0.126 (examples/ladder_steps.rs, issue 34)
+            steps: match (kind, window) {
+                (Kind::Whole, _) => 20_000,
+                (_, TrainWindow::Ladder) => 60_000,
+                _ => 6000,
+            },
             rounds: 3,
             lr0: 1e-3,
             lr_min: 1e-5,
