@@ -28,6 +28,7 @@ fn main() {
         entry: Entry::Generator,
         rate: Rate::PowerLaw,
         t_end: sys.t_end(0.9),
+        outward: false,
     };
     let kappa: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(3e-8);
     let p: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1.0);

@@ -50,6 +50,7 @@ fn main() {
         entry: Entry::Generator,
         rate: Rate::PowerLaw,
         t_end,
+        outward: false,
     };
     let data = Samples {
         noise: std::sync::Arc::new(White::known(1e-2, t.len())),

@@ -9,7 +9,7 @@
 //!    [`nn`] — the tanh MLP, Adam and weight files of the learned arms.
 //! 2. [`integrators`] — DOP853 (dense output), RK45, and the truth built on DOP853.
 //! 3. [`maps`] — the `WindowMap` trait and `WindowRule`, chaining, and one file per arm (J2, J1, J2K, RK4, Slim4).
-//! 4. [`bench`] — the arm registry, SPEC 2's scoring, the benchmark table.
+//! 4. [`bench`](mod@bench) — the arm registry, SPEC 2's scoring, the benchmark table.
 //! 5. [`inference`] — in sub-layers: statistics, data, models, solvers, samplers, configuration,
 //!    reports, workflows (the instrument, noisy fits, forecasts, posteriors, campaigns).
 //! 6. [`cli`] — the commands and the plots.

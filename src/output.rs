@@ -635,7 +635,7 @@ fn commit_renames(pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
 /// A set of output files, possibly in different directories (a CSV and its PNG), that appears
 /// whole or not at all: [`write`](FileSet::write) and [`write_with`](FileSet::write_with)
 /// stage each file beside its target, [`commit`](FileSet::commit) renames them all in a row
-/// (see [`commit_renames`]'s notes). Dropped uncommitted (an error, a panic) or interrupted
+/// (see `commit_renames`'s notes). Dropped uncommitted (an error, a panic) or interrupted
 /// by a signal, the staged files are removed and every target is left as it was. A character
 /// device or FIFO in the set is written through at the commit, before the renames (so that a
 /// reader gone away fails the set before any file is replaced).

@@ -161,6 +161,48 @@ fn an_acceleration_is_found_by_the_accel_model() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// An outward migration torque (SPEC 7's `-K r^-p |v| t_hat` with K = -3e-6, p = 1: on
+/// circles the power law with the opposite sign, a force that adds energy): `thrust`, the
+/// power law of that sign, is best, over the vacuum by > 100 nats, with its signed amplitude
+/// kappa within 4 Fisher errors of K (negative) and p of 1, in class (measured: -3.0030e-6 +-
+/// 1.60e-7, p 0.999 +- 0.33, 204.6 nats above the power law, whose fit piles on its prior's
+/// edges); the ordinary power law, which can only take energy, never wins on it.
+#[test]
+fn an_outward_torque_is_recovered_with_its_sign() {
+    let d = tmp("thrust");
+    let spec = fixture().replace(
+        "kappa = 3e-6\np = 1.0\n",
+        "kappa = 0.0\np = 1.0\nforce = { kind = \"torque\", K = -3e-6, p = 1.0 }\n",
+    );
+    assert!(spec.contains("torque"));
+    let (v, out) = compare(&d, &spec, &["--models", "vacuum,power-law,thrust"]);
+    assert_eq!(v["best"], "thrust", "{out}");
+    assert!(ln_z(&v, "thrust") - ln_z(&v, "vacuum") > 100.0, "{out}");
+    let t = model(&v, "thrust");
+    for (k, inj) in [("kappa", -3e-6), ("p", 1.0)] {
+        let (x, e) = (
+            t["params"][k].as_f64().unwrap(),
+            t["errors"][k].as_f64().unwrap(),
+        );
+        assert!(
+            (x - inj).abs() < 4.0 * e,
+            "{k} = {x} +- {e} vs {inj}\n{out}"
+        );
+    }
+    assert!(t["reasons"].to_string().contains("adds energy"), "{t}");
+    // the model-error budget's exact model carries the sign too (with a drag of the wrong
+    // sign there it read "model-limited": kappa shifted by -37 sigma)
+    assert_eq!(t["verdict"], "in-class", "{out}");
+    let pl = model(&v, "power-law");
+    assert!(
+        pl["ln_evidence"]
+            .as_f64()
+            .is_none_or(|z| z < ln_z(&v, "thrust") - 100.0),
+        "{out}"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
+
 /// Bad input: an unknown model, a model not yet available, a spec without the likelihood
 /// mode; each exits non-zero naming the problem, and the --out directory is not left behind.
 #[test]

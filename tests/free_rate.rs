@@ -34,6 +34,7 @@ fn model(rate: Rate, arm: &str, entry: Entry) -> Forward {
         entry,
         rate,
         t_end: T_END,
+        outward: false,
     }
 }
 
@@ -322,4 +323,65 @@ fn levenberg_marquardt_names_why_its_start_fails() {
         e.contains("fails at the start") && e.contains(kind) && !e.contains("bounds"),
         "{e}\nmodel: {model_error}"
     );
+}
+
+/// A disc edge (SPEC 7: the paper's drag outside r_edge = 0.75, smoothed over w = 0.02,
+/// nothing inside) is out of class for a power law but a free rate finds it: the Chebyshev
+/// rate (6 coefficients) of `fits/free-rate.toml` on that injection puts its half-step
+/// (|Edot| at half the outer drag's) at a = 0.7504 against the injection's 0.7500 (measured):
+/// within w / 4 here. The table carries the environment's own circular-orbit rate as the
+/// injected one (it read 0 before), and the verdict is out-of-class (the local exponent runs
+/// to p_eff ~ -2,300 across the step).
+#[test]
+fn a_free_rate_finds_a_disc_edge() {
+    let spec = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/free-rate.toml"),
+    )
+    .unwrap()
+    .replace("name = \"free-rate\"", "name = \"edge-free\"")
+    .replace(
+        "kappa = 3e-8\np = 1.0\n",
+        "kappa = 0.0\np = 1.0\nforce = { kind = \"edge\", r_edge = 0.75, w = 0.02, inner = { kind = \"drag\", kappa = 3e-8, p = 1.0 } }\n",
+    )
+    .replace("coefficients = 4", "coefficients = 6");
+    assert!(spec.contains("edge") && spec.contains("coefficients = 6"));
+    let d = std::env::temp_dir().join(format!("sinfonia-edge-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("e.toml"), spec).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sinfonia"))
+        .arg("fit")
+        .arg(d.join("e.toml"))
+        .arg("--json")
+        .arg(d.join("e.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("e.json")).unwrap()).unwrap();
+    assert_eq!(j["verdict"], "out-of-class", "{}", j["reasons"]);
+    let rows = j["free_rate"]["table"].as_array().unwrap();
+    // |Edot| / (3e-8 a^-2) crosses 1/2: recovered and injected
+    let half = |key: &str| -> f64 {
+        let f = |r: &serde_json::Value| {
+            let a = r["a"].as_f64().unwrap();
+            (r[key].as_f64().unwrap().abs() / (3e-8 * a.powi(-2)), a)
+        };
+        rows.windows(2)
+            .find_map(|w| {
+                let ((x0, a0), (x1, a1)) = (f(&w[0]), f(&w[1]));
+                (x0 < 0.5 && x1 >= 0.5).then(|| a0 + (0.5 - x0) * (a1 - a0) / (x1 - x0))
+            })
+            .unwrap_or_else(|| panic!("{key} never reaches half the outer drag"))
+    };
+    let (rec, inj) = (half("edot"), half("edot_injected"));
+    assert!(
+        (inj - 0.75).abs() < 1e-3,
+        "the injection's own half-step {inj}"
+    );
+    assert!(
+        (rec - inj).abs() < 0.005,
+        "recovered half-step {rec} vs {inj}"
+    );
+    std::fs::remove_dir_all(&d).ok();
 }

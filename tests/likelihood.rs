@@ -43,6 +43,7 @@ fn forward(sys: System, t_end: f64) -> Forward {
         entry: Entry::Generator,
         rate: Rate::PowerLaw,
         t_end,
+        outward: false,
     }
 }
 

@@ -403,6 +403,7 @@ fn laplace_evidence_is_the_gaussian_integral() {
         entry: Entry::Generator,
         rate: Rate::PowerLaw,
         t_end,
+        outward: false,
     };
     let bounds = [
         [(1e-14f64).ln(), (1e-4f64).ln()],

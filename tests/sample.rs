@@ -82,6 +82,12 @@ fn the_ensemble_posterior_holds_the_injection() {
         assert!(post[k].is_array(), "posterior column {k} missing");
     }
     assert_eq!(j["injection_parameters"]["kappa"], 3e-6);
+    // the vacuum the data were made with is marked too (the corner plot's truth lines): the
+    // system's own phase offset, clock and eps (nu r0^-5/2 = 0.25e-5 for nu = 1/4, r0 = 100)
+    assert_eq!(j["injection_parameters"]["phi0"], 0.0);
+    assert_eq!(j["injection_parameters"]["time_scale"], 1.0);
+    let eps = j["injection_parameters"]["eps"].as_f64().unwrap();
+    assert!((eps / 2.5e-6 - 1.0).abs() < 1e-12, "eps {eps}");
     assert!(
         j["log_bayes_factor"].as_f64().unwrap() > 10.0,
         "{}",

@@ -2,7 +2,7 @@
 //! the span against the wall time of one whole inspiral, for every arm and a direct DOP853
 //! line, with the Pareto front.
 //!
-//! Scoring is the plain bench's own ([`crate::bench::scored_row`], SPEC 2): the same
+//! Scoring is the plain bench's own (`bench::scored_row`, SPEC 2): the same
 //! trajectory, the same truth, the same `dphi_rad` and trk@10%.
 //!
 //! Cost is milliseconds per whole inspiral: the wall time of one run from z0 to

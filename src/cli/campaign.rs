@@ -693,7 +693,7 @@ fn pp_plot(path: &Path, m: &Merged, levels: &[Vec<f64>]) -> Result<()> {
                 m.combined_pvalue
             ),
             log_y: false,
-            span: None,
+            ..LinePlot::default()
         },
     )
 }

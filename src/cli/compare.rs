@@ -23,7 +23,8 @@ pub struct CompareArgs {
     /// A phase history that replaces the spec's data source.
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// The models, comma-separated, from vacuum, accel, power-law, power-law+accel.
+    /// The models, comma-separated, from vacuum, accel, power-law, power-law+accel, thrust
+    /// (the power law of the other sign: a force that adds energy).
     #[arg(long, default_value = "vacuum,accel,power-law,power-law+accel")]
     pub models: String,
     /// Take the evidences by this sampler (auto, smc, importance, nested) instead of

@@ -3,6 +3,7 @@
 
 use crate::cli::plot::{self, Band, LinePlot, Series, Span};
 use crate::error::{Error, Result};
+use crate::inference::analysis::free_rate::injected_rate;
 use crate::inference::analysis::instrument::{self};
 use crate::inference::analysis::prepare::{data_fn, Prepared};
 use crate::inference::config::plan::FitPlan;
@@ -121,7 +122,7 @@ fn truth_failure(plan: &FitPlan, e: Error) -> Error {
     }
 }
 
-/// [`prepare`] without the terminal, for library callers (the Python package, `python/`):
+/// `prepare` without the terminal, for library callers (the Python package, `python/`):
 /// checks a `data` file as `--data` is checked, and returns the warnings (the plan's, then
 /// the preparation's) instead of printing them. The errors are `sinfonia fit`'s.
 pub fn prepare_quiet(
@@ -634,15 +635,20 @@ fn rate_outputs(
     let xs: Vec<f64> = (0..n)
         .map(|i| (a0.ln() + (a1.ln() - a0.ln()) * i as f64 / (n - 1) as f64).exp())
         .collect();
-    let inj = prep.injection.filter(|i| i.kappa > 0.0);
+    // a drag alone: recovered / injected; otherwise (an environment, or no injection known)
+    // |Edot| on a log axis, with the injection's own circular-orbit rate where there is one
+    let drag_only = prep
+        .injection
+        .filter(|i| i.kappa > 0.0 && i.force.is_none());
+    let env = prep.injection.filter(|i| i.force.is_some());
     // the credible band at the table's points, in the plot's units
     let bx: Vec<f64> = f.table.iter().map(|row| row.a).collect();
-    let unit = |a: f64| match inj {
+    let unit = |a: f64| match drag_only {
         Some(j) => -j.kappa * a.powf(-(j.p + 1.0)),
         None => -1.0,
     };
     // Edot < 0: edot_lo / unit is the upper end in units of a negative unit
-    let (blo, bhi): (Vec<f64>, Vec<f64>) = f
+    let (mut blo, mut bhi): (Vec<f64>, Vec<f64>) = f
         .table
         .iter()
         .map(|row| {
@@ -651,42 +657,88 @@ fn rate_outputs(
             (x.min(y), x.max(y))
         })
         .unzip();
+    let mut series = Vec::new();
+    let (ylab, log_y, mut title) = match drag_only {
+        Some(j) => {
+            series.push(Series {
+                name: format!("{} rate", f.family),
+                x: xs.clone(),
+                y: xs
+                    .iter()
+                    .map(|&a| rate.edot(&r.theta, a) / (-j.kappa * a.powf(-(j.p + 1.0))))
+                    .collect(),
+            });
+            (
+                "recovered / injected Edot",
+                false,
+                format!(
+                    "{name}: recovered rate ({}) / injected -{:e} a^-{}",
+                    f.family,
+                    j.kappa,
+                    j.p + 1.0
+                ),
+            )
+        }
+        None => {
+            series.push(Series {
+                name: format!("{} rate", f.family),
+                x: xs.clone(),
+                y: xs.iter().map(|&a| rate.edot(&r.theta, a).abs()).collect(),
+            });
+            if let Some(j) = env {
+                series.push(Series {
+                    name: format!(
+                        "injected ({} on circles)",
+                        j.force.as_ref().map_or("", |e| e.kind())
+                    ),
+                    x: xs.clone(),
+                    y: xs.iter().map(|&a| injected_rate(&j, a).abs()).collect(),
+                });
+            }
+            (
+                "|Edot| recovered",
+                true,
+                format!("{name}: recovered |Edot| ({})", f.family),
+            )
+        }
+    };
+    if log_y {
+        // a rate that falls to nothing (a disc edge) would stretch the axis over tens of
+        // decades: below 1e-6 of the peak is drawn at that floor, and the title says so
+        let peak = series
+            .iter()
+            .flat_map(|s| s.y.iter())
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max);
+        let floor = 1e-6 * peak;
+        let mut clipped = false;
+        for v in series
+            .iter_mut()
+            .flat_map(|s| s.y.iter_mut())
+            .chain(blo.iter_mut())
+            .chain(bhi.iter_mut())
+        {
+            if *v < floor {
+                *v = floor;
+                clipped = true;
+            }
+        }
+        if clipped {
+            title.push_str(", below 1e-6 of its peak at that floor");
+        }
+    }
     let band = Band {
         name: format!("{:.0}% credible band (Laplace)", 100.0 * f.band.level),
         x: bx,
         lo: blo,
         hi: bhi,
     };
-    let (ys, ylab, log_y, title) = match inj {
-        Some(j) => (
-            xs.iter()
-                .map(|&a| rate.edot(&r.theta, a) / (-j.kappa * a.powf(-(j.p + 1.0))))
-                .collect::<Vec<_>>(),
-            "recovered / injected Edot",
-            false,
-            format!(
-                "{name}: recovered rate ({}) / injected -{:e} a^-{}",
-                f.family,
-                j.kappa,
-                j.p + 1.0
-            ),
-        ),
-        None => (
-            xs.iter().map(|&a| rate.edot(&r.theta, a).abs()).collect(),
-            "|Edot| recovered",
-            true,
-            format!("{name}: recovered |Edot| ({})", f.family),
-        ),
-    };
     let png = dir.join(format!("{name}-rate.png"));
     plot::line_plot(
         &png,
         &LinePlot {
-            series: &[Series {
-                name: format!("{} rate", f.family),
-                x: xs,
-                y: ys,
-            }],
+            series: &series,
             bands: &[band],
             x_label: "a [r0]",
             y_label: ylab,
@@ -697,6 +749,7 @@ fn rate_outputs(
                 x1: f.swept_a[1],
                 label: "swept by the inspiral".into(),
             }),
+            ..LinePlot::default()
         },
     )?;
     Ok(vec![csv, png])

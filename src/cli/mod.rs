@@ -1,4 +1,9 @@
 //! The command line (clap derive). Each subcommand lives in its own file.
+//!
+//! The argument structs' doc comments are clap's `--help` text, printed as written: there
+//! `[noise]` names a spec table and `<name>` a placeholder, which rustdoc would read as a link
+//! and an HTML tag; those two lints are off for this layer only.
+#![allow(rustdoc::broken_intra_doc_links, rustdoc::invalid_html_tags)]
 
 use crate::error::{Error, Result};
 use clap::{Parser, Subcommand};

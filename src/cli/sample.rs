@@ -312,12 +312,20 @@ fn tempering_plot(path: &Path, name: &str, d: &smc::Diagnostics) -> Result<()> {
             stood.join(", ")
         )
     };
-    plot::lines(
+    // the legend lower right: every tempering ends at beta = 1 (upper right) and starts at
+    // its smallest beta (lower left), and a model that stood on importance sampling is drawn
+    // at stage 1 (upper left)
+    plot::line_plot(
         path,
-        &series,
-        "stage",
-        "beta, ESS fraction, acceptance, memory",
-        &title,
-        true,
+        &plot::LinePlot {
+            series: &series,
+            x_label: "stage",
+            y_label: "beta, ESS fraction, acceptance, memory",
+            title: &title,
+            log_y: true,
+            legend: plot::Legend::LowerRight,
+            integer_x: true,
+            ..plot::LinePlot::default()
+        },
     )
 }

@@ -119,6 +119,28 @@ impl<T: Real> Chain<T> {
 
 /// Chain `map` from `z0` at t = 0 while the next endpoint stays at or before `t_end`.
 /// `after` runs on every endpoint (e.g. a secular shift) before the domain check.
+///
+/// The converged second-order Magnusian, one window per orbit over the first 20% of the
+/// paper's inspiral, against the exact solution (SPEC 2's score):
+///
+/// ```
+/// use sinfonia::bench::scoring::score;
+/// use sinfonia::integrators::truth::Truth;
+/// use sinfonia::maps::chain::{run, WindowRule};
+/// use sinfonia::maps::j2::J2;
+/// use sinfonia::physics::system::System;
+///
+/// let sys = System::paper();
+/// let (frac, law) = (0.2, sys.vacuum());
+/// let t_end = sys.t_end(frac);
+/// let map = J2::from_id("j2-omega2", law)?;
+/// let ch = run(&map, &WindowRule::Orbits(1.0), &sys, &sys.z0(), t_end, |_, w, _| Ok(*w))?;
+/// assert!(ch.windows() > 100); // ~2 pi r^1.5 each, r from 100 M down
+/// let truth = Truth::solve(&sys, &law, t_end, 1e-13)?;
+/// let s = score(&sys, &ch.t, &ch.z, &truth, frac)?;
+/// assert!(s.trk == 1.0 && s.abs_dphi_rad < 1e-3, "{} rad", s.dphi_rad);
+/// # Ok::<(), sinfonia::error::Error>(())
+/// ```
 pub fn run<T: Real, M: WindowMap<T> + ?Sized>(
     map: &M,
     rule: &WindowRule,

@@ -4,7 +4,7 @@
 //! parser); a family that fits can use implements [`FitArm`] too (its known law and its lift
 //! to any scalar type). The table itself is one `arm_registry!` line per family in
 //! `maps/mod.rs`; from it come [`VacuumArm`](crate::maps::VacuumArm) (the forward models'
-//! closed enum), [`Lifted`](crate::maps::Lifted) and [`FAMILIES`](crate::maps::FAMILIES),
+//! closed enum), [`Lifted`](crate::maps::Lifted) and [`FAMILIES`],
 //! which the bench registry and the fit spec read.
 
 use crate::error::{Error, Result};

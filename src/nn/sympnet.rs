@@ -22,7 +22,7 @@
 //!   gradient with respect to every weight by reverse mode through map and tangent (the
 //!   loss of a physics residual `dPhi/dt - f(Phi)` needs derivatives of `grad N` with
 //!   respect to the weights, written out below rather than by a second backpropagation),
-//!   chunks of [`CHUNK`](super::mlp::CHUNK) samples on rayon summed in chunk order (the same
+//!   chunks of [`CHUNK`] samples on rayon summed in chunk order (the same
 //!   bits at any thread count).
 //!
 //! Our own code: no Rust crate offers symplectic networks, and the maps need the one-state

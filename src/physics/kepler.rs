@@ -12,7 +12,7 @@
 //! start converges in one step. (2) The Stumpff functions' `sin`/`cos` are carried along the
 //! iteration and from a warm start by the angle-addition series ([`Trig`]) instead of a libm
 //! `sin_cos` per evaluation. (3) The pull-back's backward flow is not a second (dual-number)
-//! flow: [`tangent_back`] differentiates the backward arc in closed form from the forward
+//! flow: `tangent_back` differentiates the backward arc in closed form from the forward
 //! flow's values. On j2-exp@orbit these took a chained inspiral from 48 to 31 ms (one core,
 //! same machine), the end phase equal to 8e-13 rad.
 
@@ -554,7 +554,7 @@ fn split<T: Real>(out: &[Dual<T>; 4]) -> ([T; 4], [T; 4]) {
 
 /// Pull-back of a vector field to `z` along the Kepler flow:
 /// `M(s; z)^-1 F(PhiK_s(z)) = DPhiK_{-s}(w) F(w)` with `w = PhiK_s(z)`.
-/// One scalar solve: the backward tangent is [`tangent_back`], in closed form from the
+/// One scalar solve: the backward tangent is `tangent_back`, in closed form from the
 /// forward flow's values. Returns `(w, pulled-back vector)`.
 #[inline]
 pub fn pullback<T: Real>(
@@ -567,7 +567,7 @@ pub fn pullback<T: Real>(
 }
 
 /// [`pullback`] from a [`Warm`] start; returns the solve's own. One scalar solve: the
-/// backward tangent is [`tangent_back`], in closed form from the forward flow.
+/// backward tangent is `tangent_back`, in closed form from the forward flow.
 #[inline]
 pub fn pullback_warm<T: Real>(
     z: &[T; 4],

@@ -37,7 +37,8 @@ pub struct Span {
 
 /// A line plot: the series (in the colours of the palette, in order: tab10), bands
 /// drawn under them (each in the colour of the series of the same index), an optional span,
-/// the axis titles, and a log y axis (`log_y`, which skips non-positive values).
+/// the axis titles, a log y axis (`log_y`, which skips non-positive values), where the
+/// legend goes, and a counted x axis (`integer_x`: stages, iterations).
 #[derive(Clone, Debug, Default)]
 pub struct LinePlot<'a> {
     pub series: &'a [Series],
@@ -47,6 +48,32 @@ pub struct LinePlot<'a> {
     pub title: &'a str,
     pub log_y: bool,
     pub span: Option<Span>,
+    pub legend: Legend,
+    /// The x values count something: ticks at whole numbers only, the range padded by half
+    /// a unit each side so that the first and last points are not on the frame, and every
+    /// point marked.
+    pub integer_x: bool,
+}
+
+/// The corner of the axes the legend is drawn in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Legend {
+    #[default]
+    UpperLeft,
+    UpperRight,
+    LowerLeft,
+    LowerRight,
+}
+
+impl Legend {
+    fn position(self) -> SeriesLabelPosition {
+        match self {
+            Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
+            Legend::UpperRight => SeriesLabelPosition::UpperRight,
+            Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
+            Legend::LowerRight => SeriesLabelPosition::LowerRight,
+        }
+    }
 }
 
 /// Line plot of named series with a legend; `log_y` skips non-positive values (a
@@ -157,7 +184,26 @@ fn draw_lines(tmp: &Path, plot: &LinePlot<'_>) -> Result<()> {
     // the ranges cover the bands too
     segs.push(polys.clone());
     let all = || segs.iter().flatten().flatten();
-    let (x0, x1) = range(all().map(|p| p.0), false);
+    let (x0, x1) = if plot.integer_x {
+        let lo = all().map(|p| p.0).fold(f64::INFINITY, f64::min);
+        let hi = all().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        if lo.is_finite() && hi.is_finite() {
+            (lo.floor() - 0.5, hi.ceil() + 0.5)
+        } else {
+            (0.5, 1.5)
+        }
+    } else {
+        range(all().map(|p| p.0), false)
+    };
+    // whole-number ticks: at most ~10 labels, every k-th count
+    let n_x_labels = if plot.integer_x {
+        let count = (x1 - x0).round().max(1.0) as usize;
+        let step = count.div_ceil(10).max(1);
+        count.div_ceil(step) + 1
+    } else {
+        10
+    };
+    let integer_x = plot.integer_x;
     let (y0, y1) = range(all().map(|p| p.1), log_y);
     let (y0, y1) = if log_y {
         (y0 / 1.5, y1 * 1.5)
@@ -177,7 +223,19 @@ fn draw_lines(tmp: &Path, plot: &LinePlot<'_>) -> Result<()> {
                 .configure_mesh()
                 .x_desc(x_label)
                 .y_desc(y_label)
-                .x_label_formatter(&|v| fmt_tick(snap(*v, x1 - x0)))
+                .x_labels(n_x_labels)
+                .x_label_formatter(&|v| {
+                    if integer_x {
+                        // a count: whole numbers only (plotters may place ticks between)
+                        if (v - v.round()).abs() < 1e-9 {
+                            format!("{}", v.round() as i64)
+                        } else {
+                            String::new()
+                        }
+                    } else {
+                        fmt_tick(snap(*v, x1 - x0))
+                    }
+                })
                 .y_label_formatter(&|v| fmt_tick(snap(*v, $yhi - $ylo)))
                 .label_style(("sans-serif", 18))
                 .axis_desc_style(("sans-serif", 22))
@@ -233,7 +291,11 @@ fn draw_lines(tmp: &Path, plot: &LinePlot<'_>) -> Result<()> {
                         });
                 }
                 for seg in &segs[i] {
-                    if seg.len() == 1 {
+                    if integer_x {
+                        $chart
+                            .draw_series(seg.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                            .map_err(&e)?;
+                    } else if seg.len() == 1 {
                         $chart
                             .draw_series(std::iter::once(Circle::new(seg[0], 3, c.filled())))
                             .map_err(&e)?;
@@ -252,7 +314,7 @@ fn draw_lines(tmp: &Path, plot: &LinePlot<'_>) -> Result<()> {
             if !series.is_empty() || span.is_some() || !bands.is_empty() {
                 $chart
                     .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperLeft)
+                    .position(plot.legend.position())
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)
                     .label_font(("sans-serif", 18))

@@ -26,7 +26,7 @@ mod lines;
 pub use corner::{corner, corner_size};
 pub use frontier::{frontier, FrontierMark, FrontierPlot};
 pub use landscape::{landscape, LandscapePlot, Mark, MarkStyle};
-pub use lines::{line_plot, lines, Band, LinePlot, Series, Span};
+pub use lines::{line_plot, lines, Band, Legend, LinePlot, Series, Span};
 
 #[cfg(test)]
 mod test_util {

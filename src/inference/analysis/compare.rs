@@ -46,6 +46,11 @@ pub enum ModelName {
     PowerLaw,
     #[serde(rename = "power-law+accel")]
     PowerLawAccel,
+    /// The power law with the opposite sign, `+kappa r^-p v`: a force along the velocity
+    /// that adds energy (an outward migration torque on circles, SPEC 7's torque with
+    /// `K = -kappa`), reported with its signed amplitude `kappa < 0`.
+    #[serde(rename = "thrust")]
+    Thrust,
 }
 
 /// Names the issue lists that are not models of `compare` yet, with the reason.
@@ -54,17 +59,18 @@ const NOT_YET: [(&str, &str); 7] = [
     ("ostriker", "an environment force is an injection only (`[data] force`): the joint model fits the power law's two rate parameters, not (A, alpha, c_s)"),
     ("eddington", "an environment force is an injection only (`[data] force`); Eddington accretion is the power law at p = 0 (`power-law`)"),
     ("bondi", "an environment force is an injection only (`[data] force`): the joint model does not fit (B, alpha)"),
-    ("torque", "an environment force is an injection only (`[data] force`): the joint model's drag is the power law with kappa > 0, not a signed torque"),
+    ("torque", "an environment force is an injection only (`[data] force`); on circles a torque is the power law, an inward one (K > 0) `power-law` and an outward one (K < 0, energy gained) `thrust`"),
     ("edge", "an environment force is an injection only (`[data] force`): the joint model does not fit (r_edge, w)"),
     ("bondi-hoyle", "an environment force is an injection only (`[data] force`): the joint model does not fit (B, alpha)"),
 ];
 
 impl ModelName {
-    pub const ALL: [ModelName; 4] = [
+    pub const ALL: [ModelName; 5] = [
         ModelName::Vacuum,
         ModelName::Accel,
         ModelName::PowerLaw,
         ModelName::PowerLawAccel,
+        ModelName::Thrust,
     ];
 
     pub fn name(self) -> &'static str {
@@ -73,6 +79,7 @@ impl ModelName {
             ModelName::Accel => "accel",
             ModelName::PowerLaw => "power-law",
             ModelName::PowerLawAccel => "power-law+accel",
+            ModelName::Thrust => "thrust",
         }
     }
 
@@ -81,9 +88,17 @@ impl ModelName {
         matches!(self, ModelName::Accel | ModelName::PowerLawAccel)
     }
 
-    /// Whether the drag is fitted.
+    /// Whether the drag is fitted (of either sign).
     pub fn drag(self) -> bool {
-        matches!(self, ModelName::PowerLaw | ModelName::PowerLawAccel)
+        matches!(
+            self,
+            ModelName::PowerLaw | ModelName::PowerLawAccel | ModelName::Thrust
+        )
+    }
+
+    /// Whether the drag's sign is reversed (a force that adds energy).
+    pub fn outward(self) -> bool {
+        self == ModelName::Thrust
     }
 
     /// A comma-separated list (`--models`): each name once, in the order given.
@@ -285,6 +300,23 @@ fn laplace_doubts(fit: &JointFit, priors: &[Option<Prior>; NP]) -> Vec<String> {
     out
 }
 
+/// The outward power law's row with its signed amplitude: the fit's kappa is the magnitude of
+/// `+kappa r^-p v`, reported as the drag amplitude `-kappa` (negative: energy gained), its
+/// correlations with it turned accordingly.
+fn signed_amplitude(r: &mut ModelResult) {
+    if let Some(k) = r.params.get_mut("kappa") {
+        *k = -*k;
+    }
+    for (pair, c) in r.correlations.iter_mut() {
+        if pair.split(',').any(|p| p == "kappa") {
+            *c = -*c;
+        }
+    }
+    r.reasons.push(
+        "kappa < 0: the fitted force is +|kappa| r^-p v, along the velocity; it adds energy (an outward migration torque K = kappa on circles, SPEC 7), never a drag".into(),
+    );
+}
+
 /// A model's row from its fit (the evidence filled in by the caller).
 fn row(name: ModelName, fit: &JointFit, drag_verdict: (&str, &[String])) -> ModelResult {
     let dof = fit.dof.max(1);
@@ -397,15 +429,27 @@ pub fn compare(
     let mut priors = BTreeMap::new();
     let mut forward_model = String::new();
     let mut samples = 0;
-    for accel in [false, true] {
+    // one pair of fits (the drag's and the vacuum-only) per variant of the plan; the
+    // outward variant's vacuum-only fit is the plain one's again and is not reported twice
+    for (accel, outward) in [(false, false), (true, false), (false, true)] {
         let here: Vec<ModelName> = models
             .iter()
             .copied()
-            .filter(|m| m.accel() == accel)
+            .filter(|m| m.accel() == accel && m.outward() == outward)
+            .filter(|m| !outward || m.drag())
             .collect();
         if here.is_empty() {
             continue;
         }
+        let signed;
+        let prep = if outward {
+            let mut p = prep.clone();
+            p.forward.outward = true;
+            signed = p;
+            &signed
+        } else {
+            prep
+        };
         let (v, chosen) = variant(plan, accel)?;
         if let Some(pr) = chosen {
             notes.push(format!(
@@ -462,6 +506,9 @@ pub fn compare(
                 (&outcome.vacuum, &vlap)
             };
             let mut r = row(*m, fit, (outcome.verdict, &outcome.reasons));
+            if m.outward() {
+                signed_amplitude(&mut r);
+            }
             match (&evidence, &extra) {
                 (Some(e), Some((conv, w))) => {
                     let (z, ze) = if m.drag() {
@@ -654,7 +701,7 @@ fn occam_notes(rows: &[ModelResult], best: ModelName) -> Vec<String> {
                 if *a < 0.0 {
                     "a drag (energy lost)"
                 } else {
-                    "an energy gain (an outward torque, a negative drag)"
+                    "an energy gain (an outward torque, a negative drag: fit it as `thrust`)"
                 }
             ));
         }

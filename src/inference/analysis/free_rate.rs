@@ -4,7 +4,7 @@
 
 use crate::error::Result;
 use crate::inference::analysis::prepare::{data_fn, Prepared};
-use crate::inference::config::plan::FitPlan;
+use crate::inference::config::plan::{FitPlan, Injection};
 use crate::inference::model::forward::MAX_FORWARD_PARAMS;
 use crate::inference::model::forward::{DataFn, Forward};
 use crate::inference::model::rates::{Rate, RateModel, PAPER_KAPPA};
@@ -50,10 +50,20 @@ pub(crate) fn free_rate_report(
     let [d0, d1] = plan.spec.model.a_span;
     let lo = a_end.iter().copied().fold(f64::INFINITY, f64::min).max(d0);
     let hi = a_end.iter().copied().fold(0.0, f64::max).min(d1);
+    // the injected circular-orbit rate: the drag's and an environment force's (a
+    // line-of-sight acceleration is not a force and has none); where it is non-zero
     let inj = prep
         .injection
-        .filter(|i| i.kappa > 0.0 && i.force.is_none());
+        .filter(|i| i.kappa > 0.0 || i.force.is_some());
     let known = prep.injection.is_some();
+    let grid = |i: usize| (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / 99.0).exp();
+    // relative errors are judged where the injected rate is at least 1% of its largest (a
+    // disc edge's rate falls to nothing inside its radius, where a ratio means nothing)
+    let inj_max = inj.map_or(0.0, |j| {
+        (0..100)
+            .map(|i| injected_rate(&j, grid(i)).abs())
+            .fold(0.0, f64::max)
+    });
     // the Laplace covariance of theta
     let np = rate.n_params();
     let (r, jac) = obj.jacobian(theta)?;
@@ -73,7 +83,7 @@ pub(crate) fn free_rate_report(
     let (mut inside, mut counted) = (0usize, 0usize);
     let mut grad = vec![0.0; np];
     for i in 0..n {
-        let a = (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp();
+        let a = grid(i);
         let e = rate.edot_grad(theta, a, &mut grad);
         // sd of ln(-Edot): d ln(-Edot) / d theta = grad / e
         let mut var = 0.0;
@@ -91,19 +101,20 @@ pub(crate) fn free_rate_report(
         pmax = pmax.max(p_eff);
         max_paper = max_paper.max(e.abs() / (PAPER_KAPPA * a.powi(-2)));
         let ei = match (inj, known) {
-            (Some(j), _) => Some(-j.kappa * a.powf(-(j.p + 1.0))),
+            (Some(j), _) => Some(injected_rate(&j, a)),
             (None, true) => Some(0.0),
             _ => None,
         };
-        let ratio = inj.map(|_| e / ei.unwrap());
+        let judged = ei.is_some_and(|x| inj.is_some() && x.abs() >= 1e-2 * inj_max);
+        let ratio = ei.filter(|x| *x != 0.0 && inj.is_some()).map(|x| e / x);
         let central = (10..n - 10).contains(&i);
-        if let Some(r) = ratio {
+        if let (Some(r), true) = (ratio, judged) {
             worst = Some(worst.unwrap_or(0.0).max((r - 1.0).abs()));
             if central {
                 worst_inner = Some(worst_inner.unwrap_or(0.0).max((r - 1.0).abs()));
             }
         }
-        if let (Some(x), true, true) = (ei, central, inj.is_some()) {
+        if let (Some(x), true, true) = (ei, central, judged) {
             counted += 1;
             if x >= elo && x <= ehi {
                 inside += 1;
@@ -177,6 +188,22 @@ pub(crate) fn free_rate_report(
         table,
         table_path: None,
     })
+}
+
+/// The injection's energy rate on the circular orbit of radius `a` (code units, `|v| =
+/// a^-1/2`): the drag's `-kappa a^-(p+1)` plus an environment force's `F . v` there (the
+/// radial term does no work on a circle).
+pub fn injected_rate(inj: &Injection, a: f64) -> f64 {
+    let mut e = 0.0;
+    if inj.kappa > 0.0 {
+        e -= inj.kappa * a.powf(-(inj.p + 1.0));
+    }
+    if let Some(env) = &inj.force {
+        let v = a.powf(-0.5);
+        let f = env.accel(&[a, 0.0, 0.0, v]);
+        e += f[1] * v;
+    }
+    e
 }
 
 /// The credible band's level.

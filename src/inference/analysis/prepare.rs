@@ -83,6 +83,7 @@ pub fn forward_model(plan: &FitPlan, t_end: f64) -> Result<Forward> {
         entry: plan.entry,
         rate: plan.rate,
         t_end,
+        outward: false,
     };
     // model.arm = "auto": the pilot's forward model is the ladder's cheapest rung that builds
     if plan.auto_arm {
@@ -305,7 +306,7 @@ pub fn check_data(
     Ok(())
 }
 
-/// The data as a [`DataFn`].
+/// The data as a [`DataFn`](crate::inference::model::forward::DataFn).
 pub fn data_fn(h: &PhaseHistory) -> impl Fn(f64) -> Option<(f64, f64)> + Sync + '_ {
     // the node slopes once, not two per query (a model asks at every window end)
     let slopes = h.node_slopes();

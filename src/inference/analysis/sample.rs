@@ -795,7 +795,7 @@ pub fn sample_from(
     let run = sampling::run(kind, &problem, &settings, progress, tick).map_err(Error::msg)?;
     let posterior = run.posterior;
     let sample_wall_s = t1.elapsed().as_secs_f64();
-    let injection: BTreeMap<&str, f64> = match prep.injection {
+    let mut injection: BTreeMap<&str, f64> = match prep.injection {
         // vacuum data carry no drag to mark (kappa = 0 lies outside a log prior)
         Some(inj) if inj.kappa > 0.0 && inj.force.is_none() => {
             [("kappa", inj.kappa), ("p", inj.p)].into_iter().collect()
@@ -803,6 +803,16 @@ pub fn sample_from(
         Some(_) => BTreeMap::new(),
         None => BTreeMap::new(),
     };
+    // synthesised data (in code units) were made with the system's own vacuum: phase offset
+    // 0, time scale 1, the system's eps, and the injected line-of-sight acceleration
+    if let (Some(inj), None) = (prep.injection, &plan.physical) {
+        injection.extend([
+            ("phi0", 0.0),
+            ("time_scale", 1.0),
+            ("eps", prep.sys.eps),
+            ("accel", inj.a_los),
+        ]);
+    }
     let truths: Vec<Option<f64>> = names
         .iter()
         .map(|n| injection.get(n.as_str()).copied())

@@ -291,7 +291,7 @@ impl FitPlan {
     }
 
     /// The start `[kappa, p]` whose power law is the line `ln(-Edot) = c0 + c1 x` on the
-    /// rate's span (the inverse of [`LogSpan::line`]).
+    /// rate's span (the inverse of [`LogSpan::line`](crate::inference::model::rates::LogSpan::line)).
     pub fn start_of_line(&self, c0: f64, c1: f64) -> [f64; 2] {
         let (l0, l1) = (
             self.spec.model.a_span[0].ln(),

@@ -52,7 +52,7 @@ choice!(
 choice!(
     /// How gradients are taken.
     GradientMode {
-        /// Forward-mode AD up to [`MAX_FORWARD_PARAMS`] parameters, else the adjoint sweep.
+        /// Forward-mode AD up to [`MAX_FORWARD_PARAMS`](crate::inference::model::forward::MAX_FORWARD_PARAMS) parameters, else the adjoint sweep.
         Auto = "auto",
         Forward = "forward",
         Adjoint = "adjoint",
@@ -175,7 +175,7 @@ pub struct FitSpec {
     pub campaign: Option<CampaignSpec>,
 }
 
-/// One prior per sampled parameter (absent: the defaults of [`FitPlan::priors`]).
+/// One prior per sampled parameter (absent: the defaults of `FitPlan::priors`).
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PriorSpec {

@@ -1124,10 +1124,10 @@ impl FitPlan {
     }
 }
 
-/// The known noise sigma's range (rad; see [`FitSpec::likelihood_plan`] for its origin).
+/// The known noise sigma's range (rad; see `FitSpec::likelihood_plan` for its origin).
 pub const SIGMA_RANGE: [f64; 2] = [1e-100, 1e100];
 
-/// The smallest `[sampler] ball` (Fisher sigmas; see [`FitSpec::check_sampler`]).
+/// The smallest `[sampler] ball` (Fisher sigmas; see `FitSpec::check_sampler`).
 pub const BALL_MIN: f64 = 1e-6;
 
 /// The spec file's name in error messages: `FILE: field `F` = V: why`.

@@ -45,6 +45,27 @@ impl PhaseHistory {
     }
 
     /// Parse and validate CSV text; `source` names the file in errors.
+    ///
+    /// Columns `t,phase[,sigma]` with a header line; the phase may be wrapped into
+    /// `(-pi, pi]` (it is unwrapped) or accumulated; at least 8 rows. A bad row is refused
+    /// with the file and its line:
+    ///
+    /// ```
+    /// use sinfonia::inference::data::history::PhaseHistory;
+    ///
+    /// let mut csv = String::from("t,phase\n");
+    /// for i in 0..10 {
+    ///     csv += &format!("{i},{}\n", 0.5 * i as f64);
+    /// }
+    /// let h = PhaseHistory::parse(&csv, "obs.csv")?;
+    /// assert_eq!(h.t.len(), 10);
+    /// assert!((h.phase_at(1.5).unwrap() - 0.75).abs() < 1e-12);
+    ///
+    /// let bad = PhaseHistory::parse(&csv.replace("\n4,2\n", "\n4,oops\n"), "obs.csv");
+    /// let msg = bad.unwrap_err().to_string();
+    /// assert!(msg.starts_with("obs.csv:6:") && msg.contains("oops"), "{msg}");
+    /// # Ok::<(), sinfonia::error::Error>(())
+    /// ```
     pub fn parse(text: &str, source: &str) -> Result<PhaseHistory> {
         let err = |line: usize, why: String| Error::File {
             file: source.to_string(),

@@ -112,7 +112,10 @@ pub fn reference_phase(j: &Joint<'_>, full: &[f64; NP], n: usize, rtol: f64) -> 
     let mut law = j.fwd.arm.law();
     law.eps = eps;
     if j.drag {
-        law = law.with_drag(full[Param::LnKappa.index()].exp(), full[Param::P.index()]);
+        // the outward power law's force is +kappa r^-p v: a drag of amplitude -kappa
+        let k = full[Param::LnKappa.index()].exp();
+        let kappa = if j.fwd.outward { -k } else { k };
+        law = law.with_drag(kappa, full[Param::P.index()]);
     }
     let mut z0 = j.fwd.sys.z0();
     z0[2] = -64.0 * eps / 5.0;

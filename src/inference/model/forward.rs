@@ -67,6 +67,11 @@ pub struct Forward {
     pub rate: Rate,
     /// End of the modelled span.
     pub t_end: f64,
+    /// The power law with the opposite sign, `+kappa r^-p v` (kappa > 0 still, fitted as
+    /// ln kappa): a tangential force that adds energy, e.g. an outward migration torque,
+    /// which on circles is SPEC 7's torque with `K = -kappa`. A force-law model: it enters
+    /// by the generator or the direct model, not by the shift.
+    pub outward: bool,
 }
 
 /// Residuals of a model against data on the model's own (unmasked) endpoints.
@@ -89,6 +94,11 @@ impl<T: Real> Residuals<T> {
 }
 
 impl Forward {
+    /// Whether the trial rate enters as a force (generator or direct), not as a shift.
+    fn rate_is_a_force(&self) -> bool {
+        matches!(self.entry, Entry::Generator | Entry::Direct { .. })
+    }
+
     /// The same forward model on window map `arm` (an arm id) with windows `window` (a window
     /// label), the trial drag inside its generator: a rung of the auto arm's ladder
     /// (analysis::auto_arm).
@@ -113,10 +123,12 @@ impl Forward {
 }
 
 impl Forward {
-    /// Trial drag force for parameters `theta = (ln kappa, p)`.
-    fn drag<T: Real>(theta: &[T]) -> Drag<T> {
+    /// Trial drag force for parameters `theta = (ln kappa, p)`: `-kappa r^-p v`, or with
+    /// [`Forward::outward`] `+kappa r^-p v` (a drag of amplitude `-kappa`).
+    fn drag<T: Real>(&self, theta: &[T]) -> Drag<T> {
+        let k = theta[0].exp();
         Drag {
-            kappa: theta[0].exp(),
+            kappa: if self.outward { -k } else { k },
             p: theta[1],
         }
     }
@@ -138,6 +150,12 @@ impl Forward {
         let mut z0: [T; 4] = lift(&self.sys.z0());
         if let Some(e) = eps {
             z0[2] = e * (-64.0 / 5.0);
+        }
+        if self.outward && theta.is_some() && !self.rate_is_a_force() {
+            return Err(Error::msg(format!(
+                "the outward power law is a force: it enters by the generator or the direct model, not by the {} (model.entry)",
+                self.entry.name()
+            )));
         }
         match self.entry {
             Entry::Shift { average_a } => {
@@ -163,7 +181,7 @@ impl Forward {
                 "a free rate enters by the shift only (entry = \"shift\")",
             )),
             Entry::Generator => {
-                let arm = self.arm.lift_with::<T>(theta.map(Self::drag), eps)?;
+                let arm = self.arm.lift_with::<T>(theta.map(|t| self.drag(t)), eps)?;
                 chain::run(&arm, &self.rule, &self.sys, &z0, t_end, |_, w, _| Ok(*w))
             }
             Entry::Direct { .. } => Err(Error::msg(
@@ -213,7 +231,7 @@ impl Forward {
         use crate::physics::system::{check_state, PhaseTrack};
         let mut law: ForceLaw<T> = self.arm.law().lift();
         if let Some(th) = theta {
-            law.drag = Some(Self::drag(th));
+            law.drag = Some(self.drag(th));
         }
         let z0 = self.sys.z0();
         check_state(&self.sys, &z0, 0.0)?;
@@ -301,7 +319,7 @@ impl Forward {
         let mut law: ForceLaw<T> = self.arm.law().lift();
         law.eps = eps;
         if let Some(th) = theta {
-            law.drag = Some(Self::drag(th));
+            law.drag = Some(self.drag(th));
         }
         let mut z0: [T; 4] = lift(&self.sys.z0());
         z0[2] = eps * (-64.0 / 5.0);
@@ -491,7 +509,7 @@ impl Forward {
     }
 
     /// Mean square residual against `data` and its exact gradient in theta by the sweep of
-    /// [`Forward::linearise`] and one reverse sweep `lambda_n = dJ/dz_n`. The parameters
+    /// `Forward::linearise` and one reverse sweep `lambda_n = dJ/dz_n`. The parameters
     /// enter only through `dE = Edot(a; theta) h` of each shift, so `dJ/dtheta = sum_n
     /// sum_k (lambda_{n+1} . dz_{n+1}/du_k) h_k dEdot/dtheta(a_k)`. Shift entries only.
     pub fn adjoint_ms_grad(&self, theta: &[f64], data: &DataFn<'_>) -> Result<AdjointGrad> {
@@ -658,6 +676,7 @@ mod tests {
             entry,
             rate: Rate::PowerLaw,
             t_end: 60.0,
+            outward: false,
         }
     }
 
@@ -816,7 +835,7 @@ mod tests {
         }
         // and the f64 solve is the truth's own (the data's integrator), bit for bit
         let mut law = fwd.arm.law();
-        law.drag = Some(Forward::drag(&th));
+        law.drag = Some(fwd.drag(&th));
         let truth =
             crate::integrators::truth::Truth::solve(&fwd.sys, &law, fwd.t_end, 1e-12).unwrap();
         let (ts, ang) = fwd.direct_angles::<f64>(Some(&th), 1e-12).unwrap();

@@ -173,6 +173,49 @@ pub struct Samples {
 }
 
 /// The joint model: a forward model, the data, which parameters are free.
+///
+/// Built from a spec as the commands build it: the chi^2 by the data's moments equals the
+/// per-sample sum to rounding, and its exact gradient (forward-mode AD through the whole
+/// chained inspiral) agrees with central differences:
+///
+/// ```
+/// use sinfonia::inference::analysis::noisy::{joint_model, samples};
+/// use sinfonia::inference::config::plan::FitPlan;
+/// use std::path::Path;
+///
+/// let spec = r#"
+///     name = "doc-joint"
+///     [system]
+///     frac = 0.05
+///     [data]
+///     source = "truth"
+///     kappa = 3e-6
+///     p = 1.0
+///     [noise]
+///     sigma = 1e-2
+///     [vacuum]
+///     free = ["phi0", "time_scale", "eps"]
+///     [fit]
+///     starts = [[3e-6, 1.0]]
+/// "#;
+/// let plan = FitPlan::parse(spec, "<doc>")?;
+/// let (prep, _) = sinfonia::cli::fit::prepare_quiet(&plan, Path::new("."), None)?;
+/// let lp = plan.likelihood.as_ref().unwrap();
+/// let data = samples(&prep.data, lp, plan.t_end)?;
+/// let j = joint_model(&plan, &prep, lp, &data)?;
+/// let (x, n) = (j.start(), data.t.len());
+/// assert!(j.uses_moments());
+/// let (c, per_sample) = (j.chi2(&x, n)?, j.chi2_per_sample(&x, n)?);
+/// assert!((c - per_sample).abs() <= 1e-9 * per_sample, "{c} vs {per_sample}");
+/// let (_, g) = j.chi2_gradient(&x, n)?;
+/// let k = 1; // p, the drag's radial exponent
+/// let (mut hi, mut lo) = (x.clone(), x.clone());
+/// hi[k] += 1e-5;
+/// lo[k] -= 1e-5;
+/// let fd = (j.chi2(&hi, n)? - j.chi2(&lo, n)?) / 2e-5;
+/// assert!((g[k] - fd).abs() <= 1e-4 * g[k].abs().max(1.0), "{} vs {fd}", g[k]);
+/// # Ok::<(), sinfonia::error::Error>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct Joint<'a> {
     pub fwd: &'a Forward,

@@ -1,9 +1,9 @@
 //! Priors of the sampled parameters (issue 12): uniform, log-uniform, truncated normal,
 //! fixed. Each is normalised on its support and has an inverse CDF (the prior transform
 //! from the unit cube that nested sampling needs). The truncated normal's CDF uses
-//! [`ln_erfc`](crate::inference::stats::special::ln_erfc) (relative error < 1.2e-7), inverted in
+//! [`ln_erfc`] (relative error < 1.2e-7), inverted in
 //! standardised coordinates in closed form
-//! ([`truncated_normal_quantile`](crate::inference::stats::special::truncated_normal_quantile)).
+//! ([`truncated_normal_quantile`]).
 
 use crate::error::{Error, Result};
 use crate::inference::stats::special::{ln_erfc, truncated_normal_quantile};

@@ -90,7 +90,8 @@ pub struct FitReport {
 pub struct RateRow {
     pub a: f64,
     pub edot: f64,
-    /// The injected drag's rate `-kappa a^-(p+1)` (None where the data are not synthesised).
+    /// The injection's circular-orbit rate: the drag's `-kappa a^-(p+1)` plus an environment
+    /// force's `F . v` on the circle of radius a (None where the data are not synthesised).
     pub edot_injected: Option<f64>,
     /// `edot / edot_injected` (None where the injection is unknown or zero).
     pub ratio: Option<f64>,
@@ -124,7 +125,7 @@ pub struct ScanRow {
     pub n_params: usize,
     pub residual_rms_rad: f64,
     /// Bayesian information criterion (lower is preferred): `RSS / s^2 + k ln n`, `s` the
-    /// residual scale ([`residual_scale`]).
+    /// residual scale (`analysis::free_rate::residual_scale`).
     pub bic: f64,
     pub converged: bool,
     /// Max |recovered / injected - 1| over the central 80% of the swept span (where known).

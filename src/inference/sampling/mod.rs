@@ -5,7 +5,7 @@
 //!
 //! **To add a sampler**: its file here (the algorithm, its typed options, its diagnostics
 //! type with `Display` and `Serialize`, and `impl Sampler`), its `pub mod` line and one line
-//! in the [`sampler_registry!`] table below. `sinfonia sample --sampler`, the spec's
+//! in the `sampler_registry!` table below. `sinfonia sample --sampler`, the spec's
 //! `[campaign] sampler`, the report's diagnostics and bilby's `sampler` field all read the
 //! table.
 
@@ -22,6 +22,39 @@ pub mod testbed;
 use serde::Serialize;
 
 /// A posterior target over `R^d`.
+///
+/// Any posterior can be sampled by the toolkit's samplers once it is a `Target`. Here a
+/// two-parameter Gaussian likelihood (widths 0.1 and 0.2, normalised) under a uniform prior on
+/// the box `[-5, 5]^2`: its evidence is exactly `1 / 100`, and nested sampling finds it within
+/// its own error bar (4 sigma here, with `sqrt(H / n)` for sigma):
+///
+/// ```
+/// use sinfonia::inference::sampling::nested::{run_nested, NestedOptions};
+/// use sinfonia::inference::sampling::Target;
+///
+/// struct Blob;
+/// impl Target for Blob {
+///     fn dim(&self) -> usize {
+///         2
+///     }
+///     fn ln_likelihood(&self, x: &[f64]) -> f64 {
+///         let (a, b) = (x[0] / 0.1, (x[1] - 1.0) / 0.2);
+///         -0.5 * (a * a + b * b) - (2.0 * std::f64::consts::PI * 0.1 * 0.2).ln()
+///     }
+///     fn ln_prior(&self, x: &[f64]) -> f64 {
+///         if x.iter().all(|v| v.abs() <= 5.0) { -(100.0f64).ln() } else { f64::NEG_INFINITY }
+///     }
+///     fn from_unit(&self, u: &[f64]) -> Vec<f64> {
+///         u.iter().map(|v| -5.0 + 10.0 * v).collect()
+///     }
+/// }
+///
+/// let opts = NestedOptions { live_points: 200, seed: 7, ..NestedOptions::default() };
+/// let r = run_nested(&Blob, &opts, None).expect("a valid run");
+/// assert!(r.converged);
+/// let exact = -(100.0f64).ln();
+/// assert!((r.ln_z - exact).abs() < 4.0 * r.ln_z_err, "{} +- {} vs {exact}", r.ln_z, r.ln_z_err);
+/// ```
 pub trait Target: Sync {
     /// Number of parameters.
     fn dim(&self) -> usize;

@@ -1,5 +1,5 @@
 //! The posterior of the joint model (issue 12, SPEC 6): the likelihood of
-//! [`Joint`](crate::inference::model::likelihood::Joint) with the sampled parameters in natural
+//! [`Joint`] with the sampled parameters in natural
 //! units (kappa, p, phi0, time_scale, eps) and their priors, as a sampling [`Target`]; and
 //! the Laplace approximation of its evidence at a fit.
 

@@ -4,7 +4,7 @@
 //! from several starts, and the Fisher matrix and covariance at the optimum (the likelihood
 //! ratio's significance is in `stats::special`, the verdict in `analysis::verdict`).
 //!
-//! The fit is the one bounded Levenberg–Marquardt of [`lm`] (MINPACK's trust-region form:
+//! The fit is the one bounded Levenberg–Marquardt of [`lm`](mod@crate::inference::solve::lm) (MINPACK's trust-region form:
 //! the scaling by the largest column norms makes the step independent of each parameter's
 //! units, ln kappa against a time scale known to 1e-7, and Gauss–Newton steps are taken
 //! whenever they fit the trust region, whatever the correlations), with steps kept in the

@@ -513,7 +513,7 @@ fn argmin_converged(reason: Option<&argmin::core::TerminationReason>) -> bool {
 /// handed to the prior alone). Stops when a step changes theta by less than 1e-9 or the
 /// objective by less than 1e-12 relative; free rates also when a step moves the rate by
 /// less than the objective's `rate_tol`, or lowers chi^2 at the current residual scale by
-/// less than 0.01 ([`EndpointStop`]).
+/// less than 0.01 (`EndpointStop`).
 pub fn levenberg_marquardt(obj: &Objective, theta0: &[f64], max_iters: u64) -> Result<Run> {
     levenberg_marquardt_tol(obj, theta0, max_iters, 1e-12)
 }

@@ -1,6 +1,6 @@
 //! SINFONIA-J0: a symplectic neural flow on Galley's doubled phase space (paper Sec. 3.4,
 //! SPEC 4). The physical state is lifted onto the physical-limit (PL) surface of the 8-dim
-//! doubled space ([`doubled`](crate::physics::doubled)), advanced by a composition of
+//! doubled space ([`doubled`]), advanced by a composition of
 //! gradient modules ([`SympNet`]: exact time-`h` flows of learned separable Hamiltonians, so
 //! symplectic on the doubled space for any weights), and the PL `(q+, p+)` is taken only
 //! after the map. Two variants:
