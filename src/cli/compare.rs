@@ -73,8 +73,11 @@ pub fn summary(r: &CompareReport) -> String {
             if m.converged { "" } else { " (checks FAILED)" }
         ));
     }
-    if let Some(b) = &r.best {
-        s.push_str(&format!("  best: {b}\n"));
+    match &r.best {
+        Some(b) => s.push_str(&format!("  best: {b}\n")),
+        None => s.push_str(
+            "  best: none (no model passed its checks and fits the data; see the notes)\n",
+        ),
     }
     for m in &r.models {
         let ps: Vec<String> = m

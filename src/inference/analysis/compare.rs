@@ -574,25 +574,8 @@ pub fn compare(
     rows.sort_by_key(|r| models.iter().position(|m| *m == r.name));
     residuals.sort_by_key(|r| models.iter().position(|m| *m == r.name));
     // the best among the models whose evidence stands; a higher one that does not is named
-    let top = |trusted: bool| {
-        rows.iter()
-            .filter(|r| !trusted || r.converged)
-            .filter_map(|r| r.ln_evidence.map(|z| (r.name, z)))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-    };
-    let best = top(true);
-    if let (Some((u, zu)), b) = (top(false), best) {
-        if b.is_none_or(|(b, _)| b != u) {
-            notes.push(format!(
-                "{} has the highest evidence ({zu:.3}) but its checks failed (see its warnings), so it is not named best{}: the choice is provisional until that model's fit or evidence is resolved",
-                u.name(),
-                match b {
-                    Some((b, _)) => format!("; the best model that passed is {}", b.name()),
-                    None => "; no model passed its checks".into(),
-                }
-            ));
-        }
-    }
+    let (best, note) = best_of(&rows);
+    notes.extend(note);
     if let Some((_, zb)) = best {
         for r in rows.iter_mut() {
             r.ln_bayes_factor_vs_best = r.ln_evidence.map(|z| z - zb);
@@ -642,6 +625,33 @@ pub fn compare(
         },
         residuals,
     })
+}
+
+/// The model named best: the highest evidence among the models that passed their checks and
+/// fit the data (a `misfit` vacuum model, whose chi^2 exceeds its dof by more than 3 sd, is
+/// never named: on a drag of 400-2,100 nats whose power-law row failed its Laplace checks the
+/// misfit vacuum was named best, `examples/compare_calibration.rs`), and the note to print
+/// where a model that did not pass has the highest evidence.
+fn best_of(rows: &[ModelResult]) -> (Option<(ModelName, f64)>, Option<String>) {
+    let top = |trusted: bool| {
+        rows.iter()
+            .filter(|r| !trusted || (r.converged && r.verdict != "misfit"))
+            .filter_map(|r| r.ln_evidence.map(|z| (r.name, z)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let best = top(true);
+    let note = match (top(false), best) {
+        (Some((u, zu)), b) if b.is_none_or(|(b, _)| b != u) => Some(format!(
+            "{} has the highest evidence ({zu:.3}) but its checks failed (see its warnings), so it is not named best{}: the choice is provisional until that model's fit or evidence is resolved",
+            u.name(),
+            match b {
+                Some((b, _)) => format!("; the best model that passed is {}", b.name()),
+                None => "; no model passed its checks and fits the data (a misfit is never named best)".into(),
+            }
+        )),
+        _ => None,
+    };
+    (best, note)
 }
 
 /// The sign of a fitted acceleration: on the paper's drag (kappa = 3e-8, p = 1) the accel
@@ -820,6 +830,30 @@ mod tests {
             r.errors.insert("p".into(), e);
         }
         r
+    }
+
+    /// A drag whose Laplace evidence failed its checks, far above a vacuum that misfits: no
+    /// model is named best (the misfit vacuum was, before), and the note says why; with the
+    /// vacuum adequate it is named, provisionally.
+    #[test]
+    fn a_misfit_is_never_named_best() {
+        let mut vac = result(ModelName::Vacuum, 1000.0, 0.0, None);
+        vac.verdict = "misfit".into();
+        let mut pl = result(ModelName::PowerLaw, 100.0, 400.0, None);
+        pl.converged = false;
+        let (best, note) = best_of(&[vac.clone(), pl.clone()]);
+        assert!(best.is_none(), "{best:?}");
+        let note = note.unwrap();
+        assert!(
+            note.contains("power-law has the highest evidence") && note.contains("misfit"),
+            "{note}"
+        );
+        vac.verdict = "adequate".into();
+        let (best, note) = best_of(&[vac, pl]);
+        assert_eq!(best.map(|b| b.0), Some(ModelName::Vacuum));
+        assert!(note
+            .unwrap()
+            .contains("the best model that passed is vacuum"));
     }
 
     /// Two models level in chi^2 but 6.8 nats apart in evidence get the Occam note, with the
