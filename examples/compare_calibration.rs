@@ -11,13 +11,15 @@
 //! passed their checks; and the confusion of truth against the model named best (a row that
 //! failed its checks is never named best; a draw with neither passing has no choice).
 //!
-//! `cargo run --release --example compare_calibration [-- N [SEED]]` (default 100 draws, seed
-//! 1; about 2 s per draw on 2 cores).
+//! `cargo run --release --example compare_calibration [-- N [SEED [auto]]]` (default 100
+//! draws, seed 1, Laplace's evidences: about 0.1 s per draw on 2 cores; `auto`: the evidences
+//! by `--sampler auto`, 10-60 s per draw).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sinfonia::inference::analysis::compare::{compare, Method, ModelName};
 use sinfonia::inference::config::plan::FitPlan;
+use sinfonia::inference::sampling::SamplerKind;
 use std::path::Path;
 
 struct Draw {
@@ -31,6 +33,11 @@ fn main() -> sinfonia::error::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let n: usize = args.first().map_or(100, |s| s.parse().expect("N"));
     let seed: u64 = args.get(1).map_or(1, |s| s.parse().expect("SEED"));
+    let method = match args.get(2).map(String::as_str) {
+        None | Some("laplace") => Method::Laplace,
+        Some("auto") => Method::Sampler(SamplerKind::Auto),
+        Some(m) => panic!("METHOD: laplace or auto, not {m}"),
+    };
     let fixture = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/sample-short.toml"),
     )
@@ -61,8 +68,8 @@ fn main() -> sinfonia::error::Result<()> {
                     &plan,
                     &prep,
                     &[ModelName::Vacuum, ModelName::PowerLaw],
-                    Method::Laplace,
-                    None,
+                    method,
+                    Some(seed + i as u64),
                     &|_| {},
                 )
             });
