@@ -642,8 +642,13 @@ fn best_of(rows: &[ModelResult]) -> (Option<(ModelName, f64)>, Option<String>) {
     let best = top(true);
     let note = match (top(false), best) {
         (Some((u, zu)), b) if b.is_none_or(|(b, _)| b != u) => Some(format!(
-            "{} has the highest evidence ({zu:.3}) but its checks failed (see its warnings), so it is not named best{}: the choice is provisional until that model's fit or evidence is resolved",
+            "{} has the highest evidence ({zu:.3}) but {}, so it is not named best{}: the choice is provisional until that model's fit or evidence is resolved",
             u.name(),
+            if rows.iter().any(|r| r.name == u && r.converged) {
+                "it misfits the data (its chi^2 exceeds its dof by more than 3 sd)"
+            } else {
+                "its checks failed (see its warnings)"
+            },
             match b {
                 Some((b, _)) => format!("; the best model that passed is {}", b.name()),
                 None => "; no model passed its checks and fits the data (a misfit is never named best)".into(),
