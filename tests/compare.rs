@@ -190,6 +190,7 @@ fn an_outward_torque_is_recovered_with_its_sign() {
         );
     }
     assert!(t["reasons"].to_string().contains("adds energy"), "{t}");
+    assert!(!t["reasons"].to_string().contains("sigma drag"), "{t}");
     // the model-error budget's exact model carries the sign too (with a drag of the wrong
     // sign there it read "model-limited": kappa shifted by -37 sigma)
     assert_eq!(t["verdict"], "in-class", "{out}");

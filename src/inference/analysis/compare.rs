@@ -312,6 +312,10 @@ fn signed_amplitude(r: &mut ModelResult) {
             *c = -*c;
         }
     }
+    // the joint fit's verdict text names its force a drag
+    for x in r.reasons.iter_mut() {
+        *x = x.replace(" sigma drag ", " sigma thrust ");
+    }
     r.reasons.push(
         "kappa < 0: the fitted force is +|kappa| r^-p v, along the velocity; it adds energy (an outward migration torque K = kappa on circles, SPEC 7), never a drag".into(),
     );
